@@ -1,0 +1,165 @@
+"""The ``mdl`` command: a thin shell over the public API.
+
+Every command builds one library object, calls it, and prints: program text and JSON on
+stdout, tables, progress and diagnostics on stderr.  Exit codes are ``mdl.ExitCode``.
+"""
+
+from __future__ import annotations
+
+import difflib
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+import click
+
+from . import __version__
+from .checker import check
+from .errors import ExitCode, MdlError
+from .parser import parse_file
+from .printer import format_module
+
+
+def _report(err: MdlError) -> None:
+    click.echo(err.render(), err=True)
+
+
+def write_atomic(path: str | Path, text: str) -> None:
+    """Write via a temporary file in the same folder, so a failure leaves no partial file."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+
+
+CONTEXT = {"help_option_names": ["-h", "--help"], "max_content_width": 100}
+
+
+@click.group(context_settings=CONTEXT)
+@click.version_option(__version__, "--version", prog_name="mdl")
+def cli() -> None:
+    """Learn optimal multi-modal control programs.
+
+    A problem file describes a dynamical system, feedback laws, interrupts, the modes built
+    from them, a cost and a horizon. mdl checks and formats such files, runs control
+    programs (strings of modes) on the system, and learns the optimal program by exploring
+    the Lebesgue-sampled state machine (Mehta & Egerstedt, HSCC 2005).
+
+    \b
+    Example:
+      mdl check programs/planar.mdl
+      mdl learn programs/planar.mdl > best.mdl && mdl run best.mdl
+
+    Exit codes: 0 ok, 1 bad input, 2 usage error, 3 runtime failure, 130 interrupted.
+    """
+
+
+@cli.command("check", context_settings=CONTEXT)
+@click.argument("files", nargs=-1, required=True, type=click.Path(dir_okay=False))
+@click.option("-q", "--quiet", is_flag=True, help="Print nothing for files that pass.")
+def check_cmd(files: tuple[str, ...], quiet: bool) -> None:
+    """Parse and check MDL files; report the first error of each.
+
+    Errors are printed as `file:line:col: error: message` with the source line and a
+    caret. Exits 1 if any file has an error.
+
+    \b
+    Example:
+      mdl check programs/planar.mdl programs/maze.mdl
+    """
+    failed = False
+    for f in files:
+        try:
+            model = check(path=f)
+        except MdlError as err:
+            _report(err)
+            failed = True
+            continue
+        if not quiet:
+            s = model.system
+            click.echo(
+                f"{f}: ok: {s.kind} system, {s.n} state{'s' * (s.n != 1)}, {len(model.modes)} mode"
+                f"{'s' * (len(model.modes) != 1)}, {len(model.programs)} program{'s' * (len(model.programs) != 1)}"
+            )
+    sys.exit(ExitCode.BAD_INPUT if failed else ExitCode.OK)
+
+
+@cli.command("fmt", context_settings=CONTEXT)
+@click.argument("files", nargs=-1, required=True, type=click.Path(dir_okay=False))
+@click.option("--check", "check_only", is_flag=True, help="Change nothing; exit 1 if a file is not canonical.")
+@click.option("--diff", is_flag=True, help="Print a unified diff instead of rewriting.")
+@click.option("--stdout", "to_stdout", is_flag=True, help="Print the canonical text instead of rewriting.")
+def fmt_cmd(files: tuple[str, ...], check_only: bool, diff: bool, to_stdout: bool) -> None:
+    """Rewrite MDL files in canonical form, keeping comments.
+
+    Formatting is idempotent and parsing the output gives back the same syntax tree.
+    Only syntax is checked; `mdl check` checks meaning.
+
+    \b
+    Example:
+      mdl fmt programs/*.mdl
+      mdl fmt --check programs/*.mdl   # for CI
+    """
+    status = ExitCode.OK
+    for f in files:
+        try:
+            module = parse_file(f)
+        except MdlError as err:
+            _report(err)
+            status = ExitCode.BAD_INPUT
+            continue
+        new = format_module(module)
+        if to_stdout:
+            click.echo(new, nl=False)
+            continue
+        if new == module.source:
+            continue
+        if diff:
+            click.echo("".join(difflib.unified_diff(
+                module.source.splitlines(True), new.splitlines(True), f, f + " (formatted)")), nl=False)
+        if check_only or diff:
+            click.echo(f"would reformat {f}", err=True)
+            status = ExitCode.BAD_INPUT
+        else:
+            try:
+                write_atomic(f, new)
+            except OSError as err:
+                click.echo(f"{f}: error: cannot write: {err.strerror or err}", err=True)
+                status = ExitCode.RUNTIME
+                continue
+            click.echo(f"reformatted {f}", err=True)
+    sys.exit(status)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the command line; return the exit code instead of exiting."""
+    try:
+        cli.main(args=argv, prog_name="mdl", standalone_mode=False)
+    except SystemExit as exc:
+        return int(exc.code or 0)
+    except click.exceptions.Abort:
+        click.echo("interrupted", err=True)
+        return ExitCode.INTERRUPTED
+    except click.ClickException as exc:
+        exc.show()
+        return ExitCode.USAGE if isinstance(exc, click.UsageError) else ExitCode.BAD_INPUT
+    except MdlError as err:
+        _report(err)
+        return int(err.exit_code)
+    except KeyboardInterrupt:
+        click.echo("interrupted", err=True)
+        return ExitCode.INTERRUPTED
+    return ExitCode.OK
+
+
+def entry() -> None:  # the console script
+    sys.exit(main())

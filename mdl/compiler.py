@@ -1,0 +1,188 @@
+"""Model expressions to batched numpy callables ``f(X, U, C)``.
+
+``X`` is (B, n) states, ``U`` (B, m) inputs, ``C`` (B, k) per-mode clocks; a compiled
+expression returns (B,), (B, n) or (B, n, m).  Closures are built from the model tree, so
+nothing from a file ever reaches ``eval``.  Every callable accepts complex arrays too, which
+gives exact directional derivatives by the complex step (``jvp``): the kernels in
+mdl/ops.py take branch decisions on the real part only.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+
+from . import ops
+from .model import Apply, ClockRef, Const, InputRef, Ir, StateRef
+
+Fn = Callable[..., np.ndarray]
+_ELEMENTWISE_BINARY = {"add": np.add, "sub": np.subtract, "div": np.divide, "pow": np.power, "scale": np.multiply}
+
+
+def compile_expr(ir: Ir) -> Fn:
+    """Compile one model expression into ``f(X, U=None, C=None) -> (B, ...)``."""
+    inner = _compile(ir)
+    if isinstance(ir, Const):
+        value, shape = ir.value, ir.type.shape
+
+        def const_fn(X, U=None, C=None):
+            return np.broadcast_to(value, (X.shape[0],) + shape)
+
+        return const_fn
+
+    def fn(X, U=None, C=None):
+        return inner(X, U, C)
+
+    return fn
+
+
+def _compile(ir: Ir) -> Fn:
+    if isinstance(ir, Const):
+        value, shape = ir.value, ir.type.shape
+        return lambda X, U, C: np.broadcast_to(value, (X.shape[0],) + shape)
+    if isinstance(ir, StateRef):
+        return _slicer(ir.start, ir.type.shape, 0)
+    if isinstance(ir, InputRef):
+        return _slicer(ir.start, ir.type.shape, 1)
+    if isinstance(ir, ClockRef):
+        k = ir.index
+        return lambda X, U, C: C[:, k]
+    assert isinstance(ir, Apply)
+    fast = _with_constant(ir)
+    if fast is not None:
+        return fast
+    args = [_compile(a) for a in ir.args]
+    op, data = ir.op, ir.data
+    if len(args) == 1:
+        (a,) = args
+        return lambda X, U, C: ops.apply(op, [a(X, U, C)], data)
+    if len(args) == 2:
+        a, b = args
+        return lambda X, U, C: ops.apply(op, [a(X, U, C), b(X, U, C)], data)
+    return lambda X, U, C: ops.apply(op, [f(X, U, C) for f in args], data)
+
+
+def _slicer(start: int, shape: tuple[int, ...], which: int) -> Fn:
+    if shape:
+        stop = start + shape[0]
+        if which == 0:
+            return lambda X, U, C: X[:, start:stop]
+        return lambda X, U, C: U[:, start:stop]
+    if which == 0:
+        return lambda X, U, C: X[:, start]
+    return lambda X, U, C: U[:, start]
+
+
+def _with_constant(ir: Apply) -> Fn | None:
+    """Fast paths for an operation with one constant operand: no broadcast copies."""
+    if len(ir.args) != 2:
+        return None
+    a_ir, b_ir = ir.args
+    if ir.op == "matvec" and isinstance(a_ir, Const):
+        at = np.ascontiguousarray(a_ir.value.T)
+        v = _compile(b_ir)
+        return lambda X, U, C: v(X, U, C) @ at
+    if ir.op not in _ELEMENTWISE_BINARY:
+        return None
+    ufunc = _ELEMENTWISE_BINARY[ir.op]
+    rank = len(ir.type.shape)
+    if isinstance(b_ir, Const) and not isinstance(a_ir, Const):
+        a, c = _lifted(_compile(a_ir), len(a_ir.type.shape), rank), b_ir.value
+        return lambda X, U, C: ufunc(a(X, U, C), c)
+    if isinstance(a_ir, Const) and not isinstance(b_ir, Const):
+        b, c = _lifted(_compile(b_ir), len(b_ir.type.shape), rank), a_ir.value
+        return lambda X, U, C: ufunc(c, b(X, U, C))
+    return None
+
+
+def _lifted(f: Fn, rank: int, target: int) -> Fn:
+    if rank >= target:
+        return f
+    extra = (slice(None),) + (None,) * (target - rank)
+    return lambda X, U, C: f(X, U, C)[extra]
+
+
+def compile_margin(ir: Ir) -> Fn:
+    """A level function of a condition: positive where it holds, negative where it fails.
+
+    Its zero set is the interrupt surface; the simulator refines event times on it and
+    reads the transversality |L_f g| off its derivative along the flow.
+    """
+    return _margin(ir)
+
+
+def _margin(ir: Ir) -> Fn:
+    if isinstance(ir, Const):
+        sign = 1.0 if bool(ir.value) else -1.0
+        return lambda X, U, C: np.full(X.shape[0], sign)
+    assert isinstance(ir, Apply), ir
+    if ir.op == "cmp":
+        a, b = (_compile(x) for x in ir.args)
+        op = ir.data
+        if op in ("<", "<="):
+            return lambda X, U, C: ops.sub(b(X, U, C), a(X, U, C))
+        if op in (">", ">="):
+            return lambda X, U, C: ops.sub(a(X, U, C), b(X, U, C))
+        if ir.args[0].type.kind == "bool":
+            m1, m2 = (_margin(x) for x in ir.args)
+            same = lambda X, U, C: np.minimum(np.abs(m1(X, U, C)), np.abs(m2(X, U, C))) * np.where(  # noqa: E731
+                (m1(X, U, C).real > 0) == (m2(X, U, C).real > 0), 1.0, -1.0)
+            return same if op == "==" else (lambda X, U, C: -same(X, U, C))
+        diff = lambda X, U, C: ops.FUNCTIONS["norm"](ops.sub(a(X, U, C), b(X, U, C)))  # noqa: E731
+        return (lambda X, U, C: -diff(X, U, C)) if op == "==" else diff
+    if ir.op in ("and", "or"):
+        m1, m2 = (_margin(x) for x in ir.args)
+        pick = ops.FUNCTIONS["min" if ir.op == "and" else "max"]
+        return lambda X, U, C: pick(m1(X, U, C), m2(X, U, C))
+    if ir.op == "not":
+        m = _margin(ir.args[0])
+        return lambda X, U, C: -m(X, U, C)
+    if ir.op == "cond":
+        t = _compile(ir.args[0])
+        m1, m2 = (_margin(x) for x in ir.args[1:])
+        return lambda X, U, C: np.where(t(X, U, C), m1(X, U, C), m2(X, U, C))
+    if ir.op == "inside":
+        p, polys = _compile(ir.args[0]), ir.data
+        return lambda X, U, C: -ops.signed_distance(polys, p(X, U, C))
+    # A grid lookup or other step function: only its sign is known.
+    f = _compile(ir)
+    return lambda X, U, C: np.where(f(X, U, C), 1.0, -1.0)
+
+
+def affine_degree(ir: Ir, input_degree: tuple[int, ...] = ()) -> int:
+    """0 if constant, 1 if affine in the state, 2 if anything else.
+
+    ``input_degree`` gives the degree of each input var (by start offset order) when the
+    input is itself a law of the state, so f(x, kappa(x)) can be classified as a whole.
+    """
+    if isinstance(ir, Const):
+        return 0
+    if isinstance(ir, StateRef):
+        return 1
+    if isinstance(ir, InputRef):
+        return dict(input_degree).get(ir.start, 2)
+    if isinstance(ir, ClockRef):
+        return 2
+    degs = [affine_degree(a, input_degree) for a in ir.args]
+    top = max(degs)
+    if top == 0:
+        return 0
+    if ir.op in ("add", "sub", "neg", "index", "stack"):
+        return top if top <= 1 else 2
+    if ir.op in ("scale", "matvec", "matmat"):
+        return degs[0] + degs[1] if degs[0] + degs[1] <= 1 else 2
+    if ir.op == "div":
+        return degs[0] if degs[1] == 0 and degs[0] <= 1 else 2
+    if ir.op == "call" and ir.data == "sum" and top == 1:
+        return 1
+    return 2
+
+
+def jvp(f: Fn, X: np.ndarray, V: np.ndarray, U=None, dU=None, C=None, dC=None) -> np.ndarray:
+    """Directional derivative of ``f`` at X along V, exact to rounding (complex step)."""
+    h = 1e-30
+    Xc = X + 1j * h * V
+    Uc = None if U is None else (U + 1j * h * dU if dU is not None else U.astype(complex))
+    Cc = None if C is None else (C + 1j * h * dC if dC is not None else C.astype(complex))
+    return np.imag(f(Xc, Uc, Cc)) / h

@@ -1,0 +1,96 @@
+"""Source spans, the one error hierarchy of mdl, and the exit codes of the command."""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+
+class ExitCode(enum.IntEnum):
+    """Exit codes of the ``mdl`` command (documented in the README)."""
+
+    OK = 0
+    BAD_INPUT = 1
+    USAGE = 2
+    RUNTIME = 3
+    INTERRUPTED = 130
+
+
+@dataclass(frozen=True)
+class Span:
+    """A region of a source file: 1-based line and column, end exclusive."""
+
+    file: str
+    line: int
+    column: int
+    end_line: int
+    end_column: int
+
+    def __str__(self) -> str:
+        return f"{self.file}:{self.line}:{self.column}"
+
+
+NO_SPAN = Span("<generated>", 0, 0, 0, 0)
+
+
+class MdlError(Exception):
+    """Base of every error mdl reports to a user.
+
+    Parameters
+    ----------
+    message : str
+        One line, lower case, no trailing period.
+    span : Span, optional
+        Where in the source the problem is.
+    source : str, optional
+        The text of ``span.file``, to print the offending line with a caret.
+    """
+
+    exit_code = ExitCode.BAD_INPUT
+
+    def __init__(self, message: str, span: Span | None = None, source: str | None = None):
+        super().__init__(message)
+        self.message = message
+        self.span = span
+        self.source = source
+
+    def with_source(self, source: str) -> "MdlError":
+        if self.source is None:
+            self.source = source
+        return self
+
+    def render(self) -> str:
+        """``file:line:col: error: message``, then the source line and a caret."""
+        span = self.span
+        if span is None or span.line <= 0:
+            where = f"{span.file}: " if span is not None and span.file != NO_SPAN.file else ""
+            return f"{where}error: {self.message}"
+        head = f"{span}: error: {self.message}"
+        if self.source is None:
+            return head
+        lines = self.source.splitlines()
+        if not 1 <= span.line <= len(lines):
+            return head
+        text = lines[span.line - 1].expandtabs(1)
+        width = 1
+        if span.end_line == span.line and span.end_column > span.column:
+            width = span.end_column - span.column
+        caret = " " * (span.column - 1) + "^" * max(1, min(width, len(text) - span.column + 1))
+        return f"{head}\n    {text}\n    {caret}"
+
+    def __str__(self) -> str:
+        return self.render()
+
+
+class MdlSyntaxError(MdlError):
+    """The text does not follow the grammar."""
+
+
+class CheckError(MdlError):
+    """The text parses but does not describe a valid problem."""
+
+
+class MdlRuntimeError(MdlError):
+    """A run, exploration or learning step failed or could not complete."""
+
+    exit_code = ExitCode.RUNTIME

@@ -1,0 +1,69 @@
+"""Files to one list of statements: ``include`` resolution with cycle and depth limits.
+
+An MDL file can only name other MDL files through ``include``; they are resolved relative
+to the including file and nothing else on disk is ever opened.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from . import ast
+from .errors import CheckError, MdlError
+from .parser import parse, parse_file
+
+MAX_INCLUDE_DEPTH = 16
+
+
+@dataclass(frozen=True)
+class Loaded:
+    module: ast.Module  # the main file
+    items: tuple[ast.Item, ...]  # every statement, included files' in place of their include
+    sources: dict[str, str]
+
+
+def load(text: str | bytes | None = None, file: str = "<string>", path: str | Path | None = None) -> Loaded:
+    """Parse a file and everything it includes.
+
+    Give either ``text`` (with ``file`` as its name; includes resolve against the current
+    directory, or against ``file``'s directory when it is a real path) or ``path``.
+    """
+    sources: dict[str, str] = {}
+    if path is not None:
+        module = parse_file(path)
+        file = str(path)
+    else:
+        module = parse(text if text is not None else "", file)
+    sources[file] = module.source
+    base = Path(file).resolve().parent if path is not None or Path(file).is_file() else Path.cwd()
+    stack = [Path(file).resolve()] if path is not None or Path(file).is_file() else []
+    items = _expand(module, base, stack, sources)
+    return Loaded(module, tuple(items), sources)
+
+
+def _expand(module: ast.Module, base: Path, stack: list[Path], sources: dict[str, str]) -> list[ast.Item]:
+    out: list[ast.Item] = []
+    for item in module.items:
+        if not isinstance(item, ast.Include):
+            out.append(item)
+            continue
+        target = (base / item.path).resolve()
+        if target in stack:
+            chain = " -> ".join(p.name for p in stack[stack.index(target):] + [target])
+            raise CheckError(f"include cycle: {chain}", item.span, module.source)
+        if len(stack) >= MAX_INCLUDE_DEPTH:
+            raise CheckError(
+                f"includes nested deeper than {MAX_INCLUDE_DEPTH} files", item.span, module.source
+            )
+        if not target.is_file():
+            raise CheckError(f"included file '{item.path}' not found (looked for {target})", item.span, module.source)
+        try:
+            child = parse_file(target)
+        except MdlError as err:
+            if err.span is not None and err.span.line == 0:
+                raise CheckError(f"cannot include '{item.path}': {err.message}", item.span, module.source) from None
+            raise
+        sources[str(target)] = child.source
+        out.extend(_expand(child, target.parent, stack + [target], sources))
+    return out

@@ -1,0 +1,260 @@
+"""The checked model: names resolved, families expanded, every expression typed.
+
+Expressions of the model are a small resolved tree (``Const``, ``StateRef``, ``InputRef``,
+``ClockRef``, ``Apply``) that the compiler turns into batched callables; nothing here
+refers back to the text except the spans kept for diagnostics.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Union
+
+import numpy as np
+
+from .errors import NO_SPAN, Span
+
+
+@dataclass(frozen=True)
+class Type:
+    """``kind`` is 'num' or 'bool'; ``shape`` is () for scalars, (n,) or (n, m)."""
+
+    kind: str
+    shape: tuple[int, ...] = ()
+
+    def __str__(self) -> str:
+        if self.kind == "bool":
+            return "a condition"
+        if not self.shape:
+            return "a number"
+        if len(self.shape) == 1:
+            return f"a {self.shape[0]}-vector"
+        return f"a {self.shape[0]}x{self.shape[1]} matrix"
+
+
+NUM = Type("num")
+BOOL = Type("bool")
+
+
+@dataclass(frozen=True, eq=False)
+class Const:
+    value: np.ndarray  # unbatched: shape == type.shape
+    type: Type
+
+
+@dataclass(frozen=True, eq=False)
+class StateRef:
+    start: int
+    type: Type  # () for a scalar state, (n,) for a vector
+
+
+@dataclass(frozen=True, eq=False)
+class InputRef:
+    start: int
+    type: Type
+
+
+@dataclass(frozen=True, eq=False)
+class ClockRef:
+    index: int
+    type: Type = NUM
+
+
+@dataclass(frozen=True, eq=False)
+class Apply:
+    """An operation of mdl/ops.py; ``data`` holds static operands (indices, a grid)."""
+
+    op: str
+    args: tuple["Ir", ...]
+    type: Type
+    data: object = None
+
+
+Ir = Union[Const, StateRef, InputRef, ClockRef, Apply]
+
+
+@dataclass(frozen=True)
+class Var:
+    name: str
+    start: int
+    size: int
+    shape: tuple[int, ...]
+    span: Span = NO_SPAN
+
+
+@dataclass(frozen=True)
+class Clock:
+    """A per-mode clock: 'time', 'steps', or 'distance' over state coordinates."""
+
+    name: str
+    kind: str
+    coords: tuple[int, ...] = ()
+
+
+@dataclass(frozen=True)
+class SystemModel:
+    kind: str  # "continuous" | "discrete"
+    states: tuple[Var, ...]
+    inputs: tuple[Var, ...]
+    x0: np.ndarray = field(compare=False)
+    flow: tuple[Ir, ...] = field(compare=False)  # one per state var, in order
+    clocks: tuple[Clock, ...] = ()
+
+    @property
+    def n(self) -> int:
+        return sum(v.size for v in self.states)
+
+    @property
+    def m(self) -> int:
+        return sum(v.size for v in self.inputs)
+
+    @property
+    def continuous(self) -> bool:
+        return self.kind == "continuous"
+
+
+@dataclass(frozen=True, eq=False)
+class LawModel:
+    key: str  # "k1" or "push[2]"
+    assigns: tuple[Ir, ...]  # one per input var, in order
+    span: Span = NO_SPAN
+
+
+@dataclass(frozen=True, eq=False)
+class InterruptModel:
+    key: str
+    cond: Ir
+    edge: bool = False
+    span: Span = NO_SPAN
+
+
+@dataclass(frozen=True, eq=False)
+class ModeModel:
+    law: LawModel
+    interrupt: InterruptModel
+    name: str | None = None
+
+    @property
+    def key(self) -> str:
+        return f"({self.law.key}, {self.interrupt.key})"
+
+    def __repr__(self) -> str:
+        return self.name or self.key
+
+
+@dataclass(frozen=True)
+class RepeatModel:
+    count: int
+    items: tuple["ProgramStep", ...]
+
+
+ProgramStep = Union[ModeModel, RepeatModel]
+
+
+@dataclass(frozen=True)
+class ProgramModel:
+    name: str
+    items: tuple[ProgramStep, ...]
+    span: Span = NO_SPAN
+
+    def flat(self, limit: int | None = None) -> tuple[ModeModel, ...]:
+        """The mode string with every ``repeat`` unrolled (at most ``limit`` modes)."""
+        out: list[ModeModel] = []
+
+        def walk(items):
+            for item in items:
+                if limit is not None and len(out) >= limit:
+                    return
+                if isinstance(item, RepeatModel):
+                    for _ in range(item.count):
+                        walk(item.items)
+                        if limit is not None and len(out) >= limit:
+                            return
+                else:
+                    out.append(item)
+
+        walk(self.items)
+        return tuple(out)
+
+
+@dataclass(frozen=True, eq=False)
+class CostModel:
+    running: Ir | None = None  # integrated over time or summed over steps
+    per_mode: Ir | None = None  # paid once per mode, at the state where it ends
+    terminal: Ir | None = None  # paid where the program stops
+    goal: Ir | None = None  # a condition: a mode ending on it ends the program
+    discount: float = 1.0
+    discount_by: str = "mode"  # "mode" | "time"
+
+
+@dataclass(frozen=True)
+class LearnSettings:
+    horizon: int = 5
+    exactly: bool = False
+    method: str = "q"  # "q" | "dp"
+    alpha: str = "1"  # a number, or "1/k" / "1/sqrt(k)" schedules over visits of a pair
+    init: str = "pessimistic"  # or a number
+    interval: int = 0  # stationarity interval L; 0 = automatic (several times the pair count)
+    epsilon: float = 1e-9
+    updates: int = 0  # update budget; 0 = automatic
+    exploration: str = "uniform"  # "uniform" | "biased"
+    confidence: float = 0.5
+    prune: str = "none"  # "none" | "bound" | "heuristic"
+    merge_tol: float = 1e-6
+    max_states: int = 2_000_000
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class SimSettings:
+    time_limit: float = 100.0  # per mode, in model time (continuous) or steps (discrete)
+    divergence: float = 1e40
+    max_switches: int = 10_000
+    max_zero_length: int = 1_000
+    rtol: float = 1e-10
+    atol: float = 1e-12
+    event_tol: float = 1e-12
+    graze_tol: float = 1e-6
+    semantics: str = "level"  # "level" | "edge"
+
+
+@dataclass(frozen=True, eq=False)
+class GridModel:
+    name: str
+    cells: np.ndarray  # bool, shape (width, height), indexed [x1, x2], x2 = 0 at the bottom
+    start: tuple[int, int] | None
+    goal: tuple[int, int] | None
+    span: Span = NO_SPAN
+
+
+@dataclass(frozen=True, eq=False)
+class ObstacleModel:
+    name: str
+    polygons: tuple[np.ndarray, ...]  # each (k, 2), counter-clockwise or not
+    span: Span = NO_SPAN
+
+
+@dataclass(frozen=True, eq=False)
+class Model:
+    """A checked problem: what ``mdl.check`` returns and every later stage consumes."""
+
+    name: str
+    file: str
+    system: SystemModel
+    consts: dict[str, np.ndarray]
+    laws: dict[str, LawModel]
+    interrupts: dict[str, InterruptModel]
+    modes: tuple[ModeModel, ...]
+    named_modes: dict[str, ModeModel]
+    programs: dict[str, ProgramModel]
+    cost: CostModel
+    learn: LearnSettings
+    simulate: SimSettings
+    grids: dict[str, GridModel]
+    obstacles: dict[str, ObstacleModel]
+    module: object = None  # the ast.Module of the main file
+    sources: dict[str, str] = field(default_factory=dict)
+    includes: tuple[str, ...] = ()  # include statements of the main file, as written
+
+    def mode_name(self, mode: ModeModel) -> str:
+        return mode.name or mode.key

@@ -1,0 +1,279 @@
+"""Numpy kernels of the expression language over batched values.
+
+Every value here carries a leading batch axis: a scalar is shape (B,), a vector (B, n),
+a matrix (B, n, m).  The checker folds constants with these same kernels (B = 1) and the
+compiler strings them together, so a constant and a computed value can never disagree.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def _lift(a: np.ndarray, rank: int) -> np.ndarray:
+    """Append axes so a batched scalar (B,) broadcasts against a (B, n, ...) value."""
+    while a.ndim < rank:
+        a = a[..., None]
+    return a
+
+
+def _pair(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    rank = max(a.ndim, b.ndim)
+    return _lift(a, rank), _lift(b, rank)
+
+
+def add(a, b):
+    a, b = _pair(a, b)
+    return a + b
+
+
+def sub(a, b):
+    a, b = _pair(a, b)
+    return a - b
+
+
+def div(a, b):
+    a, b = _pair(a, b)
+    return a / b
+
+
+def power(a, b):
+    a, b = _pair(a, b)
+    return a**b
+
+
+def scale(a, b):
+    """Product where at least one side is a scalar."""
+    a, b = _pair(a, b)
+    return a * b
+
+
+def matvec(a, v):
+    return np.einsum("bij,bj->bi", a, v)
+
+
+def matmat(a, b):
+    return np.matmul(a, b)
+
+
+def neg(a):
+    return -a
+
+
+def _real(a):
+    # Comparisons and branch choices look at the real part, so the complex-step
+    # derivative (mdl/compiler.py) flows through conditionals unchanged.
+    return a.real if np.iscomplexobj(a) else a
+
+
+def compare(op: str, a, b):
+    a, b = _pair(_real(a), _real(b))
+    if op == "<":
+        return a < b
+    if op == "<=":
+        return a <= b
+    if op == ">":
+        return a > b
+    if op == ">=":
+        return a >= b
+    if op == "==":
+        eq = a == b
+        return eq.reshape(eq.shape[0], -1).all(axis=1) if eq.ndim > 1 else eq
+    ne = a != b
+    return ne.reshape(ne.shape[0], -1).any(axis=1) if ne.ndim > 1 else ne
+
+
+def logical_and(a, b):
+    return a & b
+
+
+def logical_or(a, b):
+    return a | b
+
+
+def logical_not(a):
+    return ~a
+
+
+def cond(test, then, orelse):
+    return np.where(_lift(test, max(then.ndim, orelse.ndim)), *_pair(then, orelse))
+
+
+def stack(items):
+    """``[a, b, c]``: scalars to a vector, vectors (rows) to a matrix."""
+    return np.stack(np.broadcast_arrays(*items), axis=1)
+
+
+def index(a, positions):
+    """Static indexing; ``positions`` holds ints or (start, stop) slices, 0-based."""
+    key = (slice(None),) + tuple(slice(p[0], p[1]) if isinstance(p, tuple) else p for p in positions)
+    return a[key]
+
+
+def _abs(a):
+    return np.where(_real(a) < 0, -a, a) if np.iscomplexobj(a) else np.abs(a)
+
+
+def _sign(a):
+    return np.sign(_real(a))
+
+
+def _floor(a):
+    return np.floor(_real(a))
+
+
+def _ceil(a):
+    return np.ceil(_real(a))
+
+
+def _atan2(y, x):
+    y, x = _pair(y, x)
+    if np.iscomplexobj(y) or np.iscomplexobj(x):
+        yr, xr = _real(y), _real(x)
+        yi, xi = np.imag(y), np.imag(x)
+        return np.arctan2(yr, xr) + 1j * (xr * yi - yr * xi) / (xr**2 + yr**2)
+    return np.arctan2(y, x)
+
+
+def _minmax(pick_first_if, args):
+    if len(args) == 1:  # reduce a vector
+        a = args[0]
+        idx = (np.argmin if pick_first_if == "<" else np.argmax)(_real(a), axis=1)
+        return np.take_along_axis(a, idx[:, None], axis=1)[:, 0]
+    out = args[0]
+    for b in args[1:]:
+        out, b = _pair(out, b)
+        better = _real(b) < _real(out) if pick_first_if == "<" else _real(b) > _real(out)
+        out = np.where(better, b, out)
+    return out
+
+
+def _norm(a):
+    if a.ndim == 1:
+        return _abs(a)
+    return np.sqrt(np.sum(a * a, axis=tuple(range(1, a.ndim))))
+
+
+def _dot(a, b):
+    return np.sum(a * b, axis=1)
+
+
+def _clamp(x, lo, hi):
+    return _minmax(">", [_minmax("<", [x, hi]), lo])
+
+
+def _sum(a):
+    return np.sum(a, axis=tuple(range(1, a.ndim))) if a.ndim > 1 else a
+
+
+ELEMENTWISE = {
+    "sin": np.sin,
+    "cos": np.cos,
+    "tan": np.tan,
+    "exp": np.exp,
+    "log": np.log,
+    "sqrt": np.sqrt,
+    "tanh": np.tanh,
+    "abs": _abs,
+    "sign": _sign,
+    "floor": _floor,
+    "ceil": _ceil,
+}
+
+FUNCTIONS = {
+    **{name: (lambda f: (lambda a: f(a)))(f) for name, f in ELEMENTWISE.items()},
+    "atan2": _atan2,
+    "min": lambda *args: _minmax("<", list(args)),
+    "max": lambda *args: _minmax(">", list(args)),
+    "norm": _norm,
+    "dot": _dot,
+    "clamp": _clamp,
+    "sum": _sum,
+}
+
+
+def grid_lookup(cells: np.ndarray, p):
+    """``maze[p]``: true where the nearest cell to p is a wall or lies off the map."""
+    p = _real(p)
+    ix = np.rint(p[:, 0])
+    iy = np.rint(p[:, 1])
+    w, h = cells.shape
+    ok = (ix >= 0) & (ix < w) & (iy >= 0) & (iy < h) & np.isfinite(ix) & np.isfinite(iy)
+    out = np.ones(p.shape[0], dtype=bool)
+    out[ok] = cells[ix[ok].astype(np.intp), iy[ok].astype(np.intp)]
+    return out
+
+
+def _polygon_signed_distance(p, poly: np.ndarray):
+    """Distance from points p (B, 2) to a polygon's boundary, negative inside."""
+    x, y = p[:, 0], p[:, 1]
+    best = np.full(p.shape[0], np.inf)
+    inside = np.zeros(p.shape[0], dtype=bool)
+    n = len(poly)
+    for k in range(n):
+        (x1, y1), (x2, y2) = poly[k], poly[(k + 1) % n]
+        dx, dy = x2 - x1, y2 - y1
+        seg = dx * dx + dy * dy
+        t = np.clip(((x - x1) * dx + (y - y1) * dy) / seg, 0.0, 1.0) if seg > 0 else np.zeros_like(x)
+        d = np.hypot(x - (x1 + t * dx), y - (y1 + t * dy))
+        best = np.minimum(best, d)
+        crosses = ((y1 > y) != (y2 > y)) & (x < (x2 - x1) * (y - y1) / np.where(y2 != y1, y2 - y1, 1.0) + x1)
+        inside ^= crosses
+    return np.where(inside, -best, best)
+
+
+def signed_distance(polygons, p):
+    """Signed distance to the union of polygons: negative inside any of them."""
+    p = _real(p)
+    out = np.full(p.shape[0], np.inf)
+    for poly in polygons:
+        out = np.minimum(out, _polygon_signed_distance(p, poly))
+    return out
+
+
+def inside(polygons, p):
+    return signed_distance(polygons, p) < 0
+
+
+def clearance(polygons, p):
+    return np.maximum(signed_distance(polygons, p), 0.0)
+
+
+def apply(op: str, values: list, data=None):
+    """Evaluate one model operation (see mdl/model.py ``Apply``) on batched values."""
+    if op in _BINARY:
+        return _BINARY[op](values[0], values[1])
+    if op == "cmp":
+        return compare(data, values[0], values[1])
+    if op == "neg":
+        return neg(values[0])
+    if op == "not":
+        return logical_not(values[0])
+    if op == "cond":
+        return cond(values[0], values[1], values[2])
+    if op == "stack":
+        return stack(values)
+    if op == "index":
+        return index(values[0], data)
+    if op == "call":
+        return FUNCTIONS[data](*values)
+    if op == "grid":
+        return grid_lookup(data, values[0])
+    if op == "inside":
+        return inside(data, values[0])
+    if op == "clearance":
+        return clearance(data, values[0])
+    raise KeyError(op)
+
+
+_BINARY = {
+    "add": add,
+    "sub": sub,
+    "div": div,
+    "pow": power,
+    "scale": scale,
+    "matvec": matvec,
+    "matmat": matmat,
+    "and": logical_and,
+    "or": logical_or,
+}

@@ -1,0 +1,136 @@
+"""The ``learn { }`` and ``simulate { }`` blocks: a schema per key, checked with spans."""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+
+from . import ast
+from .errors import CheckError
+from .model import NUM, Const, LearnSettings, SimSettings
+from .typecheck import Scope, lower
+
+# key -> (kind, lower bound, upper bound or choices)
+LEARN_SCHEMA = {
+    "horizon": ("int", 1, 10_000),
+    "exactly": ("bool", None, None),
+    "method": ("choice", None, ("q", "dp")),
+    "alpha": ("alpha", None, None),
+    "init": ("init", None, None),
+    "interval": ("int", 0, 10**12),
+    "epsilon": ("nonneg", None, None),
+    "updates": ("int", 0, 10**12),
+    "exploration": ("choice", None, ("uniform", "biased")),
+    "confidence": ("unit", None, None),
+    "prune": ("choice", None, ("none", "bound", "heuristic")),
+    "merge_tol": ("pos", None, None),
+    "max_states": ("int", 1, 10**10),
+    "seed": ("int", 0, 2**63 - 1),
+}
+SIM_SCHEMA = {
+    "time_limit": ("pos", None, None),
+    "divergence": ("pos", None, None),
+    "max_switches": ("int", 1, 10**9),
+    "max_zero_length": ("int", 1, 10**9),
+    "rtol": ("pos", None, 1.0),
+    "atol": ("pos", None, None),
+    "event_tol": ("pos", None, None),
+    "graze_tol": ("pos", None, None),
+    "semantics": ("choice", None, ("level", "edge")),
+}
+ALPHA_SCHEDULES = ("1/k", "1/sqrt(k)")
+
+
+def _err(message, node):
+    return CheckError(message, node.span)
+
+
+def _symbol(value) -> str | None:
+    if isinstance(value, ast.String):
+        return value.value
+    if isinstance(value, ast.Name):
+        return value.id
+    if isinstance(value, ast.Bool):
+        return "true" if value.value else "false"
+    return None
+
+
+def _number(value, scope: Scope, key: str) -> float:
+    if isinstance(value, ast.String):
+        raise _err(f"'{key}' takes a number, got a string", value)
+    ir = lower(value, scope)
+    if not isinstance(ir, Const) or ir.type != NUM:
+        raise _err(f"'{key}' takes a number, got {ir.type}", value)
+    return float(ir.value)
+
+
+def _value(key: str, spec, value, scope: Scope):
+    kind, lo, hi = spec
+    if kind == "choice":
+        sym = _symbol(value)
+        if sym not in hi:
+            raise _err(f"'{key}' is one of {', '.join(hi)}", value)
+        return sym
+    if kind == "bool":
+        sym = _symbol(value)
+        if sym not in ("true", "false"):
+            raise _err(f"'{key}' is true or false", value)
+        return sym == "true"
+    if kind == "alpha":
+        sym = _symbol(value) if isinstance(value, ast.String) else None
+        if sym is not None:
+            if sym not in ALPHA_SCHEDULES:
+                raise _err(f"'alpha' is a number in (0, 1] or one of {', '.join(ALPHA_SCHEDULES)}", value)
+            return sym
+        x = _number(value, scope, key)
+        if not 0 < x <= 1:
+            raise _err(f"'alpha' must be in (0, 1], got {x:g}", value)
+        return repr(x)
+    if kind == "init":
+        sym = _symbol(value) if isinstance(value, (ast.String, ast.Name)) else None
+        if sym in ("pessimistic", "optimistic"):
+            return sym
+        return repr(_number(value, scope, key))
+    x = _number(value, scope, key)
+    if kind == "int":
+        if x != int(x):
+            raise _err(f"'{key}' takes a whole number, got {x:g}", value)
+        x = int(x)
+        if x < lo:
+            raise _err(f"'{key}' must be at least {lo}, got {x}", value)
+    elif kind == "pos" and not x > 0:
+        raise _err(f"'{key}' must be positive, got {x:g}", value)
+    elif kind == "nonneg" and not x >= 0:
+        raise _err(f"'{key}' must not be negative, got {x:g}", value)
+    elif kind == "unit" and not 0 <= x < 1:
+        raise _err(f"'{key}' must be in [0, 1) (the paper: c never equals 1), got {x:g}", value)
+    if hi is not None and x > hi:
+        raise _err(f"'{key}' must be at most {hi:g}, got {x:g}", value)
+    return x
+
+
+def check_settings(blocks: list[ast.Settings], scope: Scope, system_kind: str):
+    """Merge every ``learn`` and ``simulate`` block (later files override earlier ones)."""
+    found = {"learn": {}, "simulate": {}}
+    for block in blocks:
+        schema = LEARN_SCHEMA if block.kind == "learn" else SIM_SCHEMA
+        here = set()
+        for item in block.items:
+            if item.key not in schema:
+                other = SIM_SCHEMA if block.kind == "learn" else LEARN_SCHEMA
+                if item.key in other:
+                    where = "simulate" if block.kind == "learn" else "learn"
+                    raise _err(f"'{item.key}' belongs in the '{where}' block", item)
+                hint = difflib.get_close_matches(item.key, list(schema), n=1)
+                extra = f"; did you mean '{hint[0]}'?" if hint else ""
+                raise _err(f"unknown {block.kind} setting '{item.key}'{extra}", item)
+            if item.key in here:
+                raise _err(f"a second '{item.key}' in this block", item)
+            here.add(item.key)
+            found[block.kind][item.key] = _value(item.key, schema[item.key], item.value, scope)
+    learn = dataclasses.replace(LearnSettings(), **found["learn"])
+    sim = SimSettings()
+    if system_kind == "discrete" and "time_limit" not in found["simulate"]:
+        found["simulate"]["time_limit"] = 10_000.0
+    sim = dataclasses.replace(sim, **found["simulate"])
+    return learn, sim
