@@ -57,6 +57,19 @@ def _err(message: str, node) -> CheckError:
     return CheckError(message, node.span)
 
 
+def _fit(ir, shape: tuple[int, ...]):
+    """A scalar given for a vector variable, as that vector (``u = 0`` for ``input u[2]``).
+
+    The model promises one expression per variable with the variable's shape; a bare scalar
+    used to stay (), so its compiled law returned (B,) where (B, n) was due.
+    """
+    if ir.type.shape == shape:
+        return ir
+    if isinstance(ir, Const):
+        return Const(np.broadcast_to(ir.value, shape).astype(float), Type("num", shape))
+    return Apply("stack", (ir,) * shape[0], Type("num", shape))
+
+
 def _key(name: str, indices: tuple[int, ...]) -> str:
     return f"{name}[{', '.join(map(str, indices))}]" if indices else name
 
@@ -86,9 +99,13 @@ class _Checker:
 
     # ---- the whole file ---------------------------------------------------------------------
     def run(self) -> Model:
-        problems = self.of(ast.Problem)
         main = self.loaded.module
+        # The main file's own `problem` names the model, even after an `include` of a file
+        # that has one (items are in include order, so that one would come first).
+        problems = [i for i in main.items if isinstance(i, ast.Problem)] or self.of(ast.Problem)
         name = problems[0].name if problems else Path(main.file).stem
+        # Grids need no constants, and declaring them first lets `const s = maze.start` work.
+        grids = {g.name: self.grid(g) for g in self.of(ast.Grid)}
         for stmt in self.items:
             if isinstance(stmt, ast.Const):
                 if stmt.name in self.names:
@@ -99,7 +116,6 @@ class _Checker:
             ir = lower(stmt.expr, self.scope((), "in a constant"))
             consts[stmt.name] = ir.value
             self.names[stmt.name] = Entry("const", ir.value)
-        grids = {g.name: self.grid(g) for g in self.of(ast.Grid)}
         obstacles = {o.name: self.obstacle(o) for o in self.of(ast.Obstacle)}
         system = self.system()
         laws, interrupts = self.families()
@@ -213,11 +229,15 @@ class _Checker:
             raise _err("missing required part: the system declares no 'input' for the laws to set", sys_)
         clocks = [Clock("t", "time") if sys_.kind == "continuous" else Clock("steps", "steps"),
                   Clock("dist", "distance", tuple(range(start)))]
+        for k, c in enumerate(clocks):
+            self.names[c.name] = Entry("clock", k)
         for item in sys_.items:
             if isinstance(item, ast.ClockDecl):
-                clocks.append(self._clock(item, len(clocks)))
-        for k, c in enumerate(clocks):
-            self.names.setdefault(c.name, Entry("clock", k))
+                # declare(), not setdefault: a clock named like a constant, a built-in clock
+                # or an earlier clock used to be dropped silently, the other meaning winning.
+                clock = self._clock(item, len(clocks))
+                self.declare(item.name, Entry("clock", len(clocks)), item)
+                clocks.append(clock)
         flows = self._flows(sys_, states)
         return SystemModel(sys_.kind, tuple(states), tuple(inputs), np.concatenate(x0_parts), flows, tuple(clocks))
 
@@ -271,7 +291,7 @@ class _Checker:
             var = entry.value
             if ir.type.kind != "num" or (ir.type.shape and ir.type.shape != var.shape):
                 raise _err(f"'{item.name}' is {Type('num', var.shape)} but its {keyword} equation gives {ir.type}", item.expr)
-            found[item.name] = ir
+            found[item.name] = _fit(ir, var.shape)
         for var in states:
             if var.name not in found:
                 raise _err(f"missing required part: no {keyword} equation for state '{var.name}'", sys_)
@@ -324,7 +344,7 @@ class _Checker:
                     shape = inputs[a.name].shape
                     if ir.type.kind != "num" or (ir.type.shape and ir.type.shape != shape):
                         raise _err(f"input '{a.name}' is {Type('num', shape)}, the law gives {ir.type}", a.expr)
-                    assigned[a.name] = ir
+                    assigned[a.name] = _fit(ir, shape)
                 for name in inputs:
                     if name not in assigned:
                         raise _err(f"law '{stmt.name}' does not assign input '{name}'", stmt)

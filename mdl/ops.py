@@ -205,38 +205,52 @@ def grid_lookup(cells: np.ndarray, p):
 
 
 def _polygon_signed_distance(p, poly: np.ndarray):
-    """Distance from points p (B, 2) to a polygon's boundary, negative inside."""
+    """Distance from points p (B, 2) to a polygon's boundary, negative inside.
+
+    ``p`` may be complex (the complex step of mdl/compiler.py ``jvp``): the nearest edge,
+    the clipping to a vertex and the inside test are decided on the real part, and the
+    distance itself is computed in complex arithmetic so its derivative survives.
+    """
     x, y = p[:, 0], p[:, 1]
-    best = np.full(p.shape[0], np.inf)
+    xr, yr = _real(x), _real(y)
+    cplx = np.iscomplexobj(p)
+    best = np.full(p.shape[0], np.inf, dtype=complex if cplx else float)
     inside = np.zeros(p.shape[0], dtype=bool)
     n = len(poly)
     for k in range(n):
         (x1, y1), (x2, y2) = poly[k], poly[(k + 1) % n]
         dx, dy = x2 - x1, y2 - y1
         seg = dx * dx + dy * dy
-        t = np.clip(((x - x1) * dx + (y - y1) * dy) / seg, 0.0, 1.0) if seg > 0 else np.zeros_like(x)
-        d = np.hypot(x - (x1 + t * dx), y - (y1 + t * dy))
-        best = np.minimum(best, d)
-        crosses = ((y1 > y) != (y2 > y)) & (x < (x2 - x1) * (y - y1) / np.where(y2 != y1, y2 - y1, 1.0) + x1)
+        t = ((x - x1) * dx + (y - y1) * dy) / seg if seg > 0 else np.zeros_like(x)
+        t = np.where(_real(t) < 0, 0.0, np.where(_real(t) > 1, 1.0, t))
+        ex, ey = x - (x1 + t * dx), y - (y1 + t * dy)
+        d = np.sqrt(ex * ex + ey * ey) if cplx else np.hypot(ex, ey)
+        best = np.where(~(_real(best) <= _real(d)), d, best)  # a NaN point stays NaN
+        crosses = ((y1 > yr) != (y2 > yr)) & (xr < (x2 - x1) * (yr - y1) / np.where(y2 != y1, y2 - y1, 1.0) + x1)
         inside ^= crosses
     return np.where(inside, -best, best)
 
 
 def signed_distance(polygons, p):
-    """Signed distance to the union of polygons: negative inside any of them."""
-    p = _real(p)
-    out = np.full(p.shape[0], np.inf)
+    """Signed distance to the union of polygons: negative inside any of them.
+
+    Complex-step aware (see ``_polygon_signed_distance``); it used to drop the imaginary
+    part, so ``jvp`` of a clearance or of an ``inside`` margin was always 0.
+    """
+    out = np.full(p.shape[0], np.inf, dtype=complex if np.iscomplexobj(p) else float)
     for poly in polygons:
-        out = np.minimum(out, _polygon_signed_distance(p, poly))
+        d = _polygon_signed_distance(p, poly)
+        out = np.where(~(_real(out) <= _real(d)), d, out)
     return out
 
 
 def inside(polygons, p):
-    return signed_distance(polygons, p) < 0
+    return _real(signed_distance(polygons, p)) < 0
 
 
 def clearance(polygons, p):
-    return np.maximum(signed_distance(polygons, p), 0.0)
+    d = signed_distance(polygons, p)
+    return np.where(_real(d) < 0, 0.0, d)
 
 
 def apply(op: str, values: list, data=None):

@@ -127,6 +127,20 @@ def _program_lines(stmt: ast.Program) -> list[str]:
     return lines
 
 
+def _wrap_list(head: str, parts: list[str]) -> list[str]:
+    """``head part, part, ...`` on one line, or wrapped at WIDTH with indented continuations."""
+    lines, current = [], head
+    for k, part in enumerate(parts):
+        piece = part + ("," if k < len(parts) - 1 else "")
+        if current.strip() and current != head and len(current) + 1 + len(piece) > WIDTH:
+            lines.append(current)
+            current = INDENT + piece
+        else:
+            current = f"{current} {piece}" if current != INDENT else current + piece
+    lines.append(current)
+    return lines
+
+
 def _stmt_lines(stmt) -> list[str]:
     """The lines of one statement without its comments."""
     if isinstance(stmt, ast.Problem):
@@ -166,7 +180,7 @@ def _stmt_lines(stmt) -> list[str]:
                 laws = ", ".join(ref_text(r) for r in s.laws)
                 ints = ", ".join(ref_text(r) for r in s.interrupts)
                 sets.append(f"{{{laws}}} * {{{ints}}}")
-        return [f"modes {', '.join(sets)}"]
+        return _wrap_list("modes", sets)
     if isinstance(stmt, ast.Program):
         return _program_lines(stmt)
     if isinstance(stmt, ast.CostItem):
@@ -181,8 +195,8 @@ def _stmt_lines(stmt) -> list[str]:
     if isinstance(stmt, ast.Grid):
         return [f"grid {stmt.name} = ["] + [f'{INDENT}"{row}",' for row in stmt.rows] + ["]"]
     if isinstance(stmt, ast.Obstacle):
-        shapes = ", ".join(f"{s.kind}({', '.join(expr_text(a) for a in s.args)})" for s in stmt.shapes)
-        return [f"obstacle {stmt.name} = {shapes}"]
+        shapes = [f"{s.kind}({', '.join(expr_text(a) for a in s.args)})" for s in stmt.shapes]
+        return _wrap_list(f"obstacle {stmt.name} =", shapes)
     raise TypeError(f"not a statement: {stmt!r}")
 
 

@@ -152,7 +152,8 @@ def _name(e: ast.Name, scope: Scope) -> Ir:
     if kind == "pending":
         raise _err(f"'{e.id}' is used before it is defined", e)
     if kind in ("const", "index"):
-        return const(entry.value)
+        # Keep the kind: `const flag = true` is a condition, and const() would make it 1.0.
+        return const(entry.value, "bool" if np.asarray(entry.value).dtype == bool else "num")
     if kind in ("state", "input", "clock") and kind not in scope.allow:
         noun = {"state": "the state", "input": "the input", "clock": "a clock"}[kind]
         raise _err(f"'{e.id}' is {noun} and cannot be used {scope.where}", e)

@@ -1,0 +1,323 @@
+"""Run one mode from a batch of states: Lebesgue sampling with interrupt semantics.
+
+This is the hot path of ``run``, ``learn`` and ``robust``: one call advances a whole
+batch of (state, mode) pairs.  Semantics (design §3): the interrupt is looked for from
+t = 0; one already true at entry ends the mode at once (a no-op) unless the state lies on
+the interrupt surface with the flow leaving the set (the right limit t -> 0+); the event
+is the first time the interrupt holds, found to ``event_tol``, including crossings that
+enter and leave the set within one integrator step; a mode that never fires ends in
+chi-infinity with its cause.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .flows import AffineFlow, RungeKuttaFlow
+from .model import SimSettings
+from .system import CompiledMode
+
+# Termination causes of one mode, as small integers in batched results.
+INTERRUPT, NOOP, TIME_LIMIT, DIVERGED, NAN, STEP_LIMIT = range(6)
+CAUSES = ("interrupt", "noop", "time_limit", "diverged", "nan", "step_limit")
+FINITE_CAUSES = (INTERRUPT, NOOP)
+MAX_STEPS = 200_000
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """Results of running one mode from B states.
+
+    Attributes
+    ----------
+    x : ndarray, shape (B, n)
+        State where the mode ended (for chi-infinity: where it was abandoned).
+    tau : ndarray, shape (B,)
+        Duration in the mode (model time, or steps for a discrete system).
+    cost : ndarray, shape (B,)
+        Running cost over the mode plus the per-mode cost; inf for chi-infinity.
+    cause : ndarray of int8, shape (B,)
+        Index into ``CAUSES``.
+    rate : ndarray, shape (B,)
+        L_f g, the rate of the interrupt's level function along the flow at the switch
+        (transversality; NaN where it does not apply).
+    """
+
+    x: np.ndarray
+    tau: np.ndarray
+    cost: np.ndarray
+    cause: np.ndarray
+    rate: np.ndarray
+
+    @property
+    def finite(self) -> np.ndarray:
+        return self.cause <= NOOP
+
+
+def _new_outcome(B: int, n: int) -> dict:
+    return {
+        "x": np.full((B, n), np.nan),
+        "tau": np.zeros(B),
+        "cost": np.full(B, np.inf),
+        "cause": np.zeros(B, dtype=np.int8),
+        "rate": np.full(B, np.nan),
+    }
+
+
+def run_mode(cm: CompiledMode, X0: np.ndarray, sim: SimSettings) -> Outcome:
+    """Run mode ``cm`` from every row of ``X0`` (B, n) until its interrupt fires."""
+    X0 = np.asarray(X0, dtype=float)
+    if X0.ndim != 2:
+        raise ValueError("X0 must have shape (B, n)")
+    with np.errstate(all="ignore"):
+        if cm.system.model.system.continuous:
+            out = _run_continuous(cm, X0, sim)
+        else:
+            out = _run_discrete(cm, X0, sim)
+        fin = out["cause"] <= NOOP
+        if fin.any():
+            out["cost"][fin] += cm.system.mode_cost(out["x"][fin])
+    return Outcome(**out)
+
+
+def _on_surface(cm: CompiledMode, Y: np.ndarray, m: np.ndarray, tol: float) -> np.ndarray:
+    """Rows within ``tol`` (relative to the state) of the interrupt surface, by |m| / |grad m|."""
+    n = cm.layout.n
+    grad2 = np.zeros(Y.shape[0])
+    h = 1e-30
+    for i in range(n):
+        V = np.zeros_like(Y, dtype=complex)
+        V[:, i] = 1j * h
+        g = np.imag(cm.level(Y + V)) / h
+        grad2 += g * g
+    scale = tol * (1.0 + np.linalg.norm(Y[:, :n], axis=1))
+    return np.abs(m) <= scale * np.sqrt(grad2) + 1e-300
+
+
+def entry_inside(cm: CompiledMode, Y: np.ndarray, tol: float) -> np.ndarray:
+    """Whether the interrupt counts as true at entry (design §3, right-limit rule)."""
+    holds = cm.holds(Y)
+    m = cm.level(Y)
+    surface = np.isfinite(m) & _on_surface(cm, Y, m, tol)
+    if surface.any():
+        rate = cm.level_rate(Y[surface])
+        holds = holds.copy()
+        holds[surface] = rate > 0
+    return holds
+
+
+def _flow_for(cm: CompiledMode, sim: SimSettings):
+    if cm.affine is not None:
+        return AffineFlow(cm.affine, sim.time_limit)
+    return RungeKuttaFlow(cm.field, sim.rtol, sim.atol)
+
+
+def _hermite_peak(m0, m1, d0, d1, h):
+    """Interior maximum of the cubic Hermite interpolant of the margin on [0, h].
+
+    Returns (s_peak, value); s_peak is NaN where the cubic has no interior maximum.
+    """
+    # p(u) on u in [0, 1]: p = m0 H00 + h d0 H10 + m1 H01 + h d1 H11
+    a = 2 * m0 + h * d0 - 2 * m1 + h * d1  # u^3
+    b = -3 * m0 - 2 * h * d0 + 3 * m1 - h * d1  # u^2
+    c = h * d0  # u
+    disc = b * b - 3 * a * c
+    s_peak = np.full(m0.shape, np.nan)
+    val = np.full(m0.shape, -np.inf)
+    for sign in (1.0, -1.0):
+        with np.errstate(all="ignore"):
+            u = np.where(np.abs(a) > 1e-300, (-b + sign * np.sqrt(np.maximum(disc, 0))) / (3 * a), -c / (2 * b))
+        second = 6 * a * u + 2 * b
+        ok = (disc >= 0) & (u > 0) & (u < 1) & (second < 0) & np.isfinite(u)
+        pu = ((a * u + b) * u + c) * u + m0
+        better = ok & (pu > val)
+        s_peak = np.where(better, u * h, s_peak)
+        val = np.where(better, pu, val)
+    return s_peak, val
+
+
+def _refine(cm: CompiledMode, flow, Y, lo, hi, m_lo, m_hi, tol_t):
+    """Shrink [lo, hi] (interrupt false at lo, true at hi) to the event; Illinois + bisection."""
+    side = np.zeros(lo.shape, dtype=np.int8)
+    for _ in range(100):
+        width = hi - lo
+        open_ = width > tol_t
+        if not open_.any():
+            break
+        idx = np.nonzero(open_)[0]
+        ml, mh = m_lo[idx], m_hi[idx]
+        with np.errstate(all="ignore"):
+            s = lo[idx] + width[idx] * ml / (ml - mh)
+        good = np.isfinite(s) & (ml < 0) & (mh > 0)
+        mid = lo[idx] + 0.5 * width[idx]
+        s = np.where(good, s, mid)
+        # Keep the trial point well inside, and fall back to bisection when one end is
+        # stuck, so the bracket always shrinks by a fixed fraction.
+        s = np.clip(s, lo[idx] + 0.02 * width[idx], hi[idx] - 0.02 * width[idx])
+        s = np.where(np.abs(side[idx]) >= 2, mid, s)
+        Ys = flow.advance(Y[idx], s)
+        h = cm.holds(Ys)
+        ms = cm.level(Ys)
+        for_lo, for_hi = idx[~h], idx[h]
+        lo[for_lo], m_lo[for_lo] = s[~h], ms[~h]
+        hi[for_hi], m_hi[for_hi] = s[h], ms[h]
+        side[for_lo] = np.where(side[for_lo] < 0, side[for_lo] - 1, -1)
+        side[for_hi] = np.where(side[for_hi] > 0, side[for_hi] + 1, 1)
+        # Illinois: halve the margin of the end that stayed, so regula falsi cannot stall.
+        m_hi[for_lo] *= np.where(side[for_lo] <= -2, 0.5, 1.0)
+        m_lo[for_hi] *= np.where(side[for_hi] >= 2, 0.5, 1.0)
+    return hi
+
+
+def _run_continuous(cm: CompiledMode, X0: np.ndarray, sim: SimSettings) -> dict:
+    B, n = X0.shape
+    lay = cm.layout
+    out = _new_outcome(B, n)
+    Y = np.zeros((B, lay.width))
+    Y[:, :n] = X0
+    bad = ~np.all(np.isfinite(X0), axis=1)
+    out["cause"][bad] = NAN
+    out["x"][bad] = X0[bad]
+    inside = np.zeros(B, dtype=bool)
+    inside[~bad] = entry_inside(cm, Y[~bad], sim.event_tol * 1e3)
+    if cm.edge:
+        armed = ~inside
+    else:
+        armed = np.ones(B, dtype=bool)
+        noop = inside & ~bad
+        out["cause"][noop] = NOOP
+        out["x"][noop] = X0[noop]
+        out["cost"][noop] = 0.0
+        bad |= noop
+    rows = np.nonzero(~bad)[0]
+    if rows.size == 0:
+        return out
+    flow = _flow_for(cm, sim)
+    Ya, armed = Y[rows], armed[rows]
+    T = sim.time_limit
+    h_try = flow.first_step(Ya, np.full(rows.size, T))
+    ma = cm.level(Ya)
+    da = cm.level_rate(Ya)
+    for _ in range(MAX_STEPS):
+        t = Ya[:, n]
+        Y1, h, h_try = flow.step(Ya, h_try, T - t)
+        with np.errstate(all="ignore"):
+            m1 = cm.level(Y1)
+            d1 = cm.level_rate(Y1)
+        hold1 = cm.holds(Y1)
+        finite = np.all(np.isfinite(Y1), axis=1)
+        hit = armed & hold1 & finite
+        right = np.where(hit, h, np.nan)
+        # A crossing that enters and leaves within this step: look at the interior peak.
+        quiet = armed & ~hold1 & finite
+        if quiet.any():
+            q = np.nonzero(quiet)[0]
+            s_pk, _ = _hermite_peak(ma[q], m1[q], da[q], d1[q], h[q])
+            has = np.isfinite(s_pk)
+            if has.any():
+                qq = q[has]
+                Yp = flow.advance(Ya[qq], s_pk[has])
+                inside_pk = cm.holds(Yp)
+                right[qq[inside_pk]] = s_pk[has][inside_pk]
+                hit[qq[inside_pk]] = True
+        done_nan = ~finite
+        diverged = finite & ~hit & (np.max(np.abs(Y1[:, :n]), axis=1) > sim.divergence)
+        timeout = finite & ~hit & ~diverged & (Y1[:, n] >= T * (1 - 1e-15))
+        if hit.any():
+            k = np.nonzero(hit)[0]
+            lo = np.zeros(k.size)
+            hi = right[k].copy()
+            Yhi = flow.advance(Ya[k], hi) if np.any(hi < h[k]) else Y1[k]
+            m_hi = cm.level(Yhi)
+            tol_t = sim.event_tol * (1.0 + Ya[k, n])
+            hi = _refine(cm, flow, Ya[k], lo, hi, ma[k].copy(), m_hi, tol_t)
+            Ye = flow.advance(Ya[k], hi)
+            _finish(out, rows[k], Ye, INTERRUPT, lay, cm)
+        for mask, cause in ((done_nan, NAN), (diverged, DIVERGED), (timeout, TIME_LIMIT)):
+            if mask.any():
+                src = Ya if cause == NAN else Y1
+                _finish(out, rows[mask], src[mask], cause, lay, None)
+        if cm.edge:
+            armed = armed | (~hold1 & finite)
+        keep = ~(hit | done_nan | diverged | timeout)
+        if not keep.any():
+            return out
+        rows, Ya, armed, h_try = rows[keep], Y1[keep], armed[keep], h_try[keep]
+        ma, da = m1[keep], d1[keep]
+    _finish(out, rows, Ya, STEP_LIMIT, lay, None)
+    return out
+
+
+def _finish(out: dict, rows, Y, cause: int, lay, cm: CompiledMode | None) -> None:
+    n = lay.n
+    out["x"][rows] = Y[:, :n]
+    out["tau"][rows] = Y[:, n]
+    out["cause"][rows] = cause
+    if cause == INTERRUPT:
+        out["cost"][rows] = Y[:, lay.cost_col] if lay.cost_col is not None else 0.0
+        out["rate"][rows] = cm.level_rate(Y)
+    else:
+        out["cost"][rows] = np.inf
+
+
+def _run_discrete(cm: CompiledMode, X0: np.ndarray, sim: SimSettings) -> dict:
+    B, n = X0.shape
+    sysc = cm.system
+    model = sysc.model
+    out = _new_outcome(B, n)
+    clocks = model.system.clocks
+    C = np.zeros((B, len(clocks)))
+    X = X0.copy()
+    hold0 = np.asarray(cm.guard(X, cm.law(X) if cm.uses_input else None, C), dtype=bool)
+    cost = np.zeros(B)
+    if cm.edge:
+        armed = ~hold0
+        active = np.ones(B, dtype=bool)
+    else:
+        armed = np.ones(B, dtype=bool)
+        out["cause"][hold0] = NOOP
+        out["x"][hold0] = X0[hold0]
+        out["cost"][hold0] = 0.0
+        active = ~hold0
+    limit = int(sim.time_limit)
+    rows = np.nonzero(active)[0]
+    X, C, armed = X[rows], C[rows], armed[rows]
+    for _ in range(limit):
+        if rows.size == 0:
+            return out
+        U = cm.law(X)
+        Xn = np.asarray(sysc.flow(X, U, None), dtype=float)
+        step_cost = sysc.running(Xn, U, None) if sysc.running is not None else 0.0
+        cost_rows = cost[rows] + np.asarray(step_cost, dtype=float)
+        C = C.copy()
+        for k, clock in enumerate(clocks):
+            if clock.kind == "steps":
+                C[:, k] += 1
+            elif clock.kind == "distance":
+                d = Xn[:, list(clock.coords)] - X[:, list(clock.coords)]
+                C[:, k] += np.sqrt(np.sum(d * d, axis=1))
+        cost[rows] = cost_rows
+        finite = np.all(np.isfinite(Xn), axis=1)
+        Un = cm.law(Xn) if cm.uses_input else None
+        hold = np.asarray(cm.guard(Xn, Un, C), dtype=bool) & finite
+        hit = armed & hold
+        diverged = finite & ~hit & (np.max(np.abs(Xn), axis=1) > sim.divergence)
+        steps = C[:, 0]
+        for mask, cause in ((hit, INTERRUPT), (~finite, NAN), (diverged, DIVERGED)):
+            if mask.any():
+                r = rows[mask]
+                out["x"][r] = Xn[mask] if cause != NAN else X[mask]
+                out["tau"][r] = steps[mask]
+                out["cause"][r] = cause
+                out["cost"][r] = cost[r] if cause == INTERRUPT else np.inf
+        armed = armed | ~hold
+        keep = ~(hit | ~finite | diverged)
+        rows, X, C, armed = rows[keep], Xn[keep], C[keep], armed[keep]
+    if rows.size:
+        out["x"][rows] = X
+        out["tau"][rows] = C[:, 0]
+        out["cause"][rows] = TIME_LIMIT
+        out["cost"][rows] = np.inf
+    return out

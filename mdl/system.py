@@ -1,0 +1,193 @@
+"""A checked model compiled for simulation: per mode, the closed loop and its interrupt.
+
+For each mode the simulator needs the augmented state ``Y = [x, t, clocks..., cost]`` and
+its vector field, the interrupt as a condition and as a level function (margin), and, when
+the closed loop is affine, the matrix of its flow.  This module builds those from the
+compiled expressions of mdl/compiler.py, once per model.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+from .compiler import Fn, affine_degree, compile_expr, compile_margin
+from .model import ClockRef, InputRef, Model, ModeModel
+from .typecheck import uses
+
+
+def _concat(fns: list[Fn], sizes: list[int]) -> Fn:
+    """Join per-variable callables into one returning a (B, total) array.
+
+    A scalar expression given for a vector variable broadcasts over its components.
+    """
+
+    def columns(p, B, size):
+        p = p[:, None] if p.ndim == 1 else p
+        return np.broadcast_to(p, (B, size))
+
+    if len(fns) == 1:
+        (f,), (size,) = fns, sizes
+        return lambda X, U=None, C=None: columns(f(X, U, C), X.shape[0], size)
+
+    def joined(X, U=None, C=None):
+        B = X.shape[0]
+        return np.concatenate([columns(f(X, U, C), B, s) for f, s in zip(fns, sizes)], axis=1)
+
+    return joined
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Where things live in the augmented state Y of one mode."""
+
+    n: int  # state dimension
+    clock_cols: tuple[int, ...]  # column of each model clock in Y (t at n, then integrals)
+    integral_clocks: tuple[int, ...]  # model clock indices integrated along the flow
+    cost_col: int | None  # running cost integral, when the problem has one
+    width: int
+
+
+class CompiledMode:
+    """One mode (law, interrupt) ready for the simulator."""
+
+    def __init__(self, system: "CompiledSystem", mode: ModeModel):
+        self.system = system
+        self.mode = mode
+        self.law = system.law_fn(mode.law.key)
+        ir = mode.interrupt.cond
+        self.guard = compile_expr(ir)
+        self.margin = compile_margin(ir)
+        self.edge = mode.interrupt.edge or system.model.simulate.semantics == "edge"
+        clocks_used = {c.index for c in _clock_refs(ir)}
+        model = system.model
+        self.uses_input = uses(ir, (InputRef,))
+        n = model.system.n
+        integral = tuple(k for k in sorted(clocks_used) if model.system.clocks[k].kind == "distance")
+        cost_col = None
+        width = n + 1 + len(integral)
+        if system.running is not None:
+            cost_col = width
+            width += 1
+        clock_cols = [n] * len(model.system.clocks)
+        for j, k in enumerate(integral):
+            clock_cols[k] = n + 1 + j
+        self.layout = Layout(n, tuple(clock_cols), integral, cost_col, width)
+        self.affine = self._affine_matrix()
+
+    def _affine_matrix(self) -> np.ndarray | None:
+        """M with Y' = M [Y; 1] when the augmented closed loop is affine, else None."""
+        sysm = self.system.model.system
+        if not sysm.continuous or self.layout.width != sysm.n + 1:
+            return None
+        law_deg = tuple((v.start, max(affine_degree(a) for a in [self.mode.law.assigns[i]]))
+                        for i, v in enumerate(sysm.inputs))
+        if max(d for _, d in law_deg) > 1:
+            return None
+        if any(affine_degree(f, law_deg) > 1 for f in sysm.flow):
+            return None
+        n = sysm.n
+        pts = np.vstack([np.zeros(n), np.eye(n)])
+        F = self.closed_loop(pts)
+        b = F[0]
+        A = (F[1:] - b).T
+        M = np.zeros((n + 2, n + 2))
+        M[:n, :n] = A
+        M[:n, n + 1] = b
+        M[n, n + 1] = 1.0  # t' = 1
+        return M
+
+    def closed_loop(self, X: np.ndarray) -> np.ndarray:
+        """f(x, kappa(x)) for a batch X (B, n)."""
+        U = self.law(X)
+        return self.system.flow(X, U, None)
+
+    def field(self, Y: np.ndarray) -> np.ndarray:
+        """The augmented vector field dY/dt (B, width)."""
+        lay = self.layout
+        X = Y[:, : lay.n]
+        U = self.law(X)
+        F = self.system.flow(X, U, None)
+        cols = [F, np.ones((Y.shape[0], 1), dtype=Y.dtype)]
+        for k in lay.integral_clocks:
+            coords = self.system.model.system.clocks[k].coords
+            Fc = F[:, list(coords)]
+            cols.append(np.sqrt(np.sum(Fc * Fc, axis=1))[:, None])
+        if lay.cost_col is not None:
+            cols.append(self.system.running(X, U, None).reshape(Y.shape[0], 1))
+        return np.concatenate(cols, axis=1)
+
+    def clocks(self, Y: np.ndarray) -> np.ndarray:
+        return Y[:, list(self.layout.clock_cols)]
+
+    def _args(self, Y):
+        X = Y[:, : self.layout.n]
+        return X, (self.law(X) if self.uses_input else None), self.clocks(Y)
+
+    def holds(self, Y: np.ndarray) -> np.ndarray:
+        return np.asarray(self.guard(*self._args(Y)), dtype=bool)
+
+    def level(self, Y: np.ndarray) -> np.ndarray:
+        return self.margin(*self._args(Y))
+
+    def level_rate(self, Y: np.ndarray) -> np.ndarray:
+        """d(margin)/dt along the flow: the Lie derivative L_f g of the interrupt surface."""
+        V = self.field(Y)
+        h = 1e-30
+        return np.imag(self.level(Y + 1j * h * V)) / h
+
+
+def _clock_refs(ir):
+    if isinstance(ir, ClockRef):
+        yield ir
+    for a in getattr(ir, "args", ()):
+        yield from _clock_refs(a)
+
+
+class CompiledSystem:
+    """The compiled callables of a whole model, shared by all of its modes."""
+
+    def __init__(self, model: Model):
+        self.model = model
+        sysm = model.system
+        self.flow = _concat([compile_expr(f) for f in sysm.flow], [v.size for v in sysm.states])
+        cost = model.cost
+        self.running = compile_expr(cost.running) if cost.running is not None else None
+        self.per_mode = compile_expr(cost.per_mode) if cost.per_mode is not None else None
+        self.terminal = compile_expr(cost.terminal) if cost.terminal is not None else None
+        self.goal = compile_expr(cost.goal) if cost.goal is not None else None
+        self._laws: dict[str, Fn] = {}
+        self._modes: dict[str, CompiledMode] = {}
+
+    def law_fn(self, key: str) -> Fn:
+        if key not in self._laws:
+            law = self.model.laws[key]
+            inputs = self.model.system.inputs
+            self._laws[key] = _concat([compile_expr(a) for a in law.assigns], [v.size for v in inputs])
+        return self._laws[key]
+
+    def mode(self, mode: ModeModel) -> CompiledMode:
+        if mode.key not in self._modes:
+            self._modes[mode.key] = CompiledMode(self, mode)
+        return self._modes[mode.key]
+
+    @cached_property
+    def modes(self) -> tuple[CompiledMode, ...]:
+        return tuple(self.mode(m) for m in self.model.modes)
+
+    def terminal_cost(self, X: np.ndarray) -> np.ndarray:
+        if self.terminal is None:
+            return np.zeros(X.shape[0])
+        return np.asarray(self.terminal(X, None, None), dtype=float).reshape(X.shape[0])
+
+    def mode_cost(self, X: np.ndarray) -> np.ndarray:
+        if self.per_mode is None:
+            return np.zeros(X.shape[0])
+        return np.asarray(self.per_mode(X, None, None), dtype=float).reshape(X.shape[0])
+
+    def at_goal(self, X: np.ndarray) -> np.ndarray:
+        if self.goal is None:
+            return np.zeros(X.shape[0], dtype=bool)
+        return np.asarray(self.goal(X, None, None), dtype=bool).reshape(X.shape[0])
