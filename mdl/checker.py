@@ -24,7 +24,12 @@ MAX_GRID_CELLS = 1_000_000
 COST_KEYS = ("running", "mode", "terminal", "goal", "discount")
 
 
-def check(text: str | bytes | None = None, file: str = "<string>", path: str | Path | None = None) -> Model:
+def check(
+    text: str | bytes | None = None,
+    file: str = "<string>",
+    path: str | Path | None = None,
+    extra: tuple[str, str] | None = None,
+) -> Model:
     """Parse and check a problem or program file.
 
     Parameters
@@ -33,6 +38,9 @@ def check(text: str | bytes | None = None, file: str = "<string>", path: str | P
         Source text; ``file`` names it in diagnostics.
     path : str or Path, optional
         Read the source from here instead.
+    extra : (str, str), optional
+        Text and name of more statements checked after the file (a program given on the
+        command line).
 
     Returns
     -------
@@ -44,7 +52,7 @@ def check(text: str | bytes | None = None, file: str = "<string>", path: str | P
     MdlError
         Any syntax or semantic error, with a span and the source line.
     """
-    loaded = load(text, file, path)
+    loaded = load(text, file, path, extra)
     try:
         return _Checker(loaded).run()
     except MdlError as err:

@@ -140,6 +140,103 @@ def fmt_cmd(files: tuple[str, ...], check_only: bool, diff: bool, to_stdout: boo
     sys.exit(status)
 
 
+MODES_PREFIX = "program __modes__ = "
+MODES_FILE = "--modes"
+
+
+def _load_for_run(file: str, modes: str | None):
+    """Check FILE, with the ``--modes`` string appended as a program when given."""
+    extra = (MODES_PREFIX + modes, MODES_FILE) if modes is not None else None
+    try:
+        return check(path=file, extra=extra)
+    except MdlError as err:
+        if err.span is not None and err.span.file == MODES_FILE:
+            # Point into the option's own text, not the synthetic statement around it.
+            from .errors import Span
+
+            shift = len(MODES_PREFIX)
+            sp = err.span
+            err.span = Span(MODES_FILE, 1, max(1, sp.column - shift), 1, max(2, sp.end_column - shift))
+            err.source = modes
+        raise
+
+
+def _pick_program(model, name: str | None, modes: str | None):
+    if modes is not None:
+        return model.programs["__modes__"]
+    if name is not None:
+        if name not in model.programs:
+            have = ", ".join(model.programs) or "none"
+            raise click.UsageError(f"no program '{name}' in {model.file} (programs: {have})")
+        return model.programs[name]
+    if len(model.programs) == 1:
+        return next(iter(model.programs.values()))
+    if not model.programs:
+        raise click.UsageError(f"{model.file} has no program: give --modes \"(law, interrupt) ...\" or add one")
+    raise click.UsageError(f"{model.file} has {len(model.programs)} programs; choose one with --program "
+                           f"({', '.join(model.programs)})")
+
+
+def _parse_x0(text: str | None, n: int):
+    if text is None:
+        return None
+    try:
+        values = [float(v) for v in text.replace("[", "").replace("]", "").split(",") if v.strip()]
+    except ValueError:
+        raise click.BadParameter(f"'{text}' is not a list of numbers such as 1,1", param_hint="--x0") from None
+    if len(values) != n:
+        raise click.BadParameter(f"the system has {n} state components, got {len(values)}", param_hint="--x0")
+    return values
+
+
+@cli.command("run", context_settings=CONTEXT)
+@click.argument("file", type=click.Path(dir_okay=False))
+@click.option("--program", "program_name", metavar="NAME", help="Which program of FILE to run.")
+@click.option("--modes", metavar="STRING", help='An ad-hoc mode string, e.g. "(k1, xi1[3]) (k2, xi2[5])".')
+@click.option("--x0", metavar="LIST", help="Start state instead of the declared one, e.g. 1,1.")
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object on stdout (schema in the README).")
+@click.option("--plot", "plot_file", type=click.Path(dir_okay=False), help="Draw the run to a PNG or SVG file.")
+@click.option("--allow-incomplete", is_flag=True, help="Exit 0 even when the run ends in chi-infinity.")
+@click.option("-q", "--quiet", is_flag=True, help="No table on stderr.")
+def run_cmd(file, program_name, modes, x0, as_json, plot_file, allow_incomplete, quiet) -> None:
+    """Run a control program on its system and show what happened.
+
+    The program is the only one in FILE, the one named with --program, or an ad-hoc string
+    given with --modes. A table of segments (mode, start, duration, state at the switch,
+    cause, |L_f g|) goes to stderr; the status, final state and cost to stdout. A run that
+    ends in chi-infinity (an interrupt that never fires, divergence, NaN) exits 3.
+
+    \b
+    Example:
+      mdl run programs/planar_best.mdl --plot run.png
+      mdl run programs/planar.mdl --modes "(k2, xi2[3]) (k1, xi1[3])" --json
+    """
+    from . import report
+    from .interpreter import simulate
+
+    model = _load_for_run(file, modes)
+    program = _pick_program(model, program_name, modes)
+    start = _parse_x0(x0, model.system.n)
+    trace = simulate(model, program, start)
+    names = [model.mode_name(m) for m in trace.modes]
+    if as_json:
+        click.echo(report.trace_json(trace, names))
+    else:
+        if not quiet:
+            report.print_trace(trace)
+        click.echo(report.trace_summary(trace), nl=False)
+    if plot_file:
+        from .plot import plot_trace
+
+        plot_trace(model, trace, plot_file)
+        click.echo(f"wrote {plot_file}", err=True)
+    if trace.status == "incomplete" and not allow_incomplete:
+        if quiet or as_json:
+            click.echo(f"incomplete: {trace.message}", err=True)
+        sys.exit(ExitCode.RUNTIME)
+    sys.exit(ExitCode.OK)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; return the exit code instead of exiting."""
     try:

@@ -23,11 +23,17 @@ class Loaded:
     sources: dict[str, str]
 
 
-def load(text: str | bytes | None = None, file: str = "<string>", path: str | Path | None = None) -> Loaded:
+def load(
+    text: str | bytes | None = None,
+    file: str = "<string>",
+    path: str | Path | None = None,
+    extra: tuple[str, str] | None = None,
+) -> Loaded:
     """Parse a file and everything it includes.
 
     Give either ``text`` (with ``file`` as its name; includes resolve against the current
     directory, or against ``file``'s directory when it is a real path) or ``path``.
+    ``extra`` is (text, name) of statements appended after everything else.
     """
     sources: dict[str, str] = {}
     if path is not None:
@@ -39,6 +45,10 @@ def load(text: str | bytes | None = None, file: str = "<string>", path: str | Pa
     base = Path(file).resolve().parent if path is not None or Path(file).is_file() else Path.cwd()
     stack = [Path(file).resolve()] if path is not None or Path(file).is_file() else []
     items = _expand(module, base, stack, sources)
+    if extra is not None:  # (text, name): more statements, e.g. a program given on the command line
+        more = parse(extra[0], extra[1])
+        sources[extra[1]] = more.source
+        items.extend(more.items)
     return Loaded(module, tuple(items), sources)
 
 

@@ -321,3 +321,39 @@ def _run_discrete(cm: CompiledMode, X0: np.ndarray, sim: SimSettings) -> dict:
         out["cause"][rows] = TIME_LIMIT
         out["cost"][rows] = np.inf
     return out
+
+
+def sample_segment(cm: CompiledMode, x: np.ndarray, tau: float, sim: SimSettings, per_step: int = 8) -> np.ndarray:
+    """States along one mode from x for a duration tau, for plots: (K, n), x first.
+
+    Continuous modes are sampled at every integrator step and ``per_step`` points inside
+    it; discrete modes at every step.
+    """
+    n = x.size
+    pts = [np.array(x, dtype=float)]
+    with np.errstate(all="ignore"):
+        if not cm.system.model.system.continuous:
+            X = x[None, :].astype(float)
+            for _ in range(int(round(tau))):
+                X = np.asarray(cm.system.flow(X, cm.law(X), None), dtype=float)
+                pts.append(X[0].copy())
+            return np.array(pts)
+        if tau <= 0:
+            return np.array(pts)
+        flow = _flow_for(cm, sim)
+        Y = np.zeros((1, cm.layout.width))
+        Y[0, :n] = x
+        h_try = flow.first_step(Y, np.array([tau]))
+        for _ in range(MAX_STEPS):
+            t = Y[0, n]
+            if t >= tau * (1 - 1e-12):
+                break
+            Y1, h, h_try = flow.step(Y, h_try, np.array([tau - t]))
+            fr = np.linspace(0, 1, per_step + 1)[1:-1]
+            inner = flow.advance(np.repeat(Y, fr.size, axis=0), fr * h[0])
+            pts.extend(inner[:, :n])
+            pts.append(Y1[0, :n].copy())
+            Y = Y1
+            if not np.all(np.isfinite(Y1)):
+                break
+    return np.array(pts)

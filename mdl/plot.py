@@ -1,0 +1,125 @@
+"""Pictures of runs: the phase plane with switch points and interrupt surfaces, grid mazes
+(as the paper's Fig. 2) and continuous worlds with walls (as Fig. 5)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .interpreter import Trace
+from .model import ClockRef, Model
+from .simulator import sample_segment
+from .system import CompiledSystem
+from .typecheck import uses
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def trace_paths(model: Model, trace: Trace, system: CompiledSystem) -> list[np.ndarray]:
+    """The sampled states of every segment, (K_i, n) each."""
+    paths = []
+    for mode, seg in zip(trace.modes, trace.segments):
+        if seg.cause not in ("interrupt", "noop"):
+            break
+        paths.append(sample_segment(system.mode(mode), np.array(seg.start_state), seg.duration, model.simulate))
+    return paths
+
+
+def _grid_axes(ax, grid):
+    cells = grid.cells
+    w, h = cells.shape
+    ax.imshow(cells.T, origin="lower", cmap="Greys", vmin=0, vmax=1.4, extent=(-0.5, w - 0.5, -0.5, h - 0.5))
+    ax.set_xticks(range(w))
+    ax.set_yticks(range(h))
+    ax.set_xticks(np.arange(-0.5, w, 1), minor=True)
+    ax.set_yticks(np.arange(-0.5, h, 1), minor=True)
+    ax.grid(which="minor", color="0.8", lw=0.5)
+    ax.tick_params(which="minor", length=0)
+    for cell, label, colour in ((grid.start, "S", "tab:blue"), (grid.goal, "G", "tab:green")):
+        if cell is not None:
+            ax.text(cell[0], cell[1], label, ha="center", va="center", fontsize=12, weight="bold", color=colour)
+
+
+def _obstacle_axes(ax, model: Model):
+    from matplotlib.patches import Polygon
+
+    for ob in model.obstacles.values():
+        for poly in ob.polygons:
+            ax.add_patch(Polygon(poly, closed=True, facecolor="0.35", edgecolor="0.2", alpha=0.9))
+
+
+def _surfaces(ax, model: Model, trace: Trace, system: CompiledSystem, box):
+    """Zero contours of the margins of the interrupts used (state-only guards, n = 2)."""
+    if model.system.n != 2:
+        return
+    (x0, x1), (y0, y1) = box
+    gx, gy = np.meshgrid(np.linspace(x0, x1, 300), np.linspace(y0, y1, 300))
+    pts = np.stack([gx.ravel(), gy.ravel()], axis=1)
+    seen = set()
+    colours = ["tab:orange", "tab:purple", "tab:cyan", "tab:olive", "tab:pink", "tab:brown"]
+    for mode in trace.modes:
+        key = mode.interrupt.key
+        if key in seen or uses(mode.interrupt.cond, (ClockRef,)):
+            continue
+        seen.add(key)
+        cm = system.mode(mode)
+        with np.errstate(all="ignore"):
+            Y = np.concatenate([pts, np.zeros((pts.shape[0], cm.layout.width - 2))], axis=1)
+            m = np.asarray(cm.level(Y), dtype=float).reshape(gx.shape)
+        if np.nanmin(m) < 0 < np.nanmax(m):
+            c = colours[len(seen) % len(colours)]
+            ax.contour(gx, gy, m, levels=[0.0], colors=[c], linewidths=0.8, linestyles="--")
+            ax.plot([], [], "--", color=c, lw=0.8, label=f"surface of {key}")
+
+
+def plot_trace(model: Model, trace: Trace, path: str | Path, title: str | None = None) -> None:
+    """Draw one run to PNG or SVG (by the file's suffix)."""
+    plt = _pyplot()
+    system = CompiledSystem(model)
+    paths = trace_paths(model, trace, system)
+    fig, ax = plt.subplots(figsize=(7, 6.2))
+    grid = next(iter(model.grids.values()), None)
+    if grid is not None and model.system.n == 2:
+        _grid_axes(ax, grid)
+    if model.obstacles:
+        _obstacle_axes(ax, model)
+    pts = np.vstack(paths) if paths else np.array([trace.x0])
+    xy = pts[:, :2] if pts.shape[1] >= 2 else np.column_stack([np.arange(len(pts)), pts[:, 0]])
+    finite = xy[np.all(np.isfinite(xy), axis=1)]
+    lo, hi = finite.min(axis=0), finite.max(axis=0)
+    pad = 0.08 * np.maximum(hi - lo, 1e-9) + 1e-9
+    box = ((lo[0] - pad[0], hi[0] + pad[0]), (lo[1] - pad[1], hi[1] + pad[1]))
+    if grid is None and not model.obstacles:
+        _surfaces(ax, model, trace, system, box)
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for i, (seg, p) in enumerate(zip(trace.segments, paths)):
+        q = p[:, :2] if p.shape[1] >= 2 else np.column_stack([np.arange(len(p)), p[:, 0]])
+        ax.plot(q[:, 0], q[:, 1], "-", color=colours[i % len(colours)], lw=2, label=f"{i + 1}: {seg.mode}")
+    ax.plot([trace.x0[0]], [trace.x0[1] if len(trace.x0) > 1 else 0], "o", color="k", ms=6, zorder=5)
+    for i, seg in enumerate(trace.segments, start=1):
+        if seg.cause not in ("interrupt", "noop"):
+            continue
+        sx, sy = seg.state[0], seg.state[1] if len(seg.state) > 1 else 0.0
+        ax.plot([sx], [sy], "s", color="k", ms=5, zorder=5)
+        ax.annotate(str(i), (sx, sy), textcoords="offset points", xytext=(5, 5), fontsize=9)
+    if grid is None:
+        ax.set_xlim(*box[0])
+        ax.set_ylim(*box[1])
+    labels = [v.name for v in model.system.states]
+    ax.set_xlabel(f"{labels[0]}[1]" if model.system.states[0].shape else labels[0])
+    ax.set_ylabel(f"{labels[0]}[2]" if model.system.states[0].shape else (labels[1] if len(labels) > 1 else ""))
+    cost = "inf" if not np.isfinite(trace.cost) else f"{trace.cost:.6g}"
+    ax.set_title(title or f"{model.name}: {len(trace.segments)} modes, cost {cost} ({trace.status})")
+    ax.legend(loc="best", fontsize=7, framealpha=0.85)
+    ax.set_aspect("equal" if grid is not None or model.obstacles else "auto")
+    fig.tight_layout()
+    fig.savefig(str(path))
+    plt.close(fig)
