@@ -237,6 +237,73 @@ def run_cmd(file, program_name, modes, x0, as_json, plot_file, allow_incomplete,
     sys.exit(ExitCode.OK)
 
 
+@cli.command("learn", context_settings=CONTEXT)
+@click.argument("file", type=click.Path(dir_okay=False))
+@click.option("--horizon", "-N", type=int, help="At most N modes (default: the file's learn.horizon).")
+@click.option("--method", type=click.Choice(["q", "dp"]), help="Q-learning (the paper) or exact DP.")
+@click.option("--seed", type=int, help="Seed of the one random generator (default: learn.seed).")
+@click.option("--max-states", type=int, help="Stop with an error past this many distinct states.")
+@click.option("-o", "--output", type=click.Path(dir_okay=False), help="Write the program here (atomically).")
+@click.option("--plot", "plot_file", type=click.Path(dir_okay=False), help="Draw the learned program's run.")
+@click.option("--stats", is_flag=True, help="A table of states per depth, merges, no-ops, chi-infinity, times.")
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead of program text.")
+@click.option("--allow-incomplete", is_flag=True, help="Exit 0 even when learning did not converge.")
+@click.option("-q", "--quiet", is_flag=True, help="No progress bar.")
+def learn_cmd(file, horizon, method, seed, max_states, output, plot_file, stats, as_json, allow_incomplete, quiet):
+    """Learn the optimal control program and print it as MDL text.
+
+    Explores every state reachable with at most N modes (Lebesgue sampling), learns the
+    best mode string by Q-learning with simultaneous exploration (--method q, the paper's
+    algorithm) or exact dynamic programming (--method dp), and checks the result against
+    the exact optimum. The output starts with a comment header of provenance and runs
+    as it is with `mdl run`.
+
+    \b
+    Example:
+      mdl learn programs/planar.mdl > best.mdl && mdl run best.mdl
+      mdl learn programs/maze45.mdl --method dp -o maze45_best.mdl --plot maze45.png
+    """
+    from . import report
+    from .emit import program_text
+    from .learner import learn
+
+    model = check(path=file)
+    progress = None if quiet else report.Progress()
+    try:
+        if progress is not None:
+            with progress:
+                result = learn(model, horizon, method, seed, max_states, progress.update)
+        else:
+            result = learn(model, horizon, method, seed, max_states)
+    except KeyboardInterrupt:
+        click.echo("interrupted: no program was written", err=True)
+        sys.exit(ExitCode.INTERRUPTED)
+    text = program_text(model, result, file, output)
+    if output:
+        try:
+            write_atomic(output, text)
+        except OSError as err:
+            raise click.FileError(output, hint=err.strerror or str(err)) from None
+        click.echo(f"wrote {output}", err=True)
+    if as_json:
+        click.echo(report.learn_json(model, result))
+    elif not output:
+        click.echo(text, nl=False)
+    if stats:
+        report.print_learn_stats(result)
+    if not quiet:
+        report.print_learn_summary(result)
+    if plot_file:
+        from .plot import plot_trace
+
+        plot_trace(model, result.trace, plot_file)
+        click.echo(f"wrote {plot_file}", err=True)
+    if result.status != "ok" and not allow_incomplete:
+        click.echo(f"incomplete: {result.message}", err=True)
+        sys.exit(ExitCode.RUNTIME)
+    sys.exit(ExitCode.OK)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; return the exit code instead of exiting."""
     try:

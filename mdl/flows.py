@@ -28,11 +28,11 @@ class AffineFlow:
     """Exact flow of Y' = M [Y; 1]: steps of a fixed length h with e^{Mh}, Taylor inside.
 
     The step h keeps ||M|| h <= 1/2, so the state changes little within a step (the event
-    search looks for crossings inside each step) and a 24-term Taylor series of e^{Ms},
+    search looks for crossings inside each step) and an 18-term Taylor series of e^{Ms},
     0 <= s <= h, is exact to rounding.
     """
 
-    TERMS = 24
+    TERMS = 18  # ||Ms|| <= 1/2: the remainder is below 0.5^18 / 18! ~ 6e-22
 
     def __init__(self, M: np.ndarray, h_cap: float):
         self.M = M

@@ -200,6 +200,7 @@ class LearnSettings:
     exploration: str = "uniform"  # "uniform" | "biased"
     confidence: float = 0.5
     prune: str = "none"  # "none" | "bound" | "heuristic"
+    beam: int = 1000  # nodes kept per depth by heuristic pruning
     merge_tol: float = 1e-6
     max_states: int = 2_000_000
     seed: int = 0

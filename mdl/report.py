@@ -93,3 +93,99 @@ def trace_json(trace: Trace, program: list[str]) -> str:
         "warnings": list(trace.warnings),
     }
     return json.dumps(record, indent=2)
+
+
+class Progress:
+    """A rich progress display on stderr for the phases of ``learn``."""
+
+    def __init__(self):
+        from rich.progress import BarColumn, Progress as RichProgress, TextColumn, TimeElapsedColumn
+
+        self._bar = RichProgress(
+            TextColumn("{task.description}"), BarColumn(), TextColumn("{task.fields[info]}"),
+            TimeElapsedColumn(), console=stderr, transient=True,
+        )
+        self._tasks: dict[str, int] = {}
+        self._done: dict[str, int] = {}
+
+    def __enter__(self):
+        self._bar.__enter__()
+        return self
+
+    def __exit__(self, *exc):
+        return self._bar.__exit__(*exc)
+
+    def update(self, phase: str, done: int, extra) -> None:
+        if phase not in self._tasks:
+            self._tasks[phase] = self._bar.add_task(phase, total=None, info="")
+            self._done[phase] = 0
+        if phase == "explore":
+            self._done[phase] += done
+            info = f"{self._done[phase]} states expanded"
+        else:
+            self._done[phase] = done
+            info = f"{done} updates, {extra} nodes"
+        self._bar.update(self._tasks[phase], completed=self._done[phase], info=info)
+
+
+def learn_json(model, result) -> str:
+    r = result
+    record = {
+        "status": r.status,
+        "message": r.message,
+        "method": r.method,
+        "horizon": r.horizon,
+        "seed": r.seed,
+        "program": [model.mode_name(m) for m in r.program],
+        "cost": json_number(r.cost),
+        "learned_cost": json_number(r.learned_cost),
+        "exact_cost": json_number(r.exact_cost),
+        "optimal": r.optimal,
+        "states": r.states,
+        "distinct_states": r.distinct,
+        "pairs": r.pairs,
+        "updates": r.updates,
+        "converged": r.converged,
+        "states_per_depth": list(r.stats.per_depth),
+        "merges": r.stats.merges,
+        "noops": r.stats.noops,
+        "chi_infinity": r.stats.chi,
+        "chi_causes": dict(sorted(r.stats.chi_causes.items())),
+        "integrated": r.stats.integrated,
+        "pruned": r.stats.pruned,
+        "final_state": [json_number(v) for v in r.trace.final_state],
+    }
+    return json.dumps(record, indent=2)
+
+
+def print_learn_stats(result) -> None:
+    s = result.stats
+    table = Table(title="exploration", title_justify="left")
+    table.add_column("depth", justify="right")
+    table.add_column("(state, depth) nodes", justify="right")
+    for k, c in enumerate(s.per_depth):
+        table.add_row(str(k), str(c))
+    stderr.print(table)
+    facts = Table(show_header=False, title="totals", title_justify="left")
+    facts.add_column("what")
+    facts.add_column("value", justify="right")
+    for what, value in (
+        ("distinct states", result.distinct), ("(state, depth) nodes", result.states), ("pairs", result.pairs),
+        ("transitions integrated", s.integrated), ("merged into a known state", s.merges), ("no-ops", s.noops),
+        ("into chi-infinity", s.chi), ("pruned nodes", s.pruned), ("Q updates", result.updates),
+    ):
+        facts.add_row(what, str(value))
+    for cause, count in sorted(s.chi_causes.items()):
+        facts.add_row(f"  chi-infinity: {cause}", str(count))
+    for phase, sec in s.seconds.items():
+        facts.add_row(f"time: {phase}", f"{sec:.3f} s")
+    stderr.print(facts)
+
+
+def print_learn_summary(result) -> None:
+    r = result
+    verdict = "[green]optimal[/]" if r.optimal else "[red]not optimal[/]"
+    stderr.print(
+        f"{r.method}: cost {short(r.cost, 10)} (learned {short(r.learned_cost, 10)}, exact optimum "
+        f"{short(r.exact_cost, 10)}): {verdict}; {len(r.program)} modes, {r.distinct} distinct states"
+    )

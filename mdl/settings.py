@@ -23,6 +23,7 @@ LEARN_SCHEMA = {
     "exploration": ("choice", None, ("uniform", "biased")),
     "confidence": ("unit", None, None),
     "prune": ("choice", None, ("none", "bound", "heuristic")),
+    "beam": ("int", 1, 10**9),
     "merge_tol": ("pos", None, None),
     "max_states": ("int", 1, 10**10),
     "seed": ("int", 0, 2**63 - 1),

@@ -139,35 +139,49 @@ def _hermite_peak(m0, m1, d0, d1, h):
 
 
 def _refine(cm: CompiledMode, flow, Y, lo, hi, m_lo, m_hi, tol_t):
-    """Shrink [lo, hi] (interrupt false at lo, true at hi) to the event; Illinois + bisection."""
-    side = np.zeros(lo.shape, dtype=np.int8)
-    for _ in range(100):
+    """Shrink [lo, hi] (interrupt false at lo, true at hi) to the event time.
+
+    Newton on the margin with its exact time derivative (L_f g by the complex step),
+    kept inside the bracket; regula falsi when Newton leaves it, and bisection whenever
+    the bracket failed to halve, so step-function guards (grid cells) converge too.  The
+    interrupt itself, not the margin's sign, decides which end moves, so the result
+    always satisfies it.
+    """
+    newton = np.full(lo.shape, np.nan)
+    # Newton steps are exempt from the halving rule: near the root they shrink the bracket
+    # from one side only, then the closing step below crosses it.
+    stale = np.zeros(lo.shape, dtype=np.int8)
+    for _ in range(200):
         width = hi - lo
         open_ = width > tol_t
         if not open_.any():
             break
         idx = np.nonzero(open_)[0]
-        ml, mh = m_lo[idx], m_hi[idx]
+        ml, mh, w, l, h = m_lo[idx], m_hi[idx], width[idx], lo[idx], hi[idx]
         with np.errstate(all="ignore"):
-            s = lo[idx] + width[idx] * ml / (ml - mh)
-        good = np.isfinite(s) & (ml < 0) & (mh > 0)
-        mid = lo[idx] + 0.5 * width[idx]
-        s = np.where(good, s, mid)
-        # Keep the trial point well inside, and fall back to bisection when one end is
-        # stuck, so the bracket always shrinks by a fixed fraction.
-        s = np.clip(s, lo[idx] + 0.02 * width[idx], hi[idx] - 0.02 * width[idx])
-        s = np.where(np.abs(side[idx]) >= 2, mid, s)
+            secant = l + w * ml / (ml - mh)
+        s = np.where(np.isfinite(secant) & (ml < 0) & (mh > 0), secant, l + 0.5 * w)
+        nt = newton[idx]
+        use_newton = np.isfinite(nt) & (nt > l) & (nt < h)
+        s = np.where(use_newton, nt, s)
+        s = np.where(~use_newton & (stale[idx] >= 2), l + 0.5 * w, s)
+        s = np.clip(s, l + 0.25 * tol_t[idx], h - 0.25 * tol_t[idx])
         Ys = flow.advance(Y[idx], s)
-        h = cm.holds(Ys)
+        inside = cm.holds(Ys)
         ms = cm.level(Ys)
-        for_lo, for_hi = idx[~h], idx[h]
-        lo[for_lo], m_lo[for_lo] = s[~h], ms[~h]
-        hi[for_hi], m_hi[for_hi] = s[h], ms[h]
-        side[for_lo] = np.where(side[for_lo] < 0, side[for_lo] - 1, -1)
-        side[for_hi] = np.where(side[for_hi] > 0, side[for_hi] + 1, 1)
-        # Illinois: halve the margin of the end that stayed, so regula falsi cannot stall.
-        m_hi[for_lo] *= np.where(side[for_lo] <= -2, 0.5, 1.0)
-        m_lo[for_hi] *= np.where(side[for_hi] >= 2, 0.5, 1.0)
+        with np.errstate(all="ignore"):
+            ds = cm.level_rate(Ys)
+            newton[idx] = s - ms / ds
+        new_w = np.where(inside, s - l, h - s)
+        stale[idx] = np.where(use_newton, 0, np.where(new_w > 0.5 * w, stale[idx] + 1, 0))
+        il, ih = idx[~inside], idx[inside]
+        lo[il], m_lo[il] = s[~inside], ms[~inside]
+        hi[ih], m_hi[ih] = s[inside], ms[inside]
+        # Newton converges to the root from one side: step just across it to close.
+        near = np.abs(newton[idx] - s) < 0.5 * tol_t[idx]
+        if near.any():
+            k = idx[near]
+            newton[k] = np.where(inside[near], s[near] - 0.5 * tol_t[k], s[near] + 0.5 * tol_t[k])
     return hi
 
 

@@ -1,0 +1,59 @@
+"""A learned program as MDL text: a provenance header, an include, the program."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from . import ast
+from .learner import LearnResult
+from .model import Model
+from .printer import format_module, format_number
+from .report import short
+
+
+def _ref(key: str) -> ast.Ref:
+    """'xi1[3]' or 'k1' back to a reference (family indices are whole numbers)."""
+    if "[" not in key:
+        return ast.Ref(key)
+    name, rest = key.split("[", 1)
+    return ast.Ref(name, tuple(ast.Number(float(v)) for v in rest.rstrip("]").split(",")))
+
+
+def program_items(model: Model, result: LearnResult) -> tuple:
+    items = []
+    for mode in result.program:
+        if mode.name is not None:
+            items.append(ast.NamedMode(mode.name))
+        else:
+            items.append(ast.Pair(_ref(mode.law.key), _ref(mode.interrupt.key)))
+    return tuple(items)
+
+
+def include_path(problem: str, out: str | None) -> str:
+    """The problem's path as the output file will see it (relative to its folder)."""
+    base = Path(out).resolve().parent if out else Path.cwd()
+    rel = os.path.relpath(Path(problem).resolve(), base)
+    return Path(rel).as_posix()
+
+
+def program_text(model: Model, result: LearnResult, problem_path: str, out: str | None = None,
+                 name: str = "best") -> str:
+    """The text ``mdl learn`` prints: runnable by ``mdl run`` as it is, and editable."""
+    r = result
+    verdict = "agree: exactly optimal" if r.optimal else "DIFFER: not optimal"
+    header = [
+        f"// learned by mdl from {Path(problem_path).name}: method {r.method}, seed {r.seed}, horizon {r.horizon}",
+        f"// states {r.states} (state, depth) nodes, {r.distinct} distinct; pairs {r.pairs}; updates {r.updates}",
+        f"// learned cost {short(r.learned_cost, 12)}, exact optimum {short(r.exact_cost, 12)} "
+        f"(DP on the explored graph): {verdict}",
+        f"// simulated cost of this program: {short(r.cost, 12)} ({r.trace.status})",
+    ]
+    if r.status != "ok":
+        header.append(f"// INCOMPLETE: {r.message}")
+    inc = ast.Include(include_path(problem_path, out), comments=tuple(header))
+    prog = ast.Program(name, program_items(model, r), blank_before=True)
+    return format_module(ast.Module((inc, prog)))
+
+
+__all__ = ["program_text", "format_number"]

@@ -1,0 +1,247 @@
+"""The Lebesgue-sampled state machine: states reachable with at most N modes.
+
+States are merged by a hash grid in the coordinates phi(x) = sign(x) log(1 + |x|), whose
+cells are ``merge_tol`` wide: that is an absolute tolerance near zero and a relative one
+for large states (they grow past 1e30 under unstable modes).  Each distinct state is
+expanded once per mode and the transition cached with its duration, cost and cause; the
+graph of (state, depth) nodes is layered, so the horizon is never lost by merging.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import MdlRuntimeError
+from .model import Model, SimSettings
+from .simulator import CAUSES, NOOP, run_mode
+from .system import CompiledSystem
+
+CHI = -1  # the absorbing chi-infinity state
+UNKNOWN = -2  # transition not integrated yet
+CHUNK = 1 << 16  # (state, mode) pairs per batched call
+
+
+class StateIndex:
+    """Distinct states with O(1) merge lookups by hash-grid cell."""
+
+    def __init__(self, n: int, tol: float, capacity: int = 1024):
+        self.n = n
+        self.tol = tol
+        self.xs = np.empty((capacity, n))
+        self.size = 0
+        self.cells: dict[bytes, int] = {}
+
+    def keys(self, X: np.ndarray) -> np.ndarray:
+        phi = np.sign(X) * np.log1p(np.abs(X))
+        cell = np.floor(phi / self.tol).astype(np.int64)
+        return np.ascontiguousarray(cell).view(np.dtype((np.void, 8 * self.n))).ravel()
+
+    def insert(self, X: np.ndarray) -> tuple[np.ndarray, int]:
+        """Ids of the rows of X (B, n), adding the new ones; returns (ids, number added)."""
+        if X.shape[0] == 0:
+            return np.empty(0, dtype=np.int64), 0
+        keys = self.keys(X)
+        uniq, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
+        ids = np.empty(uniq.size, dtype=np.int64)
+        added = []
+        cells = self.cells
+        for j, k in enumerate(uniq.tolist()):
+            got = cells.get(k)
+            if got is None:
+                got = self.size + len(added)
+                cells[k] = got
+                added.append(first[j])
+            ids[j] = got
+        if added:
+            self._append(X[np.array(added)])
+        return ids[inverse.ravel()], len(added)
+
+    def _append(self, X: np.ndarray) -> None:
+        need = self.size + X.shape[0]
+        if need > self.xs.shape[0]:
+            grown = np.empty((max(need, 2 * self.xs.shape[0]), self.n))
+            grown[: self.size] = self.xs[: self.size]
+            self.xs = grown
+        self.xs[self.size:need] = X
+        self.size = need
+
+
+class TransitionTable:
+    """Per distinct state and mode: successor id, duration, cost and cause."""
+
+    def __init__(self, modes: int, capacity: int = 1024):
+        self.A = modes
+        self.next = np.full((capacity, modes), UNKNOWN, dtype=np.int64)
+        self.tau = np.zeros((capacity, modes))
+        self.cost = np.zeros((capacity, modes))
+        self.cause = np.zeros((capacity, modes), dtype=np.int8)
+        self.rate = np.full((capacity, modes), np.nan)
+
+    def reserve(self, size: int) -> None:
+        cap = self.next.shape[0]
+        if size <= cap:
+            return
+        new = max(size, 2 * cap)
+        for name, fill in (("next", UNKNOWN), ("tau", 0.0), ("cost", 0.0), ("cause", 0), ("rate", np.nan)):
+            old = getattr(self, name)
+            grown = np.full((new, self.A), fill, dtype=old.dtype)
+            grown[:cap] = old
+            setattr(self, name, grown)
+
+
+@dataclass(frozen=True)
+class Expansion:
+    """Results of one expanded chunk: arrays of shape (F, A[, n])."""
+
+    x: np.ndarray
+    tau: np.ndarray
+    cost: np.ndarray
+    cause: np.ndarray
+    rate: np.ndarray
+
+
+def expand_chunk(system: CompiledSystem, X: np.ndarray, modes: tuple[int, ...], sim: SimSettings) -> Expansion:
+    """Run every mode in ``modes`` from every row of X (F, n): a pure function of its inputs.
+
+    It touches no shared state, so chunks can be farmed out to other processes.
+    """
+    F, n = X.shape
+    A = len(modes)
+    out_x = np.empty((F, A, n))
+    tau, cost, rate = np.empty((F, A)), np.empty((F, A)), np.empty((F, A))
+    cause = np.empty((F, A), dtype=np.int8)
+    for j, a in enumerate(modes):
+        o = run_mode(system.modes[a], X, sim)
+        out_x[:, j], tau[:, j], cost[:, j], cause[:, j], rate[:, j] = o.x, o.tau, o.cost, o.cause, o.rate
+    return Expansion(out_x, tau, cost, cause, rate)
+
+
+@dataclass
+class Stats:
+    per_depth: list[int] = field(default_factory=list)  # (x, k) nodes per depth
+    merges: int = 0  # transitions whose end state merged with a known one
+    noops: int = 0
+    chi: int = 0  # transitions into chi-infinity
+    chi_causes: dict[str, int] = field(default_factory=dict)
+    integrated: int = 0  # transitions integrated
+    pruned: int = 0
+    seconds: dict[str, float] = field(default_factory=dict)
+
+
+class Explorer:
+    """The growing state machine shared by breadth-first exploration and Q-learning."""
+
+    def __init__(self, model: Model, system: CompiledSystem | None = None, max_states: int | None = None):
+        self.model = model
+        self.system = system or CompiledSystem(model)
+        self.A = len(model.modes)
+        if self.A == 0:
+            raise MdlRuntimeError("the problem declares no modes to learn from ('modes ...' or 'mode name = ...')")
+        self.sim = model.simulate
+        self.index = StateIndex(model.system.n, model.learn.merge_tol)
+        self.table = TransitionTable(self.A)
+        self.max_states = max_states or model.learn.max_states
+        self.stats = Stats()
+        self.terminal = np.empty(0)
+        self.goal = np.empty(0, dtype=bool)
+        ids, _ = self.index.insert(model.system.x0[None, :])
+        self.root = int(ids[0])
+        self._grow()
+
+    @property
+    def size(self) -> int:
+        return self.index.size
+
+    def _grow(self) -> None:
+        S = self.index.size
+        self.table.reserve(S)
+        old = self.terminal.size
+        if S > old:
+            X = self.index.xs[old:S]
+            with np.errstate(all="ignore"):
+                term = self.system.terminal_cost(X)
+                goal = self.system.at_goal(X)
+            self.terminal = np.concatenate([self.terminal, np.where(np.isfinite(term), term, np.inf)])
+            self.goal = np.concatenate([self.goal, goal])
+
+    def ensure(self, xids: np.ndarray, progress=None) -> None:
+        """Integrate every mode from the given distinct states that has not been yet."""
+        xids = np.unique(xids)
+        todo = xids[(self.table.next[xids] == UNKNOWN).any(axis=1)]
+        modes = tuple(range(self.A))
+        for start in range(0, todo.size, max(1, CHUNK // self.A)):
+            chunk = todo[start:start + max(1, CHUNK // self.A)]
+            exp = expand_chunk(self.system, self.index.xs[chunk], modes, self.sim)
+            self._store(chunk, exp)
+            if progress is not None:
+                progress(chunk.size)
+
+    def _store(self, chunk: np.ndarray, exp: Expansion) -> None:
+        F, A = exp.tau.shape
+        ok = exp.cause <= NOOP
+        nxt = np.full((F, A), CHI, dtype=np.int64)
+        if ok.any():
+            before = self.index.size
+            ids, added = self.index.insert(exp.x[ok])
+            nxt[ok] = ids
+            self.stats.merges += int(ok.sum()) - added
+            if self.index.size > self.max_states:
+                raise StateLimit(self.max_states, self.index.size)
+            if self.index.size > before:
+                self._grow()
+        t = self.table
+        t.next[chunk], t.tau[chunk], t.cost[chunk] = nxt, exp.tau, np.where(ok, exp.cost, np.inf)
+        t.cause[chunk], t.rate[chunk] = exp.cause, exp.rate
+        self.stats.integrated += F * A
+        self.stats.noops += int((exp.cause == NOOP).sum())
+        bad = exp.cause[~ok]
+        self.stats.chi += int(bad.size)
+        for c in np.unique(bad):
+            self.stats.chi_causes[CAUSES[c]] = self.stats.chi_causes.get(CAUSES[c], 0) + int((bad == c).sum())
+
+
+class StateLimit(MdlRuntimeError):
+    def __init__(self, limit: int, reached: int):
+        super().__init__(
+            f"more than {limit} distinct states (learn.max_states or --max-states); reached {reached} "
+            "before stopping; lower the horizon or raise the limit"
+        )
+        self.limit = limit
+        self.reached = reached
+
+
+@dataclass(frozen=True)
+class Layers:
+    """The layered graph: distinct-state ids present at each depth 0..N."""
+
+    depth: tuple[np.ndarray, ...]
+
+    @property
+    def nodes(self) -> int:
+        return sum(int(d.size) for d in self.depth)
+
+
+def explore(ex: Explorer, horizon: int, progress=None, prune=None) -> Layers:
+    """Breadth-first: expand each whole frontier by all modes in batched calls.
+
+    ``prune`` (optional) maps (depth, xids) to a keep-mask, for bound pruning.
+    """
+    t0 = time.perf_counter()
+    layers = [np.array([ex.root], dtype=np.int64)]
+    for k in range(horizon):
+        frontier = layers[-1]
+        if k > 0:
+            frontier = frontier[~ex.goal[frontier]]  # a goal ends the program
+        if prune is not None and frontier.size:
+            keep = prune(k, frontier)
+            ex.stats.pruned += int((~keep).sum())
+            frontier = frontier[keep]
+        ex.ensure(frontier, progress)
+        nxt = ex.table.next[frontier].ravel()
+        layers.append(np.unique(nxt[nxt >= 0]))
+    ex.stats.per_depth = [int(d.size) for d in layers]
+    ex.stats.seconds["explore"] = ex.stats.seconds.get("explore", 0.0) + time.perf_counter() - t0
+    return Layers(tuple(layers))

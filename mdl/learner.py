@@ -1,0 +1,220 @@
+"""Learn the optimal program: explore, learn (Q-learning or DP), verify by exact DP.
+
+``learn`` is the one entry point; it returns a ``LearnResult`` that says what was learned,
+what the exact optimum on the explored graph is, and whether the two agree.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .dp import discount_weights, solve
+from .errors import MdlRuntimeError
+from .explorer import CHI, Explorer, Layers, Stats, explore
+from .interpreter import Trace, simulate
+from .model import Apply, Const, Model, ModeModel
+from .qlearn import q_learn, q_program
+from .system import CompiledSystem
+
+
+@dataclass(frozen=True)
+class LearnResult:
+    """What ``mdl learn`` reports.
+
+    ``cost`` is the cost of ``program`` as ``mdl run`` computes it; ``learned_cost`` its
+    value on the explored graph; ``exact_cost`` the DP optimum over all programs of at
+    most N modes on that graph; ``optimal`` whether the program attains it.
+    """
+
+    status: str  # "ok" or "incomplete"
+    message: str
+    method: str
+    horizon: int
+    seed: int
+    program: tuple[ModeModel, ...]
+    cost: float
+    learned_cost: float
+    exact_cost: float
+    optimal: bool
+    states: int  # (state, depth) nodes of the layered graph
+    distinct: int  # distinct states
+    pairs: int  # (node, mode) pairs that can be chosen (depth < N, not a goal)
+    updates: int
+    converged: bool
+    stats: Stats
+    trace: Trace
+
+
+def _nonneg(ir) -> bool:
+    """A sufficient syntactic check that an expression is never negative."""
+    if ir is None:
+        return True
+    if isinstance(ir, Const):
+        return bool(np.all(ir.value >= 0))
+    if not isinstance(ir, Apply):
+        return False
+    if ir.op == "call":
+        if ir.data in ("norm", "abs", "sqrt", "exp"):
+            return True
+        return ir.data in ("min", "max", "sum", "clamp") and all(_nonneg(a) for a in ir.args)
+    if ir.op == "clearance":
+        return True
+    if ir.op == "pow":
+        e = ir.args[1]
+        if isinstance(e, Const) and float(e.value) % 2 == 0:
+            return True
+        return _nonneg(ir.args[0])
+    if ir.op in ("add", "scale", "div", "matvec", "index", "stack"):
+        return all(_nonneg(a) for a in ir.args)
+    if ir.op == "cond":
+        return _nonneg(ir.args[1]) and _nonneg(ir.args[2])
+    return False
+
+
+class BoundPruner:
+    """Drop frontier nodes whose cost so far already exceeds a complete program's cost.
+
+    Valid only when every cost is provably non-negative (then the cost so far is a lower
+    bound on any completion) and the discount does not depend on the path's duration.
+    ``beam`` > 0 adds heuristic pruning: keep only the ``beam`` most promising nodes of
+    each depth by cost so far plus terminal cost (may lose the optimum; only when asked).
+    """
+
+    def __init__(self, ex: Explorer, beam: int = 0):
+        self.ex = ex
+        self.beam = beam
+        self.g = np.zeros(1)
+        self.frontier = None
+        self.ub = np.inf
+
+    def __call__(self, k: int, frontier: np.ndarray) -> np.ndarray:
+        ex = self.ex
+        S = ex.size
+        if k == 0:
+            g = np.full(S, np.inf)
+            g[ex.root] = 0.0
+        else:
+            g = np.full(S, np.inf)
+            prev = self.frontier
+            nxt = ex.table.next[prev]
+            w = discount_weights(ex, prev) * (ex.model.cost.discount ** (k - 1))
+            step = self.g[prev][:, None] + w * ex.table.cost[prev]
+            ok = nxt >= 0
+            np.minimum.at(g, nxt[ok], step[ok])
+        weight_k = ex.model.cost.discount ** k
+        stop = g[frontier] + weight_k * ex.terminal[frontier]
+        self.ub = min(self.ub, float(np.min(stop, initial=np.inf)))
+        keep = g[frontier] <= self.ub * (1 + 1e-12) + 1e-12
+        if self.beam and keep.sum() > self.beam:
+            order = np.argsort(np.where(keep, stop, np.inf), kind="stable")
+            keep = np.zeros_like(keep)
+            keep[order[: self.beam]] = True
+        self.g = g
+        self.frontier = frontier[keep]
+        return keep
+
+
+def _graph_cost(ex: Explorer, program: tuple[int, ...]) -> float:
+    """The cost of a program on the explored graph (cached transitions)."""
+    cost = ex.model.cost
+    x, total, t = ex.root, 0.0, 0.0
+    for k, a in enumerate(program):
+        w = cost.discount ** (t if cost.discount_by == "time" else k)
+        total += w * ex.table.cost[x, a]
+        t += ex.table.tau[x, a]
+        x = int(ex.table.next[x, a])
+        if x == CHI:
+            return float("inf")
+    k = len(program)
+    w = cost.discount ** (t if cost.discount_by == "time" else k)
+    return float(total + w * ex.terminal[x])
+
+
+def learn(
+    model: Model,
+    horizon: int | None = None,
+    method: str | None = None,
+    seed: int | None = None,
+    max_states: int | None = None,
+    progress=None,
+) -> LearnResult:
+    """Find the optimal control program of at most N modes.
+
+    Parameters
+    ----------
+    model : Model
+        A checked problem with modes.
+    horizon, method, seed, max_states : optional
+        Override the file's ``learn { }`` settings.
+    progress : callable, optional
+        ``progress(phase, done, total)`` for a progress display.
+
+    Raises
+    ------
+    MdlRuntimeError
+        No modes, or more distinct states than ``max_states``.
+    """
+    s = model.learn
+    s = dataclasses.replace(
+        s,
+        horizon=s.horizon if horizon is None else horizon,
+        method=s.method if method is None else method,
+        seed=s.seed if seed is None else seed,
+        max_states=s.max_states if max_states is None else max_states,
+    )
+    if s.horizon < 1:
+        raise MdlRuntimeError(f"the horizon must be at least 1, got {s.horizon}")
+    model = dataclasses.replace(model, learn=s)
+    system = CompiledSystem(model)
+    ex = Explorer(model, system, s.max_states)
+    N = s.horizon
+    report = progress or (lambda *a: None)
+    qr = None
+    if s.method == "q":
+        rng = np.random.default_rng(s.seed)
+        qr = q_learn(ex, N, rng, lambda done, nodes: report("learn", done, nodes))
+        ex.stats.seconds["learn"] = qr.seconds
+    prune = None
+    if s.prune != "none":
+        c = model.cost
+        valid = all(_nonneg(p) for p in (c.running, c.per_mode, c.terminal)) and (
+            c.discount == 1.0 or c.discount_by == "mode")
+        if s.prune == "bound" and not valid:
+            raise MdlRuntimeError("prune: bound needs costs that are provably non-negative and a per-mode "
+                                  "discount; use prune: heuristic to prune anyway")
+        prune = BoundPruner(ex, beam=s.beam if s.prune == "heuristic" else 0)
+    t0 = time.perf_counter()
+    layers: Layers = explore(ex, N, lambda done: report("explore", done, None), prune)
+    t1 = time.perf_counter()
+    sol = solve(ex, layers, s.exactly)
+    ex.stats.seconds["dp"] = time.perf_counter() - t1
+    if qr is not None:
+        program_ids = q_program(ex, qr, N, s.exactly)
+        ex.stats.seconds["explore"] = ex.stats.seconds.get("explore", 0.0)
+    else:
+        program_ids = sol.program
+    modes = tuple(model.modes[a] for a in program_ids)
+    t2 = time.perf_counter()
+    trace = simulate(model, modes, system=system)
+    ex.stats.seconds["verify"] = time.perf_counter() - t2
+    learned = _graph_cost(ex, program_ids)
+    exact = sol.value
+    optimal = bool(np.isfinite(exact) and learned <= exact + 1e-9 * (1 + abs(exact))) or (
+        not np.isfinite(exact) and not np.isfinite(learned))
+    status, message = "ok", "optimal on the explored graph" if optimal else "not optimal on the explored graph"
+    if qr is not None and not qr.converged:
+        status, message = "incomplete", qr.message
+    elif qr is not None:
+        message = f"{qr.message}; {message}"
+    if not np.isfinite(exact):
+        status, message = "incomplete", "no program of at most N modes has a finite cost (a goal that cannot be reached?)"
+    pairs = sum(int((~ex.goal[d] if k else np.ones(d.size, bool)).sum()) for k, d in enumerate(layers.depth[:-1])) * ex.A
+    _ = t0
+    return LearnResult(
+        status, message, s.method, N, s.seed, modes, trace.cost, learned, exact, optimal,
+        layers.nodes, ex.size, pairs, qr.updates if qr else 0, qr.converged if qr else True, ex.stats, trace,
+    )

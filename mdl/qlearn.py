@@ -1,0 +1,250 @@
+"""Q-learning with simultaneous state exploration (the paper's §3 algorithm, and §4).
+
+Each update draws a known (state, depth) node with depth below N and a mode, integrates
+the transition if it is new (cached ever after), adds the successor node if unseen, and
+applies the update law of §2.2 with a "stop here" option worth the terminal cost.  Draws
+come in rounds so that the new transitions of a round are integrated in one batched call;
+the updates themselves then run one by one, in draw order, in a compiled loop.
+
+§4 biased exploration: with probability ``confidence`` c < 1 the mode of a draw is chosen
+by rank of its current Q (the lowest Q most likely, P proportional to 1/rank), otherwise
+uniformly.  The paper writes P proportional to Q, which in a cost-minimising problem would
+favour the worst pairs; the rank form implements the stated intent and needs no scale.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from .explorer import CHI, UNKNOWN, Explorer
+
+BIG = 1e300  # the pessimistic initial value: above any finite cost
+
+
+@numba.njit(cache=True, nogil=True)
+def _updates(Q, visits, nodes, acts, succ, cost, disc, succ_term, succ_end, schedule, alpha0, exactly):
+    """Apply len(nodes) Q-learning updates in order; returns the largest |change|."""
+    biggest = 0.0
+    A = Q.shape[1]
+    for i in range(nodes.size):
+        s, a, t = nodes[i], acts[i], succ[i]
+        if t < 0:
+            target = np.inf
+        else:
+            if succ_end[i]:
+                v = succ_term[i]
+            else:
+                v = np.inf if exactly else succ_term[i]
+                for b in range(A):
+                    if Q[t, b] < v:
+                        v = Q[t, b]
+            target = cost[i] + disc[i] * v
+        visits[s, a] += 1
+        if schedule == 0:
+            alpha = alpha0
+        elif schedule == 1:
+            alpha = 1.0 / visits[s, a]
+        else:
+            alpha = 1.0 / np.sqrt(visits[s, a])
+        old = Q[s, a]
+        if np.isinf(target) or alpha == 1.0:
+            new = target
+        else:
+            new = old + alpha * (target - old)
+        if new > BIG:
+            new = np.inf if np.isinf(target) else BIG
+        Q[s, a] = new
+        d = abs(new - old) if not (np.isinf(new) and np.isinf(old)) else 0.0
+        if d > biggest:
+            biggest = d
+    return biggest
+
+
+@dataclass(frozen=True)
+class QResult:
+    Q: np.ndarray  # (nodes, A)
+    node_xid: np.ndarray
+    node_depth: np.ndarray
+    updates: int
+    converged: bool
+    visited_all: bool
+    message: str
+    rounds: int
+    seconds: float
+
+
+class _Nodes:
+    """(distinct state, depth) nodes with a dense lookup table and growing Q rows."""
+
+    def __init__(self, N: int, A: int, init: float):
+        self.N, self.A, self.init = N, A, init
+        self.lookup = np.full((1024, N + 1), -1, dtype=np.int64)
+        self.xid = np.empty(1024, dtype=np.int64)
+        self.depth = np.empty(1024, dtype=np.int64)
+        self.Q = np.full((1024, A), init)
+        self.visits = np.zeros((1024, A), dtype=np.int64)
+        self.count = 0
+
+    def _reserve_nodes(self, need: int) -> None:
+        cap = self.xid.size
+        if need <= cap:
+            return
+        new = max(need, 2 * cap)
+        self.xid = np.concatenate([self.xid, np.empty(new - cap, dtype=np.int64)])
+        self.depth = np.concatenate([self.depth, np.empty(new - cap, dtype=np.int64)])
+        self.Q = np.concatenate([self.Q, np.full((new - cap, self.A), self.init)])
+        self.visits = np.concatenate([self.visits, np.zeros((new - cap, self.A), dtype=np.int64)])
+
+    def _reserve_states(self, S: int) -> None:
+        if S > self.lookup.shape[0]:
+            grown = np.full((max(S, 2 * self.lookup.shape[0]), self.N + 1), -1, dtype=np.int64)
+            grown[: self.lookup.shape[0]] = self.lookup
+            self.lookup = grown
+
+    def get_or_add(self, xids: np.ndarray, depth: np.ndarray, S: int) -> tuple[np.ndarray, np.ndarray]:
+        """Node ids for (xid, depth) pairs, adding unseen ones; returns (ids, new ids)."""
+        self._reserve_states(S)
+        ids = self.lookup[xids, depth]
+        missing = ids < 0
+        if not missing.any():
+            return ids, np.empty(0, dtype=np.int64)
+        pairs = np.unique(np.stack([xids[missing], depth[missing]], axis=1), axis=0)
+        new = np.arange(self.count, self.count + pairs.shape[0])
+        self._reserve_nodes(self.count + pairs.shape[0])
+        self.xid[new], self.depth[new] = pairs[:, 0], pairs[:, 1]
+        self.lookup[pairs[:, 0], pairs[:, 1]] = new
+        self.count += pairs.shape[0]
+        return self.lookup[xids, depth], new
+
+
+def _schedule(alpha: str) -> tuple[int, float]:
+    if alpha == "1/k":
+        return 1, 1.0
+    if alpha == "1/sqrt(k)":
+        return 2, 1.0
+    return 0, float(alpha)
+
+
+def _init_value(init: str) -> float:
+    if init == "pessimistic":
+        return BIG
+    if init == "optimistic":
+        return 0.0
+    return float(init)
+
+
+def q_learn(ex: Explorer, horizon: int, rng: np.random.Generator, progress=None) -> QResult:
+    """The paper's learning loop on a (possibly partly) explored machine."""
+    t0 = time.perf_counter()
+    s = ex.model.learn
+    N, A = horizon, ex.A
+    nodes = _Nodes(N, A, _init_value(s.init))
+    schedule, alpha0 = _schedule(s.alpha)
+    gamma, by_time = ex.model.cost.discount, ex.model.cost.discount_by == "time"
+    root, _ = nodes.get_or_add(np.array([ex.root]), np.array([0]), ex.size)
+    eligible = [root]  # node ids with depth < N that are not goal nodes
+    n_eligible = 1
+    updates, rounds = 0, 0
+    snapshot = None
+    since_check = 0
+    converged = visited_all = False
+    message = ""
+    budget = s.updates
+    biased = s.exploration == "biased"
+    while True:
+        pool = np.concatenate(eligible) if len(eligible) > 1 else eligible[0]
+        eligible = [pool]
+        pairs = pool.size * A
+        interval = s.interval or max(4 * pairs, 2000)
+        limit = budget or max(200 * pairs, 200_000)
+        R = int(min(max(2 * pool.size, 4096), 1 << 16))
+        pick = pool[rng.integers(0, pool.size, R)]
+        acts = rng.integers(0, A, R)
+        if biased:
+            use = rng.random(R) < s.confidence
+            if use.any():
+                acts[use] = _by_rank(nodes.Q[pick[use]], rng)
+        xid = nodes.xid[pick]
+        if (ex.table.next[xid, acts] == UNKNOWN).any():
+            # Integrate every known state not yet expanded in one batched call, not only
+            # the drawn ones: the cache fills ahead, while the known set still grows by
+            # draws alone, as in the paper's loop.
+            known = np.unique(nodes.xid[pool])
+            ex.ensure(known[(ex.table.next[known] == UNKNOWN).any(axis=1)])
+        nxt = ex.table.next[xid, acts]
+        depth = nodes.depth[pick] + 1
+        ok = nxt >= 0
+        succ = np.full(R, -1, dtype=np.int64)
+        if ok.any():
+            ids, new = nodes.get_or_add(nxt[ok], depth[ok], ex.size)
+            succ[ok] = ids
+            if new.size:
+                keep = (nodes.depth[new] < N) & ~ex.goal[nodes.xid[new]]
+                if keep.any():
+                    eligible.append(new[keep])
+        sx = np.where(ok, nxt, 0)
+        succ_term = ex.terminal[sx]
+        succ_end = (depth >= N) | ex.goal[sx]
+        cost = ex.table.cost[xid, acts]
+        if gamma == 1.0:
+            disc = np.ones(R)
+        elif by_time:
+            disc = gamma ** ex.table.tau[xid, acts]
+        else:
+            disc = np.full(R, gamma)
+        _updates(nodes.Q, nodes.visits, pick, acts, succ, cost, disc, succ_term, succ_end,
+                 schedule, alpha0, s.exactly)
+        updates += R
+        since_check += R
+        rounds += 1
+        if progress is not None:
+            progress(updates, nodes.count)
+        if since_check >= interval:
+            since_check = 0
+            pool_now = np.concatenate(eligible)
+            Qe = nodes.Q[pool_now]
+            visited_all = bool((nodes.visits[pool_now] > 0).all())
+            if snapshot is not None and snapshot[0] == pool_now.size and visited_all:
+                prev = snapshot[1]
+                both_inf = np.isinf(Qe) & np.isinf(prev)
+                diff = np.where(both_inf, 0.0, np.abs(Qe - prev))
+                if float(diff.max(initial=0.0)) < s.epsilon:
+                    converged = True
+                    message = f"Q stationary over {interval} updates (max change < {s.epsilon:g}), every pair visited"
+                    break
+            snapshot = (pool_now.size, Qe.copy())
+        if updates >= limit:
+            message = f"update budget of {limit} ran out before the Q-table became stationary"
+            break
+    return QResult(nodes.Q[: nodes.count].copy(), nodes.xid[: nodes.count].copy(),
+                   nodes.depth[: nodes.count].copy(), updates, converged, visited_all, message, rounds,
+                   time.perf_counter() - t0)
+
+
+def _by_rank(Q: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """One mode per row, P(mode) proportional to 1 / (rank of its Q + 1)."""
+    ranks = np.argsort(np.argsort(Q, axis=1, kind="stable"), axis=1, kind="stable")
+    w = 1.0 / (ranks + 1.0)
+    cdf = np.cumsum(w, axis=1)
+    u = rng.random(Q.shape[0]) * cdf[:, -1]
+    return (cdf < u[:, None]).sum(axis=1)
+
+
+def q_program(ex: Explorer, qr: QResult, N: int, exactly: bool) -> tuple[int, ...]:
+    """The greedy program under the learned Q."""
+    from .dp import read_program
+
+    table = {(int(x), int(k)): i for i, (x, k) in enumerate(zip(qr.node_xid, qr.node_depth))}
+
+    def q_of(k, x):
+        i = table.get((int(x), k))
+        return qr.Q[i] if i is not None else np.full(ex.A, np.inf)
+
+    return read_program(ex, q_of, N, exactly)
+
+
+__all__ = ["q_learn", "q_program", "QResult", "CHI"]
