@@ -78,6 +78,10 @@ def _fit(ir, shape: tuple[int, ...]):
     return Apply("stack", (ir,) * shape[0], Type("num", shape))
 
 
+def _a(noun: str) -> str:
+    return f"an {noun}" if noun[:1] in "aeiou" else f"a {noun}"
+
+
 def _key(name: str, indices: tuple[int, ...]) -> str:
     return f"{name}[{', '.join(map(str, indices))}]" if indices else name
 
@@ -379,7 +383,7 @@ class _Checker:
             extra = f"; did you mean '{hint[0]}'?" if hint else ""
             raise _err(f"undefined {kind} '{ref.name}'{extra}", ref)
         if entry.kind != kind:
-            raise _err(f"'{ref.name}' is a {entry.kind}, not a {kind}", ref)
+            raise _err(f"'{ref.name}' is {_a(entry.kind)}, not {_a(kind)}", ref)
         decl = entry.value
         family = decl.family
         if not ref.indices:
@@ -389,6 +393,8 @@ class _Checker:
                 raise _err(f"'{ref.name}' is a family; name one member, as {ref.name}[{family[0].name}]", ref)
             return [k for k in table if k.startswith(ref.name + "[")]
         if len(ref.indices) != len(family):
+            if not family:
+                raise _err(f"'{ref.name}' is not a family and takes no index", ref)
             raise _err(f"'{ref.name}' takes {len(family)} index{'es' if len(family) > 1 else ''}, got {len(ref.indices)}", ref)
         scope = self.scope((), "in a mode")
         choices = []
@@ -449,7 +455,7 @@ class _Checker:
                 if entry is None:
                     raise _err(f"undefined mode '{item.name}'", item)
                 if entry.kind != "mode":
-                    raise _err(f"'{item.name}' is a {entry.kind}, not a mode", item)
+                    raise _err(f"'{item.name}' is {_a(entry.kind)}, not a mode", item)
                 return entry.value
             count = static_int(item.count, self.scope((), "in a repeat count"), "a repeat count")
             if not 0 <= count <= MAX_REPEAT:

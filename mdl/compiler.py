@@ -109,7 +109,12 @@ def compile_margin(ir: Ir) -> Fn:
     Its zero set is the interrupt surface; the simulator refines event times on it and
     reads the transversality |L_f g| off its derivative along the flow.
     """
-    return _margin(ir)
+    inner = _margin(ir)
+
+    def fn(X, U=None, C=None):
+        return inner(X, U, C)
+
+    return fn
 
 
 def _margin(ir: Ir) -> Fn:
@@ -150,11 +155,11 @@ def _margin(ir: Ir) -> Fn:
     return lambda X, U, C: np.where(f(X, U, C), 1.0, -1.0)
 
 
-def affine_degree(ir: Ir, input_degree: tuple[int, ...] = ()) -> int:
+def affine_degree(ir: Ir, input_degree: tuple[tuple[int, int], ...] = ()) -> int:
     """0 if constant, 1 if affine in the state, 2 if anything else.
 
-    ``input_degree`` gives the degree of each input var (by start offset order) when the
-    input is itself a law of the state, so f(x, kappa(x)) can be classified as a whole.
+    ``input_degree`` holds (start offset, degree) pairs, one per input var, when the input
+    is itself a law of the state, so f(x, kappa(x)) can be classified as a whole.
     """
     if isinstance(ir, Const):
         return 0

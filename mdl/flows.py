@@ -40,6 +40,22 @@ class AffineFlow:
         self.h = h_cap if norm == 0 else min(h_cap, 0.5 / norm)
         self.E = scipy.linalg.expm(M * self.h)
         self.MT = np.ascontiguousarray(M.T)
+        self._eigen = self._diagonalise(M)
+
+    @staticmethod
+    def _diagonalise(M: np.ndarray):
+        """(lam, V, V^-1, x*) with x(s) = V e^{lam s} V^-1 (x - x*) + x*, when A is
+        invertible and well diagonalisable; None sends ``advance`` to the Taylor series."""
+        n = M.shape[0] - 2
+        A, b = M[:n, :n], M[:n, n + 1]
+        if n == 0 or np.linalg.cond(A) > 1e10:
+            return None
+        lam, V = np.linalg.eig(A)
+        if not np.all(np.isfinite(lam)) or np.linalg.cond(V) > 1e4:
+            return None
+        xstar = -np.linalg.solve(A, b)  # the equilibrium
+        Vinv = np.linalg.inv(V)
+        return lam, np.ascontiguousarray(V.T), np.ascontiguousarray(Vinv.T), xstar
 
     def first_step(self, Y: np.ndarray, h_max: np.ndarray) -> np.ndarray:
         return np.full(Y.shape[0], self.h)
@@ -59,6 +75,14 @@ class AffineFlow:
 
     def advance(self, Y: np.ndarray, s: np.ndarray) -> np.ndarray:
         """e^{Ms} [Y; 1] per row, for 0 <= s <= h."""
+        if self._eigen is not None and not np.iscomplexobj(Y):
+            lam, VT, VinvT, xstar = self._eigen
+            n = lam.size
+            c = (Y[:, :n] - xstar) @ VinvT
+            out = np.empty_like(Y)
+            out[:, :n] = ((c * np.exp(np.outer(s, lam))) @ VT).real + xstar
+            out[:, n] = Y[:, n] + s
+            return out
         Z = np.concatenate([Y, np.ones((Y.shape[0], 1), dtype=Y.dtype)], axis=1)
         term = Z
         out = Z.copy()

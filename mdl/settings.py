@@ -26,7 +26,7 @@ LEARN_SCHEMA = {
     "beam": ("int", 1, 10**9),
     "merge_tol": ("pos", None, None),
     "max_states": ("int", 1, 10**10),
-    "seed": ("int", 0, 2**63 - 1),
+    "seed": ("int", 0, 2**53),  # exact in the float a number literal is read as
 }
 SIM_SCHEMA = {
     "time_limit": ("pos", None, None),

@@ -167,7 +167,8 @@ def _name(e: ast.Name, scope: Scope) -> Ir:
         return ClockRef(entry.value)
     if kind in ("grid", "obstacle"):
         raise _err(f"'{e.id}' is a {kind}; use it as {'name[p]' if kind == 'grid' else 'inside(p, name)'}", e)
-    raise _err(f"'{e.id}' is a {kind}, not a value", e)
+    article = "an" if kind[0] in "aeiou" else "a"
+    raise _err(f"'{e.id}' is {article} {kind}, not a value", e)
 
 
 def _broadcast(a: Type, b: Type, node, verb: str) -> tuple[int, ...]:

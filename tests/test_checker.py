@@ -452,7 +452,6 @@ def test_setting_errors(block, message):
         check(block + "\n" + SYSTEM + "law k: u = x\n")
 
 
-@pytest.mark.xfail(strict=True, reason="parser bug: after an expression the contextual lexer reads 'learn' as a NAME")
 @pytest.mark.parametrize("kind", ["learn { horizon: 3 }", "simulate { rtol: 1e-3 }"])
 def test_settings_block_after_an_expression(kind):
     # planar.mdl without its cost block: the learn block follows an interrupt's expression

@@ -14,7 +14,7 @@ import pytest
 
 import mdl
 from mdl.compiler import affine_degree, compile_expr, compile_margin, jvp
-from mdl.model import Apply, ClockRef, Const
+from mdl.model import ClockRef, Const
 
 E = math.e
 PI = math.pi
@@ -699,7 +699,8 @@ def test_matrix_and_condition_shapes(B):
     X = np.tile([2.0, 3.0], (B, 1))
     X[:, 0] = np.arange(B)  # rows differ
     ir = law("([[x[1], 1], [2, x[2]]] * [[1, 0], [0, 2]]) * [1, 1]")
-    mat = ev(ir.args[0], X)  # [[x1, 2], [2, 2 x2]]
+    assert ir.args[0].op == "matmat"
+    mat = ev(ir.args[0], X)  # [[x1, 1], [2, x2]] @ diag(1, 2) = [[x1, 2], [2, 2 x2]]
     assert mat.shape == (B, 2, 2)
     close(mat[:, 0, 0], np.arange(B))
     close(mat[:, 1, 1], [6] * B)
@@ -714,4 +715,3 @@ def test_matrix_and_condition_shapes(B):
     g = jvp(compile_expr(law("x[1] * x")), X, np.ones_like(X))
     assert g.shape == (B, 2)
     close(g, X + X[:, :1])  # d(x1 x) along (1, 1) = x + x1
-    assert isinstance(ir, Apply)

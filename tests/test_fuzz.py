@@ -251,7 +251,7 @@ def test_random_text_never_crashes(workdir, text):
     both(text, workdir)
 
 
-@fuzz_settings(150)
+@fuzz_settings(300)
 @given(token_soup)
 def test_token_soup_never_crashes(workdir, text):
     both(text, workdir)
@@ -285,7 +285,22 @@ mutations = st.integers(0, len(PROGRAM_TEXTS) - 1).flatmap(lambda k: st.one_of(
     # replace one character
     st.tuples(st.integers(0, max(0, len(PROGRAM_TEXTS[k]) - 1)), st.sampled_from(list(" x0-[]{}(),:=\"'#.^"))).map(
         lambda ic: PROGRAM_TEXTS[k][: ic[0]] + ic[1] + PROGRAM_TEXTS[k][ic[0] + 1:]),
+    # replace one or two words by tokens: mostly still parses, so the checker sees it
+    st.lists(st.tuples(st.integers(0, len(_words(k)) - 1), st.sampled_from(TOKENS)), min_size=1, max_size=2).map(
+        lambda edits: _replace_words(_words(k), edits)),
 ))
+
+
+def _words(k):
+    return re.split(r"(\s+)", PROGRAM_TEXTS[k])
+
+
+def _replace_words(words, edits):
+    words = list(words)
+    for i, token in edits:
+        if not words[i].isspace():
+            words[i] = token
+    return "".join(words)
 
 
 def _swap(lines, i, j):
@@ -294,7 +309,7 @@ def _swap(lines, i, j):
     return lines
 
 
-@fuzz_settings(150)
+@fuzz_settings(300)
 @given(mutations)
 def test_damaged_programs_never_crash(workdir, text):
     both(text, workdir)
