@@ -217,6 +217,7 @@ class SimSettings:
     event_tol: float = 1e-12
     graze_tol: float = 1e-6
     semantics: str = "level"  # "level" | "edge"
+    backend: str = "auto"  # "auto" | "numpy" | "numba": compiled kernels for large batches
 
 
 @dataclass(frozen=True, eq=False)

@@ -38,6 +38,7 @@ SIM_SCHEMA = {
     "event_tol": ("pos", None, None),
     "graze_tol": ("pos", None, None),
     "semantics": ("choice", None, ("level", "edge")),
+    "backend": ("choice", None, ("auto", "numpy", "numba")),
 }
 ALPHA_SCHEDULES = ("1/k", "1/sqrt(k)")
 

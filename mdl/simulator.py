@@ -24,6 +24,7 @@ INTERRUPT, NOOP, TIME_LIMIT, DIVERGED, NAN, STEP_LIMIT = range(6)
 CAUSES = ("interrupt", "noop", "time_limit", "diverged", "nan", "step_limit")
 FINITE_CAUSES = (INTERRUPT, NOOP)
 MAX_STEPS = 200_000
+COMPILED_MIN_BATCH = 256  # below this, numpy's per-call overhead is smaller than a kernel launch
 
 
 @dataclass(frozen=True)
@@ -72,7 +73,12 @@ def run_mode(cm: CompiledMode, X0: np.ndarray, sim: SimSettings) -> Outcome:
     if X0.ndim != 2:
         raise ValueError("X0 must have shape (B, n)")
     with np.errstate(all="ignore"):
-        if cm.system.model.system.continuous:
+        kernel = _kernel_for(cm, X0.shape[0], sim)
+        if kernel is not None:
+            from .kernels import run_compiled
+
+            out = run_compiled(kernel[0], cm, kernel[1], X0, sim)
+        elif cm.system.model.system.continuous:
             out = _run_continuous(cm, X0, sim)
         else:
             out = _run_discrete(cm, X0, sim)
@@ -80,6 +86,19 @@ def run_mode(cm: CompiledMode, X0: np.ndarray, sim: SimSettings) -> Outcome:
         if fin.any():
             out["cost"][fin] += cm.system.mode_cost(out["x"][fin])
     return Outcome(**out)
+
+
+def _kernel_for(cm: CompiledMode, B: int, sim: SimSettings):
+    """(module, mode index) when this batch should run on the compiled kernels."""
+    if sim.backend == "numpy" or not cm.system.model.system.continuous:
+        return None
+    if sim.backend == "auto" and B < COMPILED_MIN_BATCH:
+        return None
+    k = cm.system.mode_index.get(cm.mode.key)
+    if k is None:
+        return None
+    module = cm.system.kernels
+    return None if module is None else (module, k)
 
 
 def _on_surface(cm: CompiledMode, Y: np.ndarray, m: np.ndarray, tol: float) -> np.ndarray:

@@ -177,6 +177,17 @@ class CompiledSystem:
     def modes(self) -> tuple[CompiledMode, ...]:
         return tuple(self.mode(m) for m in self.model.modes)
 
+    @cached_property
+    def mode_index(self) -> dict[str, int]:
+        return {m.key: k for k, m in enumerate(self.model.modes)}
+
+    @cached_property
+    def kernels(self):
+        """The compiled kernel module (mdl/kernels.py), or None when unsupported."""
+        from .kernels import load
+
+        return load(self)
+
     def terminal_cost(self, X: np.ndarray) -> np.ndarray:
         if self.terminal is None:
             return np.zeros(X.shape[0])

@@ -24,7 +24,7 @@ import traceback
 from pathlib import Path
 
 import pytest
-from hypothesis import HealthCheck, assume, example, given, settings
+from hypothesis import HealthCheck, Phase, example, given, settings
 from hypothesis import strategies as st
 
 import mdl
@@ -46,6 +46,8 @@ def fuzz_settings(default: int):
         derandomize=not os.environ.get("MDL_FUZZ_RANDOM"),
         database=None,
         print_blob=True,
+        # No "explain" phase: it re-runs a failing example many times for little gain here.
+        phases=(Phase.explicit, Phase.generate, Phase.shrink),
         suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
     )
 
@@ -175,6 +177,13 @@ def test_printed_expression_parses_back_equal(expr):
     assert mdl.format(parsed) == text
 
 
+def test_keyword_list_matches_the_grammar():
+    grammar = (REPO / "grammars" / "mdl.lark").read_text(encoding="utf-8")
+    grammar = re.sub(r"//[^\n]*", "", grammar)
+    quoted = set(re.findall(r'"([a-z]+)"', grammar))
+    assert quoted == KEYWORDS
+
+
 # ---- (b) robustness -------------------------------------------------------------------------
 
 DIAGNOSTIC = re.compile(r"^\S.*?(:\d+:\d+)?: error: \S")
@@ -222,6 +231,7 @@ def check_cli(data: str | bytes, folder: Path) -> None:
     assert code in (0, 1), f"exit code {code}: {stderr}"
     if code == 1:
         first = stderr.splitlines()[0] if stderr else ""
+        assert first.startswith(f"{path}:"), f"the diagnostic does not name {path}: {first!r}"
         assert DIAGNOSTIC.match(first), f"not a 'file:line:col: error:' line: {first!r}"
     else:
         assert out.getvalue().startswith(f"{path}: ok"), out.getvalue()

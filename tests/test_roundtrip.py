@@ -159,3 +159,25 @@ def test_comment_containing_a_line_separator_is_kept_whole(sep: str):
     formatted = mdl.format(tree)
     assert formatted == text
     assert mdl.parse(formatted, "sep.mdl") == tree
+
+
+@pytest.mark.parametrize("sep", ["\u2028", "\x0c", "\r"], ids=["u2028", "formfeed", "cr"])
+def test_string_containing_a_line_separator_keeps_comments_in_place(sep: str):
+    # Every later comment is scanned one line too far down: each `mdl fmt` pass moves it
+    # one statement further, so formatting is not even idempotent.
+    text = f'learn {{\n  method: "a{sep}b"\n}}\nconst a = 1\n// leads b\nconst b = 2  // trails b\nconst c = 3\n'
+    once = mdl.format(mdl.parse(text, "sep.mdl"))
+    assert mdl.format(mdl.parse(once, "sep.mdl")) == once, "formatting is not idempotent"
+    tree = mdl.parse(text, "sep.mdl")
+    assert tree.items[0].items[0].value.value == f"a{sep}b"
+    assert tree.items[2].comments == ("// leads b",)
+    assert tree.items[2].trailing == "// trails b"
+    assert once == text
+
+
+def test_form_feed_between_statements_keeps_comments_in_place():
+    # The grammar ignores \f as whitespace (a page break); the comment scanner counts it as a line.
+    text = "const a = 1\n\x0c\n// leads b\nconst b = 2\n"
+    tree = mdl.parse(text, "ff.mdl")
+    assert tree.items[1].comments == ("// leads b",)
+    assert tree.footer == ()

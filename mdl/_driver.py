@@ -1,0 +1,353 @@
+# The compiled simulation driver: the same semantics as mdl/simulator.py, one row at a
+# time, for numba.  This file is not imported: mdl/kernels.py appends its text to the
+# generated per-model functions ``field(k, y, dy, out)`` and ``level(k, y, dy)`` and
+# compiles the whole module, so the driver calls them directly.  Keep it in step with
+# simulator.py; tests/test_kernels.py compares the two on every shipped problem.
+# fmt: off
+import math
+import numba
+import numpy as np
+
+INTERRUPT, NOOP, TIME_LIMIT, DIVERGED, NAN, STEP_LIMIT = 0, 1, 2, 3, 4, 5
+MAX_STEPS = 200000
+
+
+@numba.njit(error_model="numpy", cache=True)
+def _affine_advance(y, s, MT, w, out, work):
+    # e^{Ms} [y; 1] by its Taylor series: ||M s|| <= 1/2 keeps 18 terms exact.  ``work``
+    # (3, w + 1) is scratch space: allocating per call would dominate the run time.
+    z = work[0]
+    t = work[1]
+    acc = work[2]
+    for i in range(w):
+        z[i] = y[i]
+        acc[i] = y[i]
+    z[w] = 1.0
+    acc[w] = 1.0
+    for kk in range(1, 18):
+        for j in range(w + 1):
+            v = 0.0
+            for i in range(w + 1):
+                v += z[i] * MT[i, j]
+            t[j] = v * s / kk
+        for j in range(w + 1):
+            z[j] = t[j]
+            acc[j] += t[j]
+    for i in range(w):
+        out[i] = acc[i]
+
+
+@numba.njit(error_model="numpy", cache=True)
+def _eigen_advance(y, s, lam, VT, VinvT, xstar, n, out):
+    # x(s) = V e^{lam s} V^-1 (x - x*) + x*, t(s) = t + s (see AffineFlow._diagonalise).
+    for j in range(n):
+        acc = 0.0
+        for q in range(n):
+            c = 0.0j
+            for i in range(n):
+                c += (y[i] - xstar[i]) * VinvT[i, q]
+            acc += (c * np.exp(lam[q] * s) * VT[q, j]).real
+        out[j] = acc + xstar[j]
+    out[n] = y[n] + s
+
+
+@numba.njit(error_model="numpy", cache=True)
+def _affine_step(y, E, w, out):
+    for j in range(w):
+        v = E[j, w]
+        for i in range(w):
+            v += E[j, i] * y[i]
+        out[j] = v
+
+
+@numba.njit(error_model="numpy", cache=True)
+def _rk_stages(k, y, h, A, B, K, w, out, tmp):
+    ns = B.size
+    field(k, y, y, K[0])
+    for s in range(1, ns):
+        for j in range(w):
+            acc = 0.0
+            for q in range(s):
+                acc += A[s, q] * K[q, j]
+            tmp[j] = y[j] + h * acc
+        field(k, tmp, tmp, K[s])
+    for j in range(w):
+        acc = 0.0
+        for q in range(ns):
+            acc += B[q] * K[q, j]
+        out[j] = y[j] + h * acc
+    field(k, out, out, K[ns])
+
+
+@numba.njit(error_model="numpy", cache=True)
+def _rk_error(y, y1, K, h, E3, E5, rtol, atol, w):
+    n5 = 0.0
+    n3 = 0.0
+    for j in range(w):
+        sc = atol + max(abs(y[j]), abs(y1[j])) * rtol
+        e5 = 0.0
+        e3 = 0.0
+        for q in range(E5.size):
+            e5 += E5[q] * K[q, j]
+            e3 += E3[q] * K[q, j]
+        e5 /= sc
+        e3 /= sc
+        n5 += e5 * e5
+        n3 += e3 * e3
+    denom = n5 + 0.01 * n3
+    if denom == 0.0:
+        return 0.0
+    return abs(h) * n5 / math.sqrt(denom * w)
+
+
+@numba.njit(error_model="numpy", cache=True)
+def _advance(k, affine, y, s, MT, A, B, K, w, out, tmp, work, eig):
+    if affine:
+        lam, VT, VinvT, xstar = eig
+        if lam.size:
+            _eigen_advance(y, s, lam, VT, VinvT, xstar, w - 1, out)
+        else:
+            _affine_advance(y, s, MT, w, out, work)
+    else:
+        _rk_stages(k, y, s, A, B, K, w, out, tmp)
+
+
+@numba.njit(error_model="numpy", cache=True)
+def _level_at(k, y, f, w):
+    field(k, y, y, f)
+    return level(k, y, f)
+
+
+@numba.njit(error_model="numpy", cache=True)
+def _hermite_peak(m0, m1, d0, d1, h):
+    a = 2 * m0 + h * d0 - 2 * m1 + h * d1
+    b = -3 * m0 - 2 * h * d0 + 3 * m1 - h * d1
+    c = h * d0
+    disc = b * b - 3 * a * c
+    best_s = -1.0
+    best_v = -np.inf
+    if disc < 0:
+        return best_s
+    for sign in (1.0, -1.0):
+        if abs(a) > 1e-300:
+            u = (-b + sign * math.sqrt(disc)) / (3 * a)
+        elif b != 0.0:
+            u = -c / (2 * b)
+        else:
+            continue
+        if 0.0 < u < 1.0 and 6 * a * u + 2 * b < 0:
+            pu = ((a * u + b) * u + c) * u + m0
+            if pu > best_v:
+                best_v = pu
+                best_s = u * h
+    return best_s
+
+
+@numba.njit(error_model="numpy", cache=True)
+def run_row(k, affine, Y0, r, n, w, cost_col, T, rtol, atol, event_tol, divergence, surf_tol, edge,
+            E, MT, h_aff, eig, A, B, E3, E5, out_x, out_res):
+    # Row r of Y0 in, row r of out_x (the end state) and out_res ([tau, running cost,
+    # cause, rate]) out; whole arrays and an index, not views, so the parallel loop
+    # does no reference counting.
+    res_x = out_x[r]
+    res = out_res[r]
+    ns = B.size
+    K = np.empty((ns + 1, w))
+    work = np.empty((3, w + 1))
+    f = np.empty(w)
+    tmp = np.empty(w)
+    y = Y0[r].copy()
+    y1 = np.empty(w)
+    ys = np.empty(w)
+    # -- entry: level semantics with the right-limit rule on the surface
+    for j in range(n):
+        if not math.isfinite(y[j]):
+            for i in range(n):
+                res_x[i] = y[i]
+            res[2] = NAN
+            res[1] = np.inf
+            return
+    m, dm, holds = _level_at(k, y, f, w)
+    inside = holds
+    g2 = 0.0
+    xn = 0.0
+    for i in range(n):
+        xn += y[i] * y[i]
+    for i in range(n):
+        for j in range(w):
+            tmp[j] = 0.0
+        tmp[i] = 1.0
+        _m, gi, _h = level(k, y, tmp)
+        g2 += gi * gi
+    if math.isfinite(m) and abs(m) <= surf_tol * (1.0 + math.sqrt(xn)) * math.sqrt(g2) + 1e-300:
+        inside = dm > 0.0
+    armed = True
+    if edge:
+        armed = not inside
+    elif inside:
+        for i in range(n):
+            res_x[i] = y[i]
+        res[0] = 0.0
+        res[1] = 0.0
+        res[2] = NOOP
+        return
+    # -- stepping
+    if affine:
+        h_try = min(h_aff, T)
+    else:
+        scale_d0 = 0.0
+        scale_d1 = 0.0
+        field(k, y, y, f)
+        for j in range(w):
+            sc = atol + abs(y[j]) * rtol
+            scale_d0 += (y[j] / sc) ** 2
+            scale_d1 += (f[j] / sc) ** 2
+        d0 = math.sqrt(scale_d0 / w)
+        d1 = math.sqrt(scale_d1 / w)
+        h_try = 1e-6 if (d0 < 1e-5 or d1 < 1e-5) else 0.01 * d0 / d1
+        h_try = min(h_try, T)
+    m0, d0v, _h0 = _level_at(k, y, f, w)
+    for _step in range(MAX_STEPS):
+        t = y[n]
+        hmax = T - t
+        if affine:
+            h = min(h_aff, hmax)
+            if h >= h_aff:
+                _affine_step(y, E, w, y1)
+            else:
+                _affine_advance(y, h, MT, w, y1, work)
+        else:
+            h = min(h_try, hmax)
+            accepted = False
+            for _try in range(60):
+                _rk_stages(k, y, h, A, B, K, w, y1, tmp)
+                err = _rk_error(y, y1, K, h, E3, E5, rtol, atol, w)
+                if not math.isfinite(err):
+                    accepted = True
+                    break
+                if err <= 1.0:
+                    fac = 10.0 if err == 0.0 else min(10.0, max(0.2, 0.9 * err ** (-1.0 / 8.0)))
+                    h_try = h * fac
+                    accepted = True
+                    break
+                h = h * min(1.0, max(0.2, 0.9 * err ** (-1.0 / 8.0)))
+            if not accepted:
+                for i in range(n):
+                    res_x[i] = y[i]
+                res[0] = y[n]
+                res[1] = np.inf
+                res[2] = STEP_LIMIT
+                return
+        finite = True
+        for j in range(w):
+            if not math.isfinite(y1[j]):
+                finite = False
+        if not finite:
+            for i in range(n):
+                res_x[i] = y[i]
+            res[0] = y[n]
+            res[1] = np.inf
+            res[2] = NAN
+            return
+        m1, d1v, hold1 = _level_at(k, y1, f, w)
+        hit = armed and hold1
+        right = h
+        if armed and not hold1:
+            spk = _hermite_peak(m0, m1, d0v, d1v, h)
+            if spk > 0.0:
+                _advance(k, affine, y, spk, MT, A, B, K, w, ys, tmp, work, eig)
+                _mp, _dp, hp = _level_at(k, ys, f, w)
+                if hp:
+                    hit = True
+                    right = spk
+        if hit:
+            lo = 0.0
+            hi = right
+            m_lo = m0
+            if right < h:
+                _advance(k, affine, y, hi, MT, A, B, K, w, ys, tmp, work, eig)
+                m_hi, _dh, _hh = _level_at(k, ys, f, w)
+            else:
+                m_hi = m1
+            tol_t = event_tol * (1.0 + t)
+            newton = np.nan
+            stale = 0
+            for _it in range(200):
+                width = hi - lo
+                if width <= tol_t:
+                    break
+                s = lo + 0.5 * width
+                if m_lo < 0.0 and m_hi > 0.0:
+                    sec = lo + width * m_lo / (m_lo - m_hi)
+                    if math.isfinite(sec):
+                        s = sec
+                use_newton = math.isfinite(newton) and lo < newton < hi
+                if use_newton:
+                    s = newton
+                elif stale >= 2:
+                    s = lo + 0.5 * width
+                s = min(max(s, lo + 0.25 * tol_t), hi - 0.25 * tol_t)
+                _advance(k, affine, y, s, MT, A, B, K, w, ys, tmp, work, eig)
+                ms, ds, ins = _level_at(k, ys, f, w)
+                newton = s - ms / ds if ds != 0.0 else np.nan
+                new_w = (s - lo) if ins else (hi - s)
+                if use_newton:
+                    stale = 0
+                elif new_w > 0.5 * width:
+                    stale += 1
+                else:
+                    stale = 0
+                if ins:
+                    hi = s
+                    m_hi = ms
+                else:
+                    lo = s
+                    m_lo = ms
+                if math.isfinite(newton) and abs(newton - s) < 0.5 * tol_t:
+                    newton = s - 0.5 * tol_t if ins else s + 0.5 * tol_t
+            _advance(k, affine, y, hi, MT, A, B, K, w, ys, tmp, work, eig)
+            _me, rate, _he = _level_at(k, ys, f, w)
+            for i in range(n):
+                res_x[i] = ys[i]
+            res[0] = ys[n]
+            res[1] = ys[cost_col] if cost_col >= 0 else 0.0
+            res[2] = INTERRUPT
+            res[3] = rate
+            return
+        big = 0.0
+        for i in range(n):
+            big = max(big, abs(y1[i]))
+        if big > divergence:
+            for i in range(n):
+                res_x[i] = y1[i]
+            res[0] = y1[n]
+            res[1] = np.inf
+            res[2] = DIVERGED
+            return
+        if y1[n] >= T * (1 - 1e-15):
+            for i in range(n):
+                res_x[i] = y1[i]
+            res[0] = y1[n]
+            res[1] = np.inf
+            res[2] = TIME_LIMIT
+            return
+        if edge and not hold1:
+            armed = True
+        for j in range(w):
+            y[j] = y1[j]
+        m0 = m1
+        d0v = d1v
+    for i in range(n):
+        res_x[i] = y[i]
+    res[0] = y[n]
+    res[1] = np.inf
+    res[2] = STEP_LIMIT
+
+
+@numba.njit(error_model="numpy", cache=True, parallel=True)
+def run_batch(k, affine, Y0, n, w, cost_col, T, rtol, atol, event_tol, divergence, surf_tol, edge,
+              E, MT, h_aff, lam, VT, VinvT, xstar, A, B, E3, E5, out_x, out_res):
+    eig = (lam, VT, VinvT, xstar)
+    for r in numba.prange(Y0.shape[0]):
+        run_row(k, affine, Y0, r, n, w, cost_col, T, rtol, atol, event_tol, divergence, surf_tol, edge,
+                E, MT, h_aff, eig, A, B, E3, E5, out_x, out_res)

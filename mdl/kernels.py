@@ -1,0 +1,156 @@
+"""Compiled simulation kernels: generated per model, compiled by numba, cached on disk.
+
+For a model whose expressions the code generator supports (everything but grid and
+obstacle lookups), one module holds ``field(k, y, dy, out)`` and ``level(k, y, dy)`` for
+every mode k and the driver of mdl/_driver.py, which runs whole batches of rows in
+parallel.  The module is written to a cache folder keyed by a hash of its text, so numba
+can cache the machine code and later runs start at once.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import os
+import sys
+from pathlib import Path
+
+import numba
+import numpy as np
+
+from .codegen import Emitter, Unsupported, check_source
+from .flows import _A, _B, _E3, _E5, AffineFlow
+from .model import SimSettings
+from .system import CompiledMode, CompiledSystem
+
+_DRIVER = Path(__file__).with_name("_driver.py")
+_LOADED: dict[str, object] = {}
+
+
+def cache_dir() -> Path:
+    root = os.environ.get("MDL_CACHE_DIR")
+    if root:
+        return Path(root)
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "mdl" / "kernels"
+
+
+def _mode_functions(cm: CompiledMode, k: int) -> list[str]:
+    lay = cm.layout
+    model = cm.system.model
+    sysm = model.system
+    em = Emitter(clock_cols=lay.clock_cols)
+    for var, ir in zip(sysm.inputs, cm.mode.law.assigns):
+        vals = em.emit(ir)
+        if len(vals) == 1 and var.size > 1:
+            vals = vals * var.size
+        for i, v in enumerate(vals):
+            em.inputs[var.start + i] = [v]
+    flows = []
+    for var, ir in zip(sysm.states, sysm.flow):
+        vals = em.emit(ir)
+        flows.extend(vals * var.size if len(vals) == 1 and var.size > 1 else vals)
+    body = list(em.lines)
+    outs = [f"out[{i}] = {v[0]}" for i, v in enumerate(flows)]
+    outs.append(f"out[{lay.n}] = 1.0")
+    for j, c in enumerate(lay.integral_clocks):
+        coords = sysm.clocks[c].coords
+        outs.append(f"out[{lay.n + 1 + j}] = math.sqrt({' + '.join(f'{flows[i][0]} * {flows[i][0]}' for i in coords)})")
+    if lay.cost_col is not None:
+        (run,) = em.emit(model.cost.running)[:1]
+        body = list(em.lines)
+        outs.append(f"out[{lay.cost_col}] = {run[0]}")
+    field = [f"def field_{k}(y, dy, out):"] + ["    " + s for s in body + outs]
+    # The level function re-emits the law so derivatives along dy flow through the inputs.
+    em2 = Emitter(clock_cols=lay.clock_cols)
+    for var, ir in zip(sysm.inputs, cm.mode.law.assigns):
+        vals = em2.emit(ir)
+        if len(vals) == 1 and var.size > 1:
+            vals = vals * var.size
+        for i, v in enumerate(vals):
+            em2.inputs[var.start + i] = [v]
+    m, dm = em2.margin(cm.mode.interrupt.cond)
+    (holds,) = em2.emit(cm.mode.interrupt.cond)
+    level = [f"def level_{k}(y, dy):"] + ["    " + s for s in em2.lines] + [f"    return {m}, {dm}, bool({holds[0]})"]
+    return field, level
+
+
+def build_source(system: CompiledSystem) -> str | None:
+    """The generated module text, or None when some expression is not supported."""
+    parts = ["import math", "import numba", "import numpy as np", "nan = np.nan", "inf = np.inf", ""]
+    deco = '@numba.njit(error_model="numpy", cache=True)'
+    try:
+        functions = [fn for k, cm in enumerate(system.modes) for fn in _mode_functions(cm, k)]
+    except Unsupported:
+        return None
+    names = {f"{kind}_{k}" for k in range(len(system.modes)) for kind in ("field", "level")} | {"bool"}
+    for fn in functions:
+        check_source("\n".join(fn), names)  # the generated text, before our fixed decorator
+        parts.extend([deco] + fn + [""])
+    generated = "\n".join(parts)
+    count = len(system.modes)
+    disp = [deco, "def field(k, y, dy, out):"]
+    for k in range(count):
+        disp.append(f"    {'if' if k == 0 else 'elif'} k == {k}:\n        field_{k}(y, dy, out)")
+    disp += ["", deco, "def level(k, y, dy):"]
+    for k in range(count):
+        disp.append(f"    {'if' if k == 0 else 'elif'} k == {k}:\n        return level_{k}(y, dy)")
+    disp.append("    return np.nan, np.nan, False")
+    return generated + "\n" + "\n".join(disp) + "\n\n" + _DRIVER.read_text(encoding="utf-8")
+
+
+def load(system: CompiledSystem):
+    """The compiled kernel module of a model (built and cached on first use), or None."""
+    src = build_source(system)
+    if src is None:
+        return None
+    digest = hashlib.sha1((src + numba.__version__ + sys.version).encode()).hexdigest()[:20]
+    if digest in _LOADED:
+        return _LOADED[digest]
+    folder = cache_dir()
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / f"mdl_kernel_{digest}.py"
+    if not path.exists():
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_text(src, encoding="utf-8")
+        os.replace(tmp, path)
+    spec = importlib.util.spec_from_file_location(f"mdl_kernel_{digest}", path)
+    module = importlib.util.module_from_spec(spec)
+    # numba's disk cache re-imports the module by name when it loads machine code.
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    _LOADED[digest] = module
+    return module
+
+
+def run_compiled(module, cm: CompiledMode, k: int, X0: np.ndarray, sim: SimSettings) -> dict:
+    """Run mode k of the kernel module from every row of X0; the result dict of run_mode."""
+    lay = cm.layout
+    B, n = X0.shape
+    Y0 = np.zeros((B, lay.width))
+    Y0[:, :n] = X0
+    affine = cm.affine is not None
+    if affine:
+        flow = AffineFlow(cm.affine, sim.time_limit)
+        E = np.ascontiguousarray(flow.E)
+        MT = np.ascontiguousarray(flow.MT)
+        h_aff = flow.h
+        eig = flow._eigen
+    else:
+        E = MT = np.zeros((1, 1))
+        h_aff = 0.0
+        eig = None
+    if eig is None:
+        lam, VT, VinvT, xstar = np.zeros(0, complex), np.zeros((0, 0), complex), np.zeros((0, 0), complex), np.zeros(0)
+    else:
+        lam, VT, VinvT = (np.ascontiguousarray(a, dtype=complex) for a in eig[:3])
+        xstar = np.ascontiguousarray(eig[3], dtype=float)
+    out_x = np.empty((B, n))
+    res = np.zeros((B, 4))
+    res[:, 3] = np.nan
+    module.run_batch(
+        k, affine, Y0, n, lay.width, -1 if lay.cost_col is None else lay.cost_col, sim.time_limit, sim.rtol,
+        sim.atol, sim.event_tol, sim.divergence, sim.event_tol * 1e3, cm.edge, E, MT, h_aff,
+        lam, VT, VinvT, xstar, _A, _B, _E3, _E5, out_x, res,
+    )
+    return {"x": out_x, "tau": res[:, 0], "cost": res[:, 1], "cause": res[:, 2].astype(np.int8), "rate": res[:, 3]}

@@ -1,0 +1,97 @@
+"""The picture of a robustness report: the nominal run, and perturbed final states
+against the ellipse the linear model predicts (the image of the ball under S)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .model import Model
+from .plot import _pyplot, trace_paths
+from .system import CompiledSystem
+
+
+def _plane(v: np.ndarray) -> np.ndarray:
+    """The first two coordinates of (K, n) points; a 1-D state is drawn on a line."""
+    return v[:, :2] if v.shape[1] >= 2 else np.column_stack([v[:, 0], np.zeros(len(v))])
+
+
+def ellipse(S: np.ndarray, radius: float, centre: np.ndarray, points: int = 200) -> np.ndarray:
+    """Boundary (points, 2) of P S B_radius + centre, P the projection on the first two
+    coordinates: the ellipse whose shape matrix is radius^2 (P S)(P S)^T."""
+    PS = _plane(S.T).T  # (2, n)
+    w, V = np.linalg.eigh(PS @ PS.T)
+    L = V * np.sqrt(np.maximum(w, 0.0))  # L L^T = (P S)(P S)^T
+    th = np.linspace(0.0, 2.0 * np.pi, points)
+    return _plane(centre[None, :])[0] + radius * (np.column_stack([np.cos(th), np.sin(th)]) @ L.T)
+
+
+def plot_robust(model: Model, report, path: str | Path) -> None:
+    """Two panels: the nominal run with its switch points; the final states zoomed in.
+
+    Draws to PNG or SVG by the file's suffix.  The right panel shows the perturbed final
+    states (Monte Carlo), their linear predictions x_f0 + S dx0, and the predicted
+    region: for a uniform ball the image of the ball under S, for normal perturbations
+    the 1- and 3-sigma ellipses.
+    """
+    plt = _pyplot()
+    sens = report.sensitivity
+    trace = sens.trace
+    system = CompiledSystem(model)
+    fig, (ax, az) = plt.subplots(1, 2, figsize=(12, 5.6))
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for i, (seg, p) in enumerate(zip(trace.segments, trace_paths(model, trace, system))):
+        q = _plane(p)
+        ax.plot(q[:, 0], q[:, 1], "-", color=colours[i % len(colours)], lw=1.8, label=f"{i + 1}: {seg.mode}")
+    x0 = _plane(sens.x0[None, :])[0]
+    ax.plot(*x0, "o", color="k", ms=6, zorder=5, label="x0")
+    for sw in sens.switches:
+        q = _plane(sw.state[None, :])[0]
+        graze = sw.cause == "interrupt" and not sw.transversality >= sens.graze_tol
+        ax.plot(*q, "X" if graze else "s", color="tab:red" if graze else "k", ms=8 if graze else 5, zorder=5)
+        ax.annotate(str(sw.index), q, textcoords="offset points", xytext=(5, 5), fontsize=9)
+    xf = _plane(sens.final_state[None, :])[0]
+    ax.plot(*xf, "*", color="tab:red", ms=12, zorder=6, label="x_f")
+    ax.set_title(f"{model.name}: nominal run ({len(sens.switches)} modes)")
+    ax.legend(loc="best", fontsize=7, framealpha=0.85)
+    _zoom(az, sens, report)
+    for a in (ax, az):
+        a.set_xlabel("x[1]")
+        a.set_ylabel("x[2]" if sens.matrix.shape[0] > 1 else "")
+    fig.tight_layout()
+    fig.savefig(str(path))
+    plt.close(fig)
+
+
+def _zoom(az, sens, report) -> None:
+    mc = report.monte_carlo
+    S, r = sens.matrix, report.radius
+    centre = mc.nominal if mc is not None else sens.final_state
+    finite_S = bool(np.all(np.isfinite(S)))
+    if finite_S:
+        if mc is not None and mc.distribution == "normal":
+            for k, style in ((1, "-"), (3, "--")):
+                e = ellipse(S, k * r, centre)
+                az.plot(e[:, 0], e[:, 1], style, color="tab:blue", lw=1.5, label=f"linear model, {k} sigma")
+        else:
+            e = ellipse(S, r, centre)
+            az.plot(e[:, 0], e[:, 1], "-", color="tab:blue", lw=1.5, label="S (ball of radius r): linear model")
+    if mc is not None:
+        ok = np.all(np.isfinite(mc.final_states), axis=1)
+        q = _plane(mc.final_states[ok])
+        az.plot(q[:, 0], q[:, 1], ".", color="tab:orange", ms=4, alpha=0.8, label=f"perturbed runs ({ok.sum()})")
+        if finite_S:
+            pred = _plane(centre[None, :] + mc.deltas[ok] @ S.T)
+            az.plot(pred[:, 0], pred[:, 1], "+", color="tab:blue", ms=4, alpha=0.5, label="x_f0 + S dx0")
+    c = _plane(centre[None, :])[0]
+    az.plot(*c, "*", color="tab:red", ms=12, zorder=6, label="x_f (nominal)")
+    title = f"final states, radius {r:.3g}"
+    if mc is not None:
+        title += f": spread/r {mc.spread_per_radius:.3g}, relative error {mc.relative_error:.2g}"
+        if mc.chi:
+            title += f", {mc.chi} chi-infinity"
+    az.set_title(title, fontsize=10)
+    az.legend(loc="best", fontsize=7, framealpha=0.85)
+    az.set_aspect("equal", adjustable="datalim")
+    az.ticklabel_format(useOffset=True, style="sci", scilimits=(-3, 3))
