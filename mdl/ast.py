@@ -142,6 +142,7 @@ SysItem = Union[StateDecl, InputDecl, Flow, ClockDecl]
 class System(Stmt):
     kind: str  # "continuous" | "discrete"
     items: tuple[SysItem, ...]
+    footer: tuple[str, ...] = field(default=(), kw_only=True)  # comments before the closing brace
 
 
 # ---- laws, interrupts, modes, programs -------------------------------------------------------
@@ -239,6 +240,7 @@ class CostItem(Stmt):
 @dataclass(frozen=True)
 class Cost(Stmt):
     items: tuple[CostItem, ...]
+    footer: tuple[str, ...] = field(default=(), kw_only=True)
 
 
 @dataclass(frozen=True)
@@ -256,6 +258,7 @@ class Setting(Stmt):
 class Settings(Stmt):
     kind: str  # "learn" | "simulate"
     items: tuple[Setting, ...]
+    footer: tuple[str, ...] = field(default=(), kw_only=True)
 
 
 @dataclass(frozen=True)

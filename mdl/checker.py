@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import difflib
 import itertools
+import re
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +17,7 @@ from .model import (
     ObstacleModel, ProgramModel, RepeatModel, StateRef, SystemModel, Type, Var, Apply, Const,
 )
 from .settings import check_settings
-from .typecheck import BUILTINS, Entry, Scope, const, lower, static_int
+from .typecheck import BUILTINS, KEYWORDS, Entry, Scope, const, lower, static_int
 
 MAX_FAMILY = 10_000
 MAX_REPEAT = 1_000_000
@@ -95,13 +96,27 @@ class _Checker:
         self.kind: str | None = None
 
     # ---- names -----------------------------------------------------------------------------
+    def name_span(self, node, name: str) -> Span:
+        """Where ``name`` is written in the statement ``node`` (the AST keeps no name spans)."""
+        sp = node.span
+        text = self.loaded.sources.get(sp.file, "")
+        lines = text.split("\n")
+        if 1 <= sp.line <= len(lines):
+            m = re.compile(rf"\b{re.escape(name)}\b").search(lines[sp.line - 1], max(0, sp.column - 1))
+            if m:
+                return Span(sp.file, sp.line, m.start() + 1, sp.line, m.end() + 1)
+        return sp
+
     def declare(self, name: str, entry: Entry, node) -> None:
+        where = self.name_span(node, name)
+        if name in KEYWORDS:
+            raise CheckError(f"'{name}' is a keyword and cannot be used as a name", where)
         if name in BUILTINS:
-            raise _err(f"'{name}' is a built-in name and cannot be redefined", node)
+            raise CheckError(f"'{name}' is a built-in name and cannot be redefined", where)
         if name in self.names and self.names[name].kind != "pending":
-            raise _err(f"'{name}' is already defined at {self.spans[name]}", node)
+            raise CheckError(f"'{name}' is already defined at {self.spans[name]}", where)
         self.names[name] = entry
-        self.spans[name] = node.span
+        self.spans[name] = where
 
     def scope(self, allow: tuple[str, ...], where: str) -> Scope:
         return Scope(self.names, frozenset(allow), where, self.kind)
@@ -121,7 +136,8 @@ class _Checker:
         for stmt in self.items:
             if isinstance(stmt, ast.Const):
                 if stmt.name in self.names:
-                    raise _err(f"'{stmt.name}' is already defined at {self.spans[stmt.name]}", stmt)
+                    raise CheckError(f"'{stmt.name}' is already defined at {self.spans[stmt.name]}",
+                                     self.name_span(stmt, stmt.name))
                 self.declare(stmt.name, Entry("pending"), stmt)
         consts = {}
         for stmt in self.of(ast.Const):

@@ -68,10 +68,10 @@ class MdlError(Exception):
         head = f"{span}: error: {self.message}"
         if self.source is None:
             return head
-        lines = self.source.splitlines()
+        lines = self.source.split("\n")  # as the lexer counts lines
         if not 1 <= span.line <= len(lines):
             return head
-        text = lines[span.line - 1].expandtabs(1)
+        text = lines[span.line - 1].rstrip("\r").expandtabs(1)
         width = 1
         if span.end_line == span.line and span.end_column > span.column:
             width = span.end_column - span.column

@@ -58,7 +58,15 @@ def _expand(module: ast.Module, base: Path, stack: list[Path], sources: dict[str
         if not isinstance(item, ast.Include):
             out.append(item)
             continue
-        target = (base / item.path).resolve()
+        if not item.path.endswith(".mdl"):
+            # Only MDL files can be included, so no file of any other kind is ever read.
+            raise CheckError(f"can only include .mdl files, not '{item.path}'", item.span, module.source)
+        try:
+            target = (base / item.path).resolve()
+            exists = target.is_file()
+        except (OSError, ValueError) as err:
+            raise CheckError(f"cannot include '{item.path[:80]}': {getattr(err, 'strerror', None) or err}",
+                             item.span, module.source) from None
         if target in stack:
             chain = " -> ".join(p.name for p in stack[stack.index(target):] + [target])
             raise CheckError(f"include cycle: {chain}", item.span, module.source)
@@ -66,7 +74,7 @@ def _expand(module: ast.Module, base: Path, stack: list[Path], sources: dict[str
             raise CheckError(
                 f"includes nested deeper than {MAX_INCLUDE_DEPTH} files", item.span, module.source
             )
-        if not target.is_file():
+        if not exists:
             raise CheckError(f"included file '{item.path}' not found (looked for {target})", item.span, module.source)
         try:
             child = parse_file(target)

@@ -13,6 +13,7 @@ from . import ast
 from .errors import MdlError, MdlSyntaxError, Span
 
 MAX_SOURCE_BYTES = 4_000_000
+MAX_DEPTH = 200  # nesting of the parse tree; deeper input is refused, not a RecursionError
 
 
 def grammar_path() -> Path:
@@ -274,7 +275,7 @@ def _syntax_error(err: UnexpectedInput, file: str, text: str) -> MdlSyntaxError:
         span = Span(file, err.line, err.column, err.line, err.column + 1)
         return MdlSyntaxError(msg, span, text)
     if isinstance(err, UnexpectedEOF) or (isinstance(err, UnexpectedToken) and err.token.type == "$END"):
-        lines = text.splitlines() or [""]
+        lines = text.rstrip().split("\n")  # the end of the last line with text on it
         line = len(lines)
         col = len(lines[-1]) + 1
         expected = getattr(err, "expected", None) or getattr(err, "accepts", None) or ()
@@ -283,20 +284,25 @@ def _syntax_error(err: UnexpectedInput, file: str, text: str) -> MdlSyntaxError:
     assert isinstance(err, UnexpectedToken)
     tok = err.token
     span = _tok_span(tok, file)
+    if str(tok) == "'":
+        return MdlSyntaxError("unexpected \"'\" (a derivative is written only as `flow x' = ...`)", span, text)
     return MdlSyntaxError(f"unexpected {_describe(tok)}{_expected(err.accepts or err.expected)}", span, text)
 
 
 def _decode(data: bytes, file: str) -> str:
-    if b"\x00" in data:
-        pos = data.index(b"\x00")
+    def at(pos: int) -> Span:
         line = data.count(b"\n", 0, pos) + 1
-        raise MdlSyntaxError("this is a binary file, not MDL text (NUL byte)", Span(file, line, 1, line, 2))
+        start = data.rfind(b"\n", 0, pos) + 1
+        col = len(data[start:pos].decode("utf-8", "replace")) + 1
+        return Span(file, line, col, line, col + 1)
+
+    shown = data.decode("utf-8", "replace").replace("\x00", " ")  # for the source line only
+    if b"\x00" in data:
+        raise MdlSyntaxError("this is a binary file, not MDL text (NUL byte)", at(data.index(b"\x00")), shown)
     try:
         return data.decode("utf-8")
     except UnicodeDecodeError as err:
-        line = data.count(b"\n", 0, err.start) + 1
-        col = err.start - (data.rfind(b"\n", 0, err.start) + 1) + 1
-        raise MdlSyntaxError(f"invalid UTF-8 byte 0x{data[err.start]:02x}", Span(file, line, col, line, col + 1)) from None
+        raise MdlSyntaxError(f"invalid UTF-8 byte 0x{data[err.start]:02x}", at(err.start), shown) from None
 
 
 def parse(text: str | bytes, file: str = "<string>") -> ast.Module:
@@ -323,7 +329,9 @@ def parse(text: str | bytes, file: str = "<string>") -> ast.Module:
     if text.startswith("\ufeff"):
         text = text[1:]
     try:
-        module = _ToAst(file).transform(_parser().parse(text))
+        tree = _parser().parse(text)
+        _check_depth(tree, file, text)
+        module = _ToAst(file).transform(tree)
     except UnexpectedInput as err:
         raise _syntax_error(err, file, text) from None
     except VisitError as err:
@@ -338,6 +346,22 @@ def parse(text: str | bytes, file: str = "<string>") -> ast.Module:
     return ast.Module(module.items, module.footer, text, span=module.span)
 
 
+def _check_depth(tree, file: str, text: str) -> None:
+    """Refuse trees nested deeper than MAX_DEPTH, found without recursion; the error
+    points at the start of the outermost expression of the statement."""
+    stack = [(tree, 1, tree)]
+    while stack:
+        node, depth, top = stack.pop()
+        if depth > MAX_DEPTH:
+            meta = top.meta
+            span = Span(file, getattr(meta, "line", 1), getattr(meta, "column", 1),
+                        getattr(meta, "line", 1), getattr(meta, "column", 1) + 1)
+            raise MdlSyntaxError(f"expression nested too deeply (more than {MAX_DEPTH} levels)", span, text)
+        for c in node.children:
+            if hasattr(c, "children"):
+                stack.append((c, depth + 1, c if depth <= 2 and depth + 1 == 3 else top))
+
+
 def _scan_comments(text: str) -> list[tuple[int, int, str]]:
     """(line, column, text) of every ``//`` comment outside a string.
 
@@ -345,7 +369,8 @@ def _scan_comments(text: str) -> list[tuple[int, int, str]]:
     callback would have to carry per-parse state.
     """
     found = []
-    for lineno, line in enumerate(text.splitlines(), start=1):
+    # Lines are counted at "\n" only, as the lexer counts them.
+    for lineno, line in enumerate(text.split("\n"), start=1):
         in_string = False
         for col, ch in enumerate(line):
             if ch == '"':

@@ -162,7 +162,7 @@ def _stmt_lines(stmt) -> list[str]:
     if isinstance(stmt, ast.ClockDecl):
         return [f"clock {stmt.name} = {stmt.func}({', '.join(expr_text(a) for a in stmt.args)})"]
     if isinstance(stmt, ast.System):
-        return _block(f"system {stmt.kind}", stmt.items)
+        return _block(f"system {stmt.kind}", stmt.items, stmt.footer)
     if isinstance(stmt, ast.Law):
         assigns = ", ".join(f"{a.name} = {expr_text(a.expr)}" for a in stmt.assigns)
         return [f"law {stmt.name}{_family(stmt.family)}: {assigns}"]
@@ -187,11 +187,11 @@ def _stmt_lines(stmt) -> list[str]:
         per = f" per {stmt.per}" if stmt.per else ""
         return [f"{stmt.key}: {expr_text(stmt.expr)}{per}"]
     if isinstance(stmt, ast.Cost):
-        return _block("cost", stmt.items)
+        return _block("cost", stmt.items, stmt.footer)
     if isinstance(stmt, ast.Setting):
         return [f"{stmt.key}: {expr_text(stmt.value)}"]
     if isinstance(stmt, ast.Settings):
-        return _block(stmt.kind, stmt.items)
+        return _block(stmt.kind, stmt.items, stmt.footer)
     if isinstance(stmt, ast.Grid):
         return [f"grid {stmt.name} = ["] + [f'{INDENT}"{row}",' for row in stmt.rows] + ["]"]
     if isinstance(stmt, ast.Obstacle):
@@ -207,14 +207,15 @@ def _with_comments(stmt: ast.Stmt) -> list[str]:
     return lines
 
 
-def _block(head: str, items) -> list[str]:
-    if not items:
+def _block(head: str, items, footer=()) -> list[str]:
+    if not items and not footer:
         return [head + " {", "}"]
     lines = [head + " {"]
     for k, item in enumerate(items):
         if k and item.blank_before:
             lines.append("")
         lines.extend(INDENT + line if line else line for line in _with_comments(item))
+    lines.extend(INDENT + c for c in footer)
     lines.append("}")
     return lines
 

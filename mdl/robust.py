@@ -100,8 +100,12 @@ class Switch:
     rate : float
         L_F g = grad . F, the rate of the level function along the flow.
     transversality : float
-        |L_F g| / (|grad g| |F|) in [0, 1]: the cosine between the flow and the surface
-        normal in the same coordinates; NaN for a no-op.
+        |L_F g| / (|grad g| |F|) in [0, 1] over the coordinates the guard reads: the
+        cosine between the flow and the surface normal; NaN for a no-op.
+    flip_radius : float
+        First-order size of the perturbation of x0 that would flip whether the interrupt
+        holds at the mode's entry, |g| / |grad_x g . S_prefix|: beyond it a no-op appears
+        or disappears and the string's switching structure changes (inf if it cannot).
     """
 
     index: int
@@ -118,6 +122,7 @@ class Switch:
     grad: np.ndarray
     rate: float
     transversality: float
+    flip_radius: float
 
 
 @dataclass(frozen=True, eq=False)
@@ -140,6 +145,11 @@ class Sensitivity:
         return tuple(s.transversality for s in self.switches)
 
     @property
+    def flip_radius(self) -> float:
+        """The smallest first-order perturbation of x0 that changes the switching structure."""
+        return min((s.flip_radius for s in self.switches), default=math.inf)
+
+    @property
     def singular_values(self) -> np.ndarray:
         with np.errstate(all="ignore"):
             if not np.all(np.isfinite(self.matrix)):
@@ -155,7 +165,10 @@ class MonteCarlo:
     each run ended (NaN rows for chi-infinity), ``causes`` the cause of the mode that ended
     each run.  Spreads are |x_f - x_f0|, errors |x_f - x_f0 - S dx0| over finite runs;
     ``relative_error`` = error_mean / spread_mean; ``linear_max`` = sigma_max(S) radius,
-    the largest spread the linear model allows on the ball.
+    the largest spread the linear model allows on the ball (for normal perturbations
+    sigma_max(S) radius sqrt(n)).  ``changed`` counts finite runs whose pattern of no-ops
+    differs from the nominal one: the switching structure changed, which no linear model
+    follows.
     """
 
     radius: float
@@ -164,6 +177,7 @@ class MonteCarlo:
     finite: int
     chi: int
     chi_causes: tuple[tuple[str, int], ...]
+    changed: int
     spread_mean: float
     spread_max: float
     error_mean: float
@@ -383,15 +397,27 @@ def _kink(cm: CompiledMode, Y: np.ndarray, cols: list[int], grad: np.ndarray):
     return None
 
 
-def _switch(model: Model, cm: CompiledMode, index: int, seg) -> Switch:
+def _flip_radius(cm: CompiledMode, x_start: np.ndarray, prefix: np.ndarray) -> float:
+    """|g| / |grad_x g . prefix| at the mode's entry (clocks at zero); inf if flat."""
+    n = cm.layout.n
+    Y = np.zeros(cm.layout.width)
+    Y[:n] = x_start
+    with np.errstate(all="ignore"):
+        g = float(np.real(cm.level(Y[None, :]))[0])
+        w = np.linalg.norm(_gradient(cm, Y, list(range(n))) @ prefix)
+        return float(abs(g) / w) if w > 0 else math.inf
+
+
+def _switch(model: Model, cm: CompiledMode, index: int, seg, prefix: np.ndarray) -> Switch:
     lay = cm.layout
     n = lay.n
     x_start, x_h = np.array(seg.start_state), np.array(seg.state)
     name = model.mode_name(cm.mode)
+    flip = _flip_radius(cm, x_start, prefix)
     if seg.cause == "noop":
         eye = np.eye(n)
         return Switch(index, name, "noop", 0.0, x_start, x_h, eye, np.zeros(n), eye, eye,
-                      np.full(n, np.nan), np.full(n + 1, np.nan), math.nan, math.nan)
+                      np.full(n, np.nan), np.full(n + 1, np.nan), math.nan, math.nan, flip)
     Psi, clocks_h = _flow_jacobian(cm, x_start, seg.duration)
     Y = np.zeros(lay.width)
     Y[:n], Y[n] = x_h, seg.duration
@@ -424,7 +450,7 @@ def _switch(model: Model, cm: CompiledMode, index: int, seg) -> Switch:
         seen = _seen_columns(cm)
         transversality = abs(rate) / (np.linalg.norm(grad[seen]) * np.linalg.norm(F[seen]))
     return Switch(index, name, "interrupt", float(seg.duration), x_start, x_h, phi, dtau, jac, saltation,
-                  F[:n].copy(), grad, rate, float(transversality))
+                  F[:n].copy(), grad, rate, float(transversality), flip)
 
 
 # ---- 1. sensitivity -------------------------------------------------------------------------
@@ -484,7 +510,7 @@ def sensitivity(
         if jumps and seg.cause != "noop":
             warnings.append(f"switch {k} ({seg.mode}): the closed loop uses {', '.join(jumps)}; a discontinuity "
                             "of the vector field crossed inside the mode is not accounted for")
-        sw = _switch(model, system.mode(mode), k, seg)
+        sw = _switch(model, system.mode(mode), k, seg, S)
         if sw.cause == "interrupt" and not sw.transversality >= tol:
             warnings.append(f"grazing switch {k} ({seg.mode}): |L_f g| / (|grad g| |f|) = {sw.transversality:.3g} "
                             f"< {tol:.3g}; the first-order analysis does not hold near it")
@@ -551,13 +577,15 @@ def monte_carlo(
     X = np.vstack([sens.x0, sens.x0 + D])
     cause = np.full(X.shape[0], NOOP, dtype=np.int8)
     alive = np.ones(X.shape[0], dtype=bool)
-    for mode in sens.trace.modes:
+    changed = np.zeros(X.shape[0], dtype=bool)
+    for mode, seg in zip(sens.trace.modes, sens.trace.segments):
         idx = np.nonzero(alive)[0]
         if idx.size == 0:
             break
         out = run_mode(system.mode(mode), X[idx], model.simulate)
         X[idx], cause[idx] = out.x, out.cause
         alive[idx] = out.finite
+        changed[idx] |= (out.cause == NOOP) != (seg.cause == "noop")
     if not alive[0]:
         raise MdlRuntimeError("the nominal run did not complete in the batched rerun")
     x_f0 = X[0]
@@ -577,7 +605,7 @@ def monte_carlo(
     s_mean, s_max, e_mean, e_max = stat(np.mean, spread), stat(np.max, spread), stat(np.mean, error), stat(np.max, error)
     rel = e_mean / s_mean if s_mean > 0 else math.nan
     return MonteCarlo(radius, samples, distribution, int(ok.sum()), int((~ok).sum()), tuple(chi.items()),
-                      s_mean, s_max, e_mean, e_max, rel, linear_max, s_max / radius, x_f0.copy(), D, Xf, causes)
+                      int((changed[1:] & ok).sum()), s_mean, s_max, e_mean, e_max, rel, linear_max, s_max / radius, x_f0.copy(), D, Xf, causes)
 
 
 # ---- 3. optimality --------------------------------------------------------------------------
@@ -722,6 +750,14 @@ def analyse(
     opt = optimality(model, sens.trace.modes, radius, optimality_samples, rng, horizon, system=system) \
         if optimality_samples else None
     warnings = list(sens.warnings)
+    for sw in sens.switches:
+        if sw.flip_radius < radius:
+            warnings.append(f"switch {sw.index} ({sw.mode}): a perturbation of x0 of about {sw.flip_radius:.3g} "
+                            f"(< radius {radius:.3g}) flips whether its interrupt holds at entry, so a no-op "
+                            "appears or disappears; the linear model holds only well inside that")
+    if mc is not None and mc.changed:
+        warnings.append(f"{mc.changed} of {mc.samples} perturbed runs switched with another pattern of no-ops "
+                        "than the nominal run")
     if mc is not None and mc.chi:
         warnings.append(f"{mc.chi} of {mc.samples} perturbed runs ended in chi-infinity "
                         f"({', '.join(f'{c}: {k}' for c, k in mc.chi_causes)})")
@@ -757,10 +793,11 @@ def robust_json(report: RobustReport) -> str:
         "final_state": s.final_state,
         "sensitivity": s.matrix,
         "singular_values": s.singular_values,
+        "flip_radius": s.flip_radius,
         "graze_tol": s.graze_tol,
         "margins": [
             {"switch": w.index, "mode": w.mode, "cause": w.cause, "tau": w.tau, "state": w.state,
-             "rate": w.rate, "margin": w.transversality, "dtau": w.dtau,
+             "rate": w.rate, "margin": w.transversality, "flip_radius": w.flip_radius, "dtau": w.dtau,
              "grazing": w.cause == "interrupt" and not w.transversality >= s.graze_tol}
             for w in s.switches
         ],
@@ -772,7 +809,8 @@ def robust_json(report: RobustReport) -> str:
     if mc is not None:
         record["monte_carlo"] = {
             "radius": mc.radius, "samples": mc.samples, "distribution": mc.distribution, "finite": mc.finite,
-            "chi_infinity": mc.chi, "chi_causes": dict(mc.chi_causes), "spread_mean": mc.spread_mean,
+            "chi_infinity": mc.chi, "chi_causes": dict(mc.chi_causes), "changed": mc.changed,
+            "spread_mean": mc.spread_mean,
             "spread_max": mc.spread_max, "error_mean": mc.error_mean, "error_max": mc.error_max,
             "relative_error": mc.relative_error, "linear_max": mc.linear_max,
             "spread_per_radius": mc.spread_per_radius,

@@ -25,6 +25,11 @@ ARITY = {
     "clearance": (2, 2),
 }
 BUILTINS = frozenset(ARITY) | frozenset(CLOCKS) | {"true", "false", "distance", "rect", "polygon", "circle"}
+# The grammar's keywords: the contextual lexer lets some through as names, but a name
+# spelled like a keyword could never be used everywhere, so it is refused.
+KEYWORDS = frozenset("""problem include const system continuous discrete state input flow next clock law
+interrupt edge mode modes program repeat cost per learn simulate grid obstacle if then else or and
+not true false in""".split())
 MAX_ELEMENTS = 100_000
 
 
@@ -166,7 +171,8 @@ def _name(e: ast.Name, scope: Scope) -> Ir:
     if kind == "clock":
         return ClockRef(entry.value)
     if kind in ("grid", "obstacle"):
-        raise _err(f"'{e.id}' is a {kind}; use it as {'name[p]' if kind == 'grid' else 'inside(p, name)'}", e)
+        use = "name[p]" if kind == "grid" else "inside(p, name)"
+        raise _err(f"'{e.id}' is {'a grid' if kind == 'grid' else 'an obstacle'}; use it as {use}", e)
     article = "an" if kind[0] in "aeiou" else "a"
     raise _err(f"'{e.id}' is {article} {kind}, not a value", e)
 
