@@ -128,19 +128,58 @@ def _hermite_peak(m0, m1, d0, d1, h):
     best_v = -np.inf
     if disc < 0:
         return best_s
-    for sign in (1.0, -1.0):
-        if abs(a) > 1e-300:
-            u = (-b + sign * math.sqrt(disc)) / (3 * a)
-        elif b != 0.0:
-            u = -c / (2 * b)
+    # The cancellation-free roots of 3a u^2 + 2b u + c, as in simulator._hermite_peak: a
+    # margin quadratic in time has a ~ 1e-17, and (-b + sqrt(disc)) / (3a) is then noise.
+    q = -(b + (1.0 if b >= 0 else -1.0) * math.sqrt(disc))
+    for which in range(2):
+        if which == 0:
+            if a == 0.0:
+                continue
+            u = q / (3 * a)
         else:
-            continue
+            if q == 0.0:
+                continue
+            u = c / q
         if 0.0 < u < 1.0 and 6 * a * u + 2 * b < 0:
             pu = ((a * u + b) * u + c) * u + m0
             if pu > best_v:
                 best_v = pu
                 best_s = u * h
     return best_s
+
+
+@numba.njit(error_model="numpy", cache=True)
+def _peak_search(k, affine, y, h, m0, m1, d0, d1, tol_t, MT, A, B, K, w, ys, tmp, work, eig, f):
+    # simulator._interior_hit after its Hermite peak: bracket the margin's peak by the
+    # sign of its rate, probing where the end tangents meet, until they bound it below 0.
+    lo = 0.0
+    hi = h
+    mlo = m0
+    mhi = m1
+    dlo = d0
+    dhi = d1
+    for _it in range(60):
+        meet = (mhi - mlo + dlo * lo - dhi * hi) / (dlo - dhi)
+        if not (mlo + dlo * (meet - lo) >= 0.0 and hi - lo > tol_t):
+            return -1.0
+        width = hi - lo
+        s = meet if math.isfinite(meet) else lo + 0.5 * width
+        s = min(max(s, lo + 0.25 * width), hi - 0.25 * width)
+        _advance(k, affine, y, s, MT, A, B, K, w, ys, tmp, work, eig)
+        ms, ds, ins = _level_at(k, ys, f, w)
+        if ins:
+            return s
+        if ds == 0.0 or not (math.isfinite(ms) and math.isfinite(ds)):
+            return -1.0
+        if ds > 0.0:
+            lo = s
+            mlo = ms
+            dlo = ds
+        else:
+            hi = s
+            mhi = ms
+            dhi = ds
+    return -1.0
 
 
 @numba.njit(error_model="numpy", cache=True)
@@ -204,8 +243,22 @@ def run_row(k, affine, Y0, r, n, w, cost_col, T, rtol, atol, event_tol, divergen
             scale_d1 += (f[j] / sc) ** 2
         d0 = math.sqrt(scale_d0 / w)
         d1 = math.sqrt(scale_d1 / w)
-        h_try = 1e-6 if (d0 < 1e-5 or d1 < 1e-5) else 0.01 * d0 / d1
-        h_try = min(h_try, T)
+        h0 = 1e-6 if (d0 < 1e-5 or d1 < 1e-5) else 0.01 * d0 / d1
+        h0 = min(h0, T)
+        # The rest of Hairer's estimate, as RungeKuttaFlow.first_step: without it the two
+        # backends started from different steps and disagreed wherever steps matter (the
+        # state where a NaN run is abandoned, crossings found inside a step).
+        for j in range(w):
+            tmp[j] = y[j] + h0 * f[j]
+        field(k, tmp, tmp, ys)
+        d2 = 0.0
+        for j in range(w):
+            sc = atol + abs(y[j]) * rtol
+            d2 += ((ys[j] - f[j]) / sc) ** 2
+        d2 = math.sqrt(d2 / w) / max(h0, 1e-300)
+        big = max(d1, d2)
+        h1 = max(1e-6, h0 * 1e-3) if big <= 1e-15 else (0.01 / max(big, 1e-300)) ** (1.0 / 8.0)
+        h_try = min(min(100 * h0, h1), T)
     m0, d0v, _h0 = _level_at(k, y, f, w)
     for _step in range(MAX_STEPS):
         t = y[n]
@@ -258,6 +311,12 @@ def run_row(k, affine, Y0, r, n, w, cost_col, T, rtol, atol, event_tol, divergen
                 _advance(k, affine, y, spk, MT, A, B, K, w, ys, tmp, work, eig)
                 _mp, _dp, hp = _level_at(k, ys, f, w)
                 if hp:
+                    hit = True
+                    right = spk
+            if not hit and d0v > 0.0 and d1v < 0.0:
+                spk = _peak_search(k, affine, y, h, m0, m1, d0v, d1v, event_tol * (1.0 + t), MT, A, B, K, w,
+                                   ys, tmp, work, eig, f)
+                if spk > 0.0:
                     hit = True
                     right = spk
         if hit:

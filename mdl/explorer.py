@@ -9,7 +9,10 @@ graph of (state, depth) nodes is layered, so the horizon is never lost by mergin
 
 from __future__ import annotations
 
+import multiprocessing
+import os
 import time
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -22,6 +25,15 @@ from .system import CompiledSystem
 CHI = -1  # the absorbing chi-infinity state
 UNKNOWN = -2  # transition not integrated yet
 CHUNK = 1 << 16  # (state, mode) pairs per batched call
+PARALLEL_MIN = 20_000  # pairs in one ensure() before worker processes are worth their start
+
+# The system the worker processes expand with: set before the pool forks, so the
+# compiled closures (which cannot be pickled) reach the workers by inheritance.
+_WORKER: dict = {}
+
+
+def _expand_in_worker(X: np.ndarray) -> "Expansion":
+    return expand_chunk(_WORKER["system"], X, _WORKER["modes"], _WORKER["sim"])
 
 
 class StateIndex:
@@ -147,6 +159,7 @@ class Explorer:
         self.stats = Stats()
         self.terminal = np.empty(0)
         self.goal = np.empty(0, dtype=bool)
+        self._pool: ProcessPoolExecutor | None = None
         ids, _ = self.index.insert(model.system.x0[None, :])
         self.root = int(ids[0])
         self._grow()
@@ -172,12 +185,45 @@ class Explorer:
         xids = np.unique(xids)
         todo = xids[(self.table.next[xids] == UNKNOWN).any(axis=1)]
         modes = tuple(range(self.A))
-        for start in range(0, todo.size, max(1, CHUNK // self.A)):
-            chunk = todo[start:start + max(1, CHUNK // self.A)]
+        step = max(1, CHUNK // self.A)
+        chunks = [todo[i:i + step] for i in range(0, todo.size, step)]
+        pool = self._workers(todo.size * self.A)
+        if pool is not None:
+            # Each row's result does not depend on the other rows of its batch, so
+            # splitting a frontier between processes changes nothing but the time.
+            parts = [c for chunk in chunks for c in np.array_split(chunk, self._nworkers) if c.size]
+            results = pool.map(_expand_in_worker, [self.index.xs[c] for c in parts])
+            for part, exp in zip(parts, results):
+                self._store(part, exp)
+                if progress is not None:
+                    progress(part.size)
+            return
+        for chunk in chunks:
             exp = expand_chunk(self.system, self.index.xs[chunk], modes, self.sim)
             self._store(chunk, exp)
             if progress is not None:
                 progress(chunk.size)
+
+    def _workers(self, pairs: int) -> ProcessPoolExecutor | None:
+        """A pool of forked workers for large frontiers of exact affine modes.
+
+        Runge-Kutta modes run on the compiled kernels, which use all cores by threads
+        already; forking a process that runs numba threads is not safe.
+        """
+        self._nworkers = min(os.cpu_count() or 1, self.model.learn.workers or os.cpu_count() or 1)
+        if self._nworkers < 2 or pairs < PARALLEL_MIN or "fork" not in multiprocessing.get_all_start_methods():
+            return None
+        if not all(cm.affine is not None for cm in self.system.modes):
+            return None
+        if self._pool is None:
+            _WORKER.update(system=self.system, modes=tuple(range(self.A)), sim=self.sim)
+            self._pool = ProcessPoolExecutor(self._nworkers, mp_context=multiprocessing.get_context("fork"))
+        return self._pool
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(cancel_futures=True)
+            self._pool = None
 
     def _store(self, chunk: np.ndarray, exp: Expansion) -> None:
         F, A = exp.tau.shape

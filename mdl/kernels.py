@@ -19,7 +19,7 @@ import numba
 import numpy as np
 
 from .codegen import Emitter, Unsupported, check_source
-from .flows import _A, _B, _E3, _E5, AffineFlow
+from .flows import _A, _B, _E3, _E5
 from .model import SimSettings
 from .system import CompiledMode, CompiledSystem
 
@@ -131,7 +131,9 @@ def run_compiled(module, cm: CompiledMode, k: int, X0: np.ndarray, sim: SimSetti
     Y0[:, :n] = X0
     affine = cm.affine is not None
     if affine:
-        flow = AffineFlow(cm.affine, sim.time_limit)
+        from .simulator import _flow_for
+
+        flow = _flow_for(cm, sim)
         E = np.ascontiguousarray(flow.E)
         MT = np.ascontiguousarray(flow.MT)
         h_aff = flow.h

@@ -173,11 +173,6 @@ def learn(
     ex = Explorer(model, system, s.max_states)
     N = s.horizon
     report = progress or (lambda *a: None)
-    qr = None
-    if s.method == "q":
-        rng = np.random.default_rng(s.seed)
-        qr = q_learn(ex, N, rng, lambda done, nodes: report("learn", done, nodes))
-        ex.stats.seconds["learn"] = qr.seconds
     prune = None
     if s.prune != "none":
         c = model.cost
@@ -187,14 +182,24 @@ def learn(
             raise MdlRuntimeError("prune: bound needs costs that are provably non-negative and a per-mode "
                                   "discount; use prune: heuristic to prune anyway")
         prune = BoundPruner(ex, beam=s.beam if s.prune == "heuristic" else 0)
-    t0 = time.perf_counter()
-    layers: Layers = explore(ex, N, lambda done: report("explore", done, None), prune)
+    # Breadth-first exploration first: it integrates every transition in a few large
+    # batched calls, and exact DP needs the whole graph to verify the learner anyway.
+    # Q-learning then runs the paper's loop on top of this cache: its known set still
+    # grows only by the states its draws reach.
+    try:
+        layers: Layers = explore(ex, N, lambda done: report("explore", done, None), prune)
+        qr = None
+        if s.method == "q":
+            rng = np.random.default_rng(s.seed)
+            qr = q_learn(ex, N, rng, lambda done, nodes: report("learn", done, nodes))
+            ex.stats.seconds["learn"] = qr.seconds
+    finally:
+        ex.close()
     t1 = time.perf_counter()
     sol = solve(ex, layers, s.exactly)
     ex.stats.seconds["dp"] = time.perf_counter() - t1
     if qr is not None:
         program_ids = q_program(ex, qr, N, s.exactly)
-        ex.stats.seconds["explore"] = ex.stats.seconds.get("explore", 0.0)
     else:
         program_ids = sol.program
     modes = tuple(model.modes[a] for a in program_ids)
@@ -213,7 +218,6 @@ def learn(
     if not np.isfinite(exact):
         status, message = "incomplete", "no program of at most N modes has a finite cost (a goal that cannot be reached?)"
     pairs = sum(int((~ex.goal[d] if k else np.ones(d.size, bool)).sum()) for k, d in enumerate(layers.depth[:-1])) * ex.A
-    _ = t0
     return LearnResult(
         status, message, s.method, N, s.seed, modes, trace.cost, learned, exact, optimal,
         layers.nodes, ex.size, pairs, qr.updates if qr else 0, qr.converged if qr else True, ex.stats, trace,

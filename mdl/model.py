@@ -204,6 +204,7 @@ class LearnSettings:
     merge_tol: float = 1e-6
     max_states: int = 2_000_000
     seed: int = 0
+    workers: int = 1  # processes for large frontiers of affine modes; 0 = one per core
 
 
 @dataclass(frozen=True)

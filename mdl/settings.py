@@ -26,6 +26,7 @@ LEARN_SCHEMA = {
     "beam": ("int", 1, 10**9),
     "merge_tol": ("pos", None, None),
     "max_states": ("int", 1, 10**10),
+    "workers": ("int", 0, 1024),
     "seed": ("int", 0, 2**53),  # exact in the float a number literal is read as
 }
 SIM_SCHEMA = {

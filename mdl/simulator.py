@@ -24,7 +24,9 @@ INTERRUPT, NOOP, TIME_LIMIT, DIVERGED, NAN, STEP_LIMIT = range(6)
 CAUSES = ("interrupt", "noop", "time_limit", "diverged", "nan", "step_limit")
 FINITE_CAUSES = (INTERRUPT, NOOP)
 MAX_STEPS = 200_000
-COMPILED_MIN_BATCH = 256  # below this, numpy's per-call overhead is smaller than a kernel launch
+# The compiled kernels pay off for Runge-Kutta modes (about 4x numpy); the exact affine
+# flow is as fast in numpy, so "auto" keeps it there and never compiles for it.
+COMPILED_MIN_BATCH = 64
 
 
 @dataclass(frozen=True)
@@ -92,7 +94,7 @@ def _kernel_for(cm: CompiledMode, B: int, sim: SimSettings):
     """(module, mode index) when this batch should run on the compiled kernels."""
     if sim.backend == "numpy" or not cm.system.model.system.continuous:
         return None
-    if sim.backend == "auto" and B < COMPILED_MIN_BATCH:
+    if sim.backend == "auto" and (B < COMPILED_MIN_BATCH or cm.affine is not None):
         return None
     k = cm.system.mode_index.get(cm.mode.key)
     if k is None:
@@ -128,9 +130,15 @@ def entry_inside(cm: CompiledMode, Y: np.ndarray, tol: float) -> np.ndarray:
 
 
 def _flow_for(cm: CompiledMode, sim: SimSettings):
-    if cm.affine is not None:
-        return AffineFlow(cm.affine, sim.time_limit)
-    return RungeKuttaFlow(cm.field, sim.rtol, sim.atol)
+    key = (sim.time_limit, sim.rtol, sim.atol)
+    flow = cm.flows.get(key)  # e^{Mh} and the eigen-decomposition are worth keeping
+    if flow is None:
+        if cm.affine is not None:
+            flow = AffineFlow(cm.affine, sim.time_limit)
+        else:
+            flow = RungeKuttaFlow(cm.field, sim.rtol, sim.atol)
+        cm.flows[key] = flow
+    return flow
 
 
 def _hermite_peak(m0, m1, d0, d1, h):
@@ -145,9 +153,13 @@ def _hermite_peak(m0, m1, d0, d1, h):
     disc = b * b - 3 * a * c
     s_peak = np.full(m0.shape, np.nan)
     val = np.full(m0.shape, -np.inf)
-    for sign in (1.0, -1.0):
-        with np.errstate(all="ignore"):
-            u = np.where(np.abs(a) > 1e-300, (-b + sign * np.sqrt(np.maximum(disc, 0))) / (3 * a), -c / (2 * b))
+    # Roots of p'(u) = 3a u^2 + 2b u + c by the cancellation-free formula: a margin that is
+    # quadratic in time (x2^2 < eps on a straight line) has a ~ 1e-17, not 0, and
+    # (-b + sqrt(disc)) / (3a) then put the peak anywhere, missing a narrow crossing.
+    with np.errstate(all="ignore"):
+        q = -(b + np.where(b >= 0, 1.0, -1.0) * np.sqrt(np.maximum(disc, 0)))
+        roots = (q / (3 * a), c / q)
+    for u in roots:
         second = 6 * a * u + 2 * b
         ok = (disc >= 0) & (u > 0) & (u < 1) & (second < 0) & np.isfinite(u)
         pu = ((a * u + b) * u + c) * u + m0
@@ -157,7 +169,49 @@ def _hermite_peak(m0, m1, d0, d1, h):
     return s_peak, val
 
 
-def _refine(cm: CompiledMode, flow, Y, lo, hi, m_lo, m_hi, tol_t):
+def _interior_hit(cm: CompiledMode, flow, Y, m0, m1, d0, d1, h, tol_t):
+    """A time s in (0, h) per row where the interrupt holds inside the step (NaN: none).
+
+    First the peak of the cubic Hermite interpolant of the margin (exact for a margin
+    quadratic in time).  A kinked margin, such as min(x - 0.999, 1.001 - x) of the narrow
+    band ``x > 0.999 and x < 1.001``, fits no cubic: its Hermite peak lands outside the
+    band and the crossing was missed.  So where the margin rises at the start and falls at
+    the end, the peak is then bracketed by the sign of the margin's rate, probing where
+    the end tangents meet (the kink itself for a piecewise-linear margin), until the
+    tangents bound the margin below zero (exact for a concave margin).
+    """
+    s_hit = np.full(m0.shape, np.nan)
+    s_pk, _ = _hermite_peak(m0, m1, d0, d1, h)
+    has = np.nonzero(np.isfinite(s_pk))[0]
+    if has.size:
+        ins = cm.holds(flow.advance(Y[has], s_pk[has]))
+        s_hit[has[ins]] = s_pk[has][ins]
+    idx = np.nonzero(np.isnan(s_hit) & (d0 > 0) & (d1 < 0))[0]
+    lo, hi = np.zeros(idx.size), h[idx].copy()
+    mlo, mhi, dlo, dhi = m0[idx], m1[idx], d0[idx], d1[idx]
+    for _ in range(60):
+        with np.errstate(all="ignore"):
+            meet = (mhi - mlo + dlo * lo - dhi * hi) / (dlo - dhi)
+            live = (mlo + dlo * (meet - lo) >= 0) & (hi - lo > tol_t[idx])
+        if not live.any():
+            break
+        idx, lo, hi, mlo, mhi, dlo, dhi, meet = (a[live] for a in (idx, lo, hi, mlo, mhi, dlo, dhi, meet))
+        w = hi - lo
+        s = np.clip(np.where(np.isfinite(meet), meet, lo + 0.5 * w), lo + 0.25 * w, hi - 0.25 * w)
+        Ys = flow.advance(Y[idx], s)
+        ins = cm.holds(Ys)
+        with np.errstate(all="ignore"):
+            ms, ds = cm.level(Ys), cm.level_rate(Ys)
+        s_hit[idx[ins]] = s[ins]
+        up = ds > 0
+        lo, mlo, dlo = np.where(up, s, lo), np.where(up, ms, mlo), np.where(up, ds, dlo)
+        hi, mhi, dhi = np.where(up, hi, s), np.where(up, mhi, ms), np.where(up, dhi, ds)
+        keep = ~ins & (ds != 0) & np.isfinite(ms) & np.isfinite(ds)
+        idx, lo, hi, mlo, mhi, dlo, dhi = (a[keep] for a in (idx, lo, hi, mlo, mhi, dlo, dhi))
+    return s_hit
+
+
+def _refine(cm: CompiledMode, flow, Y, lo, hi, m_lo, m_hi, tol_t, newton=None):
     """Shrink [lo, hi] (interrupt false at lo, true at hi) to the event time.
 
     Newton on the margin with its exact time derivative (L_f g by the complex step),
@@ -166,7 +220,8 @@ def _refine(cm: CompiledMode, flow, Y, lo, hi, m_lo, m_hi, tol_t):
     interrupt itself, not the margin's sign, decides which end moves, so the result
     always satisfies it.
     """
-    newton = np.full(lo.shape, np.nan)
+    # A first Newton step from the step's end, where the margin's rate is already known.
+    newton = np.full(lo.shape, np.nan) if newton is None else newton
     # Newton steps are exempt from the halving rule: near the root they shrink the bracket
     # from one side only, then the closing step below crosses it.
     stale = np.zeros(lo.shape, dtype=np.int8)
@@ -247,14 +302,11 @@ def _run_continuous(cm: CompiledMode, X0: np.ndarray, sim: SimSettings) -> dict:
         quiet = armed & ~hold1 & finite
         if quiet.any():
             q = np.nonzero(quiet)[0]
-            s_pk, _ = _hermite_peak(ma[q], m1[q], da[q], d1[q], h[q])
-            has = np.isfinite(s_pk)
-            if has.any():
-                qq = q[has]
-                Yp = flow.advance(Ya[qq], s_pk[has])
-                inside_pk = cm.holds(Yp)
-                right[qq[inside_pk]] = s_pk[has][inside_pk]
-                hit[qq[inside_pk]] = True
+            s_in = _interior_hit(cm, flow, Ya[q], ma[q], m1[q], da[q], d1[q], h[q],
+                                 sim.event_tol * (1.0 + Ya[q, n]))
+            found = np.isfinite(s_in)
+            right[q[found]] = s_in[found]
+            hit[q[found]] = True
         done_nan = ~finite
         diverged = finite & ~hit & (np.max(np.abs(Y1[:, :n]), axis=1) > sim.divergence)
         timeout = finite & ~hit & ~diverged & (Y1[:, n] >= T * (1 - 1e-15))
@@ -265,7 +317,9 @@ def _run_continuous(cm: CompiledMode, X0: np.ndarray, sim: SimSettings) -> dict:
             Yhi = flow.advance(Ya[k], hi) if np.any(hi < h[k]) else Y1[k]
             m_hi = cm.level(Yhi)
             tol_t = sim.event_tol * (1.0 + Ya[k, n])
-            hi = _refine(cm, flow, Ya[k], lo, hi, ma[k].copy(), m_hi, tol_t)
+            with np.errstate(all="ignore"):
+                first = np.where(hi < h[k], np.nan, h[k] - m1[k] / d1[k])
+            hi = _refine(cm, flow, Ya[k], lo, hi, ma[k].copy(), m_hi, tol_t, first)
             Ye = flow.advance(Ya[k], hi)
             _finish(out, rows[k], Ye, INTERRUPT, lay, cm)
         for mask, cause in ((done_nan, NAN), (diverged, DIVERGED), (timeout, TIME_LIMIT)):

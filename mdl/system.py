@@ -76,6 +76,7 @@ class CompiledMode:
             clock_cols[k] = n + 1 + j
         self.layout = Layout(n, tuple(clock_cols), integral, cost_col, width)
         self.affine = self._affine_matrix()
+        self.flows: dict = {}  # built flows by (time limit, rtol, atol), see simulator._flow_for
 
     def _affine_matrix(self) -> np.ndarray | None:
         """M with Y' = M [Y; 1] when the augmented closed loop is affine, else None."""
