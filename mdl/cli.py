@@ -304,6 +304,52 @@ def learn_cmd(file, horizon, method, seed, max_states, output, plot_file, stats,
     sys.exit(ExitCode.OK)
 
 
+@cli.command("robust", context_settings=CONTEXT)
+@click.argument("file", type=click.Path(dir_okay=False))
+@click.option("--program", "program_name", metavar="NAME", help="Which program of FILE to analyse.")
+@click.option("--modes", metavar="STRING", help='An ad-hoc mode string, e.g. "(k1, xi1[3]) (k2, xi2[5])".')
+@click.option("--x0", metavar="LIST", help="Nominal start state instead of the declared one.")
+@click.option("--radius", type=float, default=1e-3, show_default=True, help="Radius of the perturbations of x0.")
+@click.option("--samples", type=int, default=200, show_default=True, help="Monte-Carlo starts (0: none).")
+@click.option("--optimality", "opt_samples", type=int, default=0, show_default=True,
+              help="Perturbed starts to re-solve exactly (explore + DP): slow.")
+@click.option("--horizon", type=int, help="Horizon of the re-solves (default: learn.horizon).")
+@click.option("--seed", type=int, help="Seed of the random generator (default: learn.seed).")
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object on stdout (schema in the README).")
+@click.option("--plot", "plot_file", type=click.Path(dir_okay=False), help="Draw final states vs. the prediction.")
+def robust_cmd(file, program_name, modes, x0, radius, samples, opt_samples, horizon, seed, as_json, plot_file):
+    """Appendix A: how the final state of a program depends on its start.
+
+    Computes the sensitivity dx_f/dx0 through every switch (flow Jacobians composed with
+    saltation matrices; the denominator is L_f g), the transversality margin of each
+    switch (a warning where a switch grazes its surface), a Monte-Carlo check of the
+    linear prediction within --radius, and with --optimality the fraction of perturbed
+    starts for which the same string is still optimal.
+
+    \b
+    Example:
+      mdl learn programs/planar.mdl -o best.mdl && mdl robust best.mdl --plot robust.png
+    """
+    import numpy as np
+
+    from .robust import analyse, plot_robust, robust_json, robust_text
+
+    model = _load_for_run(file, modes)
+    program = _pick_program(model, program_name, modes)
+    start = _parse_x0(x0, model.system.n)
+    if samples < 0 or opt_samples < 0:
+        raise click.BadParameter("must not be negative", param_hint="--samples/--optimality")
+    rng = np.random.default_rng(model.learn.seed if seed is None else seed)
+    report = analyse(model, program, radius, samples, rng, start, optimality_samples=opt_samples, horizon=horizon)
+    click.echo(robust_json(report) if as_json else robust_text(report), nl=as_json)
+    for w in report.warnings:
+        click.echo(f"warning: {w}", err=True)
+    if plot_file:
+        plot_robust(model, report, plot_file)
+        click.echo(f"wrote {plot_file}", err=True)
+    sys.exit(ExitCode.OK)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; return the exit code instead of exiting."""
     try:

@@ -273,18 +273,22 @@ class Layers:
 def explore(ex: Explorer, horizon: int, progress=None, prune=None) -> Layers:
     """Breadth-first: expand each whole frontier by all modes in batched calls.
 
-    ``prune`` (optional) maps (depth, xids) to a keep-mask, for bound pruning.
+    ``prune`` (optional) maps (depth, xids of the whole layer, ends) to a keep-mask, for
+    bound pruning; ``ends`` marks the goal nodes, which end their program.
     """
     t0 = time.perf_counter()
     layers = [np.array([ex.root], dtype=np.int64)]
     for k in range(horizon):
-        frontier = layers[-1]
-        if k > 0:
-            frontier = frontier[~ex.goal[frontier]]  # a goal ends the program
-        if prune is not None and frontier.size:
-            keep = prune(k, frontier)
-            ex.stats.pruned += int((~keep).sum())
-            frontier = frontier[keep]
+        layer = layers[-1]
+        ends = ex.goal[layer] if k > 0 else np.zeros(layer.size, dtype=bool)  # a goal ends the program
+        keep = ~ends
+        if prune is not None and layer.size:
+            # The pruner sees the goal nodes too: a program that ends on the goal is the
+            # best upper bound there is (filtering them out first left the mazes unpruned).
+            bound = prune(k, layer, ends)
+            ex.stats.pruned += int((keep & ~bound).sum())
+            keep &= bound
+        frontier = layer[keep]
         ex.ensure(frontier, progress)
         nxt = ex.table.next[frontier].ravel()
         layers.append(np.unique(nxt[nxt >= 0]))

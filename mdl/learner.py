@@ -80,41 +80,48 @@ class BoundPruner:
 
     Valid only when every cost is provably non-negative (then the cost so far is a lower
     bound on any completion) and the discount does not depend on the path's duration.
+    The upper bound is the best cost of a program seen so far: stopping at a node (not
+    allowed when ``exactly``), or a goal node, where the program ends.
     ``beam`` > 0 adds heuristic pruning: keep only the ``beam`` most promising nodes of
     each depth by cost so far plus terminal cost (may lose the optimum; only when asked).
     """
 
-    def __init__(self, ex: Explorer, beam: int = 0):
+    def __init__(self, ex: Explorer, beam: int = 0, exactly: bool = False):
         self.ex = ex
         self.beam = beam
+        self.exactly = exactly
         self.g = np.zeros(1)
         self.frontier = None
         self.ub = np.inf
 
-    def __call__(self, k: int, frontier: np.ndarray) -> np.ndarray:
+    def __call__(self, k: int, layer: np.ndarray, ends: np.ndarray | None = None) -> np.ndarray:
         ex = self.ex
         S = ex.size
+        ends = np.zeros(layer.size, dtype=bool) if ends is None else ends
+        g = np.full(S, np.inf)
         if k == 0:
-            g = np.full(S, np.inf)
             g[ex.root] = 0.0
         else:
-            g = np.full(S, np.inf)
             prev = self.frontier
             nxt = ex.table.next[prev]
-            w = discount_weights(ex, prev) * (ex.model.cost.discount ** (k - 1))
+            # The mode taken at depth k - 1 is weighted gamma^(k-1), as in the interpreter
+            # and the DP (it was gamma^k, which made the bound too low and pruned optima).
+            w = ex.model.cost.discount ** (k - 1)
             step = self.g[prev][:, None] + w * ex.table.cost[prev]
             ok = nxt >= 0
             np.minimum.at(g, nxt[ok], step[ok])
         weight_k = ex.model.cost.discount ** k
-        stop = g[frontier] + weight_k * ex.terminal[frontier]
-        self.ub = min(self.ub, float(np.min(stop, initial=np.inf)))
-        keep = g[frontier] <= self.ub * (1 + 1e-12) + 1e-12
+        stop = g[layer] + weight_k * ex.terminal[layer]
+        # With ``exactly``, stopping before N is no program: only goal nodes bound it.
+        complete = ends if self.exactly else np.ones(layer.size, dtype=bool)
+        self.ub = min(self.ub, float(np.min(stop[complete], initial=np.inf)))
+        keep = (g[layer] <= self.ub * (1 + 1e-12) + 1e-12) & ~ends
         if self.beam and keep.sum() > self.beam:
             order = np.argsort(np.where(keep, stop, np.inf), kind="stable")
             keep = np.zeros_like(keep)
             keep[order[: self.beam]] = True
         self.g = g
-        self.frontier = frontier[keep]
+        self.frontier = layer[keep]
         return keep
 
 
@@ -181,7 +188,7 @@ def learn(
         if s.prune == "bound" and not valid:
             raise MdlRuntimeError("prune: bound needs costs that are provably non-negative and a per-mode "
                                   "discount; use prune: heuristic to prune anyway")
-        prune = BoundPruner(ex, beam=s.beam if s.prune == "heuristic" else 0)
+        prune = BoundPruner(ex, beam=s.beam if s.prune == "heuristic" else 0, exactly=s.exactly)
     # Breadth-first exploration first: it integrates every transition in a few large
     # batched calls, and exact DP needs the whole graph to verify the learner anyway.
     # Q-learning then runs the paper's loop on top of this cache: its known set still

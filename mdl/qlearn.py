@@ -162,6 +162,8 @@ def q_learn(ex: Explorer, horizon: int, rng: np.random.Generator, progress=None)
         interval = s.interval or max(4 * pairs, 2000)
         limit = budget or max(200 * pairs, 200_000)
         R = int(min(max(2 * pool.size, 4096), 1 << 16))
+        if budget:
+            R = min(R, limit - updates)  # a round must not overrun a budget given in the file
         pick = pool[rng.integers(0, pool.size, R)]
         acts = rng.integers(0, A, R)
         if biased:

@@ -33,7 +33,7 @@ from .simulator import CAUSES, NOOP, run_mode
 from .system import CompiledSystem
 
 __all__ = [
-    "sensitivity", "monte_carlo", "optimality", "analyse", "robust_json", "plot_robust",
+    "sensitivity", "monte_carlo", "optimality", "analyse", "robust_json", "robust_text", "plot_robust",
     "Sensitivity", "Switch", "MonteCarlo", "Optimality", "RobustReport",
 ]
 
@@ -238,7 +238,11 @@ def _gap(model: Model, system: CompiledSystem, modes, x0, horizon: int, exactly:
     """
     m2 = _with_x0(model, x0)
     ex = Explorer(m2, system)
-    sol = solve(ex, explore(ex, horizon), exactly)
+    try:
+        layers = explore(ex, horizon)
+    finally:
+        ex.close()  # its worker processes, if it forked any
+    sol = solve(ex, layers, exactly)
     best = simulate(m2, tuple(m2.modes[a] for a in sol.program), system=system).cost
     own = simulate(m2, modes, system=system).cost
     best = min(best, own)
@@ -320,17 +324,8 @@ def optimality(
         if not still(g, best):
             fails.append(float(np.linalg.norm(d)))
     fraction = 1.0 - len(fails) / samples
-    radii = []
-    for u in (_draw(rng, directions, n, 1.0, "normal") if directions > 0 else ()):
-        u = u / np.linalg.norm(u)
-        if optimal_at(x0 + radius * u):
-            radii.append(radius)  # censored along u: optimal as far as we looked
-            continue
-        lo, hi = 0.0, radius
-        for _ in range(steps):
-            mid = 0.5 * (lo + hi)
-            lo, hi = (mid, hi) if optimal_at(x0 + mid * u) else (lo, mid)
-        radii.append(0.5 * (lo + hi))
+    units = _draw(rng, directions, n, 1.0, "normal") if directions > 0 else np.zeros((0, n))
+    radii = [_bisect(lambda r: optimal_at(x0 + r * u / np.linalg.norm(u)), radius, steps) for u in units]
     estimate = min([radius] + fails + radii)
     censored = not fails and all(r == radius for r in radii)
     status, message = "ok", f"still optimal for {fraction:.0%} of {samples} starts within {radius:.3g}"
@@ -340,6 +335,21 @@ def optimality(
         estimate = 0.0
     return Optimality(status, message, radius, N, samples, fraction, estimate, censored, own0, best0, tuple(gaps),
                       tuple(radii), solves, time.perf_counter() - t0)
+
+
+def _bisect(optimal_at, radius: float, steps: int) -> float:
+    """Distance along one direction to the first loss of optimality, to radius / 2^(steps+1).
+
+    Returns ``radius`` when the string is still optimal there (censored: optimal as far as
+    we looked); assumes one change of optimality along the segment, as bisection must.
+    """
+    if optimal_at(radius):
+        return radius
+    lo, hi = 0.0, radius
+    for _ in range(steps):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if optimal_at(mid) else (lo, mid)
+    return 0.5 * (lo + hi)
 
 
 # ---- 4. the report --------------------------------------------------------------------------
@@ -444,6 +454,32 @@ def robust_json(report: RobustReport) -> str:
             "direction_radii": op.direction_radii, "solves": op.solves, "seconds": op.seconds,
         }
     return json.dumps(_clean(record), indent=2, allow_nan=False)
+
+
+def robust_text(report: RobustReport) -> str:
+    """The plain lines ``mdl robust`` prints on stdout (numbers by mdl.report.short)."""
+    from .report import short, vec  # lazily: mdl.report brings rich with it
+
+    s = report.sensitivity
+    out = [f"status: {report.status} ({report.message})", f"program: {' '.join(report.program)}",
+           f"final state: {vec(s.final_state)}", "sensitivity dx_f/dx0:"]
+    out += [f"  {vec(row)}" for row in s.matrix]
+    out.append(f"singular values: {vec(s.singular_values)}")
+    out.append("switch  mode  tau  L_f g  margin  flip radius")
+    out += [f"  {w.index}  {w.mode}  {short(w.tau)}  {short(w.rate, 3)}  {short(w.transversality, 3)}  "
+            f"{short(w.flip_radius, 3)}" + ("  (no-op)" if w.cause == "noop" else "") for w in s.switches]
+    mc = report.monte_carlo
+    if mc is not None:
+        out.append(f"monte carlo: {mc.samples} starts, {mc.distribution} of radius {short(mc.radius)}: spread mean "
+                   f"{short(mc.spread_mean)}, max {short(mc.spread_max)} (linear model max {short(mc.linear_max)}); "
+                   f"prediction error mean {short(mc.error_mean)}, max {short(mc.error_max)}; relative error "
+                   f"{short(mc.relative_error, 3)}; chi-infinity {mc.chi}; other no-op pattern {mc.changed}")
+    op = report.optimality
+    if op is not None:
+        bound = "at least " if op.censored else ""
+        out.append(f"optimality: {op.message}; radius estimate {bound}{short(op.radius_estimate, 3)} "
+                   f"(horizon {op.horizon}, {op.solves} exact solves, {op.seconds:.1f} s)")
+    return "\n".join(out) + "\n"
 
 
 def plot_robust(model: Model, report: RobustReport, path) -> None:

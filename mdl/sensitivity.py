@@ -177,6 +177,19 @@ def _jump_uses(model: Model, mode: ModeModel) -> list[str]:
                    if op in JUMP_OPS or (op == "call" and d in STEP_CALLS)})
 
 
+def _static_checks(model: Model, mode: ModeModel, k: int, name: str) -> list[str]:
+    """Refuse a step-function guard; warn of a closed loop that may jump inside the mode."""
+    steps = _step_uses(mode.interrupt.cond)
+    if steps:
+        raise MdlRuntimeError(f"switch {k} ({name}): the interrupt '{mode.interrupt.key}' is a step function of "
+                              f"the state (it uses {', '.join(steps)}), so its switching time has no derivative")
+    jumps = _jump_uses(model, mode)
+    if jumps:
+        return [f"switch {k} ({name}): the closed loop uses {', '.join(jumps)}; a discontinuity of the vector "
+                "field crossed inside the mode is not accounted for"]
+    return []
+
+
 def _coord_names(model: Model, cm: CompiledMode) -> list[str]:
     names = []
     for v in model.system.states:
@@ -382,18 +395,12 @@ def sensitivity(
     trace = simulate(model, modes, x0, system)
     if trace.status == "incomplete":
         raise MdlRuntimeError(f"the program does not complete, so its final state has no sensitivity: {trace.message}")
+    # The simulator flags |L_f g| < graze_tol unnormalised; the transversality below replaces it.
     warnings = [w for w in trace.warnings if not w.startswith("grazing")]
     switches, S = [], np.eye(model.system.n)
     for k, (mode, seg) in enumerate(zip(trace.modes, trace.segments), start=1):
-        steps = _step_uses(mode.interrupt.cond)
-        if steps and seg.cause != "noop":
-            raise MdlRuntimeError(f"switch {k} ({seg.mode}): the interrupt '{mode.interrupt.key}' is a step "
-                                  f"function of the state (it uses {', '.join(steps)}), so its switching time "
-                                  "has no derivative")
-        jumps = _jump_uses(model, mode)
-        if jumps and seg.cause != "noop":
-            warnings.append(f"switch {k} ({seg.mode}): the closed loop uses {', '.join(jumps)}; a discontinuity "
-                            "of the vector field crossed inside the mode is not accounted for")
+        if seg.cause != "noop":
+            warnings.extend(_static_checks(model, mode, k, seg.mode))
         sw = _switch(model, system.mode(mode), k, seg, S)
         if sw.cause == "interrupt" and not sw.transversality >= tol:
             warnings.append(f"grazing switch {k} ({seg.mode}): |L_f g| / (|grad g| |f|) = {sw.transversality:.3g} "
@@ -402,9 +409,11 @@ def sensitivity(
         with np.errstate(all="ignore"):
             S = sw.jacobian @ S
     grazing = any(w.startswith("grazing") for w in warnings)
+    noops = sum(s.cause == "noop" for s in switches)
+    count = f"{len(switches)} switch{'es' * (len(switches) != 1)}" + (f" ({noops} no-op)" if noops else "")
     status = "grazing" if grazing else "ok"
-    message = ("a switch grazes its interrupt surface: the linear model is not valid there" if grazing
-               else f"{len(switches)} switches, all transversal")
+    message = (f"{count}: a switch grazes its interrupt surface, the linear model is not valid there" if grazing
+               else f"{count}, all transversal")
     return Sensitivity(status, message, S, np.array(trace.x0), np.array(trace.final_state), tuple(switches),
                        tuple(warnings), tol, trace)
 

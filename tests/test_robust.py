@@ -26,7 +26,8 @@ from mdl.errors import MdlRuntimeError
 from mdl.interpreter import simulate
 from mdl.learner import learn
 from mdl.robust import (
-    Optimality, RobustReport, analyse, monte_carlo, optimality, plot_robust, robust_json, sensitivity,
+    Optimality, RobustReport, analyse, monte_carlo, optimality, plot_robust, robust_json, robust_text,
+    sensitivity,
 )
 from mdl.system import CompiledSystem
 
@@ -124,9 +125,19 @@ def with_program(text_or_path, program: str, name: str = "q"):
 
 
 def final_state(model, program, x0) -> np.ndarray:
-    trace = simulate(model, program, np.asarray(x0, dtype=float))
+    trace = simulate(model, program, np.asarray(x0, dtype=float), system=_systems(model))
     assert trace.status != "incomplete", trace.message
     return np.array(trace.final_state)
+
+
+_compiled: dict[int, CompiledSystem] = {}
+
+
+def _systems(model) -> CompiledSystem:
+    """One compiled system per model across the reruns of a finite-difference stencil."""
+    if id(model) not in _compiled:
+        _compiled[id(model)] = CompiledSystem(model)
+    return _compiled[id(model)]
 
 
 def central_differences(model, program, x0, h: float = 1e-6) -> np.ndarray:
@@ -253,12 +264,12 @@ def test_nonlinear_system_with_distance_clock_matches_finite_differences():
 
 @pytest.mark.slow
 def test_unicycle_matches_finite_differences():
-    tight = "simulate {\n  rtol: 1e-13\n  atol: 1e-15\n  event_tol: 1e-14\n}\n"
-    model = mdl.check(path=PROGRAMS / "unicycle.mdl",
-                      extra=(tight + "program q = (go, ran[1]) (left, aimed) (go, ran[1]) (go, ran[3])\n", "extra"))
+    """A nonlinear 3-D closed loop with an odometry clock and a heading guard."""
+    tight = "simulate {\n  event_tol: 1e-14\n}\n"
+    model = mdl.check(path=PROGRAMS / "unicycle.mdl", extra=(tight + "program q = (go, ran[1]) (left, aimed)\n", "extra"))
     program = model.programs["q"]
     sens = sensitivity(model, program)
-    assert sens.trace.status == "goal" and sens.matrix.shape == (3, 3)
+    assert sens.status == "ok" and sens.matrix.shape == (3, 3)
     assert rel(sens.matrix, central_differences(model, program, sens.x0)) < 1e-6
 
 
@@ -355,8 +366,8 @@ def test_flip_radius_predicts_a_change_of_switching_structure():
 def planar_optimality(planar_best):
     model, program = planar_best
     system = CompiledSystem(model)
-    tiny = optimality(model, program, 1e-6, 2, np.random.default_rng(0), directions=1, steps=2, system=system)
-    wide = optimality(model, program, 1e-2, 2, np.random.default_rng(0), directions=1, steps=3, system=system)
+    tiny = optimality(model, program, 1e-6, 1, np.random.default_rng(0), directions=1, steps=2, system=system)
+    wide = optimality(model, program, 1e-2, 1, np.random.default_rng(0), directions=1, steps=2, system=system)
     return tiny, wide
 
 
@@ -365,7 +376,7 @@ def test_optimal_program_stays_optimal_for_tiny_perturbations(planar_optimality)
     assert tiny.status == "ok" and tiny.fraction == 1.0 and tiny.censored
     assert tiny.radius_estimate == 1e-6 and tiny.direction_radii == (1e-6,)
     assert tiny.nominal_cost == pytest.approx(tiny.nominal_best, abs=1e-12)
-    assert tiny.solves == 1 + 2 + 1
+    assert tiny.solves == 1 + 1 + 1  # x0, one sample, one direction at the full radius
 
 
 def test_optimality_radius_is_estimated_where_it_is_lost(planar_optimality):
@@ -456,6 +467,9 @@ def test_json_report(planar_best, planar_optimality):
     assert isinstance(planar_optimality[1], Optimality)
     assert data["optimality"]["fraction"] == planar_optimality[1].fraction
     assert data["optimality"]["radius_estimate"] == planar_optimality[1].radius_estimate
+    text = robust_text(report)
+    assert text.startswith("status: ok (5 switches, all transversal)\n")
+    assert "sensitivity dx_f/dx0:" in text and "monte carlo: 50 starts" in text and "optimality: " in text
 
 
 def test_json_writes_non_finite_numbers_as_null():

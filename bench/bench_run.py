@@ -1,0 +1,186 @@
+"""Transitions per second of mdl's batched simulator against one solve_ivp call per transition.
+
+For the §3.1 planar system (linear modes: mdl's exact affine flow) and the unicycle
+(nonlinear: mdl's batched DOP853, compiled with numba), draw a batch of (state, mode)
+pairs from an exploration, then time:
+
+* mdl: ``run_mode`` over the whole batch, grouped by mode (as the explorer calls it);
+* baseline: ``scipy.integrate.solve_ivp`` (RK45, rtol 1e-9, atol 1e-12, a terminal event
+  on the interrupt's level function) once per transition, with the dynamics written by
+  hand in plain numpy, timed on a random sample of the pairs and reported per transition.
+
+Both are checked against a reference (solve_ivp DOP853, rtol 1e-13) on the sample, and the
+ratio of transitions per second is printed, all in one run:
+
+    python bench/bench_run.py                 # 10^5 pairs, 200 baseline samples
+    python bench/bench_run.py --pairs 20000 --samples 50
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+import scipy.integrate as si
+
+import mdl
+from mdl.explorer import Explorer, explore
+from mdl.simulator import run_mode
+from mdl.system import CompiledSystem
+
+ROOT = Path(__file__).resolve().parent.parent
+BACKEND = None  # set by --backend
+
+
+def pairs_from_exploration(model, depth: int, count: int, rng):
+    """(states, mode indices) drawn from the states an exploration of ``depth`` reaches."""
+    ex = Explorer(model)
+    explore(ex, depth)
+    xs = ex.index.xs[: ex.size]
+    rows = rng.integers(0, xs.shape[0], count)
+    modes = rng.integers(0, len(model.modes), count)
+    return xs[rows].copy(), modes
+
+
+# ---- hand-written baselines: what a straightforward implementation would write ---------
+def planar_baseline(model):
+    A = {"k1": np.array([[1.0, 0.1], [0.0, -1.0]]), "k2": np.array([[-1.0, 0.0], [-0.2, 2.0]])}
+    delta, M = 0.75, 1.0
+
+    def problem(mode):
+        law = mode.law.key
+        name, j = mode.interrupt.key.rstrip("]").split("[")
+        idx = 1 if name == "xi1" else 0
+        level = M * delta ** int(j)
+        f = lambda t, x, a=A[law]: a @ x  # noqa: E731
+
+        def event(t, x):
+            return level - x[idx] ** 2
+
+        event.terminal, event.direction = True, 1
+        return f, event
+
+    return problem
+
+
+def unicycle_baseline(model):
+    goal = np.array([4.0, 3.0])
+
+    def law(name, x):
+        th = x[2]
+        if name == "go":
+            d = goal - x[:2]
+            h = np.array([np.cos(th), np.sin(th)])
+            return 1.0, 2.0 * np.arctan2(h[0] * d[1] - h[1] * d[0], h @ d)
+        return {"left": (1.0, 1.0), "right": (1.0, -1.0), "away": (0.25, -2.0)}[name]
+
+    def problem(mode):
+        name = mode.law.key
+        key = mode.interrupt.key
+
+        def f(t, y):
+            v, w = law(name, y)
+            return np.array([v * np.cos(y[2]), v * np.sin(y[2]), w, abs(v)])
+
+        if key.startswith("near"):
+            r = 0.25 * int(key[5:-1])
+            event = lambda t, y: r - np.hypot(*(y[:2] - goal))  # noqa: E731
+        elif key.startswith("ran"):
+            j = int(key[4:-1])
+            event = lambda t, y: y[3] - j  # noqa: E731
+        else:
+            def event(t, y):
+                d = goal - y[:2]
+                return np.cos(y[2]) * d[0] + np.sin(y[2]) * d[1] - 0.999 * np.hypot(*d)
+        event.terminal, event.direction = True, 1
+        return f, event
+
+    return problem
+
+
+def baseline_run(problem, mode, x, method="RK45", rtol=1e-9, atol=1e-12, extra=0, T=100.0, max_step=np.inf):
+    f, event = problem(mode)
+    y0 = np.concatenate([x, np.zeros(extra)])
+    if event(0.0, y0) > 0:  # already true at entry: a no-op, as mdl defines it
+        return 0.0, x
+    sol = si.solve_ivp(f, (0.0, T), y0, method=method, rtol=rtol, atol=atol, events=event, max_step=max_step)
+    if sol.t_events[0].size:
+        return float(sol.t_events[0][0]), sol.y_events[0][0][: x.size]
+    return np.inf, sol.y[: x.size, -1]
+
+
+def bench(name: str, file: str, baseline, extra: int, pairs: int, samples: int, rng) -> dict:
+    model = mdl.check(path=ROOT / "programs" / file)
+    system = CompiledSystem(model)
+    X, modes = pairs_from_exploration(model, 3, pairs, rng)
+    sim = model.simulate if BACKEND is None else __import__("dataclasses").replace(model.simulate, backend=BACKEND)
+    # Warm up (compiles the numba kernels of nonlinear models once; cached on disk after).
+    t0 = time.perf_counter()
+    for a in range(len(model.modes)):
+        run_mode(system.modes[a], X[:300], sim)
+    warm = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    tau = np.empty(pairs)
+    xe = np.empty_like(X)
+    for a in range(len(model.modes)):
+        sel = modes == a
+        if sel.any():
+            out = run_mode(system.modes[a], X[sel], sim)
+            tau[sel], xe[sel] = out.tau, out.x
+    ours = time.perf_counter() - t0
+    pick = rng.choice(pairs, size=min(samples, pairs), replace=False)
+    problem = baseline(model)
+    t0 = time.perf_counter()
+    base = [baseline_run(problem, model.modes[modes[i]], X[i], extra=extra) for i in pick]
+    base_time = (time.perf_counter() - t0) / len(pick)
+    # The reference takes short steps (max_step 0.01) so that it cannot step over a
+    # crossing that enters and leaves the interrupt set within one step.
+    ref = [baseline_run(problem, model.modes[modes[i]], X[i], "DOP853", 1e-13, 1e-15, extra, max_step=0.01)
+           for i in pick]
+    finite = [j for j, (t, _) in enumerate(ref) if np.isfinite(t)]
+
+    def err(est):
+        """Max relative errors of event time and state, and how many events were missed."""
+        missed = [j for j in finite if abs(est[j][0] - ref[j][0]) > 1e-4 * (1 + ref[j][0])]
+        ok = [j for j in finite if j not in missed] or [0]
+        dt = max(abs(est[j][0] - ref[j][0]) / (1 + ref[j][0]) for j in ok)
+        dx = max(np.max(np.abs(est[j][1] - ref[j][1]) / (1 + np.abs(ref[j][1]))) for j in ok)
+        return dt, dx, len(missed)
+
+    ours_est = [(tau[i], xe[i]) for i in pick]
+    per = ours / pairs
+    return {
+        "name": name, "pairs": pairs, "ours_s": ours, "per_ours": per, "per_base": base_time,
+        "ratio": base_time / per, "warm": warm, "err_ours": err(ours_est), "err_base": err(base),
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--pairs", type=int, default=100_000)
+    ap.add_argument("--samples", type=int, default=200)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--backend", choices=["auto", "numpy", "numba"], help="Override simulate.backend.")
+    args = ap.parse_args()
+    global BACKEND
+    BACKEND = args.backend
+    rng = np.random.default_rng(args.seed)
+    rows = [
+        bench("planar (linear, exact flow)", "planar.mdl", planar_baseline, 0, args.pairs, args.samples, rng),
+        bench("unicycle (nonlinear, DOP853)", "unicycle.mdl", unicycle_baseline, 1, args.pairs, args.samples, rng),
+    ]
+    print(f"{'system':30} {'pairs':>7} {'mdl/s':>10} {'solve_ivp/s':>11} {'ratio':>7}  "
+          f"{'mdl: err t, x, missed':>24}  {'solve_ivp: err t, x, missed':>28}")
+    for r in rows:
+        eo, eb = r["err_ours"], r["err_base"]
+        print(f"{r['name']:30} {r['pairs']:7d} {1 / r['per_ours']:10.0f} {1 / r['per_base']:11.1f} "
+              f"{r['ratio']:6.0f}x  {eo[0]:8.1e} {eo[1]:8.1e} {eo[2]:4d}    {eb[0]:8.1e} {eb[1]:8.1e} {eb[2]:4d}")
+    print("(err: max relative error of event time and end state on the sample, against solve_ivp DOP853 "
+          "rtol 1e-13 with max_step 0.01; missed: events found more than 1e-4 away, i.e. a crossing "
+          "stepped over; warm-up incl. compile: " + ", ".join(f"{r['warm']:.1f} s" for r in rows) + ")")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,149 @@
+"""Tests of mdl/kernels.py and mdl/_driver.py: the compiled backend against numpy.
+
+The numba driver mirrors mdl/simulator.py row by row, so both backends must agree on every
+mode of every continuous problem shipped in programs/: the same causes, and states, mode
+durations, costs and switch rates to 1e-9 relative, from a batch of perturbed starts.  One
+small inline model adds the semantic corner cases (no-ops, the surface rule, crossings
+inside a step, edge, chi-infinity) to the comparison.
+
+The first compile of a model takes tens of seconds; numba caches the machine code under
+~/.cache/mdl (or $MDL_CACHE_DIR), so the number of distinct models here is kept to four.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import mdl
+from mdl.simulator import CAUSES, TIME_LIMIT, run_mode
+from mdl.system import CompiledSystem
+
+PROGRAMS = Path(__file__).resolve().parent.parent / "programs"
+REL = 1e-9
+BATCH = 300
+
+# A model for the corner cases of design §3, with starts that hit each of them.
+CORNERS = """
+system continuous {
+  state x = [0, 0]
+  input u[2]
+  flow x' = u
+}
+law fast: u = [100, 0]
+law across: u = [1, 100]
+law grow: u = x
+law dom: u = [-1, sqrt(x[1])]
+law left: u = [-1, 0]
+law right: u = [1, 0]
+law turn: u = [[0, -1], [1, 0]] * x
+interrupt band: x[1] > 0.999 and x[1] < 1.001
+interrupt thin: x[2]^2 < 1e-6
+interrupt low: x[1] < -1
+interrupt high: x[2] > 100
+interrupt out: x[1] < 0 or x[1] > 2
+interrupt back edge: x[1] < 1 or x[1] > 3
+interrupt far: dist >= 3
+modes (fast, band), (across, thin), (grow, low), (dom, high), (left, out), (right, out), (right, back),
+  (right, low), (turn, far)
+simulate { divergence: 50 time_limit: 4 }
+"""
+CORNER_ROWS = [[0.2, 0], [0, -1.2345], [1, 1], [1, 0], [0, 0], [2, 0], [0.5, 0.5], [-3, 2], [2.5, -0.25]]
+
+
+def both(model, X0):
+    """Every mode of ``model`` run from X0 on numpy and on numba: [(key, numpy, numba)]."""
+    system = CompiledSystem(model)
+    assert system.kernels is not None
+    sim_np = dataclasses.replace(model.simulate, backend="numpy")
+    sim_nb = dataclasses.replace(model.simulate, backend="numba")
+    return [(cm.mode.key, run_mode(cm, X0, sim_np), run_mode(cm, X0, sim_nb)) for cm in system.modes]
+
+
+def assert_agree(key, a, b):
+    assert np.array_equal(a.cause, b.cause), (
+        f"{key}: causes differ in {np.sum(a.cause != b.cause)} rows, e.g. "
+        f"{[(CAUSES[i], CAUSES[j]) for i, j in zip(a.cause, b.cause) if i != j][:3]}")
+    fin = a.finite
+    for name in ("x", "tau", "cost"):
+        got, want = getattr(b, name)[fin], getattr(a, name)[fin]
+        np.testing.assert_allclose(got, want, rtol=REL, atol=REL, err_msg=f"{key}: {name}")
+    rated = fin & np.isfinite(a.rate)
+    np.testing.assert_array_equal(np.isfinite(b.rate[fin]), np.isfinite(a.rate[fin]), err_msg=f"{key}: rate")
+    np.testing.assert_allclose(b.rate[rated], a.rate[rated], rtol=REL, atol=REL, err_msg=f"{key}: rate")
+    limit = a.cause == TIME_LIMIT
+    np.testing.assert_allclose(b.tau[limit], a.tau[limit], rtol=REL, err_msg=f"{key}: tau at the time limit")
+
+
+def perturbed(model, rng, scale):
+    return model.system.x0 + rng.uniform(-scale, scale, size=(BATCH, model.system.n))
+
+
+@pytest.mark.parametrize("name", ["planar", "planar_travel"])
+def test_planar_problems_agree_on_every_mode(name):
+    model = mdl.check(path=PROGRAMS / f"{name}.mdl")
+    X0 = perturbed(model, np.random.default_rng(0), 1.5)
+    results = both(model, X0)
+    assert len(results) == 10
+    for key, a, b in results:
+        assert a.finite.all()  # every planar mode fires: k1 shrinks x2, k2 shrinks x1
+        assert_agree(key, a, b)
+
+
+def test_unicycle_agrees_on_every_mode():
+    model = mdl.check(path=PROGRAMS / "unicycle.mdl")
+    # A few starts orbit the goal or circle it for good (time_limit): 20 instead of 100
+    # model seconds keeps them in the comparison at a fifth of the cost.
+    model = dataclasses.replace(model, simulate=dataclasses.replace(model.simulate, time_limit=20.0))
+    rng = np.random.default_rng(1)
+    X0 = np.column_stack([rng.uniform(-1, 5, BATCH), rng.uniform(-1, 4, BATCH), rng.uniform(-np.pi, np.pi, BATCH)])
+    results = both(model, X0)
+    assert len(results) == len(model.modes)
+    for key, a, b in results:
+        assert_agree(key, a, b)
+    # The batch exercises no-ops (aimed or near at entry) and time limits, not only switches.
+    causes = {CAUSES[c] for _, a, _ in results for c in a.cause}
+    assert {"interrupt", "noop", "time_limit"} <= causes
+
+
+def test_semantic_corner_cases_agree():
+    model = mdl.check(CORNERS, file="corners.mdl")
+    rng = np.random.default_rng(2)
+    X0 = np.vstack([CORNER_ROWS, rng.uniform(-3, 3, size=(BATCH - len(CORNER_ROWS), 2))])
+    results = both(model, X0)
+    seen = set()
+    for key, a, b in results:
+        assert_agree(key, a, b)
+        seen |= {CAUSES[c] for c in a.cause}
+    assert {"interrupt", "noop", "time_limit", "diverged", "nan"} <= seen
+    by_key = {key: a for key, a, _ in results}
+    # The crossings inside one step (tests/test_simulator.py) on the compiled path too.
+    assert CAUSES[by_key["(fast, band)"].cause[0]] == "interrupt"
+    assert CAUSES[by_key["(across, thin)"].cause[1]] == "interrupt"
+
+
+def test_continuous_maze_has_no_kernels_and_numba_falls_back_to_numpy():
+    # Obstacles (inside(p, walls)) are not supported by the code generator.
+    model = mdl.check(path=PROGRAMS / "continuous_maze.mdl")
+    system = CompiledSystem(model)
+    assert system.kernels is None
+    X0 = perturbed(model, np.random.default_rng(3), 0.4)[:20]
+    cm = system.modes[0]
+    a = run_mode(cm, X0, dataclasses.replace(model.simulate, backend="numpy"))
+    b = run_mode(cm, X0, dataclasses.replace(model.simulate, backend="numba"))
+    for name in ("x", "tau", "cost", "cause"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+
+
+def test_discrete_problems_run_on_numpy_whatever_the_backend():
+    model = mdl.check(path=PROGRAMS / "maze45.mdl")
+    system = CompiledSystem(model)
+    cm = system.modes[0]
+    X0 = np.array([[0.0, 0.0], [3.0, 4.0]])
+    a = run_mode(cm, X0, dataclasses.replace(model.simulate, backend="numpy"))
+    b = run_mode(cm, X0, dataclasses.replace(model.simulate, backend="numba"))
+    np.testing.assert_array_equal(a.x, b.x)
+    np.testing.assert_array_equal(a.cost, b.cost)

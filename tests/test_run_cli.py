@@ -1,0 +1,245 @@
+"""Tests of ``mdl run`` (mdl/cli.py): options, output channels and exit codes.
+
+Each test calls ``mdl.cli.main(argv)`` in-process and checks the exit code, stdout and
+stderr apart.  Exit codes (README): 0 ok, 1 bad input (with ``file:line:col: error:`` and a
+caret), 2 usage, 3 a run that ends in chi-infinity.  No run may print a traceback.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import scipy.linalg
+
+from mdl.cli import main
+
+PROGRAMS = Path(__file__).resolve().parent.parent / "programs"
+PLANAR = str(PROGRAMS / "planar.mdl")
+A1 = np.array([[1.0, 0.1], [0.0, -1.0]])  # planar's law k1: x' = A1 x
+TAU_K1 = 1.5 * math.log(4 / 3)  # (k1, xi1[3]) from [1, 1]: e^{-2t} = 0.75^3
+
+
+def mdl_run(capsys, *args: str) -> tuple[int, str, str]:
+    """``mdl run ARGS``: (exit code, stdout, stderr), never with a traceback."""
+    code = main(["run", *args])
+    out, err = capsys.readouterr()
+    assert "Traceback" not in err and "Traceback" not in out
+    return code, out, err
+
+
+def run_json(capsys, *args: str) -> tuple[int, dict, str]:
+    code, out, err = mdl_run(capsys, *args, "--json")
+    return code, json.loads(out), err
+
+
+def planar_with_programs(tmp_path: Path, *programs: str) -> str:
+    path = tmp_path / "planar_programs.mdl"
+    path.write_text((PROGRAMS / "planar.mdl").read_text() + "\n" + "\n".join(programs) + "\n")
+    return str(path)
+
+
+# ---- exit 0 ---------------------------------------------------------------------------------
+def test_modes_prints_the_summary_on_stdout_and_the_table_on_stderr(capsys):
+    code, out, err = mdl_run(capsys, PLANAR, "--modes", "(k1, xi1[3]) (k2, xi2[3])")
+    assert code == 0
+    assert out.splitlines()[0] == "status: ok"
+    assert out.splitlines()[1].startswith("final state: [")
+    assert out.splitlines()[2].startswith("cost: ")
+    assert "segments" in err and "(k1, xi1[3])" in err and "(k2, xi2[3])" in err and "interrupt" in err
+
+
+def test_quiet_prints_no_table(capsys):
+    code, out, err = mdl_run(capsys, PLANAR, "--modes", "(k1, xi1[3])", "-q")
+    assert code == 0
+    assert out.startswith("status: ok")
+    assert "segments" not in err
+
+
+def test_json_record_has_the_documented_fields_and_values(capsys):
+    code, rec, _err = run_json(capsys, PLANAR, "--modes", "(k1, xi1[3]) (k2, xi2[3])")
+    assert code == 0
+    assert rec["status"] == "ok"
+    assert isinstance(rec["cost"], float)
+    final = rec["final_state"]
+    assert isinstance(final, list) and len(final) == 2 and all(isinstance(v, float) for v in final)
+    assert rec["cost"] == pytest.approx(math.hypot(*final), rel=1e-12)  # terminal: norm(x)
+    segs = rec["segments"]
+    assert [s["mode"] for s in segs] == ["(k1, xi1[3])", "(k2, xi2[3])"]
+    for s in segs:
+        assert {"mode", "start_time", "duration", "state", "cause"} <= set(s)
+        assert s["cause"] == "interrupt"
+        assert all(isinstance(v, float) for v in s["state"])
+    first, second = segs
+    assert first["start_time"] == 0.0
+    assert first["duration"] == pytest.approx(TAU_K1, abs=1e-11)
+    np.testing.assert_allclose(first["state"], scipy.linalg.expm(A1 * TAU_K1) @ [1, 1], rtol=1e-11)
+    assert second["start_time"] == pytest.approx(first["duration"], abs=1e-15)
+    assert second["state"] == final
+    # (k2, xi2[3]) from there: x1' = -x1, so x1 = x1(tau) e^{-t} reaches 0.75^1.5.
+    assert second["duration"] == pytest.approx(math.log(first["state"][0] / 0.75**1.5), abs=1e-10)
+    assert final[0] == pytest.approx(0.75**1.5, abs=1e-11)
+
+
+def test_x0_replaces_the_declared_start_state(capsys):
+    # From [2, 2], x2 = 2 e^{-t}: 4 e^{-2t} = 0.75^3 at t = ln(4 / 0.75^3) / 2.
+    code, rec, _err = run_json(capsys, PLANAR, "--modes", "(k1, xi1[3])", "--x0", "2,2")
+    assert code == 0
+    assert rec["x0"] == [2.0, 2.0]
+    assert rec["segments"][0]["duration"] == pytest.approx(math.log(4 / 0.75**3) / 2, abs=1e-11)
+    code, rec, _err = run_json(capsys, PLANAR, "--modes", "(k1, xi1[3])", "--x0", "[2, 2]")
+    assert code == 0 and rec["x0"] == [2.0, 2.0]
+
+
+def test_program_option_picks_a_named_program(tmp_path, capsys):
+    file = planar_with_programs(tmp_path, "program best = (k2, xi2[3]) (k1, xi1[3])",
+                                "program one = (k1, xi1[1])")
+    code, rec, _err = run_json(capsys, file, "--program", "best")
+    assert code == 0
+    assert rec["program"] == ["(k2, xi2[3])", "(k1, xi1[3])"]
+    code, rec, _err = run_json(capsys, file, "--program", "one")
+    assert code == 0 and rec["program"] == ["(k1, xi1[1])"]
+
+
+def test_the_only_program_of_a_file_runs_without_options(tmp_path, capsys):
+    file = planar_with_programs(tmp_path, "program best = repeat 2 { (k1, xi1[3]) (k2, xi2[3]) }")
+    code, rec, _err = run_json(capsys, file)
+    assert code == 0
+    assert len(rec["segments"]) == 4
+
+
+def test_discrete_maze_run_through_the_command(capsys):
+    # E N N from the start: cells [1, 0] '.', [1, 1] '.', [1, 2] '#', terminal 1000.
+    code, rec, _err = run_json(capsys, str(PROGRAMS / "maze.mdl"), "--modes", "E N N")
+    assert code == 0
+    assert rec["final_state"] == [1.0, 2.0]
+    assert rec["cost"] == 1102.0
+    assert [s["duration"] for s in rec["segments"]] == [1.0, 1.0, 1.0]
+
+
+@pytest.mark.parametrize("suffix, magic", [("png", b"\x89PNG\r\n\x1a\n"), ("svg", b"<svg")])
+def test_plot_writes_a_picture(tmp_path, capsys, suffix, magic):
+    target = tmp_path / f"run.{suffix}"
+    code, out, err = mdl_run(capsys, PLANAR, "--modes", "(k1, xi1[3]) (k2, xi2[3])", "--plot", str(target))
+    assert code == 0
+    assert target.is_file() and target.stat().st_size > 0
+    assert magic in target.read_bytes()[:2000]
+    assert f"wrote {target}" in err
+    assert out.startswith("status: ok")  # the picture is extra, not instead of the summary
+
+
+def test_plot_of_a_grid_maze(tmp_path, capsys):
+    target = tmp_path / "maze.png"
+    code, _out, _err = mdl_run(capsys, str(PROGRAMS / "maze.mdl"), "--modes", "N N E E", "--plot", str(target))
+    assert code == 0
+    assert target.read_bytes().startswith(b"\x89PNG")
+
+
+@pytest.mark.xfail(strict=True, raises=OSError,
+                   reason="mdl/cli.py run_cmd does not translate OS errors of plot_trace: a plot path in a "
+                          "missing folder escapes as FileNotFoundError (a traceback from the console script)")
+def test_plot_to_an_unwritable_path_is_an_error_not_a_traceback(tmp_path, capsys):
+    code, _out, err = mdl_run(capsys, PLANAR, "--modes", "(k1, xi1[3])", "--plot", str(tmp_path / "no" / "run.png"))
+    assert code != 0
+    assert "error" in err
+
+
+# ---- exit 1: bad input ----------------------------------------------------------------------
+def test_unknown_law_in_modes_points_into_the_option_text(capsys):
+    modes = "(k1, xi1[3]) (k9, xi2[3])"
+    code, out, err = mdl_run(capsys, PLANAR, "--modes", modes)
+    assert code == 1
+    assert out == ""
+    col = modes.index("k9") + 1
+    head, line, caret = err.splitlines()[:3]
+    assert head.startswith(f"--modes:1:{col}: error:") and "'k9'" in head
+    assert line == "    " + modes
+    assert caret == "    " + " " * (col - 1) + "^^"
+
+
+def test_interrupt_used_as_a_law_is_bad_input(capsys):
+    modes = "(xi1[3], k1)"
+    code, _out, err = mdl_run(capsys, PLANAR, "--modes", modes)
+    assert code == 1
+    head, line, caret = err.splitlines()[:3]
+    assert head.startswith("--modes:1:2: error:") and "interrupt" in head and "law" in head
+    assert line == "    " + modes
+    assert caret.strip().startswith("^") and caret.index("^") == 4 + 1
+
+
+def test_syntax_error_in_modes_is_bad_input(capsys):
+    code, _out, err = mdl_run(capsys, PLANAR, "--modes", "(k1, xi1[3]")
+    assert code == 1
+    assert err.startswith("--modes:1:") and "error:" in err and "^" in err
+
+
+def test_missing_file_is_bad_input(tmp_path, capsys):
+    code, _out, err = mdl_run(capsys, str(tmp_path / "missing.mdl"), "--modes", "(k1, xi1[3])")
+    assert code == 1
+    assert "error:" in err and "missing.mdl" in err
+
+
+# ---- exit 2: usage --------------------------------------------------------------------------
+def test_no_program_and_no_modes_is_a_usage_error(capsys):
+    code, out, err = mdl_run(capsys, PLANAR)
+    assert code == 2
+    assert out == ""
+    assert "has no program" in err and "--modes" in err
+
+
+def test_several_programs_and_no_choice_is_a_usage_error(tmp_path, capsys):
+    file = planar_with_programs(tmp_path, "program a = (k1, xi1[1])", "program b = (k2, xi2[1])")
+    code, _out, err = mdl_run(capsys, file)
+    assert code == 2
+    assert "--program" in err
+    code, _out, err = mdl_run(capsys, file, "--program", "c")
+    assert code == 2
+    assert "no program 'c'" in err
+
+
+@pytest.mark.parametrize("x0, says", [("1,a", "not a list of numbers"), ("1,2,3", "2 state components")])
+def test_bad_x0_is_a_usage_error(capsys, x0, says):
+    code, out, err = mdl_run(capsys, PLANAR, "--modes", "(k1, xi1[3])", "--x0", x0)
+    assert code == 2
+    assert out == ""
+    assert "--x0" in err and says in err
+
+
+# ---- exit 3: chi-infinity -------------------------------------------------------------------
+def test_run_ending_in_chi_infinity_exits_3(capsys):
+    # (k1, xi2[5]): x1' = x1 + 0.1 x2 grows, x1^2 never drops below 0.75^5: divergence.
+    code, out, err = mdl_run(capsys, PLANAR, "--modes", "(k1, xi2[5])")
+    assert code == 3
+    assert out.startswith("status: incomplete")
+    assert "cost: inf" in out
+    assert "incomplete" in err and "chi-infinity" in err and "diverged" in err
+
+
+def test_chi_infinity_json_has_null_cost_and_its_cause(capsys):
+    code, rec, err = run_json(capsys, PLANAR, "--modes", "(k1, xi1[3]) (k1, xi2[5])")
+    assert code == 3
+    assert rec["status"] == "incomplete"
+    assert rec["cause"] == "diverged"
+    assert rec["cost"] is None  # JSON has no inf
+    assert [s["cause"] for s in rec["segments"]] == ["interrupt", "diverged"]
+    assert "incomplete:" in err
+
+
+def test_allow_incomplete_exits_0(capsys):
+    code, out, _err = mdl_run(capsys, PLANAR, "--modes", "(k1, xi2[5])", "--allow-incomplete")
+    assert code == 0
+    assert out.startswith("status: incomplete")
+
+
+def test_time_limit_is_chi_infinity_too(tmp_path, capsys):
+    path = tmp_path / "slow.mdl"
+    path.write_text("system continuous {\n  state x = [0, 0]\n  input u[2]\n  flow x' = u\n}\n"
+                    "law k: u = [1, 0]\ninterrupt never: x[1] < -1\nmodes (k, never)\n"
+                    "simulate { time_limit: 5 }\nprogram p = (k, never)\n")
+    code, rec, _err = run_json(capsys, str(path))
+    assert code == 3
+    assert rec["cause"] == "time_limit"
+    assert rec["segments"][0]["duration"] == pytest.approx(5.0, abs=1e-12)
