@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import MdlRuntimeError
+from .errors import MdlError, MdlRuntimeError
 from .model import Model, SimSettings
 from .simulator import CAUSES, NOOP, run_mode
 from .system import CompiledSystem
@@ -151,7 +151,8 @@ class Explorer:
         self.system = system or CompiledSystem(model)
         self.A = len(model.modes)
         if self.A == 0:
-            raise MdlRuntimeError("the problem declares no modes to learn from ('modes ...' or 'mode name = ...')")
+            # A problem without modes is bad input (exit 1), not a runtime failure.
+            raise MdlError("the problem declares no modes to learn from ('modes ...' or 'mode name = ...')")
         self.sim = model.simulate
         self.index = StateIndex(model.system.n, model.learn.merge_tol)
         self.table = TransitionTable(self.A)

@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .dp import discount_weights, solve
-from .errors import MdlRuntimeError
+from .dp import solve
+from .errors import MdlError, MdlRuntimeError
 from .explorer import CHI, Explorer, Layers, Stats, explore
 from .interpreter import Trace, simulate
 from .model import Apply, Const, Model, ModeModel
@@ -162,6 +162,8 @@ def learn(
 
     Raises
     ------
+    MdlError
+        A horizon or state limit below 1 (bad input, exit 1).
     MdlRuntimeError
         No modes, or more distinct states than ``max_states``.
     """
@@ -173,8 +175,11 @@ def learn(
         seed=s.seed if seed is None else seed,
         max_states=s.max_states if max_states is None else max_states,
     )
+    # Bad arguments are bad input (exit 1), not a runtime failure (exit 3).
     if s.horizon < 1:
-        raise MdlRuntimeError(f"the horizon must be at least 1, got {s.horizon}")
+        raise MdlError(f"the horizon must be at least 1, got {s.horizon}")
+    if s.max_states < 1:
+        raise MdlError(f"the state limit must be at least 1, got {s.max_states}")
     model = dataclasses.replace(model, learn=s)
     system = CompiledSystem(model)
     ex = Explorer(model, system, s.max_states)
@@ -222,8 +227,15 @@ def learn(
         status, message = "incomplete", qr.message
     elif qr is not None:
         message = f"{qr.message}; {message}"
+    if model.cost.goal is not None and not any(bool(ex.goal[d].any()) for d in layers.depth[1:]):
+        # A declared goal that no program of at most N modes ends on is almost always a
+        # horizon too short or a goal walled in: say so rather than report a quiet "ok".
+        status = "incomplete"
+        message = (f"no program of at most {N} mode{'s' * (N != 1)} ends on the goal set (horizon too short, "
+                   f"or the goal cannot be reached); the program shown is the best that stops short of it"
+                   + ("" if qr is None or qr.converged else f"; {qr.message}"))
     if not np.isfinite(exact):
-        status, message = "incomplete", "no program of at most N modes has a finite cost (a goal that cannot be reached?)"
+        status, message = "incomplete", f"no program of at most {N} modes has a finite cost (a goal that cannot be reached?)"
     pairs = sum(int((~ex.goal[d] if k else np.ones(d.size, bool)).sum()) for k, d in enumerate(layers.depth[:-1])) * ex.A
     return LearnResult(
         status, message, s.method, N, s.seed, modes, trace.cost, learned, exact, optimal,

@@ -204,44 +204,55 @@ def grid_lookup(cells: np.ndarray, p):
     return out
 
 
-def _polygon_signed_distance(p, poly: np.ndarray):
-    """Distance from points p (B, 2) to a polygon's boundary, negative inside.
+_EDGE_CACHE: dict[int, tuple] = {}
 
-    ``p`` may be complex (the complex step of mdl/compiler.py ``jvp``): the nearest edge,
-    the clipping to a vertex and the inside test are decided on the real part, and the
-    distance itself is computed in complex arithmetic so its derivative survives.
-    """
-    x, y = p[:, 0], p[:, 1]
-    xr, yr = _real(x), _real(y)
-    cplx = np.iscomplexobj(p)
-    best = np.full(p.shape[0], np.inf, dtype=complex if cplx else float)
-    inside = np.zeros(p.shape[0], dtype=bool)
-    n = len(poly)
-    for k in range(n):
-        (x1, y1), (x2, y2) = poly[k], poly[(k + 1) % n]
-        dx, dy = x2 - x1, y2 - y1
-        seg = dx * dx + dy * dy
-        t = ((x - x1) * dx + (y - y1) * dy) / seg if seg > 0 else np.zeros_like(x)
-        t = np.where(_real(t) < 0, 0.0, np.where(_real(t) > 1, 1.0, t))
-        ex, ey = x - (x1 + t * dx), y - (y1 + t * dy)
-        d = np.sqrt(ex * ex + ey * ey) if cplx else np.hypot(ex, ey)
-        best = np.where(~(_real(best) <= _real(d)), d, best)  # a NaN point stays NaN
-        crosses = ((y1 > yr) != (y2 > yr)) & (xr < (x2 - x1) * (yr - y1) / np.where(y2 != y1, y2 - y1, 1.0) + x1)
-        inside ^= crosses
-    return np.where(inside, -best, best)
+
+def _edges(polygons):
+    """All edges of all polygons as arrays, with the first edge index of each polygon."""
+    key = id(polygons)
+    hit = _EDGE_CACHE.get(key)
+    if hit is not None and hit[0] is polygons:
+        return hit[1]
+    a = np.concatenate([np.asarray(poly, dtype=float) for poly in polygons])
+    b = np.concatenate([np.roll(np.asarray(poly, dtype=float), -1, axis=0) for poly in polygons])
+    starts = np.cumsum([0] + [len(poly) for poly in polygons[:-1]])
+    owner = np.repeat(np.arange(len(polygons)), [len(poly) for poly in polygons])
+    d = b - a
+    seg = np.maximum(np.sum(d * d, axis=1), 1e-300)
+    dy_safe = np.where(b[:, 1] != a[:, 1], b[:, 1] - a[:, 1], 1.0)
+    edges = (a[:, 0], a[:, 1], b[:, 0], b[:, 1], d[:, 0], d[:, 1], seg, dy_safe, starts, owner)
+    _EDGE_CACHE[key] = (polygons, edges)
+    return edges
 
 
 def signed_distance(polygons, p):
     """Signed distance to the union of polygons: negative inside any of them.
 
-    Complex-step aware (see ``_polygon_signed_distance``); it used to drop the imaginary
-    part, so ``jvp`` of a clearance or of an ``inside`` margin was always 0.
+    All edges of all polygons are handled at once as (B, E) arrays.  For a complex ``p``
+    (the complex step of mdl/compiler.py ``jvp``) the imaginary part carries the exact
+    directional derivative, the gradient of the distance to the nearest boundary point.
     """
-    out = np.full(p.shape[0], np.inf, dtype=complex if np.iscomplexobj(p) else float)
-    for poly in polygons:
-        d = _polygon_signed_distance(p, poly)
-        out = np.where(~(_real(out) <= _real(d)), d, out)
-    return out
+    x1, y1, x2, y2, dx, dy, seg, dy_safe, starts, owner = _edges(polygons)
+    pr = _real(p)
+    x, y = pr[:, :1], pr[:, 1:2]
+    t = np.clip(((x - x1) * dx + (y - y1) * dy) / seg, 0.0, 1.0)
+    qx, qy = x1 + t * dx, y1 + t * dy
+    d = np.hypot(x - qx, y - qy)
+    crosses = ((y1 > y) != (y2 > y)) & (x < (x2 - x1) * (y - y1) / dy_safe + x1)
+    inside_k = (np.add.reduceat(crosses.astype(np.int8), starts, axis=1) & 1).astype(bool)
+    dist_k = np.minimum.reduceat(d, starts, axis=1)
+    signed_k = np.where(inside_k, -dist_k, dist_k)
+    rows = np.arange(pr.shape[0])
+    k = np.argmin(np.where(np.isnan(signed_k), np.inf, signed_k), axis=1)
+    out = signed_k[rows, k]
+    if not np.iscomplexobj(p):
+        return out
+    e = np.argmin(np.where(owner[None, :] == k[:, None], d, np.inf), axis=1)
+    gx, gy = pr[:, 0] - qx[rows, e], pr[:, 1] - qy[rows, e]
+    norm = np.maximum(np.hypot(gx, gy), 1e-300)
+    sign = np.where(inside_k[rows, k], -1.0, 1.0)
+    slope = sign * (gx * np.imag(p[:, 0]) + gy * np.imag(p[:, 1])) / norm
+    return out + 1j * slope
 
 
 def inside(polygons, p):

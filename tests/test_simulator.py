@@ -176,8 +176,9 @@ def test_runge_kutta_pendulum_quarter_period_is_the_elliptic_integral(theta0):
     # x1'' = -sin x1 from rest at theta0 reaches x1 = 0 after a quarter period
     # K(m), m = sin^2(theta0 / 2), with x2 = -2 sin(theta0 / 2) (energy conservation).
     text = ("system continuous {\n  state x = [0, 0]\n  input u\n  flow x' = [x[2], u]\n}\n"
-            "law swing: u = -sin(x[1])\ninterrupt down: x[1] < 0\nmodes (swing, down)\n")
-    model = build(text, rtol=1e-10)
+            "law swing: u = -sin(x[1])\ninterrupt down: x[1] < 0\nmodes (swing, down)\n"
+            "simulate { rtol: 1e-10 }\n")
+    model = build(text)
     assert compiled_mode(model).affine is None
     out = run(model, [theta0, 0])
     k = math.sin(theta0 / 2)
