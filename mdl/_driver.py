@@ -13,6 +13,66 @@ MAX_STEPS = 200000
 
 
 @numba.njit(error_model="numpy", cache=True)
+def _sdist_parts(x, y, E):
+    # Signed distance to a union of polygons (edges: x1, y1, x2, y2, polygon) as in
+    # mdl/ops.signed_distance, with the nearest boundary point for the derivative.
+    best = np.inf
+    bqx = 0.0
+    bqy = 0.0
+    m = E.shape[0]
+    i = 0
+    while i < m:
+        poly = E[i, 4]
+        inside = False
+        dmin = np.inf
+        qx_min = 0.0
+        qy_min = 0.0
+        while i < m and E[i, 4] == poly:
+            x1, y1, x2, y2 = E[i, 0], E[i, 1], E[i, 2], E[i, 3]
+            ex, ey = x2 - x1, y2 - y1
+            seg = max(ex * ex + ey * ey, 1e-300)
+            t = ((x - x1) * ex + (y - y1) * ey) / seg
+            t = min(max(t, 0.0), 1.0)
+            qx, qy = x1 + t * ex, y1 + t * ey
+            d = math.hypot(x - qx, y - qy)
+            if d < dmin:
+                dmin, qx_min, qy_min = d, qx, qy
+            dys = (y2 - y1) if y2 != y1 else 1.0
+            if ((y1 > y) != (y2 > y)) and (x < (x2 - x1) * (y - y1) / dys + x1):
+                inside = not inside
+            i += 1
+        s = -dmin if inside else dmin
+        if s < best:
+            best, bqx, bqy = s, qx_min, qy_min
+    return best, bqx, bqy
+
+
+@numba.njit(error_model="numpy", cache=True)
+def _sdist(x, y, E):
+    return _sdist_parts(x, y, E)[0]
+
+
+@numba.njit(error_model="numpy", cache=True)
+def _sdist_rate(x, y, dx, dy, E):
+    s, qx, qy = _sdist_parts(x, y, E)
+    gx, gy = x - qx, y - qy
+    nrm = max(math.hypot(gx, gy), 1e-300)
+    sign = -1.0 if s < 0 else 1.0
+    return sign * (gx * dx + gy * dy) / nrm
+
+
+@numba.njit(error_model="numpy", cache=True)
+def _grid(x, y, cells):
+    # mdl/ops.grid_lookup: the nearest cell is a wall, or lies off the map.
+    ix = np.rint(x)
+    iy = np.rint(y)
+    w, h = cells.shape
+    if not (0 <= ix < w and 0 <= iy < h):
+        return True
+    return cells[int(ix), int(iy)] != 0.0
+
+
+@numba.njit(error_model="numpy", cache=True)
 def _affine_advance(y, s, MT, w, out, work):
     # e^{Ms} [y; 1] by its Taylor series: ||M s|| <= 1/2 keeps 18 terms exact.  ``work``
     # (3, w + 1) is scratch space: allocating per call would dominate the run time.
@@ -119,6 +179,63 @@ def _level_at(k, y, f, w):
 
 
 @numba.njit(error_model="numpy", cache=True)
+def _lock_of(y, first, nlock):
+    bits = 0
+    for i in range(nlock):
+        if y[first + i] > 0.5:
+            bits += 1 << i
+    return bits
+
+
+@numba.njit(error_model="numpy", cache=True)
+def _set_lock(y, first, nlock, bits):
+    for i in range(nlock):
+        y[first + i] = 1.0 if (bits >> i) & 1 else 0.0
+
+
+@numba.njit(error_model="numpy", cache=True)
+def _cut_at_breaks(k, y, y1, h, n, w, first, nlock, event_tol, A, B, K, ys, tmp, work, f0, f1, MT, eig):
+    # simulator._cut_at_breaks for one row: returns the (possibly shorter) step and
+    # leaves y1 at its end with the lock columns set for the next step.
+    lock = _lock_of(y, first, nlock)
+    hi = h
+    changed = breaks(k, y1) != lock
+    field(k, y, y, f0)
+    field(k, y1, y1, f1)
+    nb = 16
+    for j in range(1, nb + 1):
+        u = 1.0 - j / (nb + 1.0)
+        h00 = 2 * u ** 3 - 3 * u ** 2 + 1
+        h10 = u ** 3 - 2 * u ** 2 + u
+        h01 = -2 * u ** 3 + 3 * u ** 2
+        h11 = u ** 3 - u ** 2
+        for q in range(w):
+            ys[q] = h00 * y[q] + h10 * h * f0[q] + h01 * y1[q] + h11 * h * f1[q]
+        if breaks(k, ys) != lock:
+            hi = u * h
+            changed = True
+    if not changed:
+        _set_lock(y1, first, nlock, lock)
+        return h
+    lo = 0.0
+    tol = max(event_tol, 1e-9) * (1.0 + y[n])  # as simulator._cut_at_breaks
+    for _it in range(200):
+        if hi - lo <= tol:
+            break
+        mid = 0.5 * (lo + hi)
+        _advance(k, False, y, mid, MT, A, B, K, w, ys, tmp, work, eig)
+        if breaks(k, ys) == lock:
+            lo = mid
+        else:
+            hi = mid
+    _advance(k, False, y, hi, MT, A, B, K, w, ys, tmp, work, eig)
+    new = breaks(k, ys)
+    _advance(k, False, y, lo, MT, A, B, K, w, y1, tmp, work, eig)
+    _set_lock(y1, first, nlock, new)
+    return lo
+
+
+@numba.njit(error_model="numpy", cache=True)
 def _hermite_peak(m0, m1, d0, d1, h):
     a = 2 * m0 + h * d0 - 2 * m1 + h * d1
     b = -3 * m0 - 2 * h * d0 + 3 * m1 - h * d1
@@ -183,7 +300,7 @@ def _peak_search(k, affine, y, h, m0, m1, d0, d1, tol_t, MT, A, B, K, w, ys, tmp
 
 
 @numba.njit(error_model="numpy", cache=True)
-def run_row(k, affine, Y0, r, n, w, cost_col, T, rtol, atol, event_tol, divergence, surf_tol, edge,
+def run_row(k, affine, Y0, r, n, w, cost_col, nlock, T, rtol, atol, event_tol, divergence, surf_tol, edge,
             E, MT, h_aff, eig, A, B, E3, E5, out_x, out_res):
     # Row r of Y0 in, row r of out_x (the end state) and out_res ([tau, running cost,
     # cause, rate]) out; whole arrays and an index, not views, so the parallel loop
@@ -198,6 +315,7 @@ def run_row(k, affine, Y0, r, n, w, cost_col, T, rtol, atol, event_tol, divergen
     y = Y0[r].copy()
     y1 = np.empty(w)
     ys = np.empty(w)
+    f1b = np.empty(w)
     # -- entry: level semantics with the right-limit rule on the surface
     for j in range(n):
         if not math.isfinite(y[j]):
@@ -291,6 +409,9 @@ def run_row(k, affine, Y0, r, n, w, cost_col, T, rtol, atol, event_tol, divergen
                 res[1] = np.inf
                 res[2] = STEP_LIMIT
                 return
+            if nlock > 0:
+                h = _cut_at_breaks(k, y, y1, h, n, w, w - nlock, nlock, event_tol, A, B, K, ys, tmp, work,
+                                   f, f1b, MT, eig)
         finite = True
         for j in range(w):
             if not math.isfinite(y1[j]):
@@ -404,9 +525,9 @@ def run_row(k, affine, Y0, r, n, w, cost_col, T, rtol, atol, event_tol, divergen
 
 
 @numba.njit(error_model="numpy", cache=True, parallel=True)
-def run_batch(k, affine, Y0, n, w, cost_col, T, rtol, atol, event_tol, divergence, surf_tol, edge,
+def run_batch(k, affine, Y0, n, w, cost_col, nlock, T, rtol, atol, event_tol, divergence, surf_tol, edge,
               E, MT, h_aff, lam, VT, VinvT, xstar, A, B, E3, E5, out_x, out_res):
     eig = (lam, VT, VinvT, xstar)
     for r in numba.prange(Y0.shape[0]):
-        run_row(k, affine, Y0, r, n, w, cost_col, T, rtol, atol, event_tol, divergence, surf_tol, edge,
+        run_row(k, affine, Y0, r, n, w, cost_col, nlock, T, rtol, atol, event_tol, divergence, surf_tol, edge,
                 E, MT, h_aff, eig, A, B, E3, E5, out_x, out_res)

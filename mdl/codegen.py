@@ -41,6 +41,11 @@ class Emitter:
         self.y, self.dy = y, dy
         self.clock_cols = clock_cols
         self.inputs: dict[int, list[tuple[str, str]]] = {}
+        self.data: list[np.ndarray] = []  # constant tables (polygon edges, grid cells) as D0, D1, ...
+
+    def table(self, array: np.ndarray) -> str:
+        self.data.append(np.ascontiguousarray(array, dtype=float))
+        return f"D{len(self.data) - 1}"
 
     def reg(self, expr: str) -> str:
         name = f"v{self.count}"
@@ -73,6 +78,35 @@ class Emitter:
 
     def _unsupported(self, ir: Apply):
         raise Unsupported(ir.op)
+
+    def _polygon_table(self, polygons) -> str:
+        rows = []
+        for k, poly in enumerate(polygons):
+            a = np.asarray(poly, dtype=float)
+            b = np.roll(a, -1, axis=0)
+            for i in range(len(a)):
+                rows.append([a[i, 0], a[i, 1], b[i, 0], b[i, 1], float(k)])
+        return self.table(np.array(rows))
+
+    def _sdist(self, ir):
+        (p,) = self._args(ir)
+        t = self._polygon_table(ir.data)
+        val = self.reg(f"_sdist({p[0][0]}, {p[1][0]}, {t})")
+        der = self.reg(f"_sdist_rate({p[0][0]}, {p[1][0]}, {p[0][1]}, {p[1][1]}, {t})")
+        return val, der
+
+    def _inside(self, ir):
+        v, _ = self._sdist(ir)
+        return [(self.reg(f"{v} < 0.0"), "0.0")]
+
+    def _clearance(self, ir):
+        v, d = self._sdist(ir)
+        return [self.pair(f"{v} if {v} > 0.0 else 0.0", f"{d} if {v} > 0.0 else 0.0")]
+
+    def _grid(self, ir):
+        (p,) = self._args(ir)
+        t = self.table(np.asarray(ir.data, dtype=float))
+        return [(self.reg(f"_grid({p[0][0]}, {p[1][0]}, {t})"), "0.0")]
 
     def _args(self, ir):
         return [self.emit(a) for a in ir.args]
@@ -284,6 +318,9 @@ class Emitter:
             t = self.emit(ir.args[0])[0][0]
             (m1, d1), (m2, d2) = self.margin(ir.args[1]), self.margin(ir.args[2])
             return self.pair(f"{m1} if {t} else {m2}", f"{d1} if {t} else {d2}")
+        if ir.op == "inside":
+            v, d = self._sdist(ir)
+            return self.pair(f"-{v}", f"-{d}")
         # A boolean-valued operation with no distance: only its sign is known.
         v = self.emit(ir)[0][0]
         return self.pair(f"1.0 if {v} else -1.0", "0.0")
@@ -297,10 +334,10 @@ ALLOWED_NAMES = {
 
 def check_source(src: str, extra: set[str]) -> None:
     """Every name in generated code is a register (v123) or from the fixed tables."""
-    allowed = ALLOWED_NAMES | extra
+    allowed = ALLOWED_NAMES | extra | {"_sdist", "_sdist_rate", "_grid"}
     for tok in tokenize.generate_tokens(io.StringIO(src).readline):
         if tok.type == tokenize.NAME and not keyword.iskeyword(tok.string):
-            if tok.string not in allowed and not (tok.string[:1] == "v" and tok.string[1:].isdigit()):
+            if tok.string not in allowed and not (tok.string[:1] in "vD" and tok.string[1:].isdigit()):
                 raise ValueError(f"generated code contains an unexpected name {tok.string!r}")
         elif tok.type == tokenize.STRING:
             raise ValueError("generated code contains a string literal")

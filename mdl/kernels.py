@@ -57,10 +57,28 @@ def _mode_functions(cm: CompiledMode, k: int) -> list[str]:
         coords = sysm.clocks[c].coords
         outs.append(f"out[{lay.n + 1 + j}] = math.sqrt({' + '.join(f'{flows[i][0]} * {flows[i][0]}' for i in coords)})")
     if lay.cost_col is not None:
-        (run,) = em.emit(model.cost.running)[:1]
+        if lay.lock_cols:
+            # The conditions read their locked branch (simulator._cut_at_breaks): the
+            # locked expression's ClockRef i is lock column i.
+            saved = em.clock_cols
+            em.clock_cols = lay.lock_cols
+            (run,) = em.emit(cm.system.running_locked_ir)[:1]
+            em.clock_cols = saved
+        else:
+            (run,) = em.emit(model.cost.running)[:1]
         body = list(em.lines)
         outs.append(f"out[{lay.cost_col}] = {run[0]}")
+        outs.extend(f"out[{c}] = 0.0" for c in lay.lock_cols)
     field = [f"def field_{k}(y, dy, out):"] + ["    " + s for s in body + outs]
+    # The running cost's conditions as bits, for the step cutting of the driver.
+    em3 = Emitter(clock_cols=lay.clock_cols)
+    for var, ir in zip(sysm.inputs, cm.mode.law.assigns):
+        vals = em3.emit(ir)
+        for i, v in enumerate(vals * var.size if len(vals) == 1 and var.size > 1 else vals):
+            em3.inputs[var.start + i] = [v]
+    bits = [f"(1 if {em3.emit(t)[0][0]} else 0) * {1 << i}" for i, t in enumerate(cm.system.running_test_irs)]
+    # Derivatives are not needed here; dy is y so the generated text stays uniform.
+    breaks = [f"def breaks_{k}(y):", "    dy = y"] + ["    " + s for s in em3.lines] + [f"    return {' + '.join(bits) or '0'}"]
     # The level function re-emits the law so derivatives along dy flow through the inputs.
     em2 = Emitter(clock_cols=lay.clock_cols)
     for var, ir in zip(sysm.inputs, cm.mode.law.assigns):
@@ -72,18 +90,37 @@ def _mode_functions(cm: CompiledMode, k: int) -> list[str]:
     m, dm = em2.margin(cm.mode.interrupt.cond)
     (holds,) = em2.emit(cm.mode.interrupt.cond)
     level = [f"def level_{k}(y, dy):"] + ["    " + s for s in em2.lines] + [f"    return {m}, {dm}, bool({holds[0]})"]
-    return field, level
+    return field, level, breaks, em.data, em2.data, em3.data
+
+
+def _renumber(line: str, base: int, count: int) -> str:
+    """Shift the table names D0..D{count-1} of one function by ``base``."""
+    if not count or base == 0:
+        return line
+    import re
+
+    return re.sub(r"\bD(\d+)\b", lambda m: f"D{int(m.group(1)) + base}", line)
 
 
 def build_source(system: CompiledSystem) -> str | None:
     """The generated module text, or None when some expression is not supported."""
     parts = ["import math", "import numba", "import numpy as np", "nan = np.nan", "inf = np.inf", ""]
     deco = '@numba.njit(error_model="numpy", cache=True)'
+    functions, tables = [], []
     try:
-        functions = [fn for k, cm in enumerate(system.modes) for fn in _mode_functions(cm, k)]
+        for k, cm in enumerate(system.modes):
+            field, level, breaks, fdata, ldata, bdata = _mode_functions(cm, k)
+            # Each function numbers its tables from D0; give them module-unique names.
+            for fn, data in ((field, fdata), (level, ldata), (breaks, bdata)):
+                base = len(tables)
+                tables.extend(data)
+                functions.append([_renumber(line, base, len(data)) for line in fn])
     except Unsupported:
         return None
-    names = {f"{kind}_{k}" for k in range(len(system.modes)) for kind in ("field", "level")} | {"bool"}
+    for i, t in enumerate(tables):
+        rows = ",\n    ".join("[" + ", ".join(repr(float(v)) for v in row) + "]" for row in np.atleast_2d(t))
+        parts.append(f"D{i} = np.array([\n    {rows},\n])")
+    names = {f"{kind}_{k}" for k in range(len(system.modes)) for kind in ("field", "level", "breaks")} | {"bool"}
     for fn in functions:
         check_source("\n".join(fn), names)  # the generated text, before our fixed decorator
         parts.extend([deco] + fn + [""])
@@ -96,6 +133,10 @@ def build_source(system: CompiledSystem) -> str | None:
     for k in range(count):
         disp.append(f"    {'if' if k == 0 else 'elif'} k == {k}:\n        return level_{k}(y, dy)")
     disp.append("    return np.nan, np.nan, False")
+    disp += ["", deco, "def breaks(k, y):"]
+    for k in range(count):
+        disp.append(f"    {'if' if k == 0 else 'elif'} k == {k}:\n        return breaks_{k}(y)")
+    disp.append("    return 0")
     return generated + "\n" + "\n".join(disp) + "\n\n" + _DRIVER.read_text(encoding="utf-8")
 
 
@@ -129,6 +170,11 @@ def run_compiled(module, cm: CompiledMode, k: int, X0: np.ndarray, sim: SimSetti
     B, n = X0.shape
     Y0 = np.zeros((B, lay.width))
     Y0[:, :n] = X0
+    if lay.lock_cols:
+        from .simulator import _break_bits, _unpack
+
+        with np.errstate(all="ignore"):
+            Y0[:, list(lay.lock_cols)] = _unpack(_break_bits(cm, Y0), len(lay.lock_cols))
     affine = cm.affine is not None
     if affine:
         from .simulator import _flow_for
@@ -151,7 +197,8 @@ def run_compiled(module, cm: CompiledMode, k: int, X0: np.ndarray, sim: SimSetti
     res = np.zeros((B, 4))
     res[:, 3] = np.nan
     module.run_batch(
-        k, affine, Y0, n, lay.width, -1 if lay.cost_col is None else lay.cost_col, sim.time_limit, sim.rtol,
+        k, affine, Y0, n, lay.width, -1 if lay.cost_col is None else lay.cost_col, len(lay.lock_cols),
+        sim.time_limit, sim.rtol,
         sim.atol, sim.event_tol, sim.divergence, sim.event_tol * 1e3, cm.edge, E, MT, h_aff,
         lam, VT, VinvT, xstar, _A, _B, _E3, _E5, out_x, res,
     )

@@ -105,7 +105,8 @@ class BoundPruner:
             prev = self.frontier
             nxt = ex.table.next[prev]
             # The mode taken at depth k - 1 is weighted gamma^(k-1), as in the interpreter
-            # and the DP (it was gamma^k, which made the bound too low and pruned optima).
+            # and the DP.  It was gamma^k: every cost so far shrank by gamma against the
+            # terminal term, still a valid bound but a weaker one than the costs allow.
             w = ex.model.cost.discount ** (k - 1)
             step = self.g[prev][:, None] + w * ex.table.cost[prev]
             ok = nxt >= 0

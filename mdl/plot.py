@@ -94,6 +94,10 @@ def plot_trace(model: Model, trace: Trace, path: str | Path, title: str | None =
     pts = np.vstack(paths) if paths else np.array([trace.x0])
     xy = pts[:, :2] if pts.shape[1] >= 2 else np.column_stack([np.arange(len(pts)), pts[:, 0]])
     finite = xy[np.all(np.isfinite(xy), axis=1)]
+    if model.obstacles and model.system.n >= 2:
+        # Show the world, not just the path: the walls' extent joins the box.
+        verts = np.vstack([poly for ob in model.obstacles.values() for poly in ob.polygons])
+        finite = np.vstack([finite, verts])
     lo, hi = finite.min(axis=0), finite.max(axis=0)
     pad = 0.08 * np.maximum(hi - lo, 1e-9) + 1e-9
     box = ((lo[0] - pad[0], hi[0] + pad[0]), (lo[1] - pad[1], hi[1] + pad[1]))
@@ -113,12 +117,15 @@ def plot_trace(model: Model, trace: Trace, path: str | Path, title: str | None =
     if grid is None:
         ax.set_xlim(*box[0])
         ax.set_ylim(*box[1])
+    if model.obstacles:
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7, framealpha=0.85)
     labels = [v.name for v in model.system.states]
     ax.set_xlabel(f"{labels[0]}[1]" if model.system.states[0].shape else labels[0])
     ax.set_ylabel(f"{labels[0]}[2]" if model.system.states[0].shape else (labels[1] if len(labels) > 1 else ""))
     cost = "inf" if not np.isfinite(trace.cost) else f"{trace.cost:.6g}"
     ax.set_title(title or f"{model.name}: {len(trace.segments)} modes, cost {cost} ({trace.status})")
-    ax.legend(loc="best", fontsize=7, framealpha=0.85)
+    if not model.obstacles:
+        ax.legend(loc="best", fontsize=7, framealpha=0.85)
     ax.set_aspect("equal" if grid is not None or model.obstacles else "auto")
     fig.tight_layout()
     fig.savefig(str(path))

@@ -213,7 +213,8 @@ def q_learn(ex: Explorer, horizon: int, rng: np.random.Generator, progress=None)
             if snapshot is not None and snapshot[0] == pool_now.size and visited_all:
                 prev = snapshot[1]
                 both_inf = np.isinf(Qe) & np.isinf(prev)
-                diff = np.where(both_inf, 0.0, np.abs(Qe - prev))
+                with np.errstate(invalid="ignore"):  # inf - inf where both_inf; masked out
+                    diff = np.where(both_inf, 0.0, np.abs(Qe - prev))
                 if float(diff.max(initial=0.0)) < s.epsilon:
                     converged = True
                     message = f"Q stationary over {interval} updates (max change < {s.epsilon:g}), every pair visited"

@@ -24,6 +24,7 @@ INTERRUPT, NOOP, TIME_LIMIT, DIVERGED, NAN, STEP_LIMIT = range(6)
 CAUSES = ("interrupt", "noop", "time_limit", "diverged", "nan", "step_limit")
 FINITE_CAUSES = (INTERRUPT, NOOP)
 MAX_STEPS = 200_000
+BREAK_SAMPLES = 16  # interior samples per step for the conditions of a running cost
 # The compiled kernels pay off for Runge-Kutta modes (about 4x numpy); the exact affine
 # flow is as fast in numpy, so "auto" keeps it there and never compiles for it.
 COMPILED_MIN_BATCH = 64
@@ -259,12 +260,90 @@ def _refine(cm: CompiledMode, flow, Y, lo, hi, m_lo, m_hi, tol_t, newton=None):
     return hi
 
 
+def _break_bits(cm: CompiledMode, Y: np.ndarray) -> np.ndarray:
+    X = Y[:, : cm.layout.n]
+    U = cm.law(X)
+    bits = np.zeros(Y.shape[0], dtype=np.int64)
+    for i, test in enumerate(cm.break_tests):
+        bits |= np.asarray(test(X, U, None), dtype=np.int64) << i
+    return bits
+
+
+def _cut_at_breaks(cm: CompiledMode, flow, Ya, Y1, h, event_tol):
+    """End a step where a condition of the running cost changes, and relock it.
+
+    During a step every condition of the running cost reads its branch from lock columns
+    of the state, so the integrand is smooth there; an integrand that jumps inside a step
+    fools the error estimate (DOP853 has negative weights: a positive cost can come out
+    negative).  After the step, the conditions are evaluated at the end and at three
+    interior points of the step's cubic Hermite interpolant (so entering and leaving
+    within a step is seen, down to a feature of 1/BREAK_SAMPLES of the step); where one differs
+    from the lock, the step is cut at the change, found by bisection to ``event_tol``,
+    and the next step starts there locked to the new branch.  The error is at most
+    jump x tolerance.
+    """
+    lock_cols = list(cm.layout.lock_cols)
+    lock = _pack(Ya[:, lock_cols])
+    finite = np.all(np.isfinite(Y1), axis=1)
+    hi = h.copy()
+    changed = (_break_bits(cm, Y1) != lock) & finite
+    # Look inside the step on the cubic Hermite interpolant of the state (two field
+    # evaluations for all samples); the change itself is then located on the exact flow.
+    F0, F1 = cm.field(Ya), cm.field(Y1)
+    for frac in np.linspace(1.0, 0.0, BREAK_SAMPLES + 2)[1:-1]:
+        u = frac
+        h00, h10, h01, h11 = 2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u, -2 * u**3 + 3 * u**2, u**3 - u**2
+        Yu = h00 * Ya + (h10 * h)[:, None] * F0 + h01 * Y1 + (h11 * h)[:, None] * F1
+        earlier = (_break_bits(cm, Yu) != lock) & finite
+        hi = np.where(earlier, frac * h, hi)
+        changed |= earlier
+    flip = np.nonzero(changed)[0]
+    Y1 = Y1.copy()
+    if flip.size:
+        lo = np.zeros(flip.size)
+        hi = hi[flip]
+        # To 1e-9 at most: the cost error is the jump times this width.
+        tol = max(event_tol, 1e-9) * (1.0 + Ya[flip, cm.layout.n])
+        start = lock[flip]
+        for _ in range(200):
+            open_ = hi - lo > tol
+            if not open_.any():
+                break
+            mid = 0.5 * (lo + hi)
+            same = _break_bits(cm, flow.advance(Ya[flip], mid)) == start
+            lo = np.where(open_ & same, mid, lo)
+            hi = np.where(open_ & ~same, mid, hi)
+        h = h.copy()
+        Y1[flip] = flow.advance(Ya[flip], lo)
+        h[flip] = lo
+        new = _break_bits(cm, flow.advance(Ya[flip], hi))
+        Y1[np.ix_(flip, lock_cols)] = _unpack(new, len(lock_cols))
+    keep = np.setdiff1d(np.arange(Y1.shape[0]), flip)
+    if keep.size:
+        Y1[np.ix_(keep, lock_cols)] = _unpack(_break_bits(cm, Y1[keep]), len(lock_cols))
+    return Y1, h
+
+
+def _pack(bits: np.ndarray) -> np.ndarray:
+    out = np.zeros(bits.shape[0], dtype=np.int64)
+    for i in range(bits.shape[1]):
+        out |= (bits[:, i] > 0.5).astype(np.int64) << i
+    return out
+
+
+def _unpack(bits: np.ndarray, count: int) -> np.ndarray:
+    return np.stack([((bits >> i) & 1).astype(float) for i in range(count)], axis=1)
+
+
 def _run_continuous(cm: CompiledMode, X0: np.ndarray, sim: SimSettings) -> dict:
     B, n = X0.shape
     lay = cm.layout
     out = _new_outcome(B, n)
     Y = np.zeros((B, lay.width))
     Y[:, :n] = X0
+    if lay.lock_cols:
+        with np.errstate(all="ignore"):
+            Y[:, list(lay.lock_cols)] = _unpack(_break_bits(cm, Y), len(lay.lock_cols))
     bad = ~np.all(np.isfinite(X0), axis=1)
     out["cause"][bad] = NAN
     out["x"][bad] = X0[bad]
@@ -291,6 +370,8 @@ def _run_continuous(cm: CompiledMode, X0: np.ndarray, sim: SimSettings) -> dict:
     for _ in range(MAX_STEPS):
         t = Ya[:, n]
         Y1, h, h_try = flow.step(Ya, h_try, T - t)
+        if cm.break_tests:
+            Y1, h = _cut_at_breaks(cm, flow, Ya, Y1, h, sim.event_tol)
         with np.errstate(all="ignore"):
             m1 = cm.level(Y1)
             d1 = cm.level_rate(Y1)

@@ -14,7 +14,7 @@ from functools import cached_property
 import numpy as np
 
 from .compiler import Fn, affine_degree, compile_expr, compile_margin
-from .model import ClockRef, InputRef, Model, ModeModel
+from .model import BOOL, NUM, Apply, ClockRef, Const, InputRef, Model, ModeModel
 from .typecheck import uses
 
 
@@ -48,6 +48,7 @@ class Layout:
     integral_clocks: tuple[int, ...]  # model clock indices integrated along the flow
     cost_col: int | None  # running cost integral, when the problem has one
     width: int
+    lock_cols: tuple[int, ...] = ()  # the branch each condition of the running cost is locked to
 
 
 class CompiledMode:
@@ -68,15 +69,19 @@ class CompiledMode:
         integral = tuple(k for k in sorted(clocks_used) if model.system.clocks[k].kind == "distance")
         cost_col = None
         width = n + 1 + len(integral)
+        locks: tuple[int, ...] = ()
         if system.running is not None:
             cost_col = width
             width += 1
+            locks = tuple(range(width, width + len(system.running_tests)))
+            width += len(locks)
         clock_cols = [n] * len(model.system.clocks)
         for j, k in enumerate(integral):
             clock_cols[k] = n + 1 + j
-        self.layout = Layout(n, tuple(clock_cols), integral, cost_col, width)
+        self.layout = Layout(n, tuple(clock_cols), integral, cost_col, width, locks)
         self.affine = self._affine_matrix()
         self.flows: dict = {}  # built flows by (time limit, rtol, atol), see simulator._flow_for
+        self.break_tests = system.running_tests if self.layout.lock_cols else []
 
     def _affine_matrix(self) -> np.ndarray | None:
         """M with Y' = M [Y; 1] when the augmented closed loop is affine, else None."""
@@ -117,7 +122,14 @@ class CompiledMode:
             Fc = F[:, list(coords)]
             cols.append(np.sqrt(np.sum(Fc * Fc, axis=1))[:, None])
         if lay.cost_col is not None:
-            cols.append(self.system.running(X, U, None).reshape(Y.shape[0], 1))
+            if lay.lock_cols:
+                # Conditions read their locked branch, so the integrand is smooth in a step.
+                run = self.system.running_locked(X, U, Y[:, list(lay.lock_cols)])
+            else:
+                run = self.system.running(X, U, None)
+            cols.append(np.asarray(run).reshape(Y.shape[0], 1))
+            if lay.lock_cols:
+                cols.append(np.zeros((Y.shape[0], len(lay.lock_cols)), dtype=Y.dtype))
         return np.concatenate(cols, axis=1)
 
     def clocks(self, Y: np.ndarray) -> np.ndarray:
@@ -140,6 +152,34 @@ class CompiledMode:
         return np.imag(self.level(Y + 1j * h * V)) / h
 
 
+def _cond_tests(ir) -> list:
+    """The tests of the if-then-else expressions in ``ir``, outermost first, each once."""
+    out: list = []
+
+    def walk(node):
+        if not isinstance(node, Apply):
+            return
+        if node.op == "cond" and not any(t is node.args[0] for t in out) and not isinstance(node.args[0], Const):
+            out.append(node.args[0])
+        for a in node.args:
+            walk(a)
+
+    walk(ir)
+    return out
+
+
+def _locked(ir, tests: list):
+    """``ir`` with test i of ``tests`` replaced by "lock column i > 0.5" (a ClockRef)."""
+    if not isinstance(ir, Apply):
+        return ir
+    if ir.op == "cond":
+        for i, t in enumerate(tests):
+            if ir.args[0] is t:
+                test = Apply("cmp", (ClockRef(i), Const(np.asarray(0.5), NUM)), BOOL, ">")
+                return Apply("cond", (test, _locked(ir.args[1], tests), _locked(ir.args[2], tests)), ir.type)
+    return Apply(ir.op, tuple(_locked(a, tests) for a in ir.args), ir.type, ir.data)
+
+
 def _clock_refs(ir):
     if isinstance(ir, ClockRef):
         yield ir
@@ -156,6 +196,13 @@ class CompiledSystem:
         self.flow = _concat([compile_expr(f) for f in sysm.flow], [v.size for v in sysm.states])
         cost = model.cost
         self.running = compile_expr(cost.running) if cost.running is not None else None
+        # An if-then-else in the running cost makes the integrand jump; the simulator
+        # locks each test's branch per integrator step and ends steps where one changes.
+        tests = _cond_tests(cost.running) if cost.running is not None and sysm.continuous else []
+        self.running_tests = [compile_expr(t) for t in tests]
+        self.running_test_irs = tuple(tests)
+        self.running_locked_ir = _locked(cost.running, tests) if tests else None
+        self.running_locked = compile_expr(self.running_locked_ir) if tests else None
         self.per_mode = compile_expr(cost.per_mode) if cost.per_mode is not None else None
         self.terminal = compile_expr(cost.terminal) if cost.terminal is not None else None
         self.goal = compile_expr(cost.goal) if cost.goal is not None else None

@@ -29,6 +29,7 @@ import pytest
 import mdl
 from mdl.interpreter import simulate
 from mdl.learner import learn
+from mdl.model import Model
 from mdl.simulator import NOOP, run_mode
 from mdl.system import CompiledSystem
 
@@ -37,16 +38,16 @@ REL = 1e-9  # relative agreement of costs computed along different paths
 
 
 # ---- problems ---------------------------------------------------------------------------------
-def shipped(name: str) -> mdl.check:
+def shipped(name: str) -> Model:
     return mdl.check(path=PROGRAMS / f"{name}.mdl")
 
 
-def variant(name: str, extra: str) -> "mdl.model.Model":
+def variant(name: str, extra: str) -> Model:
     """A shipped problem with more statements after it (later settings override)."""
     return mdl.check(f'include "{PROGRAMS / name}.mdl"\n{extra}\n', file="variant.mdl")
 
 
-def shrunk_maze(name: str, rows: list[str], steps: int | None = None):
+def shrunk_maze(name: str, rows: list[str], steps: int | None = None) -> Model:
     """The shipped maze problem with its 10 x 10 map replaced by ``rows`` (square).
 
     Everything else of the file is kept as written (laws, costs, goal); the clamp to the
@@ -64,7 +65,7 @@ def shrunk_maze(name: str, rows: list[str], steps: int | None = None):
     return mdl.check(text, file=f"{name}_small.mdl")
 
 
-def with_learn(model, **changes):
+def with_learn(model: Model, **changes) -> Model:
     return dataclasses.replace(model, learn=dataclasses.replace(model.learn, **changes))
 
 
@@ -114,7 +115,9 @@ cost {
 }
 learn { horizon: 3 }
 """,
-    # Negative per-mode cost: longer strings pay off, so stopping early must not win.
+    # Negative per-mode cost: longer strings pay off, so stopping early must not win.  The
+    # optimum is (k1, xi1[1]) three times: the last two are no-ops (the interrupt holds at
+    # entry), and a no-op is still a mode that pays its per-mode cost.
     "negative": PLANAR_LAWS + """
 modes (k1, xi1[1..3]), (k2, xi2[1..3])
 cost {
@@ -144,7 +147,7 @@ def inline(name: str):
     return mdl.check(INLINE[name], file=f"{name}.mdl")
 
 
-# A small maze for both mode sets; the goal is three mode-steps away.
+# A small maze for both mode sets: 7 primitive steps, or 2 modes (north go[4], east go[3]).
 SMALL_MAZE = [
     "...G.",
     ".#.#.",
@@ -184,8 +187,8 @@ def enumerate_programs(model, N: int) -> Enumeration:
     gamma, by_time = model.cost.discount, model.cost.discount_by == "time"
     exactly = model.learn.exactly
 
-    def weight(k, t):
-        return gamma ** (t if by_time else k) if gamma != 1.0 else np.ones_like(t)
+    def weight(k, t):  # one weight per string, t its time so far
+        return gamma ** t if by_time else np.full_like(t, gamma ** k)
 
     X = np.array(model.system.x0, dtype=float)[None, :]
     S = np.zeros((1, 0), dtype=np.int64)
@@ -251,6 +254,8 @@ def close(a: float, b: float) -> bool:
 
 
 # (problem, horizon): shipped problems at small horizons, the shrunk mazes, inline problems.
+# planar and planar_travel at N <= 4 and maze at N = 5 are best left at once (the empty
+# program); planar at N = 5 and maze45 at N = 3 (north 9, east 9, over one wall: 102) not.
 EXHAUSTIVE = [
     ("planar", 3), ("planar", 4), ("planar", 5), ("planar_travel", 3),
     ("maze", 5), ("maze45", 3),
@@ -325,24 +330,24 @@ def test_biased_exploration_reaches_the_optimum(name, N):
 
 @pytest.mark.parametrize("name, N", [("maze", 40), ("maze45", 12)])
 def test_bound_pruning_keeps_the_optimum_with_fewer_states(name, N):
+    """Regression: goal nodes were dropped before the pruner saw them, so a program that
+    ends on the goal never bounded the optimum and the mazes were not pruned at all."""
     full = learned(name, N, "dp")
     r = learn(variant(name, "learn { prune: bound }"), N, "dp", 0)
     assert r.optimal and close(r.cost, full.cost) and close(r.exact_cost, full.exact_cost)
     assert r.stats.pruned > 0
-    assert r.states < full.states  # (state, depth) nodes
+    assert r.states < full.states  # (state, depth) nodes: maze 3200 -> 1198, maze45 1120 -> 620
+    # Transitions are integrated once per distinct state: maze reaches all 100 cells
+    # either way (495 transitions); maze45 expands fewer cells (4455 -> 3015).
     assert r.stats.integrated <= full.stats.integrated
+    if name == "maze45":
+        assert r.stats.integrated < full.stats.integrated
     q = learn(variant(name, "learn { prune: bound }"), N, "q", 0)
     assert q.optimal and close(q.cost, full.cost)
 
 
-def test_bound_pruning_on_maze45_integrates_fewer_transitions():
-    full = learned("maze45", 12, "dp")
-    r = learn(variant("maze45", "learn { prune: bound }"), 12, "dp", 0)
-    assert r.stats.integrated < full.stats.integrated
-
-
 def test_bound_pruning_with_a_per_mode_discount():
-    """Regression: the pruner weighted the k-th mode gamma^(k+1); its bound was too low."""
+    """The pruner weights the k-th mode gamma^k, as the interpreter and the DP do."""
     rows = ["....G", ".###.", ".....", ".###.", "S...."]
     base = shrunk_maze("maze", rows)
     for gamma in (0.5, 0.9):
@@ -355,13 +360,21 @@ def test_bound_pruning_with_a_per_mode_discount():
 
 
 def test_bound_pruning_with_exactly():
-    """Regression: with ``exactly`` a stop before N is no program and must not bound it."""
-    model = with_learn(shrunk_maze("maze45", SMALL_MAZE), exactly=True)
-    full = learn(model, 4, "dp", 0)
+    """Regression: with ``exactly`` a stop before N is no program, so its cost must not
+    bound the optimum (stopping at x0 cost sqrt(2) < 3 modes at 1 each: everything was
+    pruned and no program was left)."""
+    text = INLINE["exactly"].replace("cost { terminal: norm(x) }", "cost {\n  mode: 1\n  terminal: norm(x)\n}")
+    model = mdl.check(text, file="exactly_mode_cost.mdl")
+    enum = enumerate_programs(model, 3)
+    assert 3 < enum.best < 5
+    for method in ("dp", "q"):
+        pruned = learn(with_learn(model, prune="bound"), 3, method, 0)
+        assert pruned.status == "ok" and close(pruned.exact_cost, enum.best) and close(pruned.cost, enum.best)
+    # Goal nodes end a program of fewer than N modes, and do bound it.
+    model = with_learn(shrunk_maze("maze45", SMALL_MAZE), exactly=True, prune="bound")
     enum = enumerate_programs(model, 4)
-    assert close(full.exact_cost, enum.best)
-    pruned = learn(with_learn(model, prune="bound"), 4, "dp", 0)
-    assert close(pruned.exact_cost, enum.best)
+    r = learn(model, 4, "dp", 0)
+    assert close(r.exact_cost, enum.best) and r.trace.status == "goal" and r.stats.pruned > 0
 
 
 def test_different_seeds_give_the_same_optimum():
@@ -450,22 +463,24 @@ def test_maze_primitive_moves_give_a_shortest_path():
 
 
 def test_maze45_gives_a_fewest_mode_string():
+    """On the shipped map the fewest-mode string (6 modes) is no shortest path: every
+    6-mode string that crosses no wall takes at least 22 steps, against 20 with primitive
+    moves (the paper's remark that its Fig. 2(b) string "happens to be" shortest depends
+    on its map)."""
     model = shipped("maze45")
     walls, start, goal = grid_of(model)
     cost, steps, modes = dijkstra(start, goal, mode_edges(walls, 9))
     # The cheapest string crosses no wall, so its cost is its number of modes.
-    assert (cost, modes) == (6, 6)
+    assert (cost, modes, steps) == (6, 6, 22)
     fewest = _bfs_modes(walls, start, goal, 9)
     assert fewest == 6
+    prim = learned("maze", 40, "dp")
     for method in ("dp", "q"):
         r = learned("maze45", 12, method)
         cells, n = walk(model, r.program)
         assert r.trace.status == "goal" and cells[-1] == goal
         assert r.cost == 6 and len(r.program) == fewest
-        assert n >= steps  # a fewest-mode string, not necessarily a shortest path
-    # Compared with the primitive optimum: far fewer modes, at least as many steps.
-    prim = learned("maze", 40, "dp")
-    assert len(learned("maze45", 12, "dp").program) < len(prim.program)
+        assert n >= steps == 22 > len(prim.program) == 20  # fewer modes, more steps
 
 
 def _bfs_modes(walls, start, goal, m_max):
@@ -612,6 +627,18 @@ def test_planar_state_count():
     fine = learn(with_learn(model, merge_tol=1e-7), 5, "dp", 0)
     assert fine.distinct == 7811
     assert close(fine.cost, r.cost)
+
+
+def test_fig3_caption_string_is_not_the_optimum():
+    """Design §3: the left string of the Fig. 3 caption ends far from the origin for the
+    model as stated (x_f near (-31.4, -0.49)), so it is no oracle; the exhaustive optimum
+    over all 111111 strings is what the tests compare with."""
+    model = shipped("planar")
+    by_key = {m.key: m for m in model.modes}
+    caption = ["(k1, xi1[3])", "(k2, xi2[5])", "(k1, xi1[5])", "(k2, xi2[3])", "(k1, xi1[5])"]
+    trace = simulate(model, tuple(by_key[k] for k in caption))
+    assert trace.status == "ok" and trace.cost > 30
+    assert oracle("planar", 5).best < 0.5 < trace.cost
 
 
 @functools.lru_cache(maxsize=None)

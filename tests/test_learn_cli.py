@@ -1,0 +1,276 @@
+"""Tests of ``mdl learn`` (mdl/cli.py, mdl/emit.py): output, provenance, files, exit codes.
+
+Each test calls ``mdl.cli.main(argv)`` in-process from a temporary working directory and
+checks the exit code, stdout and stderr apart.  The program text goes to stdout (or to
+``-o``), tables and diagnostics to stderr; exit codes (README): 0 ok, 1 bad input, 2 usage,
+3 runtime failure (state limit, learning incomplete).  No run may print a traceback.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from pathlib import Path
+
+import pytest
+
+from mdl.cli import main
+
+PROGRAMS = Path(__file__).resolve().parent.parent / "programs"
+PLANAR = str(PROGRAMS / "planar.mdl")
+MAZE = str(PROGRAMS / "maze.mdl")
+MAZE45 = str(PROGRAMS / "maze45.mdl")
+
+
+@pytest.fixture(autouse=True)
+def in_tmp(tmp_path, monkeypatch):
+    """Run every command from an empty folder, as a user writing best.mdl beside them."""
+    monkeypatch.chdir(tmp_path)
+    return tmp_path
+
+
+def mdl(capsys, *args: str) -> tuple[int, str, str]:
+    """``mdl ARGS``: (exit code, stdout, stderr), never with a traceback."""
+    code = main(list(args))
+    out, err = capsys.readouterr()
+    assert "Traceback" not in err and "Traceback" not in out
+    return code, out, err
+
+
+def learn_json(capsys, *args: str) -> tuple[int, dict, str]:
+    code, out, err = mdl(capsys, "learn", *args, "--json", "-q")
+    return code, json.loads(out), err
+
+
+def program_line(text: str) -> list[str]:
+    """The modes of ``program best = ...`` in the text, one per item (whitespace folded)."""
+    body = " ".join(text.split("program best =", 1)[1].split())
+    return re.findall(r"\([^)]*\)|[A-Za-z_][\w]*(?:\[[^\]]*\])?", body)
+
+
+def header(text: str) -> str:
+    return "\n".join(line for line in text.splitlines() if line.startswith("//"))
+
+
+def write(path: Path, text: str) -> str:
+    path.write_text(text)
+    return str(path)
+
+
+# ---- the program text -------------------------------------------------------------------------
+@pytest.mark.parametrize("problem, horizon", [(PLANAR, "5"), (MAZE, "40"), (MAZE45, "12")],
+                         ids=["planar", "maze", "maze45"])
+def test_learned_text_runs_as_it_is_and_reproduces_the_cost(capsys, in_tmp, problem, horizon):
+    code, text, err = mdl(capsys, "learn", problem, "--horizon", horizon, "-q")
+    assert code == 0, err
+    best = write(in_tmp / "best.mdl", text)
+    code, run, err = mdl(capsys, "run", best, "--json")
+    assert code == 0, err
+    run = json.loads(run)
+    code, learned, _ = learn_json(capsys, problem, "--horizon", horizon)
+    assert code == 0
+    assert run["cost"] == pytest.approx(learned["cost"], rel=1e-12)
+    assert run["cost"] == pytest.approx(learned["exact_cost"], rel=1e-9)
+    assert run["program"] == learned["program"] == program_line(text)
+    # The cost printed in the header is the one `mdl run` finds.
+    m = re.search(r"simulated cost of this program: (\S+)", text)
+    assert float(m.group(1)) == pytest.approx(run["cost"], rel=1e-9)
+
+
+def test_an_empty_program_is_runnable(capsys, in_tmp):
+    """planar at N = 3: no string beats stopping at x0 (cost sqrt 2)."""
+    code, text, _ = mdl(capsys, "learn", PLANAR, "--horizon", "3", "--method", "dp", "-q")
+    assert code == 0 and program_line(text) == []
+    code, out, err = mdl(capsys, "run", write(in_tmp / "best.mdl", text), "--json")
+    assert code == 0, err
+    assert json.loads(out)["cost"] == pytest.approx(math.sqrt(2), rel=1e-12)
+
+
+def test_header_has_the_provenance(capsys):
+    code, text, _ = mdl(capsys, "learn", MAZE45, "--seed", "3", "-q")
+    assert code == 0
+    head = header(text)
+    for pattern in (r"method q\b", r"seed 3\b", r"horizon 12\b", r"states \d+ \(state, depth\) nodes, 100 distinct",
+                    r"pairs \d+", r"updates \d+", r"learned cost 6\b", r"exact optimum 6\b",
+                    r"agree: exactly optimal"):
+        assert re.search(pattern, head), pattern
+    code, rec, _ = learn_json(capsys, MAZE45, "--seed", "3")
+    assert f"states {rec['states']} " in head and f"pairs {rec['pairs']};" in head
+    assert f"updates {rec['updates']}" in head
+    # DP has no updates, and says so.
+    code, text, _ = mdl(capsys, "learn", MAZE45, "--method", "dp", "-q")
+    assert re.search(r"method dp\b", text) and "updates 0" in text
+
+
+def test_json_has_the_documented_fields(capsys):
+    code, rec, err = learn_json(capsys, PLANAR, "--horizon", "4", "--method", "dp")
+    assert code == 0, err
+    assert {"program", "cost", "exact_cost", "optimal", "states", "pairs", "method"} <= set(rec)
+    assert rec["method"] == "dp" and rec["optimal"] is True and rec["program"] == []
+    assert isinstance(rec["states"], int) and isinstance(rec["pairs"], int)
+    assert rec["cost"] == pytest.approx(math.sqrt(2)) and rec["exact_cost"] == pytest.approx(math.sqrt(2))
+    code, rec, _ = learn_json(capsys, PLANAR)
+    assert rec["method"] == "q" and rec["optimal"] is True
+    assert rec["program"] == ["(k2, xi2[3])", "(k1, xi1[3])", "(k2, xi2[1])", "(k1, xi1[4])", "(k2, xi2[5])"]
+    assert rec["distinct_states"] == 7808  # explained in tests/test_learn.py::test_planar_state_count
+
+
+def test_stdout_is_only_the_program_and_the_summary_goes_to_stderr(capsys):
+    code, out, err = mdl(capsys, "learn", MAZE45)
+    assert code == 0
+    assert out.startswith("// learned by mdl from maze45.mdl")
+    assert "optimal" in err and "6 modes" in err
+
+
+# ---- -o, --stats, --plot ----------------------------------------------------------------------
+def test_output_file_is_the_text_and_nothing_goes_to_stdout(capsys, in_tmp):
+    code, printed, _ = mdl(capsys, "learn", MAZE45, "-q")
+    code, out, err = mdl(capsys, "learn", MAZE45, "-q", "-o", "best.mdl")
+    assert code == 0 and out == ""
+    assert "wrote best.mdl" in err
+    assert (in_tmp / "best.mdl").read_text() == printed
+    assert sorted(p.name for p in in_tmp.iterdir()) == ["best.mdl"]  # no temporary left
+
+
+def test_output_into_another_folder_includes_the_problem_from_there(capsys, in_tmp):
+    (in_tmp / "out").mkdir()
+    code, _, _ = mdl(capsys, "learn", MAZE45, "-q", "-o", "out/best.mdl")
+    assert code == 0
+    code, run, err = mdl(capsys, "run", str(in_tmp / "out" / "best.mdl"), "--json")
+    assert code == 0, err
+    assert json.loads(run)["cost"] == 6
+
+
+def test_output_into_a_missing_folder_fails_and_writes_nothing(capsys, in_tmp):
+    code, out, err = mdl(capsys, "learn", MAZE45, "-q", "-o", "missing/best.mdl")
+    assert code != 0
+    assert "missing/best.mdl" in err and "No such file or directory" in err
+    assert out == ""
+    assert list(in_tmp.iterdir()) == []
+
+
+def test_output_onto_a_folder_fails_and_leaves_it_alone(capsys, in_tmp):
+    (in_tmp / "best.mdl").mkdir()
+    code, _, err = mdl(capsys, "learn", MAZE45, "-q", "-o", "best.mdl")
+    assert code != 0 and "best.mdl" in err
+    assert (in_tmp / "best.mdl").is_dir() and list((in_tmp / "best.mdl").iterdir()) == []
+    assert sorted(p.name for p in in_tmp.iterdir()) == ["best.mdl"]
+
+
+def test_stats_prints_a_table_on_stderr(capsys):
+    code, out, err = mdl(capsys, "learn", MAZE45, "-q", "--stats", "--method", "dp")
+    assert code == 0 and out.startswith("// learned by mdl")
+    for row in ("depth", "distinct states", "(state, depth) nodes", "transitions integrated", "no-ops",
+                "into chi-infinity", "pruned nodes"):
+        assert row in err, row
+    assert "transitions integrated" not in out and "exploration" not in out
+
+
+def test_plot_writes_a_png(capsys, in_tmp):
+    code, _, err = mdl(capsys, "learn", MAZE45, "-q", "--plot", "best.png")
+    assert code == 0 and "wrote best.png" in err
+    assert (in_tmp / "best.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+# ---- determinism ------------------------------------------------------------------------------
+def test_same_seed_gives_identical_output(capsys, in_tmp):
+    runs = []
+    for i in range(2):
+        code, out, _ = mdl(capsys, "learn", PLANAR, "--seed", "5", "-q")
+        code2, _, _ = mdl(capsys, "learn", PLANAR, "--seed", "5", "-q", "-o", f"best{i}.mdl")
+        assert code == code2 == 0
+        runs.append((out, (in_tmp / f"best{i}.mdl").read_bytes()))
+    assert runs[0][0] == runs[1][0]
+    assert runs[0][1] == runs[1][1] == runs[0][0].encode()
+    first, second = (mdl(capsys, "learn", MAZE45, "--seed", "5", "--json", "-q")[1] for _ in range(2))
+    assert first == second
+
+
+def test_different_seeds_give_the_same_optimum(capsys):
+    seen = [learn_json(capsys, MAZE45, "--seed", str(seed))[1] for seed in (0, 1, 7)]
+    assert {r["cost"] for r in seen} == {6.0} and all(r["optimal"] for r in seen)
+    assert [r["seed"] for r in seen] == [0, 1, 7]
+
+
+# ---- bad input and limits ---------------------------------------------------------------------
+@pytest.mark.parametrize("value", ["0", "-2"])
+def test_horizon_below_one(capsys, value):
+    code, out, err = mdl(capsys, "learn", MAZE45, "--horizon", value, "-q")
+    assert code in (1, 2)
+    assert "horizon must be at least 1" in err and out == ""
+
+
+def test_horizon_zero_in_the_file(capsys, in_tmp):
+    f = write(in_tmp / "h0.mdl", f'include "{MAZE45}"\nlearn {{ horizon: 0 }}\n')
+    code, out, err = mdl(capsys, "learn", f, "-q")
+    assert code == 1 and out == ""
+    assert "h0.mdl:2:18: error: 'horizon' must be at least 1, got 0" in err
+    assert "^" in err  # the caret line
+
+
+def test_no_modes(capsys, in_tmp):
+    f = write(in_tmp / "p.mdl", "problem p\nsystem continuous {\n  state x = [1, 1]\n  input u[2]\n"
+                                "  flow x' = u\n}\ncost { terminal: norm(x) }\n")
+    code, out, err = mdl(capsys, "learn", f, "-q")
+    assert code == 1 and out == ""
+    assert "declares no modes" in err
+
+
+WALLED_IN = '''problem walled
+grid maze = [
+  "..#G",
+  "..##",
+  "....",
+  "S...",
+]
+system discrete {
+  state p = maze.start
+  input u[2]
+  next p = clamp(p + u, 0, 3)
+}
+law north: u = [0, 1]
+law east: u = [1, 0]
+interrupt step: steps >= 1
+modes (north, step), (east, step)
+cost {
+  running: if maze[p] then 100 else 1
+  goal: p == maze.goal
+  terminal: if p == maze.goal then 0 else 1000
+}
+learn { horizon: 4 }
+'''
+
+
+def test_goal_out_of_reach(capsys, in_tmp):
+    """Six steps to the goal, four allowed: the best program stops short, status incomplete."""
+    f = write(in_tmp / "walled.mdl", WALLED_IN)
+    code, out, err = mdl(capsys, "learn", f, "-q")
+    assert code == 3
+    assert "no program of at most 4 modes ends on the goal set" in err
+    assert out.startswith("// learned by mdl") and "// INCOMPLETE: no program of at most 4 modes" in out
+    code, out, err = mdl(capsys, "learn", f, "-q", "--allow-incomplete")
+    assert code == 0 and "program best =" in out
+    code, out, err = mdl(capsys, "learn", f, "-q", "--horizon", "6")
+    assert code == 0, err
+
+
+def test_state_limit(capsys):
+    code, out, err = mdl(capsys, "learn", PLANAR, "--max-states", "100", "-q")
+    assert code == 3 and out == ""
+    m = re.search(r"more than 100 distinct states .*reached (\d+)", err)
+    assert m and int(m.group(1)) > 100
+
+
+def test_update_budget(capsys, in_tmp):
+    f = write(in_tmp / "budget.mdl", f'include "{MAZE}"\nlearn {{ updates: 100 }}\n')
+    code, out, err = mdl(capsys, "learn", f, "-q")
+    assert code == 3
+    assert "update budget of 100 ran out" in err
+    assert "; updates 100\n" in out  # no more updates than the budget
+    assert "DIFFER: not optimal" in out and "// INCOMPLETE:" in out
+    assert "program best =" in out  # the best program so far is still printed
+    code, out2, _ = mdl(capsys, "learn", f, "-q", "--allow-incomplete")
+    assert code == 0 and out2 == out
+    code, rec, _ = learn_json(capsys, f)
+    assert code == 3 and rec["status"] == "incomplete" and rec["optimal"] is False and rec["updates"] == 100
