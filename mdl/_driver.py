@@ -300,7 +300,7 @@ def _peak_search(k, affine, y, h, m0, m1, d0, d1, tol_t, MT, A, B, K, w, ys, tmp
 
 
 @numba.njit(error_model="numpy", cache=True)
-def run_row(k, affine, Y0, r, n, w, cost_col, nlock, T, rtol, atol, event_tol, divergence, surf_tol, edge,
+def run_row(k, affine, Y0, r, n, w, cost_col, nlock, max_step, T, rtol, atol, event_tol, divergence, surf_tol, edge,
             E, MT, h_aff, eig, A, B, E3, E5, out_x, out_res):
     # Row r of Y0 in, row r of out_x (the end state) and out_res ([tau, running cost,
     # cause, rate]) out; whole arrays and an index, not views, so the parallel loop
@@ -388,7 +388,7 @@ def run_row(k, affine, Y0, r, n, w, cost_col, nlock, T, rtol, atol, event_tol, d
             else:
                 _affine_advance(y, h, MT, w, y1, work)
         else:
-            h = min(h_try, hmax)
+            h = min(h_try, hmax, max_step)
             accepted = False
             for _try in range(60):
                 _rk_stages(k, y, h, A, B, K, w, y1, tmp)
@@ -525,9 +525,9 @@ def run_row(k, affine, Y0, r, n, w, cost_col, nlock, T, rtol, atol, event_tol, d
 
 
 @numba.njit(error_model="numpy", cache=True, parallel=True)
-def run_batch(k, affine, Y0, n, w, cost_col, nlock, T, rtol, atol, event_tol, divergence, surf_tol, edge,
+def run_batch(k, affine, Y0, n, w, cost_col, nlock, max_step, T, rtol, atol, event_tol, divergence, surf_tol, edge,
               E, MT, h_aff, lam, VT, VinvT, xstar, A, B, E3, E5, out_x, out_res):
     eig = (lam, VT, VinvT, xstar)
     for r in numba.prange(Y0.shape[0]):
-        run_row(k, affine, Y0, r, n, w, cost_col, nlock, T, rtol, atol, event_tol, divergence, surf_tol, edge,
+        run_row(k, affine, Y0, r, n, w, cost_col, nlock, max_step, T, rtol, atol, event_tol, divergence, surf_tol, edge,
                 E, MT, h_aff, eig, A, B, E3, E5, out_x, out_res)

@@ -198,7 +198,7 @@ def run_compiled(module, cm: CompiledMode, k: int, X0: np.ndarray, sim: SimSetti
     res[:, 3] = np.nan
     module.run_batch(
         k, affine, Y0, n, lay.width, -1 if lay.cost_col is None else lay.cost_col, len(lay.lock_cols),
-        sim.time_limit, sim.rtol,
+        sim.max_step, sim.time_limit, sim.rtol,
         sim.atol, sim.event_tol, sim.divergence, sim.event_tol * 1e3, cm.edge, E, MT, h_aff,
         lam, VT, VinvT, xstar, _A, _B, _E3, _E5, out_x, res,
     )

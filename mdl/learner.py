@@ -236,7 +236,8 @@ def learn(
                    f"or the goal cannot be reached); the program shown is the best that stops short of it"
                    + ("" if qr is None or qr.converged else f"; {qr.message}"))
     if not np.isfinite(exact):
-        status, message = "incomplete", f"no program of at most {N} modes has a finite cost (a goal that cannot be reached?)"
+        status = "incomplete"
+        message = f"no program of at most {N} modes has a finite cost (a goal that cannot be reached?)"
     pairs = sum(int((~ex.goal[d] if k else np.ones(d.size, bool)).sum()) for k, d in enumerate(layers.depth[:-1])) * ex.A
     return LearnResult(
         status, message, s.method, N, s.seed, modes, trace.cost, learned, exact, optimal,

@@ -219,6 +219,7 @@ class SimSettings:
     graze_tol: float = 1e-6
     semantics: str = "level"  # "level" | "edge"
     backend: str = "auto"  # "auto" | "numpy" | "numba": compiled kernels for large batches
+    max_step: float = float("inf")  # largest Runge-Kutta step (for running costs that jump)
 
 
 @dataclass(frozen=True, eq=False)

@@ -40,6 +40,7 @@ SIM_SCHEMA = {
     "graze_tol": ("pos", None, None),
     "semantics": ("choice", None, ("level", "edge")),
     "backend": ("choice", None, ("auto", "numpy", "numba")),
+    "max_step": ("pos", None, None),
 }
 ALPHA_SCHEDULES = ("1/k", "1/sqrt(k)")
 

@@ -131,13 +131,13 @@ def entry_inside(cm: CompiledMode, Y: np.ndarray, tol: float) -> np.ndarray:
 
 
 def _flow_for(cm: CompiledMode, sim: SimSettings):
-    key = (sim.time_limit, sim.rtol, sim.atol)
+    key = (sim.time_limit, sim.rtol, sim.atol, sim.max_step)
     flow = cm.flows.get(key)  # e^{Mh} and the eigen-decomposition are worth keeping
     if flow is None:
         if cm.affine is not None:
             flow = AffineFlow(cm.affine, sim.time_limit)
         else:
-            flow = RungeKuttaFlow(cm.field, sim.rtol, sim.atol)
+            flow = RungeKuttaFlow(cm.field, sim.rtol, sim.atol, sim.max_step)
         cm.flows[key] = flow
     return flow
 
@@ -278,7 +278,9 @@ def _cut_at_breaks(cm: CompiledMode, flow, Ya, Y1, h, event_tol):
     negative).  After the step, the conditions are evaluated at the end and at three
     interior points of the step's cubic Hermite interpolant (so entering and leaving
     within a step is seen, down to a feature of 1/BREAK_SAMPLES of the step); where one differs
-    from the lock, the step is cut at the change, found by bisection to ``event_tol``,
+    from the lock, the step is cut at the change, found by bisection to ``event_tol``
+    (features thinner than 1/BREAK_SAMPLES of a step can be missed: simulate.max_step
+    bounds the step for that),
     and the next step starts there locked to the new branch.  The error is at most
     jump x tolerance.
     """

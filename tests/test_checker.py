@@ -130,8 +130,8 @@ def test_maze45():
 def test_continuous_maze():
     m = program("continuous_maze.mdl")
     walls = m.obstacles["walls"]
-    assert len(walls.polygons) == 22
-    close(walls.polygons[0], [[2, 0], [3, 0], [3, 1], [2, 1]])  # rect([2, 0], [3, 1])
+    assert len(walls.polygons) == 4 + 22  # the frame around the box, then the maze's walls
+    close(walls.polygons[4], [[2, 0], [3, 0], [3, 1], [2, 1]])  # rect([2, 0], [3, 1])
     laws = ["north", "south", "east", "west"]
     assert keys(m.modes) == [f"({k}, go[{j}])" for k in laws for j in range(1, 6)] + ["(still, wait)"]
     close(m.consts["goal"], [9.5, 9.5])

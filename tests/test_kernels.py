@@ -125,17 +125,25 @@ def test_semantic_corner_cases_agree():
     assert CAUSES[by_key["(across, thin)"].cause[1]] == "interrupt"
 
 
-def test_continuous_maze_has_no_kernels_and_numba_falls_back_to_numpy():
-    # Obstacles (inside(p, walls)) are not supported by the code generator.
+def test_continuous_maze_kernels_agree_with_numpy_across_walls():
+    # Obstacles compile to the _sdist helpers, and the running cost that jumps at every
+    # wall is integrated with locked branches on both backends: a start on the cell
+    # lattice moving one way crosses walls at known times, so costs are checked exactly.
     model = mdl.check(path=PROGRAMS / "continuous_maze.mdl")
     system = CompiledSystem(model)
-    assert system.kernels is None
-    X0 = perturbed(model, np.random.default_rng(3), 0.4)[:20]
-    cm = system.modes[0]
-    a = run_mode(cm, X0, dataclasses.replace(model.simulate, backend="numpy"))
-    b = run_mode(cm, X0, dataclasses.replace(model.simulate, backend="numba"))
-    for name in ("x", "tau", "cost", "cause"):
-        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    assert system.kernels is not None
+    rng = np.random.default_rng(3)
+    X0 = rng.integers(0, 10, size=(40, 2)) + 0.5
+    for a_mode in (0, 9, 14):  # (north, go[1]), (south, go[5]), (east, go[5])
+        cm = system.modes[a_mode]
+        a = run_mode(cm, X0, dataclasses.replace(model.simulate, backend="numpy"))
+        b = run_mode(cm, X0, dataclasses.replace(model.simulate, backend="numba"))
+        np.testing.assert_array_equal(a.cause, b.cause)
+        np.testing.assert_allclose(a.x, b.x, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(a.cost, b.cost, rtol=1e-7, atol=1e-6)
+        # cost = time + 99 x time inside walls, an integer plus a multiple of 49.5 here
+        whole = (b.cost - b.tau) / 49.5
+        np.testing.assert_allclose(whole, np.round(whole), atol=1e-6)
 
 
 def test_discrete_problems_run_on_numpy_whatever_the_backend():

@@ -255,6 +255,14 @@ def test_goal_out_of_reach(capsys, in_tmp):
     assert code == 0, err
 
 
+def test_goal_no_mode_can_end_on(capsys, in_tmp):
+    """A goal outside the clamped grid: no horizon helps, the status says so."""
+    f = write(in_tmp / "nowhere.mdl", WALLED_IN.replace("goal: p == maze.goal", "goal: p == [7, 7]"))
+    code, out, err = mdl(capsys, "learn", f, "-q", "--horizon", "8", "--method", "dp")
+    assert code == 3 and "no program of at most 8 modes ends on the goal set" in err
+    assert "program best =" in out
+
+
 def test_state_limit(capsys):
     code, out, err = mdl(capsys, "learn", PLANAR, "--max-states", "100", "-q")
     assert code == 3 and out == ""
