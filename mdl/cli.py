@@ -239,7 +239,7 @@ def run_cmd(file, program_name, modes, x0, as_json, plot_file, allow_incomplete,
 
 @cli.command("learn", context_settings=CONTEXT)
 @click.argument("file", type=click.Path(dir_okay=False))
-@click.option("--horizon", "-N", type=int, help="At most N modes (default: the file's learn.horizon).")
+@click.option("--horizon", "-N", type=click.IntRange(min=1), help="At most N modes (default: learn.horizon).")
 @click.option("--method", type=click.Choice(["q", "dp"]), help="Q-learning (the paper) or exact DP.")
 @click.option("--seed", type=int, help="Seed of the one random generator (default: learn.seed).")
 @click.option("--max-states", type=int, help="Stop with an error past this many distinct states.")

@@ -78,9 +78,9 @@ def compare(op: str, a, b):
         return a >= b
     if op == "==":
         eq = a == b
-        return eq.reshape(eq.shape[0], -1).all(axis=1) if eq.ndim > 1 else eq
+        return eq.reshape(eq.shape[0], int(np.prod(eq.shape[1:]))).all(axis=1) if eq.ndim > 1 else eq
     ne = a != b
-    return ne.reshape(ne.shape[0], -1).any(axis=1) if ne.ndim > 1 else ne
+    return ne.reshape(ne.shape[0], int(np.prod(ne.shape[1:]))).any(axis=1) if ne.ndim > 1 else ne
 
 
 def logical_and(a, b):
