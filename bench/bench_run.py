@@ -19,6 +19,7 @@ ratio of transitions per second is printed, all in one run:
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
 from pathlib import Path
 
@@ -32,6 +33,7 @@ from mdl.system import CompiledSystem
 
 ROOT = Path(__file__).resolve().parent.parent
 BACKEND = None  # set by --backend
+RTOL = 1e-9  # set by --rtol
 
 
 def pairs_from_exploration(model, depth: int, count: int, rng):
@@ -115,11 +117,14 @@ def bench(name: str, file: str, baseline, extra: int, pairs: int, samples: int, 
     model = mdl.check(path=ROOT / "programs" / file)
     system = CompiledSystem(model)
     X, modes = pairs_from_exploration(model, 3, pairs, rng)
-    sim = model.simulate if BACKEND is None else __import__("dataclasses").replace(model.simulate, backend=BACKEND)
+    # The same tolerance as the baseline's solve_ivp (rtol 1e-9), so that the ratio
+    # compares equal accuracy targets; the measured errors of both are printed.
+    sim = dataclasses.replace(model.simulate, rtol=RTOL, **({"backend": BACKEND} if BACKEND else {}))
     # Warm up (compiles the numba kernels of nonlinear models once; cached on disk after).
     t0 = time.perf_counter()
+    system.kernels  # noqa: B018 - build (or load from the disk cache) the compiled kernels
     for a in range(len(model.modes)):
-        run_mode(system.modes[a], X[:300], sim)
+        run_mode(system.modes[a], X[:5000], sim)  # large enough for the compiled path
     warm = time.perf_counter() - t0
     t0 = time.perf_counter()
     tau = np.empty(pairs)
@@ -139,7 +144,10 @@ def bench(name: str, file: str, baseline, extra: int, pairs: int, samples: int, 
     # crossing that enters and leaves the interrupt set within one step.
     ref = [baseline_run(problem, model.modes[modes[i]], X[i], "DOP853", 1e-13, 1e-15, extra, max_step=0.01)
            for i in pick]
-    finite = [j for j, (t, _) in enumerate(ref) if np.isfinite(t)]
+    # Pairs whose start lies on the interrupt surface (it ended the previous mode) are
+    # left out of the comparison: the reference calls the interrupt true there (g >= 0),
+    # mdl applies the design's right-limit rule (true only if the flow enters the set).
+    finite = [j for j, (t, _) in enumerate(ref) if np.isfinite(t) and t > 0]
 
     def err(est):
         """Max relative errors of event time and state, and how many events were missed."""
@@ -163,9 +171,10 @@ def main() -> None:
     ap.add_argument("--samples", type=int, default=200)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--backend", choices=["auto", "numpy", "numba"], help="Override simulate.backend.")
+    ap.add_argument("--rtol", type=float, default=1e-9, help="mdl's Runge-Kutta rtol (default: the baseline's).")
     args = ap.parse_args()
-    global BACKEND
-    BACKEND = args.backend
+    global BACKEND, RTOL
+    BACKEND, RTOL = args.backend, args.rtol
     rng = np.random.default_rng(args.seed)
     rows = [
         bench("planar (linear, exact flow)", "planar.mdl", planar_baseline, 0, args.pairs, args.samples, rng),

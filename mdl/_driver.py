@@ -121,9 +121,11 @@ def _affine_step(y, E, w, out):
 
 
 @numba.njit(error_model="numpy", cache=True)
-def _rk_stages(k, y, h, A, B, K, w, out, tmp):
+def _rk_stages(k, y, h, A, B, K, w, out, tmp, have_k0=False):
+    # have_k0: K[0] already holds field(y) (first same as last, or a retried step).
     ns = B.size
-    field(k, y, y, K[0])
+    if not have_k0:
+        field(k, y, y, K[0])
     for s in range(1, ns):
         for j in range(w):
             acc = 0.0
@@ -308,7 +310,9 @@ def run_row(k, affine, Y0, r, n, w, cost_col, nlock, max_step, T, rtol, atol, ev
     res_x = out_x[r]
     res = out_res[r]
     ns = B.size
-    K = np.empty((ns + 1, w))
+    K = np.empty((ns + 1, w))  # scratch stages for _advance
+    Ks = np.empty((ns + 1, w))  # stages of the main steps, reused first-same-as-last
+    k0_valid = False
     work = np.empty((3, w + 1))
     f = np.empty(w)
     tmp = np.empty(w)
@@ -391,8 +395,9 @@ def run_row(k, affine, Y0, r, n, w, cost_col, nlock, max_step, T, rtol, atol, ev
             h = min(h_try, hmax, max_step)
             accepted = False
             for _try in range(60):
-                _rk_stages(k, y, h, A, B, K, w, y1, tmp)
-                err = _rk_error(y, y1, K, h, E3, E5, rtol, atol, w)
+                _rk_stages(k, y, h, A, B, Ks, w, y1, tmp, k0_valid)
+                k0_valid = True  # a retry starts from the same y
+                err = _rk_error(y, y1, Ks, h, E3, E5, rtol, atol, w)
                 if not math.isfinite(err):
                     accepted = True
                     break
@@ -409,9 +414,17 @@ def run_row(k, affine, Y0, r, n, w, cost_col, nlock, max_step, T, rtol, atol, ev
                 res[1] = np.inf
                 res[2] = STEP_LIMIT
                 return
+            cut = False
             if nlock > 0:
+                h_full = h
                 h = _cut_at_breaks(k, y, y1, h, n, w, w - nlock, nlock, event_tol, A, B, K, ys, tmp, work,
                                    f, f1b, MT, eig)
+                cut = h != h_full
+            if cut:
+                k0_valid = False
+            else:
+                for j in range(w):  # field(y1), the last stage: the next step's first
+                    Ks[0, j] = Ks[ns, j]
         finite = True
         for j in range(w):
             if not math.isfinite(y1[j]):
@@ -423,7 +436,10 @@ def run_row(k, affine, Y0, r, n, w, cost_col, nlock, max_step, T, rtol, atol, ev
             res[1] = np.inf
             res[2] = NAN
             return
-        m1, d1v, hold1 = _level_at(k, y1, f, w)
+        if affine or not k0_valid:
+            m1, d1v, hold1 = _level_at(k, y1, f, w)
+        else:
+            m1, d1v, hold1 = level(k, y1, Ks[0])  # field(y1) is at hand
         hit = armed and hold1
         right = h
         if armed and not hold1:

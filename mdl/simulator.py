@@ -25,9 +25,11 @@ CAUSES = ("interrupt", "noop", "time_limit", "diverged", "nan", "step_limit")
 FINITE_CAUSES = (INTERRUPT, NOOP)
 MAX_STEPS = 200_000
 BREAK_SAMPLES = 16  # interior samples per step for the conditions of a running cost
-# The compiled kernels pay off for Runge-Kutta modes (about 4x numpy); the exact affine
-# flow is as fast in numpy, so "auto" keeps it there and never compiles for it.
+# The compiled kernels pay off for Runge-Kutta modes from small batches on (about 4x
+# numpy); for the exact affine flow only in large batches (about 2x), so "auto" compiles
+# for affine-only work only when a batch is large.
 COMPILED_MIN_BATCH = 64
+COMPILED_MIN_AFFINE = 4096
 
 
 @dataclass(frozen=True)
@@ -95,7 +97,7 @@ def _kernel_for(cm: CompiledMode, B: int, sim: SimSettings):
     """(module, mode index) when this batch should run on the compiled kernels."""
     if sim.backend == "numpy" or not cm.system.model.system.continuous:
         return None
-    if sim.backend == "auto" and (B < COMPILED_MIN_BATCH or cm.affine is not None):
+    if sim.backend == "auto" and B < (COMPILED_MIN_AFFINE if cm.affine is not None else COMPILED_MIN_BATCH):
         return None
     k = cm.system.mode_index.get(cm.mode.key)
     if k is None:
