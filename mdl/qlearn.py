@@ -161,7 +161,7 @@ def q_learn(ex: Explorer, horizon: int, rng: np.random.Generator, progress=None)
         pairs = pool.size * A
         interval = s.interval or max(4 * pairs, 2000)
         limit = budget or max(200 * pairs, 200_000)
-        R = int(min(max(2 * pool.size, 4096), 1 << 16))
+        R = int(min(max(2 * pool.size, 4096), 1 << 20))  # large rounds: fewer numpy passes
         if budget:
             R = min(R, limit - updates)  # a round must not overrun a budget given in the file
         pick = pool[rng.integers(0, pool.size, R)]
