@@ -238,6 +238,16 @@ def _cut_at_breaks(k, y, y1, h, n, w, first, nlock, event_tol, A, B, K, ys, tmp,
 
 
 @numba.njit(error_model="numpy", cache=True)
+def _abandon(res_x, res, y, n, cause):
+    # chi-infinity: where the mode was abandoned, its time, and an infinite cost.
+    for i in range(n):
+        res_x[i] = y[i]
+    res[0] = y[n]
+    res[1] = np.inf
+    res[2] = cause
+
+
+@numba.njit(error_model="numpy", cache=True)
 def _hermite_peak(m0, m1, d0, d1, h):
     a = 2 * m0 + h * d0 - 2 * m1 + h * d1
     b = -3 * m0 - 2 * h * d0 + 3 * m1 - h * d1
@@ -408,11 +418,7 @@ def run_row(k, affine, Y0, r, n, w, cost_col, nlock, max_step, T, rtol, atol, ev
                     break
                 h = h * min(1.0, max(0.2, 0.9 * err ** (-1.0 / 8.0)))
             if not accepted:
-                for i in range(n):
-                    res_x[i] = y[i]
-                res[0] = y[n]
-                res[1] = np.inf
-                res[2] = STEP_LIMIT
+                _abandon(res_x, res, y, n, STEP_LIMIT)
                 return
             cut = False
             if nlock > 0:
@@ -430,11 +436,7 @@ def run_row(k, affine, Y0, r, n, w, cost_col, nlock, max_step, T, rtol, atol, ev
             if not math.isfinite(y1[j]):
                 finite = False
         if not finite:
-            for i in range(n):
-                res_x[i] = y[i]
-            res[0] = y[n]
-            res[1] = np.inf
-            res[2] = NAN
+            _abandon(res_x, res, y, n, NAN)
             return
         if affine or not k0_valid:
             m1, d1v, hold1 = _level_at(k, y1, f, w)
@@ -514,18 +516,10 @@ def run_row(k, affine, Y0, r, n, w, cost_col, nlock, max_step, T, rtol, atol, ev
         for i in range(n):
             big = max(big, abs(y1[i]))
         if big > divergence:
-            for i in range(n):
-                res_x[i] = y1[i]
-            res[0] = y1[n]
-            res[1] = np.inf
-            res[2] = DIVERGED
+            _abandon(res_x, res, y1, n, DIVERGED)
             return
         if y1[n] >= T * (1 - 1e-15):
-            for i in range(n):
-                res_x[i] = y1[i]
-            res[0] = y1[n]
-            res[1] = np.inf
-            res[2] = TIME_LIMIT
+            _abandon(res_x, res, y1, n, TIME_LIMIT)
             return
         if edge and not hold1:
             armed = True

@@ -140,6 +140,18 @@ def fmt_cmd(files: tuple[str, ...], check_only: bool, diff: bool, to_stdout: boo
     sys.exit(status)
 
 
+def _plot(draw, path: str, *args) -> None:
+    """Draw to PNG or SVG; an unwritable path is a one-line error (exit 3)."""
+    if Path(path).suffix.lower() not in (".png", ".svg"):
+        raise click.BadParameter(f"'{path}': the picture is a .png or .svg file", param_hint="--plot")
+    try:
+        draw(*args, path)
+    except OSError as err:
+        click.echo(f"{path}: error: cannot write: {err.strerror or err}", err=True)
+        sys.exit(ExitCode.RUNTIME)
+    click.echo(f"wrote {path}", err=True)
+
+
 MODES_PREFIX = "program __modes__ = "
 MODES_FILE = "--modes"
 
@@ -228,8 +240,7 @@ def run_cmd(file, program_name, modes, x0, as_json, plot_file, allow_incomplete,
     if plot_file:
         from .plot import plot_trace
 
-        plot_trace(model, trace, plot_file)
-        click.echo(f"wrote {plot_file}", err=True)
+        _plot(plot_trace, plot_file, model, trace)
     if trace.status == "incomplete" and not allow_incomplete:
         if quiet or as_json:
             click.echo(f"incomplete: {trace.message}", err=True)
@@ -296,8 +307,7 @@ def learn_cmd(file, horizon, method, seed, max_states, output, plot_file, stats,
     if plot_file:
         from .plot import plot_trace
 
-        plot_trace(model, result.trace, plot_file)
-        click.echo(f"wrote {plot_file}", err=True)
+        _plot(plot_trace, plot_file, model, result.trace)
     if result.status != "ok" and not allow_incomplete:
         click.echo(f"incomplete: {result.message}", err=True)
         sys.exit(ExitCode.RUNTIME)
@@ -345,8 +355,7 @@ def robust_cmd(file, program_name, modes, x0, radius, samples, opt_samples, hori
     for w in report.warnings:
         click.echo(f"warning: {w}", err=True)
     if plot_file:
-        plot_robust(model, report, plot_file)
-        click.echo(f"wrote {plot_file}", err=True)
+        _plot(plot_robust, plot_file, model, report)
     sys.exit(ExitCode.OK)
 
 

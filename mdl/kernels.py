@@ -35,17 +35,22 @@ def cache_dir() -> Path:
     return Path(base) / "mdl" / "kernels"
 
 
-def _mode_functions(cm: CompiledMode, k: int) -> list[str]:
+def _with_inputs(em: Emitter, cm: CompiledMode) -> Emitter:
+    """Emit the mode's law first, so expressions over the inputs can use its registers."""
+    for var, ir in zip(cm.system.model.system.inputs, cm.mode.law.assigns):
+        vals = em.emit(ir)
+        if len(vals) == 1 and var.size > 1:
+            vals = vals * var.size  # a scalar law for a vector input broadcasts
+        for i, v in enumerate(vals):
+            em.inputs[var.start + i] = [v]
+    return em
+
+
+def _mode_functions(cm: CompiledMode, k: int) -> tuple:
     lay = cm.layout
     model = cm.system.model
     sysm = model.system
-    em = Emitter(clock_cols=lay.clock_cols)
-    for var, ir in zip(sysm.inputs, cm.mode.law.assigns):
-        vals = em.emit(ir)
-        if len(vals) == 1 and var.size > 1:
-            vals = vals * var.size
-        for i, v in enumerate(vals):
-            em.inputs[var.start + i] = [v]
+    em = _with_inputs(Emitter(clock_cols=lay.clock_cols), cm)
     flows = []
     for var, ir in zip(sysm.states, sysm.flow):
         vals = em.emit(ir)
@@ -71,22 +76,12 @@ def _mode_functions(cm: CompiledMode, k: int) -> list[str]:
         outs.extend(f"out[{c}] = 0.0" for c in lay.lock_cols)
     field = [f"def field_{k}(y, dy, out):"] + ["    " + s for s in body + outs]
     # The running cost's conditions as bits, for the step cutting of the driver.
-    em3 = Emitter(clock_cols=lay.clock_cols)
-    for var, ir in zip(sysm.inputs, cm.mode.law.assigns):
-        vals = em3.emit(ir)
-        for i, v in enumerate(vals * var.size if len(vals) == 1 and var.size > 1 else vals):
-            em3.inputs[var.start + i] = [v]
+    em3 = _with_inputs(Emitter(clock_cols=lay.clock_cols), cm)
     bits = [f"(1 if {em3.emit(t)[0][0]} else 0) * {1 << i}" for i, t in enumerate(cm.system.running_test_irs)]
     # Derivatives are not needed here; dy is y so the generated text stays uniform.
     breaks = [f"def breaks_{k}(y):", "    dy = y"] + ["    " + s for s in em3.lines] + [f"    return {' + '.join(bits) or '0'}"]
     # The level function re-emits the law so derivatives along dy flow through the inputs.
-    em2 = Emitter(clock_cols=lay.clock_cols)
-    for var, ir in zip(sysm.inputs, cm.mode.law.assigns):
-        vals = em2.emit(ir)
-        if len(vals) == 1 and var.size > 1:
-            vals = vals * var.size
-        for i, v in enumerate(vals):
-            em2.inputs[var.start + i] = [v]
+    em2 = _with_inputs(Emitter(clock_cols=lay.clock_cols), cm)
     m, dm = em2.margin(cm.mode.interrupt.cond)
     (holds,) = em2.emit(cm.mode.interrupt.cond)
     level = [f"def level_{k}(y, dy):"] + ["    " + s for s in em2.lines] + [f"    return {m}, {dm}, bool({holds[0]})"]

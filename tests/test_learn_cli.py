@@ -197,8 +197,8 @@ def test_different_seeds_give_the_same_optimum(capsys):
 @pytest.mark.parametrize("value", ["0", "-2"])
 def test_horizon_below_one(capsys, value):
     code, out, err = mdl(capsys, "learn", MAZE45, "--horizon", value, "-q")
-    assert code in (1, 2)
-    assert "horizon must be at least 1" in err and out == ""
+    assert code == 2  # a usage error: click checks the range of the option
+    assert "--horizon" in err and "x>=1" in err and out == ""
 
 
 def test_horizon_zero_in_the_file(capsys, in_tmp):

@@ -138,13 +138,16 @@ def test_plot_of_a_grid_maze(tmp_path, capsys):
     assert target.read_bytes().startswith(b"\x89PNG")
 
 
-@pytest.mark.xfail(strict=True, raises=OSError,
-                   reason="mdl/cli.py run_cmd does not translate OS errors of plot_trace: a plot path in a "
-                          "missing folder escapes as FileNotFoundError (a traceback from the console script)")
 def test_plot_to_an_unwritable_path_is_an_error_not_a_traceback(tmp_path, capsys):
     code, _out, err = mdl_run(capsys, PLANAR, "--modes", "(k1, xi1[3])", "--plot", str(tmp_path / "no" / "run.png"))
-    assert code != 0
-    assert "error" in err
+    assert code == 3
+    assert "error: cannot write" in err and "Traceback" not in err
+
+
+def test_plot_to_another_format_is_a_usage_error(tmp_path, capsys):
+    code, _out, err = mdl_run(capsys, PLANAR, "--modes", "(k1, xi1[3])", "--plot", str(tmp_path / "run.gif"))
+    assert code == 2
+    assert ".png or .svg" in err
 
 
 # ---- exit 1: bad input ----------------------------------------------------------------------

@@ -1,0 +1,59 @@
+"""``mdl robust``: the command around mdl/robust.py (exit codes, JSON, plot, messages)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from mdl.cli import main
+
+PLANAR = str(Path(__file__).resolve().parent.parent / "programs" / "planar.mdl")
+MODES = "(k2, xi2[3]) (k1, xi1[3]) (k2, xi2[1])"
+
+
+def run(capsys, *args):
+    code = main(["robust", PLANAR, "--modes", MODES, *args])
+    out, err = capsys.readouterr()
+    assert "Traceback" not in err
+    return code, out, err
+
+
+def test_json_has_the_documented_keys_and_a_square_sensitivity(capsys):
+    code, out, _ = run(capsys, "--json", "--samples", "40", "--radius", "1e-4")
+    assert code == 0
+    record = json.loads(out)
+    for key in ("sensitivity", "margins", "monte_carlo", "warnings"):
+        assert key in record
+    S = record["sensitivity"]
+    assert len(S) == 2 and all(len(row) == 2 for row in S)
+    assert len(record["margins"]) == 3  # one per switch
+    # the final state lies on the surface x1^2 = 0.75 of the last interrupt: x1 is pinned
+    assert abs(S[0][0]) < 1e-6 and abs(S[0][1]) < 1e-6
+
+
+def test_text_summary_and_plot(capsys, tmp_path):
+    png = tmp_path / "robust.png"
+    code, out, err = run(capsys, "--samples", "20", "--plot", str(png))
+    assert code == 0
+    assert out.startswith("status: ok")
+    assert "sensitivity dx_f/dx0:" in out
+    assert png.stat().st_size > 1000
+
+
+@pytest.mark.parametrize("args, message", [
+    (("--radius", "0"), "radius"),
+    (("--radius", "-1"), "radius"),
+])
+def test_degenerate_radius_is_a_one_line_error(capsys, args, message):
+    code, out, err = run(capsys, *args)
+    assert code == 3
+    assert message in err and err.count("\n") <= 2
+
+
+def test_a_program_ending_in_chi_infinity_is_refused(capsys):
+    code = main(["robust", PLANAR, "--modes", "(k1, xi2[1])"])
+    _, err = capsys.readouterr()
+    assert code == 3
+    assert "chi" in err.lower() and "Traceback" not in err
