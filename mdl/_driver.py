@@ -4,6 +4,8 @@
 # compiles the whole module, so the driver calls them directly.  Keep it in step with
 # simulator.py; tests/test_kernels.py compares the two on every shipped problem.
 # fmt: off
+# field, level and breaks are defined by the generated part of the module:
+# ruff: noqa: F821
 import math
 import numba
 import numpy as np
@@ -313,23 +315,22 @@ def _peak_search(k, affine, y, h, m0, m1, d0, d1, tol_t, MT, A, B, K, w, ys, tmp
 
 @numba.njit(error_model="numpy", cache=True)
 def run_row(k, affine, Y0, r, n, w, cost_col, nlock, max_step, T, rtol, atol, event_tol, divergence, surf_tol, edge,
-            E, MT, h_aff, eig, A, B, E3, E5, out_x, out_res):
+            E, MT, h_aff, eig, A, B, E3, E5, out_x, out_res, K, Ks, work, vec):
     # Row r of Y0 in, row r of out_x (the end state) and out_res ([tau, running cost,
-    # cause, rate]) out; whole arrays and an index, not views, so the parallel loop
-    # does no reference counting.
+    # cause, rate]) out.  K, Ks (stages), work and vec (6 vectors of w) are scratch
+    # space owned by the calling chunk: allocating per row costs more than a short run.
     res_x = out_x[r]
     res = out_res[r]
     ns = B.size
-    K = np.empty((ns + 1, w))  # scratch stages for _advance
-    Ks = np.empty((ns + 1, w))  # stages of the main steps, reused first-same-as-last
-    k0_valid = False
-    work = np.empty((3, w + 1))
-    f = np.empty(w)
-    tmp = np.empty(w)
-    y = Y0[r].copy()
-    y1 = np.empty(w)
-    ys = np.empty(w)
-    f1b = np.empty(w)
+    k0_valid = False  # Ks: the main steps' stages, reused first-same-as-last; K: for _advance
+    f = vec[0]
+    tmp = vec[1]
+    y = vec[2]
+    for j in range(w):
+        y[j] = Y0[r, j]
+    y1 = vec[3]
+    ys = vec[4]
+    f1b = vec[5]
     # -- entry: level semantics with the right-limit rule on the surface
     for j in range(n):
         if not math.isfinite(y[j]):
@@ -538,6 +539,14 @@ def run_row(k, affine, Y0, r, n, w, cost_col, nlock, max_step, T, rtol, atol, ev
 def run_batch(k, affine, Y0, n, w, cost_col, nlock, max_step, T, rtol, atol, event_tol, divergence, surf_tol, edge,
               E, MT, h_aff, lam, VT, VinvT, xstar, A, B, E3, E5, out_x, out_res):
     eig = (lam, VT, VinvT, xstar)
-    for r in numba.prange(Y0.shape[0]):
-        run_row(k, affine, Y0, r, n, w, cost_col, nlock, max_step, T, rtol, atol, event_tol, divergence, surf_tol, edge,
-                E, MT, h_aff, eig, A, B, E3, E5, out_x, out_res)
+    rows = Y0.shape[0]
+    chunks = min(rows, 64)
+    ns = B.size
+    for c in numba.prange(chunks):
+        K = np.empty((ns + 1, w))
+        Ks = np.empty((ns + 1, w))
+        work = np.empty((3, w + 1))
+        vec = np.empty((6, w))
+        for r in range(c * rows // chunks, (c + 1) * rows // chunks):
+            run_row(k, affine, Y0, r, n, w, cost_col, nlock, max_step, T, rtol, atol, event_tol, divergence,
+                    surf_tol, edge, E, MT, h_aff, eig, A, B, E3, E5, out_x, out_res, K, Ks, work, vec)

@@ -182,7 +182,7 @@ class Emitter:
         (base,) = self._args(ir)
         shape = ir.args[0].type.shape
         ranges = []
-        for p, size in zip(ir.data, shape):
+        for p in ir.data:
             ranges.append(list(range(p[0], p[1])) if isinstance(p, tuple) else [p])
         ranges.extend(list(range(s)) for s in shape[len(ir.data):])
         strides = [int(np.prod(shape[i + 1:])) for i in range(len(shape))]

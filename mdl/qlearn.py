@@ -147,7 +147,6 @@ def q_learn(ex: Explorer, horizon: int, rng: np.random.Generator, progress=None)
     gamma, by_time = ex.model.cost.discount, ex.model.cost.discount_by == "time"
     root, _ = nodes.get_or_add(np.array([ex.root]), np.array([0]), ex.size)
     eligible = [root]  # node ids with depth < N that are not goal nodes
-    n_eligible = 1
     updates, rounds = 0, 0
     snapshot = None
     since_check = 0

@@ -232,7 +232,7 @@ def _multiply(e: ast.Binary, a: Ir, b: Ir) -> Ir:
             raise _err(f"cannot multiply {a.type} by {b.type}", e)
         return _fold(Apply("matmat", (a, b), Type("num", (sa[0], sb[1]))), e)
     if len(sa) == 1 and len(sb) == 1:
-        raise _err(f"cannot multiply two vectors with '*'; use dot(a, b)", e)
+        raise _err("cannot multiply two vectors with '*'; use dot(a, b)", e)
     raise _err(f"cannot multiply {a.type} by {b.type}", e)
 
 
@@ -286,7 +286,7 @@ def _index(e: ast.Index, scope: Scope) -> Ir:
     name = e.base.id if isinstance(e.base, ast.Name) else "the value"
     positions = tuple(_position(i, scope, n, name) for i, n in zip(e.items, shape))
     out = []
-    for p, n in zip(positions, shape):
+    for p in positions:
         if isinstance(p, tuple):
             out.append(p[1] - p[0])
     out.extend(shape[len(positions):])
