@@ -75,6 +75,7 @@ class QResult:
     message: str
     rounds: int
     seconds: float
+    lookup: np.ndarray = None  # node id of (distinct state, depth), -1 where unknown
 
 
 class _Nodes:
@@ -112,12 +113,14 @@ class _Nodes:
         missing = ids < 0
         if not missing.any():
             return ids, np.empty(0, dtype=np.int64)
-        pairs = np.unique(np.stack([xids[missing], depth[missing]], axis=1), axis=0)
-        new = np.arange(self.count, self.count + pairs.shape[0])
-        self._reserve_nodes(self.count + pairs.shape[0])
-        self.xid[new], self.depth[new] = pairs[:, 0], pairs[:, 1]
-        self.lookup[pairs[:, 0], pairs[:, 1]] = new
-        self.count += pairs.shape[0]
+        # One integer key per pair: a 1-D unique is much faster than a row-wise one.
+        keys = np.unique(xids[missing] * (self.N + 1) + depth[missing])
+        px, pd = keys // (self.N + 1), keys % (self.N + 1)
+        new = np.arange(self.count, self.count + keys.size)
+        self._reserve_nodes(self.count + keys.size)
+        self.xid[new], self.depth[new] = px, pd
+        self.lookup[px, pd] = new
+        self.count += keys.size
         return self.lookup[xids, depth], new
 
 
@@ -224,7 +227,7 @@ def q_learn(ex: Explorer, horizon: int, rng: np.random.Generator, progress=None)
             break
     return QResult(nodes.Q[: nodes.count].copy(), nodes.xid[: nodes.count].copy(),
                    nodes.depth[: nodes.count].copy(), updates, converged, visited_all, message, rounds,
-                   time.perf_counter() - t0)
+                   time.perf_counter() - t0, nodes.lookup)
 
 
 def _by_rank(Q: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -240,11 +243,9 @@ def q_program(ex: Explorer, qr: QResult, N: int, exactly: bool) -> tuple[int, ..
     """The greedy program under the learned Q."""
     from .dp import read_program
 
-    table = {(int(x), int(k)): i for i, (x, k) in enumerate(zip(qr.node_xid, qr.node_depth))}
-
     def q_of(k, x):
-        i = table.get((int(x), k))
-        return qr.Q[i] if i is not None else np.full(ex.A, np.inf)
+        i = qr.lookup[x, k] if x < qr.lookup.shape[0] else -1
+        return qr.Q[i] if i >= 0 else np.full(ex.A, np.inf)
 
     return read_program(ex, q_of, N, exactly)
 
