@@ -37,39 +37,48 @@ def _expand_in_worker(X: np.ndarray) -> "Expansion":
 
 
 class StateIndex:
-    """Distinct states with O(1) merge lookups by hash-grid cell."""
+    """Distinct states with merge lookups by hash-grid cell, vectorised.
+
+    The cells of all known states are kept sorted, so a batch is merged by one sort of
+    its own cells and a binary search into the known ones, never a scan.
+    """
 
     def __init__(self, n: int, tol: float, capacity: int = 1024):
         self.n = n
         self.tol = tol
         self.xs = np.empty((capacity, n))
         self.size = 0
-        self.cells: dict[bytes, int] = {}
+        self._cell = np.dtype((np.void, 8 * n))
+        self.sorted_keys = np.empty(0, dtype=self._cell)
+        self.sorted_ids = np.empty(0, dtype=np.int64)
 
     def keys(self, X: np.ndarray) -> np.ndarray:
         phi = np.sign(X) * np.log1p(np.abs(X))
         cell = np.floor(phi / self.tol).astype(np.int64)
-        return np.ascontiguousarray(cell).view(np.dtype((np.void, 8 * self.n))).ravel()
+        return np.ascontiguousarray(cell).view(self._cell).ravel()
 
     def insert(self, X: np.ndarray) -> tuple[np.ndarray, int]:
         """Ids of the rows of X (B, n), adding the new ones; returns (ids, number added)."""
         if X.shape[0] == 0:
             return np.empty(0, dtype=np.int64), 0
-        keys = self.keys(X)
-        uniq, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
+        uniq, first, inverse = np.unique(self.keys(X), return_index=True, return_inverse=True)
+        pos = np.searchsorted(self.sorted_keys, uniq)
+        known = self.sorted_keys.size
+        found = np.zeros(uniq.size, dtype=bool)
+        if known:
+            inside = pos < known
+            found[inside] = self.sorted_keys[pos[inside]] == uniq[inside]
         ids = np.empty(uniq.size, dtype=np.int64)
-        added = []
-        cells = self.cells
-        for j, k in enumerate(uniq.tolist()):
-            got = cells.get(k)
-            if got is None:
-                got = self.size + len(added)
-                cells[k] = got
-                added.append(first[j])
-            ids[j] = got
-        if added:
-            self._append(X[np.array(added)])
-        return ids[inverse.ravel()], len(added)
+        ids[found] = self.sorted_ids[pos[found]]
+        new = np.nonzero(~found)[0]
+        if new.size:
+            # Ids in order of first appearance in the batch, as the rows arrive.
+            order = new[np.argsort(first[new], kind="stable")]
+            ids[order] = np.arange(self.size, self.size + order.size)
+            self._append(X[first[order]])
+            self.sorted_keys = np.insert(self.sorted_keys, pos[new], uniq[new])
+            self.sorted_ids = np.insert(self.sorted_ids, pos[new], ids[new])
+        return ids[inverse.ravel()], int(new.size)
 
     def _append(self, X: np.ndarray) -> None:
         need = self.size + X.shape[0]

@@ -4,7 +4,7 @@ Each update draws a known (state, depth) node with depth below N and a mode, int
 the transition if it is new (cached ever after), adds the successor node if unseen, and
 applies the update law of §2.2 with a "stop here" option worth the terminal cost.  Draws
 come in rounds so that the new transitions of a round are integrated in one batched call;
-the updates themselves then run one by one, in draw order, in a compiled loop.
+the updates themselves then run one by one, in draw order, in a compiled loop (``_round``).
 
 §4 biased exploration: with probability ``confidence`` c < 1 the mode of a draw is chosen
 by rank of its current Q (the lowest Q most likely, P proportional to 1/rank), otherwise
@@ -26,23 +26,47 @@ BIG = 1e300  # the pessimistic initial value: above any finite cost
 
 
 @numba.njit(cache=True, nogil=True)
-def _updates(Q, visits, nodes, acts, succ, cost, disc, succ_term, succ_end, schedule, alpha0, exactly):
-    """Apply len(nodes) Q-learning updates in order; returns the largest |change|."""
-    biggest = 0.0
+def _round(pick, acts, node_xid, node_depth, lookup, count, Q, visits, init, nxt, cost, tau, terminal, goal, N,
+           gamma, by_time, schedule, alpha0, exactly, fresh):
+    """One round of draws, in order: successor lookup (adding unseen (state, depth) nodes
+    with Q = init), then the update law of §2.2.  Returns (node count, eligible new nodes
+    written to ``fresh``).  The arrays must have room for every new node."""
     A = Q.shape[1]
-    for i in range(nodes.size):
-        s, a, t = nodes[i], acts[i], succ[i]
-        if t < 0:
+    n_fresh = 0
+    for i in range(pick.size):
+        s, a = pick[i], acts[i]
+        x, k = node_xid[s], node_depth[s]
+        nx = nxt[x, a]
+        if nx < 0:
             target = np.inf
         else:
-            if succ_end[i]:
-                v = succ_term[i]
+            t = lookup[nx, k + 1]
+            if t < 0:
+                t = count
+                count += 1
+                node_xid[t] = nx
+                node_depth[t] = k + 1
+                lookup[nx, k + 1] = t
+                for b in range(A):
+                    Q[t, b] = init
+                    visits[t, b] = 0
+                if k + 1 < N and not goal[nx]:
+                    fresh[n_fresh] = t
+                    n_fresh += 1
+            if k + 1 >= N or goal[nx]:
+                v = terminal[nx]
             else:
-                v = np.inf if exactly else succ_term[i]
+                v = np.inf if exactly else terminal[nx]
                 for b in range(A):
                     if Q[t, b] < v:
                         v = Q[t, b]
-            target = cost[i] + disc[i] * v
+            if gamma == 1.0:
+                w = 1.0
+            elif by_time:
+                w = gamma ** tau[x, a]
+            else:
+                w = gamma
+            target = cost[x, a] + w * v
         visits[s, a] += 1
         if schedule == 0:
             alpha = alpha0
@@ -58,10 +82,7 @@ def _updates(Q, visits, nodes, acts, succ, cost, disc, succ_term, succ_end, sche
         if new > BIG:
             new = np.inf if np.isinf(target) else BIG
         Q[s, a] = new
-        d = abs(new - old) if not (np.isinf(new) and np.isinf(old)) else 0.0
-        if d > biggest:
-            biggest = d
-    return biggest
+    return count, n_fresh
 
 
 @dataclass(frozen=True)
@@ -179,29 +200,16 @@ def q_learn(ex: Explorer, horizon: int, rng: np.random.Generator, progress=None)
             # draws alone, as in the paper's loop.
             known = np.unique(nodes.xid[pool])
             ex.ensure(known[(ex.table.next[known] == UNKNOWN).any(axis=1)])
-        nxt = ex.table.next[xid, acts]
-        depth = nodes.depth[pick] + 1
-        ok = nxt >= 0
-        succ = np.full(R, -1, dtype=np.int64)
-        if ok.any():
-            ids, new = nodes.get_or_add(nxt[ok], depth[ok], ex.size)
-            succ[ok] = ids
-            if new.size:
-                keep = (nodes.depth[new] < N) & ~ex.goal[nodes.xid[new]]
-                if keep.any():
-                    eligible.append(new[keep])
-        sx = np.where(ok, nxt, 0)
-        succ_term = ex.terminal[sx]
-        succ_end = (depth >= N) | ex.goal[sx]
-        cost = ex.table.cost[xid, acts]
-        if gamma == 1.0:
-            disc = np.ones(R)
-        elif by_time:
-            disc = gamma ** ex.table.tau[xid, acts]
-        else:
-            disc = np.full(R, gamma)
-        _updates(nodes.Q, nodes.visits, pick, acts, succ, cost, disc, succ_term, succ_end,
-                 schedule, alpha0, s.exactly)
+        nodes._reserve_states(ex.size)
+        nodes._reserve_nodes(nodes.count + R)
+        fresh = np.empty(R, dtype=np.int64)
+        nodes.count, n_fresh = _round(
+            pick, acts, nodes.xid, nodes.depth, nodes.lookup, nodes.count, nodes.Q, nodes.visits, nodes.init,
+            ex.table.next, ex.table.cost, ex.table.tau, ex.terminal, ex.goal, N, gamma, by_time,
+            schedule, alpha0, s.exactly, fresh,
+        )
+        if n_fresh:
+            eligible.append(fresh[:n_fresh].copy())
         updates += R
         since_check += R
         rounds += 1

@@ -29,7 +29,7 @@ BREAK_SAMPLES = 16  # interior samples per step for the conditions of a running 
 # numpy); for the exact affine flow only in large batches (about 2x), so "auto" compiles
 # for affine-only work only when a batch is large.
 COMPILED_MIN_BATCH = 64
-COMPILED_MIN_AFFINE = 4096
+COMPILED_MIN_AFFINE = 512
 
 
 @dataclass(frozen=True)
