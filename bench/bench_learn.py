@@ -9,7 +9,7 @@ cache of transitions.  It takes hours at N = 5, so it is timed on a sample of it
 learner needed to converge at the same N: time per iteration x updates.  That is a lower
 bound of its real time, because a plain loop needs at least as many updates.
 
-mdl's time is reported by phase (exploration with merging, learning, DP verification)
+mdl's time is reported by phase (exploration, of which merging, learning, DP verification)
 with the peak memory of the process.
 
     python bench/bench_learn.py
@@ -83,7 +83,7 @@ def main() -> None:
     rng = np.random.default_rng(0)
     horizons = [5, 6, 7] + ([8] if args.n8 else [])
     learn(model, horizon=3, method=args.method)  # one-time loading (compiled kernels, numba cache)
-    print(f"{'N':>2} {'total s':>8} {'explore':>8} {'learn':>7} {'dp':>6} {'states':>8} {'distinct':>9} "
+    print(f"{'N':>2} {'total s':>8} {'explore':>8} {'(merge)':>8} {'learn':>7} {'dp':>6} {'states':>8} {'distinct':>9} "
           f"{'updates':>10} {'optimal':>7} {'peak MB':>8} {'paper loop (est.) s':>20} {'ratio':>8}")
     for N in horizons:
         t0 = time.perf_counter()
@@ -93,7 +93,8 @@ def main() -> None:
         est = per * max(r.updates, r.pairs)
         peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
         sec = r.stats.seconds
-        print(f"{N:2d} {total:8.2f} {sec.get('explore', 0):8.2f} {sec.get('learn', 0):7.2f} {sec.get('dp', 0):6.2f} "
+        print(f"{N:2d} {total:8.2f} {sec.get('explore', 0):8.2f} {sec.get('merge', 0):8.2f} {sec.get('learn', 0):7.2f} "
+              f"{sec.get('dp', 0):6.2f} "
               f"{r.states:8d} {r.distinct:9d} {r.updates:10d} {str(r.optimal):>7} {peak:8.0f} {est:20.0f} "
               f"{est / total:7.0f}x")
     print(f"(paper loop: {args.paper_iterations} iterations timed per N, extrapolated to mdl's update count)")

@@ -241,7 +241,9 @@ class Explorer:
         nxt = np.full((F, A), CHI, dtype=np.int64)
         if ok.any():
             before = self.index.size
+            t0 = time.perf_counter()
             ids, added = self.index.insert(exp.x[ok])
+            self.stats.seconds["merge"] = self.stats.seconds.get("merge", 0.0) + time.perf_counter() - t0
             nxt[ok] = ids
             self.stats.merges += int(ok.sum()) - added
             if self.index.size > self.max_states:
