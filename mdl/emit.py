@@ -8,7 +8,7 @@ from pathlib import Path
 from . import ast
 from .learner import LearnResult
 from .model import Model
-from .printer import format_module, format_number
+from .printer import format_module
 from .report import short
 
 
@@ -56,4 +56,4 @@ def program_text(model: Model, result: LearnResult, problem_path: str, out: str 
     return format_module(ast.Module((inc, prog)))
 
 
-__all__ = ["program_text", "format_number"]
+__all__ = ["program_text"]

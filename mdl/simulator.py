@@ -22,7 +22,6 @@ from .system import CompiledMode
 # Termination causes of one mode, as small integers in batched results.
 INTERRUPT, NOOP, TIME_LIMIT, DIVERGED, NAN, STEP_LIMIT = range(6)
 CAUSES = ("interrupt", "noop", "time_limit", "diverged", "nan", "step_limit")
-FINITE_CAUSES = (INTERRUPT, NOOP)
 MAX_STEPS = 200_000
 BREAK_SAMPLES = 16  # interior samples per step for the conditions of a running cost
 # The compiled kernels pay off for Runge-Kutta modes from small batches on (about 4x
@@ -277,14 +276,12 @@ def _cut_at_breaks(cm: CompiledMode, flow, Ya, Y1, h, event_tol):
     During a step every condition of the running cost reads its branch from lock columns
     of the state, so the integrand is smooth there; an integrand that jumps inside a step
     fools the error estimate (DOP853 has negative weights: a positive cost can come out
-    negative).  After the step, the conditions are evaluated at the end and at three
-    interior points of the step's cubic Hermite interpolant (so entering and leaving
-    within a step is seen, down to a feature of 1/BREAK_SAMPLES of the step); where one differs
-    from the lock, the step is cut at the change, found by bisection to ``event_tol``
-    (features thinner than 1/BREAK_SAMPLES of a step can be missed: simulate.max_step
-    bounds the step for that),
-    and the next step starts there locked to the new branch.  The error is at most
-    jump x tolerance.
+    negative).  After the step, the conditions are evaluated at its end and at
+    BREAK_SAMPLES interior points of the step's cubic Hermite interpolant, so entering and
+    leaving within a step is seen (features thinner than 1/BREAK_SAMPLES of a step can be
+    missed: simulate.max_step bounds the step for that).  Where one differs from the lock,
+    the step is cut at the change, found by bisection to max(event_tol, 1e-9), and the
+    next step starts there locked to the new branch.  The error is at most jump x width.
     """
     lock_cols = list(cm.layout.lock_cols)
     lock = _pack(Ya[:, lock_cols])
