@@ -19,6 +19,7 @@ from .checker import check
 from .errors import ExitCode, MdlError
 from .parser import parse_file
 from .printer import format_module
+from .stopping import INTERRUPTED, Budget, catch_sigint
 
 
 def _report(err: MdlError) -> None:
@@ -209,8 +210,10 @@ def _parse_x0(text: str | None, n: int):
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object on stdout (schema in the README).")
 @click.option("--plot", "plot_file", type=click.Path(dir_okay=False), help="Draw the run to a PNG or SVG file.")
 @click.option("--allow-incomplete", is_flag=True, help="Exit 0 even when the run ends in chi-infinity.")
+@click.option("--time-limit", type=click.FloatRange(min=0, min_open=True), metavar="SECONDS",
+              help="Stop the run after this much wall-clock time (cause: deadline).")
 @click.option("-q", "--quiet", is_flag=True, help="No table on stderr.")
-def run_cmd(file, program_name, modes, x0, as_json, plot_file, allow_incomplete, quiet) -> None:
+def run_cmd(file, program_name, modes, x0, as_json, plot_file, allow_incomplete, time_limit, quiet) -> None:
     """Run a control program on its system and show what happened.
 
     The program is the only one in FILE, the one named with --program, or an ad-hoc string
@@ -229,7 +232,7 @@ def run_cmd(file, program_name, modes, x0, as_json, plot_file, allow_incomplete,
     model = _load_for_run(file, modes)
     program = _pick_program(model, program_name, modes)
     start = _parse_x0(x0, model.system.n)
-    trace = simulate(model, program, start)
+    trace = simulate(model, program, start, budget=Budget(time_limit) if time_limit else None)
     names = [model.mode_name(m) for m in trace.modes]
     if as_json:
         click.echo(report.trace_json(trace, names))
@@ -253,14 +256,18 @@ def run_cmd(file, program_name, modes, x0, as_json, plot_file, allow_incomplete,
 @click.option("--horizon", "-N", type=click.IntRange(min=1), help="At most N modes (default: learn.horizon).")
 @click.option("--method", type=click.Choice(["q", "dp"]), help="Q-learning (the paper) or exact DP.")
 @click.option("--seed", type=int, help="Seed of the one random generator (default: learn.seed).")
-@click.option("--max-states", type=int, help="Stop with an error past this many distinct states.")
+@click.option("--max-states", type=click.IntRange(min=1),
+              help="Stop past this many distinct states (default: learn.max_states).")
+@click.option("--time-limit", type=click.FloatRange(min=0, min_open=True), metavar="SECONDS",
+              help="Stop after this much wall-clock time.")
 @click.option("-o", "--output", type=click.Path(dir_okay=False), help="Write the program here (atomically).")
 @click.option("--plot", "plot_file", type=click.Path(dir_okay=False), help="Draw the learned program's run.")
 @click.option("--stats", is_flag=True, help="A table of states per depth, merges, no-ops, chi-infinity, times.")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead of program text.")
 @click.option("--allow-incomplete", is_flag=True, help="Exit 0 even when learning did not converge.")
 @click.option("-q", "--quiet", is_flag=True, help="No progress bar.")
-def learn_cmd(file, horizon, method, seed, max_states, output, plot_file, stats, as_json, allow_incomplete, quiet):
+def learn_cmd(file, horizon, method, seed, max_states, time_limit, output, plot_file, stats, as_json,
+              allow_incomplete, quiet):
     """Learn the optimal control program and print it as MDL text.
 
     Explores every state reachable with at most N modes (Lebesgue sampling), learns the
@@ -268,6 +275,9 @@ def learn_cmd(file, horizon, method, seed, max_states, output, plot_file, stats,
     algorithm) or exact dynamic programming (--method dp), and checks the result against
     the exact optimum. The output starts with a comment header of provenance and runs
     as it is with `mdl run`.
+
+    Stopped early by --max-states, --time-limit or Ctrl-C, it prints the best program
+    found so far, marked INCOMPLETE, and exits 3 (130 for Ctrl-C, which writes no -o file).
 
     \b
     Example:
@@ -280,15 +290,23 @@ def learn_cmd(file, horizon, method, seed, max_states, output, plot_file, stats,
 
     model = check(path=file)
     progress = None if quiet else report.Progress()
+    budget = Budget(time_limit)
     try:
-        if progress is not None:
-            with progress:
-                result = learn(model, horizon, method, seed, max_states, progress.update)
-        else:
-            result = learn(model, horizon, method, seed, max_states)
+        with catch_sigint(budget):
+            if progress is not None:
+                with progress:
+                    result = learn(model, horizon, method, seed, max_states, progress.update, budget)
+            else:
+                result = learn(model, horizon, method, seed, max_states, budget=budget)
     except KeyboardInterrupt:
         click.echo("interrupted: no program was written", err=True)
         sys.exit(ExitCode.INTERRUPTED)
+    interrupted = result.stopped == INTERRUPTED
+    unwritten = output if interrupted else None
+    if interrupted:
+        # The best program so far goes to stdout only: an -o file is a finished result,
+        # and an interrupted run must not leave one behind (nor a partial one).
+        output = None
     text = program_text(model, result, file, output)
     if output:
         try:
@@ -308,6 +326,11 @@ def learn_cmd(file, horizon, method, seed, max_states, output, plot_file, stats,
         from .plot import plot_trace
 
         _plot(plot_trace, plot_file, model, result.trace)
+    if interrupted:
+        click.echo(f"incomplete: {result.message}", err=True)
+        click.echo("interrupted: the program printed is the best found so far"
+                   + (f"; {unwritten} was not written" if unwritten else ""), err=True)
+        sys.exit(ExitCode.INTERRUPTED)
     if result.status != "ok" and not allow_incomplete:
         click.echo(f"incomplete: {result.message}", err=True)
         sys.exit(ExitCode.RUNTIME)

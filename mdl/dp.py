@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .explorer import CHI, Explorer, Layers
+from .explorer import Explorer, Layers
 
 
 def discount_weights(ex: Explorer, xids: np.ndarray) -> np.ndarray:
@@ -80,6 +80,6 @@ def read_program(ex: Explorer, q_of, N: int, exactly: bool) -> tuple[int, ...]:
             break
         out.append(a)
         x = int(ex.table.next[x, a])
-        if x == CHI:
+        if x < 0:  # chi-infinity, or not integrated (a stopped exploration)
             break
     return tuple(out)

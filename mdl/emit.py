@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 from pathlib import Path
 
@@ -42,11 +43,16 @@ def program_text(model: Model, result: LearnResult, problem_path: str, out: str 
     """The text ``mdl learn`` prints: runnable by ``mdl run`` as it is, and editable."""
     r = result
     verdict = "agree: exactly optimal" if r.optimal else "DIFFER: not optimal"
+    if r.stopped and math.isnan(r.exact_cost):  # stopped while learning Q: no DP was run
+        optimum = "exact optimum not computed (stopped early)"
+    elif r.stopped:
+        optimum = f"best over the part explored {short(r.exact_cost, 12)} (stopped early)"
+    else:
+        optimum = f"exact optimum {short(r.exact_cost, 12)} (DP on the explored graph): {verdict}"
     header = [
         f"// learned by mdl from {Path(problem_path).name}: method {r.method}, seed {r.seed}, horizon {r.horizon}",
         f"// states {r.states} (state, depth) nodes, {r.distinct} distinct; pairs {r.pairs}; updates {r.updates}",
-        f"// learned cost {short(r.learned_cost, 12)}, exact optimum {short(r.exact_cost, 12)} "
-        f"(DP on the explored graph): {verdict}",
+        f"// learned cost {short(r.learned_cost, 12)}, {optimum}",
         f"// simulated cost of this program: {short(r.cost, 12)} ({r.trace.status})",
     ]
     if r.status != "ok":

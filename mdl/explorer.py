@@ -20,11 +20,16 @@ import numpy as np
 from .errors import MdlError, MdlRuntimeError
 from .model import Model, SimSettings
 from .simulator import CAUSES, NOOP, run_mode
+from .stopping import STATE_LIMIT, Budget
 from .system import CompiledSystem
 
 CHI = -1  # the absorbing chi-infinity state
 UNKNOWN = -2  # transition not integrated yet
-CHUNK = 1 << 16  # (state, mode) pairs per batched call
+CHUNK = 1 << 16  # (state, mode) pairs per batched call of exact affine modes
+# Runge-Kutta pairs cost ~10x more: smaller calls keep each well under a second, so that a
+# stop (Ctrl-C, --time-limit) is honoured promptly; the size depends on the problem only,
+# never on timing, so that runs stay byte-for-byte reproducible.
+CHUNK_RK = 1 << 12
 PARALLEL_MIN = 20_000  # pairs in one ensure() before worker processes are worth their start
 
 # The system the worker processes expand with: set before the pool forks, so the
@@ -32,7 +37,7 @@ PARALLEL_MIN = 20_000  # pairs in one ensure() before worker processes are worth
 _WORKER: dict = {}
 
 
-def _expand_in_worker(X: np.ndarray) -> "Expansion":
+def _expand_in_worker(X: np.ndarray) -> Expansion:
     return expand_chunk(_WORKER["system"], X, _WORKER["modes"], _WORKER["sim"])
 
 
@@ -170,6 +175,8 @@ class Explorer:
         self.terminal = np.empty(0)
         self.goal = np.empty(0, dtype=bool)
         self._pool: ProcessPoolExecutor | None = None
+        self.layers: list[np.ndarray] = []  # explore()'s finished layers
+        self.frontier: np.ndarray | None = None  # the frontier it is expanding
         ids, _ = self.index.insert(model.system.x0[None, :])
         self.root = int(ids[0])
         self._grow()
@@ -190,25 +197,35 @@ class Explorer:
             self.terminal = np.concatenate([self.terminal, np.where(np.isfinite(term), term, np.inf)])
             self.goal = np.concatenate([self.goal, goal])
 
-    def ensure(self, xids: np.ndarray, progress=None) -> None:
-        """Integrate every mode from the given distinct states that has not been yet."""
+    def ensure(self, xids: np.ndarray, progress=None, budget: Budget | None = None) -> None:
+        """Integrate every mode from the given distinct states that has not been yet.
+
+        ``budget`` is checked before each chunk; a stop raises ``Stopped`` with every
+        finished chunk stored, so the graph explored so far stays consistent.
+        """
         xids = np.unique(xids)
         todo = xids[(self.table.next[xids] == UNKNOWN).any(axis=1)]
         modes = tuple(range(self.A))
-        step = max(1, CHUNK // self.A)
+        affine = all(cm.affine is not None for cm in self.system.modes)
+        step = max(1, (CHUNK if affine else CHUNK_RK) // self.A)
         chunks = [todo[i:i + step] for i in range(0, todo.size, step)]
         pool = self._workers(todo.size * self.A)
         if pool is not None:
             # Each row's result does not depend on the other rows of its batch, so
             # splitting a frontier between processes changes nothing but the time.
-            parts = [c for chunk in chunks for c in np.array_split(chunk, self._nworkers) if c.size]
-            results = pool.map(_expand_in_worker, [self.index.xs[c] for c in parts])
-            for part, exp in zip(parts, results):
-                self._store(part, exp)
-                if progress is not None:
-                    progress(part.size)
+            # A chunk at a time, so that a stop waits for one chunk only.
+            for chunk in chunks:
+                if budget is not None:
+                    budget.check()
+                parts = [c for c in np.array_split(chunk, self._nworkers) if c.size]
+                for part, exp in zip(parts, pool.map(_expand_in_worker, [self.index.xs[c] for c in parts])):
+                    self._store(part, exp)
+                    if progress is not None:
+                        progress(part.size)
             return
         for chunk in chunks:
+            if budget is not None:
+                budget.check()
             exp = expand_chunk(self.system, self.index.xs[chunk], modes, self.sim)
             self._store(chunk, exp)
             if progress is not None:
@@ -246,8 +263,6 @@ class Explorer:
             self.stats.seconds["merge"] = self.stats.seconds.get("merge", 0.0) + time.perf_counter() - t0
             nxt[ok] = ids
             self.stats.merges += int(ok.sum()) - added
-            if self.index.size > self.max_states:
-                raise StateLimit(self.max_states, self.index.size)
             if self.index.size > before:
                 self._grow()
         t = self.table
@@ -259,9 +274,13 @@ class Explorer:
         self.stats.chi += int(bad.size)
         for c in np.unique(bad):
             self.stats.chi_causes[CAUSES[c]] = self.stats.chi_causes.get(CAUSES[c], 0) + int((bad == c).sum())
+        # Raised after the chunk is stored: the graph so far stays whole for a partial answer.
+        if self.index.size > self.max_states:
+            raise StateLimit(self.max_states, self.index.size)
 
 
 class StateLimit(MdlRuntimeError):
+    reason = STATE_LIMIT
     def __init__(self, limit: int, reached: int):
         super().__init__(
             f"more than {limit} distinct states (learn.max_states or --max-states); reached {reached} "
@@ -282,14 +301,15 @@ class Layers:
         return sum(int(d.size) for d in self.depth)
 
 
-def explore(ex: Explorer, horizon: int, progress=None, prune=None) -> Layers:
+def explore(ex: Explorer, horizon: int, progress=None, prune=None, budget: Budget | None = None) -> Layers:
     """Breadth-first: expand each whole frontier by all modes in batched calls.
 
     ``prune`` (optional) maps (depth, xids of the whole layer, ends) to a keep-mask, for
-    bound pruning; ``ends`` marks the goal nodes, which end their program.
+    bound pruning; ``ends`` marks the goal nodes, which end their program.  The layers
+    finished so far are kept in ``ex.layers``, for ``partial_layers`` after a stop.
     """
     t0 = time.perf_counter()
-    layers = [np.array([ex.root], dtype=np.int64)]
+    layers = ex.layers = [np.array([ex.root], dtype=np.int64)]
     for k in range(horizon):
         layer = layers[-1]
         ends = ex.goal[layer] if k > 0 else np.zeros(layer.size, dtype=bool)  # a goal ends the program
@@ -301,9 +321,25 @@ def explore(ex: Explorer, horizon: int, progress=None, prune=None) -> Layers:
             ex.stats.pruned += int((keep & ~bound).sum())
             keep &= bound
         frontier = layer[keep]
-        ex.ensure(frontier, progress)
+        ex.frontier = frontier
+        ex.ensure(frontier, progress, budget)
         nxt = ex.table.next[frontier].ravel()
         layers.append(np.unique(nxt[nxt >= 0]))
+        ex.frontier = None
     ex.stats.per_depth = [int(d.size) for d in layers]
     ex.stats.seconds["explore"] = ex.stats.seconds.get("explore", 0.0) + time.perf_counter() - t0
+    return Layers(tuple(layers))
+
+
+def partial_layers(ex: Explorer) -> Layers:
+    """The layers of an exploration that stopped early: those finished, then the states
+    reached so far from the frontier it was expanding (unexpanded pairs lead nowhere)."""
+    layers = list(ex.layers) or [np.array([ex.root], dtype=np.int64)]
+    frontier = ex.frontier
+    if frontier is not None and frontier.size:
+        nxt = ex.table.next[frontier].ravel()
+        reached = np.unique(nxt[nxt >= 0])
+        if reached.size:
+            layers.append(reached)
+    ex.stats.per_depth = [int(d.size) for d in layers]
     return Layers(tuple(layers))

@@ -16,6 +16,7 @@ import numpy as np
 from .errors import MdlRuntimeError
 from .model import Model, ModeModel, ProgramModel, SimSettings
 from .simulator import CAUSES, INTERRUPT, NOOP, run_mode
+from .stopping import INTERRUPTED, Budget
 from .system import CompiledSystem
 
 
@@ -65,8 +66,12 @@ def simulate(
     x0: np.ndarray | None = None,
     system: CompiledSystem | None = None,
     sim: SimSettings | None = None,
+    budget: Budget | None = None,
 ) -> Trace:
     """Run ``program`` from ``x0`` (default: the model's initial state).
+
+    ``budget`` (optional) is a wall-clock limit checked before each mode and between
+    integrator steps; when it runs out the trace ends incomplete with cause ``deadline``.
 
     Returns
     -------
@@ -79,22 +84,26 @@ def simulate(
     x = np.array(model.system.x0 if x0 is None else x0, dtype=float)
     if x.shape != (model.system.n,):
         raise MdlRuntimeError(f"the start state has {x.size} components, the system has {model.system.n}")
-    if isinstance(program, ProgramModel):
-        modes = program.flat(limit=sim.max_switches + 1)
-    else:
-        modes = tuple(program)
+    # Lazily: a program may repeat 10^9 times; the switch cap or the clock ends it first.
+    todo = program.modes() if isinstance(program, ProgramModel) else iter(tuple(program))
+    ran: list[ModeModel] = []
     x_start = tuple(float(v) for v in x)
     segments: list[Segment] = []
     warnings: list[str] = []
     total, t, zero_run = 0.0, 0.0, 0
     status, cause, message = "ok", "end", "the program ran to its end"
     noops = 0
-    for k, mode in enumerate(modes):
+    for k, mode in enumerate(todo):
         if k >= sim.max_switches:
             status, cause = "incomplete", "too_many_switches"
             message = f"more than {sim.max_switches} modes (simulate.max_switches); stopped"
             break
+        if budget is not None and budget.reason() is not None:
+            status, cause, total = "incomplete", "deadline", float("inf")
+            message = f"stopped before mode {k + 1}: {_why(budget)}"
+            break
         out = run_mode(system.mode(mode), x[None, :], sim)
+        ran.append(mode)
         c = int(out.cause[0])
         seg_cost = float(out.cost[0])
         seg = Segment(
@@ -104,9 +113,15 @@ def simulate(
         segments.append(seg)
         if c not in (INTERRUPT, NOOP):
             status, cause = "incomplete", CAUSES[c]
-            message = _chi_message(c, seg, k)
+            message = _chi_message(c, seg, k, budget)
             x = out.x[0]
             total = float("inf")
+            break
+        if not np.isfinite(seg_cost):
+            status, cause, total = "incomplete", "nan" if np.isnan(seg_cost) else "infinite_cost", float("inf")
+            message = (f"mode {k + 1} {seg.mode} has cost {seg_cost} (a domain error or division by zero in "
+                       f"cost.running or cost.mode), at t = {seg.start_time + seg.duration:.6g}")
+            x = out.x[0]
             break
         total += weight(model, k, t) * seg_cost
         t += seg.duration
@@ -132,17 +147,32 @@ def simulate(
     if graze:
         warnings.append("grazing switch (|L_f g| < graze_tol) at mode " + ", ".join(str(i + 1) for i in graze))
     term = float(system.terminal_cost(x[None, :])[0]) if status != "incomplete" else float("inf")
+    if status != "incomplete" and not np.isfinite(term):
+        # A NaN or infinite terminal cost is no number to optimise: chi-infinity, said so.
+        status, cause = "incomplete", "nan" if np.isnan(term) else "infinite_cost"
+        message = (f"the terminal cost is {term} at the final state {tuple(map(float, x))} "
+                   "(a domain error or division by zero in cost.terminal)")
+        total, term = float("inf"), float("inf")
     if status != "incomplete":
         total += weight(model, len(segments), t) * term
     return Trace(status, message, cause, tuple(segments), x_start, tuple(map(float, x)), total, term,
-                 tuple(warnings), tuple(modes[: len(segments)]))
+                 tuple(warnings), tuple(ran))
 
 
-def _chi_message(cause: int, seg: Segment, k: int) -> str:
+def _why(budget: Budget) -> str:
+    if budget.reason() == INTERRUPTED:
+        return "interrupted (Ctrl-C)"
+    return f"the time limit of {budget.seconds:g} s ran out (--time-limit)"
+
+
+def _chi_message(cause: int, seg: Segment, k: int, budget: Budget | None = None) -> str:
+    if CAUSES[cause] == "deadline":
+        return f"mode {k + 1} {seg.mode} was stopped at t = {seg.start_time + seg.duration:.6g}: {_why(budget)}"
     what = {
         "time_limit": "its interrupt never fired within the time limit per mode (simulate.time_limit)",
         "diverged": "the state left the divergence bound (simulate.divergence)",
-        "nan": "the state became NaN (a domain error or division by zero in the dynamics or law)",
+        "nan": "the state became NaN (a domain error or division by zero in the dynamics, the law or the "
+               "running cost)",
         "step_limit": "the integrator took too many steps",
     }[CAUSES[cause]]
     return f"mode {k + 1} {seg.mode} ended in chi-infinity: {what}, at t = {seg.start_time + seg.duration:.6g}"

@@ -14,10 +14,11 @@ import numpy as np
 
 from .dp import solve
 from .errors import MdlError, MdlRuntimeError
-from .explorer import CHI, Explorer, Layers, Stats, explore
+from .explorer import Explorer, Layers, StateLimit, Stats, explore, partial_layers
 from .interpreter import Trace, simulate
 from .model import Apply, Const, Model, ModeModel
 from .qlearn import q_learn, q_program
+from .stopping import STATE_LIMIT, Budget, Stopped
 from .system import CompiledSystem
 
 
@@ -47,6 +48,7 @@ class LearnResult:
     converged: bool
     stats: Stats
     trace: Trace
+    stopped: str | None = None  # "interrupted", "time_limit" or "state_limit" when cut short
 
 
 def _nonneg(ir) -> bool:
@@ -135,7 +137,7 @@ def _graph_cost(ex: Explorer, program: tuple[int, ...]) -> float:
         total += w * ex.table.cost[x, a]
         t += ex.table.tau[x, a]
         x = int(ex.table.next[x, a])
-        if x == CHI:
+        if x < 0:  # chi-infinity, or not integrated (a stopped exploration)
             return float("inf")
     k = len(program)
     w = cost.discount ** (t if cost.discount_by == "time" else k)
@@ -149,6 +151,7 @@ def learn(
     seed: int | None = None,
     max_states: int | None = None,
     progress=None,
+    budget: Budget | None = None,
 ) -> LearnResult:
     """Find the optimal control program of at most N modes.
 
@@ -160,13 +163,19 @@ def learn(
         Override the file's ``learn { }`` settings.
     progress : callable, optional
         ``progress(phase, done, total)`` for a progress display.
+    budget : Budget, optional
+        A wall-clock limit and Ctrl-C flag, checked between batches.  When it stops the
+        work, or the state limit is passed, the result is marked incomplete (``stopped``
+        says why) and holds the best program found so far: the exact optimum over the
+        part explored if exploration was cut short, else the greedy program under the Q
+        values learned so far (not verified by DP, which would be more work).
 
     Raises
     ------
     MdlError
         A horizon or state limit below 1 (bad input, exit 1).
     MdlRuntimeError
-        No modes, or more distinct states than ``max_states``.
+        No modes.
     """
     s = model.learn
     s = dataclasses.replace(
@@ -199,18 +208,30 @@ def learn(
     # batched calls, and exact DP needs the whole graph to verify the learner anyway.
     # Q-learning then runs the paper's loop on top of this cache: its known set still
     # grows only by the states its draws reach.
+    qr = None
+    stop = None
+    t0 = time.perf_counter()
     try:
-        layers: Layers = explore(ex, N, lambda done: report("explore", done, None), prune)
-        qr = None
+        layers: Layers = explore(ex, N, lambda done: report("explore", done, None), prune, budget)
         if s.method == "q":
             rng = np.random.default_rng(s.seed)
-            qr = q_learn(ex, N, rng, lambda done, nodes: report("learn", done, nodes))
+            qr = q_learn(ex, N, rng, lambda done, nodes: report("learn", done, nodes), budget)
             ex.stats.seconds["learn"] = qr.seconds
+    except (Stopped, StateLimit) as err:
+        # Exploration was cut short: the best program is the exact optimum over the part
+        # of the graph explored so far (unexpanded pairs lead nowhere).
+        stop = err
+        layers = partial_layers(ex)
+        ex.stats.seconds["explore"] = time.perf_counter() - t0
     finally:
         ex.close()
+    if qr is not None and qr.stopped:
+        stop = Stopped(qr.stopped, qr.message)
     t1 = time.perf_counter()
-    sol = solve(ex, layers, s.exactly)
-    ex.stats.seconds["dp"] = time.perf_counter() - t1
+    sol = None
+    if qr is None or not qr.stopped:
+        sol = solve(ex, layers, s.exactly)
+        ex.stats.seconds["dp"] = time.perf_counter() - t1
     if qr is not None:
         program_ids = q_program(ex, qr, N, s.exactly)
     else:
@@ -220,10 +241,27 @@ def learn(
     trace = simulate(model, modes, system=system)
     ex.stats.seconds["verify"] = time.perf_counter() - t2
     learned = _graph_cost(ex, program_ids)
-    exact = sol.value
+    exact = sol.value if sol is not None else float("nan")
     optimal = bool(np.isfinite(exact) and learned <= exact + 1e-9 * (1 + abs(exact))) or (
-        not np.isfinite(exact) and not np.isfinite(learned))
+        not np.isfinite(exact) and not np.isfinite(learned) and sol is not None)
     status, message = "ok", "optimal on the explored graph" if optimal else "not optimal on the explored graph"
+    if stop is not None:
+        done = len(layers.depth) - 1
+        why = stop.message
+        if stop.reason == STATE_LIMIT:
+            why = (f"more than {ex.max_states} distinct states (raise --max-states or learn.max_states, "
+                   "or lower the horizon)")
+        if qr is None:
+            optimal = False  # only over the part explored
+            message = (f"stopped: {why}; exploration reached depth {done} of {N} with {ex.size} distinct "
+                       "states; the program is the best over the part explored")
+        else:
+            message = f"stopped: {why}; the program is the greedy one under the Q values so far, not verified by DP"
+        return LearnResult(
+            "incomplete", message, s.method, N, s.seed, modes, trace.cost, learned, exact, optimal,
+            layers.nodes, ex.size, _pairs(ex, layers), qr.updates if qr else 0, False, ex.stats, trace,
+            stop.reason,
+        )
     if qr is not None and not qr.converged:
         status, message = "incomplete", qr.message
     elif qr is not None:
@@ -238,8 +276,13 @@ def learn(
     if not np.isfinite(exact):
         status = "incomplete"
         message = f"no program of at most {N} modes has a finite cost (a goal that cannot be reached?)"
-    pairs = sum(int((~ex.goal[d] if k else np.ones(d.size, bool)).sum()) for k, d in enumerate(layers.depth[:-1])) * ex.A
     return LearnResult(
         status, message, s.method, N, s.seed, modes, trace.cost, learned, exact, optimal,
-        layers.nodes, ex.size, pairs, qr.updates if qr else 0, qr.converged if qr else True, ex.stats, trace,
+        layers.nodes, ex.size, _pairs(ex, layers), qr.updates if qr else 0, qr.converged if qr else True,
+        ex.stats, trace,
     )
+
+
+def _pairs(ex: Explorer, layers: Layers) -> int:
+    """(node, mode) pairs that can be chosen: depth < N, not a goal node."""
+    return sum(int((~ex.goal[d] if k else np.ones(d.size, bool)).sum()) for k, d in enumerate(layers.depth[:-1])) * ex.A

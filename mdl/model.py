@@ -7,6 +7,8 @@ refers back to the text except the spans kept for diagnostics.
 
 from __future__ import annotations
 
+import itertools
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Union
 
@@ -65,7 +67,7 @@ class Apply:
     """An operation of mdl/ops.py; ``data`` holds static operands (indices, a grid)."""
 
     op: str
-    args: tuple["Ir", ...]
+    args: tuple[Ir, ...]
     type: Type
     data: object = None
 
@@ -145,7 +147,7 @@ class ModeModel:
 @dataclass(frozen=True)
 class RepeatModel:
     count: int
-    items: tuple["ProgramStep", ...]
+    items: tuple[ProgramStep, ...]
 
 
 ProgramStep = Union[ModeModel, RepeatModel]
@@ -157,24 +159,28 @@ class ProgramModel:
     items: tuple[ProgramStep, ...]
     span: Span = NO_SPAN
 
-    def flat(self, limit: int | None = None) -> tuple[ModeModel, ...]:
-        """The mode string with every ``repeat`` unrolled (at most ``limit`` modes)."""
-        out: list[ModeModel] = []
+    def modes(self) -> Iterator[ModeModel]:
+        """The mode string with every ``repeat`` unrolled, lazily: a ``repeat 10^9`` costs
+        nothing until it runs, and a repeat without modes in it is skipped, not counted."""
 
         def walk(items):
             for item in items:
-                if limit is not None and len(out) >= limit:
-                    return
                 if isinstance(item, RepeatModel):
-                    for _ in range(item.count):
-                        walk(item.items)
-                        if limit is not None and len(out) >= limit:
-                            return
+                    if _has_modes(item.items):
+                        for _ in range(item.count):
+                            yield from walk(item.items)
                 else:
-                    out.append(item)
+                    yield item
 
-        walk(self.items)
-        return tuple(out)
+        return walk(self.items)
+
+    def flat(self, limit: int | None = None) -> tuple[ModeModel, ...]:
+        """The mode string with every ``repeat`` unrolled (at most ``limit`` modes)."""
+        return tuple(itertools.islice(self.modes(), limit))
+
+
+def _has_modes(items) -> bool:
+    return any(not isinstance(i, RepeatModel) or (i.count > 0 and _has_modes(i.items)) for i in items)
 
 
 @dataclass(frozen=True, eq=False)

@@ -20,7 +20,8 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from .explorer import CHI, UNKNOWN, Explorer
+from .explorer import CHI, UNKNOWN, Explorer, StateLimit
+from .stopping import Budget, Stopped
 
 BIG = 1e300  # the pessimistic initial value: above any finite cost
 
@@ -58,8 +59,7 @@ def _round(pick, acts, node_xid, node_depth, lookup, count, Q, visits, init, nxt
             else:
                 v = np.inf if exactly else terminal[nx]
                 for b in range(A):
-                    if Q[t, b] < v:
-                        v = Q[t, b]
+                    v = min(v, Q[t, b])
             if gamma == 1.0:
                 w = 1.0
             elif by_time:
@@ -97,6 +97,7 @@ class QResult:
     rounds: int
     seconds: float
     lookup: np.ndarray = None  # node id of (distinct state, depth), -1 where unknown
+    stopped: str | None = None  # why learning was cut short (stopping.INTERRUPTED, ...)
 
 
 class _Nodes:
@@ -161,8 +162,14 @@ def _init_value(init: str) -> float:
     return float(init)
 
 
-def q_learn(ex: Explorer, horizon: int, rng: np.random.Generator, progress=None) -> QResult:
-    """The paper's learning loop on a (possibly partly) explored machine."""
+def q_learn(ex: Explorer, horizon: int, rng: np.random.Generator, progress=None,
+            budget: Budget | None = None) -> QResult:
+    """The paper's learning loop on a (possibly partly) explored machine.
+
+    ``budget`` is checked before every round (a round is at most 2^20 updates in compiled
+    code, well under a second); when it says stop, the Q-table so far is returned with
+    ``stopped`` set and ``converged`` false.
+    """
     t0 = time.perf_counter()
     s = ex.model.learn
     N, A = horizon, ex.A
@@ -176,16 +183,23 @@ def q_learn(ex: Explorer, horizon: int, rng: np.random.Generator, progress=None)
     since_check = 0
     converged = visited_all = False
     message = ""
-    budget = s.updates
+    allowed = s.updates  # the update budget of the file (0: automatic)
     biased = s.exploration == "biased"
+    stopped = None
     while True:
+        if budget is not None:
+            try:
+                budget.check()
+            except Stopped as stop:
+                stopped, message = stop.reason, f"{stop.message} after {updates} updates"
+                break
         pool = np.concatenate(eligible) if len(eligible) > 1 else eligible[0]
         eligible = [pool]
         pairs = pool.size * A
         interval = s.interval or max(4 * pairs, 2000)
-        limit = budget or max(200 * pairs, 200_000)
+        limit = allowed or max(200 * pairs, 200_000)
         R = int(min(max(2 * pool.size, 4096), 1 << 20))  # large rounds: fewer numpy passes
-        if budget:
+        if allowed:
             R = min(R, limit - updates)  # a round must not overrun a budget given in the file
         pick = pool[rng.integers(0, pool.size, R)]
         acts = rng.integers(0, A, R)
@@ -199,7 +213,11 @@ def q_learn(ex: Explorer, horizon: int, rng: np.random.Generator, progress=None)
             # the drawn ones: the cache fills ahead, while the known set still grows by
             # draws alone, as in the paper's loop.
             known = np.unique(nodes.xid[pool])
-            ex.ensure(known[(ex.table.next[known] == UNKNOWN).any(axis=1)])
+            try:
+                ex.ensure(known[(ex.table.next[known] == UNKNOWN).any(axis=1)], budget=budget)
+            except (Stopped, StateLimit) as stop:
+                stopped, message = stop.reason, f"{stop.message} after {updates} updates"
+                break
         nodes._reserve_states(ex.size)
         nodes._reserve_nodes(nodes.count + R)
         fresh = np.empty(R, dtype=np.int64)
@@ -235,7 +253,7 @@ def q_learn(ex: Explorer, horizon: int, rng: np.random.Generator, progress=None)
             break
     return QResult(nodes.Q[: nodes.count].copy(), nodes.xid[: nodes.count].copy(),
                    nodes.depth[: nodes.count].copy(), updates, converged, visited_all, message, rounds,
-                   time.perf_counter() - t0, nodes.lookup)
+                   time.perf_counter() - t0, nodes.lookup, stopped)
 
 
 def _by_rank(Q: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -258,4 +276,4 @@ def q_program(ex: Explorer, qr: QResult, N: int, exactly: bool) -> tuple[int, ..
     return read_program(ex, q_of, N, exactly)
 
 
-__all__ = ["q_learn", "q_program", "QResult", "CHI"]
+__all__ = ["CHI", "QResult", "q_learn", "q_program"]

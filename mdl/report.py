@@ -98,7 +98,8 @@ class Progress:
     """A rich progress display on stderr for the phases of ``learn``."""
 
     def __init__(self):
-        from rich.progress import BarColumn, Progress as RichProgress, TextColumn, TimeElapsedColumn
+        from rich.progress import BarColumn, TextColumn, TimeElapsedColumn
+        from rich.progress import Progress as RichProgress
 
         self._bar = RichProgress(
             TextColumn("{task.description}"), BarColumn(), TextColumn("{task.fields[info]}"),
@@ -145,6 +146,7 @@ def learn_json(model, result) -> str:
         "pairs": r.pairs,
         "updates": r.updates,
         "converged": r.converged,
+        "stopped": r.stopped,
         "states_per_depth": list(r.stats.per_depth),
         "merges": r.stats.merges,
         "noops": r.stats.noops,
@@ -184,6 +186,8 @@ def print_learn_stats(result) -> None:
 def print_learn_summary(result) -> None:
     r = result
     verdict = "[green]optimal[/]" if r.optimal else "[red]not optimal[/]"
+    if r.stopped:
+        verdict = f"[red]stopped early ({r.stopped.replace('_', ' ')})[/], not verified"
     stderr.print(
         f"{r.method}: cost {short(r.cost, 10)} (learned {short(r.learned_cost, 10)}, exact optimum "
         f"{short(r.exact_cost, 10)}): {verdict}; {len(r.program)} modes, {r.distinct} distinct states"

@@ -33,8 +33,18 @@ from .simulator import CAUSES, NOOP, run_mode
 from .system import CompiledSystem
 
 __all__ = [
-    "sensitivity", "monte_carlo", "optimality", "analyse", "robust_json", "robust_text", "plot_robust",
-    "Sensitivity", "Switch", "MonteCarlo", "Optimality", "RobustReport",
+    "MonteCarlo",
+    "Optimality",
+    "RobustReport",
+    "Sensitivity",
+    "Switch",
+    "analyse",
+    "monte_carlo",
+    "optimality",
+    "plot_robust",
+    "robust_json",
+    "robust_text",
+    "sensitivity",
 ]
 
 DEFAULT_MC_SAMPLES = 200
@@ -287,7 +297,7 @@ def optimality(
     radius = _check_radius(radius)
     samples = _check_samples(samples)
     model = _with_x0(model, x0)
-    modes = mode_string(modes)
+    modes = mode_string(modes, model.simulate.max_switches + 1)
     if not modes:
         raise MdlRuntimeError("the program is empty: there is no string whose optimality to test")
     N = model.learn.horizon if horizon is None else int(horizon)

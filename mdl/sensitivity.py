@@ -138,10 +138,11 @@ class Sensitivity:
 
 
 # ---- checks ---------------------------------------------------------------------------------
-def mode_string(program) -> tuple[ModeModel, ...]:
-    """The flat mode string of a program or of a sequence of modes."""
+def mode_string(program, limit: int | None = None) -> tuple[ModeModel, ...]:
+    """The flat mode string of a program or of a sequence of modes, cut after ``limit``
+    (a ``repeat 10^9`` is not unrolled into memory: the switch cap ends its run first)."""
     if isinstance(program, ProgramModel):
-        return program.flat()
+        return program.flat(limit)
     return tuple(program)
 
 
@@ -384,7 +385,7 @@ def sensitivity(
         An empty program, a discrete system, a run ending in chi-infinity, or a guard
         that is not differentiable at its switch.
     """
-    modes = mode_string(modes)
+    modes = mode_string(modes, model.simulate.max_switches + 1)
     if not modes:
         raise MdlRuntimeError("the program is empty: there is no final state to analyse")
     if not model.system.continuous:

@@ -54,7 +54,7 @@ class Layout:
 class CompiledMode:
     """One mode (law, interrupt) ready for the simulator."""
 
-    def __init__(self, system: "CompiledSystem", mode: ModeModel):
+    def __init__(self, system: CompiledSystem, mode: ModeModel):
         self.system = system
         self.mode = mode
         self.law = system.law_fn(mode.law.key)
@@ -236,17 +236,22 @@ class CompiledSystem:
 
         return load(self)
 
+    # The costs and the goal are evaluated with numpy's warnings off: a domain error gives
+    # NaN, which the callers report (a NaN cost is chi-infinity), never a RuntimeWarning.
     def terminal_cost(self, X: np.ndarray) -> np.ndarray:
         if self.terminal is None:
             return np.zeros(X.shape[0])
-        return np.asarray(self.terminal(X, None, None), dtype=float).reshape(X.shape[0])
+        with np.errstate(all="ignore"):
+            return np.asarray(self.terminal(X, None, None), dtype=float).reshape(X.shape[0])
 
     def mode_cost(self, X: np.ndarray) -> np.ndarray:
         if self.per_mode is None:
             return np.zeros(X.shape[0])
-        return np.asarray(self.per_mode(X, None, None), dtype=float).reshape(X.shape[0])
+        with np.errstate(all="ignore"):
+            return np.asarray(self.per_mode(X, None, None), dtype=float).reshape(X.shape[0])
 
     def at_goal(self, X: np.ndarray) -> np.ndarray:
         if self.goal is None:
             return np.zeros(X.shape[0], dtype=bool)
-        return np.asarray(self.goal(X, None, None), dtype=bool).reshape(X.shape[0])
+        with np.errstate(all="ignore"):
+            return np.asarray(self.goal(X, None, None), dtype=bool).reshape(X.shape[0])

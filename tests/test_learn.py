@@ -226,12 +226,12 @@ def enumerate_programs(model, N: int) -> Enumeration:
     return Enumeration(tuple(out_s), np.concatenate(out_c))
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def oracle(key: str, N: int) -> Enumeration:
     return enumerate_programs(problem(key), N)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def problem(key: str):
     """'planar', 'inline:goal', 'small:maze45', ... -> a checked model (built once)."""
     kind, _, name = key.rpartition(":")
@@ -242,7 +242,7 @@ def problem(key: str):
     return shipped(name)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def learned(key: str, N: int, method: str, seed: int = 0):
     return learn(problem(key), N, method, seed)
 
@@ -618,7 +618,7 @@ def test_planar_state_count():
     assert sorted(keys[i][4][1] for i, _ in same_cell) == [0, 1, 2]  # j = 1, 2, 3
     # The conserved quantity of k1 explains the coincidence.
     pa, pb = (enum_x[strings.index(s)] for s in ((2, 8, 2, 5), (4, 9, 2, 6)))
-    h = lambda x: x[1] * (x[0] + 0.05 * x[1])  # noqa: E731
+    h = lambda x: x[1] * (x[0] + 0.05 * x[1])
     assert np.abs(pa - pb).max() > 0.1 and abs(h(pa) / h(pb) - 1) < 1e-6
 
     r = learned("planar", 5, "dp")
@@ -641,7 +641,7 @@ def test_fig3_caption_string_is_not_the_optimum():
     assert oracle("planar", 5).best < 0.5 < trace.cost
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _planar_end_states():
     """End state of every string of at most 5 modes of planar (no merging), and the strings."""
     model = shipped("planar")
@@ -711,12 +711,27 @@ def test_no_finite_program_is_incomplete():
     assert math.isinf(r.exact_cost)
 
 
-def test_state_limit():
-    with pytest.raises(mdl.MdlRuntimeError) as err:
-        learn(shipped("planar"), 3, "dp", max_states=100)
-    assert err.value.exit_code == mdl.ExitCode.RUNTIME
-    assert "more than 100 distinct states" in err.value.message and "reached" in err.value.message
-    assert err.value.reached > 100
+def test_state_limit_keeps_the_best_program_over_the_part_explored():
+    r = learn(shipped("planar"), 3, "dp", max_states=100)
+    assert r.status == "incomplete" and r.stopped == "state_limit" and not r.optimal
+    assert "more than 100 distinct states" in r.message and "raise --max-states" in r.message
+    assert r.distinct > 100  # the chunk that passed the limit is kept whole
+    # A real program: its run costs what the graph says, and no less than the optimum
+    # over everything (a part of the graph can only be worse).
+    model = shipped("planar")
+    assert math.isclose(r.learned_cost, r.exact_cost, rel_tol=1e-12)
+    assert math.isclose(simulate(model, r.program).cost, r.cost, rel_tol=1e-12)
+    assert learn(model, 3, "dp").exact_cost <= r.exact_cost + 1e-12
+
+
+def test_explore_alone_still_raises_the_state_limit():
+    from mdl.explorer import Explorer, StateLimit, explore
+
+    model = shipped("planar")
+    ex = Explorer(model, max_states=100)
+    with pytest.raises(StateLimit) as err:
+        explore(ex, 3)
+    assert err.value.exit_code == mdl.ExitCode.RUNTIME and err.value.reached > 100
 
 
 def test_update_budget_runs_out():

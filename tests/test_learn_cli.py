@@ -265,9 +265,12 @@ def test_goal_no_mode_can_end_on(capsys, in_tmp):
 
 def test_state_limit(capsys):
     code, out, err = mdl(capsys, "learn", PLANAR, "--max-states", "100", "-q")
-    assert code == 3 and out == ""
-    m = re.search(r"more than 100 distinct states .*reached (\d+)", err)
-    assert m and int(m.group(1)) > 100
+    assert code == 3
+    assert "more than 100 distinct states (raise --max-states" in err
+    # The best program over the part explored is still printed, marked incomplete.
+    assert "// INCOMPLETE: stopped: more than 100 distinct states" in out and "program best =" in out
+    m = re.search(r"depth (\d) of 5 with (\d+) distinct states", out)
+    assert m and int(m.group(2)) > 100
 
 
 def test_update_budget(capsys, in_tmp):

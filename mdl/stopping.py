@@ -1,0 +1,102 @@
+"""Stopping long work early: a wall-clock limit and Ctrl-C, checked between batches.
+
+Long loops (exploration chunks, Q-learning rounds, integrator steps of ``mdl run``) call
+``Budget.check()`` between pieces of work that each take well under a second; when the
+time is up or the user pressed Ctrl-C it raises ``Stopped``, which the learner turns into
+a result marked incomplete with the best program found so far.  Compiled batches cannot
+be interrupted inside, which is why the explorer sizes its chunks by measured speed.
+"""
+
+from __future__ import annotations
+
+import _thread
+import contextlib
+import signal
+import threading
+import time
+
+# Why a run stopped, as LearnResult.stopped and the JSON "stopped" field say it.
+INTERRUPTED = "interrupted"
+TIME_LIMIT = "time_limit"
+STATE_LIMIT = "state_limit"
+
+# After a first Ctrl-C, if no check has stopped the work this long after it, a
+# KeyboardInterrupt is raised in the main thread so that a stop never waits on a check.
+GRACE = 0.8
+
+
+class Stopped(Exception):
+    """Raised by ``Budget.check`` (and the state limit) to end learning early."""
+
+    def __init__(self, reason: str, message: str):
+        super().__init__(message)
+        self.reason = reason
+        self.message = message
+
+
+class Budget:
+    """A wall-clock limit in seconds (None: none) and a Ctrl-C flag."""
+
+    def __init__(self, seconds: float | None = None):
+        if seconds is not None and not seconds > 0:
+            raise ValueError("the time limit must be positive")
+        self.seconds = seconds
+        self.start = time.monotonic()
+        self.deadline = None if seconds is None else self.start + seconds
+        self.interrupted = False
+        self._watchdog: threading.Timer | None = None
+
+    def reason(self) -> str | None:
+        """Why work should stop now, or None."""
+        if self.interrupted:
+            return INTERRUPTED
+        if self.deadline is not None and time.monotonic() >= self.deadline:
+            return TIME_LIMIT
+        return None
+
+    def check(self) -> None:
+        reason = self.reason()
+        if reason == INTERRUPTED:
+            self.honoured()
+            raise Stopped(INTERRUPTED, "interrupted (Ctrl-C)")
+        if reason == TIME_LIMIT:
+            raise Stopped(TIME_LIMIT, f"the time limit of {self.seconds:g} s ran out (--time-limit)")
+
+    def honoured(self) -> None:
+        """The stop was seen: the work winds down itself, so no KeyboardInterrupt follows."""
+        if self._watchdog is not None:
+            self._watchdog.cancel()
+            self._watchdog = None
+
+
+NEVER = Budget()  # the default: no limit; nothing ever sets its flag
+
+
+@contextlib.contextmanager
+def catch_sigint(budget: Budget):
+    """While active, Ctrl-C sets ``budget.interrupted`` instead of raising at once.
+
+    A second Ctrl-C raises KeyboardInterrupt as usual.  Only the main thread can install
+    a handler; elsewhere this does nothing.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield budget
+        return
+    def handler(signum, frame):
+        if budget.interrupted:
+            raise KeyboardInterrupt
+        budget.interrupted = True
+        timer = threading.Timer(GRACE, _thread.interrupt_main)
+        timer.daemon = True
+        budget._watchdog = timer
+        timer.start()
+
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield budget
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        budget.honoured()
+
+
+__all__ = ["INTERRUPTED", "NEVER", "STATE_LIMIT", "TIME_LIMIT", "Budget", "Stopped", "catch_sigint"]

@@ -1,0 +1,202 @@
+"""Stopping early (mdl/stopping.py, the learner, the CLI): --time-limit, --max-states, Ctrl-C.
+
+A stopped ``learn`` keeps the best program found so far, marked incomplete: the exact
+optimum over the part explored when exploration was cut short, the greedy program under
+the Q values so far when learning was.  Ctrl-C is tested with a real SIGINT sent to this
+process from inside the progress display, so the signal handler, the checks between
+batches and the exit path are the ones a user meets; no test measures time (the latency
+is measured by bench/bench_interrupt.py).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import signal
+from pathlib import Path
+
+import pytest
+
+import mdl
+from mdl import report
+from mdl.cli import main
+from mdl.dp import solve
+from mdl.explorer import Explorer, explore
+from mdl.interpreter import simulate
+from mdl.learner import learn
+from mdl.stopping import Budget, Stopped, catch_sigint
+
+PROGRAMS = Path(__file__).resolve().parent.parent / "programs"
+PLANAR = str(PROGRAMS / "planar.mdl")
+
+
+def shipped(name: str):
+    return mdl.check(path=str(PROGRAMS / f"{name}.mdl"))
+
+
+@pytest.fixture(autouse=True)
+def in_tmp(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    return tmp_path
+
+
+def run_cli(capsys, *args: str) -> tuple[int, str, str]:
+    code = main(list(args))
+    out, err = capsys.readouterr()
+    assert "Traceback" not in err and "Traceback" not in out
+    return code, out, err
+
+
+# ---- the budget --------------------------------------------------------------------------------
+def test_budget_reasons():
+    b = Budget()
+    assert b.reason() is None
+    b.check()  # no limit: never stops
+    b.interrupted = True
+    with pytest.raises(Stopped) as err:
+        b.check()
+    assert err.value.reason == "interrupted"
+    with pytest.raises(Stopped) as err:
+        Budget(1e-9).check()
+    assert err.value.reason == "time_limit" and "--time-limit" in err.value.message
+    with pytest.raises(ValueError):
+        Budget(0)
+
+
+def test_catch_sigint_sets_the_flag_then_a_second_raises():
+    b = Budget()
+    previous = signal.getsignal(signal.SIGINT)
+    with catch_sigint(b):
+        os.kill(os.getpid(), signal.SIGINT)
+        assert b.interrupted
+        with pytest.raises(KeyboardInterrupt):
+            os.kill(os.getpid(), signal.SIGINT)
+    assert signal.getsignal(signal.SIGINT) is previous
+
+
+# ---- learn() stopped ---------------------------------------------------------------------------
+def test_time_limit_before_any_work_gives_the_empty_program():
+    r = learn(shipped("planar"), 5, "dp", budget=Budget(1e-9))
+    assert r.status == "incomplete" and r.stopped == "time_limit"
+    assert r.program == () and r.states == 1
+    assert math.isclose(r.cost, math.sqrt(2), rel_tol=1e-12)  # stopping at x0 = [1, 1]
+    assert "exploration reached depth 0 of 5" in r.message
+
+
+class StopAfter:
+    """A progress callback that stops the learner at its n-th report of ``phase``."""
+
+    def __init__(self, budget: Budget, phase: str, n: int = 1):
+        self.budget, self.phase, self.n, self.seen = budget, phase, n, 0
+
+    def __call__(self, phase, done, total):
+        if phase == self.phase:
+            self.seen += 1
+            if self.seen >= self.n:
+                self.budget.interrupted = True
+
+
+def test_stopped_exploration_gives_the_optimum_over_the_part_explored():
+    model = shipped("planar")
+    b = Budget()
+    r = learn(model, 7, "dp", progress=StopAfter(b, "explore", 2), budget=b)
+    assert r.stopped == "interrupted" and r.status == "incomplete" and not r.optimal
+    m = re.search(r"reached depth (\d) of 7", r.message)
+    assert m and 1 <= int(m.group(1)) <= 7
+    # Independent check: explore the same problem to the depth reached and solve it
+    # exactly; the partial answer can be no better, and where the last layer was
+    # finished it must be equal.
+    depth = int(m.group(1))
+    ex = Explorer(model)
+    full = solve(ex, explore(ex, depth))
+    assert full.value <= r.exact_cost + 1e-12
+    assert math.isclose(r.learned_cost, r.exact_cost, rel_tol=1e-12)
+    assert math.isclose(simulate(model, r.program).cost, r.cost, rel_tol=1e-12)
+    assert len(r.program) <= depth
+
+
+def test_stopped_q_learning_gives_the_greedy_program_unverified():
+    b = Budget()
+    r = learn(shipped("planar"), 5, "q", progress=StopAfter(b, "learn", 1), budget=b)
+    assert r.stopped == "interrupted" and not r.converged and r.updates > 0
+    assert math.isnan(r.exact_cost)  # no DP was run after the stop
+    assert "greedy one under the Q values so far" in r.message
+    assert len(r.program) <= 5 and math.isfinite(r.cost)
+
+
+# ---- the command -------------------------------------------------------------------------------
+def kill_on_update(monkeypatch, phase: str, times: int = 1):
+    """Send SIGINT to this process from the progress display, ``times`` times at once."""
+    original = report.Progress.update
+
+    def update(self, ph, done, extra):
+        original(self, ph, done, extra)
+        if ph == phase and not getattr(self, "_killed", False):
+            self._killed = True
+            for _ in range(times):
+                os.kill(os.getpid(), signal.SIGINT)
+
+    monkeypatch.setattr(report.Progress, "update", update)
+
+
+@pytest.mark.parametrize("phase", ["explore", "learn"])
+def test_ctrl_c_prints_the_best_program_writes_nothing_and_exits_130(capsys, monkeypatch, in_tmp, phase):
+    kill_on_update(monkeypatch, phase)
+    code, out, err = run_cli(capsys, "learn", PLANAR, "-N", "6", "-o", "best.mdl")
+    assert code == 130
+    assert "// INCOMPLETE: stopped: interrupted (Ctrl-C)" in out and "program best =" in out
+    assert "interrupted: the program printed is the best found so far; best.mdl was not written" in err
+    assert sorted(p.name for p in in_tmp.iterdir()) == []  # no output file, no temporary left
+    # What was printed is a runnable program.
+    (in_tmp / "printed.mdl").write_text(out.replace(f'include "{os.path.relpath(PLANAR)}"', f'include "{PLANAR}"'))
+    code, _, _ = run_cli(capsys, "run", str(in_tmp / "printed.mdl"), "-q")
+    assert code == 0
+
+
+def test_a_second_ctrl_c_stops_at_once(capsys, monkeypatch):
+    kill_on_update(monkeypatch, "explore", times=2)
+    code, out, err = run_cli(capsys, "learn", PLANAR, "-N", "6")
+    assert code == 130 and out == "" and "interrupted: no program was written" in err
+
+
+def test_time_limit_on_the_command_line(capsys):
+    code, out, _ = run_cli(capsys, "learn", PLANAR, "--time-limit", "1e-9", "-q")
+    assert code == 3
+    assert "// INCOMPLETE: stopped: the time limit of 1e-09 s ran out (--time-limit)" in out
+    assert "program best =" in out
+    code, out, _ = run_cli(capsys, "learn", PLANAR, "--time-limit", "1e-9", "-q", "--json", "--allow-incomplete")
+    assert code == 0 and '"stopped": "time_limit"' in out
+
+
+@pytest.mark.parametrize("bad", ["0", "-1", "abc"])
+def test_time_limit_must_be_positive(capsys, bad):
+    code, _, err = run_cli(capsys, "learn", PLANAR, "--time-limit", bad)
+    assert code == 2 and "--time-limit" in err
+
+
+BOUNCE = """problem bounce
+system continuous {
+  state x = [0]
+  input u[1]
+  flow x' = u
+}
+law up: u = [1]
+law down: u = [-1]
+interrupt hi: x[1] > 1
+interrupt lo: x[1] < 0
+program p = repeat 1000000 { repeat 1000000 { (up, hi) (down, lo) } }
+simulate { max_switches: 1000000000, max_zero_length: 1000000000 }
+"""
+
+
+def test_run_time_limit_stops_a_program_that_would_run_for_days(capsys, in_tmp):
+    (in_tmp / "bounce.mdl").write_text(BOUNCE)
+    code, out, err = run_cli(capsys, "run", "bounce.mdl", "--time-limit", "0.3", "-q", "--json")
+    assert code == 3
+    record = json.loads(out)
+    assert record["status"] == "incomplete" and record["cause"] == "deadline"
+    assert "the time limit of 0.3 s ran out (--time-limit)" in record["message"]
+    assert len(record["segments"]) >= 2 and all(s["cause"] == "interrupt" for s in record["segments"])
+    assert "incomplete: stopped before mode" in err
