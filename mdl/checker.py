@@ -11,6 +11,7 @@ import numpy as np
 
 from . import ast
 from .errors import CheckError, MdlError, Span
+from .limits import limit, limit_hint
 from .loader import Loaded, load
 from .model import (
     BOOL, NUM, Clock, CostModel, GridModel, InterruptModel, LawModel, Model, ModeModel,
@@ -19,9 +20,6 @@ from .model import (
 from .settings import check_settings
 from .typecheck import BUILTINS, KEYWORDS, Entry, Scope, const, lower, static_int
 
-MAX_FAMILY = 10_000
-MAX_REPEAT = 1_000_000
-MAX_GRID_CELLS = 1_000_000
 COST_KEYS = ("running", "mode", "terminal", "goal", "discount")
 
 
@@ -163,8 +161,8 @@ class _Checker:
         width = len(rows[0])
         if width == 0:
             raise _err("grid rows must not be empty", g)
-        if width * len(rows) > MAX_GRID_CELLS:
-            raise _err(f"grid has {width * len(rows)} cells; the limit is {MAX_GRID_CELLS}", g)
+        if width * len(rows) > limit("grid_cells"):
+            raise _err(f"grid has {width * len(rows)} cells; {limit_hint('grid_cells')}", g)
         marks: dict[str, tuple[int, int]] = {}
         cells = np.zeros((width, len(rows)), dtype=bool)
         for r, row in enumerate(rows):
@@ -341,12 +339,12 @@ class _Checker:
             lo, hi = static_int(f.lo, scope, "a range bound"), static_int(f.hi, scope, "a range bound")
             if hi < lo:
                 raise _err(f"empty range {lo}..{hi}", f)
-            if hi - lo + 1 > MAX_FAMILY:
-                raise _err(f"family of {hi - lo + 1} members; the limit is {MAX_FAMILY}", f)
+            if hi - lo + 1 > limit("family"):
+                raise _err(f"family of {hi - lo + 1} members; {limit_hint('family')}", f)
             ranges.append(range(lo, hi + 1))
         total = int(np.prod([len(r) for r in ranges]))
-        if total > MAX_FAMILY:
-            raise _err(f"family of {total} members; the limit is {MAX_FAMILY}", node)
+        if total > limit("family"):
+            raise _err(f"family of {total} members; {limit_hint('family')}", node)
         names = [f.name for f in family]
         return [(idx, {n: Entry("index", v) for n, v in zip(names, idx)}) for idx in itertools.product(*ranges)]
 
@@ -448,8 +446,8 @@ class _Checker:
                     law_refs, xi_refs = ((s.law,), (s.interrupt,)) if isinstance(s, ast.Pair) else (s.laws, s.interrupts)
                     ks = [k for r in law_refs for k in self._resolve(r, "law", laws, True)]
                     xs = [k for r in xi_refs for k in self._resolve(r, "interrupt", interrupts, True)]
-                    if len(ks) * len(xs) + len(modes) > MAX_FAMILY:
-                        raise _err(f"more than {MAX_FAMILY} modes", s)
+                    if len(ks) * len(xs) + len(modes) > limit("family"):
+                        raise _err(f"more than {limit('family')} modes; {limit_hint('family')}", s)
                     for k, x in itertools.product(ks, xs):
                         mode = ModeModel(laws[k], interrupts[x])
                         modes.setdefault(mode.key, mode)
@@ -474,8 +472,9 @@ class _Checker:
                     raise _err(f"'{item.name}' is {_a(entry.kind)}, not a mode", item)
                 return entry.value
             count = static_int(item.count, self.scope((), "in a repeat count"), "a repeat count")
-            if not 0 <= count <= MAX_REPEAT:
-                raise _err(f"repeat count must be between 0 and {MAX_REPEAT}, got {count}", item.count)
+            if not 0 <= count <= limit("repeat"):
+                raise _err(f"repeat count must be between 0 and {limit('repeat')}, got {count}; "
+                           f"{limit_hint('repeat')}", item.count)
             return RepeatModel(count, tuple(step(i) for i in item.items))
 
         return {s.name: ProgramModel(s.name, tuple(step(i) for i in s.items), s.span) for s in self.of(ast.Program)}

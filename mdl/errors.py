@@ -31,6 +31,7 @@ class Span:
 
 
 NO_SPAN = Span("<generated>", 0, 0, 0, 0)
+SHOWN_WIDTH = 120  # characters of a long source line shown under a diagnostic
 
 
 class MdlError(Exception):
@@ -75,7 +76,16 @@ class MdlError(Exception):
         width = 1
         if span.end_line == span.line and span.end_column > span.column:
             width = span.end_column - span.column
-        caret = " " * (span.column - 1) + "^" * max(1, min(width, len(text) - span.column + 1))
+        col = span.column
+        if len(text) > SHOWN_WIDTH:
+            # A window of the line around the caret: a 2 MB line is not echoed whole.
+            start = max(0, min(col - 1 - SHOWN_WIDTH // 2, len(text) - SHOWN_WIDTH))
+            left = "..." if start > 0 else ""
+            right = "..." if start + SHOWN_WIDTH < len(text) else ""
+            text = left + text[start:start + SHOWN_WIDTH] + right
+            col = col - start + len(left)
+            width = min(width, SHOWN_WIDTH)
+        caret = " " * (col - 1) + "^" * max(1, min(width, len(text) - col + 1))
         return f"{head}\n    {text}\n    {caret}"
 
     def __str__(self) -> str:

@@ -11,9 +11,9 @@ from pathlib import Path
 
 from . import ast
 from .errors import CheckError, MdlError
+from .limits import limit, limit_hint
 from .parser import parse, parse_file
 
-MAX_INCLUDE_DEPTH = 16
 
 
 @dataclass(frozen=True)
@@ -70,10 +70,9 @@ def _expand(module: ast.Module, base: Path, stack: list[Path], sources: dict[str
         if target in stack:
             chain = " -> ".join(p.name for p in stack[stack.index(target):] + [target])
             raise CheckError(f"include cycle: {chain}", item.span, module.source)
-        if len(stack) >= MAX_INCLUDE_DEPTH:
-            raise CheckError(
-                f"includes nested deeper than {MAX_INCLUDE_DEPTH} files", item.span, module.source
-            )
+        if len(stack) >= limit("include_depth"):
+            raise CheckError(f"includes nested deeper than {limit('include_depth')} files; {limit_hint('include_depth')}",
+                             item.span, module.source)
         if not exists:
             raise CheckError(f"included file '{item.path}' not found (looked for {target})", item.span, module.source)
         try:

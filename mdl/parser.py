@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import math
+import re
 from pathlib import Path
 
 from lark import Lark, Token, Transformer, v_args
@@ -11,9 +12,8 @@ from lark.exceptions import UnexpectedCharacters, UnexpectedEOF, UnexpectedInput
 
 from . import ast
 from .errors import MdlError, MdlSyntaxError, Span
+from .limits import limit, limit_hint
 
-MAX_SOURCE_BYTES = 4_000_000
-MAX_DEPTH = 200  # nesting of the parse tree; deeper input is refused, not a RecursionError
 
 
 def grammar_path() -> Path:
@@ -320,14 +320,17 @@ def parse(text: str | bytes, file: str = "<string>") -> ast.Module:
     MdlSyntaxError
         With the span of the first offending token.
     """
+    size = limit("source_bytes")
     if isinstance(text, bytes):
-        if len(text) > MAX_SOURCE_BYTES:
-            raise MdlSyntaxError(f"file is larger than {MAX_SOURCE_BYTES} bytes", Span(file, 0, 0, 0, 0))
+        if len(text) > size:
+            raise MdlSyntaxError(f"file is larger than {size} bytes; {limit_hint('source_bytes')}",
+                                 Span(file, 0, 0, 0, 0))
         text = _decode(text, file)
-    if len(text) > MAX_SOURCE_BYTES:
-        raise MdlSyntaxError(f"file is larger than {MAX_SOURCE_BYTES} bytes", Span(file, 0, 0, 0, 0))
+    if len(text) > size:
+        raise MdlSyntaxError(f"file is larger than {size} bytes; {limit_hint('source_bytes')}", Span(file, 0, 0, 0, 0))
     if text.startswith("\ufeff"):
         text = text[1:]
+    _check_tokens(text, file)
     try:
         tree = _parser().parse(text)
         _check_depth(tree, file, text)
@@ -346,17 +349,40 @@ def parse(text: str | bytes, file: str = "<string>") -> ast.Module:
     return ast.Module(module.items, module.footer, text, span=module.span)
 
 
+# A token, as the lexer would cut it, or a comment (not counted); only the count matters.
+_TOKEN = re.compile(r'//[^\n]*|"[^"\n]*"|[0-9]+(?:\.[0-9]+)?(?:[eE][+-]?[0-9]+)?|\w+|[^\s\w]')
+
+
+def _check_tokens(text: str, file: str) -> None:
+    """Refuse a file of more tokens than the limit before the parser sees it: a
+    10^6-element literal would otherwise take minutes to parse before being refused."""
+    most = limit("tokens")
+    if len(text) <= most:  # fewer characters than the limit: fewer tokens too
+        return
+    count = 0
+    for m in _TOKEN.finditer(text):
+        if not m.group().startswith("//"):
+            count += 1
+            if count > most:
+                line = text.count("\n", 0, m.start()) + 1
+                col = m.start() - (text.rfind("\n", 0, m.start()) + 1) + 1
+                raise MdlSyntaxError(f"more than {most} tokens in one file (a huge literal?); {limit_hint('tokens')}",
+                                     Span(file, line, col, line, col + len(m.group())), text)
+
+
 def _check_depth(tree, file: str, text: str) -> None:
-    """Refuse trees nested deeper than MAX_DEPTH, found without recursion; the error
+    """Refuse trees nested deeper than the limit, found without recursion; the error
     points at the start of the outermost expression of the statement."""
+    most = limit("nesting")
     stack = [(tree, 1, tree)]
     while stack:
         node, depth, top = stack.pop()
-        if depth > MAX_DEPTH:
+        if depth > most:
             meta = top.meta
             span = Span(file, getattr(meta, "line", 1), getattr(meta, "column", 1),
                         getattr(meta, "line", 1), getattr(meta, "column", 1) + 1)
-            raise MdlSyntaxError(f"expression nested too deeply (more than {MAX_DEPTH} levels)", span, text)
+            raise MdlSyntaxError(f"expression nested too deeply (more than {most} levels); {limit_hint('nesting')}",
+                                 span, text)
         for c in node.children:
             if hasattr(c, "children"):
                 stack.append((c, depth + 1, c if depth <= 2 and depth + 1 == 3 else top))

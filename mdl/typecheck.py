@@ -9,6 +9,7 @@ import numpy as np
 
 from . import ast, ops
 from .errors import CheckError
+from .limits import limit, limit_hint
 from .model import BOOL, NUM, Apply, ClockRef, Const, InputRef, Ir, StateRef, Type
 
 CLOCKS = {"t": "continuous", "steps": "discrete", "dist": None}
@@ -30,7 +31,6 @@ BUILTINS = frozenset(ARITY) | frozenset(CLOCKS) | {"true", "false", "distance", 
 KEYWORDS = frozenset("""problem include const system continuous discrete state input flow next clock law
 interrupt edge mode modes program repeat cost per learn simulate grid obstacle if then else or and
 not true false in""".split())
-MAX_ELEMENTS = 100_000
 
 
 @dataclass(frozen=True)
@@ -71,7 +71,7 @@ def _fold(ir: Apply, node) -> Ir:
     with np.errstate(all="ignore"):
         out = ops.apply(ir.op, [a.value[None] for a in ir.args], ir.data)[0]
     if ir.type.kind == "num" and not np.all(np.isfinite(out)):
-        raise _err("this constant expression has no finite value (overflow, division by zero or a domain error)", node)
+        raise _err("this constant expression has no finite value (overflow past 1.8e308, division by zero or a domain error)", node)
     return Const(np.asarray(out, dtype=bool if ir.type.kind == "bool" else float), ir.type)
 
 
@@ -249,8 +249,8 @@ def _vector(e: ast.Vector, scope: Scope) -> Ir:
         if ir.type.shape != first:
             raise _err(f"rows of a matrix must agree: {items[0].type} and {ir.type}", node)
     shape = (len(items),) + first
-    if int(np.prod(shape)) > MAX_ELEMENTS:
-        raise _err(f"literal has {int(np.prod(shape))} elements; the limit is {MAX_ELEMENTS}", e)
+    if int(np.prod(shape)) > limit("elements"):
+        raise _err(f"literal has {int(np.prod(shape))} elements; {limit_hint('elements')}", e)
     return _fold(Apply("stack", tuple(items), Type("num", shape)), e)
 
 

@@ -23,6 +23,7 @@ import pytest
 
 import mdl
 from mdl.cli import main
+from mdl.errors import SHOWN_WIDTH
 
 CASES_DIR = Path(__file__).resolve().parent / "cases" / "errors"
 CASE_FILES = sorted(CASES_DIR.glob("*.mdl"))
@@ -102,6 +103,12 @@ def test_diagnostic(case: Path, capsys):
     shown, caret = lines[1], lines[2]
     text, is_text = source_line(want.file, want.line)
     expanded = text.expandtabs(1)  # one column per tab, as the lexer counts them
+    if len(expanded) > SHOWN_WIDTH:
+        # A long line is shown as a window around the caret, "..." marking the cuts.
+        core = shown.strip().removeprefix("...").removesuffix("...")
+        assert len(core) == SHOWN_WIDTH and core in expanded, f"{shown!r} is not a window of line {want.line}"
+        assert shown[caret.index("^")] == expanded[want.col - 1], f"caret not under column {want.col}"
+        return
     indent = len(shown) - len(expanded)
     assert indent >= 0, f"source line {shown!r} is shorter than line {want.line} of the file {expanded!r}"
     if is_text:

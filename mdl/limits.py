@@ -1,0 +1,54 @@
+"""Size limits on input, so that a mistaken or hostile file is refused before work starts.
+
+Each limit has a default that no sensible problem comes near, and an environment variable
+that raises it; every refusal says the limit and the variable (``limit_hint``).  The limits
+are read when used, so a test or a session can set the variable without re-importing.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Limit:
+    env: str
+    default: int
+    hard: int  # no setting raises a limit past this (recursion, memory)
+
+
+LIMITS = {
+    # Checked before parsing: the parser handles about 20k tokens a second, so these bound
+    # the time spent on a file before anything else is looked at.
+    "source_bytes": Limit("MDL_MAX_SOURCE_BYTES", 4_000_000, 1 << 31),
+    "tokens": Limit("MDL_MAX_TOKENS", 100_000, 1 << 31),
+    # Nesting is walked recursively in later stages: 200 levels stay far from Python's stack.
+    "nesting": Limit("MDL_MAX_NESTING", 200, 200),
+    "include_depth": Limit("MDL_MAX_INCLUDE_DEPTH", 16, 256),
+    "family": Limit("MDL_MAX_FAMILY", 10_000, 1 << 31),
+    "repeat": Limit("MDL_MAX_REPEAT", 1_000_000, 1 << 62),
+    "grid_cells": Limit("MDL_MAX_GRID_CELLS", 1_000_000, 1 << 31),
+    "elements": Limit("MDL_MAX_ELEMENTS", 100_000, 1 << 31),
+}
+
+
+def limit(name: str) -> int:
+    """The current value of a limit: the environment's, when it is a whole number > 0."""
+    spec = LIMITS[name]
+    raw = os.environ.get(spec.env, "").strip().replace("_", "")
+    if raw.isdigit() and int(raw) > 0:
+        return min(int(raw), spec.hard)
+    return spec.default
+
+
+def limit_hint(name: str) -> str:
+    """'the limit is N; set MDL_... to raise it' (or 'fixed' when it cannot be raised)."""
+    spec = LIMITS[name]
+    value = limit(name)
+    if value >= spec.hard:
+        return f"the limit is {value}, which cannot be raised"
+    return f"the limit is {value}; set {spec.env} to raise it"
+
+
+__all__ = ["LIMITS", "limit", "limit_hint"]
