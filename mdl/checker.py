@@ -419,9 +419,13 @@ class _Checker:
                 if not allow_range:
                     raise _err("a range of modes is only allowed in 'modes'", item)
                 a, b = static_int(item.lo, scope, "a range bound"), static_int(item.hi, scope, "a range bound")
-                values = list(range(a, b + 1))
-                if not values:
+                if b < a:
                     raise _err(f"empty range {a}..{b}", item)
+                # The bounds first: a range past the family would otherwise be built whole.
+                for v in (a, b):
+                    if not lo <= v <= hi:
+                        raise _err(f"index {v} is out of range {lo}..{hi} of '{ref.name}'", item)
+                values = list(range(a, b + 1))
             else:
                 values = [static_int(item, scope, "a family index")]
             for v in values:

@@ -410,8 +410,11 @@ def _scan_comments(text: str) -> list[tuple[int, int, str]]:
 def parse_file(path: str | Path) -> ast.Module:
     """Read and parse one file; OS errors become :class:`MdlError`."""
     p = Path(path)
+    size = limit("source_bytes")
     try:
-        data = p.read_bytes()
+        # Read at most one byte past the limit: a 10 GB file (or a device) is not loaded whole.
+        with p.open("rb") as fh:
+            data = fh.read(size + 1)
     except OSError as err:
         raise MdlError(f"cannot read {path}: {err.strerror or err}", Span(str(path), 0, 0, 0, 0)) from None
     return parse(data, str(path))
