@@ -10,8 +10,14 @@ import math
 import numba
 import numpy as np
 
-INTERRUPT, NOOP, TIME_LIMIT, DIVERGED, NAN, STEP_LIMIT = 0, 1, 2, 3, 4, 5
+INTERRUPT, NOOP, TIME_LIMIT, DIVERGED, NAN, STEP_LIMIT, SINGULAR, STIFF = 0, 1, 2, 3, 4, 5, 6, 7
 MAX_STEPS = 200000
+# As mdl/flows.py and mdl/simulator.py: the step floor, the trial cap and the stiffness test.
+H_FLOOR = 64 * 2.220446049250313e-16
+MAX_TRIES = 100
+STIFF_HLAMB = 6.1
+STIFF_RUN = 15
+STIFF_MIN_STEPS = 2000
 
 
 @numba.njit(error_model="numpy", cache=True)
@@ -393,6 +399,7 @@ def run_row(k, affine, Y0, r, n, w, cost_col, nlock, max_step, T, rtol, atol, ev
         h1 = max(1e-6, h0 * 1e-3) if big <= 1e-15 else (0.01 / max(big, 1e-300)) ** (1.0 / 8.0)
         h_try = min(min(100 * h0, h1), T)
     m0, d0v, _h0 = _level_at(k, y, f, w)
+    stiff_run = 0
     for _step in range(MAX_STEPS):
         t = y[n]
         hmax = T - t
@@ -405,22 +412,50 @@ def run_row(k, affine, Y0, r, n, w, cost_col, nlock, max_step, T, rtol, atol, ev
         else:
             h = min(h_try, hmax, max_step)
             accepted = False
-            for _try in range(60):
+            floor = H_FLOOR * max(1.0, abs(t))  # below it a step does not move the time
+            fault = SINGULAR
+            saw_nan = False  # a trial of this step was not finite: the edge of the domain
+            for _try in range(MAX_TRIES):
                 _rk_stages(k, y, h, A, B, Ks, w, y1, tmp, k0_valid)
                 k0_valid = True  # a retry starts from the same y
-                err = _rk_error(y, y1, Ks, h, E3, E5, rtol, atol, w)
-                if not math.isfinite(err):
-                    accepted = True
+                field_ok = True
+                for j in range(w):
+                    if not math.isfinite(Ks[0, j]):
+                        field_ok = False
+                if not field_ok:  # the field is not finite at y: no step helps
+                    fault = NAN
                     break
-                if err <= 1.0:
+                err = _rk_error(y, y1, Ks, h, E3, E5, rtol, atol, w)
+                trial_ok = math.isfinite(err)
+                for j in range(w):
+                    if not math.isfinite(y1[j]):
+                        trial_ok = False
+                if trial_ok and err <= 1.0:
                     fac = 10.0 if err == 0.0 else min(10.0, max(0.2, 0.9 * err ** (-1.0 / 8.0)))
                     h_try = h * fac
                     accepted = True
                     break
-                h = h * min(1.0, max(0.2, 0.9 * err ** (-1.0 / 8.0)))
+                # A trial that is not finite is rejected like an inaccurate one (flows.py).
+                if not trial_ok:
+                    saw_nan = True
+                h = h * (min(1.0, max(0.2, 0.9 * err ** (-1.0 / 8.0))) if trial_ok else 0.2)
+                if h < floor:
+                    break
+            if not accepted and fault == SINGULAR and saw_nan:
+                fault = NAN
             if not accepted:
-                _abandon(res_x, res, y, n, STEP_LIMIT)
+                _abandon(res_x, res, y, n, fault)
                 return
+            # Hairer's stiffness estimate: the last stage (tmp, at t + h) against y1.
+            num = 0.0
+            den = 0.0
+            for j in range(w):
+                num += (Ks[ns, j] - Ks[ns - 1, j]) ** 2
+                den += (y1[j] - tmp[j]) ** 2
+            if den > 0.0 and h * math.sqrt(num / den) > STIFF_HLAMB:
+                stiff_run += 1
+            else:
+                stiff_run = 0
             cut = False
             if nlock > 0:
                 h_full = h
@@ -521,6 +556,9 @@ def run_row(k, affine, Y0, r, n, w, cost_col, nlock, max_step, T, rtol, atol, ev
             return
         if y1[n] >= T * (1 - 1e-15):
             _abandon(res_x, res, y1, n, TIME_LIMIT)
+            return
+        if stiff_run >= STIFF_RUN and _step >= STIFF_MIN_STEPS:
+            _abandon(res_x, res, y1, n, STIFF)
             return
         if edge and not hold1:
             armed = True

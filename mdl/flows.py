@@ -22,6 +22,12 @@ _E5 = np.asarray(_DOP.E5, dtype=float)
 _STAGES = _DOP.n_stages
 _ERR_EXP = -1.0 / (_DOP.error_estimator_order + 1)
 SAFETY, MIN_FACTOR, MAX_FACTOR = 0.9, 0.2, 10.0
+assert _DOP.C[_STAGES - 1] == 1.0  # the last stage sits at t + h: the stiffness test needs it
+# Why a row could take no step (RungeKuttaFlow.fault): the field is NaN there or just
+# ahead, or the step fell below the rounding level of the state (a singularity).
+STEP_OK, STEP_NAN, STEP_SINGULAR = 0, 1, 2
+H_FLOOR = 64 * np.finfo(float).eps  # relative to max(1, |t|): below this a step moves no clock
+MAX_TRIES = 100  # 0.2^100 reaches any floor
 
 
 class AffineFlow:
@@ -95,11 +101,12 @@ class AffineFlow:
 class RungeKuttaFlow:
     """Adaptive DOP853 with per-row error control on the augmented state."""
 
-    def __init__(self, field, rtol: float, atol: float, max_h: float = np.inf):
+    def __init__(self, field, rtol: float, atol: float, max_h: float = np.inf, t_col: int | None = None):
         self.field = field
         self.rtol = rtol
         self.atol = atol
         self.max_h = max_h
+        self.t_col = t_col  # the time column of the augmented state, for the step floor
 
     def _stages(self, Y, h):
         K = np.empty((_STAGES + 1,) + Y.shape, dtype=Y.dtype)
@@ -107,7 +114,9 @@ class RungeKuttaFlow:
         hc = h[:, None]
         for s in range(1, _STAGES):
             dy = np.tensordot(_A[s, :s], K[:s], axes=(0, 0))
-            K[s] = self.field(Y + hc * dy)
+            Ys = Y + hc * dy
+            K[s] = self.field(Ys)
+        self._last_stage = Ys  # the last stage's point, at t + h (c = 1): for the stiffness test
         Y1 = Y + hc * np.tensordot(_B, K[:_STAGES], axes=(0, 0))
         K[_STAGES] = self.field(Y1)
         return Y1, K
@@ -139,30 +148,64 @@ class RungeKuttaFlow:
         return err
 
     def step(self, Y, h_try, h_max):
-        """One accepted step per row: returns (Y1, h_used, h_next)."""
+        """One accepted step per row: returns (Y1, h_used, h_next).
+
+        A trial step whose stages are not finite is rejected like an inaccurate one, and
+        the step shrinks: the solution is followed up to the edge of the field's domain
+        rather than abandoned a whole step before it.  Per row, ``self.fault`` then says
+        why no step could be taken (``STEP_NAN``: the field is NaN at the row, or a
+        trial of the step was not finite, the edge of its domain; ``STEP_SINGULAR``:
+        the step fell to the rounding level of t with finite values, a singularity) and ``self.hlamb`` is Hairer's stiffness estimate
+        |h lambda| of the accepted step (DOP853 is stable to about 6.1).
+        """
         B = Y.shape[0]
         Y1 = np.empty_like(Y)
         h_used = np.empty(B)
         h_next = np.empty(B)
+        self.fault = np.zeros(B, dtype=np.int8)
+        self.hlamb = np.zeros(B)
         todo = np.arange(B)
         h = np.minimum(np.minimum(h_try, h_max), self.max_h)
-        for _ in range(60):
+        # Below the floor a step does not move the time any more.
+        t = Y[:, self.t_col] if self.t_col is not None else np.zeros(B)
+        floor = H_FLOOR * np.maximum(1.0, np.abs(t))
+        saw_nan = np.zeros(B, dtype=bool)  # a trial of this step was not finite: a domain edge
+        for _ in range(MAX_TRIES):
             Yt, Kt = self._stages(Y[todo], h[todo])
-            err = self._error(Y[todo], Yt, Kt, h[todo])
-            bad = ~np.isfinite(err)
-            ok = (err <= 1.0) | bad  # a NaN step is "accepted": the simulator reports it
-            with np.errstate(divide="ignore", over="ignore"):
+            with np.errstate(all="ignore"):
+                err = self._error(Y[todo], Yt, Kt, h[todo])
+            finite = np.isfinite(err) & np.all(np.isfinite(Yt), axis=1)
+            ok = finite & (err <= 1.0)
+            with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
                 factor = np.where(err == 0, MAX_FACTOR, SAFETY * np.power(np.where(err > 0, err, 1.0), _ERR_EXP))
+            factor = np.where(finite, factor, MIN_FACTOR)
             idx = todo[ok]
             Y1[idx] = Yt[ok]
             h_used[idx] = h[idx]
             h_next[idx] = h[idx] * np.clip(factor[ok], MIN_FACTOR, MAX_FACTOR)
+            if ok.any():
+                with np.errstate(all="ignore"):
+                    num = np.sum((Kt[_STAGES][ok] - Kt[_STAGES - 1][ok]) ** 2, axis=1)
+                    den = np.sum((Yt[ok] - self._last_stage[ok]) ** 2, axis=1)
+                    self.hlamb[idx] = np.where(den > 0, h[idx] * np.sqrt(num / np.where(den > 0, den, 1.0)), 0.0)
             rej = todo[~ok]
+            saw_nan[todo[~finite]] = True
             h[rej] = h[rej] * np.clip(factor[~ok], MIN_FACTOR, 1.0)
-            todo = rej
+            # No step is possible from a state where the field itself is not finite, nor
+            # once the step is below the rounding level of the state.
+            dead = ~np.all(np.isfinite(Kt[0][~ok]), axis=1) | (h[rej] < floor[rej])
+            if dead.any():
+                gone = rej[dead]
+                nan_like = ~np.all(np.isfinite(Kt[0][~ok][dead]), axis=1) | saw_nan[gone]
+                self.fault[gone] = np.where(nan_like, STEP_NAN, STEP_SINGULAR)
+                Y1[gone] = np.nan
+                h_used[gone] = h[gone]
+                h_next[gone] = h[gone]
+            todo = rej[~dead]
             if todo.size == 0:
                 break
-        if todo.size:  # the step size collapsed: take what we have, flagged by a NaN row
+        if todo.size:  # rejected MAX_TRIES times without reaching the floor
+            self.fault[todo] = np.where(saw_nan[todo], STEP_NAN, STEP_SINGULAR)
             Y1[todo] = np.nan
             h_used[todo] = h[todo]
             h_next[todo] = h[todo]

@@ -15,7 +15,7 @@ import numpy as np
 
 from .errors import MdlRuntimeError
 from .model import Model, ModeModel, ProgramModel, SimSettings
-from .simulator import CAUSES, INTERRUPT, NOOP, run_mode
+from .simulator import CAUSES, INTERRUPT, MAX_STEPS, NOOP, run_mode
 from .stopping import INTERRUPTED, Budget
 from .system import CompiledSystem
 
@@ -102,7 +102,7 @@ def simulate(
             status, cause, total = "incomplete", "deadline", float("inf")
             message = f"stopped before mode {k + 1}: {_why(budget)}"
             break
-        out = run_mode(system.mode(mode), x[None, :], sim)
+        out = run_mode(system.mode(mode), x[None, :], sim, budget)
         ran.append(mode)
         c = int(out.cause[0])
         seg_cost = float(out.cost[0])
@@ -173,6 +173,10 @@ def _chi_message(cause: int, seg: Segment, k: int, budget: Budget | None = None)
         "diverged": "the state left the divergence bound (simulate.divergence)",
         "nan": "the state became NaN (a domain error or division by zero in the dynamics, the law or the "
                "running cost)",
-        "step_limit": "the integrator took too many steps",
+        "step_limit": f"the integrator took more than {MAX_STEPS} steps",
+        "singular": "no integrator step was possible: the step size fell to the rounding level with finite "
+                    "values (a singularity of the field, e.g. a division by a state that reaches zero)",
+        "stiff": "the system is stiff (DOP853 held at its stability limit, Hairer's test, for thousands of "
+                 "steps); an explicit integrator cannot cross it in reasonable time",
     }[CAUSES[cause]]
     return f"mode {k + 1} {seg.mode} ended in chi-infinity: {what}, at t = {seg.start_time + seg.duration:.6g}"

@@ -15,14 +15,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .flows import AffineFlow, RungeKuttaFlow
+from .flows import STEP_SINGULAR, AffineFlow, RungeKuttaFlow
 from .model import SimSettings
 from .system import CompiledMode
 
 # Termination causes of one mode, as small integers in batched results.
-INTERRUPT, NOOP, TIME_LIMIT, DIVERGED, NAN, STEP_LIMIT = range(6)
-CAUSES = ("interrupt", "noop", "time_limit", "diverged", "nan", "step_limit")
+INTERRUPT, NOOP, TIME_LIMIT, DIVERGED, NAN, STEP_LIMIT, SINGULAR, STIFF, DEADLINE = range(9)
+CAUSES = ("interrupt", "noop", "time_limit", "diverged", "nan", "step_limit", "singular", "stiff", "deadline")
 MAX_STEPS = 200_000
+# Stiffness (Hairer's test in DOP853): |h lambda| above STIFF_HLAMB on STIFF_RUN accepted
+# steps in a row means the step is held by stability, not accuracy.  It ends the mode
+# only after STIFF_MIN_STEPS steps: a short stiff stretch is integrated (slowly but right).
+STIFF_HLAMB, STIFF_RUN, STIFF_MIN_STEPS = 6.1, 15, 2000
 BREAK_SAMPLES = 16  # interior samples per step for the conditions of a running cost
 # The compiled kernels pay off for Runge-Kutta modes from small batches on (about 4x
 # numpy); for the exact affine flow only in large batches (about 2x), so "auto" compiles
@@ -71,8 +75,12 @@ def _new_outcome(B: int, n: int) -> dict:
     }
 
 
-def run_mode(cm: CompiledMode, X0: np.ndarray, sim: SimSettings) -> Outcome:
-    """Run mode ``cm`` from every row of ``X0`` (B, n) until its interrupt fires."""
+def run_mode(cm: CompiledMode, X0: np.ndarray, sim: SimSettings, budget=None) -> Outcome:
+    """Run mode ``cm`` from every row of ``X0`` (B, n) until its interrupt fires.
+
+    ``budget`` (a ``stopping.Budget``, optional) is checked between integrator steps of
+    the numpy backend; when it says stop, the rows still running end with ``DEADLINE``.
+    """
     X0 = np.asarray(X0, dtype=float)
     if X0.ndim != 2:
         raise ValueError("X0 must have shape (B, n)")
@@ -83,7 +91,7 @@ def run_mode(cm: CompiledMode, X0: np.ndarray, sim: SimSettings) -> Outcome:
 
             out = run_compiled(kernel[0], cm, kernel[1], X0, sim)
         elif cm.system.model.system.continuous:
-            out = _run_continuous(cm, X0, sim)
+            out = _run_continuous(cm, X0, sim, budget)
         else:
             out = _run_discrete(cm, X0, sim)
         fin = out["cause"] <= NOOP
@@ -138,7 +146,7 @@ def _flow_for(cm: CompiledMode, sim: SimSettings):
         if cm.affine is not None:
             flow = AffineFlow(cm.affine, sim.time_limit)
         else:
-            flow = RungeKuttaFlow(cm.field, sim.rtol, sim.atol, sim.max_step)
+            flow = RungeKuttaFlow(cm.field, sim.rtol, sim.atol, sim.max_step, t_col=cm.layout.n)
         cm.flows[key] = flow
     return flow
 
@@ -336,7 +344,7 @@ def _unpack(bits: np.ndarray, count: int) -> np.ndarray:
     return np.stack([((bits >> i) & 1).astype(float) for i in range(count)], axis=1)
 
 
-def _run_continuous(cm: CompiledMode, X0: np.ndarray, sim: SimSettings) -> dict:
+def _run_continuous(cm: CompiledMode, X0: np.ndarray, sim: SimSettings, budget=None) -> dict:
     B, n = X0.shape
     lay = cm.layout
     out = _new_outcome(B, n)
@@ -368,9 +376,17 @@ def _run_continuous(cm: CompiledMode, X0: np.ndarray, sim: SimSettings) -> dict:
     h_try = flow.first_step(Ya, np.full(rows.size, T))
     ma = cm.level(Ya)
     da = cm.level_rate(Ya)
-    for _ in range(MAX_STEPS):
+    rk = isinstance(flow, RungeKuttaFlow)
+    stiff_run = np.zeros(rows.size, dtype=np.int64)
+    for step in range(MAX_STEPS):
+        if budget is not None and budget.reason() is not None:
+            _finish(out, rows, Ya, DEADLINE, lay, None)
+            return out
         t = Ya[:, n]
         Y1, h, h_try = flow.step(Ya, h_try, T - t)
+        fault = flow.fault if rk else np.zeros(rows.size, dtype=np.int8)
+        if rk:
+            stiff_run = np.where(flow.hlamb > STIFF_HLAMB, stiff_run + 1, 0)
         if cm.break_tests:
             Y1, h = _cut_at_breaks(cm, flow, Ya, Y1, h, sim.event_tol)
         with np.errstate(all="ignore"):
@@ -389,9 +405,11 @@ def _run_continuous(cm: CompiledMode, X0: np.ndarray, sim: SimSettings) -> dict:
             found = np.isfinite(s_in)
             right[q[found]] = s_in[found]
             hit[q[found]] = True
-        done_nan = ~finite
+        singular = fault == STEP_SINGULAR
+        done_nan = ~finite & ~singular
         diverged = finite & ~hit & (np.max(np.abs(Y1[:, :n]), axis=1) > sim.divergence)
         timeout = finite & ~hit & ~diverged & (Y1[:, n] >= T * (1 - 1e-15))
+        stiff = finite & ~hit & ~diverged & ~timeout & (stiff_run >= STIFF_RUN) & (step >= STIFF_MIN_STEPS)
         if hit.any():
             k = np.nonzero(hit)[0]
             lo = np.zeros(k.size)
@@ -404,17 +422,18 @@ def _run_continuous(cm: CompiledMode, X0: np.ndarray, sim: SimSettings) -> dict:
             hi = _refine(cm, flow, Ya[k], lo, hi, ma[k].copy(), m_hi, tol_t, first)
             Ye = flow.advance(Ya[k], hi)
             _finish(out, rows[k], Ye, INTERRUPT, lay, cm)
-        for mask, cause in ((done_nan, NAN), (diverged, DIVERGED), (timeout, TIME_LIMIT)):
+        for mask, cause in ((done_nan, NAN), (singular, SINGULAR), (diverged, DIVERGED), (timeout, TIME_LIMIT),
+                            (stiff, STIFF)):
             if mask.any():
-                src = Ya if cause == NAN else Y1
+                src = Ya if cause in (NAN, SINGULAR) else Y1
                 _finish(out, rows[mask], src[mask], cause, lay, None)
         if cm.edge:
             armed = armed | (~hold1 & finite)
-        keep = ~(hit | done_nan | diverged | timeout)
+        keep = ~(hit | done_nan | singular | diverged | timeout | stiff)
         if not keep.any():
             return out
         rows, Ya, armed, h_try = rows[keep], Y1[keep], armed[keep], h_try[keep]
-        ma, da = m1[keep], d1[keep]
+        ma, da, stiff_run = m1[keep], d1[keep], stiff_run[keep]
     _finish(out, rows, Ya, STEP_LIMIT, lay, None)
     return out
 

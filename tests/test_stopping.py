@@ -200,3 +200,29 @@ def test_run_time_limit_stops_a_program_that_would_run_for_days(capsys, in_tmp):
     assert "the time limit of 0.3 s ran out (--time-limit)" in record["message"]
     assert len(record["segments"]) >= 2 and all(s["cause"] == "interrupt" for s in record["segments"])
     assert "incomplete: stopped before mode" in err
+
+
+SLOW_MODE = """problem slow
+system continuous {
+  state x = [0, 1]
+  input u[1]
+  flow x' = [x[2], -sin(x[1])] + [0, u[1]]
+}
+law k: u = [0]
+interrupt never: x[1] > 100
+modes (k, never)
+program p = (k, never)
+simulate { time_limit: 1000000, max_step: 0.0001 }
+"""
+
+
+def test_run_time_limit_stops_inside_one_long_mode(capsys, in_tmp):
+    # A pendulum that never meets its interrupt, in 10^-4 steps for 10^6 s: the integrator
+    # loop itself must look at the clock (200000 steps would take a minute or more).
+    (in_tmp / "slow.mdl").write_text(SLOW_MODE)
+    code, out, err = run_cli(capsys, "run", "slow.mdl", "--time-limit", "0.5", "-q", "--json")
+    assert code == 3
+    record = json.loads(out)
+    assert record["cause"] == "deadline" and record["segments"][0]["cause"] == "deadline"
+    assert 0 < record["segments"][0]["duration"] < 20  # stopped early, at a real state
+    assert "was stopped at t =" in record["message"] and "--time-limit" in record["message"]
