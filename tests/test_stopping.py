@@ -198,8 +198,13 @@ def test_run_time_limit_stops_a_program_that_would_run_for_days(capsys, in_tmp):
     record = json.loads(out)
     assert record["status"] == "incomplete" and record["cause"] == "deadline"
     assert "the time limit of 0.3 s ran out (--time-limit)" in record["message"]
-    assert len(record["segments"]) >= 2 and all(s["cause"] == "interrupt" for s in record["segments"])
-    assert "incomplete: stopped before mode" in err
+    segments = record["segments"]
+    assert len(segments) >= 2 and all(s["cause"] == "interrupt" for s in segments[:-1])
+    # The clock is read between modes and between steps: the run stops in a mode or before one.
+    if segments[-1]["cause"] == "deadline":
+        assert "was stopped at t =" in err
+    else:
+        assert segments[-1]["cause"] == "interrupt" and "incomplete: stopped before mode" in err
 
 
 SLOW_MODE = """problem slow
