@@ -15,7 +15,6 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 import mdl
@@ -228,4 +227,3 @@ def test_the_recorder_sees_what_it_must_refuse(tmp_path):
     assert any("for writing" in v for v in found)
     assert any(v.startswith("socket.") for v in found)
     assert any(v.startswith("exec") or v.startswith("compile") for v in found)
-    assert np.isfinite(1.0)
