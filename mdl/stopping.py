@@ -69,7 +69,6 @@ class Budget:
             self._watchdog = None
 
 
-NEVER = Budget()  # the default: no limit; nothing ever sets its flag
 
 
 @contextlib.contextmanager
@@ -99,4 +98,4 @@ def catch_sigint(budget: Budget):
         budget.honoured()
 
 
-__all__ = ["INTERRUPTED", "NEVER", "STATE_LIMIT", "TIME_LIMIT", "Budget", "Stopped", "catch_sigint"]
+__all__ = ["INTERRUPTED", "STATE_LIMIT", "TIME_LIMIT", "Budget", "Stopped", "catch_sigint"]
