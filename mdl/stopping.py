@@ -69,8 +69,6 @@ class Budget:
             self._watchdog = None
 
 
-
-
 @contextlib.contextmanager
 def catch_sigint(budget: Budget):
     """While active, Ctrl-C sets ``budget.interrupted`` instead of raising at once.
