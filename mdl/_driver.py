@@ -1,10 +1,12 @@
 # The compiled simulation driver: the same semantics as mdl/simulator.py, one row at a
 # time, for numba.  This file is not imported: mdl/kernels.py appends its text to the
-# generated per-model functions ``field(k, y, dy, out)`` and ``level(k, y, dy)`` and
+# generated per-model functions ``field(k, y, dy, out)`` and ``level(k, y, dy)`` and to
+# the DOP853 tableau written out as code (``_rk_stages``, ``_rk_error``, ``_dense_build``
+# and the counts RK_STAGES, RK_STAGES_EXT, RK_DENSE: see kernels.tableau_source), and
 # compiles the whole module, so the driver calls them directly.  Keep it in step with
 # simulator.py; tests/test_kernels.py compares the two on every shipped problem.
 # fmt: off
-# field, level and breaks are defined by the generated part of the module:
+# field, level, breaks and the tableau functions are defined by the generated part:
 # ruff: noqa: F821
 import math
 import numba
@@ -18,6 +20,7 @@ MAX_TRIES = 100
 STIFF_HLAMB = 6.1
 STIFF_RUN = 15
 STIFF_MIN_STEPS = 2000
+POLISH_TAYLOR = 1e-7  # as simulator.POLISH_TAYLOR
 
 
 @numba.njit(error_model="numpy", cache=True)
@@ -129,49 +132,26 @@ def _affine_step(y, E, w, out):
 
 
 @numba.njit(error_model="numpy", cache=True)
-def _rk_stages(k, y, h, A, B, K, w, out, tmp, have_k0=False):
-    # have_k0: K[0] already holds field(y) (first same as last, or a retried step).
-    ns = B.size
-    if not have_k0:
-        field(k, y, y, K[0])
-    for s in range(1, ns):
-        for j in range(w):
-            acc = 0.0
-            for q in range(s):
-                acc += A[s, q] * K[q, j]
-            tmp[j] = y[j] + h * acc
-        field(k, tmp, tmp, K[s])
+def _dense_eval(y, s, h, Fd, w, n, out):
+    # flows.DenseSegment.at for one row: the state at s in [0, h] of the step from y.
+    x = s / h if h > 0.0 else 0.0
+    top = Fd.shape[0] - 1
     for j in range(w):
-        acc = 0.0
-        for q in range(ns):
-            acc += B[q] * K[q, j]
-        out[j] = y[j] + h * acc
-    field(k, out, out, K[ns])
+        v = 0.0
+        for i in range(top, -1, -1):
+            v += Fd[i, j]
+            if (top - i) % 2 == 0:
+                v *= x
+            else:
+                v *= 1.0 - x
+        out[j] = y[j] + v
+    out[n] = y[n] + s
 
 
 @numba.njit(error_model="numpy", cache=True)
-def _rk_error(y, y1, K, h, E3, E5, rtol, atol, w):
-    n5 = 0.0
-    n3 = 0.0
-    for j in range(w):
-        sc = atol + max(abs(y[j]), abs(y1[j])) * rtol
-        e5 = 0.0
-        e3 = 0.0
-        for q in range(E5.size):
-            e5 += E5[q] * K[q, j]
-            e3 += E3[q] * K[q, j]
-        e5 /= sc
-        e3 /= sc
-        n5 += e5 * e5
-        n3 += e3 * e3
-    denom = n5 + 0.01 * n3
-    if denom == 0.0:
-        return 0.0
-    return abs(h) * n5 / math.sqrt(denom * w)
-
-
-@numba.njit(error_model="numpy", cache=True)
-def _advance(k, affine, y, s, MT, A, B, K, w, out, tmp, work, eig):
+def _seg_at(affine, y, s, h_step, n, MT, w, out, work, eig, Fd):
+    # The state at s inside the step just taken from y: the exact affine flow, or the
+    # dense output of the Runge-Kutta step (built by _dense_build).
     if affine:
         lam, VT, VinvT, xstar = eig
         if lam.size:
@@ -179,7 +159,7 @@ def _advance(k, affine, y, s, MT, A, B, K, w, out, tmp, work, eig):
         else:
             _affine_advance(y, s, MT, w, out, work)
     else:
-        _rk_stages(k, y, s, A, B, K, w, out, tmp)
+        _dense_eval(y, s, h_step, Fd, w, n, out)
 
 
 @numba.njit(error_model="numpy", cache=True)
@@ -204,14 +184,15 @@ def _set_lock(y, first, nlock, bits):
 
 
 @numba.njit(error_model="numpy", cache=True)
-def _cut_at_breaks(k, y, y1, h, n, w, first, nlock, event_tol, A, B, K, ys, tmp, work, f0, f1, MT, eig):
+def _cut_at_breaks(k, y, y1, h, n, w, first, nlock, event_tol, Ks, Fd, ys, tmp):
     # simulator._cut_at_breaks for one row: returns the (possibly shorter) step and
-    # leaves y1 at its end with the lock columns set for the next step.
+    # whether the dense output is built (in Fd, for the step over h from y), and leaves
+    # y1 at its end with the lock columns set for the next step.
     lock = _lock_of(y, first, nlock)
     hi = h
     changed = breaks(k, y1) != lock
-    field(k, y, y, f0)
-    field(k, y1, y1, f1)
+    f0 = Ks[0]  # field(y) and field(y1): the step's first and last stage
+    f1 = Ks[RK_STAGES]
     nb = 16
     for j in range(1, nb + 1):
         u = 1.0 - j / (nb + 1.0)
@@ -226,23 +207,64 @@ def _cut_at_breaks(k, y, y1, h, n, w, first, nlock, event_tol, A, B, K, ys, tmp,
             changed = True
     if not changed:
         _set_lock(y1, first, nlock, lock)
-        return h
+        return h, False
+    _dense_build(k, y, y1, h, Ks, w, Fd, tmp)  # y1 is still the step's own end
     lo = 0.0
     tol = max(event_tol, 1e-9) * (1.0 + y[n])  # as simulator._cut_at_breaks
     for _it in range(200):
         if hi - lo <= tol:
             break
         mid = 0.5 * (lo + hi)
-        _advance(k, False, y, mid, MT, A, B, K, w, ys, tmp, work, eig)
+        _dense_eval(y, mid, h, Fd, w, n, ys)
         if breaks(k, ys) == lock:
             lo = mid
         else:
             hi = mid
-    _advance(k, False, y, hi, MT, A, B, K, w, ys, tmp, work, eig)
+    _dense_eval(y, hi, h, Fd, w, n, ys)
     new = breaks(k, ys)
-    _advance(k, False, y, lo, MT, A, B, K, w, y1, tmp, work, eig)
+    _dense_eval(y, lo, h, Fd, w, n, y1)
     _set_lock(y1, first, nlock, new)
-    return lo
+    return lo, True
+
+
+@numba.njit(error_model="numpy", cache=True)
+def _finite(v, w):
+    for j in range(w):
+        if not math.isfinite(v[j]):
+            return False
+    return True
+
+
+@numba.njit(error_model="numpy", cache=True)
+def _polish(k, y, hi, h, tol_t, Ks, w, y1, yr, tmp, ys, f):
+    # simulator._polish for one row: the event state from a fresh step from y (Ks[0] is
+    # field(y)), ys the dense one at hi.  Returns the state (one of y1, yr, ys) and L_f g.
+    ns = RK_STAGES
+    _rk_stages(k, y, hi, Ks, w, y1, tmp, True)
+    fin1 = _finite(y1, w)
+    m1 = np.nan
+    d1 = np.nan
+    in1 = False
+    if fin1:
+        m1, d1, in1 = level(k, y1, Ks[ns])
+    s1 = hi - m1 / d1 if d1 != 0.0 else np.nan
+    if fin1 and in1 and abs(s1 - hi) <= tol_t:
+        return y1, d1
+    s2 = s1 + 0.5 * tol_t
+    if math.isfinite(s2) and d1 > 0.0 and 0.0 < s2 <= h:
+        if abs(s2 - hi) <= POLISH_TAYLOR * h:
+            for j in range(w):  # first order from y1: the remainder is below rounding
+                yr[j] = y1[j] + (s2 - hi) * Ks[ns, j]
+        else:
+            _rk_stages(k, y, s2, Ks, w, yr, tmp, True)
+        if _finite(yr, w):
+            _m2, d2, in2 = _level_at(k, yr, f, w)
+            if in2:
+                return yr, d2
+    if fin1 and in1:
+        return y1, d1
+    _me, rate, _he = _level_at(k, ys, f, w)
+    return ys, rate
 
 
 @numba.njit(error_model="numpy", cache=True)
@@ -286,7 +308,7 @@ def _hermite_peak(m0, m1, d0, d1, h):
 
 
 @numba.njit(error_model="numpy", cache=True)
-def _peak_search(k, affine, y, h, m0, m1, d0, d1, tol_t, MT, A, B, K, w, ys, tmp, work, eig, f):
+def _peak_search(k, affine, y, h, h_step, n, m0, m1, d0, d1, tol_t, MT, w, ys, work, eig, Fd, f):
     # simulator._interior_hit after its Hermite peak: bracket the margin's peak by the
     # sign of its rate, probing where the end tangents meet, until they bound it below 0.
     lo = 0.0
@@ -302,7 +324,7 @@ def _peak_search(k, affine, y, h, m0, m1, d0, d1, tol_t, MT, A, B, K, w, ys, tmp
         width = hi - lo
         s = meet if math.isfinite(meet) else lo + 0.5 * width
         s = min(max(s, lo + 0.25 * width), hi - 0.25 * width)
-        _advance(k, affine, y, s, MT, A, B, K, w, ys, tmp, work, eig)
+        _seg_at(affine, y, s, h_step, n, MT, w, ys, work, eig, Fd)
         ms, ds, ins = _level_at(k, ys, f, w)
         if ins:
             return s
@@ -321,14 +343,15 @@ def _peak_search(k, affine, y, h, m0, m1, d0, d1, tol_t, MT, A, B, K, w, ys, tmp
 
 @numba.njit(error_model="numpy", cache=True)
 def run_row(k, affine, Y0, r, n, w, cost_col, nlock, max_step, T, rtol, atol, event_tol, divergence, surf_tol, edge,
-            E, MT, h_aff, eig, A, B, E3, E5, out_x, out_res, K, Ks, work, vec):
+            E, MT, h_aff, eig, out_x, out_res, Fd, Ks, work, vec):
     # Row r of Y0 in, row r of out_x (the end state) and out_res ([tau, running cost,
-    # cause, rate]) out.  K, Ks (stages), work and vec (6 vectors of w) are scratch
-    # space owned by the calling chunk: allocating per row costs more than a short run.
+    # cause, rate]) out.  Ks (stages, with the dense output's extra ones), Fd (the dense
+    # output's coefficients), work and vec (6 vectors of w) are scratch space owned by the
+    # calling chunk: allocating per row costs more than a short run.
     res_x = out_x[r]
     res = out_res[r]
-    ns = B.size
-    k0_valid = False  # Ks: the main steps' stages, reused first-same-as-last; K: for _advance
+    ns = RK_STAGES
+    k0_valid = False  # Ks[0] holds field(y): the last stage of the step before (first same as last)
     f = vec[0]
     tmp = vec[1]
     y = vec[2]
@@ -336,7 +359,7 @@ def run_row(k, affine, Y0, r, n, w, cost_col, nlock, max_step, T, rtol, atol, ev
         y[j] = Y0[r, j]
     y1 = vec[3]
     ys = vec[4]
-    f1b = vec[5]
+    yr = vec[5]
     # -- entry: level semantics with the right-limit rule on the surface
     for j in range(n):
         if not math.isfinite(y[j]):
@@ -403,8 +426,11 @@ def run_row(k, affine, Y0, r, n, w, cost_col, nlock, max_step, T, rtol, atol, ev
     for _step in range(MAX_STEPS):
         t = y[n]
         hmax = T - t
+        cut = False
+        dense_ok = False  # the dense output of this step, built when first needed
         if affine:
             h = min(h_aff, hmax)
+            h_step = h
             if h >= h_aff:
                 _affine_step(y, E, w, y1)
             else:
@@ -416,7 +442,7 @@ def run_row(k, affine, Y0, r, n, w, cost_col, nlock, max_step, T, rtol, atol, ev
             fault = SINGULAR
             saw_nan = False  # a trial of this step was not finite: the edge of the domain
             for _try in range(MAX_TRIES):
-                _rk_stages(k, y, h, A, B, Ks, w, y1, tmp, k0_valid)
+                _rk_stages(k, y, h, Ks, w, y1, tmp, k0_valid)
                 k0_valid = True  # a retry starts from the same y
                 field_ok = True
                 for j in range(w):
@@ -425,7 +451,7 @@ def run_row(k, affine, Y0, r, n, w, cost_col, nlock, max_step, T, rtol, atol, ev
                 if not field_ok:  # the field is not finite at y: no step helps
                     fault = NAN
                     break
-                err = _rk_error(y, y1, Ks, h, E3, E5, rtol, atol, w)
+                err = _rk_error(y, y1, Ks, h, rtol, atol, w)
                 trial_ok = math.isfinite(err)
                 for j in range(w):
                     if not math.isfinite(y1[j]):
@@ -446,6 +472,7 @@ def run_row(k, affine, Y0, r, n, w, cost_col, nlock, max_step, T, rtol, atol, ev
             if not accepted:
                 _abandon(res_x, res, y, n, fault)
                 return
+            h_step = h  # the step the dense output interpolates, even when cut below
             # Hairer's stiffness estimate: the last stage (tmp, at t + h) against y1.
             num = 0.0
             den = 0.0
@@ -456,17 +483,12 @@ def run_row(k, affine, Y0, r, n, w, cost_col, nlock, max_step, T, rtol, atol, ev
                 stiff_run += 1
             else:
                 stiff_run = 0
-            cut = False
             if nlock > 0:
-                h_full = h
-                h = _cut_at_breaks(k, y, y1, h, n, w, w - nlock, nlock, event_tol, A, B, K, ys, tmp, work,
-                                   f, f1b, MT, eig)
-                cut = h != h_full
-            if cut:
-                k0_valid = False
-            else:
-                for j in range(w):  # field(y1), the last stage: the next step's first
-                    Ks[0, j] = Ks[ns, j]
+                h, dense_ok = _cut_at_breaks(k, y, y1, h, n, w, w - nlock, nlock, event_tol, Ks, Fd, ys, tmp)
+                cut = h != h_step
+            # field(y1), the last stage, is the next step's first unless the step was cut
+            # (copied at the end: the dense output still needs this step's first stage).
+            k0_valid = not cut
         finite = True
         for j in range(w):
             if not math.isfinite(y1[j]):
@@ -474,32 +496,41 @@ def run_row(k, affine, Y0, r, n, w, cost_col, nlock, max_step, T, rtol, atol, ev
         if not finite:
             _abandon(res_x, res, y, n, NAN)
             return
-        if affine or not k0_valid:
+        if affine or cut:
             m1, d1v, hold1 = _level_at(k, y1, f, w)
         else:
-            m1, d1v, hold1 = level(k, y1, Ks[0])  # field(y1) is at hand
+            m1, d1v, hold1 = level(k, y1, Ks[ns])  # field(y1) is at hand
         hit = armed and hold1
         right = h
         if armed and not hold1:
             spk = _hermite_peak(m0, m1, d0v, d1v, h)
             if spk > 0.0:
-                _advance(k, affine, y, spk, MT, A, B, K, w, ys, tmp, work, eig)
+                if not (affine or dense_ok):
+                    _dense_build(k, y, y1, h_step, Ks, w, Fd, tmp)
+                    dense_ok = True
+                _seg_at(affine, y, spk, h_step, n, MT, w, ys, work, eig, Fd)
                 _mp, _dp, hp = _level_at(k, ys, f, w)
                 if hp:
                     hit = True
                     right = spk
             if not hit and d0v > 0.0 and d1v < 0.0:
-                spk = _peak_search(k, affine, y, h, m0, m1, d0v, d1v, event_tol * (1.0 + t), MT, A, B, K, w,
-                                   ys, tmp, work, eig, f)
+                if not (affine or dense_ok):
+                    _dense_build(k, y, y1, h_step, Ks, w, Fd, tmp)
+                    dense_ok = True
+                spk = _peak_search(k, affine, y, h, h_step, n, m0, m1, d0v, d1v, event_tol * (1.0 + t), MT, w,
+                                   ys, work, eig, Fd, f)
                 if spk > 0.0:
                     hit = True
                     right = spk
         if hit:
+            if not (affine or dense_ok):
+                _dense_build(k, y, y1, h_step, Ks, w, Fd, tmp)
+                dense_ok = True
             lo = 0.0
             hi = right
             m_lo = m0
             if right < h:
-                _advance(k, affine, y, hi, MT, A, B, K, w, ys, tmp, work, eig)
+                _seg_at(affine, y, hi, h_step, n, MT, w, ys, work, eig, Fd)
                 m_hi, _dh, _hh = _level_at(k, ys, f, w)
             else:
                 m_hi = m1
@@ -521,7 +552,7 @@ def run_row(k, affine, Y0, r, n, w, cost_col, nlock, max_step, T, rtol, atol, ev
                 elif stale >= 2:
                     s = lo + 0.5 * width
                 s = min(max(s, lo + 0.25 * tol_t), hi - 0.25 * tol_t)
-                _advance(k, affine, y, s, MT, A, B, K, w, ys, tmp, work, eig)
+                _seg_at(affine, y, s, h_step, n, MT, w, ys, work, eig, Fd)
                 ms, ds, ins = _level_at(k, ys, f, w)
                 newton = s - ms / ds if ds != 0.0 else np.nan
                 new_w = (s - lo) if ins else (hi - s)
@@ -539,12 +570,16 @@ def run_row(k, affine, Y0, r, n, w, cost_col, nlock, max_step, T, rtol, atol, ev
                     m_lo = ms
                 if math.isfinite(newton) and abs(newton - s) < 0.5 * tol_t:
                     newton = s - 0.5 * tol_t if ins else s + 0.5 * tol_t
-            _advance(k, affine, y, hi, MT, A, B, K, w, ys, tmp, work, eig)
-            _me, rate, _he = _level_at(k, ys, f, w)
+            _seg_at(affine, y, hi, h_step, n, MT, w, ys, work, eig, Fd)
+            ye = ys
+            if affine:
+                _me, rate, _he = _level_at(k, ys, f, w)
+            else:
+                ye, rate = _polish(k, y, hi, h, tol_t, Ks, w, y1, yr, tmp, ys, f)
             for i in range(n):
-                res_x[i] = ys[i]
-            res[0] = ys[n]
-            res[1] = ys[cost_col] if cost_col >= 0 else 0.0
+                res_x[i] = ye[i]
+            res[0] = ye[n]
+            res[1] = ye[cost_col] if cost_col >= 0 else 0.0
             res[2] = INTERRUPT
             res[3] = rate
             return
@@ -562,6 +597,9 @@ def run_row(k, affine, Y0, r, n, w, cost_col, nlock, max_step, T, rtol, atol, ev
             return
         if edge and not hold1:
             armed = True
+        if k0_valid and not affine:
+            for j in range(w):
+                Ks[0, j] = Ks[ns, j]
         for j in range(w):
             y[j] = y1[j]
         m0 = m1
@@ -575,16 +613,15 @@ def run_row(k, affine, Y0, r, n, w, cost_col, nlock, max_step, T, rtol, atol, ev
 
 @numba.njit(error_model="numpy", cache=True, parallel=True)
 def run_batch(k, affine, Y0, n, w, cost_col, nlock, max_step, T, rtol, atol, event_tol, divergence, surf_tol, edge,
-              E, MT, h_aff, lam, VT, VinvT, xstar, A, B, E3, E5, out_x, out_res):
+              E, MT, h_aff, lam, VT, VinvT, xstar, out_x, out_res):
     eig = (lam, VT, VinvT, xstar)
     rows = Y0.shape[0]
     chunks = min(rows, 64)
-    ns = B.size
     for c in numba.prange(chunks):
-        K = np.empty((ns + 1, w))
-        Ks = np.empty((ns + 1, w))
+        Fd = np.empty((RK_DENSE, w))
+        Ks = np.empty((RK_STAGES_EXT, w))
         work = np.empty((3, w + 1))
         vec = np.empty((6, w))
         for r in range(c * rows // chunks, (c + 1) * rows // chunks):
             run_row(k, affine, Y0, r, n, w, cost_col, nlock, max_step, T, rtol, atol, event_tol, divergence,
-                    surf_tol, edge, E, MT, h_aff, eig, A, B, E3, E5, out_x, out_res, K, Ks, work, vec)
+                    surf_tol, edge, E, MT, h_aff, eig, out_x, out_res, Fd, Ks, work, vec)

@@ -1,10 +1,14 @@
 """Batched flows of one mode: the exact affine flow and an adaptive Runge-Kutta (DOP853).
 
-Both advance many augmented states at once with per-row step sizes, and both can
-re-evaluate the flow at any time inside the last step (``advance``), which the simulator
-uses to locate events: for the affine flow exactly (matrix exponential, Taylor series on a
-short interval), for Runge-Kutta by a fresh step of the same method from the step start,
-which is as accurate as the step itself.
+Both advance many augmented states at once with per-row step sizes, and both give the
+flow at any time inside the step just taken (``step(..., segment=True)`` returns a segment
+whose ``at`` the simulator uses to locate events): for the affine flow exactly (matrix
+exponential, Taylor series on a short interval), for Runge-Kutta by DOP853's dense output,
+the 7th-order interpolant of the step from its stages and three more field evaluations,
+built only for the rows that need it; evaluating it costs no field evaluation.  The dense
+output is accurate to about rtol, a step of the method far better, so the state at an
+event is then taken by a fresh step from the step start (``fresh_step``, see
+simulator._polish); ``advance`` does the same for plots.
 """
 
 from __future__ import annotations
@@ -20,6 +24,11 @@ _B = np.asarray(_DOP.B, dtype=float)
 _E3 = np.asarray(_DOP.E3, dtype=float)
 _E5 = np.asarray(_DOP.E5, dtype=float)
 _STAGES = _DOP.n_stages
+# The dense output: three extra stages (their rows of the extended tableau; the field is
+# autonomous, so C_EXTRA is not needed) and the coefficients D of its interpolant.
+_A_EXTRA = np.asarray(_DOP.A_EXTRA, dtype=float)
+_D = np.asarray(_DOP.D, dtype=float)
+_STAGES_EXT = _A_EXTRA.shape[1]  # 16
 _ERR_EXP = -1.0 / (_DOP.error_estimator_order + 1)
 SAFETY, MIN_FACTOR, MAX_FACTOR = 0.9, 0.2, 10.0
 assert _DOP.C[_STAGES - 1] == 1.0  # the last stage sits at t + h: the stiffness test needs it
@@ -66,8 +75,9 @@ class AffineFlow:
     def first_step(self, Y: np.ndarray, h_max: np.ndarray) -> np.ndarray:
         return np.full(Y.shape[0], self.h)
 
-    def step(self, Y, h_try, h_max):
-        """One step per row: returns (Y1, h_used, h_next)."""
+    def step(self, Y, h_try, h_max, F0=None, segment=False):
+        """One step per row: returns (Y1, h_used, h_next), and with ``segment`` the flow
+        inside the step (an ``AffineSegment``).  ``F0`` is unused (see RungeKuttaFlow)."""
         h = np.minimum(self.h, h_max)
         full = h >= self.h
         Z = np.concatenate([Y, np.ones((Y.shape[0], 1))], axis=1)
@@ -77,6 +87,8 @@ class AffineFlow:
         else:
             Y1[full] = (Z[full] @ self.E.T)[:, :-1]
             Y1[~full] = self.advance(Y[~full], h[~full])
+        if segment:
+            return Y1, h, np.full_like(h, self.h), AffineSegment(self, Y)
         return Y1, h, np.full_like(h, self.h)
 
     def advance(self, Y: np.ndarray, s: np.ndarray) -> np.ndarray:
@@ -106,11 +118,11 @@ class RungeKuttaFlow:
         self.rtol = rtol
         self.atol = atol
         self.max_h = max_h
-        self.t_col = t_col  # the time column of the augmented state, for the step floor
+        self.t_col = t_col  # the time column: the step floor, and t + s exactly in the dense output
 
-    def _stages(self, Y, h):
+    def _stages(self, Y, h, F0=None):
         K = np.empty((_STAGES + 1,) + Y.shape, dtype=Y.dtype)
-        K[0] = self.field(Y)
+        K[0] = self.field(Y) if F0 is None else F0
         hc = h[:, None]
         for s in range(1, _STAGES):
             dy = np.tensordot(_A[s, :s], K[:s], axes=(0, 0))
@@ -147,8 +159,10 @@ class RungeKuttaFlow:
             err = np.where(denom > 0, np.abs(h) * n5 / np.sqrt(denom * w), 0.0)
         return err
 
-    def step(self, Y, h_try, h_max):
-        """One accepted step per row: returns (Y1, h_used, h_next).
+    def step(self, Y, h_try, h_max, F0=None, segment=False):
+        """One accepted step per row: returns (Y1, h_used, h_next), and with ``segment``
+        its dense output (a ``DenseSegment``).  ``F0``, when given, is field(Y) (the last
+        stage of the previous step: first same as last).
 
         A trial step whose stages are not finite is rejected like an inaccurate one, and
         the step shrinks: the solution is followed up to the edge of the field's domain
@@ -162,6 +176,7 @@ class RungeKuttaFlow:
         Y1 = np.empty_like(Y)
         h_used = np.empty(B)
         h_next = np.empty(B)
+        K = np.empty((_STAGES + 1,) + Y.shape, dtype=Y.dtype) if segment else None
         self.fault = np.zeros(B, dtype=np.int8)
         self.hlamb = np.zeros(B)
         todo = np.arange(B)
@@ -171,7 +186,9 @@ class RungeKuttaFlow:
         floor = H_FLOOR * np.maximum(1.0, np.abs(t))
         saw_nan = np.zeros(B, dtype=bool)  # a trial of this step was not finite: a domain edge
         for _ in range(MAX_TRIES):
-            Yt, Kt = self._stages(Y[todo], h[todo])
+            Yt, Kt = self._stages(Y[todo], h[todo], None if F0 is None else F0[todo])
+            if F0 is None:  # every row is in the first pass; retries start from the same states
+                F0 = Kt[0]
             with np.errstate(all="ignore"):
                 err = self._error(Y[todo], Yt, Kt, h[todo])
             finite = np.isfinite(err) & np.all(np.isfinite(Yt), axis=1)
@@ -181,6 +198,8 @@ class RungeKuttaFlow:
             factor = np.where(finite, factor, MIN_FACTOR)
             idx = todo[ok]
             Y1[idx] = Yt[ok]
+            if K is not None:
+                K[:, idx] = Kt[:, ok]
             h_used[idx] = h[idx]
             h_next[idx] = h[idx] * np.clip(factor[ok], MIN_FACTOR, MAX_FACTOR)
             if ok.any():
@@ -209,8 +228,96 @@ class RungeKuttaFlow:
             Y1[todo] = np.nan
             h_used[todo] = h[todo]
             h_next[todo] = h[todo]
+        if segment:
+            return Y1, h_used, h_next, DenseSegment(self, Y, Y1, h_used, K)
         return Y1, h_used, h_next
 
     def advance(self, Y: np.ndarray, s: np.ndarray) -> np.ndarray:
-        """A single step of length s per row (s within the last accepted step)."""
+        """A single step of length s per row (for plots; events are located on the dense output)."""
         return self._stages(Y, s)[0]
+
+    def fresh_step(self, Y: np.ndarray, s: np.ndarray, F0: np.ndarray) -> np.ndarray:
+        """``advance`` with F0 = field(Y) at hand: the end state of an event (simulator._polish)."""
+        return self._stages(Y, s, F0)[0]
+
+
+class AffineSegment:
+    """The exact flow inside the step just taken from Y: ``at(rows, s)``, 0 <= s <= h."""
+
+    f0 = f1 = None  # no stages to reuse
+
+    def __init__(self, flow: AffineFlow, Y: np.ndarray):
+        self.flow = flow
+        self.Y = Y
+
+    def at(self, rows: np.ndarray, s: np.ndarray) -> np.ndarray:
+        return self.flow.advance(self.Y[rows], s)
+
+
+class DenseSegment:
+    """DOP853's dense output of the step just taken, per row: Y -> Y1 over h.
+
+    ``at(rows, s)`` is the state at s in [0, h] of each of ``rows``, from the 7th-order
+    interpolant of Hairer's DOP853 (as scipy's ``Dop853DenseOutput``): its coefficients
+    take three more field evaluations per row, made once, for the rows asked for.  The
+    interpolant covers every column of Y (clocks, running cost; lock columns have a zero
+    field and stay constant); the time column is t + s exactly.  ``f0``, ``f1`` are the
+    field at both ends (the first and last stages).  Keep in step with _dense_build and
+    _dense_eval of mdl/_driver.py.
+    """
+
+    def __init__(self, flow: RungeKuttaFlow, Y, Y1, h, K):
+        self.flow = flow
+        self.Y = Y
+        self.Y1 = Y1  # the step's own end (before any cut at a break)
+        self.h = h.copy()
+        self.K = K
+        self._F = None
+        self._built = np.zeros(Y.shape[0], dtype=bool)
+
+    @property
+    def f0(self):
+        return self.K[0]
+
+    @property
+    def f1(self):
+        return self.K[_STAGES]
+
+    def _build(self, rows: np.ndarray) -> None:
+        need = rows[~self._built[rows]]
+        if need.size == 0:
+            return
+        need = np.unique(need)
+        if self._F is None:
+            self._F = np.empty((_D.shape[0] + 3,) + self.Y.shape, dtype=self.Y.dtype)
+        Y = self.Y[need]
+        h = self.h[need][:, None]
+        K = np.empty((_STAGES_EXT,) + Y.shape, dtype=Y.dtype)
+        K[: _STAGES + 1] = self.K[:, need]
+        for e in range(_A_EXTRA.shape[0]):
+            s = _STAGES + 1 + e
+            K[s] = self.flow.field(Y + h * np.tensordot(_A_EXTRA[e, :s], K[:s], axes=(0, 0)))
+        dY = self.Y1[need] - Y
+        F = self._F
+        F[0, need] = dY
+        F[1, need] = h * K[0] - dY
+        F[2, need] = 2 * dY - h * (K[_STAGES] + K[0])
+        F[3:, need] = h[None] * np.tensordot(_D, K, axes=(1, 0))
+        self._built[need] = True
+
+    def at(self, rows: np.ndarray, s: np.ndarray) -> np.ndarray:
+        self._build(rows)
+        h = self.h[rows]
+        with np.errstate(all="ignore"):
+            x = np.where(h > 0, s / h, 0.0)[:, None]
+        F = self._F[:, rows]
+        y = np.zeros(F.shape[1:], dtype=F.dtype)
+        top = F.shape[0] - 1
+        for i in range(top, -1, -1):  # Horner in x and 1 - x, alternately
+            y += F[i]
+            y *= x if (top - i) % 2 == 0 else 1 - x
+        out = self.Y[rows] + y
+        tc = self.flow.t_col
+        if tc is not None:
+            out[:, tc] = self.Y[rows, tc] + s
+        return out

@@ -2,9 +2,10 @@
 
 For a model whose expressions the code generator supports (everything but grid and
 obstacle lookups), one module holds ``field(k, y, dy, out)`` and ``level(k, y, dy)`` for
-every mode k and the driver of mdl/_driver.py, which runs whole batches of rows in
-parallel.  The module is written to a cache folder keyed by a hash of its text, so numba
-can cache the machine code and later runs start at once.
+every mode k, the DOP853 tableau written out as code (``tableau_source``) and the driver
+of mdl/_driver.py, which runs whole batches of rows in parallel.  The module is written to
+a cache folder keyed by a hash of its text, so numba can cache the machine code and later
+runs start at once.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ import numba
 import numpy as np
 
 from .codegen import Emitter, Unsupported, check_source
-from .flows import _A, _B, _E3, _E5
+from .flows import _A, _A_EXTRA, _B, _D, _E3, _E5, _STAGES
 from .model import SimSettings
 from .system import CompiledMode, CompiledSystem
 
@@ -97,6 +98,51 @@ def _renumber(line: str, base: int, count: int) -> str:
     return re.sub(r"\bD(\d+)\b", lambda m: f"D{int(m.group(1)) + base}", line)
 
 
+def _combination(coefs: np.ndarray) -> str:
+    """sum_q c_q K[q, j] for the nonzero c_q, in the order of q, with exact literals."""
+    terms = [f"{float(c)!r} * K[{q}, j]" for q, c in enumerate(coefs) if c != 0.0]
+    return " + ".join(terms) or "0.0"
+
+
+def tableau_source() -> str:
+    """DOP853's stages, error estimate and dense output as straight-line code.
+
+    The tableau of mdl/flows.py (scipy's coefficients, exact as float literals) unrolled
+    with its zeros skipped: a third of the products of the generic loops are by zero, and
+    constants in the code beat loads from arrays (about 10% of a step).  The sums run over q
+    in order, as the loops they replace did, so finite results are the same to the last bit.
+    """
+    deco = '@numba.njit(error_model="numpy", cache=True)'
+    ns = _STAGES
+    lines = [f"RK_STAGES = {ns}", f"RK_STAGES_EXT = {_A_EXTRA.shape[1]}", f"RK_DENSE = {_D.shape[0] + 3}", ""]
+    # The stages: K[0] = field(y) unless first same as last (or a retry) already put it
+    # there; K[ns] = field(y1), the next step's first.
+    lines += [deco, "def _rk_stages(k, y, h, K, w, out, tmp, have_k0=False):",
+              "    if not have_k0:", "        field(k, y, y, K[0])"]
+    for st in range(1, ns):
+        lines += ["    for j in range(w):", f"        tmp[j] = y[j] + h * ({_combination(_A[st, :st])})",
+                  f"    field(k, tmp, tmp, K[{st}])"]
+    lines += ["    for j in range(w):", f"        out[j] = y[j] + h * ({_combination(_B)})",
+              f"    field(k, out, out, K[{ns}])", ""]
+    # The error norm of RungeKuttaFlow._error for one row.
+    lines += [deco, "def _rk_error(y, y1, K, h, rtol, atol, w):", "    n5 = 0.0", "    n3 = 0.0",
+              "    for j in range(w):", "        sc = atol + max(abs(y[j]), abs(y1[j])) * rtol",
+              f"        e5 = ({_combination(_E5)}) / sc", f"        e3 = ({_combination(_E3)}) / sc",
+              "        n5 += e5 * e5", "        n3 += e3 * e3", "    denom = n5 + 0.01 * n3",
+              "    if denom == 0.0:", "        return 0.0", "    return abs(h) * n5 / math.sqrt(denom * w)", ""]
+    # flows.DenseSegment._build for one row: the extra stages into K[ns + 1:], the
+    # interpolant's coefficients into Fd (y1: the step's own end, h: its length).
+    lines += [deco, "def _dense_build(k, y, y1, h, K, w, Fd, tmp):"]
+    for e in range(_A_EXTRA.shape[0]):
+        st = ns + 1 + e
+        lines += ["    for j in range(w):", f"        tmp[j] = y[j] + h * ({_combination(_A_EXTRA[e, :st])})",
+                  f"    field(k, tmp, tmp, K[{st}])"]
+    lines += ["    for j in range(w):", "        dlt = y1[j] - y[j]", "        Fd[0, j] = dlt",
+              "        Fd[1, j] = h * K[0, j] - dlt", f"        Fd[2, j] = 2 * dlt - h * (K[{ns}, j] + K[0, j])"]
+    lines += [f"        Fd[{3 + r}, j] = h * ({_combination(_D[r])})" for r in range(_D.shape[0])]
+    return "\n".join(lines) + "\n"
+
+
 def build_source(system: CompiledSystem) -> str | None:
     """The generated module text, or None when some expression is not supported."""
     parts = ["import math", "import numba", "import numpy as np", "nan = np.nan", "inf = np.inf", ""]
@@ -132,7 +178,8 @@ def build_source(system: CompiledSystem) -> str | None:
     for k in range(count):
         disp.append(f"    {'if' if k == 0 else 'elif'} k == {k}:\n        return breaks_{k}(y)")
     disp.append("    return 0")
-    return generated + "\n" + "\n".join(disp) + "\n\n" + _DRIVER.read_text(encoding="utf-8")
+    return (generated + "\n" + "\n".join(disp) + "\n\n" + tableau_source() + "\n\n"
+            + _DRIVER.read_text(encoding="utf-8"))
 
 
 def load(system: CompiledSystem):
@@ -195,6 +242,6 @@ def run_compiled(module, cm: CompiledMode, k: int, X0: np.ndarray, sim: SimSetti
         k, affine, Y0, n, lay.width, -1 if lay.cost_col is None else lay.cost_col, len(lay.lock_cols),
         sim.max_step, sim.time_limit, sim.rtol,
         sim.atol, sim.event_tol, sim.divergence, sim.event_tol * 1e3, cm.edge, E, MT, h_aff,
-        lam, VT, VinvT, xstar, _A, _B, _E3, _E5, out_x, res,
+        lam, VT, VinvT, xstar, out_x, res,
     )
     return {"x": out_x, "tau": res[:, 0], "cost": res[:, 1], "cause": res[:, 2].astype(np.int8), "rate": res[:, 3]}

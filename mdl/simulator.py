@@ -28,6 +28,7 @@ MAX_STEPS = 200_000
 # only after STIFF_MIN_STEPS steps: a short stiff stretch is integrated (slowly but right).
 STIFF_HLAMB, STIFF_RUN, STIFF_MIN_STEPS = 6.1, 15, 2000
 BREAK_SAMPLES = 16  # interior samples per step for the conditions of a running cost
+POLISH_TAYLOR = 1e-7  # _polish moves an event state to first order by up to this part of the step
 # The compiled kernels pay off for Runge-Kutta modes from small batches on (about 4x
 # numpy); for the exact affine flow only in large batches (about 2x), so "auto" compiles
 # for affine-only work only when a batch is large.
@@ -179,8 +180,9 @@ def _hermite_peak(m0, m1, d0, d1, h):
     return s_peak, val
 
 
-def _interior_hit(cm: CompiledMode, flow, Y, m0, m1, d0, d1, h, tol_t):
-    """A time s in (0, h) per row where the interrupt holds inside the step (NaN: none).
+def _interior_hit(cm: CompiledMode, seg, rows, m0, m1, d0, d1, h, tol_t):
+    """A time s in (0, h) for each of ``rows`` of the step ``seg`` where the interrupt
+    holds inside the step (NaN: none).
 
     First the peak of the cubic Hermite interpolant of the margin (exact for a margin
     quadratic in time).  A kinked margin, such as min(x - 0.999, 1.001 - x) of the narrow
@@ -194,7 +196,7 @@ def _interior_hit(cm: CompiledMode, flow, Y, m0, m1, d0, d1, h, tol_t):
     s_pk, _ = _hermite_peak(m0, m1, d0, d1, h)
     has = np.nonzero(np.isfinite(s_pk))[0]
     if has.size:
-        ins = cm.holds(flow.advance(Y[has], s_pk[has]))
+        ins = cm.holds(seg.at(rows[has], s_pk[has]))
         s_hit[has[ins]] = s_pk[has][ins]
     idx = np.nonzero(np.isnan(s_hit) & (d0 > 0) & (d1 < 0))[0]
     lo, hi = np.zeros(idx.size), h[idx].copy()
@@ -208,7 +210,7 @@ def _interior_hit(cm: CompiledMode, flow, Y, m0, m1, d0, d1, h, tol_t):
         idx, lo, hi, mlo, mhi, dlo, dhi, meet = (a[live] for a in (idx, lo, hi, mlo, mhi, dlo, dhi, meet))
         w = hi - lo
         s = np.clip(np.where(np.isfinite(meet), meet, lo + 0.5 * w), lo + 0.25 * w, hi - 0.25 * w)
-        Ys = flow.advance(Y[idx], s)
+        Ys = seg.at(rows[idx], s)
         ins = cm.holds(Ys)
         with np.errstate(all="ignore"):
             ms, ds = cm.level(Ys), cm.level_rate(Ys)
@@ -221,8 +223,9 @@ def _interior_hit(cm: CompiledMode, flow, Y, m0, m1, d0, d1, h, tol_t):
     return s_hit
 
 
-def _refine(cm: CompiledMode, flow, Y, lo, hi, m_lo, m_hi, tol_t, newton=None):
-    """Shrink [lo, hi] (interrupt false at lo, true at hi) to the event time.
+def _refine(cm: CompiledMode, seg, rows, lo, hi, m_lo, m_hi, tol_t, newton=None):
+    """Shrink [lo, hi] (interrupt false at lo, true at hi) to the event time, for each of
+    ``rows`` of the step ``seg``.
 
     Newton on the margin with its exact time derivative (L_f g by the complex step),
     kept inside the bracket; regula falsi when Newton leaves it, and bisection whenever
@@ -250,7 +253,7 @@ def _refine(cm: CompiledMode, flow, Y, lo, hi, m_lo, m_hi, tol_t, newton=None):
         s = np.where(use_newton, nt, s)
         s = np.where(~use_newton & (stale[idx] >= 2), l + 0.5 * w, s)
         s = np.clip(s, l + 0.25 * tol_t[idx], h - 0.25 * tol_t[idx])
-        Ys = flow.advance(Y[idx], s)
+        Ys = seg.at(rows[idx], s)
         inside = cm.holds(Ys)
         ms = cm.level(Ys)
         with np.errstate(all="ignore"):
@@ -269,6 +272,47 @@ def _refine(cm: CompiledMode, flow, Y, lo, hi, m_lo, m_hi, tol_t, newton=None):
     return hi
 
 
+def _polish(cm: CompiledMode, flow, Y, hi, h, tol_t, F0, Ye):
+    """The event state from a fresh step of DOP853 from Y (field F0), not the dense output.
+
+    The dense output, on which the event was located at ``hi`` (its state ``Ye``), is
+    accurate to about rtol; a step of the method itself to far better (the old way, and
+    what sensitivities by finite differences need).  So: a fresh step to hi; if the
+    interrupt holds there and Newton on its margin puts the crossing within tol_t, that
+    is the end.  Else one Newton step on that margin, just past the crossing (inside the
+    step taken): the state there is the fresh one moved along the field, to first order
+    when the move is below POLISH_TAYLOR of the step (its remainder is then below
+    rounding), else by another fresh step; it ends the mode if the interrupt holds there.
+    Else the fresh state at hi if it holds; else the dense state, where it does.
+    """
+    with np.errstate(all="ignore"):
+        Y1 = flow.fresh_step(Y, hi, F0)
+        fin1 = np.all(np.isfinite(Y1), axis=1)
+        in1 = cm.holds(Y1) & fin1
+        F1 = cm.field(Y1)
+        m1 = cm.level(Y1)
+        d1 = np.imag(cm.level(Y1 + 1e-30j * F1)) / 1e-30  # cm.level_rate with F1 at hand
+        s1 = hi - m1 / d1
+        out = Ye.copy()
+        done = in1 & (np.abs(s1 - hi) <= tol_t)
+        out[done] = Y1[done]
+        s2 = s1 + 0.5 * tol_t
+        two = ~done & np.isfinite(s2) & (d1 > 0) & (s2 > 0) & (s2 <= h)
+        if two.any():
+            near = np.abs(s2 - hi)[two] <= POLISH_TAYLOR * h[two]
+            Y2 = Y1[two] + (s2 - hi)[two, None] * F1[two]
+            if not near.all():
+                far = np.nonzero(two)[0][~near]
+                Y2[~near] = flow.fresh_step(Y[far], s2[far], F0[far])
+            in2 = cm.holds(Y2) & np.all(np.isfinite(Y2), axis=1)
+            idx = np.nonzero(two)[0]
+            out[idx[in2]] = Y2[in2]
+            done[idx[in2]] = True
+        rest = ~done & in1
+        out[rest] = Y1[rest]
+    return out
+
+
 def _break_bits(cm: CompiledMode, Y: np.ndarray) -> np.ndarray:
     X = Y[:, : cm.layout.n]
     U = cm.law(X)
@@ -278,7 +322,7 @@ def _break_bits(cm: CompiledMode, Y: np.ndarray) -> np.ndarray:
     return bits
 
 
-def _cut_at_breaks(cm: CompiledMode, flow, Ya, Y1, h, event_tol):
+def _cut_at_breaks(cm: CompiledMode, seg, Ya, Y1, h, event_tol):
     """End a step where a condition of the running cost changes, and relock it.
 
     During a step every condition of the running cost reads its branch from lock columns
@@ -290,15 +334,18 @@ def _cut_at_breaks(cm: CompiledMode, flow, Ya, Y1, h, event_tol):
     missed: simulate.max_step bounds the step for that).  Where one differs from the lock,
     the step is cut at the change, found by bisection to max(event_tol, 1e-9), and the
     next step starts there locked to the new branch.  The error is at most jump x width.
+    Returns (Y1, h, the rows cut).
     """
     lock_cols = list(cm.layout.lock_cols)
     lock = _pack(Ya[:, lock_cols])
     finite = np.all(np.isfinite(Y1), axis=1)
     hi = h.copy()
     changed = (_break_bits(cm, Y1) != lock) & finite
-    # Look inside the step on the cubic Hermite interpolant of the state (two field
-    # evaluations for all samples); the change itself is then located on the exact flow.
-    F0, F1 = cm.field(Ya), cm.field(Y1)
+    # Look inside the step on the cubic Hermite interpolant of the state (the field at both
+    # ends is the step's first and last stage); the change itself is then located on the
+    # dense output.
+    F0 = seg.f0 if seg.f0 is not None else cm.field(Ya)
+    F1 = seg.f1 if seg.f1 is not None else cm.field(Y1)
     for frac in np.linspace(1.0, 0.0, BREAK_SAMPLES + 2)[1:-1]:
         u = frac
         h00, h10, h01, h11 = 2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u, -2 * u**3 + 3 * u**2, u**3 - u**2
@@ -319,18 +366,18 @@ def _cut_at_breaks(cm: CompiledMode, flow, Ya, Y1, h, event_tol):
             if not open_.any():
                 break
             mid = 0.5 * (lo + hi)
-            same = _break_bits(cm, flow.advance(Ya[flip], mid)) == start
+            same = _break_bits(cm, seg.at(flip, mid)) == start
             lo = np.where(open_ & same, mid, lo)
             hi = np.where(open_ & ~same, mid, hi)
         h = h.copy()
-        Y1[flip] = flow.advance(Ya[flip], lo)
+        Y1[flip] = seg.at(flip, lo)
         h[flip] = lo
-        new = _break_bits(cm, flow.advance(Ya[flip], hi))
+        new = _break_bits(cm, seg.at(flip, hi))
         Y1[np.ix_(flip, lock_cols)] = _unpack(new, len(lock_cols))
     keep = np.setdiff1d(np.arange(Y1.shape[0]), flip)
     if keep.size:
         Y1[np.ix_(keep, lock_cols)] = _unpack(_break_bits(cm, Y1[keep]), len(lock_cols))
-    return Y1, h
+    return Y1, h, flip
 
 
 def _pack(bits: np.ndarray) -> np.ndarray:
@@ -378,17 +425,22 @@ def _run_continuous(cm: CompiledMode, X0: np.ndarray, sim: SimSettings, budget=N
     da = cm.level_rate(Ya)
     rk = isinstance(flow, RungeKuttaFlow)
     stiff_run = np.zeros(rows.size, dtype=np.int64)
+    F0 = None  # field(Ya) from the last stage of the previous step (Runge-Kutta)
     for step in range(MAX_STEPS):
         if budget is not None and budget.reason() is not None:
             _finish(out, rows, Ya, DEADLINE, lay, None)
             return out
         t = Ya[:, n]
-        Y1, h, h_try = flow.step(Ya, h_try, T - t)
+        Y1, h, h_try, seg = flow.step(Ya, h_try, T - t, F0, segment=True)
+        F1 = seg.f1
         fault = flow.fault if rk else np.zeros(rows.size, dtype=np.int8)
         if rk:
             stiff_run = np.where(flow.hlamb > STIFF_HLAMB, stiff_run + 1, 0)
         if cm.break_tests:
-            Y1, h = _cut_at_breaks(cm, flow, Ya, Y1, h, sim.event_tol)
+            Y1, h, flip = _cut_at_breaks(cm, seg, Ya, Y1, h, sim.event_tol)
+            if flip.size and F1 is not None:  # a cut step ends elsewhere, on a new branch
+                F1 = F1.copy()
+                F1[flip] = cm.field(Y1[flip])
         with np.errstate(all="ignore"):
             m1 = cm.level(Y1)
             d1 = cm.level_rate(Y1)
@@ -400,7 +452,7 @@ def _run_continuous(cm: CompiledMode, X0: np.ndarray, sim: SimSettings, budget=N
         quiet = armed & ~hold1 & finite
         if quiet.any():
             q = np.nonzero(quiet)[0]
-            s_in = _interior_hit(cm, flow, Ya[q], ma[q], m1[q], da[q], d1[q], h[q],
+            s_in = _interior_hit(cm, seg, q, ma[q], m1[q], da[q], d1[q], h[q],
                                  sim.event_tol * (1.0 + Ya[q, n]))
             found = np.isfinite(s_in)
             right[q[found]] = s_in[found]
@@ -414,13 +466,15 @@ def _run_continuous(cm: CompiledMode, X0: np.ndarray, sim: SimSettings, budget=N
             k = np.nonzero(hit)[0]
             lo = np.zeros(k.size)
             hi = right[k].copy()
-            Yhi = flow.advance(Ya[k], hi) if np.any(hi < h[k]) else Y1[k]
+            Yhi = seg.at(k, hi) if np.any(hi < h[k]) else Y1[k]
             m_hi = cm.level(Yhi)
             tol_t = sim.event_tol * (1.0 + Ya[k, n])
             with np.errstate(all="ignore"):
                 first = np.where(hi < h[k], np.nan, h[k] - m1[k] / d1[k])
-            hi = _refine(cm, flow, Ya[k], lo, hi, ma[k].copy(), m_hi, tol_t, first)
-            Ye = flow.advance(Ya[k], hi)
+            hi = _refine(cm, seg, k, lo, hi, ma[k].copy(), m_hi, tol_t, first)
+            Ye = seg.at(k, hi)
+            if rk:
+                Ye = _polish(cm, flow, Ya[k], hi, h[k], tol_t, seg.f0[k], Ye)
             _finish(out, rows[k], Ye, INTERRUPT, lay, cm)
         for mask, cause in ((done_nan, NAN), (singular, SINGULAR), (diverged, DIVERGED), (timeout, TIME_LIMIT),
                             (stiff, STIFF)):
@@ -434,6 +488,7 @@ def _run_continuous(cm: CompiledMode, X0: np.ndarray, sim: SimSettings, budget=N
             return out
         rows, Ya, armed, h_try = rows[keep], Y1[keep], armed[keep], h_try[keep]
         ma, da, stiff_run = m1[keep], d1[keep], stiff_run[keep]
+        F0 = None if F1 is None else F1[keep]
     _finish(out, rows, Ya, STEP_LIMIT, lay, None)
     return out
 

@@ -4,19 +4,22 @@ The numba driver mirrors mdl/simulator.py row by row, so both backends must agre
 mode of every continuous problem shipped in programs/: the same causes, and states, mode
 durations, costs and switch rates to 1e-9 relative, from a batch of perturbed starts.  One
 small inline model adds the semantic corner cases (no-ops, the surface rule, crossings
-inside a step, edge, chi-infinity) to the comparison.
+inside a step, edge, chi-infinity) to the comparison, and a pendulum the crossings located
+on DOP853's dense output against solve_ivp.
 
 The first compile of a model takes tens of seconds; numba caches the machine code under
-~/.cache/mdl (or $MDL_CACHE_DIR), so the number of distinct models here is kept to four.
+~/.cache/mdl (or $MDL_CACHE_DIR), so the number of distinct models here is kept to five.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 from pathlib import Path
 
 import numpy as np
 import pytest
+import scipy.integrate
 
 import mdl
 from mdl.simulator import CAUSES, TIME_LIMIT, run_mode
@@ -123,6 +126,41 @@ def test_semantic_corner_cases_agree():
     # The crossings inside one step (tests/test_simulator.py) on the compiled path too.
     assert CAUSES[by_key["(fast, band)"].cause[0]] == "interrupt"
     assert CAUSES[by_key["(across, thin)"].cause[1]] == "interrupt"
+
+
+PENDULUM = """
+system continuous {
+  state x = [0, 0]
+  input u
+  flow x' = [x[2], u]
+}
+law swing: u = -sin(x[1])
+interrupt high: x[1] < 1
+interrupt mid: x[1] < -0.3
+interrupt low: x[1] < -1.2
+modes (swing, high), (swing, mid), (swing, low)
+"""
+
+
+def test_dense_output_events_agree_and_match_solve_ivp():
+    # Crossings inside integrator steps, located on DOP853's dense output and polished by
+    # fresh steps, on both backends: the same to 1e-9 and within 1e-9 of solve_ivp
+    # (DOP853, rtol 1e-13).
+    model = mdl.check(PENDULUM, file="pendulum.mdl")
+    X0 = np.column_stack([np.linspace(1.3, 3.0, 20), np.zeros(20)])
+    for (key, a, b), level in zip(both(model, X0), (1.0, -0.3, -1.2)):
+        assert_agree(key, a, b)
+
+        def down(t, y, level=level):
+            return y[0] - level
+
+        down.terminal, down.direction = True, -1
+        for row, x0 in enumerate(X0):
+            ref = scipy.integrate.solve_ivp(lambda t, y: [y[1], -math.sin(y[0])], (0, 50), x0, method="DOP853",
+                                            rtol=1e-13, atol=1e-15, events=down)
+            assert CAUSES[b.cause[row]] == "interrupt"
+            assert abs(b.tau[row] - ref.t_events[0][0]) <= 1e-9 * ref.t_events[0][0]
+            assert np.max(np.abs(b.x[row] - ref.y_events[0][0])) <= 1e-9 * np.max(np.abs(ref.y_events[0][0]))
 
 
 def test_continuous_maze_kernels_agree_with_numpy_across_walls():

@@ -23,7 +23,7 @@ import scipy.optimize
 import scipy.special
 
 import mdl
-from mdl.flows import AffineFlow
+from mdl.flows import AffineFlow, RungeKuttaFlow
 from mdl.interpreter import simulate
 from mdl.model import ModeModel
 from mdl.simulator import CAUSES, NOOP, Outcome, run_mode
@@ -188,6 +188,50 @@ def test_runge_kutta_pendulum_quarter_period_is_the_elliptic_integral(theta0):
     close(out.x[0, 1], -2 * k, RK_REL)
 
 
+def test_dense_output_is_scipys_dop853_interpolant():
+    # One step of the batched flow and one of scipy's DOP853 from the same state with the
+    # same h: the step ends and the 7th-order dense output inside agree to rounding.
+    def pendulum(Y):
+        return np.column_stack([Y[:, 1], -np.sin(Y[:, 0]), np.ones(len(Y))])
+
+    y0, h = np.array([2.0, 0.3, 0.0]), 0.4
+    flow = RungeKuttaFlow(pendulum, 1e-3, 1e-3, t_col=2)
+    Y1, h_used, _next, seg = flow.step(y0[None], np.array([h]), np.array([10.0]), segment=True)
+    ref = scipy.integrate.DOP853(lambda t, y: pendulum(y[None])[0], 0.0, y0, 10.0, rtol=1e-3, atol=1e-3,
+                                 first_step=h)
+    ref.step()
+    assert h_used[0] == h and ref.t == h
+    close(Y1[0], ref.y, 1e-15)
+    dense = ref.dense_output()
+    s = np.linspace(0.0, h, 9)
+    close(seg.at(np.zeros(s.size, dtype=int), s), dense(s).T, 1e-14)
+
+
+@pytest.mark.parametrize("level", [1.0, -0.3, -1.2])
+def test_pendulum_crossings_inside_steps_match_solve_ivp(level):
+    # x1 < level is reached inside an integrator step: the crossing is located on the
+    # dense output and polished by fresh steps; against solve_ivp at rtol 1e-13 the error
+    # is the integration's own, about rtol (1e-10).
+    text = ("system continuous {\n  state x = [0, 0]\n  input u\n  flow x' = [x[2], u]\n}\n"
+            f"law swing: u = -sin(x[1])\ninterrupt down: x[1] < {level}\nmodes (swing, down)\n"
+            "simulate { rtol: 1e-10 }\n")
+    model = build(text)
+    X0 = np.column_stack([np.linspace(1.3, 3.0, 12), np.zeros(12)])
+    out = run(model, X0)
+
+    def down(t, y):
+        return y[0] - level
+
+    down.terminal, down.direction = True, -1
+    for row, x0 in enumerate(X0):
+        ref = scipy.integrate.solve_ivp(lambda t, y: [y[1], -math.sin(y[0])], (0, 50), x0, method="DOP853",
+                                        rtol=1e-13, atol=1e-15, events=down)
+        t_ref, y_ref = ref.t_events[0][0], ref.y_events[0][0]
+        assert cause(out, row) == "interrupt"
+        assert abs(out.tau[row] - t_ref) <= 1e-9 * t_ref
+        assert np.max(np.abs(out.x[row] - y_ref)) <= 1e-9 * np.max(np.abs(y_ref))
+
+
 def test_running_cost_norm_u_is_the_integral_of_the_speed():
     # planar_travel, (k1, xi1[3]) from [1, 1]: running cost norm(u) = |A x(t)| with
     # x(t) = expm(A t) x0, integrated over [0, 1.5 ln(4/3)] by quad.
@@ -203,6 +247,9 @@ def test_running_cost_norm_u_is_the_integral_of_the_speed():
 
 def test_running_cost_of_a_decay_is_the_closed_form():
     # x' = -x from [3, 4] for t in [0, 0.7]: |u| = 5 e^{-t}, integral 5 (1 - e^{-0.7}).
+    # The running cost makes the flow non-affine, so this is the Runge-Kutta path: the
+    # event inside a long step is found on the dense output (6e-11 off in x there), the
+    # state at it by a fresh step (1e-13).
     model = build(planar_text("-x", "t >= 0.7", "cost { running: norm(u) }"))
     out = run(model, [3, 4])
     close(out.tau[0], 0.7, 1e-11)
