@@ -12,6 +12,7 @@ under one second (issue: "stops within a second").  Not a test: timings vary by 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import signal
 import subprocess
@@ -48,8 +49,8 @@ def main() -> None:
     for problem, N in runs:
         for delay in a.delays:
             latency, code, printed, left = one(problem, N, delay)
-            worst = max(worst, latency) if latency == latency else worst
-            shown = "done" if latency != latency else f"{latency:.3f}s"
+            worst = worst if math.isnan(latency) else max(worst, latency)
+            shown = "done" if math.isnan(latency) else f"{latency:.3f}s"
             print(f"{Path(problem).stem:<14} {N:>2} {delay:>5.1f}s {shown:>8} {code:>5} {printed!s:>8} {left!s:>10}")
     print(f"worst latency {worst:.3f} s (target < 1 s)")
 

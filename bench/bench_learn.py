@@ -52,7 +52,7 @@ def transition(x, mode):
 
 def paper_loop(N: int, iterations: int, rng) -> float:
     """The paper's loop, plainly; returns seconds per iteration."""
-    key = lambda x: tuple(np.round(x, 6))  # noqa: E731 - the neighbourhood test of §3
+    key = lambda x: tuple(np.round(x, 6))
     x0 = np.array([1.0, 1.0])
     states = {key(x0): (x0, 0)}
     Q: dict = {}
@@ -95,7 +95,7 @@ def main() -> None:
         sec = r.stats.seconds
         print(f"{N:2d} {total:8.2f} {sec.get('explore', 0):8.2f} {sec.get('merge', 0):8.2f} {sec.get('learn', 0):7.2f} "
               f"{sec.get('dp', 0):6.2f} "
-              f"{r.states:8d} {r.distinct:9d} {r.updates:10d} {str(r.optimal):>7} {peak:8.0f} {est:20.0f} "
+              f"{r.states:8d} {r.distinct:9d} {r.updates:10d} {r.optimal!s:>7} {peak:8.0f} {est:20.0f} "
               f"{est / total:7.0f}x")
     print(f"(paper loop: {args.paper_iterations} iterations timed per N, extrapolated to mdl's update count)")
 

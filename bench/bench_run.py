@@ -2,18 +2,25 @@
 
 For the §3.1 planar system (linear modes: mdl's exact affine flow) and the unicycle
 (nonlinear: mdl's batched DOP853, compiled with numba), draw a batch of (state, mode)
-pairs from an exploration, then time:
+pairs from the states an N = 5 exploration reaches (``--depth``), then time:
 
 * mdl: ``run_mode`` over the whole batch, grouped by mode (as the explorer calls it);
 * baseline: ``scipy.integrate.solve_ivp`` (RK45, rtol 1e-9, atol 1e-12, a terminal event
   on the interrupt's level function) once per transition, with the dynamics written by
   hand in plain numpy, timed on a random sample of the pairs and reported per transition.
 
-Both are checked against a reference (solve_ivp DOP853, rtol 1e-13) on the sample, and the
-ratio of transitions per second is printed, all in one run:
+Both are checked against a reference (solve_ivp DOP853, rtol 1e-13) on part of the sample,
+and the ratio of transitions per second is printed, all in one run:
 
-    python bench/bench_run.py                 # 10^5 pairs, 200 baseline samples
-    python bench/bench_run.py --pairs 20000 --samples 50
+    python bench/bench_run.py                 # 10^5 pairs, 2000 baseline samples, 5 rounds
+    python bench/bench_run.py --pairs 20000 --samples 200 --rounds 2
+
+Two things make a single measurement of the ratio unreliable here, and the bench is built
+against both.  The cost of one transition is heavy-tailed (a crossing after a few steps, a
+run to the time limit), so a few hundred baseline samples give its mean to only ±25%: the
+default is 2000.  And the speed of this (virtual) machine drifts by ±25% over minutes, so
+the two sides are timed in interleaved rounds (the whole mdl batch, then a slice of the
+baseline sample, and again), and each round's ratio is printed beside the overall one.
 """
 
 from __future__ import annotations
@@ -56,7 +63,7 @@ def planar_baseline(model):
         name, j = mode.interrupt.key.rstrip("]").split("[")
         idx = 1 if name == "xi1" else 0
         level = M * delta ** int(j)
-        f = lambda t, x, a=A[law]: a @ x  # noqa: E731
+        f = lambda t, x, a=A[law]: a @ x
 
         def event(t, x):
             return level - x[idx] ** 2
@@ -88,10 +95,10 @@ def unicycle_baseline(model):
 
         if key.startswith("near"):
             r = 0.25 * int(key[5:-1])
-            event = lambda t, y: r - np.hypot(*(y[:2] - goal))  # noqa: E731
+            event = lambda t, y: r - np.hypot(*(y[:2] - goal))
         elif key.startswith("ran"):
             j = int(key[4:-1])
-            event = lambda t, y: y[3] - j  # noqa: E731
+            event = lambda t, y: y[3] - j
         else:
             def event(t, y):
                 d = goal - y[:2]
@@ -113,10 +120,11 @@ def baseline_run(problem, mode, x, method="RK45", rtol=1e-9, atol=1e-12, extra=0
     return np.inf, sol.y[: x.size, -1]
 
 
-def bench(name: str, file: str, baseline, extra: int, pairs: int, samples: int, rng) -> dict:
+def bench(name: str, file: str, baseline, extra: int, pairs: int, samples: int, depth: int, rng, rounds: int = 5,
+          ref_samples: int = 200) -> dict:
     model = mdl.check(path=ROOT / "programs" / file)
     system = CompiledSystem(model)
-    X, modes = pairs_from_exploration(model, 3, pairs, rng)
+    X, modes = pairs_from_exploration(model, depth, pairs, rng)
     # The same tolerance as the baseline's solve_ivp (rtol 1e-9), so that the ratio
     # compares equal accuracy targets; the measured errors of both are printed.
     sim = dataclasses.replace(model.simulate, rtol=RTOL, **({"backend": BACKEND} if BACKEND else {}))
@@ -126,24 +134,28 @@ def bench(name: str, file: str, baseline, extra: int, pairs: int, samples: int, 
     for a in range(len(model.modes)):
         run_mode(system.modes[a], X[:5000], sim)  # large enough for the compiled path
     warm = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    tau = np.empty(pairs)
-    xe = np.empty_like(X)
-    for a in range(len(model.modes)):
-        sel = modes == a
-        if sel.any():
-            out = run_mode(system.modes[a], X[sel], sim)
-            tau[sel], xe[sel] = out.tau, out.x
-    ours = time.perf_counter() - t0
-    pick = rng.choice(pairs, size=min(samples, pairs), replace=False)
     problem = baseline(model)
-    t0 = time.perf_counter()
-    base = [baseline_run(problem, model.modes[modes[i]], X[i], extra=extra) for i in pick]
-    base_time = (time.perf_counter() - t0) / len(pick)
+    pick = rng.choice(pairs, size=min(samples, pairs), replace=False)
+    ours_t, base_t, base = [], [], []
+    for part in np.array_split(pick, rounds):
+        t0 = time.perf_counter()
+        tau = np.empty(pairs)
+        xe = np.empty_like(X)
+        for a in range(len(model.modes)):
+            sel = modes == a
+            if sel.any():
+                out = run_mode(system.modes[a], X[sel], sim)
+                tau[sel], xe[sel] = out.tau, out.x
+        ours_t.append((time.perf_counter() - t0) / pairs)
+        t0 = time.perf_counter()
+        base += [baseline_run(problem, model.modes[modes[i]], X[i], extra=extra) for i in part]
+        base_t.append((time.perf_counter() - t0) / len(part))
+    per, base_time = float(np.mean(ours_t)), float(np.mean(base_t))
+    check = pick[:ref_samples]
     # The reference takes short steps (max_step 0.01) so that it cannot step over a
     # crossing that enters and leaves the interrupt set within one step.
     ref = [baseline_run(problem, model.modes[modes[i]], X[i], "DOP853", 1e-13, 1e-15, extra, max_step=0.01)
-           for i in pick]
+           for i in check]
     # Pairs whose start lies on the interrupt surface (it ended the previous mode) are
     # left out of the comparison: the reference calls the interrupt true there (g >= 0),
     # mdl applies the design's right-limit rule (true only if the flow enters the set).
@@ -157,19 +169,22 @@ def bench(name: str, file: str, baseline, extra: int, pairs: int, samples: int, 
         dx = max(np.max(np.abs(est[j][1] - ref[j][1]) / (1 + np.abs(ref[j][1]))) for j in ok)
         return dt, dx, len(missed)
 
-    ours_est = [(tau[i], xe[i]) for i in pick]
-    per = ours / pairs
+    ours_est = [(tau[i], xe[i]) for i in check]  # mdl's results are the same in every round
     return {
-        "name": name, "pairs": pairs, "ours_s": ours, "per_ours": per, "per_base": base_time,
-        "ratio": base_time / per, "warm": warm, "err_ours": err(ours_est), "err_base": err(base),
+        "name": name, "pairs": pairs, "samples": len(pick), "per_ours": per, "per_base": base_time,
+        "ratio": base_time / per, "rounds": [b / o for b, o in zip(base_t, ours_t)], "warm": warm,
+        "err_ours": err(ours_est), "err_base": err(base[: len(check)]),
     }
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--pairs", type=int, default=100_000)
-    ap.add_argument("--samples", type=int, default=200)
+    ap.add_argument("--samples", type=int, default=2000, help="Baseline transitions timed (a random sample of the pairs).")
+    ap.add_argument("--rounds", type=int, default=5, help="Interleaved rounds of mdl and baseline timing.")
+    ap.add_argument("--ref-samples", type=int, default=200, help="Sample pairs checked against the reference.")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--depth", type=int, default=5, help="Draw the pairs from the states an exploration to this N reaches.")
     ap.add_argument("--backend", choices=["auto", "numpy", "numba"], help="Override simulate.backend.")
     ap.add_argument("--rtol", type=float, default=1e-9, help="mdl's Runge-Kutta rtol (default: the baseline's).")
     args = ap.parse_args()
@@ -177,8 +192,10 @@ def main() -> None:
     BACKEND, RTOL = args.backend, args.rtol
     rng = np.random.default_rng(args.seed)
     rows = [
-        bench("planar (linear, exact flow)", "planar.mdl", planar_baseline, 0, args.pairs, args.samples, rng),
-        bench("unicycle (nonlinear, DOP853)", "unicycle.mdl", unicycle_baseline, 1, args.pairs, args.samples, rng),
+        bench("planar (linear, exact flow)", "planar.mdl", planar_baseline, 0, args.pairs, args.samples, args.depth, rng,
+              args.rounds, args.ref_samples),
+        bench("unicycle (nonlinear, DOP853)", "unicycle.mdl", unicycle_baseline, 1, args.pairs, args.samples, args.depth, rng,
+              args.rounds, args.ref_samples),
     ]
     print(f"{'system':30} {'pairs':>7} {'mdl/s':>10} {'solve_ivp/s':>11} {'ratio':>7}  "
           f"{'mdl: err t, x, missed':>24}  {'solve_ivp: err t, x, missed':>28}")
@@ -186,7 +203,10 @@ def main() -> None:
         eo, eb = r["err_ours"], r["err_base"]
         print(f"{r['name']:30} {r['pairs']:7d} {1 / r['per_ours']:10.0f} {1 / r['per_base']:11.1f} "
               f"{r['ratio']:6.0f}x  {eo[0]:8.1e} {eo[1]:8.1e} {eo[2]:4d}    {eb[0]:8.1e} {eb[1]:8.1e} {eb[2]:4d}")
-    print("(err: max relative error of event time and end state on the sample, against solve_ivp DOP853 "
+    for r in rows:
+        print(f"{r['name']}: ratio per round " + ", ".join(f"{q:.0f}x" for q in r["rounds"])
+              + f" (baseline: {r['samples']} samples over {len(r['rounds'])} rounds)")
+    print("(err: max relative error of event time and end state on the checked samples, against solve_ivp DOP853 "
           "rtol 1e-13 with max_step 0.01; missed: events found more than 1e-4 away, i.e. a crossing "
           "stepped over; warm-up incl. compile: " + ", ".join(f"{r['warm']:.1f} s" for r in rows) + ")")
 
