@@ -61,7 +61,10 @@ class _ToAst(Transformer):
     def number(self, meta, c):
         value = float(c[0])
         if not math.isfinite(value):
-            raise MdlSyntaxError(f"number {c[0]} is too large to represent", _tok_span(c[0], self.file))
+            text = str(c[0])
+            if len(text) > 24:  # the caret shows it; a message of a million digits helps no one
+                text = f"{text[:12]}... ({len(text)} characters)"
+            raise MdlSyntaxError(f"number {text} is too large to represent", _tok_span(c[0], self.file))
         return ast.Number(value, span=self._s(meta))
 
     def true(self, meta, c):
