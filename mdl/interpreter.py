@@ -9,6 +9,7 @@ start time (``per time``).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -30,6 +31,10 @@ class Segment:
     cause: str
     rate: float  # L_f g at the switch (NaN for a no-op or a step-function guard)
     cost: float  # this mode's cost, undiscounted
+    # The mode ended by its interrupt, but tangentially: |L_f g| < simulate.graze_tol.  The
+    # switch time then depends on the state like a square root (Appendix A's transversality
+    # fails), so the run is flagged, though it goes on.
+    grazing: bool = False
 
 
 @dataclass(frozen=True)
@@ -95,7 +100,7 @@ def simulate(
     noops = 0
     for k, mode in enumerate(todo):
         if k >= sim.max_switches:
-            status, cause = "incomplete", "too_many_switches"
+            status, cause, total = "incomplete", "too_many_switches", float("inf")
             message = f"more than {sim.max_switches} modes (simulate.max_switches); stopped"
             break
         if budget is not None and budget.reason() is not None:
@@ -106,9 +111,11 @@ def simulate(
         ran.append(mode)
         c = int(out.cause[0])
         seg_cost = float(out.cost[0])
+        rate = float(out.rate[0])
         seg = Segment(
             model.mode_name(mode), t, float(out.tau[0]), tuple(map(float, x)),
-            tuple(map(float, out.x[0])), CAUSES[c], float(out.rate[0]), seg_cost,
+            tuple(map(float, out.x[0])), CAUSES[c], rate, seg_cost,
+            c == INTERRUPT and math.isfinite(rate) and abs(rate) < sim.graze_tol,
         )
         segments.append(seg)
         if c not in (INTERRUPT, NOOP):
@@ -142,10 +149,10 @@ def simulate(
     if noops:
         warnings.append(f"{noops} mode{'s were' if noops > 1 else ' was a'} no-op{'s' if noops > 1 else ''}: "
                         "its interrupt already held at entry")
-    graze = [i for i, s in enumerate(segments) if s.cause == "interrupt" and np.isfinite(s.rate)
-             and abs(s.rate) < sim.graze_tol]
-    if graze:
-        warnings.append("grazing switch (|L_f g| < graze_tol) at mode " + ", ".join(str(i + 1) for i in graze))
+    for i, s in enumerate(segments, start=1):
+        if s.grazing:
+            warnings.append(f"grazing switch at the end of mode {i} {s.mode}: |L_f g| = {abs(s.rate):.3g} < "
+                            f"simulate.graze_tol = {sim.graze_tol:g}; the switch time is ill-conditioned there")
     term = float(system.terminal_cost(x[None, :])[0]) if status != "incomplete" else float("inf")
     if status != "incomplete" and not np.isfinite(term):
         # A NaN or infinite terminal cost is no number to optimise: chi-infinity, said so.

@@ -45,7 +45,8 @@ def trace_table(trace: Trace) -> Table:
                          no_wrap=True)
     for i, s in enumerate(trace.segments, start=1):
         rate = "-" if math.isnan(s.rate) else short(abs(s.rate), 3)
-        table.add_row(str(i), s.mode, short(s.start_time), short(s.duration), vec(s.state), s.cause, rate, short(s.cost))
+        cause = f"{s.cause}, grazing" if s.grazing else s.cause
+        table.add_row(str(i), s.mode, short(s.start_time), short(s.duration), vec(s.state), cause, rate, short(s.cost))
     return table
 
 
@@ -85,6 +86,7 @@ def trace_json(trace: Trace, program: list[str]) -> str:
                 "state": [json_number(v) for v in s.state],
                 "cause": s.cause,
                 "rate": json_number(s.rate),
+                "grazing": s.grazing,
                 "cost": json_number(s.cost),
             }
             for s in trace.segments

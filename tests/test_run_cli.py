@@ -84,6 +84,78 @@ def test_json_record_has_the_documented_fields_and_values(capsys):
     assert final[0] == pytest.approx(0.75**1.5, abs=1e-11)
 
 
+# x2 = 2t - t^2 touches the guard x2 >= 1 at t = 1, where L_f g = 2 (1 - x2) = 0; then a
+# straight line crosses x1 >= 3 transversally (L_f g = 1).
+GRAZE = """system continuous {
+  state x = [0, 0]
+  input u[2]
+  flow x' = u
+}
+law k: u = [1, 2 * (1 - x[1])]
+law j: u = [1, 0]
+interrupt touch: x[2] >= 1
+interrupt far: x[1] >= 3
+modes (k, touch), (j, far)
+program p = (k, touch) (j, far)
+"""
+
+
+def test_a_grazing_switch_is_flagged_per_segment_and_warned(tmp_path, capsys):
+    path = tmp_path / "graze.mdl"
+    path.write_text(GRAZE)
+    code, rec, err = run_json(capsys, str(path))
+    assert code == 0 and rec["status"] == "ok"  # flagged, not stopped
+    touch, far = rec["segments"]
+    assert touch["cause"] == "interrupt" and touch["grazing"] is True
+    assert abs(touch["rate"]) < 1e-6 and touch["duration"] == pytest.approx(1, abs=1e-6)
+    assert far["grazing"] is False and far["rate"] == pytest.approx(1, abs=1e-12)
+    assert rec["warnings"] == [w for w in rec["warnings"] if "mode 1 (k, touch)" in w] and len(rec["warnings"]) == 1
+    assert "grazing switch at the end of mode 1 (k, touch)" in rec["warnings"][0]
+    code, _out, err = mdl_run(capsys, str(path))
+    assert "interrupt, grazing" in err and "warning: grazing switch" in err
+
+
+# x bounces between 0 and 1 forever (each leg takes 1), or, from x0 = 2, every mode of the
+# loop is a no-op: hi holds at entry.  Only the caps end these programs.
+BOUNCE = """system continuous {
+  state x = [0]
+  input u[1]
+  flow x' = u
+}
+law up: u = [1]
+law down: u = [-1]
+interrupt hi: x[1] > 1
+interrupt lo: x[1] < 0
+program bounce = repeat 1000000 { (up, hi) (down, lo) }
+program stuck = repeat 1000000 { (up, hi) }
+simulate { max_switches: 25, max_zero_length: 7 }
+"""
+
+
+def test_a_repeat_that_does_not_end_stops_at_max_switches(tmp_path, capsys):
+    path = tmp_path / "bounce.mdl"
+    path.write_text(BOUNCE)
+    code, rec, err = run_json(capsys, str(path), "--program", "bounce")
+    assert code == 3 and "Traceback" not in err
+    assert rec["status"] == "incomplete" and rec["cause"] == "too_many_switches" and rec["cost"] is None
+    assert "more than 25 modes (simulate.max_switches)" in rec["message"]
+    segs = rec["segments"]
+    assert len(segs) == 25 and all(s["cause"] == "interrupt" for s in segs)
+    assert segs[-1]["start_time"] + segs[-1]["duration"] == pytest.approx(25, abs=1e-8)  # 25 legs of 1
+    code, rec, _err = run_json(capsys, str(path), "--program", "bounce", "--allow-incomplete")
+    assert code == 0 and rec["cause"] == "too_many_switches"
+
+
+def test_a_run_of_no_ops_stops_at_max_zero_length(tmp_path, capsys):
+    path = tmp_path / "bounce.mdl"
+    path.write_text(BOUNCE)
+    code, rec, _err = run_json(capsys, str(path), "--program", "stuck", "--x0", "2")
+    assert code == 3
+    assert rec["status"] == "incomplete" and rec["cause"] == "zeno"
+    assert "more than 7 zero-length modes in a row (simulate.max_zero_length)" in rec["message"]
+    assert len(rec["segments"]) == 8 and all(s["cause"] == "noop" and s["duration"] == 0 for s in rec["segments"])
+
+
 def test_x0_replaces_the_declared_start_state(capsys):
     # From [2, 2], x2 = 2 e^{-t}: 4 e^{-2t} = 0.75^3 at t = ln(4 / 0.75^3) / 2.
     code, rec, _err = run_json(capsys, PLANAR, "--modes", "(k1, xi1[3])", "--x0", "2,2")
