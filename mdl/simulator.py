@@ -34,6 +34,11 @@ POLISH_TAYLOR = 1e-7  # _polish moves an event state to first order by up to thi
 # for affine-only work only when a batch is large.
 COMPILED_MIN_BATCH = 64
 COMPILED_MIN_AFFINE = 512
+# A small batch starts on numpy, but rows still running after HANDOFF_STEPS steps (a stiff
+# mode whose steps are tiny, an interrupt that never fires) are started again on the
+# compiled kernels, from their start states, so the semantics are the same: numpy takes
+# about 0.3 ms a step here (a minute to reach MAX_STEPS), the kernels microseconds.
+HANDOFF_STEPS = 5000
 
 
 @dataclass(frozen=True)
@@ -92,7 +97,11 @@ def run_mode(cm: CompiledMode, X0: np.ndarray, sim: SimSettings, budget=None) ->
 
             out = run_compiled(kernel[0], cm, kernel[1], X0, sim)
         elif cm.system.model.system.continuous:
-            out = _run_continuous(cm, X0, sim, budget)
+            # Not under a wall-clock limit: the kernels do not look at the clock inside a
+            # mode, and --time-limit promises to stop there.
+            strict = budget is not None and budget.deadline is not None
+            handoff = _handoff(cm, sim) if sim.backend == "auto" and not strict else None
+            out = _run_continuous(cm, X0, sim, budget, handoff)
         else:
             out = _run_discrete(cm, X0, sim)
         fin = out["cause"] <= NOOP
@@ -112,6 +121,22 @@ def _kernel_for(cm: CompiledMode, B: int, sim: SimSettings):
         return None
     module = cm.system.kernels
     return None if module is None else (module, k)
+
+
+def _handoff(cm: CompiledMode, sim: SimSettings):
+    """For _run_continuous: run rows from their start states on the compiled kernels
+    (the result dict of run_mode), or None when the model has none."""
+
+    def run(X0: np.ndarray) -> dict | None:
+        k = cm.system.mode_index.get(cm.mode.key)
+        module = None if k is None else cm.system.kernels
+        if module is None:
+            return None
+        from .kernels import run_compiled
+
+        return run_compiled(module, cm, k, X0, sim)
+
+    return run
 
 
 def _on_surface(cm: CompiledMode, Y: np.ndarray, m: np.ndarray, tol: float) -> np.ndarray:
@@ -391,7 +416,8 @@ def _unpack(bits: np.ndarray, count: int) -> np.ndarray:
     return np.stack([((bits >> i) & 1).astype(float) for i in range(count)], axis=1)
 
 
-def _run_continuous(cm: CompiledMode, X0: np.ndarray, sim: SimSettings, budget=None) -> dict:
+def _run_continuous(cm: CompiledMode, X0: np.ndarray, sim: SimSettings, budget=None, handoff=None) -> dict:
+    # handoff (see _handoff): takes over the rows still running after HANDOFF_STEPS steps.
     B, n = X0.shape
     lay = cm.layout
     out = _new_outcome(B, n)
@@ -430,6 +456,12 @@ def _run_continuous(cm: CompiledMode, X0: np.ndarray, sim: SimSettings, budget=N
         if budget is not None and budget.reason() is not None:
             _finish(out, rows, Ya, DEADLINE, lay, None)
             return out
+        if handoff is not None and step == HANDOFF_STEPS:
+            rest = handoff(X0[rows])
+            if rest is not None:
+                for key, value in rest.items():
+                    out[key][rows] = value
+                return out
         t = Ya[:, n]
         Y1, h, h_try, seg = flow.step(Ya, h_try, T - t, F0, segment=True)
         F1 = seg.f1

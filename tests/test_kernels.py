@@ -112,6 +112,37 @@ def test_unicycle_agrees_on_every_mode():
     assert {"interrupt", "noop", "time_limit"} <= causes
 
 
+def test_rows_still_running_after_the_handoff_step_finish_on_the_kernels(monkeypatch):
+    # A small batch starts on numpy ("auto"); the rows still running after HANDOFF_STEPS
+    # steps start again on the compiled kernels.  Moved to step 2 here, so that most rows of
+    # every corner mode are handed over: the merged result must be the numpy one.
+    import mdl.kernels
+    import mdl.simulator
+
+    monkeypatch.setattr(mdl.simulator, "HANDOFF_STEPS", 2)
+    calls = []
+    real = mdl.kernels.run_compiled
+
+    def counting(module, cm, k, X0, sim):
+        calls.append(X0.shape[0])
+        return real(module, cm, k, X0, sim)
+
+    monkeypatch.setattr(mdl.kernels, "run_compiled", counting)
+    model = mdl.check(CORNERS, file="corners.mdl")
+    system = CompiledSystem(model)
+    rng = np.random.default_rng(3)
+    X0 = np.vstack([CORNER_ROWS, rng.uniform(-3, 3, size=(40 - len(CORNER_ROWS), 2))])  # below both batch floors
+    sim_auto = dataclasses.replace(model.simulate, backend="auto")
+    sim_np = dataclasses.replace(model.simulate, backend="numpy")
+    for cm in system.modes:
+        before = len(calls)
+        auto = run_mode(cm, X0, sim_auto)
+        handed = len(calls) > before
+        assert_agree(cm.mode.key, run_mode(cm, X0, sim_np), auto)
+        assert len(calls) == before + handed  # numpy never hands over
+    assert len(calls) >= 6 and min(calls) < 40  # handed over, in some modes after other rows ended
+
+
 def test_semantic_corner_cases_agree():
     model = mdl.check(CORNERS, file="corners.mdl")
     rng = np.random.default_rng(2)

@@ -18,6 +18,7 @@ from pathlib import Path
 import pytest
 
 import mdl
+import mdl.simulator
 from mdl.errors import MdlError
 from mdl.interpreter import simulate
 from mdl.kernels import build_source
@@ -139,7 +140,10 @@ def warm_up():
 
 
 @pytest.mark.parametrize("path", PROGRAMS + CASES, ids=lambda p: str(p.relative_to(REPO)))
-def test_a_file_reads_only_itself_and_its_includes(path):
+def test_a_file_reads_only_itself_and_its_includes(path, monkeypatch):
+    # Files are read before any step is taken; 5000 steps keep the stiff cases (200000
+    # numpy steps: a minute) short.
+    monkeypatch.setattr(mdl.simulator, "MAX_STEPS", 5000)
     events = audited(handle, path)
     assert violations(events, includes_of(path)) == []
     opened = {Path(a[0]).resolve() for e, a in events if e == "open" and not isinstance(a[0], int)}
