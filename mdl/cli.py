@@ -26,6 +26,13 @@ def _report(err: MdlError) -> None:
     click.echo(err.render(), err=True)
 
 
+def _compile_notices(show: bool) -> None:
+    """Say on stderr when a model's kernels are compiled (a first run waits 15-35 s)."""
+    from . import system
+
+    system.compile_notice = (lambda message: click.echo(f"mdl: {message}", err=True)) if show else None
+
+
 def write_atomic(path: str | Path, text: str) -> None:
     """Write via a temporary file in the same folder, so a failure leaves no partial file."""
     path = Path(path)
@@ -229,6 +236,7 @@ def run_cmd(file, program_name, modes, x0, as_json, plot_file, allow_incomplete,
     from . import report
     from .interpreter import simulate
 
+    _compile_notices(not quiet)
     model = _load_for_run(file, modes)
     program = _pick_program(model, program_name, modes)
     start = _parse_x0(x0, model.system.n)
@@ -288,6 +296,7 @@ def learn_cmd(file, horizon, method, seed, max_states, time_limit, output, plot_
     from .emit import program_text
     from .learner import learn
 
+    _compile_notices(not quiet)
     model = check(path=file)
     progress = None if quiet else report.Progress()
     budget = Budget(time_limit)
@@ -367,6 +376,7 @@ def robust_cmd(file, program_name, modes, x0, radius, samples, opt_samples, hori
 
     from .robust import analyse, plot_robust, robust_json, robust_text
 
+    _compile_notices(True)
     model = _load_for_run(file, modes)
     program = _pick_program(model, program_name, modes)
     start = _parse_x0(x0, model.system.n)

@@ -22,10 +22,12 @@ import numpy as np
 from .codegen import Emitter, Unsupported, check_source
 from .flows import _A, _A_EXTRA, _B, _D, _E3, _E5, _STAGES
 from .model import SimSettings
+from . import system as _system
 from .system import CompiledMode, CompiledSystem
 
 _DRIVER = Path(__file__).with_name("_driver.py")
 _LOADED: dict[str, object] = {}
+_NOTICED: set[str] = set()  # modules whose cache state was looked at in this process
 
 
 def cache_dir() -> Path:
@@ -206,8 +208,19 @@ def load(system: CompiledSystem):
     return module
 
 
+def _notice_compile(module) -> None:
+    """Tell ``system.compile_notice`` when the driver is not in numba's disk cache yet."""
+    if module.__name__ in _NOTICED:
+        return
+    _NOTICED.add(module.__name__)
+    path = Path(module.__file__)
+    if _system.compile_notice is not None and not any((path.parent / "__pycache__").glob(f"{path.stem}.run_batch-*.nbi")):
+        _system.compile_notice(f"compiling the kernels of this model (once, 15-35 s; cached in {path.parent})")
+
+
 def run_compiled(module, cm: CompiledMode, k: int, X0: np.ndarray, sim: SimSettings) -> dict:
     """Run mode k of the kernel module from every row of X0; the result dict of run_mode."""
+    _notice_compile(module)
     lay = cm.layout
     B, n = X0.shape
     Y0 = np.zeros((B, lay.width))

@@ -17,6 +17,11 @@ from .compiler import Fn, affine_degree, compile_expr, compile_margin
 from .model import BOOL, NUM, Apply, ClockRef, Const, InputRef, Model, ModeModel
 from .typecheck import uses
 
+# Called with a message just before a model's kernels are compiled because numba's disk
+# cache does not hold them yet (15-35 s, once); the command line shows it, so that the
+# wait is explained.  None (the library default): silent.
+compile_notice = None
+
 
 def _concat(fns: list[Fn], sizes: list[int]) -> Fn:
     """Join per-variable callables into one returning a (B, total) array.

@@ -224,3 +224,21 @@ def test_discrete_problems_run_on_numpy_whatever_the_backend():
     b = run_mode(cm, X0, dataclasses.replace(model.simulate, backend="numba"))
     np.testing.assert_array_equal(a.x, b.x)
     np.testing.assert_array_equal(a.cost, b.cost)
+
+
+def test_a_compile_is_announced_once_and_only_when_numba_has_no_cache(tmp_path, monkeypatch):
+    import types
+
+    import mdl.kernels
+    import mdl.system
+
+    heard = []
+    monkeypatch.setattr(mdl.system, "compile_notice", heard.append)
+    monkeypatch.setattr(mdl.kernels, "_NOTICED", set())
+    cold = types.SimpleNamespace(__name__="mdl_kernel_cold", __file__=str(tmp_path / "mdl_kernel_cold.py"))
+    warm = types.SimpleNamespace(__name__="mdl_kernel_warm", __file__=str(tmp_path / "mdl_kernel_warm.py"))
+    (tmp_path / "__pycache__").mkdir()
+    (tmp_path / "__pycache__" / "mdl_kernel_warm.run_batch-1873.py311.nbi").write_bytes(b"")
+    for module in (cold, warm, cold):
+        mdl.kernels._notice_compile(module)
+    assert heard == [f"compiling the kernels of this model (once, 15-35 s; cached in {tmp_path})"]
