@@ -214,7 +214,9 @@ def _notice_compile(module) -> None:
         return
     _NOTICED.add(module.__name__)
     path = Path(module.__file__)
-    if _system.compile_notice is not None and not any((path.parent / "__pycache__").glob(f"{path.stem}.run_batch-*.nbi")):
+    if _system.compile_notice is None:
+        return
+    if not any((path.parent / "__pycache__").glob(f"{path.stem}.run_batch-*.nbi")):  # numba's cache index
         _system.compile_notice(f"compiling the kernels of this model (once, 15-35 s; cached in {path.parent})")
 
 
