@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .compiler import compile_margin
 from .interpreter import Trace
 from .model import ClockRef, Model
 from .simulator import sample_segment
@@ -56,13 +57,36 @@ def _obstacle_axes(ax, model: Model):
             ax.add_patch(Polygon(poly, closed=True, facecolor="0.35", edgecolor="0.2", alpha=0.9))
 
 
-def _surfaces(ax, model: Model, trace: Trace, system: CompiledSystem, box):
-    """Zero contours of the margins of the interrupts used (state-only guards, n = 2)."""
-    if model.system.n != 2:
-        return
+def _plane(model: Model, box, size: int = 300):
+    """A grid over the plotted plane (the first two state coordinates): (gx, gy, states).
+
+    States of n > 2 are returned twice, with the other coordinates at 0 and at 0.731: a
+    set is drawn only where it does not depend on them (a guard on the position of a
+    unicycle, not on its heading), since one picture cannot show it otherwise.
+    """
     (x0, x1), (y0, y1) = box
-    gx, gy = np.meshgrid(np.linspace(x0, x1, 300), np.linspace(y0, y1, 300))
+    gx, gy = np.meshgrid(np.linspace(x0, x1, size), np.linspace(y0, y1, size))
     pts = np.stack([gx.ravel(), gy.ravel()], axis=1)
+    rest = model.system.n - 2
+    fills = (0.0,) if rest == 0 else (0.0, 0.731)
+    return gx, gy, [np.concatenate([pts, np.full((pts.shape[0], rest), v)], axis=1) for v in fills]
+
+
+def _on_plane(values: list[np.ndarray], shape) -> np.ndarray | None:
+    """The values on the plane when they agree for every fill of the other coordinates."""
+    first = values[0]
+    for other in values[1:]:
+        if not np.array_equal(np.isnan(first), np.isnan(other)) or np.nanmax(np.abs(first - other), initial=0) > 1e-12:
+            return None
+    return first.reshape(shape)
+
+
+def _surfaces(ax, model: Model, trace: Trace, system: CompiledSystem, box):
+    """Zero contours of the margins of the interrupts used, where they are sets in the plane
+    of the first two state coordinates (no clocks, no other state)."""
+    if model.system.n < 2:
+        return
+    gx, gy, planes = _plane(model, box)
     seen = set()
     colours = ["tab:orange", "tab:purple", "tab:cyan", "tab:olive", "tab:pink", "tab:brown"]
     for mode in trace.modes:
@@ -72,12 +96,28 @@ def _surfaces(ax, model: Model, trace: Trace, system: CompiledSystem, box):
         seen.add(key)
         cm = system.mode(mode)
         with np.errstate(all="ignore"):
-            Y = np.concatenate([pts, np.zeros((pts.shape[0], cm.layout.width - 2))], axis=1)
-            m = np.asarray(cm.level(Y), dtype=float).reshape(gx.shape)
-        if np.nanmin(m) < 0 < np.nanmax(m):
+            pad = cm.layout.width - model.system.n
+            m = _on_plane([np.asarray(cm.level(np.concatenate([P, np.zeros((P.shape[0], pad))], axis=1)),
+                                      dtype=float) for P in planes], gx.shape)
+        if m is not None and np.nanmin(m) < 0 < np.nanmax(m):
             c = colours[len(seen) % len(colours)]
             ax.contour(gx, gy, m, levels=[0.0], colors=[c], linewidths=0.8, linestyles="--")
             ax.plot([], [], "--", color=c, lw=0.8, label=f"surface of {key}")
+
+
+def _goal(ax, model: Model, system: CompiledSystem, box):
+    """The goal set (cost.goal), shaded, where it is a set in the plotted plane."""
+    if model.system.n < 2 or system.goal is None:
+        return
+    gx, gy, planes = _plane(model, box)
+    margin = compile_margin(model.cost.goal)  # smooth where the condition is, unlike its truth
+    with np.errstate(all="ignore"):
+        m = _on_plane([np.asarray(margin(P, None, None), dtype=float).reshape(P.shape[0]) for P in planes],
+                      gx.shape)
+    if m is not None and np.nanmax(m) > 0:
+        ax.contourf(gx, gy, m, levels=[0.0, np.inf], colors=["tab:green"], alpha=0.18)
+        ax.contour(gx, gy, m, levels=[0.0], colors=["tab:green"], linewidths=0.8)
+        ax.plot([], [], "s", color="tab:green", alpha=0.35, ms=8, label="goal")
 
 
 def plot_trace(model: Model, trace: Trace, path: str | Path, title: str | None = None) -> None:
@@ -101,8 +141,10 @@ def plot_trace(model: Model, trace: Trace, path: str | Path, title: str | None =
     lo, hi = finite.min(axis=0), finite.max(axis=0)
     pad = 0.08 * np.maximum(hi - lo, 1e-9) + 1e-9
     box = ((lo[0] - pad[0], hi[0] + pad[0]), (lo[1] - pad[1], hi[1] + pad[1]))
-    if grid is None and not model.obstacles:
-        _surfaces(ax, model, trace, system, box)
+    if grid is None:
+        _goal(ax, model, system, box)
+        if not model.obstacles:
+            _surfaces(ax, model, trace, system, box)
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for i, (seg, p) in enumerate(zip(trace.segments, paths)):
         q = p[:, :2] if p.shape[1] >= 2 else np.column_stack([np.arange(len(p)), p[:, 0]])

@@ -210,6 +210,36 @@ def test_plot_of_a_grid_maze(tmp_path, capsys):
     assert target.read_bytes().startswith(b"\x89PNG")
 
 
+def test_plot_draws_sets_of_the_plane_only_where_they_do_not_depend_on_other_states():
+    # The unicycle (p, th): near[1] (|p - goal| < 0.25) and the goal (< 0.3) are discs in the
+    # p-plane; aimed depends on the heading th and cannot be drawn there.
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    import mdl
+    from mdl.interpreter import simulate
+    from mdl.plot import _goal, _surfaces
+    from mdl.system import CompiledSystem
+
+    model = mdl.check(path=PROGRAMS / "unicycle.mdl")
+    system = CompiledSystem(model)
+    modes = tuple(m for m in model.modes if m.key in ("(go, near[1])", "(left, aimed)"))
+    trace = simulate(model, modes)
+    fig, ax = plt.subplots()
+    box = ((3.0, 5.0), (2.0, 4.0))
+    _goal(ax, model, system, box)
+    _surfaces(ax, model, trace, system, box)
+    labels = [line.get_label() for line in ax.get_lines()]
+    assert labels == ["goal", "surface of near[1]"]
+    # The drawn zero contour of near[1] is the circle of radius 0.25 around the goal (4, 3).
+    drawn = [c for c in ax.collections if c.get_linestyle() and c.get_linewidth()[0] == 0.8][-1]
+    ring = np.vstack([path.vertices for path in drawn.get_paths()])
+    assert np.allclose(np.hypot(ring[:, 0] - 4, ring[:, 1] - 3), 0.25, atol=0.01)
+    plt.close(fig)
+
+
 def test_plot_to_an_unwritable_path_is_an_error_not_a_traceback(tmp_path, capsys):
     code, _out, err = mdl_run(capsys, PLANAR, "--modes", "(k1, xi1[3])", "--plot", str(tmp_path / "no" / "run.png"))
     assert code == 3
