@@ -100,8 +100,7 @@ def run_mode(cm: CompiledMode, X0: np.ndarray, sim: SimSettings, budget=None) ->
             # Not under a wall-clock limit: the kernels do not look at the clock inside a
             # mode, and --time-limit promises to stop there.
             strict = budget is not None and budget.deadline is not None
-            handoff = _handoff(cm, sim) if sim.backend == "auto" and not strict else None
-            out = _run_continuous(cm, X0, sim, budget, handoff)
+            out = _run_continuous(cm, X0, sim, budget, handoff=sim.backend == "auto" and not strict)
         else:
             out = _run_discrete(cm, X0, sim)
         fin = out["cause"] <= NOOP
@@ -116,27 +115,16 @@ def _kernel_for(cm: CompiledMode, B: int, sim: SimSettings):
         return None
     if sim.backend == "auto" and B < (COMPILED_MIN_AFFINE if cm.affine is not None else COMPILED_MIN_BATCH):
         return None
+    return _compiled(cm)
+
+
+def _compiled(cm: CompiledMode):
+    """(module, mode index) of the compiled kernels, or None when the model has none."""
     k = cm.system.mode_index.get(cm.mode.key)
     if k is None:
         return None
     module = cm.system.kernels
     return None if module is None else (module, k)
-
-
-def _handoff(cm: CompiledMode, sim: SimSettings):
-    """For _run_continuous: run rows from their start states on the compiled kernels
-    (the result dict of run_mode), or None when the model has none."""
-
-    def run(X0: np.ndarray) -> dict | None:
-        k = cm.system.mode_index.get(cm.mode.key)
-        module = None if k is None else cm.system.kernels
-        if module is None:
-            return None
-        from .kernels import run_compiled
-
-        return run_compiled(module, cm, k, X0, sim)
-
-    return run
 
 
 def _on_surface(cm: CompiledMode, Y: np.ndarray, m: np.ndarray, tol: float) -> np.ndarray:
@@ -416,8 +404,8 @@ def _unpack(bits: np.ndarray, count: int) -> np.ndarray:
     return np.stack([((bits >> i) & 1).astype(float) for i in range(count)], axis=1)
 
 
-def _run_continuous(cm: CompiledMode, X0: np.ndarray, sim: SimSettings, budget=None, handoff=None) -> dict:
-    # handoff (see _handoff): takes over the rows still running after HANDOFF_STEPS steps.
+def _run_continuous(cm: CompiledMode, X0: np.ndarray, sim: SimSettings, budget=None, handoff=False) -> dict:
+    # handoff: the rows still running after HANDOFF_STEPS steps go to the compiled kernels.
     B, n = X0.shape
     lay = cm.layout
     out = _new_outcome(B, n)
@@ -456,12 +444,12 @@ def _run_continuous(cm: CompiledMode, X0: np.ndarray, sim: SimSettings, budget=N
         if budget is not None and budget.reason() is not None:
             _finish(out, rows, Ya, DEADLINE, lay, None)
             return out
-        if handoff is not None and step == HANDOFF_STEPS:
-            rest = handoff(X0[rows])
-            if rest is not None:
-                for key, value in rest.items():
-                    out[key][rows] = value
-                return out
+        if handoff and step == HANDOFF_STEPS and (kernel := _compiled(cm)) is not None:
+            from .kernels import run_compiled
+
+            for key, value in run_compiled(kernel[0], cm, kernel[1], X0[rows], sim).items():
+                out[key][rows] = value
+            return out
         t = Ya[:, n]
         Y1, h, h_try, seg = flow.step(Ya, h_try, T - t, F0, segment=True)
         F1 = seg.f1
