@@ -27,7 +27,7 @@ import numpy as np
 import scipy.integrate as si
 
 import mdl
-from mdl.learner import learn
+from mdl.learn.learner import learn
 
 ROOT = Path(__file__).resolve().parent.parent
 A = {1: np.array([[1.0, 0.1], [0.0, -1.0]]), 2: np.array([[-1.0, 0.0], [-0.2, 2.0]])}

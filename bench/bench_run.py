@@ -34,9 +34,9 @@ import numpy as np
 import scipy.integrate as si
 
 import mdl
-from mdl.explorer import Explorer, explore
-from mdl.simulator import run_mode
-from mdl.system import CompiledSystem
+from mdl.learn.explorer import Explorer, explore
+from mdl.sim.simulator import run_mode
+from mdl.sim.system import CompiledSystem
 
 ROOT = Path(__file__).resolve().parent.parent
 BACKEND = None  # set by --backend

@@ -16,7 +16,7 @@ import warnings
 import numpy as np
 
 import mdl
-from mdl.errors import MdlError
+from mdl.base.errors import MdlError
 
 STATES = np.array([[0.0], [1.0], [-2.5], [1e6], [-1e-9]])
 
@@ -27,8 +27,8 @@ def _states(n: int) -> np.ndarray:
 
 def compile_all(model) -> None:
     """Build and evaluate every compiled callable of the model on a few states."""
-    from mdl.kernels import build_source
-    from mdl.system import CompiledSystem
+    from mdl.sim.kernels import build_source
+    from mdl.sim.system import CompiledSystem
 
     system = CompiledSystem(model)
     X = _states(model.system.n)

@@ -7,10 +7,10 @@ The public API is small, one function per pipeline stage::
     text = mdl.format(module)         # -> canonical MDL text
 """
 
-from .checker import check
-from .errors import CheckError, ExitCode, MdlError, MdlRuntimeError, MdlSyntaxError, Span
-from .parser import parse, parse_file
-from .printer import format_module as format
+from .model.checker import check
+from .base.errors import CheckError, ExitCode, MdlError, MdlRuntimeError, MdlSyntaxError, Span
+from .lang.parser import parse, parse_file
+from .lang.printer import format_module as format
 
 __version__ = "0.1.0"
 

@@ -1,5 +1,5 @@
 """``python -m mdl``: the same as the ``mdl`` command."""
 
-from .cli import entry
+from .ui.cli import entry
 
 entry()

@@ -14,8 +14,8 @@ from numpy.random import default_rng  # imported here: a lazy import inside the 
 import pytest
 
 import mdl
-from mdl.compiler import compile_expr, compile_margin, jvp
-from mdl.model import Const, LearnSettings, RepeatModel, SimSettings
+from mdl.sim.compiler import compile_expr, compile_margin, jvp
+from mdl.model.ir import Const, LearnSettings, RepeatModel, SimSettings
 
 PROGRAMS = Path(__file__).resolve().parent.parent / "programs"
 PLANAR_MODES = [f"(k1, xi1[{j}])" for j in range(1, 6)] + [f"(k2, xi2[{j}])" for j in range(1, 6)]

@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 import mdl
-from mdl.compiler import affine_degree, compile_expr, compile_margin, jvp
-from mdl.model import ClockRef, Const
+from mdl.sim.compiler import affine_degree, compile_expr, compile_margin, jvp
+from mdl.model.ir import ClockRef, Const
 
 E = math.e
 PI = math.pi

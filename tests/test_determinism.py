@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 
 import mdl
-from mdl.learner import learn
+from mdl.learn.learner import learn
 
 REPO = Path(__file__).resolve().parents[1]
 PROGRAMS = REPO / "programs"

@@ -19,10 +19,10 @@ import numpy as np
 import pytest
 
 import mdl
-from mdl.cli import main
-from mdl.model import SimSettings
-from mdl.simulator import CAUSES, run_mode
-from mdl.system import CompiledSystem
+from mdl.ui.cli import main
+from mdl.model.ir import SimSettings
+from mdl.sim.simulator import CAUSES, run_mode
+from mdl.sim.system import CompiledSystem
 
 CASES = sorted((Path(__file__).resolve().parent / "cases" / "faults").glob("*.mdl"))
 EXPECT = re.compile(r"// expect: (\w+) at t = (\S+) \+- (\S+)")

@@ -28,8 +28,8 @@ from hypothesis import HealthCheck, Phase, example, given, settings
 from hypothesis import strategies as st
 
 import mdl
-from mdl import ast
-from mdl.cli import main
+from mdl.lang import ast
+from mdl.ui.cli import main
 
 REPO = Path(__file__).resolve().parents[1]
 PROGRAMS = sorted((REPO / "programs").glob("*.mdl"))

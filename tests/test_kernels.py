@@ -22,8 +22,8 @@ import pytest
 import scipy.integrate
 
 import mdl
-from mdl.simulator import CAUSES, TIME_LIMIT, run_mode
-from mdl.system import CompiledSystem
+from mdl.sim.simulator import CAUSES, TIME_LIMIT, run_mode
+from mdl.sim.system import CompiledSystem
 
 PROGRAMS = Path(__file__).resolve().parent.parent / "programs"
 REL = 1e-9
@@ -116,18 +116,18 @@ def test_rows_still_running_after_the_handoff_step_finish_on_the_kernels(monkeyp
     # A small batch starts on numpy ("auto"); the rows still running after HANDOFF_STEPS
     # steps start again on the compiled kernels.  Moved to step 2 here, so that most rows of
     # every corner mode are handed over: the merged result must be the numpy one.
-    import mdl.kernels
-    import mdl.simulator
+    import mdl.sim.kernels
+    import mdl.sim.simulator
 
-    monkeypatch.setattr(mdl.simulator, "HANDOFF_STEPS", 2)
+    monkeypatch.setattr(mdl.sim.simulator, "HANDOFF_STEPS", 2)
     calls = []
-    real = mdl.kernels.run_compiled
+    real = mdl.sim.kernels.run_compiled
 
     def counting(module, cm, k, X0, sim):
         calls.append(X0.shape[0])
         return real(module, cm, k, X0, sim)
 
-    monkeypatch.setattr(mdl.kernels, "run_compiled", counting)
+    monkeypatch.setattr(mdl.sim.kernels, "run_compiled", counting)
     model = mdl.check(CORNERS, file="corners.mdl")
     system = CompiledSystem(model)
     rng = np.random.default_rng(3)
@@ -229,16 +229,16 @@ def test_discrete_problems_run_on_numpy_whatever_the_backend():
 def test_a_compile_is_announced_once_and_only_when_numba_has_no_cache(tmp_path, monkeypatch):
     import types
 
-    import mdl.kernels
-    import mdl.system
+    import mdl.sim.kernels
+    import mdl.sim.system
 
     heard = []
-    monkeypatch.setattr(mdl.system, "compile_notice", heard.append)
-    monkeypatch.setattr(mdl.kernels, "_NOTICED", set())
+    monkeypatch.setattr(mdl.sim.system, "compile_notice", heard.append)
+    monkeypatch.setattr(mdl.sim.kernels, "_NOTICED", set())
     cold = types.SimpleNamespace(__name__="mdl_kernel_cold", __file__=str(tmp_path / "mdl_kernel_cold.py"))
     warm = types.SimpleNamespace(__name__="mdl_kernel_warm", __file__=str(tmp_path / "mdl_kernel_warm.py"))
     (tmp_path / "__pycache__").mkdir()
     (tmp_path / "__pycache__" / "mdl_kernel_warm.run_batch-1873.py311.nbi").write_bytes(b"")
     for module in (cold, warm, cold):
-        mdl.kernels._notice_compile(module)
+        mdl.sim.kernels._notice_compile(module)
     assert heard == [f"compiling the kernels of this model (once, 15-35 s; cached in {tmp_path})"]

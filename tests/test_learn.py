@@ -1,13 +1,13 @@
-"""Acceptance tests of ``mdl.learner.learn`` (explorer, DP, Q-learning) against oracles.
+"""Acceptance tests of ``mdl.learn.learner.learn`` (explorer, DP, Q-learning) against oracles.
 
 The oracle of optimality is an exhaustive enumeration of every mode string of at most N
 modes, written here and not through the explorer: the strings of one length run together
-as one batch per mode on ``mdl.simulator.run_mode``, from the exact end states of their
+as one batch per mode on ``mdl.sim.simulator.run_mode``, from the exact end states of their
 prefixes (no merging), under the interpreter's rules -- a program may stop after any
 number of modes and pays the terminal cost where it stops; a mode ending on the goal set
 ends the program; chi-infinity costs inf; the k-th mode is weighted gamma^k (per mode) or
 gamma^t at its start time (per time).  A sample of strings is re-run one by one through
-``mdl.interpreter.simulate`` to show that the enumeration follows the interpreter.
+``mdl.sim.interpreter.simulate`` to show that the enumeration follows the interpreter.
 
 The mazes of Section 2.3 are checked against a Dijkstra search on the grid (primitive
 moves) and over mode strings (the 45 modes), both written here, and the state count of
@@ -27,11 +27,11 @@ import numpy as np
 import pytest
 
 import mdl
-from mdl.interpreter import simulate
-from mdl.learner import learn
-from mdl.model import Model
-from mdl.simulator import NOOP, run_mode
-from mdl.system import CompiledSystem
+from mdl.sim.interpreter import simulate
+from mdl.learn.learner import learn
+from mdl.model.ir import Model
+from mdl.sim.simulator import NOOP, run_mode
+from mdl.sim.system import CompiledSystem
 
 PROGRAMS = Path(__file__).resolve().parent.parent / "programs"
 REL = 1e-9  # relative agreement of costs computed along different paths
@@ -725,7 +725,7 @@ def test_state_limit_keeps_the_best_program_over_the_part_explored():
 
 
 def test_explore_alone_still_raises_the_state_limit():
-    from mdl.explorer import Explorer, StateLimit, explore
+    from mdl.learn.explorer import Explorer, StateLimit, explore
 
     model = shipped("planar")
     ex = Explorer(model, max_states=100)

@@ -1,6 +1,6 @@
 """Tests of ``mdl learn`` (mdl/cli.py, mdl/emit.py): output, provenance, files, exit codes.
 
-Each test calls ``mdl.cli.main(argv)`` in-process from a temporary working directory and
+Each test calls ``mdl.ui.cli.main(argv)`` in-process from a temporary working directory and
 checks the exit code, stdout and stderr apart.  The program text goes to stdout (or to
 ``-o``), tables and diagnostics to stderr; exit codes (README): 0 ok, 1 bad input, 2 usage,
 3 runtime failure (state limit, learning incomplete).  No run may print a traceback.
@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from mdl.cli import main
+from mdl.ui.cli import main
 
 PROGRAMS = Path(__file__).resolve().parent.parent / "programs"
 PLANAR = str(PROGRAMS / "planar.mdl")

@@ -22,14 +22,14 @@ import pytest
 import scipy.linalg
 
 import mdl
-from mdl.errors import MdlRuntimeError
-from mdl.interpreter import simulate
-from mdl.learner import learn
-from mdl.robust import (
+from mdl.base.errors import MdlRuntimeError
+from mdl.sim.interpreter import simulate
+from mdl.learn.learner import learn
+from mdl.analysis.robust import (
     Optimality, RobustReport, analyse, monte_carlo, optimality, plot_robust, robust_json, robust_text,
     sensitivity,
 )
-from mdl.system import CompiledSystem
+from mdl.sim.system import CompiledSystem
 
 PROGRAMS = Path(__file__).resolve().parent.parent / "programs"
 FIXED = "(k2, xi2[3]) (k1, xi1[3]) (k2, xi2[1])"

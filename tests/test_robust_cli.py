@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from mdl.cli import main
+from mdl.ui.cli import main
 
 PLANAR = str(Path(__file__).resolve().parent.parent / "programs" / "planar.mdl")
 MODES = "(k2, xi2[3]) (k1, xi1[3]) (k2, xi2[1])"

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 import mdl
-from mdl.cli import main
+from mdl.ui.cli import main
 
 REPO = Path(__file__).resolve().parents[1]
 PROGRAMS = sorted((REPO / "programs").glob("*.mdl"))

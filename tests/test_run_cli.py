@@ -1,6 +1,6 @@
 """Tests of ``mdl run`` (mdl/cli.py): options, output channels and exit codes.
 
-Each test calls ``mdl.cli.main(argv)`` in-process and checks the exit code, stdout and
+Each test calls ``mdl.ui.cli.main(argv)`` in-process and checks the exit code, stdout and
 stderr apart.  Exit codes (README): 0 ok, 1 bad input (with ``file:line:col: error:`` and a
 caret), 2 usage, 3 a run that ends in chi-infinity.  No run may print a traceback.
 """
@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from mdl.cli import main
+from mdl.ui.cli import main
 
 PROGRAMS = Path(__file__).resolve().parent.parent / "programs"
 PLANAR = str(PROGRAMS / "planar.mdl")
@@ -219,9 +219,9 @@ def test_plot_draws_sets_of_the_plane_only_where_they_do_not_depend_on_other_sta
     import matplotlib.pyplot as plt
 
     import mdl
-    from mdl.interpreter import simulate
-    from mdl.plot import _goal, _surfaces
-    from mdl.system import CompiledSystem
+    from mdl.sim.interpreter import simulate
+    from mdl.ui.plot import _goal, _surfaces
+    from mdl.sim.system import CompiledSystem
 
     model = mdl.check(path=PROGRAMS / "unicycle.mdl")
     system = CompiledSystem(model)

@@ -18,16 +18,16 @@ from pathlib import Path
 import pytest
 
 import mdl
-import mdl.simulator
-from mdl.errors import MdlError
-from mdl.interpreter import simulate
-from mdl.kernels import build_source
-from mdl.model import SimSettings
-from mdl.system import CompiledSystem
+import mdl.sim.simulator
+from mdl.base.errors import MdlError
+from mdl.sim.interpreter import simulate
+from mdl.sim.kernels import build_source
+from mdl.model.ir import SimSettings
+from mdl.sim.system import CompiledSystem
 
 REPO = Path(__file__).resolve().parents[1]
 # mdl's own read-only resources: the grammar, and the driver text the kernel source embeds.
-OWN = {(REPO / "grammars" / "mdl.lark").resolve(), (Path(mdl.__file__).parent / "_driver.py").resolve()}
+OWN = {(REPO / "grammars" / "mdl.lark").resolve(), (Path(mdl.__file__).parent / "sim" / "_driver.py").resolve()}
 PROGRAMS = sorted((REPO / "programs").glob("*.mdl"))
 CASES = sorted((REPO / "tests" / "cases").rglob("*.mdl"))
 
@@ -143,7 +143,7 @@ def warm_up():
 def test_a_file_reads_only_itself_and_its_includes(path, monkeypatch):
     # Files are read before any step is taken; 5000 steps keep the stiff cases (200000
     # numpy steps: a minute) short.
-    monkeypatch.setattr(mdl.simulator, "MAX_STEPS", 5000)
+    monkeypatch.setattr(mdl.sim.simulator, "MAX_STEPS", 5000)
     events = audited(handle, path)
     assert violations(events, includes_of(path)) == []
     opened = {Path(a[0]).resolve() for e, a in events if e == "open" and not isinstance(a[0], int)}

@@ -23,11 +23,11 @@ import scipy.optimize
 import scipy.special
 
 import mdl
-from mdl.flows import AffineFlow, RungeKuttaFlow
-from mdl.interpreter import simulate
-from mdl.model import ModeModel
-from mdl.simulator import CAUSES, NOOP, Outcome, run_mode
-from mdl.system import CompiledSystem
+from mdl.sim.flows import AffineFlow, RungeKuttaFlow
+from mdl.sim.interpreter import simulate
+from mdl.model.ir import ModeModel
+from mdl.sim.simulator import CAUSES, NOOP, Outcome, run_mode
+from mdl.sim.system import CompiledSystem
 
 PROGRAMS = Path(__file__).resolve().parent.parent / "programs"
 

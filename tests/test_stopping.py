@@ -20,13 +20,13 @@ from pathlib import Path
 import pytest
 
 import mdl
-from mdl import report
-from mdl.cli import main
-from mdl.dp import solve
-from mdl.explorer import Explorer, explore
-from mdl.interpreter import simulate
-from mdl.learner import learn
-from mdl.stopping import Budget, Stopped, catch_sigint
+from mdl.ui import report
+from mdl.ui.cli import main
+from mdl.learn.dp import solve
+from mdl.learn.explorer import Explorer, explore
+from mdl.sim.interpreter import simulate
+from mdl.learn.learner import learn
+from mdl.base.stopping import Budget, Stopped, catch_sigint
 
 PROGRAMS = Path(__file__).resolve().parent.parent / "programs"
 PLANAR = str(PROGRAMS / "planar.mdl")

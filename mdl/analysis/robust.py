@@ -23,14 +23,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .dp import solve
-from .errors import MdlRuntimeError
-from .explorer import Explorer, explore
-from .interpreter import simulate
-from .model import Model, ModeModel, ProgramModel
+from ..learn.dp import solve
+from ..base.errors import MdlRuntimeError
+from ..learn.explorer import Explorer, explore
+from ..sim.interpreter import simulate
+from ..model.ir import Model, ModeModel, ProgramModel
 from .sensitivity import Sensitivity, Switch, mode_string, sensitivity
-from .simulator import CAUSES, NOOP, run_mode
-from .system import CompiledSystem
+from ..sim.simulator import CAUSES, NOOP, run_mode
+from ..sim.system import CompiledSystem
 
 __all__ = [
     "MonteCarlo",
@@ -468,7 +468,7 @@ def robust_json(report: RobustReport) -> str:
 
 def robust_text(report: RobustReport) -> str:
     """The plain lines ``mdl robust`` prints on stdout (numbers by mdl.report.short)."""
-    from .report import short, vec  # lazily: mdl.report brings rich with it
+    from ..ui.report import short, vec  # lazily: mdl.report brings rich with it
 
     s = report.sensitivity
     out = [f"status: {report.status} ({report.message})", f"program: {' '.join(report.program)}",
@@ -494,6 +494,6 @@ def robust_text(report: RobustReport) -> str:
 
 def plot_robust(model: Model, report: RobustReport, path) -> None:
     """Draw the report to PNG or SVG: see mdl/robust_plot.py."""
-    from .robust_plot import plot_robust as draw
+    from ..ui.robust_plot import plot_robust as draw
 
     draw(model, report, path)

@@ -9,7 +9,7 @@ import sys
 from rich.console import Console
 from rich.table import Table
 
-from .interpreter import Trace
+from ..sim.interpreter import Trace
 
 # Wide enough for a segment table when stderr is a file or a pipe (rich assumes 80).
 stderr = Console(stderr=True, highlight=False, width=None if sys.stderr.isatty() else 140)

@@ -16,7 +16,7 @@ import tokenize
 
 import numpy as np
 
-from .model import Apply, ClockRef, Const, InputRef, Ir, StateRef
+from ..model.ir import Apply, ClockRef, Const, InputRef, Ir, StateRef
 
 
 class Unsupported(Exception):

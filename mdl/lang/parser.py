@@ -11,15 +11,15 @@ from lark import Lark, Token, Transformer, v_args
 from lark.exceptions import UnexpectedCharacters, UnexpectedEOF, UnexpectedInput, UnexpectedToken, VisitError
 
 from . import ast
-from .errors import MdlError, MdlSyntaxError, Span
-from .limits import limit, limit_hint
+from ..base.errors import MdlError, MdlSyntaxError, Span
+from ..base.limits import limit, limit_hint
 
 
 
 def grammar_path() -> Path:
     """Where ``mdl.lark`` is: inside the package in a wheel, at the top of a checkout."""
     here = Path(__file__).resolve().parent
-    for candidate in (here / "grammars" / "mdl.lark", here.parent / "grammars" / "mdl.lark"):
+    for candidate in (here.parent / "grammars" / "mdl.lark", here.parent.parent / "grammars" / "mdl.lark"):
         if candidate.is_file():
             return candidate
     raise FileNotFoundError("grammars/mdl.lark is missing from the installation")

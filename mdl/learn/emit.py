@@ -6,11 +6,11 @@ import math
 import os
 from pathlib import Path
 
-from . import ast
+from ..lang import ast
 from .learner import LearnResult
-from .model import Model
-from .printer import format_module
-from .report import short
+from ..model.ir import Model
+from ..lang.printer import format_module
+from ..ui.report import short
 
 
 def _ref(key: str) -> ast.Ref:

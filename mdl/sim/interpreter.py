@@ -14,10 +14,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import MdlRuntimeError
-from .model import Model, ModeModel, ProgramModel, SimSettings
+from ..base.errors import MdlRuntimeError
+from ..model.ir import Model, ModeModel, ProgramModel, SimSettings
 from .simulator import CAUSES, INTERRUPT, MAX_STEPS, NOOP, run_mode
-from .stopping import INTERRUPTED, Budget
+from ..base.stopping import INTERRUPTED, Budget
 from .system import CompiledSystem
 
 

@@ -5,9 +5,9 @@ from __future__ import annotations
 import dataclasses
 import difflib
 
-from . import ast
-from .errors import CheckError
-from .model import NUM, Const, LearnSettings, SimSettings
+from ..lang import ast
+from ..base.errors import CheckError
+from .ir import NUM, Const, LearnSettings, SimSettings
 from .typecheck import Scope, lower
 
 # key -> (kind, lower bound, upper bound or choices)

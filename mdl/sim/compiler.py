@@ -13,8 +13,8 @@ from typing import Callable
 
 import numpy as np
 
-from . import ops
-from .model import Apply, ClockRef, Const, InputRef, Ir, StateRef
+from ..model import ops
+from ..model.ir import Apply, ClockRef, Const, InputRef, Ir, StateRef
 
 Fn = Callable[..., np.ndarray]
 _ELEMENTWISE_BINARY = {"add": np.add, "sub": np.subtract, "div": np.divide, "pow": np.power, "scale": np.multiply}

@@ -7,12 +7,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .compiler import compile_margin
-from .interpreter import Trace
-from .model import ClockRef, Model
-from .simulator import sample_segment
-from .system import CompiledSystem
-from .typecheck import uses
+from ..sim.compiler import compile_margin
+from ..sim.interpreter import Trace
+from ..model.ir import ClockRef, Model
+from ..sim.simulator import sample_segment
+from ..sim.system import CompiledSystem
+from ..model.typecheck import uses
 
 
 def _pyplot():

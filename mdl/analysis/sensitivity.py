@@ -39,10 +39,10 @@ import numpy as np
 import scipy.integrate
 import scipy.linalg
 
-from .errors import MdlRuntimeError
-from .interpreter import Trace, simulate
-from .model import Apply, ClockRef, InputRef, Model, ModeModel, ProgramModel, StateRef
-from .system import CompiledMode, CompiledSystem
+from ..base.errors import MdlRuntimeError
+from ..sim.interpreter import Trace, simulate
+from ..model.ir import Apply, ClockRef, InputRef, Model, ModeModel, ProgramModel, StateRef
+from ..sim.system import CompiledMode, CompiledSystem
 
 H_CS = 1e-30  # complex step: exact first derivatives, no cancellation
 VAR_RTOL, VAR_ATOL = 1e-12, 1e-13  # the variational equation: an analysis, not the hot path

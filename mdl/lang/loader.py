@@ -10,8 +10,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from . import ast
-from .errors import CheckError, MdlError
-from .limits import limit, limit_hint
+from ..base.errors import CheckError, MdlError
+from ..base.limits import limit, limit_hint
 from .parser import parse, parse_file
 
 

@@ -14,12 +14,12 @@ from pathlib import Path
 
 import click
 
-from . import __version__
-from .checker import check
-from .errors import ExitCode, MdlError
-from .parser import parse_file
-from .printer import format_module
-from .stopping import INTERRUPTED, Budget, catch_sigint
+from .. import __version__
+from ..model.checker import check
+from ..base.errors import ExitCode, MdlError
+from ..lang.parser import parse_file
+from ..lang.printer import format_module
+from ..base.stopping import INTERRUPTED, Budget, catch_sigint
 
 
 def _report(err: MdlError) -> None:
@@ -28,7 +28,7 @@ def _report(err: MdlError) -> None:
 
 def _compile_notices(show: bool) -> None:
     """Say on stderr when a model's kernels are compiled (a first run waits 15-35 s)."""
-    from . import system
+    from ..sim import system
 
     system.compile_notice = (lambda message: click.echo(f"mdl: {message}", err=True)) if show else None
 
@@ -172,7 +172,7 @@ def _load_for_run(file: str, modes: str | None):
     except MdlError as err:
         if err.span is not None and err.span.file == MODES_FILE:
             # Point into the option's own text, not the synthetic statement around it.
-            from .errors import Span
+            from ..base.errors import Span
 
             shift = len(MODES_PREFIX)
             sp = err.span
@@ -234,7 +234,7 @@ def run_cmd(file, program_name, modes, x0, as_json, plot_file, allow_incomplete,
       mdl run programs/planar.mdl --modes "(k2, xi2[3]) (k1, xi1[3])" --json
     """
     from . import report
-    from .interpreter import simulate
+    from ..sim.interpreter import simulate
 
     _compile_notices(not quiet)
     model = _load_for_run(file, modes)
@@ -293,8 +293,8 @@ def learn_cmd(file, horizon, method, seed, max_states, time_limit, output, plot_
       mdl learn programs/maze45.mdl --method dp -o maze45_best.mdl --plot maze45.png
     """
     from . import report
-    from .emit import program_text
-    from .learner import learn
+    from ..learn.emit import program_text
+    from ..learn.learner import learn
 
     _compile_notices(not quiet)
     model = check(path=file)
@@ -374,7 +374,7 @@ def robust_cmd(file, program_name, modes, x0, radius, samples, opt_samples, hori
     """
     import numpy as np
 
-    from .robust import analyse, plot_robust, robust_json, robust_text
+    from ..analysis.robust import analyse, plot_robust, robust_json, robust_text
 
     _compile_notices(True)
     model = _load_for_run(file, modes)

@@ -14,7 +14,7 @@ from typing import Union
 
 import numpy as np
 
-from .errors import NO_SPAN, Span
+from ..base.errors import NO_SPAN, Span
 
 
 @dataclass(frozen=True)

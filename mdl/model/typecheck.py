@@ -7,10 +7,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import ast, ops
-from .errors import CheckError
-from .limits import limit, limit_hint
-from .model import BOOL, NUM, Apply, ClockRef, Const, InputRef, Ir, StateRef, Type
+from ..lang import ast
+from . import ops
+from ..base.errors import CheckError
+from ..base.limits import limit, limit_hint
+from .ir import BOOL, NUM, Apply, ClockRef, Const, InputRef, Ir, StateRef, Type
 
 CLOCKS = {"t": "continuous", "steps": "discrete", "dist": None}
 ARITY = {

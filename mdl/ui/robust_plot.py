@@ -7,9 +7,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .model import Model
+from ..model.ir import Model
 from .plot import _pyplot, trace_paths
-from .system import CompiledSystem
+from ..sim.system import CompiledSystem
 
 
 def _plane(v: np.ndarray) -> np.ndarray:

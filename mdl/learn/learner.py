@@ -13,13 +13,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from .dp import solve
-from .errors import MdlError, MdlRuntimeError
+from ..base.errors import MdlError, MdlRuntimeError
 from .explorer import Explorer, Layers, StateLimit, Stats, explore, partial_layers
-from .interpreter import Trace, simulate
-from .model import Apply, Const, Model, ModeModel
+from ..sim.interpreter import Trace, simulate
+from ..model.ir import Apply, Const, Model, ModeModel
 from .qlearn import q_learn, q_program
-from .stopping import STATE_LIMIT, Budget, Stopped
-from .system import CompiledSystem
+from ..base.stopping import STATE_LIMIT, Budget, Stopped
+from ..sim.system import CompiledSystem
 
 
 @dataclass(frozen=True)

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .flows import STEP_SINGULAR, AffineFlow, RungeKuttaFlow
-from .model import SimSettings
+from ..model.ir import SimSettings
 from .system import CompiledMode
 
 # Termination causes of one mode, as small integers in batched results.

@@ -14,8 +14,8 @@ from functools import cached_property
 import numpy as np
 
 from .compiler import Fn, affine_degree, compile_expr, compile_margin
-from .model import BOOL, NUM, Apply, ClockRef, Const, InputRef, Model, ModeModel
-from .typecheck import uses
+from ..model.ir import BOOL, NUM, Apply, ClockRef, Const, InputRef, Model, ModeModel
+from ..model.typecheck import uses
 
 # Called with a message just before a model's kernels are compiled because numba's disk
 # cache does not hold them yet (15-35 s, once); the command line shows it, so that the

@@ -17,11 +17,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import MdlError, MdlRuntimeError
-from .model import Model, SimSettings
-from .simulator import CAUSES, NOOP, run_mode
-from .stopping import STATE_LIMIT, Budget
-from .system import CompiledSystem
+from ..base.errors import MdlError, MdlRuntimeError
+from ..model.ir import Model, SimSettings
+from ..sim.simulator import CAUSES, NOOP, run_mode
+from ..base.stopping import STATE_LIMIT, Budget
+from ..sim.system import CompiledSystem
 
 CHI = -1  # the absorbing chi-infinity state
 UNKNOWN = -2  # transition not integrated yet

@@ -21,7 +21,7 @@ import numpy as np
 
 from .codegen import Emitter, Unsupported, check_source
 from .flows import _A, _A_EXTRA, _B, _D, _E3, _E5, _STAGES
-from .model import SimSettings
+from ..model.ir import SimSettings
 from . import system as _system
 from .system import CompiledMode, CompiledSystem
 

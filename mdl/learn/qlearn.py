@@ -21,7 +21,7 @@ import numba
 import numpy as np
 
 from .explorer import CHI, UNKNOWN, Explorer, StateLimit
-from .stopping import Budget, Stopped
+from ..base.stopping import Budget, Stopped
 
 BIG = 1e300  # the pessimistic initial value: above any finite cost
 

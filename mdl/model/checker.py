@@ -9,11 +9,11 @@ from pathlib import Path
 
 import numpy as np
 
-from . import ast
-from .errors import CheckError, MdlError, Span
-from .limits import limit, limit_hint
-from .loader import Loaded, load
-from .model import (
+from ..lang import ast
+from ..base.errors import CheckError, MdlError, Span
+from ..base.limits import limit, limit_hint
+from ..lang.loader import Loaded, load
+from .ir import (
     BOOL, NUM, Clock, CostModel, GridModel, InterruptModel, LawModel, Model, ModeModel,
     ObstacleModel, ProgramModel, RepeatModel, StateRef, SystemModel, Type, Var, Apply, Const,
 )
