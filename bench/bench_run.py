@@ -1,7 +1,7 @@
 """Transitions per second of mdl's batched simulator against one solve_ivp call per transition.
 
 For the §3.1 planar system (linear modes: mdl's exact affine flow) and the unicycle
-(nonlinear: mdl's batched DOP853, compiled with numba), draw a batch of (state, mode)
+(nonlinear: DOP853 in mdl's compiled core), draw a batch of (state, mode)
 pairs from the states an N = 5 exploration reaches (``--depth``), then time:
 
 * mdl: ``run_mode`` over the whole batch, grouped by mode (as the explorer calls it);
@@ -39,7 +39,6 @@ from mdl.sim.simulator import run_mode
 from mdl.sim.system import CompiledSystem
 
 ROOT = Path(__file__).resolve().parent.parent
-BACKEND = None  # set by --backend
 RTOL = 1e-9  # set by --rtol
 
 
@@ -127,12 +126,12 @@ def bench(name: str, file: str, baseline, extra: int, pairs: int, samples: int, 
     X, modes = pairs_from_exploration(model, depth, pairs, rng)
     # The same tolerance as the baseline's solve_ivp (rtol 1e-9), so that the ratio
     # compares equal accuracy targets; the measured errors of both are printed.
-    sim = dataclasses.replace(model.simulate, rtol=RTOL, **({"backend": BACKEND} if BACKEND else {}))
-    # Warm up (compiles the numba kernels of nonlinear models once; cached on disk after).
+    sim = dataclasses.replace(model.simulate, rtol=RTOL)
+    # Warm up: the model's machine code (milliseconds) and, once per installation, the core.
     t0 = time.perf_counter()
-    system.kernels  # noqa: B018 - build (or load from the disk cache) the compiled kernels
+    system.compile_native()
     for a in range(len(model.modes)):
-        run_mode(system.modes[a], X[:5000], sim)  # large enough for the compiled path
+        run_mode(system.modes[a], X[:5000], sim)
     warm = time.perf_counter() - t0
     problem = baseline(model)
     pick = rng.choice(pairs, size=min(samples, pairs), replace=False)
@@ -185,11 +184,10 @@ def main() -> None:
     ap.add_argument("--ref-samples", type=int, default=200, help="Sample pairs checked against the reference.")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--depth", type=int, default=5, help="Draw the pairs from the states an exploration to this N reaches.")
-    ap.add_argument("--backend", choices=["auto", "numpy", "numba"], help="Override simulate.backend.")
     ap.add_argument("--rtol", type=float, default=1e-9, help="mdl's Runge-Kutta rtol (default: the baseline's).")
     args = ap.parse_args()
-    global BACKEND, RTOL
-    BACKEND, RTOL = args.backend, args.rtol
+    global RTOL
+    RTOL = args.rtol
     rng = np.random.default_rng(args.seed)
     rows = [
         bench("planar (linear, exact flow)", "planar.mdl", planar_baseline, 0, args.pairs, args.samples, args.depth, rng,

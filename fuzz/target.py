@@ -3,8 +3,9 @@
 ``one_input(data)`` must return normally or raise ``MdlError``; anything else is a bug.
 The compiled stage is exercised for real: the numpy closures of every mode (field,
 guard, margin, rate, costs) are evaluated on a few states, with warnings as errors so a
-leaking numpy warning is a failure too, and the numba source is generated and checked
-against its whitelist (not compiled: that takes seconds per model).
+leaking numpy warning is a failure too, and the model's tapes are compiled to machine code
+(milliseconds) and its first modes run on the compiled core from those states for a short
+time (a crash there would end the fuzzer: that is a finding too).
 
 Used by ``fuzz/run.py`` (the mutation driver, and atheris when it is installed).
 """
@@ -27,7 +28,9 @@ def _states(n: int) -> np.ndarray:
 
 def compile_all(model) -> None:
     """Build and evaluate every compiled callable of the model on a few states."""
-    from mdl.sim.kernels import build_source
+    import dataclasses
+
+    from mdl.sim.simulator import run_mode
     from mdl.sim.system import CompiledSystem
 
     system = CompiledSystem(model)
@@ -45,7 +48,10 @@ def compile_all(model) -> None:
             cm.holds(Y)
             cm.level(Y)
             cm.level_rate(Y)
-    build_source(system)
+    system.compile_native()
+    short = dataclasses.replace(model.simulate, time_limit=min(model.simulate.time_limit, 0.01))
+    for cm in system.modes[:8]:
+        run_mode(cm, X, short)
 
 
 def one_input(data: bytes) -> bool:

@@ -1,10 +1,10 @@
 """Numerical faults end in their documented termination cause, with the time and state
-where they happened, on both backends, and with no numpy warning reaching the user.
+where they happened, whatever the batch, and with no numpy warning reaching the user.
 
 The cases are files in tests/cases/faults/, each with its expectation on the first line:
 ``// expect: CAUSE at t = T +- TOL``.  Each is run by ``mdl run`` (exit 3, the cause in
 the JSON, the message on stderr) with RuntimeWarning turned into an error, and its mode
-is run from a batch of rows on the compiled kernels, which must agree.
+is run from a batch of rows on the compiled core, which must end every row alike.
 """
 
 from __future__ import annotations
@@ -20,7 +20,6 @@ import pytest
 
 import mdl
 from mdl.ui.cli import main
-from mdl.model.ir import SimSettings
 from mdl.sim.simulator import CAUSES, run_mode
 from mdl.sim.system import CompiledSystem
 
@@ -37,7 +36,6 @@ def expectation(path: Path) -> tuple[str, float, float]:
 def test_every_documented_cause_has_a_case():
     causes = {expectation(p)[0] for p in CASES}
     assert {"nan", "diverged", "singular", "stiff", "time_limit"} <= causes
-    assert len(COMPILED) == 4
     assert causes <= set(CAUSES)
 
 
@@ -61,28 +59,18 @@ def test_fault_ends_in_its_cause(path, capsys):
     assert "t = " in err and "chi-infinity" in err
 
 
-# The compiled backend on the Runge-Kutta cases of each kind (one kernel compile each):
-# the NaN edge found by shrinking, a singularity, stiffness, divergence.
-COMPILED = [p for p in CASES if p.stem in ("sqrt_of_negative", "division_by_zero_in_flow", "stiff",
-                                           "explosive_nonlinear")]
-
-
-@pytest.mark.parametrize("path", COMPILED, ids=[p.stem for p in COMPILED])
-def test_both_backends_agree_on_the_fault(path):
+@pytest.mark.parametrize("path", CASES, ids=[p.stem for p in CASES])
+def test_a_batch_of_the_fault_ends_every_row_alike(path):
+    # The same start 64 times in one batch of the compiled core: every row ends in the
+    # case's cause, at the same time to the last bit (rows do not depend on their batch).
     cause, t, tol = expectation(path)
     model = mdl.check(path=path)
     system = CompiledSystem(model)
     cm = system.mode(model.modes[0])
     X = np.repeat(model.system.x0[None, :], 64, axis=0)
-    outs = {}
-    for backend in ("numpy", "numba"):
-        sim = SimSettings(**{**model.simulate.__dict__, "backend": backend})
-        with warnings.catch_warnings():
-            warnings.simplefilter("error", RuntimeWarning)
-            outs[backend] = run_mode(cm, X, sim)
-    for backend, out in outs.items():
-        assert {CAUSES[c] for c in out.cause} == {cause}, backend
-        assert np.all(np.abs(out.tau - t) <= tol + 1e-12), (backend, out.tau[:3])
-    # Within the case's tolerance: the stiff case stops after a count of steps, and the two
-    # backends' steps differ in the last bits.
-    assert np.all(np.abs(outs["numba"].tau - outs["numpy"].tau) <= max(tol, 1e-9))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        out = run_mode(cm, X, model.simulate)
+    assert {CAUSES[c] for c in out.cause} == {cause}
+    assert np.all(np.abs(out.tau - t) <= tol + 1e-12), out.tau[:3]
+    assert np.all(out.tau == out.tau[0]) and np.all(out.x == out.x[0])

@@ -4,10 +4,12 @@ runs no code and reaches no network.
 Shown with a Python audit hook (PEP 578), which sees every ``open``, socket, subprocess,
 ``exec``/``compile`` and file-system change the interpreter makes, whatever the module
 doing it.  Every shipped program, every language case and a set of hostile files go
-through checking, compiling (the numpy closures and the generated kernel source) and
-running on the numpy backend while the hook records; the only files opened must be the
-MDL file and its includes, and nothing else may happen at all.  Lazy imports are done by a
-warm-up first, and module files opened by an import are told apart by the import event.
+through checking, compiling (the numpy closures, and the tapes to machine code by LLVM)
+and running on the compiled core while the hook records; the only files opened must be
+the MDL file and its includes, and nothing else may happen at all.  LLVM is reached
+through ctypes (llvmlite): those calls are allowed only inside the compilation of tapes,
+which hold no text of the file, only numbers.  Lazy imports are done by a warm-up first,
+and module files opened by an import are told apart by the import event.
 """
 
 from __future__ import annotations
@@ -21,13 +23,13 @@ import mdl
 import mdl.sim.simulator
 from mdl.base.errors import MdlError
 from mdl.sim.interpreter import simulate
-from mdl.sim.kernels import build_source
+from mdl.sim import native
 from mdl.model.ir import SimSettings
 from mdl.sim.system import CompiledSystem
 
 REPO = Path(__file__).resolve().parents[1]
-# mdl's own read-only resources: the grammar, and the driver text the kernel source embeds.
-OWN = {(REPO / "grammars" / "mdl.lark").resolve(), (Path(mdl.__file__).parent / "sim" / "_driver.py").resolve()}
+# mdl's own read-only resources: the grammar.
+OWN = {(REPO / "grammars" / "mdl.lark").resolve()}
 PROGRAMS = sorted((REPO / "programs").glob("*.mdl"))
 CASES = sorted((REPO / "tests" / "cases").rglob("*.mdl"))
 
@@ -43,31 +45,43 @@ FORBIDDEN_PREFIXES = (
 class Recorder:
     def __init__(self):
         self.active = False
+        self.in_llvm = False  # inside native.compile_tapes: llvmlite's ctypes calls
         self.events: list[tuple[str, tuple]] = []
 
     def __call__(self, event: str, args: tuple) -> None:
         if self.active:
+            if self.in_llvm and event.startswith("ctypes."):
+                event = "llvm:" + event
             self.events.append((event, args))
 
 
 RECORDER = Recorder()
 sys.addaudithook(RECORDER)  # hooks cannot be removed; it records only while active
+_compile_tapes = native.compile_tapes
+
+
+def _marked_compile(*args, **kwargs):
+    RECORDER.in_llvm = True
+    try:
+        return _compile_tapes(*args, **kwargs)
+    finally:
+        RECORDER.in_llvm = False
+
+
+native.compile_tapes = _marked_compile  # for this process: these tests only observe it
 
 
 def handle(path: Path | None, text: str | None = None) -> None:
-    """Everything an MDL file can cause without the numba compiler: check, compile, run."""
+    """Everything an MDL file can cause: check, compile (closures and machine code), run."""
     try:
         model = mdl.check(text, path=path) if path is not None else mdl.check(text, file="hostile.mdl")
     except MdlError:
         return
     system = CompiledSystem(model)
-    try:
-        build_source(system)  # the kernel text, checked against its whitelist
-    except MdlError:
-        pass
+    system.compile_native()  # the tapes to machine code
     if not model.modes:
         return
-    sim = SimSettings(**{**model.simulate.__dict__, "backend": "numpy", "time_limit": 1.0})
+    sim = SimSettings(**{**model.simulate.__dict__, "time_limit": 1.0})
     for program in list(model.programs.values())[:1] or [tuple(model.modes[:2])]:
         simulate(model, program, system=system, sim=sim)
 

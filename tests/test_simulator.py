@@ -1,12 +1,13 @@
-"""Tests of mdl/simulator.py and mdl/flows.py: one mode from a batch of states.
+"""Tests of mdl/sim/simulator.py and the compiled core: one mode from a batch of states.
 
 Accuracy is checked against truth computed independently of the simulator: closed forms
 worked out by hand, ``scipy.linalg.expm``, complete elliptic integrals, ``scipy.integrate``
 (``quad`` for running costs and arc lengths, ``solve_ivp`` with a terminal event at tight
 tolerance for nonlinear flows).  Semantics (design §3) get one test each: no-ops at entry,
 the right-limit rule on the interrupt surface, crossings inside one integrator step,
-chi-infinity causes, edge semantics and discrete stepping.  Every model here runs on the
-numpy backend; tests/test_kernels.py compares the compiled one with it.
+chi-infinity causes, edge semantics and discrete stepping.  Continuous modes run on the
+compiled core (mdl/sim/driver.py), the one implementation of these rules; discrete ones on
+the numpy closures.
 """
 
 from __future__ import annotations
@@ -23,7 +24,8 @@ import scipy.optimize
 import scipy.special
 
 import mdl
-from mdl.sim.flows import AffineFlow, RungeKuttaFlow
+from mdl.sim import driver
+from mdl.sim.affine import AffineFlow
 from mdl.sim.interpreter import simulate
 from mdl.model.ir import ModeModel
 from mdl.sim.simulator import CAUSES, NOOP, Outcome, run_mode
@@ -51,9 +53,9 @@ def planar_text(law: str, cond: str, extra: str = "", edge: bool = False) -> str
 
 
 def build(text: str | None = None, path: str | None = None, **sim):
-    """A checked model with ``simulate`` settings overridden, on the numpy backend."""
+    """A checked model with ``simulate`` settings overridden."""
     model = mdl.check(text, file="t.mdl") if path is None else mdl.check(path=PROGRAMS / path)
-    settings = dataclasses.replace(model.simulate, backend="numpy", **sim)
+    settings = dataclasses.replace(model.simulate, **sim)
     return dataclasses.replace(model, simulate=settings)
 
 
@@ -107,7 +109,7 @@ def test_affine_singular_matrix_uses_the_taylor_series_exactly():
     model = build(planar_text("[x[2], -1]", "x[1] > 1.5"), event_tol=1e-14)
     cm = compiled_mode(model)
     assert cm.affine is not None
-    assert AffineFlow(cm.affine, model.simulate.time_limit)._eigen is None
+    assert AffineFlow(cm.affine, model.simulate.time_limit).eigen is None
     out = run(model, [0, 2])
     close(out.tau[0], 1.0, EXACT)
     close(out.x[0], [1.5, 1.0], EXACT)
@@ -189,22 +191,26 @@ def test_runge_kutta_pendulum_quarter_period_is_the_elliptic_integral(theta0):
 
 
 def test_dense_output_is_scipys_dop853_interpolant():
-    # One step of the batched flow and one of scipy's DOP853 from the same state with the
-    # same h: the step ends and the 7th-order dense output inside agree to rounding.
-    def pendulum(Y):
-        return np.column_stack([Y[:, 1], -np.sin(Y[:, 0]), np.ones(len(Y))])
-
+    # One step of the driver's DOP853 and one of scipy's from the same state with the same
+    # h: the step ends and the 7th-order dense output inside agree to rounding.
+    text = ("system continuous {\n  state x = [0, 0]\n  input u\n  flow x' = [x[2], u]\n}\n"
+            "law swing: u = -sin(x[1])\ninterrupt never: x[1] > 100\nmodes (swing, never)\n")
+    cm = compiled_mode(build(text))
+    md, w = cm.native, cm.layout.width
     y0, h = np.array([2.0, 0.3, 0.0]), 0.4
-    flow = RungeKuttaFlow(pendulum, 1e-3, 1e-3, t_col=2)
-    Y1, h_used, _next, seg = flow.step(y0[None], np.array([h]), np.array([10.0]), segment=True)
-    ref = scipy.integrate.DOP853(lambda t, y: pendulum(y[None])[0], 0.0, y0, 10.0, rtol=1e-3, atol=1e-3,
+    K, Fd = np.zeros((driver.RK_STAGES_EXT, w)), np.zeros((driver.RK_DENSE, w))
+    y1, tmp, out = np.zeros(w), np.zeros(w), np.zeros(w)
+    driver.rk_stages(md, y0, h, K, w, y1, tmp, False)
+    driver.dense_build(md, y0, y1, h, K, w, Fd, tmp)
+    ref = scipy.integrate.DOP853(lambda t, y: [y[1], -math.sin(y[0]), 1.0], 0.0, y0, 10.0, rtol=1e-3, atol=1e-3,
                                  first_step=h)
     ref.step()
-    assert h_used[0] == h and ref.t == h
-    close(Y1[0], ref.y, 1e-15)
+    assert ref.t == h
+    close(y1, ref.y, 1e-15)
     dense = ref.dense_output()
-    s = np.linspace(0.0, h, 9)
-    close(seg.at(np.zeros(s.size, dtype=int), s), dense(s).T, 1e-14)
+    for s in np.linspace(0.0, h, 9):
+        driver._dense_eval(y0, s, h, Fd, w, 2, out)
+        close(out, dense(s), 1e-14)
 
 
 @pytest.mark.parametrize("level", [1.0, -0.3, -1.2])
@@ -341,12 +347,12 @@ def test_a_mode_that_ended_on_its_guard_is_a_noop_when_run_again():
 def step_ends(cm, model, x0, steps: int) -> np.ndarray:
     """The states at the ends of the affine flow's first ``steps`` fixed steps from x0."""
     flow = AffineFlow(cm.affine, model.simulate.time_limit)
-    Y = np.zeros((1, cm.layout.width))
-    Y[0, : x0.size] = x0
+    Z = np.zeros(cm.layout.width + 1)
+    Z[: x0.size], Z[-1] = x0, 1.0
     ends = []
     for _ in range(steps):
-        Y, h, _next = flow.step(Y, np.array([flow.h]), np.array([np.inf]))
-        ends.append(Y[0].copy())
+        Z = flow.E @ Z  # one full step of the driver: [Y; 1] <- e^{Mh} [Y; 1]
+        ends.append(Z[:-1].copy())
     return flow.h, np.array(ends)
 
 

@@ -207,25 +207,25 @@ def test_run_time_limit_stops_a_program_that_would_run_for_days(capsys, in_tmp):
         assert segments[-1]["cause"] == "interrupt" and "incomplete: stopped before mode" in err
 
 
-SLOW_MODE = """problem slow
-system continuous {
-  state x = [0, 1]
-  input u[1]
-  flow x' = [x[2], -sin(x[1])] + [0, u[1]]
-}
-law k: u = [0]
-interrupt never: x[1] > 100
-modes (k, never)
-program p = (k, never)
-simulate { time_limit: 1000000, max_step: 0.0001 }
-"""
+def _slow_mode(n: int = 50) -> str:
+    """A mode that never meets its interrupt, in 10^-4 steps for 10^6 s, each step costly:
+    a nonlinear field of a 50-state system with a dense 50 x 50 matrix (200000 steps of it
+    take about 5 s even compiled)."""
+    rows = ", ".join("[" + ", ".join(f"{((i * 7 + j * 3) % 11 - 5) / 50}" for j in range(n)) + "]" for i in range(n))
+    return (f"problem slow\nconst A = [{rows}]\nsystem continuous {{\n  state x = [{', '.join(['0'] * n)}]\n"
+            f"  input u[{n}]\n  flow x' = u\n}}\nlaw k: u = sin(A * x) + 0.5\ninterrupt never: x[1] > 1e30\n"
+            "modes (k, never)\nprogram p = (k, never)\nsimulate { time_limit: 1000000, max_step: 0.0001 }\n")
+
+
+SLOW_MODE = _slow_mode()
 
 
 def test_run_time_limit_stops_inside_one_long_mode(capsys, in_tmp):
-    # A pendulum that never meets its interrupt, in 10^-4 steps for 10^6 s: the integrator
-    # loop itself must look at the clock (200000 steps would take a minute or more).
+    # The compiled core itself must see the clock inside the mode (stopping between
+    # modes would wait for the whole of it).
     (in_tmp / "slow.mdl").write_text(SLOW_MODE)
-    code, out, err = run_cli(capsys, "run", "slow.mdl", "--time-limit", "0.5", "-q", "--json")
+    # 2 s: the limit counts from the start of the command, imports and compiles included.
+    code, out, err = run_cli(capsys, "run", "slow.mdl", "--time-limit", "2", "-q", "--json")
     assert code == 3
     record = json.loads(out)
     assert record["cause"] == "deadline" and record["segments"][0]["cause"] == "deadline"

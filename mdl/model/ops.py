@@ -265,40 +265,33 @@ def clearance(polygons, p):
 
 
 def apply(op: str, values: list, data=None):
-    """Evaluate one model operation (see mdl/model.py ``Apply``) on batched values."""
-    if op in _BINARY:
-        return _BINARY[op](values[0], values[1])
-    if op == "cmp":
-        return compare(data, values[0], values[1])
-    if op == "neg":
-        return neg(values[0])
-    if op == "not":
-        return logical_not(values[0])
-    if op == "cond":
-        return cond(values[0], values[1], values[2])
-    if op == "stack":
-        return stack(values)
-    if op == "index":
-        return index(values[0], data)
-    if op == "call":
-        return FUNCTIONS[data](*values)
-    if op == "grid":
-        return grid_lookup(data, values[0])
-    if op == "inside":
-        return inside(data, values[0])
-    if op == "clearance":
-        return clearance(data, values[0])
-    raise KeyError(op)
+    """Evaluate one model operation (see mdl/model/ir.py ``Apply``) on batched values."""
+    return OPS[op](values, data)
 
 
-_BINARY = {
-    "add": add,
-    "sub": sub,
-    "div": div,
-    "pow": power,
-    "scale": scale,
-    "matvec": matvec,
-    "matmat": matmat,
-    "and": logical_and,
-    "or": logical_or,
+# Every operation of the expression language (``Apply.op``), with the static operand
+# ``data`` of its node: the comparison, the positions of an index, the function of a
+# call (one of FUNCTIONS), the cells of a grid, the polygons of an obstacle.  The
+# compiled form of each is in mdl/sim/tape.py, and tests/test_tape.py checks the two
+# agree for every entry of this table.
+OPS = {
+    "add": lambda v, d: add(v[0], v[1]),
+    "sub": lambda v, d: sub(v[0], v[1]),
+    "div": lambda v, d: div(v[0], v[1]),
+    "pow": lambda v, d: power(v[0], v[1]),
+    "scale": lambda v, d: scale(v[0], v[1]),
+    "matvec": lambda v, d: matvec(v[0], v[1]),
+    "matmat": lambda v, d: matmat(v[0], v[1]),
+    "and": lambda v, d: logical_and(v[0], v[1]),
+    "or": lambda v, d: logical_or(v[0], v[1]),
+    "cmp": lambda v, d: compare(d, v[0], v[1]),
+    "neg": lambda v, d: neg(v[0]),
+    "not": lambda v, d: logical_not(v[0]),
+    "cond": lambda v, d: cond(v[0], v[1], v[2]),
+    "stack": lambda v, d: stack(v),
+    "index": lambda v, d: index(v[0], d),
+    "call": lambda v, d: FUNCTIONS[d](*v),
+    "grid": lambda v, d: grid_lookup(d, v[0]),
+    "inside": lambda v, d: inside(d, v[0]),
+    "clearance": lambda v, d: clearance(d, v[0]),
 }

@@ -130,10 +130,18 @@ def _margin(ir: Ir) -> Fn:
         if op in (">", ">="):
             return lambda X, U, C: ops.sub(a(X, U, C), b(X, U, C))
         if ir.args[0].type.kind == "bool":
+            # Two conditions compared: the distance of the nearer one to flipping, signed by
+            # whether they agree.  Complex-safe abs and min keep the derivative (np.abs of a
+            # complex value is its modulus: it dropped L_f g, and every switch was grazing).
             m1, m2 = (_margin(x) for x in ir.args)
-            same = lambda X, U, C: np.minimum(np.abs(m1(X, U, C)), np.abs(m2(X, U, C))) * np.where(  # noqa: E731
-                (m1(X, U, C).real > 0) == (m2(X, U, C).real > 0), 1.0, -1.0)
-            return same if op == "==" else (lambda X, U, C: -same(X, U, C))
+
+            def same(X, U, C):
+                a, b = m1(X, U, C), m2(X, U, C)
+                agree = (np.real(a) > 0) == (np.real(b) > 0)
+                dist = ops.FUNCTIONS["min"](ops.FUNCTIONS["abs"](a), ops.FUNCTIONS["abs"](b))
+                return np.where(agree if op == "==" else ~agree, dist, -dist)
+
+            return same
         diff = lambda X, U, C: ops.FUNCTIONS["norm"](ops.sub(a(X, U, C), b(X, U, C)))  # noqa: E731
         return (lambda X, U, C: -diff(X, U, C)) if op == "==" else diff
     if ir.op in ("and", "or"):

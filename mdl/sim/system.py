@@ -1,9 +1,13 @@
 """A checked model compiled for simulation: per mode, the closed loop and its interrupt.
 
-For each mode the simulator needs the augmented state ``Y = [x, t, clocks..., cost]`` and
-its vector field, the interrupt as a condition and as a level function (margin), and, when
-the closed loop is affine, the matrix of its flow.  This module builds those from the
-compiled expressions of mdl/compiler.py, once per model.
+For each mode the simulator needs the augmented state ``Y = [x, t, clocks..., cost,
+locks...]`` and its vector field, the interrupt as a condition and as a level function
+(margin), and, when the closed loop is affine, the matrix of its flow.  Two forms of each
+are built here, once per model: machine code for the compiled driver (the tapes of
+mdl/sim/tape.py, compiled by mdl/sim/native.py), which runs every continuous mode, and the
+batched numpy closures of mdl/sim/compiler.py, which evaluate costs and goals at sampled
+states, step discrete systems, and give the complex-step derivatives of the sensitivity
+analysis and the contours of plots.
 """
 
 from __future__ import annotations
@@ -13,14 +17,12 @@ from functools import cached_property
 
 import numpy as np
 
-from .compiler import Fn, affine_degree, compile_expr, compile_margin
 from ..model.ir import BOOL, NUM, Apply, ClockRef, Const, InputRef, Model, ModeModel
 from ..model.typecheck import uses
-
-# Called with a message just before a model's kernels are compiled because numba's disk
-# cache does not hold them yet (15-35 s, once); the command line shows it, so that the
-# wait is explained.  None (the library default): silent.
-compile_notice = None
+from . import native
+from .affine import AffineFlow
+from .compiler import Fn, affine_degree, compile_expr, compile_margin
+from .tape import Code, breaks_code, field_code, level_code
 
 
 def _concat(fns: list[Fn], sizes: list[int]) -> Fn:
@@ -85,8 +87,36 @@ class CompiledMode:
             clock_cols[k] = n + 1 + j
         self.layout = Layout(n, tuple(clock_cols), integral, cost_col, width, locks)
         self.affine = self._affine_matrix()
-        self.flows: dict = {}  # built flows by (time limit, rtol, atol), see simulator._flow_for
+        self._affine_flows: dict[float, AffineFlow] = {}  # by time limit (the step's cap)
         self.break_tests = system.running_tests if self.layout.lock_cols else []
+        self._native = None
+
+    def codes(self) -> tuple[Code, Code, Code]:
+        """The tapes and constants of the mode's field, level function and breaks."""
+        model = self.system.model
+        sysm = model.system
+        lay = self.layout
+        running = None
+        if lay.cost_col is not None:
+            running = self.system.running_locked_ir if lay.lock_cols else model.cost.running
+        coords = [sysm.clocks[k].coords for k in lay.integral_clocks]
+        tests = self.system.running_test_irs if lay.lock_cols else ()
+        return (field_code(model, self.mode.law, lay, running, coords),
+                level_code(model, self.mode.law, self.mode.interrupt.cond, lay),
+                breaks_code(model, self.mode.law, tests, lay))
+
+    @property
+    def native(self) -> tuple:
+        """``md`` of the driver: (addresses, c_field, c_level, c_breaks); see _calls."""
+        if self._native is None:
+            self.system.compile_native([self])
+        return self._native
+
+    def affine_flow(self, time_limit: float) -> AffineFlow:
+        flow = self._affine_flows.get(time_limit)  # e^{Mh} and the eigen-decomposition
+        if flow is None:
+            flow = self._affine_flows[time_limit] = AffineFlow(self.affine, time_limit)
+        return flow
 
     def _affine_matrix(self) -> np.ndarray | None:
         """M with Y' = M [Y; 1] when the augmented closed loop is affine, else None."""
@@ -213,6 +243,7 @@ class CompiledSystem:
         self.goal = compile_expr(cost.goal) if cost.goal is not None else None
         self._laws: dict[str, Fn] = {}
         self._modes: dict[str, CompiledMode] = {}
+        self._machines: list[native.Machine] = []
 
     def law_fn(self, key: str) -> Fn:
         if key not in self._laws:
@@ -234,12 +265,27 @@ class CompiledSystem:
     def mode_index(self) -> dict[str, int]:
         return {m.key: k for k, m in enumerate(self.model.modes)}
 
-    @cached_property
-    def kernels(self):
-        """The compiled kernel module (mdl/kernels.py), or None when unsupported."""
-        from .kernels import load
+    def compile_native(self, extra: list[CompiledMode] = ()) -> None:
+        """Machine code for every mode of the model (and ``extra`` ones), in one module.
 
-        return load(self)
+        The distinct tapes are compiled once (per process, by native.compile_tapes); each
+        mode gets the addresses of its three functions and its constant vectors.
+        """
+        from .driver import helper_addresses
+
+        todo = [cm for cm in list(self.modes) + list(extra) if cm._native is None]
+        todo = list({id(cm): cm for cm in todo}.values())
+        if not todo:
+            return
+        codes = [c for cm in todo for c in cm.codes()]
+        tapes, index = native.unique(codes)
+        machine = native.compile_tapes(tapes, helper_addresses())
+        self._machines.append(machine)  # the code lives while this system does
+        addresses = machine.addresses
+        for i, cm in enumerate(todo):
+            parts = codes[3 * i:3 * i + 3]
+            fns = np.array([addresses[index[3 * i + j]] for j in range(3)], dtype=np.int64)
+            cm._native = (fns,) + tuple(np.ascontiguousarray(p.consts, dtype=float) for p in parts)
 
     # The costs and the goal are evaluated with numpy's warnings off: a domain error gives
     # NaN, which the callers report (a NaN cost is chi-infinity), never a RuntimeWarning.

@@ -7,6 +7,7 @@ stdout, tables, progress and diagnostics on stderr.  Exit codes are ``mdl.ExitCo
 from __future__ import annotations
 
 import difflib
+import logging
 import os
 import sys
 import tempfile
@@ -26,11 +27,23 @@ def _report(err: MdlError) -> None:
     click.echo(err.render(), err=True)
 
 
-def _compile_notices(show: bool) -> None:
-    """Say on stderr when a model's kernels are compiled (a first run waits 15-35 s)."""
-    from ..sim import system
+class _Notices(logging.Handler):
+    """The ``mdl`` logger's notices (a first compile of the core) as ``mdl: ...`` on stderr."""
 
-    system.compile_notice = (lambda message: click.echo(f"mdl: {message}", err=True)) if show else None
+    def emit(self, record: logging.LogRecord) -> None:
+        click.echo(f"mdl: {record.getMessage()}", err=True)
+
+
+_NOTICES = _Notices()
+
+
+def _compile_notices(show: bool) -> None:
+    """Say on stderr, terminal or not, when the simulation core is compiled (once, ~1 min)."""
+    log = logging.getLogger("mdl")
+    if _NOTICES not in log.handlers:
+        log.addHandler(_NOTICES)
+        log.propagate = False
+    log.setLevel(logging.WARNING if show else logging.ERROR)
 
 
 def write_atomic(path: str | Path, text: str) -> None:

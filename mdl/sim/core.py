@@ -1,0 +1,95 @@
+"""The compiled simulation core as the rest of mdl calls it: compiled once, announced.
+
+The driver (mdl/sim/driver.py) is numba code that serves every model; numba compiles it
+on its first call after an installation (or an upgrade of numba or Python) and caches the
+machine code on disk (next to the driver, or under ``NUMBA_CACHE_DIR``; ``MDL_CACHE_DIR``
+sets that for mdl).  That compile takes tens of seconds once, so it is announced on the
+``mdl`` logger, which the command line prints on stderr whether or not it is a terminal.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import time
+from pathlib import Path
+
+log = logging.getLogger("mdl")
+_checked: set[str] = set()
+
+
+def _configure_cache() -> None:
+    # MDL_CACHE_DIR names where mdl's compiled code lives (numba's own variable wins).
+    root = os.environ.get("MDL_CACHE_DIR")
+    if root and not os.environ.get("NUMBA_CACHE_DIR"):
+        import numba
+
+        numba.config.CACHE_DIR = str(Path(root) / "numba")
+
+
+_configure_cache()
+from . import driver  # noqa: E402  (after the cache folder is chosen)
+
+
+def cache_folder(dispatcher) -> str | None:
+    """Where numba keeps a dispatcher's machine code (None: it cannot cache)."""
+    cache = getattr(dispatcher, "_cache", None)
+    path = getattr(cache, "_cache_path", None)
+    return None if path is None else str(path)
+
+
+def is_cached(dispatcher) -> bool | None:
+    """Whether numba's disk cache holds machine code for the dispatcher's current source
+    (None: cannot tell).  A private API of numba, so any failure means 'cannot tell'."""
+    try:
+        return bool(dispatcher._cache._cache_file._load_index())
+    except Exception:  # noqa: BLE001 - numba internals: a changed layout must not break a run
+        return None
+
+
+def _ensure(name: str) -> None:
+    """Announce, before it happens, a compile of the core that the cache cannot spare."""
+    if name in _checked:
+        return
+    _checked.add(name)
+    disp = getattr(driver, name)
+    if disp.signatures or is_cached(disp) is not False:
+        return
+    where = cache_folder(disp)
+    log.warning("compiling mdl's simulation core (once per installation, about a minute%s)",
+                f"; cached in {where}" if where else "")
+    _pending[name] = time.perf_counter()
+
+
+_pending: dict[str, float] = {}
+
+
+def _done(name: str) -> None:
+    t0 = _pending.pop(name, None)
+    if t0 is not None:
+        log.warning("compiled the simulation core in %.0f s", time.perf_counter() - t0)
+
+
+def run_batch(*args) -> None:
+    """driver.run_batch, compiled on first use (see the module docstring)."""
+    _ensure("run_batch")
+    driver.run_batch(*args)
+    _done("run_batch")
+
+
+def run_recorded(*args) -> int:
+    """driver.run_recorded, compiled on first use."""
+    _ensure("run_recorded")
+    count = driver.run_recorded(*args)
+    _done("run_recorded")
+    return int(count)
+
+
+def evaluate(*args) -> None:
+    """driver.evaluate, compiled on first use."""
+    _ensure("evaluate")
+    driver.evaluate(*args)
+    _done("evaluate")
+
+
+__all__ = ["cache_folder", "evaluate", "is_cached", "run_batch", "run_recorded"]

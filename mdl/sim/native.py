@@ -1,0 +1,191 @@
+"""Tapes to machine code with LLVM: the only part of the simulation compiled per model.
+
+Each distinct tape (mdl/sim/tape.py) becomes one function with the C signature
+``void f(double *y, double *dy, double *c, double *out)``, which the compiled driver
+(mdl/sim/driver.py) calls through its address.  The functions of a model are lowered into
+one LLVM module and compiled together by llvmlite's MCJIT: a few milliseconds for a
+shipped problem, against the 15-35 s numba needed to compile a whole generated driver per
+model.  Compiled code is shared by the text of its module while a model holds it, so a
+model whose numbers change (an edited constant, another family member) reuses the code
+compiled for its structure; nothing is written to disk.
+
+The lowering adds nothing to the arithmetic of the tape: no fast-math flags (no
+reassociation, no fused multiply-add), so a tape computes exactly what its instructions
+say, in IEEE double precision.  The signed distance to polygons and the grid lookup are
+helpers of the driver module (numba ``cfunc``), called by address.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import threading
+import weakref
+
+import llvmlite.binding as llvm
+from llvmlite import ir
+
+from .tape import Code
+
+F64 = ir.DoubleType()
+I64 = ir.IntType(64)
+I1 = ir.IntType(1)
+PTR = F64.as_pointer()
+SIGNATURE = ir.FunctionType(ir.VoidType(), [PTR, PTR, PTR, PTR])
+# LLVM intrinsics (lowered to the C library's functions, as numba lowers math.*), and the
+# C library's functions that have none.
+INTRINSIC = {"sin": "llvm.sin", "cos": "llvm.cos", "exp": "llvm.exp", "log": "llvm.log", "sqrt": "llvm.sqrt",
+             "fabs": "llvm.fabs", "floor": "llvm.floor", "ceil": "llvm.ceil", "pow": "llvm.pow"}
+LIBM = {"tan": 1, "tanh": 1, "atan2": 2}
+FCMP = {"<": "<", "<=": "<=", ">": ">", ">=": ">=", "==": "=="}  # ordered; != is unordered
+BINARY = {"fadd": "fadd", "fsub": "fsub", "fmul": "fmul", "fdiv": "fdiv", "and": "and_", "or": "or_"}
+
+_LOCK = threading.Lock()
+# Module digest -> the machine code compiled from it, while anything holds it: the same
+# structure is compiled once however many models, edits or family members share it.
+_ENGINES: weakref.WeakValueDictionary[str, Machine] = weakref.WeakValueDictionary()
+_INITIALISED = False
+
+
+class Machine:
+    """Compiled functions; their code lives as long as this object (hold it while calling)."""
+
+    def __init__(self, engine, addresses: list[int]):
+        self._engine = engine
+        self.addresses = addresses
+
+
+def _target_machine():
+    """A new target machine for this CPU: an execution engine takes ownership of its own."""
+    global _INITIALISED
+    if not _INITIALISED:
+        llvm.initialize_native_target()
+        llvm.initialize_native_asmprinter()
+        _INITIALISED = True
+    target = llvm.Target.from_default_triple()
+    return target.create_target_machine(cpu=llvm.get_host_cpu_name(),
+                                        features=llvm.get_host_cpu_features().flatten(), opt=2)
+
+
+class _Lowering:
+    """One tape as the body of one LLVM function."""
+
+    def __init__(self, module: ir.Module, name: str, helpers: dict[str, int]):
+        self.module = module
+        self.fn = ir.Function(module, SIGNATURE, name=name)
+        self.b = ir.IRBuilder(self.fn.append_basic_block("entry"))
+        self.helpers = helpers
+
+    def _load(self, ptr, i: int):
+        return self.b.load(self.b.gep(ptr, [ir.Constant(I64, i)], inbounds=True))
+
+    def _math(self, name: str, args):
+        if name in INTRINSIC:
+            fn = self.module.declare_intrinsic(INTRINSIC[name], [F64])
+        else:
+            fn = self.module.globals.get(name)
+            if fn is None:
+                fn = ir.Function(self.module, ir.FunctionType(F64, [F64] * LIBM[name]), name=name)
+        return self.b.call(fn, args)
+
+    def _helper(self, name: str, ret, argtypes, args):
+        fnty = ir.FunctionType(ret, argtypes)
+        ptr = self.b.inttoptr(ir.Constant(I64, self.helpers[name]), fnty.as_pointer())
+        return self.b.call(ptr, args)
+
+    def lower(self, tape: tuple[tuple, ...]) -> None:
+        b = self.b
+        y, dy, c, out = self.fn.args
+        regs: list = []
+        for ins in tape:
+            op = ins[0]
+            r = lambda k: regs[ins[k]]  # noqa: E731
+            if op == "y":
+                v = self._load(y, ins[1])
+            elif op == "dy":
+                v = self._load(dy, ins[1])
+            elif op == "c":
+                v = self._load(c, ins[1])
+            elif op == "lit":
+                v = ir.Constant(F64, ins[1])
+            elif op == "true":
+                v = ir.Constant(I1, 1)
+            elif op == "false":
+                v = ir.Constant(I1, 0)
+            elif op in BINARY:
+                v = getattr(b, BINARY[op])(r(1), r(2))
+            elif op == "fneg":
+                v = b.fneg(r(1))
+            elif op == "not":
+                v = b.not_(r(1))
+            elif op == "fn":
+                v = self._math(ins[1], [regs[a] for a in ins[2:]])
+            elif op == "fcmp":
+                v = b.fcmp_unordered("!=", r(2), r(3)) if ins[1] == "!=" else b.fcmp_ordered(FCMP[ins[1]], r(2), r(3))
+            elif op in ("beq", "bne"):
+                v = b.icmp_unsigned("==" if op == "beq" else "!=", r(1), r(2))
+            elif op == "select":
+                v = b.select(r(1), r(2), r(3))
+            elif op == "b2f":
+                v = b.select(r(1), ir.Constant(F64, 1.0), ir.Constant(F64, 0.0))
+            elif op == "f2b":
+                v = b.fcmp_unordered("!=", r(1), ir.Constant(F64, 0.0))
+            elif op in ("sdist", "grid"):
+                table = b.gep(c, [ir.Constant(I64, ins[3])], inbounds=True)
+                v = self._helper(op, F64, [F64, F64, PTR], [r(1), r(2), table])
+                if op == "grid":
+                    v = b.fcmp_ordered("!=", v, ir.Constant(F64, 0.0))
+            elif op == "sdist_rate":
+                table = b.gep(c, [ir.Constant(I64, ins[5])], inbounds=True)
+                v = self._helper(op, F64, [F64, F64, F64, F64, PTR], [r(1), r(2), r(3), r(4), table])
+            elif op == "out":
+                b.store(r(2), b.gep(out, [ir.Constant(I64, ins[1])], inbounds=True))
+                v = None
+            else:
+                raise ValueError(f"unknown tape instruction {op!r}")
+            regs.append(v)
+        b.ret_void()
+
+
+def compile_tapes(tapes: list[tuple[tuple, ...]], helpers: dict[str, int]) -> Machine:
+    """Machine code for each tape: a ``Machine`` with the function addresses, in order.
+
+    ``helpers`` maps 'sdist', 'sdist_rate' and 'grid' to the addresses of the driver's
+    helper functions.  Machines are shared by the text of their module while they live.
+    """
+    module = ir.Module(name="mdl_model")
+    module.triple = llvm.get_process_triple()
+    for i, tape in enumerate(tapes):
+        _Lowering(module, f"f{i}", helpers).lower(tape)
+    text = str(module)
+    digest = hashlib.sha256(text.encode()).hexdigest()
+    with _LOCK:
+        machine = _ENGINES.get(digest)
+        if machine is None:
+            mod = llvm.parse_assembly(text)
+            mod.verify()
+            # The O2 pipeline: CSE of the repeated loads, instcombine (exact rewrites only:
+            # without fast-math flags LLVM changes no result).
+            pb = llvm.create_pass_builder(_target_machine(), llvm.create_pipeline_tuning_options(speed_level=2))
+            pb.getModulePassManager().run(mod, pb)
+            engine = llvm.create_mcjit_compiler(mod, _target_machine())
+            engine.finalize_object()
+            machine = Machine(engine, [engine.get_function_address(f"f{i}") for i in range(len(tapes))])
+            _ENGINES[digest] = machine
+    return machine
+
+
+def unique(codes: list[Code]) -> tuple[list[tuple[tuple, ...]], list[int]]:
+    """The distinct tapes among ``codes`` and, per code, the index of its tape."""
+    tapes: list[tuple[tuple, ...]] = []
+    where: dict[tuple, int] = {}
+    index = []
+    for code in codes:
+        k = where.get(code.tape)
+        if k is None:
+            k = where[code.tape] = len(tapes)
+            tapes.append(code.tape)
+        index.append(k)
+    return tapes, index
+
+
+__all__ = ["Machine", "compile_tapes", "unique"]
