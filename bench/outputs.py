@@ -4,9 +4,9 @@
     diff -r BEFORE_DIR AFTER_DIR               # nothing may differ but timings
 
 For each program of programs/: ``mdl learn`` (text and ``--json``), ``mdl run`` of the
-learned program (text, table and ``--json``), the same on ``backend: numpy`` where that
-setting exists, ``mdl robust --json`` of the learned planar and unicycle programs, and
-``mdl run --json`` of every numerical fault case in tests/cases/faults/.  Lines that carry
+learned program (text, table and ``--json``), ``mdl robust --json`` of the learned planar
+and unicycle programs, and ``mdl run --json`` of every numerical fault case in
+tests/cases/faults/.  Lines that carry
 a wall-clock time are removed; everything else must agree exactly.
 """
 

@@ -1,21 +1,35 @@
 """mdl: learn optimal multi-modal control programs (Mehta & Egerstedt, HSCC 2005).
 
-The public API is small, one function per pipeline stage::
+The public API, small enough to read here::
 
-    module = mdl.parse(text)          # text -> syntax tree
-    model = mdl.check(path="p.mdl")   # -> checked model (names, shapes, families)
-    text = mdl.format(module)         # -> canonical MDL text
+    problem = mdl.load("programs/planar.mdl")     # parsed, checked, compiled once
+    trace = problem.run("(k2, xi2[3]) (k1, xi1[3])")  # -> Trace (segments, cost, to_json())
+    result = problem.learn(horizon=5)             # -> LearnResult (program_text(), to_json())
+    report = mdl.analyse(problem, result.program) # -> RobustReport (Appendix A)
+
+and, stage by stage: ``mdl.parse(text)`` (text -> syntax tree), ``mdl.check(...)`` (-> the
+checked model), ``mdl.format(module)`` (-> canonical MDL text).  Errors are ``MdlError``s
+with a position; ``err.render()`` is the ``file:line:col: error:`` diagnostic.
 """
 
-from .model.checker import check
-from .base.errors import CheckError, ExitCode, MdlError, MdlRuntimeError, MdlSyntaxError, Span
-from .lang.parser import parse, parse_file
-from .lang.printer import format_module as format
+import os as _os
+
+# mdl's compiled code (numba's cache) follows MDL_CACHE_DIR when it is set and numba's own
+# NUMBA_CACHE_DIR is not; numba reads the variable when it is first imported.
+if _os.environ.get("MDL_CACHE_DIR") and not _os.environ.get("NUMBA_CACHE_DIR"):
+    _os.environ["NUMBA_CACHE_DIR"] = _os.path.join(_os.environ["MDL_CACHE_DIR"], "numba")
+
+from .api import Problem, analyse, load  # noqa: E402
+from .base.errors import CheckError, ExitCode, MdlError, MdlRuntimeError, MdlSyntaxError, Span, UsageError  # noqa: E402
+from .lang.parser import parse, parse_file  # noqa: E402
+from .lang.printer import format_module as format  # noqa: E402
+from .model.checker import check  # noqa: E402
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "load", "analyse", "Problem",
     "parse", "parse_file", "check", "format",
-    "MdlError", "MdlSyntaxError", "CheckError", "MdlRuntimeError", "ExitCode", "Span",
+    "MdlError", "MdlSyntaxError", "CheckError", "MdlRuntimeError", "UsageError", "ExitCode", "Span",
     "__version__",
 ]

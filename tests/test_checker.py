@@ -1,4 +1,4 @@
-"""Tests of mdl/checker.py: the model built from MDL text (names, shapes, families, modes,
+"""Tests of mdl/model/checker.py: the model built from MDL text (names, shapes, families, modes,
 programs, includes, settings, constant folding), and that an MDL file is only ever data."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Tests of mdl/compiler.py: compiled expressions against values worked out by hand.
+"""Tests of mdl/sim/compiler.py: compiled expressions against values worked out by hand.
 
 Every expression is taken from a model that ``mdl.check`` built from a small MDL text, then
 compiled and evaluated on a batch of states ``X`` (B, n), inputs ``U`` (B, m) and clocks
@@ -664,7 +664,7 @@ def test_affine_degree_of_a_flow():
 
 def test_affine_degree_of_a_flow_under_an_affine_law():
     # input_degree is ((start offset of an input var, degree of its law), ...), as
-    # mdl/system.py passes it: planar's x' = u under k1 (degree 1) is affine as a whole,
+    # mdl/sim/system.py passes it: planar's x' = u under k1 (degree 1) is affine as a whole,
     # under a nonlinear law it is not, and an input left out counts as unknown.
     m = mdl.check(path="programs/planar.mdl")
     flow = m.system.flow[0]

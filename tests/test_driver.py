@@ -125,7 +125,7 @@ def test_a_model_whose_numbers_change_keeps_its_machine_code():
     assert len(native._ENGINES) == engines
     for a, b in zip(base.modes, edited.modes):
         assert [c.tape for c in a.codes()] == [c.tape for c in b.codes()]
-        np.testing.assert_array_equal(a.native[0], b.native[0])
+        assert a.native[:4] == b.native[:4]  # the same function addresses
     # (k1, xi1[3]) from [1, 1]: x2 = e^{-t} reaches x2^2 < M 0.75^3 at t = -ln(M 0.75^3) / 2.
     for system, M in ((base, 1.0), (edited, 1.01)):
         cm = next(cm for cm in system.modes if cm.mode.key == "(k1, xi1[3])")
@@ -133,7 +133,8 @@ def test_a_model_whose_numbers_change_keeps_its_machine_code():
         assert abs(out.tau[0] + 0.5 * math.log(M * 0.75**3)) < 1e-10
     # Numbers are data: both laws of planar are a constant matrix times x, so they share
     # one field; each family shares one level function (x[2]^2 < c and x[1]^2 < c).
-    assert len({c.tape for cm in base.modes for c in cm.codes()}) == 4  # 1 field, 2 levels, 1 breaks
+    tapes = {c.tape for cm in base.modes for c in cm.codes()}
+    assert len(tapes) == 6  # 1 field, 2 levels, 1 breaks, 2 field-and-level
 
 
 def test_a_new_structure_compiles_only_its_own_functions():

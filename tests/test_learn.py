@@ -79,7 +79,6 @@ law k1: u = [[1, 0.1], [0, -1]] * x
 law k2: u = [[-1, 0], [-0.2, 2]] * x
 interrupt xi1[j in 1..3]: x[2]^2 < 0.75^j
 interrupt xi2[j in 1..3]: x[1]^2 < 0.75^j
-simulate { backend: numpy }
 """
 
 # Small problems designed to exercise one rule each; every optimum is a non-empty string.

@@ -1,4 +1,4 @@
-"""Tests of ``mdl learn`` (mdl/cli.py, mdl/emit.py): output, provenance, files, exit codes.
+"""Tests of ``mdl learn`` (mdl/ui/cli.py, mdl/learn/emit.py): output, provenance, files, exit codes.
 
 Each test calls ``mdl.ui.cli.main(argv)`` in-process from a temporary working directory and
 checks the exit code, stdout and stderr apart.  The program text goes to stdout (or to

@@ -1,4 +1,4 @@
-"""Tests of mdl/sensitivity.py and mdl/robust.py: the robustness analysis of Appendix A.
+"""Tests of mdl/analysis/ (sensitivity, perturb, optimality, robust): the robustness analysis of Appendix A.
 
 The sensitivity is checked against central finite differences of the simulated final
 state and, on the paper's planar system, against the paper's formula written out with
@@ -26,9 +26,10 @@ from mdl.base.errors import MdlRuntimeError
 from mdl.sim.interpreter import simulate
 from mdl.learn.learner import learn
 from mdl.analysis.robust import (
-    Optimality, RobustReport, analyse, monte_carlo, optimality, plot_robust, robust_json, robust_text,
-    sensitivity,
+    Optimality, RobustReport, analyse, check_optimality, differentiate, perturb,
 )
+from mdl.plot import plot_robust
+from mdl.ui.report import robust_text
 from mdl.sim.system import CompiledSystem
 
 PROGRAMS = Path(__file__).resolve().parent.parent / "programs"
@@ -173,7 +174,7 @@ def line_program(text: str, x0: str | None = None):
 # ---- (a) sensitivity against finite differences ---------------------------------------------
 def test_planar_fixed_string_matches_finite_differences(planar):
     model, program = planar
-    sens = sensitivity(model, program)
+    sens = differentiate(model, program)
     assert sens.status == "ok" and len(sens.switches) == 3
     fd = central_differences(model, program, sens.x0)
     assert rel(sens.matrix, fd) < 1e-6
@@ -182,7 +183,7 @@ def test_planar_fixed_string_matches_finite_differences(planar):
 def test_planar_matches_the_papers_formula(planar):
     """Phi_i = expm(K_i tau_i), S_i = I - f grad g^T / L_f g, written out by hand."""
     model, program = planar
-    sens = sensitivity(model, program)
+    sens = differentiate(model, program)
     K = {"k1": np.array([[1, 0.1], [0, -1]]), "k2": np.array([[-1, 0], [-0.2, 2]])}
     S = np.eye(2)
     for mode, seg in zip(sens.trace.modes, sens.trace.segments):
@@ -206,7 +207,7 @@ def test_general_saltation_form_needs_the_final_projection(planar):
     differences of the final state reject."""
     model, program = planar
     system = CompiledSystem(model)
-    sens = sensitivity(model, program, system=system)
+    sens = differentiate(model, program, system=system)
     modes = sens.trace.modes
     fd = central_differences(model, program, sens.x0)
 
@@ -228,7 +229,7 @@ def test_general_saltation_form_needs_the_final_projection(planar):
 def test_linear_system_with_time_guards_matches_finite_differences():
     model = mdl.check(LINEAR, file="lin.mdl")
     program = model.programs["p"]
-    sens = sensitivity(model, program)
+    sens = differentiate(model, program)
     assert [s.cause for s in sens.switches] == ["interrupt"] * 4
     assert rel(sens.matrix, central_differences(model, program, sens.x0)) < 1e-6
     # t >= 0.4 does not depend on x0: the switch time does not move, the saltation is I.
@@ -247,15 +248,15 @@ def test_variational_equation_agrees_with_the_matrix_exponential():
     sysa, syso = CompiledSystem(affine), CompiledSystem(ode)
     assert all(sysa.mode(m).affine is not None for m in affine.programs["p"].flat())
     assert all(syso.mode(m).affine is None for m in ode.programs["p"].flat())
-    a = sensitivity(affine, affine.programs["p"], system=sysa)
-    b = sensitivity(ode, ode.programs["p"], system=syso)
+    a = differentiate(affine, affine.programs["p"], system=sysa)
+    b = differentiate(ode, ode.programs["p"], system=syso)
     assert rel(b.matrix, a.matrix) < 1e-8
 
 
 def test_nonlinear_system_with_distance_clock_matches_finite_differences():
     model = mdl.check(NONLINEAR, file="nl.mdl")
     program = model.programs["p"]
-    sens = sensitivity(model, program)
+    sens = differentiate(model, program)
     assert [s.cause for s in sens.switches] == ["interrupt"] * 3 + ["noop"]
     assert np.array_equal(sens.switches[3].jacobian, np.eye(2))  # a no-op is the identity
     assert rel(sens.matrix, central_differences(model, program, sens.x0)) < 1e-6
@@ -268,7 +269,7 @@ def test_unicycle_matches_finite_differences():
     tight = "simulate {\n  event_tol: 1e-14\n}\n"
     model = mdl.check(path=PROGRAMS / "unicycle.mdl", extra=(tight + "program q = (go, ran[1]) (left, aimed)\n", "extra"))
     program = model.programs["q"]
-    sens = sensitivity(model, program)
+    sens = differentiate(model, program)
     assert sens.status == "ok" and sens.matrix.shape == (3, 3)
     assert rel(sens.matrix, central_differences(model, program, sens.x0)) < 1e-6
 
@@ -276,7 +277,7 @@ def test_unicycle_matches_finite_differences():
 def test_inside_guard_is_differentiable_across_an_edge():
     """An obstacle's margin is a signed distance: smooth across an edge, kinked at corners."""
     model, program = line_program("(lean, hit)", "[0, 1.5]")
-    sens = sensitivity(model, program)
+    sens = differentiate(model, program)
     assert sens.margins[0] == pytest.approx(1 / np.hypot(1, 0.1), rel=1e-9)
     assert rel(sens.matrix, central_differences(model, program, sens.x0)) < 1e-6
 
@@ -284,19 +285,19 @@ def test_inside_guard_is_differentiable_across_an_edge():
 # ---- (b) grazing ----------------------------------------------------------------------------
 def test_grazing_switch_is_flagged_and_the_linear_model_fails_there():
     graze_model, graze = line_program("(right, cubic)")
-    sens = sensitivity(graze_model, graze)
+    sens = differentiate(graze_model, graze)
     assert sens.status == "grazing"
     assert sens.margins[0] < graze_model.simulate.graze_tol
     assert any(w.startswith("grazing switch 1") for w in sens.warnings)
     rng = np.random.default_rng(3)
-    mc = monte_carlo(graze_model, graze, 1e-3, 100, rng, sens=sens)
+    mc = perturb(graze_model, graze, 1e-3, 100, rng, sens=sens)
     assert mc.chi == 0
     assert mc.relative_error > 10  # prediction error far above the spread itself
 
     slant_model, slant = line_program("(right, slant)")
-    ok = sensitivity(slant_model, slant)
+    ok = differentiate(slant_model, slant)
     assert ok.status == "ok" and not ok.warnings and ok.margins[0] == pytest.approx(1 / np.sqrt(2))
-    mc_ok = monte_carlo(slant_model, slant, 1e-3, 100, np.random.default_rng(3), sens=ok)
+    mc_ok = perturb(slant_model, slant, 1e-3, 100, np.random.default_rng(3), sens=ok)
     assert mc_ok.relative_error < 1e-6
 
 
@@ -304,9 +305,9 @@ def test_near_miss_grazing_counts_chi_infinity_runs():
     """A rotation that barely enters x2 > 1 - 1e-3: perturbed circles of smaller radius
     never enter, and end in chi-infinity (time limit); they are counted, not averaged."""
     model, program = line_program("(spin, top)", "[1, 0]")
-    sens = sensitivity(model, program, graze_tol=0.1)
+    sens = differentiate(model, program, graze_tol=0.1)
     assert sens.status == "grazing" and 0.04 < sens.margins[0] < 0.05  # sqrt(2e-3) = 0.0447
-    mc = monte_carlo(model, program, 1e-2, 60, np.random.default_rng(0), sens=sens)
+    mc = perturb(model, program, 1e-2, 60, np.random.default_rng(0), sens=sens)
     assert 0 < mc.chi < mc.samples and mc.finite + mc.chi == mc.samples
     assert dict(mc.chi_causes) == {"time_limit": mc.chi}
     assert np.isnan(mc.final_states[np.array(mc.causes) != "end"]).all()
@@ -317,9 +318,9 @@ def test_near_miss_grazing_counts_chi_infinity_runs():
 def test_spread_is_linear_in_the_radius_for_the_optimal_program(planar_best):
     model, program = planar_best
     system = CompiledSystem(model)
-    sens = sensitivity(model, program, system=system)
+    sens = differentiate(model, program, system=system)
     assert sens.status == "ok"
-    runs = {r: monte_carlo(model, program, r, 200, np.random.default_rng(7), system=system, sens=sens)
+    runs = {r: perturb(model, program, r, 200, np.random.default_rng(7), system=system, sens=sens)
             for r in (1e-4, 1e-3, 1e-2)}
     ratios = [mc.spread_max / r for r, mc in runs.items()]
     assert max(ratios) / min(ratios) < 1.5
@@ -336,13 +337,13 @@ def test_spread_is_linear_in_the_radius_for_the_optimal_program(planar_best):
 
 def test_monte_carlo_is_reproducible_and_batched(planar):
     model, program = planar
-    a = monte_carlo(model, program, 1e-3, 50, np.random.default_rng(11))
-    b = monte_carlo(model, program, 1e-3, 50, np.random.default_rng(11))
+    a = perturb(model, program, 1e-3, 50, np.random.default_rng(11))
+    b = perturb(model, program, 1e-3, 50, np.random.default_rng(11))
     assert np.array_equal(a.final_states, b.final_states) and a.spread_mean == b.spread_mean
     assert a.deltas.shape == (50, 2) and np.all(np.linalg.norm(a.deltas, axis=1) <= 1e-3)
     # The nominal row of the batch is the interpreter's run.
     assert np.allclose(a.nominal, simulate(model, program).final_state, rtol=1e-9, atol=1e-12)
-    n = monte_carlo(model, program, 1e-3, 50, np.random.default_rng(11), distribution="normal")
+    n = perturb(model, program, 1e-3, 50, np.random.default_rng(11), distribution="normal")
     assert n.distribution == "normal" and n.finite == 50
 
 
@@ -351,7 +352,7 @@ def test_flip_radius_predicts_a_change_of_switching_structure():
     beyond its flip radius make the mode run, which no linear model follows."""
     model = mdl.check(NONLINEAR, file="nl.mdl")
     program = model.programs["p"]
-    sens = sensitivity(model, program)
+    sens = differentiate(model, program)
     flip = sens.switches[3].flip_radius
     assert 0.01 < flip < 0.05 and sens.flip_radius == flip
     small = analyse(model, program, 0.2 * flip, 100, np.random.default_rng(0))
@@ -366,8 +367,8 @@ def test_flip_radius_predicts_a_change_of_switching_structure():
 def planar_optimality(planar_best):
     model, program = planar_best
     system = CompiledSystem(model)
-    tiny = optimality(model, program, 1e-6, 1, np.random.default_rng(0), directions=1, steps=2, system=system)
-    wide = optimality(model, program, 1e-2, 1, np.random.default_rng(0), directions=1, steps=2, system=system)
+    tiny = check_optimality(model, program, 1e-6, 1, np.random.default_rng(0), directions=1, steps=2, system=system)
+    wide = check_optimality(model, program, 1e-2, 1, np.random.default_rng(0), directions=1, steps=2, system=system)
     return tiny, wide
 
 
@@ -391,7 +392,7 @@ def test_optimality_radius_is_estimated_where_it_is_lost(planar_optimality):
 
 def test_optimality_reports_a_string_that_is_not_optimal_at_x0(planar):
     model, program = planar
-    opt = optimality(model, program, 1e-3, 1, np.random.default_rng(0), directions=0)
+    opt = check_optimality(model, program, 1e-3, 1, np.random.default_rng(0), directions=0)
     assert opt.status == "not_optimal" and opt.radius_estimate == 0.0
     assert opt.nominal_cost > opt.nominal_best
 
@@ -401,15 +402,15 @@ def test_optimality_reports_a_string_that_is_not_optimal_at_x0(planar):
 def test_bad_radius(planar, radius):
     model, program = planar
     with pytest.raises(MdlRuntimeError, match="the perturbation radius must be a positive number"):
-        monte_carlo(model, program, radius, 10, np.random.default_rng(0))
+        perturb(model, program, radius, 10, np.random.default_rng(0))
     with pytest.raises(MdlRuntimeError, match="the perturbation radius must be a positive number"):
-        optimality(model, program, radius, 1, np.random.default_rng(0))
+        check_optimality(model, program, radius, 1, np.random.default_rng(0))
 
 
 def test_bad_sample_count(planar):
     model, program = planar
     with pytest.raises(MdlRuntimeError, match="number of samples must be a positive whole number"):
-        monte_carlo(model, program, 1e-3, 0, np.random.default_rng(0))
+        perturb(model, program, 1e-3, 0, np.random.default_rng(0))
 
 
 @pytest.mark.parametrize("program, x0, message", [
@@ -425,22 +426,22 @@ def test_bad_sample_count(planar):
 def test_degenerate_programs(program, x0, message):
     model, prog = line_program(program, x0)
     with pytest.raises(MdlRuntimeError, match=message) as info:
-        sensitivity(model, prog)
+        differentiate(model, prog)
     assert "\n" not in info.value.message
 
 
 def test_empty_program(planar):
     model, _ = planar
     with pytest.raises(MdlRuntimeError, match="the program is empty"):
-        sensitivity(model, ())
+        differentiate(model, ())
     with pytest.raises(MdlRuntimeError, match="the program is empty"):
-        optimality(model, (), 1e-3, 1, np.random.default_rng(0))
+        check_optimality(model, (), 1e-3, 1, np.random.default_rng(0))
 
 
 def test_discrete_system_is_refused():
     model = mdl.check(path=PROGRAMS / "maze.mdl")
     with pytest.raises(MdlRuntimeError, match="for continuous systems; 'maze' is discrete"):
-        sensitivity(model, model.modes[:2])
+        differentiate(model, model.modes[:2])
 
 
 def test_start_state_of_the_wrong_size(planar):
@@ -456,7 +457,7 @@ def test_json_report(planar_best, planar_optimality):
     assert isinstance(report, RobustReport) and report.optimality is None
     report = RobustReport(report.status, report.message, report.problem, report.program, report.radius,
                           report.sensitivity, report.monte_carlo, planar_optimality[1], report.warnings)
-    data = json.loads(robust_json(report))
+    data = json.loads(report.to_json())
     assert data["program"] == [model.mode_name(m) for m in program]
     assert np.allclose(data["sensitivity"], report.sensitivity.matrix)
     assert len(data["sensitivity"]) == 2 and all(len(r) == 2 for r in data["sensitivity"])
@@ -475,7 +476,7 @@ def test_json_report(planar_best, planar_optimality):
 def test_json_writes_non_finite_numbers_as_null():
     model = mdl.check(NONLINEAR, file="nl.mdl")
     report = analyse(model, model.programs["p"], 1e-3, 10, np.random.default_rng(0))
-    text = robust_json(report)
+    text = report.to_json()
     assert "NaN" not in text and "Infinity" not in text
     noop = json.loads(text)["margins"][3]
     assert noop["cause"] == "noop" and noop["margin"] is None and noop["rate"] is None

@@ -1,4 +1,4 @@
-"""``mdl robust``: the command around mdl/robust.py (exit codes, JSON, plot, messages)."""
+"""``mdl robust``: the command around mdl/analysis/robust.py (exit codes, JSON, plot, messages)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Tests of ``mdl run`` (mdl/cli.py): options, output channels and exit codes.
+"""Tests of ``mdl run`` (mdl/ui/cli.py): options, output channels and exit codes.
 
 Each test calls ``mdl.ui.cli.main(argv)`` in-process and checks the exit code, stdout and
 stderr apart.  Exit codes (README): 0 ok, 1 bad input (with ``file:line:col: error:`` and a
@@ -220,7 +220,7 @@ def test_plot_draws_sets_of_the_plane_only_where_they_do_not_depend_on_other_sta
 
     import mdl
     from mdl.sim.interpreter import simulate
-    from mdl.ui.plot import _goal, _surfaces
+    from mdl.plot.trace import _goal, _surfaces
     from mdl.sim.system import CompiledSystem
 
     model = mdl.check(path=PROGRAMS / "unicycle.mdl")

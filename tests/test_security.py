@@ -147,7 +147,7 @@ def includes_of(path: Path) -> set[Path]:
 
 @pytest.fixture(scope="module", autouse=True)
 def warm_up():
-    # Lazy imports (scipy pieces, the polygon kernels, ...) happen here, unaudited.
+    # Lazy imports (scipy pieces, the core, ...) happen here, unaudited.
     for p in PROGRAMS:
         handle(p)
     yield

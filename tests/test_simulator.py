@@ -24,7 +24,7 @@ import scipy.optimize
 import scipy.special
 
 import mdl
-from mdl.sim import driver
+from mdl.sim import _tableau, flows
 from mdl.sim.affine import AffineFlow
 from mdl.sim.interpreter import simulate
 from mdl.model.ir import ModeModel
@@ -198,10 +198,10 @@ def test_dense_output_is_scipys_dop853_interpolant():
     cm = compiled_mode(build(text))
     md, w = cm.native, cm.layout.width
     y0, h = np.array([2.0, 0.3, 0.0]), 0.4
-    K, Fd = np.zeros((driver.RK_STAGES_EXT, w)), np.zeros((driver.RK_DENSE, w))
+    K, Fd = np.zeros((_tableau.RK_STAGES_EXT, w)), np.zeros((_tableau.RK_DENSE, w))
     y1, tmp, out = np.zeros(w), np.zeros(w), np.zeros(w)
-    driver.rk_stages(md, y0, h, K, w, y1, tmp, False)
-    driver.dense_build(md, y0, y1, h, K, w, Fd, tmp)
+    _tableau.rk_stages(md, y0, h, K, w, y1, tmp, False)
+    _tableau.dense_build(md, y0, y1, h, K, w, Fd, tmp)
     ref = scipy.integrate.DOP853(lambda t, y: [y[1], -math.sin(y[0]), 1.0], 0.0, y0, 10.0, rtol=1e-3, atol=1e-3,
                                  first_step=h)
     ref.step()
@@ -209,7 +209,7 @@ def test_dense_output_is_scipys_dop853_interpolant():
     close(y1, ref.y, 1e-15)
     dense = ref.dense_output()
     for s in np.linspace(0.0, h, 9):
-        driver._dense_eval(y0, s, h, Fd, w, 2, out)
+        flows.dense_eval(y0, s, h, Fd, w, 2, out)
         close(out, dense(s), 1e-14)
 
 

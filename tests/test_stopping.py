@@ -222,12 +222,29 @@ SLOW_MODE = _slow_mode()
 
 def test_run_time_limit_stops_inside_one_long_mode(capsys, in_tmp):
     # The compiled core itself must see the clock inside the mode (stopping between
-    # modes would wait for the whole of it).
+    # modes would wait for the whole of it).  The limit counts from the start of the
+    # command, imports and compiles included, so where in the mode it stops depends on the
+    # machine; that it stops there, with cause deadline, does not.
     (in_tmp / "slow.mdl").write_text(SLOW_MODE)
-    # 2 s: the limit counts from the start of the command, imports and compiles included.
     code, out, err = run_cli(capsys, "run", "slow.mdl", "--time-limit", "2", "-q", "--json")
     assert code == 3
     record = json.loads(out)
     assert record["cause"] == "deadline" and record["segments"][0]["cause"] == "deadline"
-    assert 0 < record["segments"][0]["duration"] < 20  # stopped early, at a real state
+    assert record["segments"][0]["duration"] < 20  # not the whole mode: step_limit ends it at t = 20
     assert "was stopped at t =" in record["message"] and "--time-limit" in record["message"]
+
+
+def test_a_time_limit_stops_the_core_within_a_mode():
+    # With the model compiled first, the clock starts with the run: the core stops inside
+    # the mode, at a real state, soon after the limit.
+    import time
+
+    problem = mdl.load(SLOW_MODE, file="slow.mdl")
+    problem.system.compile_native()
+    t0 = time.perf_counter()
+    trace = problem.run(time_limit=0.5)
+    took = time.perf_counter() - t0
+    seg = trace.segments[0]
+    assert trace.cause == "deadline" and seg.cause == "deadline"
+    assert 0 < seg.duration < 20 and all(math.isfinite(v) for v in seg.state)
+    assert took < 3.0  # a generous bound on "soon": the run alone would take seconds more

@@ -36,18 +36,14 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.integrate
-import scipy.linalg
 
 from ..base.errors import MdlRuntimeError
+from ..model.ir import Model, ModeModel, ProgramModel
 from ..sim.interpreter import Trace, simulate
-from ..model.ir import Apply, ClockRef, InputRef, Model, ModeModel, ProgramModel, StateRef
 from ..sim.system import CompiledMode, CompiledSystem
-
-H_CS = 1e-30  # complex step: exact first derivatives, no cancellation
-VAR_RTOL, VAR_ATOL = 1e-12, 1e-13  # the variational equation: an analysis, not the hot path
-STEP_CALLS = ("sign", "floor", "ceil")
-JUMP_OPS = ("cond", "grid", "inside")  # may make a closed loop discontinuous
+from .arguments import mode_string
+from .derivatives import (coord_names, evolving, flip_radius, flow_jacobian, gradient, kink, kink_uses,
+                          seen_columns, static_checks)
 
 
 # ---- records --------------------------------------------------------------------------------
@@ -137,200 +133,31 @@ class Sensitivity:
             return np.linalg.svd(self.matrix, compute_uv=False)
 
 
-# ---- checks ---------------------------------------------------------------------------------
-def mode_string(program, limit: int | None = None) -> tuple[ModeModel, ...]:
-    """The flat mode string of a program or of a sequence of modes, cut after ``limit``
-    (a ``repeat 10^9`` is not unrolled into memory: the switch cap ends its run first)."""
-    if isinstance(program, ProgramModel):
-        return program.flat(limit)
-    return tuple(program)
-
-
-def _ops(ir):
-    """(op, data) of every operation in an expression tree."""
-    if isinstance(ir, Apply):
-        yield ir.op, ir.data
-        for a in ir.args:
-            yield from _ops(a)
-
-
-def _step_uses(ir) -> list[str]:
-    """Parts of a guard that make its level function a step function of the state."""
-    found = []
-    for op, data in _ops(ir):
-        if op == "grid":
-            found.append("a grid lookup")
-        elif op == "call" and data in STEP_CALLS:
-            found.append(f"{data}()")
-        elif op == "cmp" and data in ("==", "!="):
-            found.append(f"'{data}'")  # its margin is -|a - b|: a cusp on the surface itself
-    return sorted(set(found))
-
-
-def _kink_uses(ir) -> list[str]:
-    return sorted({f"{d}()" for op, d in _ops(ir) if op == "call" and d in ("abs", "min", "max", "clamp", "norm")}
-                  | {op for op, _ in _ops(ir) if op in ("and", "or", "inside", "cond")})
-
-
-def _jump_uses(model: Model, mode: ModeModel) -> list[str]:
-    irs = list(mode.law.assigns) + list(model.system.flow)
-    return sorted({op if op != "call" else f"{d}()" for ir in irs for op, d in _ops(ir)
-                   if op in JUMP_OPS or (op == "call" and d in STEP_CALLS)})
-
-
-def _static_checks(model: Model, mode: ModeModel, k: int, name: str) -> list[str]:
-    """Refuse a step-function guard; warn of a closed loop that may jump inside the mode."""
-    steps = _step_uses(mode.interrupt.cond)
-    if steps:
-        raise MdlRuntimeError(f"switch {k} ({name}): the interrupt '{mode.interrupt.key}' is a step function of "
-                              f"the state (it uses {', '.join(steps)}), so its switching time has no derivative")
-    jumps = _jump_uses(model, mode)
-    if jumps:
-        return [f"switch {k} ({name}): the closed loop uses {', '.join(jumps)}; a discontinuity of the vector "
-                "field crossed inside the mode is not accounted for"]
-    return []
-
-
-def _coord_names(model: Model, cm: CompiledMode) -> list[str]:
-    names = []
-    for v in model.system.states:
-        names.extend([f"{v.name}[{i + 1}]" for i in range(v.size)] if v.shape else [v.name])
-    clocks = model.system.clocks
-    names.append(clocks[0].name)
-    names.extend(clocks[k].name for k in cm.layout.integral_clocks)
-    return names
-
-
-# ---- derivatives ----------------------------------------------------------------------------
-def _refs(ir):
-    if isinstance(ir, Apply):
-        for a in ir.args:
-            yield from _refs(a)
-    else:
-        yield ir
-
-
-def _seen_columns(cm: CompiledMode) -> list[int]:
-    """Columns of Y a guard reads: x (also through the law's inputs) and its clocks."""
-    lay = cm.layout
-    refs = list(_refs(cm.mode.interrupt.cond))
-    cols = list(range(lay.n)) if any(isinstance(r, (StateRef, InputRef)) for r in refs) else []
-    cols += sorted({lay.clock_cols[r.index] for r in refs if isinstance(r, ClockRef)})
-    return cols or list(range(lay.n + 1 + len(lay.integral_clocks)))
-
-
-def _evolving(cm: CompiledMode) -> list[int]:
-    """Columns of Y that depend on the start state: x and the integral clocks (not t, cost)."""
-    lay = cm.layout
-    return list(range(lay.n)) + list(range(lay.n + 1, lay.n + 1 + len(lay.integral_clocks)))
-
-
-def _flow_jacobian(cm: CompiledMode, x: np.ndarray, tau: float) -> tuple[np.ndarray, np.ndarray]:
-    """Psi = dY_evolving(tau)/dx (m, n) and the integral clocks at tau (k,)."""
-    lay = cm.layout
-    n, k = lay.n, len(lay.integral_clocks)
-    if cm.affine is not None:  # Y' = M [Y; 1] with no integral clocks: Phi = e^{A tau}
-        return scipy.linalg.expm(cm.affine[:n, :n] * tau), np.zeros(0)
-    m = n + k
-    if tau <= 0:
-        return np.vstack([np.eye(n), np.zeros((k, n))]), np.zeros(k)
-    rows = _evolving(cm)
-    probe = np.zeros((n + 1, lay.width), dtype=complex)
-    probe[1:, :n] += 1j * H_CS * np.eye(n)
-
-    def rhs(s, z):
-        Y = probe.copy()
-        Y[:, :n] += z[:n]
-        Y[:, n] = s
-        Y[:, n + 1:n + 1 + k] += z[n:m]
-        with np.errstate(all="ignore"):
-            F = cm.field(Y)[:, rows]
-        J = (F[1:].imag / H_CS).T  # (m, n): the evolving rows of dF/dx
-        Psi = z[m:].reshape(m, n)
-        return np.concatenate([F[0].real, (J @ Psi[:n]).ravel()])
-
-    z0 = np.concatenate([x, np.zeros(k), np.vstack([np.eye(n), np.zeros((k, n))]).ravel()])
-    sol = scipy.integrate.solve_ivp(rhs, (0.0, tau), z0, method="DOP853", rtol=VAR_RTOL, atol=VAR_ATOL)
-    if sol.status != 0 or not np.all(np.isfinite(sol.y[:, -1])):
-        raise MdlRuntimeError(f"mode {cm.mode.key}: the variational equation could not be integrated "
-                              f"over its {tau:.6g} time units ({sol.message})")
-    z = sol.y[:, -1]
-    return z[m:].reshape(m, n), z[n:m]
-
-
-def _gradient(cm: CompiledMode, Y: np.ndarray, cols: list[int]) -> np.ndarray:
-    """d level / d Y[cols] at one augmented state, by the complex step."""
-    Yc = np.repeat(Y[None, :], len(cols), axis=0).astype(complex)
-    Yc[np.arange(len(cols)), cols] += 1j * H_CS
-    with np.errstate(all="ignore"):
-        return np.imag(cm.level(Yc)) / H_CS
-
-
-def _kink(cm: CompiledMode, Y: np.ndarray, cols: list[int], grad: np.ndarray):
-    """The first column along which the level function has a kink at Y, or None.
-
-    One-sided slopes differ by O(h) for a smooth function and by O(1) at a kink, so the
-    gap between them shrinks tenfold with the step only when the function is smooth.
-    """
-    def gap(rel):
-        hs = rel * (1.0 + np.abs(Y[cols]))
-        P = np.repeat(Y[None, :], len(cols), axis=0)
-        M = P.copy()
-        P[np.arange(len(cols)), cols] += hs
-        M[np.arange(len(cols)), cols] -= hs
-        with np.errstate(all="ignore"):
-            g0 = float(np.real(cm.level(Y[None, :]))[0])
-            fwd = (np.real(cm.level(P)) - g0) / hs
-            bwd = (g0 - np.real(cm.level(M))) / hs
-        return fwd, bwd
-
-    f1, b1 = gap(1e-5)
-    f2, b2 = gap(1e-6)
-    scale = max(float(np.max(np.abs(grad))), float(np.max(np.abs(f2))), float(np.max(np.abs(b2))), 1e-300)
-    d1, d2 = np.abs(f1 - b1), np.abs(f2 - b2)
-    bad = (~np.isfinite(d2)) | ((d2 > 1e-6 * scale) & (d2 > 0.5 * d1))
-    if bad.any():
-        j = int(np.argmax(bad))
-        return j, float(f2[j]), float(b2[j])
-    return None
-
-
-def _flip_radius(cm: CompiledMode, x_start: np.ndarray, prefix: np.ndarray) -> float:
-    """|g| / |grad_x g . prefix| at the mode's entry (clocks at zero); inf if flat."""
-    n = cm.layout.n
-    Y = np.zeros(cm.layout.width)
-    Y[:n] = x_start
-    with np.errstate(all="ignore"):
-        g = float(np.real(cm.level(Y[None, :]))[0])
-        w = np.linalg.norm(_gradient(cm, Y, list(range(n))) @ prefix)
-        return float(abs(g) / w) if w > 0 else math.inf
-
-
 def _switch(model: Model, cm: CompiledMode, index: int, seg, prefix: np.ndarray) -> Switch:
     lay = cm.layout
     n = lay.n
     x_start, x_h = np.array(seg.start_state), np.array(seg.state)
     name = model.mode_name(cm.mode)
-    flip = _flip_radius(cm, x_start, prefix)
+    flip = flip_radius(cm, x_start, prefix)
     if seg.cause == "noop":
         eye = np.eye(n)
         return Switch(index, name, "noop", 0.0, x_start, x_h, eye, np.zeros(n), eye, eye,
                       np.full(n, np.nan), np.full(n + 1, np.nan), math.nan, math.nan, flip)
-    Psi, clocks_h = _flow_jacobian(cm, x_start, seg.duration)
+    Psi, clocks_h = flow_jacobian(cm, x_start, seg.duration)
     Y = np.zeros(lay.width)
     Y[:n], Y[n] = x_h, seg.duration
     Y[n + 1:n + 1 + clocks_h.size] = clocks_h
     cols = list(range(n + 1 + clocks_h.size))  # x, t, integral clocks: what a guard can see
-    grad = _gradient(cm, Y, cols)
+    grad = gradient(cm, Y, cols)
     where = f"switch {index} ({name})"
     if not np.all(np.isfinite(grad)):
         raise MdlRuntimeError(f"{where}: the level function of interrupt '{cm.mode.interrupt.key}' has no "
                               "gradient at the switch state (a domain error or a singular point)")
-    kink = _kink(cm, Y, cols, grad)
-    if kink is not None:
-        j, fwd, bwd = kink
-        coord = _coord_names(model, cm)[j]
-        uses = _kink_uses(cm.mode.interrupt.cond)
+    kinked = kink(cm, Y, cols, grad)
+    if kinked is not None:
+        j, fwd, bwd = kinked
+        coord = coord_names(model, cm)[j]
+        uses = kink_uses(cm.mode.interrupt.cond)
         why = f"; it uses {', '.join(uses)}" if uses else ""
         raise MdlRuntimeError(f"{where}: the interrupt '{cm.mode.interrupt.key}' is not differentiable at the "
                               f"switch state: the one-sided slopes of its level function along {coord} are "
@@ -338,21 +165,21 @@ def _switch(model: Model, cm: CompiledMode, index: int, seg, prefix: np.ndarray)
     with np.errstate(all="ignore"):
         F = np.real(cm.field(Y[None, :]))[0, cols]
         rate = float(grad @ F)
-        ev = _evolving(cm)
+        ev = evolving(cm)
         dtau = -(grad[[cols.index(c) for c in ev]] @ Psi) / rate
         phi = Psi[:n]
         jac = phi + np.outer(F[:n], dtau)
         saltation = np.linalg.solve(phi.T, jac.T).T
         # The cosine in the coordinates the guard depends on: a guard over the state alone
         # is not made to look grazing by the t component of the augmented flow.
-        seen = _seen_columns(cm)
+        seen = seen_columns(cm)
         transversality = abs(rate) / (np.linalg.norm(grad[seen]) * np.linalg.norm(F[seen]))
     return Switch(index, name, "interrupt", float(seg.duration), x_start, x_h, phi, dtau, jac, saltation,
                   F[:n].copy(), grad, rate, float(transversality), flip)
 
 
 # ---- 1. sensitivity -------------------------------------------------------------------------
-def sensitivity(
+def differentiate(
     model: Model,
     modes: ProgramModel | tuple[ModeModel, ...],
     x0: np.ndarray | None = None,
@@ -401,7 +228,7 @@ def sensitivity(
     switches, S = [], np.eye(model.system.n)
     for k, (mode, seg) in enumerate(zip(trace.modes, trace.segments), start=1):
         if seg.cause != "noop":
-            warnings.extend(_static_checks(model, mode, k, seg.mode))
+            warnings.extend(static_checks(model, mode, k, seg.mode))
         sw = _switch(model, system.mode(mode), k, seg, S)
         if sw.cause == "interrupt" and not sw.transversality >= tol:
             warnings.append(f"grazing switch {k} ({seg.mode}): |L_f g| / (|grad g| |f|) = {sw.transversality:.3g} "

@@ -104,3 +104,10 @@ class MdlRuntimeError(MdlError):
     """A run, exploration or learning step failed or could not complete."""
 
     exit_code = ExitCode.RUNTIME
+
+
+class UsageError(MdlError):
+    """A request that does not fit the problem: a program it does not have, none chosen
+    among several, an argument out of range (the command line's usage error, exit 2)."""
+
+    exit_code = ExitCode.USAGE

@@ -1,9 +1,8 @@
-"""Syntax tree to canonical MDL text (``mdl fmt``), and the one number formatter."""
+"""Syntax tree to canonical MDL text (``mdl fmt``)."""
 
 from __future__ import annotations
 
-import math
-
+from ..base.numbers import exact
 from . import ast
 
 INDENT = "  "
@@ -16,23 +15,8 @@ for _op in ast.COMPARISONS:
     _OP_PREC[_op] = 4
 
 
-def format_number(value: float) -> str:
-    """Shortest text that reads back as exactly ``value``: ``1``, ``0.75``, ``1e-9``."""
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    value = float(value)
-    if math.isnan(value):
-        return "nan"
-    if math.isinf(value):
-        return "inf" if value > 0 else "-inf"
-    if value.is_integer() and abs(value) < 1e16:
-        return str(int(value))
-    text = repr(value)
-    if "e" in text:
-        mantissa, exp = text.split("e")
-        sign = "-" if exp.startswith("-") else ""
-        text = f"{mantissa}e{sign}{exp.lstrip('+-').lstrip('0') or '0'}"
-    return text
+# Numbers in MDL text: the shortest form that reads back exactly (base/numbers.py).
+format_number = exact
 
 
 def _prec(e: ast.Expr) -> int:

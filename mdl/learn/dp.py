@@ -16,12 +16,9 @@ from .explorer import Explorer, Layers
 
 
 def discount_weights(ex: Explorer, xids: np.ndarray) -> np.ndarray:
-    cost = ex.model.cost
-    if cost.discount == 1.0:
-        return np.ones((xids.size, ex.A))
-    if cost.discount_by == "time":
-        return cost.discount ** ex.table.tau[xids]
-    return np.full((xids.size, ex.A), cost.discount)
+    """The weight of V_{k+1} after one mode from each of ``xids``: (len(xids), A)."""
+    w = ex.model.cost.weight(1, ex.table.tau[xids])
+    return np.broadcast_to(w, (xids.size, ex.A))
 
 
 def successor_values(ex: Explorer, xids: np.ndarray, V_next: np.ndarray) -> np.ndarray:

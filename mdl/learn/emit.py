@@ -6,11 +6,9 @@ import math
 import os
 from pathlib import Path
 
+from ..base.numbers import short
 from ..lang import ast
-from .learner import LearnResult
-from ..model.ir import Model
 from ..lang.printer import format_module
-from ..ui.report import short
 
 
 def _ref(key: str) -> ast.Ref:
@@ -21,7 +19,7 @@ def _ref(key: str) -> ast.Ref:
     return ast.Ref(name, tuple(ast.Number(float(v)) for v in rest.rstrip("]").split(",")))
 
 
-def program_items(model: Model, result: LearnResult) -> tuple:
+def program_items(result) -> tuple:
     items = []
     for mode in result.program:
         if mode.name is not None:
@@ -38,9 +36,9 @@ def include_path(problem: str, out: str | None) -> str:
     return Path(rel).as_posix()
 
 
-def program_text(model: Model, result: LearnResult, problem_path: str, out: str | None = None,
-                 name: str = "best") -> str:
-    """The text ``mdl learn`` prints: runnable by ``mdl run`` as it is, and editable."""
+def program_text(result, problem_path: str, out: str | None = None, name: str = "best") -> str:
+    """The text ``mdl learn`` prints for a ``LearnResult``: runnable by ``mdl run`` as it
+    is, and editable."""
     r = result
     verdict = "agree: exactly optimal" if r.optimal else "DIFFER: not optimal"
     if r.stopped and math.isnan(r.exact_cost):  # stopped while learning Q: no DP was run
@@ -58,7 +56,7 @@ def program_text(model: Model, result: LearnResult, problem_path: str, out: str 
     if r.status != "ok":
         header.append(f"// INCOMPLETE: {r.message}")
     inc = ast.Include(include_path(problem_path, out), comments=tuple(header))
-    prog = ast.Program(name, program_items(model, r), blank_before=True)
+    prog = ast.Program(name, program_items(r), blank_before=True)
     return format_module(ast.Module((inc, prog)))
 
 

@@ -234,7 +234,7 @@ class Explorer:
     def _workers(self, pairs: int) -> ProcessPoolExecutor | None:
         """A pool of forked workers for large frontiers of exact affine modes.
 
-        Runge-Kutta modes run on the compiled kernels, which use all cores by threads
+        Runge-Kutta modes run on the compiled core, which uses all cores by threads
         already; forking a process that runs numba threads is not safe.
         """
         self._nworkers = min(os.cpu_count() or 1, self.model.learn.workers or os.cpu_count() or 1)

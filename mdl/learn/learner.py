@@ -12,14 +12,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .dp import solve
 from ..base.errors import MdlError, MdlRuntimeError
-from .explorer import Explorer, Layers, StateLimit, Stats, explore, partial_layers
-from ..sim.interpreter import Trace, simulate
-from ..model.ir import Apply, Const, Model, ModeModel
-from .qlearn import q_learn, q_program
+from ..base.numbers import dumps, plain
 from ..base.stopping import STATE_LIMIT, Budget, Stopped
+from ..model.ir import Apply, Const, Model, ModeModel
+from ..sim.interpreter import Trace, simulate
 from ..sim.system import CompiledSystem
+from . import emit
+from .dp import solve
+from .explorer import Explorer, Layers, StateLimit, Stats, explore, partial_layers
+from .qlearn import q_learn, q_program
 
 
 @dataclass(frozen=True)
@@ -49,6 +51,28 @@ class LearnResult:
     stats: Stats
     trace: Trace
     stopped: str | None = None  # "interrupted", "time_limit" or "state_limit" when cut short
+
+    def program_text(self, problem: str, out: str | None = None, name: str = "best") -> str:
+        """The MDL text ``mdl learn`` prints: a header, an include of ``problem`` (a path,
+        relative to the folder of ``out`` when the text is written there), the program."""
+        return emit.program_text(self, problem, out, name)
+
+    def to_dict(self) -> dict:
+        """The record of ``mdl learn --json`` (schema in the README): plain, JSON-ready."""
+        st = self.stats
+        return plain({
+            "status": self.status, "message": self.message, "method": self.method, "horizon": self.horizon,
+            "seed": self.seed, "program": [m.name or m.key for m in self.program], "cost": self.cost,
+            "learned_cost": self.learned_cost, "exact_cost": self.exact_cost, "optimal": self.optimal,
+            "states": self.states, "distinct_states": self.distinct, "pairs": self.pairs, "updates": self.updates,
+            "converged": self.converged, "stopped": self.stopped, "states_per_depth": list(st.per_depth),
+            "merges": st.merges, "noops": st.noops, "chi_infinity": st.chi,
+            "chi_causes": dict(sorted(st.chi_causes.items())), "integrated": st.integrated, "pruned": st.pruned,
+            "final_state": self.trace.final_state,
+        })
+
+    def to_json(self) -> str:
+        return dumps(self.to_dict())
 
 
 def _nonneg(ir) -> bool:
@@ -109,11 +133,11 @@ class BoundPruner:
             # The mode taken at depth k - 1 is weighted gamma^(k-1), as in the interpreter
             # and the DP.  It was gamma^k: every cost so far shrank by gamma against the
             # terminal term, still a valid bound but a weaker one than the costs allow.
-            w = ex.model.cost.discount ** (k - 1)
+            w = ex.model.cost.weight(k - 1, 0.0)  # per mode: pruning needs it
             step = self.g[prev][:, None] + w * ex.table.cost[prev]
             ok = nxt >= 0
             np.minimum.at(g, nxt[ok], step[ok])
-        weight_k = ex.model.cost.discount ** k
+        weight_k = ex.model.cost.weight(k, 0.0)
         stop = g[layer] + weight_k * ex.terminal[layer]
         # With ``exactly``, stopping before N is no program: only goal nodes bound it.
         complete = ends if self.exactly else np.ones(layer.size, dtype=bool)
@@ -133,15 +157,12 @@ def _graph_cost(ex: Explorer, program: tuple[int, ...]) -> float:
     cost = ex.model.cost
     x, total, t = ex.root, 0.0, 0.0
     for k, a in enumerate(program):
-        w = cost.discount ** (t if cost.discount_by == "time" else k)
-        total += w * ex.table.cost[x, a]
+        total += cost.weight(k, t) * ex.table.cost[x, a]
         t += ex.table.tau[x, a]
         x = int(ex.table.next[x, a])
         if x < 0:  # chi-infinity, or not integrated (a stopped exploration)
             return float("inf")
-    k = len(program)
-    w = cost.discount ** (t if cost.discount_by == "time" else k)
-    return float(total + w * ex.terminal[x])
+    return float(total + cost.weight(len(program), t) * ex.terminal[x])
 
 
 def learn(
@@ -152,6 +173,7 @@ def learn(
     max_states: int | None = None,
     progress=None,
     budget: Budget | None = None,
+    system: CompiledSystem | None = None,
 ) -> LearnResult:
     """Find the optimal control program of at most N modes.
 
@@ -169,15 +191,50 @@ def learn(
         says why) and holds the best program found so far: the exact optimum over the
         part explored if exploration was cut short, else the greedy program under the Q
         values learned so far (not verified by DP, which would be more work).
+    system : CompiledSystem, optional
+        The model compiled (reused, e.g. by ``Problem``); built when not given.
 
     Raises
     ------
     MdlError
         A horizon or state limit below 1 (bad input, exit 1).
     MdlRuntimeError
-        No modes.
+        No modes, or ``prune: bound`` on costs that may be negative.
     """
-    s = model.learn
+    s = _settings(model.learn, horizon, method, seed, max_states)
+    model = dataclasses.replace(model, learn=s)
+    system = system if system is not None else CompiledSystem(model)
+    ex = Explorer(model, system, s.max_states)
+    layers, qr, stop = _search(ex, s, progress or (lambda *a: None), _pruner(model, ex, s), budget)
+    N = s.horizon
+    t1 = time.perf_counter()
+    sol = None
+    if qr is None or not qr.stopped:
+        sol = solve(ex, layers, s.exactly)
+        ex.stats.seconds["dp"] = time.perf_counter() - t1
+    program_ids = q_program(ex, qr, N, s.exactly) if qr is not None else sol.program
+    modes = tuple(model.modes[a] for a in program_ids)
+    t2 = time.perf_counter()
+    trace = simulate(model, modes, system=system)
+    ex.stats.seconds["verify"] = time.perf_counter() - t2
+    learned = _graph_cost(ex, program_ids)
+    exact = sol.value if sol is not None else float("nan")
+    optimal = bool(np.isfinite(exact) and learned <= exact + 1e-9 * (1 + abs(exact))) or (
+        not np.isfinite(exact) and not np.isfinite(learned) and sol is not None)
+    status, message = _verdict(model, ex, layers, qr, stop, optimal, exact)
+    if stop is not None and qr is None:
+        optimal = False  # only over the part explored
+    return LearnResult(
+        status=status, message=message, method=s.method, horizon=N, seed=s.seed, program=modes, cost=trace.cost,
+        learned_cost=learned, exact_cost=exact, optimal=optimal, states=layers.nodes, distinct=ex.size,
+        pairs=_pairs(ex, layers), updates=qr.updates if qr else 0,
+        converged=(qr.converged if qr else True) and stop is None, stats=ex.stats, trace=trace,
+        stopped=stop.reason if stop is not None else None,
+    )
+
+
+def _settings(s, horizon, method, seed, max_states):
+    """The file's learn settings with the given overrides, checked."""
     s = dataclasses.replace(
         s,
         horizon=s.horizon if horizon is None else horizon,
@@ -190,32 +247,36 @@ def learn(
         raise MdlError(f"the horizon must be at least 1, got {s.horizon}")
     if s.max_states < 1:
         raise MdlError(f"the state limit must be at least 1, got {s.max_states}")
-    model = dataclasses.replace(model, learn=s)
-    system = CompiledSystem(model)
-    ex = Explorer(model, system, s.max_states)
-    N = s.horizon
-    report = progress or (lambda *a: None)
-    prune = None
-    if s.prune != "none":
-        c = model.cost
-        valid = all(_nonneg(p) for p in (c.running, c.per_mode, c.terminal)) and (
-            c.discount == 1.0 or c.discount_by == "mode")
-        if s.prune == "bound" and not valid:
-            raise MdlRuntimeError("prune: bound needs costs that are provably non-negative and a per-mode "
-                                  "discount; use prune: heuristic to prune anyway")
-        prune = BoundPruner(ex, beam=s.beam if s.prune == "heuristic" else 0, exactly=s.exactly)
-    # Breadth-first exploration first: it integrates every transition in a few large
-    # batched calls, and exact DP needs the whole graph to verify the learner anyway.
-    # Q-learning then runs the paper's loop on top of this cache: its known set still
-    # grows only by the states its draws reach.
-    qr = None
-    stop = None
+    return s
+
+
+def _pruner(model: Model, ex: Explorer, s) -> BoundPruner | None:
+    if s.prune == "none":
+        return None
+    c = model.cost
+    valid = all(_nonneg(p) for p in (c.running, c.per_mode, c.terminal)) and (
+        c.discount == 1.0 or c.discount_by == "mode")
+    if s.prune == "bound" and not valid:
+        raise MdlRuntimeError("prune: bound needs costs that are provably non-negative and a per-mode "
+                              "discount; use prune: heuristic to prune anyway")
+    return BoundPruner(ex, beam=s.beam if s.prune == "heuristic" else 0, exactly=s.exactly)
+
+
+def _search(ex: Explorer, s, report, prune, budget):
+    """Explore, then learn Q: returns (layers, the Q result or None, why it stopped or None).
+
+    Breadth-first exploration first: it integrates every transition in a few large
+    batched calls, and exact DP needs the whole graph to verify the learner anyway.
+    Q-learning then runs the paper's loop on top of this cache: its known set still grows
+    only by the states its draws reach.
+    """
+    qr = stop = None
     t0 = time.perf_counter()
     try:
-        layers: Layers = explore(ex, N, lambda done: report("explore", done, None), prune, budget)
+        layers: Layers = explore(ex, s.horizon, lambda done: report("explore", done, None), prune, budget)
         if s.method == "q":
             rng = np.random.default_rng(s.seed)
-            qr = q_learn(ex, N, rng, lambda done, nodes: report("learn", done, nodes), budget)
+            qr = q_learn(ex, s.horizon, rng, lambda done, nodes: report("learn", done, nodes), budget)
             ex.stats.seconds["learn"] = qr.seconds
     except (Stopped, StateLimit) as err:
         # Exploration was cut short: the best program is the exact optimum over the part
@@ -227,23 +288,12 @@ def learn(
         ex.close()
     if qr is not None and qr.stopped:
         stop = Stopped(qr.stopped, qr.message)
-    t1 = time.perf_counter()
-    sol = None
-    if qr is None or not qr.stopped:
-        sol = solve(ex, layers, s.exactly)
-        ex.stats.seconds["dp"] = time.perf_counter() - t1
-    if qr is not None:
-        program_ids = q_program(ex, qr, N, s.exactly)
-    else:
-        program_ids = sol.program
-    modes = tuple(model.modes[a] for a in program_ids)
-    t2 = time.perf_counter()
-    trace = simulate(model, modes, system=system)
-    ex.stats.seconds["verify"] = time.perf_counter() - t2
-    learned = _graph_cost(ex, program_ids)
-    exact = sol.value if sol is not None else float("nan")
-    optimal = bool(np.isfinite(exact) and learned <= exact + 1e-9 * (1 + abs(exact))) or (
-        not np.isfinite(exact) and not np.isfinite(learned) and sol is not None)
+    return layers, qr, stop
+
+
+def _verdict(model, ex, layers, qr, stop, optimal: bool, exact: float) -> tuple[str, str]:
+    """The status and the message of a learn result."""
+    N = model.learn.horizon
     status, message = "ok", "optimal on the explored graph" if optimal else "not optimal on the explored graph"
     if stop is not None:
         done = len(layers.depth) - 1
@@ -252,16 +302,9 @@ def learn(
             why = (f"more than {ex.max_states} distinct states (raise --max-states or learn.max_states, "
                    "or lower the horizon)")
         if qr is None:
-            optimal = False  # only over the part explored
-            message = (f"stopped: {why}; exploration reached depth {done} of {N} with {ex.size} distinct "
-                       "states; the program is the best over the part explored")
-        else:
-            message = f"stopped: {why}; the program is the greedy one under the Q values so far, not verified by DP"
-        return LearnResult(
-            "incomplete", message, s.method, N, s.seed, modes, trace.cost, learned, exact, optimal,
-            layers.nodes, ex.size, _pairs(ex, layers), qr.updates if qr else 0, False, ex.stats, trace,
-            stop.reason,
-        )
+            return "incomplete", (f"stopped: {why}; exploration reached depth {done} of {N} with {ex.size} distinct "
+                                  "states; the program is the best over the part explored")
+        return "incomplete", f"stopped: {why}; the program is the greedy one under the Q values so far, not verified by DP"
     if qr is not None and not qr.converged:
         status, message = "incomplete", qr.message
     elif qr is not None:
@@ -276,11 +319,7 @@ def learn(
     if not np.isfinite(exact):
         status = "incomplete"
         message = f"no program of at most {N} modes has a finite cost (a goal that cannot be reached?)"
-    return LearnResult(
-        status, message, s.method, N, s.seed, modes, trace.cost, learned, exact, optimal,
-        layers.nodes, ex.size, _pairs(ex, layers), qr.updates if qr else 0, qr.converged if qr else True,
-        ex.stats, trace,
-    )
+    return status, message
 
 
 def _pairs(ex: Explorer, layers: Layers) -> int:

@@ -20,8 +20,12 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from .explorer import CHI, UNKNOWN, Explorer, StateLimit
 from ..base.stopping import Budget, Stopped
+from ..model.ir import discount_weight
+from .explorer import CHI, UNKNOWN, Explorer, StateLimit
+
+# The one discount rule (mdl/model/ir.py), compiled into the loop.
+_weight = numba.njit(inline="always", cache=True)(discount_weight)
 
 BIG = 1e300  # the pessimistic initial value: above any finite cost
 
@@ -60,12 +64,8 @@ def _round(pick, acts, node_xid, node_depth, lookup, count, Q, visits, init, nxt
                 v = np.inf if exactly else terminal[nx]
                 for b in range(A):
                     v = min(v, Q[t, b])
-            if gamma == 1.0:
-                w = 1.0
-            elif by_time:
-                w = gamma ** tau[x, a]
-            else:
-                w = gamma
+            # The duration is read only when it matters: this loop is bound by memory access.
+            w = _weight(gamma, by_time, 1, tau[x, a] if by_time else 0.0)
             target = cost[x, a] + w * v
         visits[s, a] += 1
         if schedule == 0:
@@ -201,12 +201,7 @@ def q_learn(ex: Explorer, horizon: int, rng: np.random.Generator, progress=None,
         R = int(min(max(2 * pool.size, 4096), 1 << 20))  # large rounds: fewer numpy passes
         if allowed:
             R = min(R, limit - updates)  # a round must not overrun a budget given in the file
-        pick = pool[rng.integers(0, pool.size, R)]
-        acts = rng.integers(0, A, R)
-        if biased:
-            use = rng.random(R) < s.confidence
-            if use.any():
-                acts[use] = _by_rank(nodes.Q[pick[use]], rng)
+        pick, acts = _draw(nodes, pool, R, A, rng, biased, s.confidence)
         xid = nodes.xid[pick]
         if (ex.table.next[xid, acts] == UNKNOWN).any():
             # Integrate every known state not yet expanded in one batched call, not only
@@ -235,25 +230,45 @@ def q_learn(ex: Explorer, horizon: int, rng: np.random.Generator, progress=None,
             progress(updates, nodes.count)
         if since_check >= interval:
             since_check = 0
-            pool_now = np.concatenate(eligible)
-            Qe = nodes.Q[pool_now]
-            visited_all = bool((nodes.visits[pool_now] > 0).all())
-            if snapshot is not None and snapshot[0] == pool_now.size and visited_all:
-                prev = snapshot[1]
-                both_inf = np.isinf(Qe) & np.isinf(prev)
-                with np.errstate(invalid="ignore"):  # inf - inf where both_inf; masked out
-                    diff = np.where(both_inf, 0.0, np.abs(Qe - prev))
-                if float(diff.max(initial=0.0)) < s.epsilon:
-                    converged = True
-                    message = f"Q stationary over {interval} updates (max change < {s.epsilon:g}), every pair visited"
-                    break
-            snapshot = (pool_now.size, Qe.copy())
+            converged, visited_all, snapshot = _stationary(nodes, np.concatenate(eligible), snapshot, s.epsilon)
+            if converged:
+                message = f"Q stationary over {interval} updates (max change < {s.epsilon:g}), every pair visited"
+                break
         if updates >= limit:
             message = f"update budget of {limit} ran out before the Q-table became stationary"
             break
     return QResult(nodes.Q[: nodes.count].copy(), nodes.xid[: nodes.count].copy(),
                    nodes.depth[: nodes.count].copy(), updates, converged, visited_all, message, rounds,
                    time.perf_counter() - t0, nodes.lookup, stopped)
+
+
+def _draw(nodes: _Nodes, pool: np.ndarray, R: int, A: int, rng: np.random.Generator, biased: bool,
+          confidence: float):
+    """R (node, mode) draws of the paper's loop: a random eligible node, a random mode, or
+    with probability ``confidence`` (biased exploration, §4) a mode by the rank of its Q."""
+    pick = pool[rng.integers(0, pool.size, R)]
+    acts = rng.integers(0, A, R)
+    if biased:
+        use = rng.random(R) < confidence
+        if use.any():
+            acts[use] = _by_rank(nodes.Q[pick[use]], rng)
+    return pick, acts
+
+
+def _stationary(nodes: _Nodes, pool: np.ndarray, snapshot, epsilon: float):
+    """The paper's stationarity test over the eligible nodes ``pool``: every pair visited
+    and no Q value moved by epsilon since the last test.  Returns (stationary, every pair
+    visited, the snapshot for the next test)."""
+    Qe = nodes.Q[pool]
+    visited_all = bool((nodes.visits[pool] > 0).all())
+    stationary = False
+    if snapshot is not None and snapshot[0] == pool.size and visited_all:
+        prev = snapshot[1]
+        both_inf = np.isinf(Qe) & np.isinf(prev)
+        with np.errstate(invalid="ignore"):  # inf - inf where both_inf; masked out
+            diff = np.where(both_inf, 0.0, np.abs(Qe - prev))
+        stationary = float(diff.max(initial=0.0)) < epsilon
+    return stationary, visited_all, (pool.size, Qe.copy())
 
 
 def _by_rank(Q: np.ndarray, rng: np.random.Generator) -> np.ndarray:

@@ -64,7 +64,7 @@ class ClockRef:
 
 @dataclass(frozen=True, eq=False)
 class Apply:
-    """An operation of mdl/ops.py; ``data`` holds static operands (indices, a grid)."""
+    """An operation of mdl/model/ops.py; ``data`` holds static operands (indices, a grid)."""
 
     op: str
     args: tuple[Ir, ...]
@@ -183,6 +183,17 @@ def _has_modes(items) -> bool:
     return any(not isinstance(i, RepeatModel) or (i.count > 0 and _has_modes(i.items)) for i in items)
 
 
+def discount_weight(gamma: float, by_time: bool, modes, duration):
+    """The discount of what follows ``modes`` modes that took ``duration``: gamma^duration
+    (``per time``, semi-Markov) or gamma^modes (``per mode``, the paper); 1 without a
+    discount.  The one rule: the interpreter, the DP, the pruner and the Q-learning loop
+    (compiled by numba from this same function) all weight costs with it; ``duration``
+    may be an array."""
+    if gamma == 1.0:
+        return 1.0
+    return gamma ** duration if by_time else gamma ** modes
+
+
 @dataclass(frozen=True, eq=False)
 class CostModel:
     running: Ir | None = None  # integrated over time or summed over steps
@@ -191,6 +202,10 @@ class CostModel:
     goal: Ir | None = None  # a condition: a mode ending on it ends the program
     discount: float = 1.0
     discount_by: str = "mode"  # "mode" | "time"
+
+    def weight(self, modes, duration):
+        """discount_weight of this cost (see there)."""
+        return discount_weight(self.discount, self.discount_by == "time", modes, duration)
 
 
 @dataclass(frozen=True)
@@ -224,7 +239,7 @@ class SimSettings:
     event_tol: float = 1e-12
     graze_tol: float = 1e-6
     semantics: str = "level"  # "level" | "edge"
-    backend: str = "auto"  # "auto" | "numpy" | "numba": compiled kernels for large batches
+    backend: str = "auto"  # accepted for files of mdl 0.1, ignored: one compiled core runs every mode
     max_step: float = float("inf")  # largest Runge-Kutta step (for running costs that jump)
 
 

@@ -1,7 +1,7 @@
-"""Numpy kernels of the expression language over batched values.
+"""The operations of the expression language on batched numpy values.
 
 Every value here carries a leading batch axis: a scalar is shape (B,), a vector (B, n),
-a matrix (B, n, m).  The checker folds constants with these same kernels (B = 1) and the
+a matrix (B, n, m).  The checker folds constants with these same functions (B = 1) and the
 compiler strings them together, so a constant and a computed value can never disagree.
 """
 
@@ -62,7 +62,7 @@ def neg(a):
 
 def _real(a):
     # Comparisons and branch choices look at the real part, so the complex-step
-    # derivative (mdl/compiler.py) flows through conditionals unchanged.
+    # derivative (mdl/sim/compiler.py) flows through conditionals unchanged.
     return a.real if np.iscomplexobj(a) else a
 
 
@@ -229,7 +229,7 @@ def signed_distance(polygons, p):
     """Signed distance to the union of polygons: negative inside any of them.
 
     All edges of all polygons are handled at once as (B, E) arrays.  For a complex ``p``
-    (the complex step of mdl/compiler.py ``jvp``) the imaginary part carries the exact
+    (the complex step of mdl/sim/compiler.py ``jvp``) the imaginary part carries the exact
     directional derivative, the gradient of the distance to the nearest boundary point.
     """
     x1, y1, x2, y2, dx, dy, seg, dy_safe, starts, owner = _edges(polygons)

@@ -3,9 +3,11 @@
 A model's functions (mdl/sim/native.py) share one C signature,
 ``void f(double *y, double *dy, double *c, double *out)``; the driver holds their
 addresses as integers, so it is compiled once for every model.  ``call`` is the one
-place where an address becomes a call.  A model as the driver sees it is the tuple
-``md = (addresses, c_field, c_level, c_breaks)``: the addresses of its field, level and
-break functions (int64[3]) and the constant vector each of them reads.
+place where an address becomes a call.  A model as the driver sees it is the tuple of eight
+integers ``md``: the addresses of its field, level, break and field-and-level functions,
+then the addresses of the constant vector each of them reads (the arrays are kept alive by
+the compiled mode).  Integers, not arrays: a tuple of arrays passed from function to
+function costs reference counting at every call, and these calls are the hot path.
 """
 
 from __future__ import annotations
@@ -16,42 +18,55 @@ from numba import types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
-FIELD, LEVEL, BREAKS = 0, 1, 2
+FIELD, LEVEL, BREAKS, FIELD_LEVEL = 0, 1, 2, 3
+CONSTANTS = 4  # md[CONSTANTS + i]: the constants of function i
 
 jit = numba.njit(error_model="numpy", cache=True, nogil=True)
+# For the small functions on the hot path: inlined where they are called (numba's IR), so a
+# call costs no argument passing; what is not inlined is called as a function.
+inline = numba.njit(error_model="numpy", cache=True, nogil=True, inline="always")
 
 
 @intrinsic
 def call(typingctx, address, y, dy, c, out):
-    """address(y.data, dy.data, c.data, out.data) for 1-D float64 arrays."""
+    """address(y.data, dy.data, c, out.data) for 1-D float64 arrays y, dy, out and the
+    address c of a float64 vector."""
     sig = types.void(address, y, dy, c, out)
 
     def codegen(context, builder, signature, args):
         ptr = ir.DoubleType().as_pointer()
         fnty = ir.FunctionType(ir.VoidType(), [ptr] * 4)
         fn = builder.inttoptr(args[0], fnty.as_pointer())
+        y_, dy_, c_, out_ = args[1:]
         data = [cgutils.create_struct_proxy(ty)(context, builder, value=v).data
-                for ty, v in zip(signature.args[1:], args[1:])]
-        builder.call(fn, data)
+                for ty, v in ((signature.args[1], y_), (signature.args[2], dy_), (signature.args[4], out_))]
+        builder.call(fn, [data[0], data[1], builder.inttoptr(c_, ptr), data[2]])
         return context.get_dummy_value()
 
     return sig, codegen
 
 
-@jit
+@inline
 def field(md, y, out):
     """out = dY/dt at y, the augmented field of the mode."""
-    call(md[0][FIELD], y, y, md[1], out)
+    call(md[FIELD], y, y, md[CONSTANTS + FIELD], out)
 
 
-@jit
+@inline
 def level(md, y, dy, res):
     """(g(y), dg/dy . dy, whether the interrupt holds at y); res is scratch of 3."""
-    call(md[0][LEVEL], y, dy, md[2], res)
+    call(md[LEVEL], y, dy, md[CONSTANTS + LEVEL], res)
     return res[0], res[1], res[2] != 0.0
 
 
-@jit
+@inline
 def breaks(md, y, out):
     """out[i] = 1.0 where condition i of the running cost holds at y, else 0.0."""
-    call(md[0][BREAKS], y, y, md[3], out)
+    call(md[BREAKS], y, y, md[CONSTANTS + BREAKS], out)
+
+
+@inline
+def field_level(md, y, f, res):
+    """f = dY/dt at y, and (g(y), L_f g, holds) as ``level`` gives them along f: one call."""
+    call(md[FIELD_LEVEL], y, f, md[CONSTANTS + FIELD_LEVEL], res)
+    return res[0], res[1], res[2] != 0.0

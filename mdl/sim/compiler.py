@@ -3,8 +3,8 @@
 ``X`` is (B, n) states, ``U`` (B, m) inputs, ``C`` (B, k) per-mode clocks; a compiled
 expression returns (B,), (B, n) or (B, n, m).  Closures are built from the model tree, so
 nothing from a file ever reaches ``eval``.  Every callable accepts complex arrays too, which
-gives exact directional derivatives by the complex step (``jvp``): the kernels in
-mdl/ops.py take branch decisions on the real part only.
+gives exact directional derivatives by the complex step (``jvp``): the operations of
+mdl/model/ops.py take branch decisions on the real part only.
 """
 
 from __future__ import annotations

@@ -2,33 +2,21 @@
 
 The driver (mdl/sim/driver.py) is numba code that serves every model; numba compiles it
 on its first call after an installation (or an upgrade of numba or Python) and caches the
-machine code on disk (next to the driver, or under ``NUMBA_CACHE_DIR``; ``MDL_CACHE_DIR``
-sets that for mdl).  That compile takes tens of seconds once, so it is announced on the
+machine code on disk (next to the driver, or under ``NUMBA_CACHE_DIR``, which mdl sets to
+``$MDL_CACHE_DIR/numba`` when only ``MDL_CACHE_DIR`` is given).  That compile takes tens of seconds once, so it is announced on the
 ``mdl`` logger, which the command line prints on stderr whether or not it is a terminal.
 """
 
 from __future__ import annotations
 
 import logging
-import os
 import time
-from pathlib import Path
 
 log = logging.getLogger("mdl")
 _checked: set[str] = set()
 
 
-def _configure_cache() -> None:
-    # MDL_CACHE_DIR names where mdl's compiled code lives (numba's own variable wins).
-    root = os.environ.get("MDL_CACHE_DIR")
-    if root and not os.environ.get("NUMBA_CACHE_DIR"):
-        import numba
-
-        numba.config.CACHE_DIR = str(Path(root) / "numba")
-
-
-_configure_cache()
-from . import driver  # noqa: E402  (after the cache folder is chosen)
+from . import driver  # noqa: E402  (mdl/__init__.py chose the cache folder: MDL_CACHE_DIR)
 
 
 def cache_folder(dispatcher) -> str | None:

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..base.errors import MdlRuntimeError
+from ..base.numbers import dumps, plain
 from ..model.ir import Model, ModeModel, ProgramModel, SimSettings
 from .simulator import CAUSES, INTERRUPT, MAX_STEPS, NOOP, run_mode
 from ..base.stopping import INTERRUPTED, Budget
@@ -56,13 +57,26 @@ class Trace:
     def complete(self) -> bool:
         return self.status != "incomplete"
 
+    @property
+    def program(self) -> list[str]:
+        """The names of the modes that ran (a named mode by its name, else ``(law, interrupt)``)."""
+        return [m.name or m.key for m in self.modes]
 
-def weight(model: Model, k: int, t: float) -> float:
-    """The discount applied to the k-th mode (started at time t) or to the end."""
-    gamma = model.cost.discount
-    if gamma == 1.0:
-        return 1.0
-    return gamma ** (t if model.cost.discount_by == "time" else k)
+    def to_dict(self) -> dict:
+        """The record of ``mdl run --json`` (schema in the README): plain, JSON-ready."""
+        return plain({
+            "status": self.status, "message": self.message, "cause": self.cause, "program": self.program,
+            "x0": self.x0, "final_state": self.final_state, "cost": self.cost, "terminal_cost": self.terminal_cost,
+            "segments": [
+                {"mode": s.mode, "start_time": s.start_time, "duration": s.duration, "start_state": s.start_state,
+                 "state": s.state, "cause": s.cause, "rate": s.rate, "grazing": s.grazing, "cost": s.cost}
+                for s in self.segments
+            ],
+            "warnings": list(self.warnings),
+        })
+
+    def to_json(self) -> str:
+        return dumps(self.to_dict())
 
 
 def simulate(
@@ -75,8 +89,8 @@ def simulate(
 ) -> Trace:
     """Run ``program`` from ``x0`` (default: the model's initial state).
 
-    ``budget`` (optional) is a wall-clock limit checked before each mode and between
-    integrator steps; when it runs out the trace ends incomplete with cause ``deadline``.
+    ``budget`` (optional) is a wall-clock limit checked before each mode and watched
+    while one runs; when it runs out the trace ends incomplete with cause ``deadline``.
 
     Returns
     -------
@@ -89,81 +103,95 @@ def simulate(
     x = np.array(model.system.x0 if x0 is None else x0, dtype=float)
     if x.shape != (model.system.n,):
         raise MdlRuntimeError(f"the start state has {x.size} components, the system has {model.system.n}")
+    run = _Run(model, system, sim, budget, x)
     # Lazily: a program may repeat 10^9 times; the switch cap or the clock ends it first.
-    todo = program.modes() if isinstance(program, ProgramModel) else iter(tuple(program))
-    ran: list[ModeModel] = []
-    x_start = tuple(float(v) for v in x)
-    segments: list[Segment] = []
-    warnings: list[str] = []
-    total, t, zero_run = 0.0, 0.0, 0
-    status, cause, message = "ok", "end", "the program ran to its end"
-    noops = 0
-    for k, mode in enumerate(todo):
+    for k, mode in enumerate(program.modes() if isinstance(program, ProgramModel) else iter(tuple(program))):
+        if not run.mode(k, mode):
+            break
+    return run.trace()
+
+
+class _Run:
+    """A program run between its modes: the state, the time, the cost so far."""
+
+    def __init__(self, model: Model, system: CompiledSystem, sim: SimSettings, budget, x: np.ndarray):
+        self.model, self.system, self.sim, self.budget = model, system, sim, budget
+        self.x = x
+        self.x_start = tuple(float(v) for v in x)
+        self.ran: list[ModeModel] = []
+        self.segments: list[Segment] = []
+        self.total, self.t, self.zero_run, self.noops = 0.0, 0.0, 0, 0
+        self.status, self.cause, self.message = "ok", "end", "the program ran to its end"
+
+    def _stop(self, cause: str, message: str) -> bool:
+        self.status, self.cause, self.message, self.total = "incomplete", cause, message, float("inf")
+        return False
+
+    def mode(self, k: int, mode: ModeModel) -> bool:
+        """Run the k-th mode; False when the program ends here."""
+        sim, budget = self.sim, self.budget
         if k >= sim.max_switches:
-            status, cause, total = "incomplete", "too_many_switches", float("inf")
-            message = f"more than {sim.max_switches} modes (simulate.max_switches); stopped"
-            break
+            return self._stop("too_many_switches", f"more than {sim.max_switches} modes (simulate.max_switches); stopped")
         if budget is not None and budget.reason() is not None:
-            status, cause, total = "incomplete", "deadline", float("inf")
-            message = f"stopped before mode {k + 1}: {_why(budget)}"
-            break
-        out = run_mode(system.mode(mode), x[None, :], sim, budget)
-        ran.append(mode)
+            return self._stop("deadline", f"stopped before mode {k + 1}: {_why(budget)}")
+        out = run_mode(self.system.mode(mode), self.x[None, :], sim, budget)
+        self.ran.append(mode)
         c = int(out.cause[0])
         seg_cost = float(out.cost[0])
         rate = float(out.rate[0])
         seg = Segment(
-            model.mode_name(mode), t, float(out.tau[0]), tuple(map(float, x)),
+            self.model.mode_name(mode), self.t, float(out.tau[0]), tuple(map(float, self.x)),
             tuple(map(float, out.x[0])), CAUSES[c], rate, seg_cost,
             c == INTERRUPT and math.isfinite(rate) and abs(rate) < sim.graze_tol,
         )
-        segments.append(seg)
+        self.segments.append(seg)
+        self.x = out.x[0]
         if c not in (INTERRUPT, NOOP):
-            status, cause = "incomplete", CAUSES[c]
-            message = _chi_message(c, seg, k, budget)
-            x = out.x[0]
-            total = float("inf")
-            break
+            return self._stop(CAUSES[c], _chi_message(c, seg, k, budget))
         if not np.isfinite(seg_cost):
-            status, cause, total = "incomplete", "nan" if np.isnan(seg_cost) else "infinite_cost", float("inf")
-            message = (f"mode {k + 1} {seg.mode} has cost {seg_cost} (a domain error or division by zero in "
-                       f"cost.running or cost.mode), at t = {seg.start_time + seg.duration:.6g}")
-            x = out.x[0]
-            break
-        total += weight(model, k, t) * seg_cost
-        t += seg.duration
-        x = out.x[0]
+            return self._stop("nan" if np.isnan(seg_cost) else "infinite_cost",
+                              f"mode {k + 1} {seg.mode} has cost {seg_cost} (a domain error or division by zero in "
+                              f"cost.running or cost.mode), at t = {seg.start_time + seg.duration:.6g}")
+        self.total += self.model.cost.weight(k, self.t) * seg_cost
+        self.t += seg.duration
         if c == NOOP:
-            noops += 1
-            zero_run += 1
-            if zero_run > sim.max_zero_length:
-                status, cause = "incomplete", "zeno"
-                message = f"more than {sim.max_zero_length} zero-length modes in a row (simulate.max_zero_length)"
-                total = float("inf")
-                break
+            self.noops += 1
+            self.zero_run += 1
+            if self.zero_run > sim.max_zero_length:
+                return self._stop("zeno", f"more than {sim.max_zero_length} zero-length modes in a row "
+                                          "(simulate.max_zero_length)")
         else:
-            zero_run = 0
-        if bool(system.at_goal(x[None, :])[0]):
-            status, cause, message = "goal", "goal", f"reached the goal after {k + 1} mode{'s' * (k > 0)}"
-            break
-    if noops:
-        warnings.append(f"{noops} mode{'s were' if noops > 1 else ' was a'} no-op{'s' if noops > 1 else ''}: "
-                        "its interrupt already held at entry")
-    for i, s in enumerate(segments, start=1):
-        if s.grazing:
-            warnings.append(f"grazing switch at the end of mode {i} {s.mode}: |L_f g| = {abs(s.rate):.3g} < "
-                            f"simulate.graze_tol = {sim.graze_tol:g}; the switch time is ill-conditioned there")
-    term = float(system.terminal_cost(x[None, :])[0]) if status != "incomplete" else float("inf")
-    if status != "incomplete" and not np.isfinite(term):
-        # A NaN or infinite terminal cost is no number to optimise: chi-infinity, said so.
-        status, cause = "incomplete", "nan" if np.isnan(term) else "infinite_cost"
-        message = (f"the terminal cost is {term} at the final state {tuple(map(float, x))} "
-                   "(a domain error or division by zero in cost.terminal)")
-        total, term = float("inf"), float("inf")
-    if status != "incomplete":
-        total += weight(model, len(segments), t) * term
-    return Trace(status, message, cause, tuple(segments), x_start, tuple(map(float, x)), total, term,
-                 tuple(warnings), tuple(ran))
+            self.zero_run = 0
+        if bool(self.system.at_goal(self.x[None, :])[0]):
+            self.status, self.cause, self.message = "goal", "goal", f"reached the goal after {k + 1} mode{'s' * (k > 0)}"
+            return False
+        return True
+
+    def _warnings(self) -> list[str]:
+        warnings = []
+        if self.noops:
+            many = self.noops > 1
+            warnings.append(f"{self.noops} mode{'s were' if many else ' was a'} no-op{'s' if many else ''}: "
+                            "its interrupt already held at entry")
+        for i, s in enumerate(self.segments, start=1):
+            if s.grazing:
+                warnings.append(f"grazing switch at the end of mode {i} {s.mode}: |L_f g| = {abs(s.rate):.3g} < "
+                                f"simulate.graze_tol = {self.sim.graze_tol:g}; the switch time is ill-conditioned there")
+        return warnings
+
+    def trace(self) -> Trace:
+        x = self.x
+        term = float(self.system.terminal_cost(x[None, :])[0]) if self.status != "incomplete" else float("inf")
+        if self.status != "incomplete" and not np.isfinite(term):
+            # A NaN or infinite terminal cost is no number to optimise: chi-infinity, said so.
+            self._stop("nan" if np.isnan(term) else "infinite_cost",
+                       f"the terminal cost is {term} at the final state {tuple(map(float, x))} "
+                       "(a domain error or division by zero in cost.terminal)")
+            term = float("inf")
+        if self.status != "incomplete":
+            self.total += self.model.cost.weight(len(self.segments), self.t) * term
+        return Trace(self.status, self.message, self.cause, tuple(self.segments), self.x_start,
+                     tuple(map(float, x)), self.total, term, tuple(self._warnings()), tuple(self.ran))
 
 
 def _why(budget: Budget) -> str:

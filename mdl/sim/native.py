@@ -85,6 +85,10 @@ class _Lowering:
             fn = self.module.globals.get(name)
             if fn is None:
                 fn = ir.Function(self.module, ir.FunctionType(F64, [F64] * LIBM[name]), name=name)
+                # Pure functions of their arguments (errno aside, which nothing reads), so
+                # LLVM may share a call repeated within a function, as for its intrinsics.
+                fn.attributes.add("nounwind")
+                fn.attributes.add("readnone")
         return self.b.call(fn, args)
 
     def _helper(self, name: str, ret, argtypes, args):
@@ -137,8 +141,8 @@ class _Lowering:
             elif op == "sdist_rate":
                 table = b.gep(c, [ir.Constant(I64, ins[5])], inbounds=True)
                 v = self._helper(op, F64, [F64, F64, F64, F64, PTR], [r(1), r(2), r(3), r(4), table])
-            elif op == "out":
-                b.store(r(2), b.gep(out, [ir.Constant(I64, ins[1])], inbounds=True))
+            elif op in ("out", "outdy"):
+                b.store(r(2), b.gep(out if op == "out" else dy, [ir.Constant(I64, ins[1])], inbounds=True))
                 v = None
             else:
                 raise ValueError(f"unknown tape instruction {op!r}")

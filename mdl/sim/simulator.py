@@ -14,14 +14,13 @@ the numpy closures of the model, a batch at a time.
 from __future__ import annotations
 
 import threading
-import time
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..model.ir import SimSettings
 from . import core
-from .driver import (DEADLINE, DIVERGED, I_AFFINE, I_COST, I_EDGE, I_N, I_NLOCK, I_W, INTERRUPT, MAX_STEPS, NAN,
+from .constants import (DEADLINE, DIVERGED, I_AFFINE, I_COST, I_EDGE, I_N, I_NLOCK, I_W, INTERRUPT, MAX_STEPS, NAN,
                      NOOP, R_ATOL, R_DIVERGENCE, R_EVENT_TOL, R_H_AFFINE, R_MAX_STEP, R_RTOL, R_T, SINGULAR,
                      STEP_LIMIT, STIFF, TIME_LIMIT)
 from .system import CompiledMode

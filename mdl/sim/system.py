@@ -22,7 +22,7 @@ from ..model.typecheck import uses
 from . import native
 from .affine import AffineFlow
 from .compiler import Fn, affine_degree, compile_expr, compile_margin
-from .tape import Code, breaks_code, field_code, level_code
+from .tape import Code, breaks_code, field_code, field_level_code, level_code
 
 
 def _concat(fns: list[Fn], sizes: list[int]) -> Fn:
@@ -91,8 +91,9 @@ class CompiledMode:
         self.break_tests = system.running_tests if self.layout.lock_cols else []
         self._native = None
 
-    def codes(self) -> tuple[Code, Code, Code]:
-        """The tapes and constants of the mode's field, level function and breaks."""
+    def codes(self) -> tuple[Code, Code, Code, Code]:
+        """The tapes and constants of the mode's field, level function, breaks, and field
+        and level function together (the order of _calls)."""
         model = self.system.model
         sysm = model.system
         lay = self.layout
@@ -103,11 +104,12 @@ class CompiledMode:
         tests = self.system.running_test_irs if lay.lock_cols else ()
         return (field_code(model, self.mode.law, lay, running, coords),
                 level_code(model, self.mode.law, self.mode.interrupt.cond, lay),
-                breaks_code(model, self.mode.law, tests, lay))
+                breaks_code(model, self.mode.law, tests, lay),
+                field_level_code(model, self.mode.law, self.mode.interrupt.cond, lay, running, coords))
 
     @property
     def native(self) -> tuple:
-        """``md`` of the driver: (addresses, c_field, c_level, c_breaks); see _calls."""
+        """``md`` of the driver: eight addresses, of the functions and of their constants (_calls)."""
         if self._native is None:
             self.system.compile_native([self])
         return self._native
@@ -271,7 +273,7 @@ class CompiledSystem:
         The distinct tapes are compiled once (per process, by native.compile_tapes); each
         mode gets the addresses of its three functions and its constant vectors.
         """
-        from .driver import helper_addresses
+        from .geometry import helper_addresses
 
         todo = [cm for cm in list(self.modes) + list(extra) if cm._native is None]
         todo = list({id(cm): cm for cm in todo}.values())
@@ -283,9 +285,11 @@ class CompiledSystem:
         self._machines.append(machine)  # the code lives while this system does
         addresses = machine.addresses
         for i, cm in enumerate(todo):
-            parts = codes[3 * i:3 * i + 3]
-            fns = np.array([addresses[index[3 * i + j]] for j in range(3)], dtype=np.int64)
-            cm._native = (fns,) + tuple(np.ascontiguousarray(p.consts, dtype=float) for p in parts)
+            k = len(codes) // len(todo)
+            consts = [np.ascontiguousarray(c.consts, dtype=float) for c in codes[k * i:k * i + k]]
+            cm._consts = consts  # alive as long as the mode: the driver holds only their addresses
+            cm._native = tuple(int(addresses[index[k * i + j]]) for j in range(k)) + tuple(
+                int(c.ctypes.data) for c in consts)
 
     # The costs and the goal are evaluated with numpy's warnings off: a domain error gives
     # NaN, which the callers report (a NaN cost is chi-infinity), never a RuntimeWarning.

@@ -1,98 +1,24 @@
-"""Model expressions to tapes: straight-line scalar code whose numbers are data.
+"""Model expressions to tapes: one function body per mode's field, level function, breaks.
 
-A tape is the *structure* of one compiled function (the field of a law, the level function
-of an interrupt, the conditions of a running cost): a tuple of instructions over numbered
-registers, every vector and matrix expanded into scalars (shapes are static), every value
-carrying its derivative along a tangent (forward mode, which gives L_f g exactly).  The
-numbers of the model (constants, thresholds, family indices after folding, grid cells,
-polygon vertices) are not in the tape: each is a slot of the function's constant vector,
-read at run time.  Two modes whose expressions differ only in their numbers, such as the
-members of a family ``xi1[j in 1..5]``, have one tape; editing a number changes the data,
-never the code, so nothing is compiled again (mdl/sim/native.py compiles each distinct
-tape once per process).
-
-Instructions (``r`` a register, ``k`` a slot of the constant vector ``c``)::
-
-    ("y", i) ("dy", i) ("c", k)        load y[i], dy[i], c[k]           -> number
-    ("lit", v)                          a number of the code itself (0.0, 1.0, 0.5, ...)
-    ("true",) ("false",)                                                 -> condition
-    ("fadd", r, r) ("fsub", r, r) ("fmul", r, r) ("fdiv", r, r) ("fneg", r)
-    ("fn", name, r[, r])                sin cos tan exp log sqrt tanh fabs floor ceil
-                                        atan2 pow                        -> number
-    ("fcmp", op, r, r)                  < <= > >= == != (NaN: only != holds)
-    ("and", r, r) ("or", r, r) ("not", r) ("beq", r, r) ("bne", r, r)    on conditions
-    ("select", r, r, r)                 cond ? a : b
-    ("b2f", r) ("f2b", r)               condition <-> 1.0 / 0.0 (f2b: v != 0)
-    ("sdist", rx, ry, k)                signed distance to the polygons of table k
-    ("sdist_rate", rx, ry, rdx, rdy, k) its derivative along (dx, dy)
-    ("grid", rx, ry, k)                 the cell of grid table k is a wall -> condition
-    ("out", i, r)                       out[i] = r
-
-The arithmetic of each operation (the order of sums, the derivative formulas) is fixed
-here once; tests/test_tape.py checks it against the numpy closures of mdl/sim/compiler.py
-op by op.  Nothing of an MDL file's text reaches a tape: only numbers, as data.
+The structure of a mode's compiled functions is a tape (tape_base.py: the instruction set);
+its numbers are a constant vector.  The Emitter walks a model expression and writes its
+values and forward-mode derivatives onto a tape, the arithmetic of each operation fixed
+here once (tape_functions.py for calls, obstacles and grids; tape_margins.py for the level
+functions of conditions).  tests/test_tape.py checks it against the numpy closures of
+mdl/sim/compiler.py op by op.  Nothing of an MDL file's text reaches a tape: only numbers.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from ..model.ir import Apply, ClockRef, Const, InputRef, Ir, StateRef
+from .tape_base import Code, Pair, Tape, Unsupported
+from .tape_functions import Functions
+from .tape_margins import Margins
 
 
-class Unsupported(Exception):
-    """An operation of the expression language that has no tape form."""
-
-
-@dataclass(frozen=True)
-class Code:
-    """One compiled function: its tape (the structure) and its constants (the data)."""
-
-    tape: tuple[tuple, ...]
-    consts: np.ndarray  # float64, the vector c the tape reads
-
-
-class Tape:
-    """A tape under construction; registers are instruction positions."""
-
-    def __init__(self) -> None:
-        self.code: list[tuple] = []
-        self.consts: list[float] = []
-        self._lits: dict[tuple, int] = {}
-
-    def op(self, *ins) -> int:
-        self.code.append(ins)
-        return len(self.code) - 1
-
-    def lit(self, v: float) -> int:
-        key = ("lit", float(v), bool(np.signbit(v)))
-        if key not in self._lits:
-            self._lits[key] = self.op("lit", float(v))
-        return self._lits[key]
-
-    def const(self, v: float) -> int:
-        """A number of the model: a slot of c."""
-        self.consts.append(float(v))
-        return self.op("c", len(self.consts) - 1)
-
-    def table(self, values: np.ndarray) -> int:
-        """A table of numbers (polygon edges, grid cells) in c; returns its first slot."""
-        base = len(self.consts)
-        self.consts.extend(float(v) for v in np.asarray(values, dtype=float).ravel())
-        return base
-
-    def finish(self) -> Code:
-        return Code(tuple(self.code), np.asarray(self.consts, dtype=float))
-
-
-# A value of the emitter is one (value, derivative) register pair per scalar component,
-# row-major; the derivative of a condition is the literal 0.
-Pair = tuple[int, int]
-
-
-class Emitter:
+class Emitter(Functions, Margins):
     """Emit one function body onto a tape.
 
     ``derivs`` False leaves the derivatives out (a field needs values only): every
@@ -105,8 +31,16 @@ class Emitter:
         self.derivs = derivs
         self.zero = tape.lit(0.0)
         self.inputs: dict[int, Pair] = {}
+        self.dy_regs: dict[int, int] | None = None
 
     # -- helpers --------------------------------------------------------------------------------
+    def _dy(self, col: int) -> int:
+        """The tangent of column ``col``: loaded from dy, or a register of the same tape
+        (the field, in a function that computes the field and then the level function)."""
+        if self.dy_regs is not None:
+            return self.dy_regs[col] if self.derivs else self.zero
+        return self._d("dy", col)
+
     def _d(self, *ins) -> int:
         """A derivative instruction (the literal 0 when derivatives are off)."""
         return self.t.op(*ins) if self.derivs else self.zero
@@ -152,13 +86,13 @@ class Emitter:
             return [(t.const(v), self.zero) for v in vals]
         if isinstance(ir, StateRef):
             size = ir.type.shape[0] if ir.type.shape else 1
-            return [(t.op("y", ir.start + i), self._d("dy", ir.start + i)) for i in range(size)]
+            return [(t.op("y", ir.start + i), self._dy(ir.start + i)) for i in range(size)]
         if isinstance(ir, InputRef):
             size = ir.type.shape[0] if ir.type.shape else 1
             return [self.inputs[ir.start + i] for i in range(size)]
         if isinstance(ir, ClockRef):
             col = self.clock_cols[ir.index]
-            return [(t.op("y", col), self._d("dy", col))]
+            return [(t.op("y", col), self._dy(col))]
         assert isinstance(ir, Apply)
         method = getattr(self, "_" + ir.op, None)
         if method is None:
@@ -312,199 +246,10 @@ class Emitter:
         test = c[0][0]
         return [(t.op("select", test, x[0], y[0]), self._d("select", test, x[1], y[1])) for x, y in zip(a, b)]
 
-    # -- functions --------------------------------------------------------------------------------
-    def _unary(self, f: str, x: Pair) -> Pair:
-        t = self.t
-        v, d = x
-        if f in ("floor", "ceil"):
-            return t.op("fn", f, v), self.zero
-        if f == "sign":
-            pos, neg = t.op("fcmp", ">", v, self.zero), t.op("fcmp", "<", v, self.zero)
-            inner = t.op("select", neg, t.lit(-1.0), t.lit(0.0))
-            return t.op("select", pos, t.lit(1.0), inner), self.zero
-        if f == "abs":
-            val = t.op("fn", "fabs", v)
-            if not self.derivs:
-                return val, self.zero
-            return val, t.op("select", t.op("fcmp", ">=", v, self.zero), d, t.op("fneg", d))
-        val = t.op("fn", f, v)
-        if not self.derivs:
-            return val, self.zero
-        if f == "sin":
-            der = t.op("fmul", t.op("fn", "cos", v), d)
-        elif f == "cos":
-            der = t.op("fmul", t.op("fneg", t.op("fn", "sin", v)), d)
-        elif f == "tan":
-            c = t.op("fn", "cos", v)
-            der = t.op("fdiv", d, t.op("fmul", c, c))
-        elif f == "exp":
-            der = t.op("fmul", val, d)
-        elif f == "log":
-            der = t.op("fdiv", d, v)
-        elif f == "sqrt":
-            der = t.op("fdiv", t.op("fmul", t.lit(0.5), d), val)
-        elif f == "tanh":
-            der = t.op("fmul", t.op("fsub", t.lit(1.0), t.op("fmul", val, val)), d)
-        else:
-            raise Unsupported(f)
-        return val, der
-
-    UNARY = ("sin", "cos", "tan", "exp", "log", "sqrt", "tanh", "abs", "sign", "floor", "ceil")
-
-    def _call(self, ir):
-        t = self.t
-        f = ir.data
-        args = self._args(ir)
-        if f in self.UNARY:
-            return [self._unary(f, x) for x in args[0]]
-        if f == "atan2":
-            ys, xs = self._bcast(*args)
-            out = []
-            for a, b in zip(ys, xs):
-                val = t.op("fn", "atan2", a[0], b[0])
-                if not self.derivs:
-                    out.append((val, self.zero))
-                    continue
-                r = t.op("fadd", t.op("fmul", b[0], b[0]), t.op("fmul", a[0], a[0]))
-                num = t.op("fsub", t.op("fmul", b[0], a[1]), t.op("fmul", a[0], b[1]))
-                out.append((val, t.op("fdiv", num, r)))
-            return out
-        if f in ("min", "max"):
-            cmp = "<" if f == "min" else ">"
-            items = [[x] for x in args[0]] if len(args) == 1 else args
-            acc = items[0]
-            for nxt in items[1:]:
-                acc, nxt = self._bcast(acc, nxt)
-                new = []
-                for a, b in zip(acc, nxt):
-                    better = t.op("fcmp", cmp, b[0], a[0])
-                    new.append((t.op("select", better, b[0], a[0]), self._d("select", better, b[1], a[1])))
-                acc = new
-            return acc
-        if f == "norm":
-            return [self._norm(args[0])]
-        if f == "dot":
-            return [self._dotsum(list(zip(args[0], args[1])))]
-        if f == "sum":
-            return [(self._sum([x[0] for x in args[0]]), self._dsum([x[1] for x in args[0]]))]
-        if f == "clamp":
-            x, lo, hi = args
-            n = max(len(x), len(lo), len(hi))
-            x, lo, hi = (v * n if len(v) == 1 else v for v in (x, lo, hi))
-            out = []
-            for a, lo_, hi_ in zip(x, lo, hi):
-                # max(min(x, hi), lo): with lo > hi that is lo, as in mdl/model/ops.py.
-                above = t.op("fcmp", "<", hi_[0], a[0])
-                m = (t.op("select", above, hi_[0], a[0]), self._d("select", above, hi_[1], a[1]))
-                below = t.op("fcmp", ">", lo_[0], m[0])
-                out.append((t.op("select", below, lo_[0], m[0]), self._d("select", below, lo_[1], m[1])))
-            return out
-        raise Unsupported(f)
-
-    def _norm(self, xs: list[Pair]) -> Pair:
-        """sqrt of the sum of squares; the derivative x.dx / norm (0 at the origin)."""
-        t = self.t
-        nv = t.op("fn", "sqrt", self._sum([t.op("fmul", x[0], x[0]) for x in xs]))
-        if not self.derivs:
-            return nv, self.zero
-        dot = self._sum([t.op("fmul", x[0], x[1]) for x in xs])
-        return nv, t.op("select", t.op("fcmp", ">", nv, self.zero), t.op("fdiv", dot, nv), self.zero)
-
-    # -- obstacles and grids ----------------------------------------------------------------------
-    def _polygons(self, polygons) -> int:
-        rows = []
-        for k, poly in enumerate(polygons):
-            a = np.asarray(poly, dtype=float)
-            b = np.roll(a, -1, axis=0)
-            for i in range(len(a)):
-                rows.append([a[i, 0], a[i, 1], b[i, 0], b[i, 1], float(k)])
-        # The count first, so that a polygon with more vertices is more data, not more code.
-        return self.t.table(np.concatenate([[len(rows)], np.ravel(rows)]))
-
-    def _sdist(self, ir) -> Pair:
-        (p,) = self._args(ir)
-        k = self._polygons(ir.data)
-        val = self.t.op("sdist", p[0][0], p[1][0], k)
-        return val, self._d("sdist_rate", p[0][0], p[1][0], p[0][1], p[1][1], k)
-
-    def _inside(self, ir):
-        v, _ = self._sdist(ir)
-        return [(self.t.op("fcmp", "<", v, self.zero), self.zero)]
-
-    def _clearance(self, ir):
-        t = self.t
-        v, d = self._sdist(ir)
-        out = t.op("fcmp", ">", v, self.zero)
-        return [(t.op("select", out, v, self.zero), self._d("select", out, d, self.zero))]
-
-    def _grid(self, ir):
-        (p,) = self._args(ir)
-        cells = np.asarray(ir.data, dtype=float)
-        k = self.t.table(np.concatenate([cells.shape, cells.ravel()]))
-        return [(self.t.op("grid", p[0][0], p[1][0], k), self.zero)]
-
-    # -- level functions --------------------------------------------------------------------------
-    def margin(self, ir: Ir) -> Pair:
-        """(value, derivative) of the level function of a condition: positive where it
-        holds, negative where it fails; the same rules as compiler.compile_margin."""
-        t = self.t
-        if isinstance(ir, Const):
-            return t.const(1.0 if bool(ir.value) else -1.0), self.zero
-        assert isinstance(ir, Apply)
-        if ir.op == "cmp" and ir.args[0].type.kind == "num":
-            a, b = self._bcast(self.emit(ir.args[0]), self.emit(ir.args[1]))
-            op = ir.data
-            if op in ("<", "<="):
-                return t.op("fsub", b[0][0], a[0][0]), self._d("fsub", b[0][1], a[0][1])
-            if op in (">", ">="):
-                return t.op("fsub", a[0][0], b[0][0]), self._d("fsub", a[0][1], b[0][1])
-            # == and !=: the distance |a - b|, negative for == (it holds only on the surface).
-            diffs = [(t.op("fsub", x[0], y[0]), self._d("fsub", x[1], y[1])) for x, y in zip(a, b)]
-            nv, d = self._norm(diffs)
-            return (t.op("fneg", nv), self._d("fneg", d)) if op == "==" else (nv, d)
-        if ir.op == "cmp":  # two conditions compared: each margin's distance to flipping
-            (m1, d1), (m2, d2) = self.margin(ir.args[0]), self.margin(ir.args[1])
-            a1, a2 = self._unary("abs", (m1, d1)), self._unary("abs", (m2, d2))
-            smaller = t.op("fcmp", "<", a2[0], a1[0])
-            dist = t.op("select", smaller, a2[0], a1[0])
-            ddist = self._d("select", smaller, a2[1], a1[1])
-            same = t.op("beq", t.op("fcmp", ">", m1, self.zero), t.op("fcmp", ">", m2, self.zero))
-            if ir.data == "!=":
-                same = t.op("not", same)
-            return (t.op("select", same, dist, t.op("fneg", dist)),
-                    self._d("select", same, ddist, t.op("fneg", ddist)) if self.derivs else self.zero)
-        if ir.op in ("and", "or"):
-            # min (and) or max (or) of the two margins, in the form of the min and max
-            # functions: the second where it is strictly better, so a NaN margin of one
-            # side leaves the other (the condition is false there: its truth decides).
-            (m1, d1), (m2, d2) = self.margin(ir.args[0]), self.margin(ir.args[1])
-            pick = t.op("fcmp", "<" if ir.op == "and" else ">", m2, m1)
-            return t.op("select", pick, m2, m1), self._d("select", pick, d2, d1)
-        if ir.op == "not":
-            m, d = self.margin(ir.args[0])
-            return t.op("fneg", m), self._d("fneg", d)
-        if ir.op == "cond":
-            test = self.emit(ir.args[0])[0][0]
-            (m1, d1), (m2, d2) = self.margin(ir.args[1]), self.margin(ir.args[2])
-            return t.op("select", test, m1, m2), self._d("select", test, d1, d2)
-        if ir.op == "inside":
-            v, d = self._sdist(ir)
-            return t.op("fneg", v), self._d("fneg", d)
-        # A grid lookup or another step function: only its sign is known.
-        v = self.emit(ir)[0][0]
-        return t.op("select", v, t.lit(1.0), t.lit(-1.0)), self.zero
-
-
 # ---- the three functions of a mode ---------------------------------------------------------------
-def field_code(model, law, layout, running_ir, integral_coords) -> Code:
-    """The augmented field dY/dt of a law: out[0:w] (values only).
-
-    ``running_ir`` is the running cost (locked to its branches when it has conditions,
-    their ClockRefs reading the lock columns); ``integral_coords`` the coordinates of each
-    distance clock the mode integrates.
-    """
+def _field(tape: Tape, model, law, layout, running_ir, integral_coords) -> list[tuple[int, int]]:
+    """The augmented field dY/dt of a law on ``tape``: (column, register) for every column."""
     sysm = model.system
-    tape = Tape()
     em = Emitter(tape, clock_cols=layout.clock_cols, derivs=False).with_law(sysm.inputs, law)
     flows: list[Pair] = []
     for var, ir in zip(sysm.states, sysm.flow):
@@ -523,20 +268,51 @@ def field_code(model, law, layout, running_ir, integral_coords) -> Code:
         em.clock_cols = layout.clock_cols
         outs.append((layout.cost_col, run[0]))
         outs.extend((c, tape.lit(0.0)) for c in layout.lock_cols)
-    for i, r in outs:
+    return outs
+
+
+def field_code(model, law, layout, running_ir, integral_coords) -> Code:
+    """The augmented field dY/dt of a law: out[0:w] (values only).
+
+    ``running_ir`` is the running cost (locked to its branches when it has conditions,
+    their ClockRefs reading the lock columns); ``integral_coords`` the coordinates of each
+    distance clock the mode integrates.
+    """
+    tape = Tape()
+    for i, r in _field(tape, model, law, layout, running_ir, integral_coords):
         tape.op("out", i, r)
     return tape.finish()
 
 
-def level_code(model, law, cond, layout) -> Code:
-    """The interrupt's level function, its derivative along dy and its truth: out[0:3]."""
+def field_level_code(model, law, cond, layout, running_ir, integral_coords) -> Code:
+    """The field and the level function along it, in one function: the field into dy[0:w],
+    then (g, L_f g, holds) into out[0:3].  The core needs the two together at every probe
+    of an event; one call instead of two, and the law computed once."""
     tape = Tape()
-    em = Emitter(tape, clock_cols=layout.clock_cols).with_law(model.system.inputs, law)
+    outs = _field(tape, model, law, layout, running_ir, integral_coords)
+    for i, r in outs:
+        tape.op("outdy", i, r)
+    _level(tape, model, law, cond, layout, dict(outs))
+    return tape.finish()
+
+
+def _level(tape: Tape, model, law, cond, layout, dy_regs: dict[int, int] | None = None) -> None:
+    """(g, the derivative of g along dy, holds) of an interrupt into out[0:3]; the tangent
+    from ``dy_regs`` (registers of the same tape) when given, else loaded from dy."""
+    em = Emitter(tape, clock_cols=layout.clock_cols)
+    em.dy_regs = dy_regs
+    em.with_law(model.system.inputs, law)
     m, dm = em.margin(cond)
     (holds,) = em.emit(cond)
     tape.op("out", 0, m)
     tape.op("out", 1, dm)
     tape.op("out", 2, tape.op("b2f", holds[0]))
+
+
+def level_code(model, law, cond, layout) -> Code:
+    """The interrupt's level function, its derivative along dy and its truth: out[0:3]."""
+    tape = Tape()
+    _level(tape, model, law, cond, layout)
     return tape.finish()
 
 
@@ -549,4 +325,4 @@ def breaks_code(model, law, tests, layout) -> Code:
     return tape.finish()
 
 
-__all__ = ["Code", "Emitter", "Tape", "Unsupported", "breaks_code", "field_code", "level_code"]
+__all__ = ["Code", "Emitter", "Tape", "Unsupported", "breaks_code", "field_code", "field_level_code", "level_code"]

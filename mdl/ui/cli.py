@@ -15,11 +15,8 @@ from pathlib import Path
 
 import click
 
-from .. import __version__
-from ..model.checker import check
-from ..base.errors import ExitCode, MdlError
-from ..lang.parser import parse_file
-from ..lang.printer import format_module
+from .. import ExitCode, MdlError, UsageError, __version__, load, parse_file
+from .. import format as format_module
 from ..base.stopping import INTERRUPTED, Budget, catch_sigint
 
 
@@ -100,7 +97,7 @@ def check_cmd(files: tuple[str, ...], quiet: bool) -> None:
     failed = False
     for f in files:
         try:
-            model = check(path=f)
+            model = load(Path(f)).model
         except MdlError as err:
             _report(err)
             failed = True
@@ -161,53 +158,36 @@ def fmt_cmd(files: tuple[str, ...], check_only: bool, diff: bool, to_stdout: boo
     sys.exit(status)
 
 
-def _plot(draw, path: str, *args) -> None:
+def _plot(draw, path: str) -> None:
     """Draw to PNG or SVG; an unwritable path is a one-line error (exit 3)."""
     if Path(path).suffix.lower() not in (".png", ".svg"):
         raise click.BadParameter(f"'{path}': the picture is a .png or .svg file", param_hint="--plot")
     try:
-        draw(*args, path)
+        draw(path)
     except OSError as err:
         click.echo(f"{path}: error: cannot write: {err.strerror or err}", err=True)
         sys.exit(ExitCode.RUNTIME)
     click.echo(f"wrote {path}", err=True)
 
 
-MODES_PREFIX = "program __modes__ = "
-MODES_FILE = "--modes"
-
-
-def _load_for_run(file: str, modes: str | None):
-    """Check FILE, with the ``--modes`` string appended as a program when given."""
-    extra = (MODES_PREFIX + modes, MODES_FILE) if modes is not None else None
+def _load_program(file: str, name: str | None, modes: str | None):
+    """(problem, program) for run and robust: --modes, --program NAME, or the only one."""
+    if modes is not None and name is not None:
+        raise click.UsageError("give either --program or --modes, not both")
+    problem = load(Path(file))
+    model = problem.model
+    if modes is None and name is None and len(model.programs) != 1:
+        if not model.programs:
+            raise click.UsageError(f"{model.file} has no program: give --modes \"(law, interrupt) ...\" or add one")
+        raise click.UsageError(f"{model.file} has {len(model.programs)} programs; choose one with --program "
+                               f"({', '.join(model.programs)})")
+    if name is not None and name not in model.programs:
+        have = ", ".join(model.programs) or "none"
+        raise click.UsageError(f"no program '{name}' in {model.file} (programs: {have})")
     try:
-        return check(path=file, extra=extra)
-    except MdlError as err:
-        if err.span is not None and err.span.file == MODES_FILE:
-            # Point into the option's own text, not the synthetic statement around it.
-            from ..base.errors import Span
-
-            shift = len(MODES_PREFIX)
-            sp = err.span
-            err.span = Span(MODES_FILE, 1, max(1, sp.column - shift), 1, max(2, sp.end_column - shift))
-            err.source = modes
-        raise
-
-
-def _pick_program(model, name: str | None, modes: str | None):
-    if modes is not None:
-        return model.programs["__modes__"]
-    if name is not None:
-        if name not in model.programs:
-            have = ", ".join(model.programs) or "none"
-            raise click.UsageError(f"no program '{name}' in {model.file} (programs: {have})")
-        return model.programs[name]
-    if len(model.programs) == 1:
-        return next(iter(model.programs.values()))
-    if not model.programs:
-        raise click.UsageError(f"{model.file} has no program: give --modes \"(law, interrupt) ...\" or add one")
-    raise click.UsageError(f"{model.file} has {len(model.programs)} programs; choose one with --program "
-                           f"({', '.join(model.programs)})")
+        return problem, problem.program(modes if modes is not None else name, label="--modes")
+    except UsageError as err:
+        raise click.UsageError(err.message) from None
 
 
 def _parse_x0(text: str | None, n: int):
@@ -247,24 +227,19 @@ def run_cmd(file, program_name, modes, x0, as_json, plot_file, allow_incomplete,
       mdl run programs/planar.mdl --modes "(k2, xi2[3]) (k1, xi1[3])" --json
     """
     from . import report
-    from ..sim.interpreter import simulate
 
     _compile_notices(not quiet)
-    model = _load_for_run(file, modes)
-    program = _pick_program(model, program_name, modes)
-    start = _parse_x0(x0, model.system.n)
-    trace = simulate(model, program, start, budget=Budget(time_limit) if time_limit else None)
-    names = [model.mode_name(m) for m in trace.modes]
+    problem, program = _load_program(file, program_name, modes)
+    start = _parse_x0(x0, problem.model.system.n)
+    trace = problem.run(program, start, time_limit=time_limit)
     if as_json:
-        click.echo(report.trace_json(trace, names))
+        click.echo(trace.to_json())
     else:
         if not quiet:
             report.print_trace(trace)
         click.echo(report.trace_summary(trace), nl=False)
     if plot_file:
-        from .plot import plot_trace
-
-        _plot(plot_trace, plot_file, model, trace)
+        _plot(lambda path: problem.plot(trace, path), plot_file)
     if trace.status == "incomplete" and not allow_incomplete:
         if quiet or as_json:
             click.echo(f"incomplete: {trace.message}", err=True)
@@ -306,20 +281,19 @@ def learn_cmd(file, horizon, method, seed, max_states, time_limit, output, plot_
       mdl learn programs/maze45.mdl --method dp -o maze45_best.mdl --plot maze45.png
     """
     from . import report
-    from ..learn.emit import program_text
-    from ..learn.learner import learn
 
     _compile_notices(not quiet)
-    model = check(path=file)
+    problem = load(Path(file))
     progress = None if quiet else report.Progress()
     budget = Budget(time_limit)
+    settings = dict(horizon=horizon, method=method, seed=seed, max_states=max_states, budget=budget)
     try:
         with catch_sigint(budget):
             if progress is not None:
                 with progress:
-                    result = learn(model, horizon, method, seed, max_states, progress.update, budget)
+                    result = problem.learn(**settings, progress=progress.update)
             else:
-                result = learn(model, horizon, method, seed, max_states, budget=budget)
+                result = problem.learn(**settings)
     except KeyboardInterrupt:
         click.echo("interrupted: no program was written", err=True)
         sys.exit(ExitCode.INTERRUPTED)
@@ -329,7 +303,7 @@ def learn_cmd(file, horizon, method, seed, max_states, time_limit, output, plot_
         # The best program so far goes to stdout only: an -o file is a finished result,
         # and an interrupted run must not leave one behind (nor a partial one).
         output = None
-    text = program_text(model, result, file, output)
+    text = result.program_text(file, output)
     if output:
         try:
             write_atomic(output, text)
@@ -337,7 +311,7 @@ def learn_cmd(file, horizon, method, seed, max_states, time_limit, output, plot_
             raise click.FileError(output, hint=err.strerror or str(err)) from None
         click.echo(f"wrote {output}", err=True)
     if as_json:
-        click.echo(report.learn_json(model, result))
+        click.echo(result.to_json())
     elif not output:
         click.echo(text, nl=False)
     if stats:
@@ -345,9 +319,7 @@ def learn_cmd(file, horizon, method, seed, max_states, time_limit, output, plot_
     if not quiet:
         report.print_learn_summary(result)
     if plot_file:
-        from .plot import plot_trace
-
-        _plot(plot_trace, plot_file, model, result.trace)
+        _plot(lambda path: problem.plot(result.trace, path), plot_file)
     if interrupted:
         click.echo(f"incomplete: {result.message}", err=True)
         click.echo("interrupted: the program printed is the best found so far"
@@ -385,23 +357,21 @@ def robust_cmd(file, program_name, modes, x0, radius, samples, opt_samples, hori
     Example:
       mdl learn programs/planar.mdl -o best.mdl && mdl robust best.mdl --plot robust.png
     """
-    import numpy as np
-
-    from ..analysis.robust import analyse, plot_robust, robust_json, robust_text
+    from ..plot.robust import plot_robust
+    from .report import robust_text
 
     _compile_notices(True)
-    model = _load_for_run(file, modes)
-    program = _pick_program(model, program_name, modes)
-    start = _parse_x0(x0, model.system.n)
+    problem, program = _load_program(file, program_name, modes)
+    start = _parse_x0(x0, problem.model.system.n)
     if samples < 0 or opt_samples < 0:
         raise click.BadParameter("must not be negative", param_hint="--samples/--optimality")
-    rng = np.random.default_rng(model.learn.seed if seed is None else seed)
-    report = analyse(model, program, radius, samples, rng, start, optimality_samples=opt_samples, horizon=horizon)
-    click.echo(robust_json(report) if as_json else robust_text(report), nl=as_json)
-    for w in report.warnings:
+    result = problem.analyse(program, x0=start, radius=radius, samples=samples, optimality=opt_samples,
+                             horizon=horizon, seed=seed)
+    click.echo(result.to_json() if as_json else robust_text(result), nl=as_json)
+    for w in result.warnings:
         click.echo(f"warning: {w}", err=True)
     if plot_file:
-        _plot(plot_robust, plot_file, model, report)
+        _plot(lambda path: plot_robust(problem.model, result, path, system=problem.system), plot_file)
     sys.exit(ExitCode.OK)
 
 

@@ -1,41 +1,26 @@
-"""Human and machine output of runs: rich tables on stderr, JSON records on stdout."""
+"""Output for people: rich tables and summaries on stderr, plain summaries on stdout.
+
+(The JSON records are the results' own ``to_json()``; numbers are formatted by
+mdl/base/numbers.py.)
+"""
 
 from __future__ import annotations
 
-import json
 import math
 import sys
+from typing import TYPE_CHECKING
 
 from rich.console import Console
 from rich.table import Table
 
+from ..base.numbers import short, vec
 from ..sim.interpreter import Trace
+
+if TYPE_CHECKING:
+    from ..analysis.robust import RobustReport
 
 # Wide enough for a segment table when stderr is a file or a pipe (rich assumes 80).
 stderr = Console(stderr=True, highlight=False, width=None if sys.stderr.isatty() else 140)
-
-
-def short(x: float, digits: int = 6) -> str:
-    """The one formatter of numbers in tables and summaries."""
-    if x is None:
-        return "-"
-    x = float(x)
-    if math.isnan(x):
-        return "nan"
-    if math.isinf(x):
-        return "inf" if x > 0 else "-inf"
-    text = f"{x:.{digits}g}"
-    return "0" if text in ("-0", "0") else text
-
-
-def vec(v) -> str:
-    return "[" + ", ".join(short(a) for a in v) + "]"
-
-
-def json_number(x: float):
-    """JSON has no inf or NaN: they become null (the README says so)."""
-    x = float(x)
-    return x if math.isfinite(x) else None
 
 
 def trace_table(trace: Trace) -> Table:
@@ -65,35 +50,6 @@ def trace_summary(trace: Trace) -> str:
         f"final state: {vec(trace.final_state)}\n"
         f"cost: {short(trace.cost, 10)}\n"
     )
-
-
-def trace_json(trace: Trace, program: list[str]) -> str:
-    record = {
-        "status": trace.status,
-        "message": trace.message,
-        "cause": trace.cause,
-        "program": program,
-        "x0": [json_number(v) for v in trace.x0],
-        "final_state": [json_number(v) for v in trace.final_state],
-        "cost": json_number(trace.cost),
-        "terminal_cost": json_number(trace.terminal_cost),
-        "segments": [
-            {
-                "mode": s.mode,
-                "start_time": json_number(s.start_time),
-                "duration": json_number(s.duration),
-                "start_state": [json_number(v) for v in s.start_state],
-                "state": [json_number(v) for v in s.state],
-                "cause": s.cause,
-                "rate": json_number(s.rate),
-                "grazing": s.grazing,
-                "cost": json_number(s.cost),
-            }
-            for s in trace.segments
-        ],
-        "warnings": list(trace.warnings),
-    }
-    return json.dumps(record, indent=2)
 
 
 class Progress:
@@ -130,37 +86,6 @@ class Progress:
         self._bar.update(self._tasks[phase], completed=self._done[phase], info=info)
 
 
-def learn_json(model, result) -> str:
-    r = result
-    record = {
-        "status": r.status,
-        "message": r.message,
-        "method": r.method,
-        "horizon": r.horizon,
-        "seed": r.seed,
-        "program": [model.mode_name(m) for m in r.program],
-        "cost": json_number(r.cost),
-        "learned_cost": json_number(r.learned_cost),
-        "exact_cost": json_number(r.exact_cost),
-        "optimal": r.optimal,
-        "states": r.states,
-        "distinct_states": r.distinct,
-        "pairs": r.pairs,
-        "updates": r.updates,
-        "converged": r.converged,
-        "stopped": r.stopped,
-        "states_per_depth": list(r.stats.per_depth),
-        "merges": r.stats.merges,
-        "noops": r.stats.noops,
-        "chi_infinity": r.stats.chi,
-        "chi_causes": dict(sorted(r.stats.chi_causes.items())),
-        "integrated": r.stats.integrated,
-        "pruned": r.stats.pruned,
-        "final_state": [json_number(v) for v in r.trace.final_state],
-    }
-    return json.dumps(record, indent=2)
-
-
 def print_learn_stats(result) -> None:
     s = result.stats
     table = Table(title="exploration", title_justify="left")
@@ -194,3 +119,28 @@ def print_learn_summary(result) -> None:
         f"{r.method}: cost {short(r.cost, 10)} (learned {short(r.learned_cost, 10)}, exact optimum "
         f"{short(r.exact_cost, 10)}): {verdict}; {len(r.program)} modes, {r.distinct} distinct states"
     )
+
+
+def robust_text(report: RobustReport) -> str:
+    """The plain lines ``mdl robust`` prints on stdout."""
+
+    s = report.sensitivity
+    out = [f"status: {report.status} ({report.message})", f"program: {' '.join(report.program)}",
+           f"final state: {vec(s.final_state)}", "sensitivity dx_f/dx0:"]
+    out += [f"  {vec(row)}" for row in s.matrix]
+    out.append(f"singular values: {vec(s.singular_values)}")
+    out.append("switch  mode  tau  L_f g  margin  flip radius")
+    out += [f"  {w.index}  {w.mode}  {short(w.tau)}  {short(w.rate, 3)}  {short(w.transversality, 3)}  "
+            f"{short(w.flip_radius, 3)}" + ("  (no-op)" if w.cause == "noop" else "") for w in s.switches]
+    mc = report.monte_carlo
+    if mc is not None:
+        out.append(f"monte carlo: {mc.samples} starts, {mc.distribution} of radius {short(mc.radius)}: spread mean "
+                   f"{short(mc.spread_mean)}, max {short(mc.spread_max)} (linear model max {short(mc.linear_max)}); "
+                   f"prediction error mean {short(mc.error_mean)}, max {short(mc.error_max)}; relative error "
+                   f"{short(mc.relative_error, 3)}; chi-infinity {mc.chi}; other no-op pattern {mc.changed}")
+    op = report.optimality
+    if op is not None:
+        bound = "at least " if op.censored else ""
+        out.append(f"optimality: {op.message}; radius estimate {bound}{short(op.radius_estimate, 3)} "
+                   f"(horizon {op.horizon}, {op.solves} exact solves, {op.seconds:.1f} s)")
+    return "\n".join(out) + "\n"

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from ..model.ir import Model
-from .plot import _pyplot, trace_paths
+from .trace import colours, finish, trace_paths
 from ..sim.system import CompiledSystem
 
 
@@ -27,23 +27,31 @@ def ellipse(S: np.ndarray, radius: float, centre: np.ndarray, points: int = 200)
     return _plane(centre[None, :])[0] + radius * (np.column_stack([np.cos(th), np.sin(th)]) @ L.T)
 
 
-def plot_robust(model: Model, report, path: str | Path) -> None:
+def plot_robust(model: Model, report, path: str | Path | None = None, *, axes=None,
+                system: CompiledSystem | None = None):
     """Two panels: the nominal run with its switch points; the final states zoomed in.
 
-    Draws to PNG or SVG by the file's suffix.  The right panel shows the perturbed final
+    Draws into ``axes`` (two Axes) or a new figure, and to PNG or SVG when ``path`` is
+    given (by its suffix); returns the Figure.  The right panel shows the perturbed final
     states (Monte Carlo), their linear predictions x_f0 + S dx0, and the predicted
     region: for a uniform ball the image of the ball under S, for normal perturbations
     the 1- and 3-sigma ellipses.
     """
-    plt = _pyplot()
     sens = report.sensitivity
     trace = sens.trace
-    system = CompiledSystem(model)
-    fig, (ax, az) = plt.subplots(1, 2, figsize=(12, 5.6))
-    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    system = system if system is not None else CompiledSystem(model)
+    if axes is None:
+        from matplotlib.figure import Figure
+
+        fig = Figure(figsize=(12, 5.6))
+        ax, az = fig.subplots(1, 2)
+    else:
+        ax, az = axes
+        fig = ax.figure
+    palette = colours()
     for i, (seg, p) in enumerate(zip(trace.segments, trace_paths(model, trace, system))):
         q = _plane(p)
-        ax.plot(q[:, 0], q[:, 1], "-", color=colours[i % len(colours)], lw=1.8, label=f"{i + 1}: {seg.mode}")
+        ax.plot(q[:, 0], q[:, 1], "-", color=palette[i % len(palette)], lw=1.8, label=f"{i + 1}: {seg.mode}")
     x0 = _plane(sens.x0[None, :])[0]
     ax.plot(*x0, "o", color="k", ms=6, zorder=5, label="x0")
     labels: dict[tuple[float, float], list[str]] = {}
@@ -68,9 +76,7 @@ def plot_robust(model: Model, report, path: str | Path) -> None:
     for a in (ax, az):
         a.set_xlabel("x[1]")
         a.set_ylabel("x[2]" if sens.matrix.shape[0] > 1 else "")
-    fig.tight_layout()
-    fig.savefig(str(path))
-    plt.close(fig)
+    return finish(fig, path)
 
 
 def _zoom(az, sens, report) -> None:

@@ -15,13 +15,29 @@ from ..sim.system import CompiledSystem
 from ..model.typecheck import uses
 
 
-def _pyplot():
+def new_axes(ax=None, figsize=(7, 6.2)):
+    """(figure, axes): ``ax`` and its figure, or a new figure made without pyplot (no global
+    state, no backend switched: it saves to a file, and a notebook shows it inline)."""
+    if ax is not None:
+        return ax.figure, ax
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=figsize)
+    return fig, fig.add_subplot()
+
+
+def colours() -> list[str]:
     import matplotlib
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    return matplotlib.rcParams["axes.prop_cycle"].by_key()["color"]
 
-    return plt
+
+def finish(fig, path: str | Path | None):
+    """Save to PNG or SVG by the file's suffix (when a path is given); the figure."""
+    if path is not None:
+        fig.tight_layout()
+        fig.savefig(str(path))
+    return fig
 
 
 def trace_paths(model: Model, trace: Trace, system: CompiledSystem) -> list[np.ndarray]:
@@ -88,7 +104,7 @@ def _surfaces(ax, model: Model, trace: Trace, system: CompiledSystem, box):
         return
     gx, gy, planes = _plane(model, box)
     seen = set()
-    colours = ["tab:orange", "tab:purple", "tab:cyan", "tab:olive", "tab:pink", "tab:brown"]
+    surface_colours = ["tab:orange", "tab:purple", "tab:cyan", "tab:olive", "tab:pink", "tab:brown"]
     for mode in trace.modes:
         key = mode.interrupt.key
         if key in seen or uses(mode.interrupt.cond, (ClockRef,)):
@@ -100,7 +116,7 @@ def _surfaces(ax, model: Model, trace: Trace, system: CompiledSystem, box):
             m = _on_plane([np.asarray(cm.level(np.concatenate([P, np.zeros((P.shape[0], pad))], axis=1)),
                                       dtype=float) for P in planes], gx.shape)
         if m is not None and np.nanmin(m) < 0 < np.nanmax(m):
-            c = colours[len(seen) % len(colours)]
+            c = surface_colours[len(seen) % len(surface_colours)]
             ax.contour(gx, gy, m, levels=[0.0], colors=[c], linewidths=0.8, linestyles="--")
             ax.plot([], [], "--", color=c, lw=0.8, label=f"surface of {key}")
 
@@ -120,12 +136,15 @@ def _goal(ax, model: Model, system: CompiledSystem, box):
         ax.plot([], [], "s", color="tab:green", alpha=0.35, ms=8, label="goal")
 
 
-def plot_trace(model: Model, trace: Trace, path: str | Path, title: str | None = None) -> None:
-    """Draw one run to PNG or SVG (by the file's suffix)."""
-    plt = _pyplot()
-    system = CompiledSystem(model)
+def plot_trace(model: Model, trace: Trace, path: str | Path | None = None, *, title: str | None = None, ax=None,
+               system: CompiledSystem | None = None):
+    """Draw one run into ``ax`` (or a new figure), and to PNG or SVG when ``path`` is given.
+
+    Returns the matplotlib Figure.  ``system`` reuses the model compiled by the caller.
+    """
+    system = system if system is not None else CompiledSystem(model)
     paths = trace_paths(model, trace, system)
-    fig, ax = plt.subplots(figsize=(7, 6.2))
+    fig, ax = new_axes(ax)
     grid = next(iter(model.grids.values()), None)
     if grid is not None and model.system.n == 2:
         _grid_axes(ax, grid)
@@ -145,10 +164,10 @@ def plot_trace(model: Model, trace: Trace, path: str | Path, title: str | None =
         _goal(ax, model, system, box)
         if not model.obstacles:
             _surfaces(ax, model, trace, system, box)
-    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    palette = colours()
     for i, (seg, p) in enumerate(zip(trace.segments, paths)):
         q = p[:, :2] if p.shape[1] >= 2 else np.column_stack([np.arange(len(p)), p[:, 0]])
-        ax.plot(q[:, 0], q[:, 1], "-", color=colours[i % len(colours)], lw=2, label=f"{i + 1}: {seg.mode}")
+        ax.plot(q[:, 0], q[:, 1], "-", color=palette[i % len(palette)], lw=2, label=f"{i + 1}: {seg.mode}")
     ax.plot([trace.x0[0]], [trace.x0[1] if len(trace.x0) > 1 else 0], "o", color="k", ms=6, zorder=5)
     for i, seg in enumerate(trace.segments, start=1):
         if seg.cause not in ("interrupt", "noop"):
@@ -169,6 +188,4 @@ def plot_trace(model: Model, trace: Trace, path: str | Path, title: str | None =
     if not model.obstacles:
         ax.legend(loc="best", fontsize=7, framealpha=0.85)
     ax.set_aspect("equal" if grid is not None or model.obstacles else "auto")
-    fig.tight_layout()
-    fig.savefig(str(path))
-    plt.close(fig)
+    return finish(fig, path)

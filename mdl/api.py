@@ -1,0 +1,189 @@
+"""The public Python API: load a problem once, then run, learn and analyse it.
+
+A ``Problem`` is a file parsed, checked and compiled once; every run, learn and analysis
+of it reuses what was compiled, so a notebook that edits a constant and loads again pays
+milliseconds, not a compile.  The command line (mdl/ui/cli.py) is a shell over exactly
+these calls.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from .base.errors import MdlError, Span, UsageError
+from .base.stopping import Budget
+from .lang.printer import format_module
+from .model.checker import check
+from .model.ir import Model, ModeModel, ProgramModel
+
+if TYPE_CHECKING:
+    from .analysis.robust import RobustReport
+    from .learn.learner import LearnResult
+    from .sim.interpreter import Trace
+    from .sim.system import CompiledSystem
+
+MODES_PREFIX = "program __modes__ = "
+Program = ProgramModel | Sequence[ModeModel] | str | None
+
+
+def load(source: str | os.PathLike, *, file: str | None = None) -> Problem:
+    """A problem from an ``.mdl`` file or from MDL text: parsed and checked.
+
+    Parameters
+    ----------
+    source : str or path-like
+        A path (a ``pathlib.Path``, or a one-line string ending in ``.mdl``), or MDL text.
+    file : str, optional
+        The name diagnostics give text (default ``<string>``); its folder is where the
+        text's includes are looked for.
+
+    Raises
+    ------
+    MdlError
+        The file cannot be read, or does not parse or check (``err.render()`` gives the
+        ``file:line:col: error:`` diagnostic with its caret).
+    """
+    if isinstance(source, os.PathLike) or (isinstance(source, str) and "\n" not in source
+                                           and source.strip().endswith(".mdl")):
+        path = str(source)
+        return Problem(check(path=path), path)
+    return Problem(check(source, file=file or "<string>"), None)
+
+
+class Problem:
+    """A checked problem, compiled once.
+
+    Attributes
+    ----------
+    model : Model
+        The checked model (names resolved, families expanded, expressions typed).
+    path : str or None
+        The file it was loaded from.
+    """
+
+    def __init__(self, model: Model, path: str | None = None):
+        self.model = model
+        self.path = path
+        self._system: CompiledSystem | None = None
+
+    def __repr__(self) -> str:
+        s = self.model.system
+        return (f"<Problem {self.model.name or self.path or '<string>'}: {s.kind}, {s.n} states, "
+                f"{len(self.model.modes)} modes, programs {list(self.model.programs)}>")
+
+    @property
+    def system(self) -> CompiledSystem:
+        """The compiled model (machine code of its modes, numpy closures), built once."""
+        if self._system is None:
+            from .sim.system import CompiledSystem
+
+            self._system = CompiledSystem(self.model)
+        return self._system
+
+    def program(self, spec: Program = None, *, label: str = "<modes>") -> ProgramModel | tuple[ModeModel, ...]:
+        """The program ``spec`` names.
+
+        ``None``: the file's only program; a name of one of its programs; a mode string
+        such as ``"(k1, xi1[3]) (k2, xi2[5])"`` (checked against the file, its errors
+        pointing into the string, named ``label``); or a sequence of modes.
+        """
+        m = self.model
+        if spec is None:
+            if len(m.programs) == 1:
+                return next(iter(m.programs.values()))
+            if not m.programs:
+                raise UsageError(f"{m.file} has no program: give a mode string \"(law, interrupt) ...\" or add one")
+            raise UsageError(f"{m.file} has {len(m.programs)} programs; choose one ({', '.join(m.programs)})")
+        if isinstance(spec, ProgramModel):
+            return spec
+        if not isinstance(spec, str):
+            return tuple(spec)
+        if spec in m.programs:
+            return m.programs[spec]
+        if "(" not in spec and spec.isidentifier():
+            have = ", ".join(m.programs) or "none"
+            raise UsageError(f"no program '{spec}' in {m.file} (programs: {have})")
+        return self._mode_string(spec, label)
+
+    def _mode_string(self, text: str, label: str) -> ProgramModel:
+        try:
+            if self.path is not None:
+                model = check(path=self.path, extra=(MODES_PREFIX + text, label))
+            else:
+                model = check(self.model.sources.get(self.model.file, ""), file=self.model.file,
+                              extra=(MODES_PREFIX + text, label))
+        except MdlError as err:
+            if err.span is not None and err.span.file == label:
+                # Point into the mode string itself, not the statement made around it.
+                shift = len(MODES_PREFIX)
+                sp = err.span
+                err.span = Span(label, 1, max(1, sp.column - shift), 1, max(2, sp.end_column - shift))
+                err.source = text
+            raise
+        return model.programs["__modes__"]
+
+    def run(self, program: Program = None, x0=None, *, time_limit: float | None = None) -> Trace:
+        """Run a program (see ``program``) from x0 (default: the file's); returns its Trace.
+
+        ``time_limit`` (wall-clock seconds) ends a run that takes longer with cause
+        ``deadline``.  A run ending in chi-infinity is a Trace with status "incomplete".
+        """
+        from .sim.interpreter import simulate
+
+        budget = Budget(time_limit) if time_limit else None
+        start = None if x0 is None else np.asarray(x0, dtype=float)
+        return simulate(self.model, self.program(program), start, system=self.system, budget=budget)
+
+    def learn(self, *, horizon: int | None = None, method: str | None = None, seed: int | None = None,
+              max_states: int | None = None, time_limit: float | None = None, budget: Budget | None = None,
+              progress=None) -> LearnResult:
+        """Learn the optimal program of at most ``horizon`` modes (default: the file's
+        ``learn { }`` settings); returns a LearnResult (``program_text()``, ``to_json()``).
+
+        ``time_limit`` or a ``Budget`` stops it early with the best program so far.
+        """
+        from .learn.learner import learn
+
+        budget = budget if budget is not None else (Budget(time_limit) if time_limit else None)
+        return learn(self.model, horizon, method, seed, max_states, progress, budget, system=self.system)
+
+    def analyse(self, program: Program = None, *, x0=None, radius: float = 1e-3, samples: int = 200,
+                optimality: int = 0, horizon: int | None = None, seed: int | None = None) -> RobustReport:
+        """Appendix A for one program: see ``mdl.analyse``."""
+        from .analysis.robust import analyse
+
+        rng = np.random.default_rng(self.model.learn.seed if seed is None else seed)
+        start = None if x0 is None else np.asarray(x0, dtype=float)
+        return analyse(self.model, self.program(program), radius, samples, rng, start,
+                       optimality_samples=optimality, horizon=horizon)
+
+    def format(self) -> str:
+        """The main file in canonical form (``mdl fmt``), comments kept."""
+        return format_module(self.model.module)
+
+    def plot(self, trace: Trace, path: str | os.PathLike | None = None, *, ax=None):
+        """Draw a run (a Trace of this problem) into ``ax`` or a new figure, and to a PNG or
+        SVG file when ``path`` is given; returns the matplotlib Figure."""
+        from .plot.trace import plot_trace
+
+        return plot_trace(self.model, trace, path, ax=ax, system=self.system)
+
+
+def analyse(problem: Problem | str | os.PathLike, program: Program = None, **options) -> RobustReport:
+    """Appendix A: how a program's final state depends on its start.
+
+    The sensitivity dx_f/dx0 through every switch, a transversality margin per switch, a
+    Monte-Carlo check of the linear prediction (``samples`` starts within ``radius``) and,
+    with ``optimality`` > 0, exact re-solves from that many perturbed starts.  ``problem``
+    is a Problem or what ``load`` takes; ``options`` are those of ``Problem.analyse``.
+    """
+    if not isinstance(problem, Problem):
+        problem = load(problem)
+    return problem.analyse(program, **options)
+
+
+__all__ = ["Problem", "analyse", "load"]

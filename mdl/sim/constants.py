@@ -1,0 +1,34 @@
+"""Every number of the simulation core, defined once.
+
+The compiled core (driver.py and its modules) and the Python side (simulator.py, the
+interpreter's messages) read these; numba takes module globals as compile-time constants,
+so naming them costs nothing in the compiled code.
+"""
+
+# Termination causes of one mode, as small integers in batched results; their names are
+# simulator.CAUSES, in this order.
+INTERRUPT, NOOP, TIME_LIMIT, DIVERGED, NAN, STEP_LIMIT, SINGULAR, STIFF, DEADLINE = range(9)
+MAX_STEPS = 200_000
+# Why a trial step cannot be taken: the step fell below the rounding level of t,
+# H_FLOOR * max(1, |t|); MAX_TRIES shrinks (0.2^100 reaches any floor).
+H_FLOOR = 64 * 2.220446049250313e-16
+MAX_TRIES = 100
+# Step-size control of DOP853 (Hairer): err^(-1/8) with a safety factor, within bounds.
+SAFETY, MIN_FACTOR, MAX_FACTOR = 0.9, 0.2, 10.0
+# Stiffness (Hairer's test in DOP853): |h lambda| above STIFF_HLAMB on STIFF_RUN accepted
+# steps in a row means the step is held by stability, not accuracy.  It ends the mode
+# only after STIFF_MIN_STEPS steps: a short stiff stretch is integrated (slowly but right).
+STIFF_HLAMB, STIFF_RUN, STIFF_MIN_STEPS = 6.1, 15, 2000
+BREAK_SAMPLES = 16  # interior samples per step for the conditions of a running cost
+BREAK_TOL = 1e-9  # the cut at a jump of the running cost, at least this fine
+POLISH_TAYLOR = 1e-7  # polish moves an event state to first order by up to this part of the step
+SURFACE_TOL = 1e3  # a state within SURFACE_TOL * event_tol of the surface is on it (entry rule)
+PEAK_ITERATIONS = 60  # the bracketed search for a kinked margin's interior peak
+LOCATE_ITERATIONS = 200  # the safeguarded Newton search for the event (and the break cuts)
+TAYLOR_TERMS = 18  # e^{Ms} for ||M s|| <= 1/2: the remainder is below 0.5^18 / 18! ~ 6e-22
+AFFINE_NORM_STEP = 0.5  # affine steps keep ||M|| h <= 1/2
+TIME_LIMIT_SLACK = 1e-15  # a mode at T (1 - this) has reached its time limit
+CHUNKS = 64  # run_batch splits a batch into at most this many chunks for its threads
+# The integer and real parameters of a batch, by position (see simulator.parameters).
+I_N, I_W, I_COST, I_NLOCK, I_AFFINE, I_EDGE = range(6)
+R_MAX_STEP, R_T, R_RTOL, R_ATOL, R_EVENT_TOL, R_DIVERGENCE, R_H_AFFINE = range(7)
