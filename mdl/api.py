@@ -159,7 +159,7 @@ class Problem:
         rng = np.random.default_rng(self.model.learn.seed if seed is None else seed)
         start = None if x0 is None else np.asarray(x0, dtype=float)
         return analyse(self.model, self.program(program), radius, samples, rng, start,
-                       optimality_samples=optimality, horizon=horizon)
+                       optimality_samples=optimality, horizon=horizon, system=self.system)
 
     def format(self) -> str:
         """The main file in canonical form (``mdl fmt``), comments kept."""

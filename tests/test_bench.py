@@ -26,6 +26,7 @@ def bench_run():
 
 @pytest.mark.parametrize(("file", "baseline", "extra"), [("planar.mdl", "planar_baseline", 0),
                                                         ("unicycle.mdl", "unicycle_baseline", 1)])
+@pytest.mark.slow
 def test_bench_run_small_batch(bench_run, file, baseline, extra):
     rng = np.random.default_rng(0)
     r = bench_run.bench(file, file, getattr(bench_run, baseline), extra, pairs=2000, samples=24, depth=3, rng=rng,

@@ -19,6 +19,8 @@ import pytest
 import mdl
 from mdl.learn.learner import learn
 
+pytestmark = pytest.mark.slow  # fresh processes and several seeds per problem
+
 REPO = Path(__file__).resolve().parents[1]
 PROGRAMS = REPO / "programs"
 

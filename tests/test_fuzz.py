@@ -158,6 +158,7 @@ statements = st.one_of(
 modules = st.builds(ast.Module, tup(statements, 0, 6), tup(comment_text, 0, 2))
 
 
+@pytest.mark.slow
 @fuzz_settings(300)
 @given(modules)
 def test_printed_tree_parses_back_equal(module: ast.Module):
@@ -321,6 +322,7 @@ def _swap(lines, i, j):
 
 @fuzz_settings(300)
 @given(mutations)
+@pytest.mark.slow
 def test_damaged_programs_never_crash(workdir, text):
     both(text, workdir)
 

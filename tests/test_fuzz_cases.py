@@ -25,6 +25,7 @@ def test_found_input_is_handled(path, tmp_path, monkeypatch):
     one_input(path.read_bytes())  # only MdlError is caught inside; anything else fails here
 
 
+@pytest.mark.slow
 def test_fuzz_smoke(capsys):
     """A small run of the fuzz job itself (the CI job runs 10^4 inputs: .ci/run)."""
     assert fuzz_main(["--inputs", "300", "--seed", "12345", "-q"]) == 0

@@ -256,7 +256,8 @@ def close(a: float, b: float) -> bool:
 # planar and planar_travel at N <= 4 and maze at N = 5 are best left at once (the empty
 # program); planar at N = 5 and maze45 at N = 3 (north 9, east 9, over one wall: 102) not.
 EXHAUSTIVE = [
-    ("planar", 3), ("planar", 4), ("planar", 5), ("planar_travel", 3),
+    ("planar", 3), pytest.param("planar", 4, marks=pytest.mark.slow), pytest.param("planar", 5, marks=pytest.mark.slow),
+    ("planar_travel", 3),
     ("maze", 5), ("maze45", 3),
     ("small:maze", 7), ("small:maze45", 3),
     *((f"inline:{name}", 3) for name in INLINE),
@@ -264,7 +265,8 @@ EXHAUSTIVE = [
 
 
 # ---- 1. learned cost == exhaustive minimum ----------------------------------------------------
-@pytest.mark.parametrize("key, N", EXHAUSTIVE, ids=[f"{k}-N{n}" for k, n in EXHAUSTIVE])
+@pytest.mark.parametrize("key, N", EXHAUSTIVE, ids=[
+    "-N".join(map(str, getattr(p, "values", p))) for p in EXHAUSTIVE])
 def test_enumeration_follows_the_interpreter(key, N):
     """A sample of strings, re-run one by one by ``simulate``, costs what the batch said."""
     model, enum = problem(key), oracle(key, N)
@@ -278,7 +280,8 @@ def test_enumeration_follows_the_interpreter(key, N):
 
 
 @pytest.mark.parametrize("method", ["dp", "q"])
-@pytest.mark.parametrize("key, N", EXHAUSTIVE, ids=[f"{k}-N{n}" for k, n in EXHAUSTIVE])
+@pytest.mark.parametrize("key, N", EXHAUSTIVE, ids=[
+    "-N".join(map(str, getattr(p, "values", p))) for p in EXHAUSTIVE])
 def test_learned_cost_is_the_exhaustive_minimum(key, N, method):
     enum = oracle(key, N)
     r = learned(key, N, method)
@@ -345,6 +348,7 @@ def test_bound_pruning_keeps_the_optimum_with_fewer_states(name, N):
     assert q.optimal and close(q.cost, full.cost)
 
 
+@pytest.mark.slow
 def test_bound_pruning_with_a_per_mode_discount():
     """The pruner weights the k-th mode gamma^k, as the interpreter and the DP do."""
     rows = ["....G", ".###.", ".....", ".###.", "S...."]
@@ -542,6 +546,7 @@ def test_shortest_path_and_fewest_modes_differ():
 
 
 # ---- 4. the state count of Section 3.1 --------------------------------------------------------
+@pytest.mark.slow
 def test_planar_state_count():
     """The paper counts 2 * sum_{i=0}^{5} 5^i = 7812 reachable states at N = 5; mdl reports
     7808 distinct states.  The difference, worked out here from the exhaustive run:

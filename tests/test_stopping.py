@@ -220,6 +220,7 @@ def _slow_mode(n: int = 50) -> str:
 SLOW_MODE = _slow_mode()
 
 
+@pytest.mark.slow
 def test_run_time_limit_stops_inside_one_long_mode(capsys, in_tmp):
     # The compiled core itself must see the clock inside the mode (stopping between
     # modes would wait for the whole of it).  The limit counts from the start of the
@@ -234,6 +235,7 @@ def test_run_time_limit_stops_inside_one_long_mode(capsys, in_tmp):
     assert "was stopped at t =" in record["message"] and "--time-limit" in record["message"]
 
 
+@pytest.mark.slow
 def test_a_time_limit_stops_the_core_within_a_mode():
     # With the model compiled first, the clock starts with the run: the core stops inside
     # the mode, at a real state, soon after the limit.

@@ -150,6 +150,7 @@ SETTINGS = settings(max_examples=150, deadline=None, suppress_health_check=[Heal
                     derandomize=True)
 
 
+@pytest.mark.slow
 @SETTINGS
 @given(_num(2), _num(2), _cond(2))
 def test_generated_expressions_agree(law1, law2, cond):
@@ -220,6 +221,7 @@ def _ops_of(text: str) -> set[str]:
     return found
 
 
+@pytest.mark.slow
 def test_the_generator_covers_every_operation():
     want = set(ops.OPS) | {f"call:{f}" for f in ops.FUNCTIONS}
     seen: set[str] = set()
@@ -253,3 +255,18 @@ def test_equality_of_conditions_is_transversal_not_grazing():
     assert abs(out.rate[0] - 1.0) < 1e-9
     Y = np.array([[0.5, 2.0, 0.0]])
     assert math.isclose(float(cm.level_rate(Y)[0]), 1.0)
+
+
+def test_the_operation_tables_name_the_same_operations():
+    # One row per operation in optable, one numpy implementation, one compiled form.
+    from mdl.model import optable
+    from mdl.sim.tape import Emitter
+
+    assert set(optable.OPERATIONS) == set(ops.OPS)
+    assert set(optable.FUNCTIONS) == set(ops.FUNCTIONS) | {"inside", "clearance"}
+    for op in optable.OPERATIONS:
+        assert op == "call" or hasattr(Emitter, "_" + op), f"no tape form of {op}"
+    for name, row in optable.FUNCTIONS.items():
+        assert row.degree in ("linear", "product", "quotient", "nonlinear")
+        assert row.sign in ("always", "if_args", "if_branches", "power", "unknown")
+        assert row.smooth in ("smooth", "kink", "switch", "step")

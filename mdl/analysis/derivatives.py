@@ -15,45 +15,47 @@ import scipy.integrate
 import scipy.linalg
 
 from ..base.errors import MdlRuntimeError
-from ..model.ir import Apply, ClockRef, InputRef, Model, ModeModel, StateRef
+from ..model.ir import Apply, ClockRef, InputRef, Model, ModeModel, StateRef, walk
+from ..model.optable import row
 from ..sim.system import CompiledMode
 
 H_CS = 1e-30  # complex step: exact first derivatives, no cancellation
 VAR_RTOL, VAR_ATOL = 1e-12, 1e-13  # the variational equation: an analysis, not the hot path
-STEP_CALLS = ("sign", "floor", "ceil")
-JUMP_OPS = ("cond", "grid", "inside")  # may make a closed loop discontinuous
+def _applied(ir):
+    """(op, data, its row of the operation table) for every operation of an expression."""
+    for node in walk(ir):
+        if isinstance(node, Apply):
+            yield node.op, node.data, row(node.op, node.data)
 
 
-def ops(ir):
-    """(op, data) of every operation in an expression tree."""
-    if isinstance(ir, Apply):
-        yield ir.op, ir.data
-        for a in ir.args:
-            yield from ops(a)
+def _name(op: str, data) -> str:
+    return f"{data}()" if op == "call" else op
 
 
 def step_uses(ir) -> list[str]:
     """Parts of a guard that make its level function a step function of the state."""
     found = []
-    for op, data in ops(ir):
+    for op, data, r in _applied(ir):
         if op == "grid":
             found.append("a grid lookup")
-        elif op == "call" and data in STEP_CALLS:
-            found.append(f"{data}()")
-        elif op == "cmp" and data in ("==", "!="):
-            found.append(f"'{data}'")  # its margin is -|a - b|: a cusp on the surface itself
+        elif op == "cmp":
+            if data in ("==", "!="):
+                found.append(f"'{data}'")  # its margin is -|a - b|: a cusp on the surface itself
+        elif r.smooth == "step":
+            found.append(_name(op, data))
     return sorted(set(found))
 
 
 def kink_uses(ir) -> list[str]:
-    return sorted({f"{d}()" for op, d in ops(ir) if op == "call" and d in ("abs", "min", "max", "clamp", "norm")}
-                  | {op for op, _ in ops(ir) if op in ("and", "or", "inside", "cond")})
+    """Parts of a guard where its level function may have a kink (continuous, no slope)."""
+    return sorted({_name(op, d) for op, d, r in _applied(ir) if r.smooth in ("kink", "switch")})
 
 
 def jump_uses(model: Model, mode: ModeModel) -> list[str]:
+    """Parts of a closed loop that may make its field jump inside a mode."""
     irs = list(mode.law.assigns) + list(model.system.flow)
-    return sorted({op if op != "call" else f"{d}()" for ir in irs for op, d in ops(ir)
-                   if op in JUMP_OPS or (op == "call" and d in STEP_CALLS)})
+    return sorted({_name(op, d) for ir in irs for op, d, r in _applied(ir)
+                   if op != "cmp" and r.smooth in ("switch", "step")})
 
 
 def static_checks(model: Model, mode: ModeModel, k: int, name: str) -> list[str]:
@@ -81,11 +83,8 @@ def coord_names(model: Model, cm: CompiledMode) -> list[str]:
 
 # ---- derivatives ----------------------------------------------------------------------------
 def refs(ir):
-    if isinstance(ir, Apply):
-        for a in ir.args:
-            yield from refs(a)
-    else:
-        yield ir
+    """The leaves of an expression: constants, states, inputs, clocks."""
+    return (node for node in walk(ir) if not isinstance(node, Apply))
 
 
 def seen_columns(cm: CompiledMode) -> list[int]:

@@ -109,15 +109,17 @@ def analyse(
     horizon: int | None = None,
     graze_tol: float | None = None,
     distribution: str = "ball",
+    system: CompiledSystem | None = None,
 ) -> RobustReport:
     """Sensitivity, Monte Carlo (``samples`` > 0) and optionally optimality, in one report.
 
     ``optimality_samples`` > 0 adds the exact re-solves (expensive); ``samples`` = 0 skips
     the Monte Carlo runs.  See ``differentiate``, ``perturb`` and ``check_optimality``.
+    ``system`` reuses the model compiled by the caller (its start state does not matter).
     """
     radius = check_radius(radius)
     model = with_x0(model, x0)
-    system = CompiledSystem(model)
+    system = system if system is not None else CompiledSystem(model)
     sens = differentiate(model, modes, None, system, graze_tol)
     mc = perturb(model, modes, radius, samples, rng, distribution=distribution, system=system, sens=sens) \
         if samples else None

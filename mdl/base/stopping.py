@@ -1,10 +1,12 @@
 """Stopping long work early: a wall-clock limit and Ctrl-C, checked between batches.
 
-Long loops (exploration chunks, Q-learning rounds, integrator steps of ``mdl run``) call
+Long loops (exploration chunks, Q-learning rounds, the modes of ``mdl run``) call
 ``Budget.check()`` between pieces of work that each take well under a second; when the
 time is up or the user pressed Ctrl-C it raises ``Stopped``, which the learner turns into
-a result marked incomplete with the best program found so far.  Compiled batches cannot
-be interrupted inside, which is why the explorer sizes its chunks by measured speed.
+a result marked incomplete with the best program found so far.  The explorer's chunks
+have fixed sizes (so that runs stay reproducible), small enough to end within a second;
+inside one mode, ``mdl run`` is stopped by the compiled core itself, which a watcher
+thread tells when the budget runs out (simulator._watch).
 """
 
 from __future__ import annotations

@@ -16,6 +16,7 @@ from ..base.errors import MdlError, MdlRuntimeError
 from ..base.numbers import dumps, plain
 from ..base.stopping import STATE_LIMIT, Budget, Stopped
 from ..model.ir import Apply, Const, Model, ModeModel
+from ..model.optable import row
 from ..sim.interpreter import Trace, simulate
 from ..sim.system import CompiledSystem
 from . import emit
@@ -76,28 +77,23 @@ class LearnResult:
 
 
 def _nonneg(ir) -> bool:
-    """A sufficient syntactic check that an expression is never negative."""
+    """A sufficient syntactic check that an expression is never negative (optable's sign rule)."""
     if ir is None:
         return True
     if isinstance(ir, Const):
         return bool(np.all(ir.value >= 0))
     if not isinstance(ir, Apply):
         return False
-    if ir.op == "call":
-        if ir.data in ("norm", "abs", "sqrt", "exp"):
-            return True
-        return ir.data in ("min", "max", "sum", "clamp") and all(_nonneg(a) for a in ir.args)
-    if ir.op == "clearance":
+    rule = row(ir.op, ir.data).sign
+    if rule == "always":
         return True
-    if ir.op == "pow":
-        e = ir.args[1]
-        if isinstance(e, Const) and float(e.value) % 2 == 0:
-            return True
-        return _nonneg(ir.args[0])
-    if ir.op in ("add", "scale", "div", "matvec", "index", "stack"):
+    if rule == "if_args":
         return all(_nonneg(a) for a in ir.args)
-    if ir.op == "cond":
+    if rule == "if_branches":
         return _nonneg(ir.args[1]) and _nonneg(ir.args[2])
+    if rule == "power":
+        e = ir.args[1]
+        return (isinstance(e, Const) and float(e.value) % 2 == 0) or _nonneg(ir.args[0])
     return False
 
 

@@ -75,6 +75,18 @@ class Apply:
 Ir = Union[Const, StateRef, InputRef, ClockRef, Apply]
 
 
+def walk(ir: Ir) -> Iterator[Ir]:
+    """Every node of an expression, each parent before its children, left to right: the
+    one traversal of the expression tree (what an analysis does at each node is in the
+    operation table, mdl/model/optable.py)."""
+    stack = [ir]
+    while stack:
+        node = stack.pop()
+        yield node
+        if isinstance(node, Apply):
+            stack.extend(reversed(node.args))
+
+
 @dataclass(frozen=True)
 class Var:
     name: str

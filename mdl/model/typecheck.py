@@ -11,21 +11,12 @@ from ..lang import ast
 from . import ops
 from ..base.errors import CheckError
 from ..base.limits import limit, limit_hint
-from .ir import BOOL, NUM, Apply, ClockRef, Const, InputRef, Ir, StateRef, Type
+from .ir import BOOL, NUM, Apply, ClockRef, Const, InputRef, Ir, StateRef, Type, walk
+from .optable import FUNCTIONS
 
 CLOCKS = {"t": "continuous", "steps": "discrete", "dist": None}
-ARITY = {
-    **{name: (1, 1) for name in ops.ELEMENTWISE},
-    "atan2": (2, 2),
-    "min": (1, None),
-    "max": (1, None),
-    "norm": (1, 1),
-    "dot": (2, 2),
-    "clamp": (3, 3),
-    "sum": (1, 1),
-    "inside": (2, 2),
-    "clearance": (2, 2),
-}
+# The functions of the language and their arity, from the operation table.
+ARITY = {name: op.arity for name, op in FUNCTIONS.items()}
 BUILTINS = frozenset(ARITY) | frozenset(CLOCKS) | {"true", "false", "distance", "rect", "polygon", "circle"}
 # The grammar's keywords: the contextual lexer lets some through as names, but a name
 # spelled like a keyword could never be used everywhere, so it is refused.
@@ -358,6 +349,4 @@ def _obstacle_call(e: ast.Call, scope: Scope) -> Ir:
 
 def uses(ir: Ir, kinds: tuple[type, ...]) -> bool:
     """Whether a model expression refers to any node of the given classes."""
-    if isinstance(ir, kinds):
-        return True
-    return isinstance(ir, Apply) and any(uses(a, kinds) for a in ir.args)
+    return any(isinstance(node, kinds) for node in walk(ir))

@@ -15,6 +15,7 @@ import numpy as np
 
 from ..model import ops
 from ..model.ir import Apply, ClockRef, Const, InputRef, Ir, StateRef
+from ..model.optable import row
 
 Fn = Callable[..., np.ndarray]
 _ELEMENTWISE_BINARY = {"add": np.add, "sub": np.subtract, "div": np.divide, "pow": np.power, "scale": np.multiply}
@@ -164,7 +165,7 @@ def _margin(ir: Ir) -> Fn:
 
 
 def affine_degree(ir: Ir, input_degree: tuple[tuple[int, int], ...] = ()) -> int:
-    """0 if constant, 1 if affine in the state, 2 if anything else.
+    """0 if constant, 1 if affine in the state, 2 if anything else (optable's degree rule).
 
     ``input_degree`` holds (start offset, degree) pairs, one per input var, when the input
     is itself a law of the state, so f(x, kappa(x)) can be classified as a whole.
@@ -181,14 +182,13 @@ def affine_degree(ir: Ir, input_degree: tuple[tuple[int, int], ...] = ()) -> int
     top = max(degs)
     if top == 0:
         return 0
-    if ir.op in ("add", "sub", "neg", "index", "stack"):
+    rule = row(ir.op, ir.data).degree
+    if rule == "linear":
         return top if top <= 1 else 2
-    if ir.op in ("scale", "matvec", "matmat"):
+    if rule == "product":
         return degs[0] + degs[1] if degs[0] + degs[1] <= 1 else 2
-    if ir.op == "div":
+    if rule == "quotient":
         return degs[0] if degs[1] == 0 and degs[0] <= 1 else 2
-    if ir.op == "call" and ir.data == "sum" and top == 1:
-        return 1
     return 2
 
 

@@ -2,7 +2,7 @@
 
 This is the hot path of ``run``, ``learn`` and ``robust``: one call advances a whole
 batch of (state, mode) pairs.  Continuous modes run on the compiled core
-(mdl/sim/driver.py), the one implementation of the event semantics (design §3): the
+(mdl/sim/driver.py), the one implementation of the event semantics (docs/semantics.md): the
 interrupt is looked for from t = 0; one already true at entry ends the mode at once (a
 no-op) unless the state lies on the interrupt surface with the flow leaving the set (the
 right limit t -> 0+); the event is the first time the interrupt holds, found to

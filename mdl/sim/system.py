@@ -17,7 +17,7 @@ from functools import cached_property
 
 import numpy as np
 
-from ..model.ir import BOOL, NUM, Apply, ClockRef, Const, InputRef, Model, ModeModel
+from ..model.ir import BOOL, NUM, Apply, ClockRef, Const, InputRef, Model, ModeModel, walk
 from ..model.typecheck import uses
 from . import native
 from .affine import AffineFlow
@@ -192,16 +192,10 @@ class CompiledMode:
 def _cond_tests(ir) -> list:
     """The tests of the if-then-else expressions in ``ir``, outermost first, each once."""
     out: list = []
-
-    def walk(node):
-        if not isinstance(node, Apply):
-            return
-        if node.op == "cond" and not any(t is node.args[0] for t in out) and not isinstance(node.args[0], Const):
+    for node in walk(ir):
+        if (isinstance(node, Apply) and node.op == "cond" and not isinstance(node.args[0], Const)
+                and not any(t is node.args[0] for t in out)):
             out.append(node.args[0])
-        for a in node.args:
-            walk(a)
-
-    walk(ir)
     return out
 
 
@@ -218,10 +212,7 @@ def _locked(ir, tests: list):
 
 
 def _clock_refs(ir):
-    if isinstance(ir, ClockRef):
-        yield ir
-    for a in getattr(ir, "args", ()):
-        yield from _clock_refs(a)
+    return (node for node in walk(ir) if isinstance(node, ClockRef))
 
 
 class CompiledSystem:

@@ -1,0 +1,85 @@
+"""What each operation of the expression language is, as a table: arity, affine degree,
+sign, smoothness.  One row per operation, read by every analysis of expressions.
+
+* ``arity``: (least, most) arguments (most None: any number); the checker's rule for calls.
+* ``degree``: how the affine degree of the operation follows from its arguments' (0
+  constant, 1 affine in the state, 2 anything else), for the exact flow of affine modes:
+  ``linear`` (sums, slices: the largest), ``product`` (the sum of the two), ``quotient``
+  (the numerator's, over a constant), ``nonlinear``.
+* ``sign``: what proves the value non-negative, for bound pruning: ``always``
+  (norm, sqrt, ...), ``if_args`` (sums, products, min, ... of non-negative values),
+  ``if_branches`` (an if-then-else), ``power`` (an even constant exponent, or a
+  non-negative base), ``unknown``.
+* ``smooth``: ``smooth``, ``kink`` (continuous, not differentiable everywhere: abs, min,
+  max, the margin of and/or), ``switch`` (a choice between smooth branches: a jump where
+  the test changes), ``step`` (piecewise constant: sign, floor, grid cells, the margin of
+  an equality), for the robustness analysis of Appendix A.
+
+The numpy implementation of each is ``mdl.model.ops.OPS`` / ``FUNCTIONS`` and the compiled
+one ``mdl.sim.tape``; tests/test_tape.py checks that all three tables name the same set.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Op:
+    arity: tuple[int, int | None]
+    degree: str = "nonlinear"
+    sign: str = "unknown"
+    smooth: str = "smooth"
+
+
+# The operations of the model's expressions (``Apply.op``).
+OPERATIONS = {
+    "add": Op((2, 2), "linear", "if_args"),
+    "sub": Op((2, 2), "linear"),
+    "neg": Op((1, 1), "linear"),
+    "scale": Op((2, 2), "product", "if_args"),
+    "div": Op((2, 2), "quotient", "if_args"),
+    "pow": Op((2, 2), "nonlinear", "power"),
+    "matvec": Op((2, 2), "product", "if_args"),
+    "matmat": Op((2, 2), "product"),
+    "index": Op((1, 1), "linear", "if_args"),
+    "stack": Op((1, None), "linear", "if_args"),
+    "cmp": Op((2, 2), smooth="step"),  # a condition; the margin of == and != has a cusp
+    "and": Op((2, 2), smooth="kink"),
+    "or": Op((2, 2), smooth="kink"),
+    "not": Op((1, 1)),
+    "cond": Op((3, 3), sign="if_branches", smooth="switch"),
+    "call": Op((1, None)),  # the function's own row in FUNCTIONS
+    "grid": Op((1, 1), smooth="step"),
+    "inside": Op((1, 1), smooth="switch"),
+    "clearance": Op((1, 1), sign="always", smooth="kink"),
+}
+
+# The functions of the language (``Apply("call", ..., data=name)``, and the two obstacle
+# functions, which become operations of their own).
+FUNCTIONS = {
+    **{f: Op((1, 1)) for f in ("sin", "cos", "tan", "log", "tanh")},
+    "exp": Op((1, 1), sign="always"),
+    "sqrt": Op((1, 1), sign="always"),
+    "abs": Op((1, 1), sign="always", smooth="kink"),
+    "sign": Op((1, 1), smooth="step"),
+    "floor": Op((1, 1), smooth="step"),
+    "ceil": Op((1, 1), smooth="step"),
+    "atan2": Op((2, 2)),
+    "min": Op((1, None), sign="if_args", smooth="kink"),
+    "max": Op((1, None), sign="if_args", smooth="kink"),
+    "norm": Op((1, 1), sign="always", smooth="kink"),
+    "dot": Op((2, 2)),
+    "clamp": Op((3, 3), sign="if_args", smooth="kink"),
+    "sum": Op((1, 1), "linear", "if_args"),
+    "inside": Op((2, 2)),
+    "clearance": Op((2, 2)),
+}
+
+
+def row(op: str, data=None) -> Op:
+    """The row of an ``Apply`` node: its function's for a call."""
+    return FUNCTIONS[data] if op == "call" else OPERATIONS[op]
+
+
+__all__ = ["FUNCTIONS", "OPERATIONS", "Op", "row"]
