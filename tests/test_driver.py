@@ -226,3 +226,22 @@ def test_a_cached_core_is_not_announced(monkeypatch, caplog):
     with caplog.at_level(logging.WARNING, logger="mdl"):
         core._ensure("run_batch")
     assert not caplog.records
+
+
+@pytest.mark.slow
+def test_a_fresh_install_announces_its_one_compile_on_a_pipe(tmp_path):
+    # Nothing cached (a new cache folder): the first command compiles the core and says
+    # so on stderr, though stderr is a pipe, not a terminal; the second says nothing.
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba"))
+    cmd = [sys.executable, "-m", "mdl", "run", str(PROGRAMS / "planar.mdl"), "--modes", "(k2, xi2[3])"]
+    first = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    assert first.returncode == 0, first.stderr
+    assert "mdl: compiling mdl's simulation core (once per installation" in first.stderr
+    assert "mdl: compiled the simulation core in" in first.stderr
+    again = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    assert again.returncode == 0 and "compiling" not in again.stderr
+    assert again.stdout == first.stdout

@@ -138,3 +138,12 @@ def test_the_readme_layout_table_lists_every_module():
             if p.name != "__init__.py" or p.parent == PACKAGE}
     assert have - listed == set(), f"modules missing from the README's layout table: {sorted(have - listed)}"
     assert listed - have == set(), f"the README's layout table names modules that do not exist: {sorted(listed - have)}"
+
+
+def test_the_command_line_uses_only_the_public_api():
+    # cli.py builds on mdl's public API (and on its own layer, the pictures and the shared
+    # base: errors, stopping); never on the stages' modules directly.
+    allowed = ("mdl", "mdl.api", "mdl.base.", "mdl.plot.", "mdl.ui.")
+    deps = graph()["mdl.ui.cli"]
+    bad = sorted(d for d in deps if not (d in ("mdl", "mdl.api") or d.startswith(allowed[2:])))
+    assert not bad, f"mdl/ui/cli.py imports stage modules: {bad}"
