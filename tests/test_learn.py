@@ -745,3 +745,17 @@ def test_update_budget_runs_out():
     assert r.updates == 100  # the budget is not overrun by a whole round of draws
     assert "update budget of 100 ran out" in r.message
     assert r.exact_cost == 19 and not r.optimal  # the best program so far, and the verdict
+
+
+@pytest.mark.slow
+def test_worker_processes_give_the_same_result():
+    # learn.workers: 2 on planar at N = 6 (frontiers past the pool's threshold): spawned
+    # workers, each compiling the model again and running the core on one thread, give
+    # the same graph and program as one process (the core's rows do not depend on their
+    # batch).  A forked pool used to die here: the core's OpenMP threads were started.
+    text = (PROGRAMS / "planar.mdl").read_text()
+    one = learn(mdl.check(text, file=str(PROGRAMS / "planar.mdl")), horizon=6)
+    two = learn(mdl.check(text.replace("learn {", "learn { workers: 2"), file=str(PROGRAMS / "planar.mdl")),
+                horizon=6)
+    assert two.program == one.program or [m.key for m in two.program] == [m.key for m in one.program]
+    assert (two.states, two.distinct, two.cost) == (one.states, one.distinct, one.cost)

@@ -32,9 +32,21 @@ CHUNK = 1 << 16  # (state, mode) pairs per batched call of exact affine modes
 CHUNK_RK = 1 << 12
 PARALLEL_MIN = 20_000  # pairs in one ensure() before worker processes are worth their start
 
-# The system the worker processes expand with: set before the pool forks, so the
-# compiled closures (which cannot be pickled) reach the workers by inheritance.
+# The system a worker process expands with, built by _start_worker in each worker.
 _WORKER: dict = {}
+
+
+def _start_worker(model: Model, sim: SimSettings) -> None:
+    """A worker process: the model compiled again here (milliseconds; the core comes from
+    numba's cache), one thread for the core (the processes share the cores), and Ctrl-C
+    left to the parent, which stops the work between chunks."""
+    import signal
+
+    import numba
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    numba.set_num_threads(1)
+    _WORKER.update(system=CompiledSystem(model), modes=tuple(range(len(model.modes))), sim=sim)
 
 
 def _expand_in_worker(X: np.ndarray) -> Expansion:
@@ -232,19 +244,18 @@ class Explorer:
                 progress(chunk.size)
 
     def _workers(self, pairs: int) -> ProcessPoolExecutor | None:
-        """A pool of forked workers for large frontiers of exact affine modes.
+        """A pool of worker processes for large frontiers (``learn.workers``), or None.
 
-        Runge-Kutta modes run on the compiled core, which uses all cores by threads
-        already; forking a process that runs numba threads is not safe.
+        Started by ``spawn``: a process that has run the compiled core has its threads
+        (OpenMP), and forking it is not safe.  Each worker compiles the model again from
+        its pickled checked form and runs the core on one thread.
         """
         self._nworkers = min(os.cpu_count() or 1, self.model.learn.workers or os.cpu_count() or 1)
-        if self._nworkers < 2 or pairs < PARALLEL_MIN or "fork" not in multiprocessing.get_all_start_methods():
-            return None
-        if not all(cm.affine is not None for cm in self.system.modes):
+        if self._nworkers < 2 or pairs < PARALLEL_MIN:
             return None
         if self._pool is None:
-            _WORKER.update(system=self.system, modes=tuple(range(self.A)), sim=self.sim)
-            self._pool = ProcessPoolExecutor(self._nworkers, mp_context=multiprocessing.get_context("fork"))
+            self._pool = ProcessPoolExecutor(self._nworkers, mp_context=multiprocessing.get_context("spawn"),
+                                             initializer=_start_worker, initargs=(self.model, self.sim))
         return self._pool
 
     def close(self) -> None:

@@ -17,20 +17,20 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
+from ..base.compiled import njit
 from ..base.stopping import Budget, Stopped
 from ..model.ir import discount_weight
 from .explorer import CHI, UNKNOWN, Explorer, StateLimit
 
 # The one discount rule (mdl/model/ir.py), compiled into the loop.
-_weight = numba.njit(inline="always", cache=True)(discount_weight)
+_weight = njit(inline="always")(discount_weight)
 
 BIG = 1e300  # the pessimistic initial value: above any finite cost
 
 
-@numba.njit(cache=True, nogil=True)
+@njit(nogil=True)
 def _round(pick, acts, node_xid, node_depth, lookup, count, Q, visits, init, nxt, cost, tau, terminal, goal, N,
            gamma, by_time, schedule, alpha0, exactly, fresh):
     """One round of draws, in order: successor lookup (adding unseen (state, depth) nodes

@@ -12,19 +12,20 @@ function costs reference counting at every call, and these calls are the hot pat
 
 from __future__ import annotations
 
-import numba
 from llvmlite import ir
 from numba import types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
+from ..base.compiled import njit
+
 FIELD, LEVEL, BREAKS, FIELD_LEVEL = 0, 1, 2, 3
 CONSTANTS = 4  # md[CONSTANTS + i]: the constants of function i
 
-jit = numba.njit(error_model="numpy", cache=True, nogil=True)
+jit = njit(error_model="numpy", nogil=True)
 # For the small functions on the hot path: inlined where they are called (numba's IR), so a
 # call costs no argument passing; what is not inlined is called as a function.
-inline = numba.njit(error_model="numpy", cache=True, nogil=True, inline="always")
+inline = njit(error_model="numpy", nogil=True, inline="always")
 
 
 @intrinsic

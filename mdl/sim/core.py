@@ -3,8 +3,10 @@
 The driver (mdl/sim/driver.py) is numba code that serves every model; numba compiles it
 on its first call after an installation (or an upgrade of numba or Python) and caches the
 machine code on disk (next to the driver, or under ``NUMBA_CACHE_DIR``, which mdl sets to
-``$MDL_CACHE_DIR/numba`` when only ``MDL_CACHE_DIR`` is given).  That compile takes tens of seconds once, so it is announced on the
-``mdl`` logger, which the command line prints on stderr whether or not it is a terminal.
+``$MDL_CACHE_DIR/numba`` when only ``MDL_CACHE_DIR`` is given).  That compile takes tens
+of seconds once, so it is announced on the ``mdl`` logger, which the command line prints
+on stderr whether or not it is a terminal.  A damaged cache entry is dropped first
+(base/compiled.py), so it costs a compile, not a failure.
 """
 
 from __future__ import annotations
@@ -12,27 +14,11 @@ from __future__ import annotations
 import logging
 import time
 
+from ..base.compiled import cache_folder, is_cached, repair_all
+from . import driver  # mdl/__init__.py chose the cache folder (MDL_CACHE_DIR)
+
 log = logging.getLogger("mdl")
 _checked: set[str] = set()
-
-
-from . import driver  # noqa: E402  (mdl/__init__.py chose the cache folder: MDL_CACHE_DIR)
-
-
-def cache_folder(dispatcher) -> str | None:
-    """Where numba keeps a dispatcher's machine code (None: it cannot cache)."""
-    cache = getattr(dispatcher, "_cache", None)
-    path = getattr(cache, "_cache_path", None)
-    return None if path is None else str(path)
-
-
-def is_cached(dispatcher) -> bool | None:
-    """Whether numba's disk cache holds machine code for the dispatcher's current source
-    (None: cannot tell).  A private API of numba, so any failure means 'cannot tell'."""
-    try:
-        return bool(dispatcher._cache._cache_file._load_index())
-    except Exception:  # noqa: BLE001 - numba internals: a changed layout must not break a run
-        return None
 
 
 def _ensure(name: str) -> None:
@@ -41,7 +27,10 @@ def _ensure(name: str) -> None:
         return
     _checked.add(name)
     disp = getattr(driver, name)
-    if disp.signatures or is_cached(disp) is not False:
+    if disp.signatures:
+        return
+    repair_all()  # damaged cache entries (of the core and what it calls) are dropped: compiled anew
+    if is_cached(disp) is not False:
         return
     where = cache_folder(disp)
     log.warning("compiling mdl's simulation core (once per installation, about a minute%s)",
@@ -80,4 +69,4 @@ def evaluate(*args) -> None:
     _done("evaluate")
 
 
-__all__ = ["cache_folder", "evaluate", "is_cached", "run_batch", "run_recorded"]
+__all__ = ["evaluate", "run_batch", "run_recorded"]

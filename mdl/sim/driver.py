@@ -22,6 +22,7 @@ import math
 import numba
 import numpy as np
 
+from ..base.compiled import njit
 from ._calls import breaks, field, jit, level
 from ._tableau import RK_DENSE, RK_STAGES, RK_STAGES_EXT, dense_build, rk_error, rk_stages
 from .breaks import cut_at_breaks, set_lock
@@ -321,7 +322,7 @@ def new_scratch(w, nlock):
     return Fd, Ks, work, vec, bits, res
 
 
-@numba.njit(error_model="numpy", cache=True, nogil=True, parallel=True)
+@njit(error_model="numpy", nogil=True, parallel=True)
 def run_batch(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop):
     """run_row for every row of Y0, in parallel chunks."""
     rows = Y0.shape[0]

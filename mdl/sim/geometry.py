@@ -13,6 +13,7 @@ import numba
 import numpy as np
 from numba import types
 
+from ..base.compiled import cfunc
 from ._calls import jit
 
 
@@ -56,15 +57,14 @@ def _sdist_parts(x, y, T, base):
 _P = types.CPointer(types.float64)
 
 
-@numba.cfunc(types.float64(types.float64, types.float64, _P), cache=True, error_model="numpy")
+@cfunc(types.float64(types.float64, types.float64, _P), error_model="numpy")
 def sdist_c(x, y, p):
     m = int(p[0])
     T = numba.carray(p, 1 + 5 * m)
     return _sdist_parts(x, y, T, 0)[0]
 
 
-@numba.cfunc(types.float64(types.float64, types.float64, types.float64, types.float64, _P), cache=True,
-             error_model="numpy")
+@cfunc(types.float64(types.float64, types.float64, types.float64, types.float64, _P), error_model="numpy")
 def sdist_rate_c(x, y, dx, dy, p):
     m = int(p[0])
     T = numba.carray(p, 1 + 5 * m)
@@ -75,7 +75,7 @@ def sdist_rate_c(x, y, dx, dy, p):
     return sign * (gx * dx + gy * dy) / nrm
 
 
-@numba.cfunc(types.float64(types.float64, types.float64, _P), cache=True, error_model="numpy")
+@cfunc(types.float64(types.float64, types.float64, _P), error_model="numpy")
 def grid_c(x, y, p):
     # The nearest cell is a wall, or lies off the map: 1.0, else 0.0.  The table: width,
     # height, then the cells by column (x1), each bottom to top.

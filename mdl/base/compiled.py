@@ -1,0 +1,129 @@
+"""numba as mdl uses it: compiled once and kept on disk, and never a traceback because of it.
+
+numba keeps compiled code in a cache folder (``NUMBA_CACHE_DIR``, next to the package, or
+the user's cache).  Two things about that cache must not break a run:
+
+* no folder can be written (a read-only installation, a cache path that is a file): the
+  code is compiled and used, just not kept; this is said once on the ``mdl`` logger;
+* a cache entry is damaged (truncated, garbage, a disk that filled up): it is found before
+  it is loaded, dropped, and the code compiled again and kept anew.
+
+numba's cache API is private (``Dispatcher._cache``), so everything here that reads it is
+guarded: a numba whose internals differ loses the repair, not the run.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numba
+
+log = logging.getLogger("mdl")
+_said: set[str] = set()
+_DISPATCHERS: list = []  # every function compiled through njit below, for repair_all
+_checked = False
+
+
+def _once(key: str, message: str, *args) -> None:
+    if key not in _said:
+        _said.add(key)
+        log.warning(message, *args)
+
+
+def _no_cache(err: Exception) -> None:
+    _once("no-cache", "no folder for compiled code can be written (%s); mdl's compiled code is not kept, so "
+                      "every run compiles it again (set MDL_CACHE_DIR to a writable folder)", err)
+
+
+def njit(**options):
+    """``numba.njit(**options)`` with the disk cache when one can be written."""
+
+    def decorate(fn):
+        disp = numba.njit(**options)(fn)
+        try:
+            disp.enable_caching()
+        except RuntimeError as err:  # numba: "cannot cache function ...: no locator available"
+            _no_cache(err)
+        _DISPATCHERS.append(disp)
+        return disp
+
+    return decorate
+
+
+def cfunc(signature, **options):
+    """``numba.cfunc(signature, cache=True, **options)``, compiled at once; uncached where
+    no folder can be written, and compiled again where its cache entry is damaged."""
+
+    def decorate(fn):
+        repair_all()  # a cfunc is compiled now, with the functions it calls
+        try:
+            return numba.cfunc(signature, cache=True, **options)(fn)
+        except RuntimeError as err:
+            _no_cache(err)
+        except Exception as err:  # noqa: BLE001 - a damaged cache entry: numba unpickles it
+            _once(f"damaged:{fn.__name__}", "the cached code of %s was damaged (%s); compiled again", fn.__name__,
+                  type(err).__name__)
+            _drop(lambda: numba.core.caching.FunctionCache(fn))  # what a cfunc caches with
+            try:
+                return numba.cfunc(signature, cache=True, **options)(fn)
+            except Exception:  # noqa: BLE001 - still not loadable: use it uncached
+                pass
+        return numba.cfunc(signature, **options)(fn)
+
+    return decorate
+
+
+def _drop(make_cache) -> None:
+    try:
+        make_cache().flush()  # an empty index, written atomically: the entries are ignored
+    except Exception:  # noqa: BLE001 - numba internals changed: nothing to repair with
+        pass
+
+
+def cache_folder(dispatcher) -> str | None:
+    """Where numba keeps a dispatcher's machine code (None: it keeps none)."""
+    path = getattr(getattr(dispatcher, "_cache", None), "_cache_path", None)
+    return None if path is None else str(path)
+
+
+def is_cached(dispatcher) -> bool | None:
+    """Whether numba's disk cache holds machine code for the dispatcher's current source
+    (None: cannot tell, e.g. no cache at all)."""
+    try:
+        return bool(dispatcher._cache._cache_file._load_index())
+    except Exception:  # noqa: BLE001 - numba internals, or a damaged index (see repair)
+        return None
+
+
+def repair_all() -> int:
+    """``repair`` every function compiled through ``njit``, once per process (a call loads
+    the cached code of everything it calls); the number repaired."""
+    global _checked
+    if _checked:
+        return 0
+    _checked = True
+    return sum(repair(d) for d in _DISPATCHERS)
+
+
+def repair(dispatcher) -> bool:
+    """Drop a dispatcher's cache entries when they cannot be read; True when it did.
+
+    Checked before the first call: numba would otherwise raise from inside its loader on
+    every run until the files were deleted by hand.
+    """
+    cache = getattr(dispatcher, "_cache", None)
+    cache_file = getattr(cache, "_cache_file", None)
+    if cache_file is None or not hasattr(cache_file, "_load_index"):
+        return False
+    try:
+        for data_name in cache_file._load_index().values():
+            cache_file._load_data(data_name)
+        return False
+    except Exception as err:  # noqa: BLE001 - whatever the damage: drop the entries
+        _once("damaged", "the cached code of mdl's simulation core was damaged (%s: %s); compiling it again",
+              type(err).__name__, err)
+        _drop(lambda: cache)
+        return True
+
+
+__all__ = ["cache_folder", "cfunc", "is_cached", "njit", "repair", "repair_all"]
