@@ -99,6 +99,9 @@ def test_shipped_modes_give_the_same_bits_alone_and_in_a_batch(name):
 
 
 def test_one_compiled_driver_serves_every_model():
+    model = mdl.check(CORNERS, file="m.mdl")
+    run_mode(CompiledSystem(model).modes[0], np.zeros((3, 2)), model.simulate)
+    before = list(driver.run_batch.signatures)
     for text in (CORNERS, PENDULUM):
         model = mdl.check(text, file="m.mdl")
         system = CompiledSystem(model)
@@ -107,7 +110,7 @@ def test_one_compiled_driver_serves_every_model():
     for name in ("planar", "unicycle", "continuous_maze"):
         model = mdl.check(path=PROGRAMS / f"{name}.mdl")
         run_mode(CompiledSystem(model).modes[0], model.system.x0[None, :], model.simulate)
-    assert len(driver.run_batch.signatures) == 1
+    assert list(driver.run_batch.signatures) == before  # no model needed a compile of its own
 
 
 def _planar(M: str) -> str:

@@ -579,3 +579,18 @@ def test_program_ending_in_chi_infinity_is_incomplete_with_its_cause():
     assert "chi-infinity" in trace.message and "divergence" in trace.message
     assert trace.segments[0].cause == "diverged"
     assert trace.terminal_cost == math.inf
+
+
+def test_a_running_cost_with_seventy_conditions_is_integrated_exactly():
+    # 70 if-then-else terms, each 1 once x1 passes k/10, along x1 = t for 8 time units:
+    # cost = sum_k (8 - k/10) = 311.5.  Each condition is locked to its branch in its own
+    # lock column (an integer of bits held 63 of them and aliased the rest).
+    terms = " + ".join(f"(if x[1] > {k / 10} then 1 else 0)" for k in range(1, 71))
+    text = planar_text("[1, 0]", "t >= 8", f"cost {{ running: {terms} }}\n")
+    model = build(text)
+    cm = compiled_mode(model)
+    assert len(cm.layout.lock_cols) == 70
+    out = run(model, [0, 0])
+    assert cause(out) == "interrupt"
+    close(out.tau[0], 8.0, 1e-12)
+    assert abs(out.cost[0] - 311.5) < 70 * 1e-8

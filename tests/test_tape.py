@@ -270,3 +270,55 @@ def test_the_operation_tables_name_the_same_operations():
         assert row.degree in ("linear", "product", "quotient", "nonlinear")
         assert row.sign in ("always", "if_args", "if_branches", "power", "unknown")
         assert row.smooth in ("smooth", "kink", "switch", "step")
+
+
+EDGES = [0.0, -0.0, 1.0, -1.0, -2.0, 0.5, -0.5, 2.0**63, -(2.0**63), 1e300, -1e300, 5e-324, math.inf, -math.inf,
+         math.nan]
+EXACT = ("abs", "sign", "floor", "ceil", "sqrt", "min", "max", "clamp", "add", "sub", "scale", "div", "neg", "pow2",
+         "cond")
+
+
+def _edge_rows(width: int, pairs: bool) -> np.ndarray:
+    vals = np.array(EDGES)
+    if pairs:
+        a, b = np.meshgrid(vals, vals, indexing="ij")
+        X = np.column_stack([a.ravel(), b.ravel()])
+    else:
+        X = np.column_stack([vals, np.full(vals.size, 0.75)])
+    Y = np.zeros((X.shape[0], width))
+    Y[:, :2] = X
+    return Y
+
+
+EDGE_CASES = {
+    **{f: (f"{f}(x[1])", False) for f in ("sin", "cos", "tan", "exp", "log", "sqrt", "tanh", "abs", "sign",
+                                           "floor", "ceil")},
+    "atan2": ("atan2(x[1], x[2])", True), "min": ("min(x[1], x[2])", True), "max": ("max(x[1], x[2])", True),
+    "clamp": ("clamp(x[1], -1, x[2])", True), "norm": ("norm([x[1], x[2]])", True),
+    "add": ("x[1] + x[2]", True), "sub": ("x[1] - x[2]", True), "scale": ("x[1] * x[2]", True),
+    "div": ("x[1] / x[2]", True), "neg": ("-x[1]", False), "pow": ("x[1] ^ x[2]", True),
+    "pow2": ("x[1] ^ 2", False), "pow3": ("x[1] ^ 3", False), "powneg": ("x[1] ^ -1", False),
+    "cond": ("if x[1] > x[2] then x[1] else x[2]", True), "dot": ("dot([x[1], x[2]], [x[2], x[1]])", True),
+}
+
+
+@pytest.mark.parametrize("name", list(EDGE_CASES))
+def test_operations_agree_on_edge_values(name):
+    # NaN, infinities, signed zeros, 2^63 (where integer conversions break), 1e300 (where
+    # products overflow), subnormals and negative bases: the numpy closures and the
+    # compiled tapes give the same floats, bit for bit where the operation is exact.
+    expr, pairs = EDGE_CASES[name]
+    text = ("system continuous {\n  state x = [0, 0]\n  input u[2]\n  flow x' = u\n}\n"
+            f"law k: u = [{expr}, 1]\ninterrupt i: x[1] > 100\nmodes (k, i)\n")
+    cm = CompiledSystem(mdl.check(text, file="edge.mdl")).modes[0]
+    Y = _edge_rows(cm.layout.width, pairs)
+    with np.errstate(all="ignore"):
+        want = np.real(cm.field(Y))[:, 0]
+    got = evaluate(cm, Y)[0][:, 0]
+    np.testing.assert_array_equal(np.isnan(got), np.isnan(want), err_msg=f"{name}: NaN where")
+    ok = ~np.isnan(want)
+    if name in EXACT:
+        np.testing.assert_array_equal(got[ok], want[ok], err_msg=name)
+        np.testing.assert_array_equal(np.signbit(got[ok]), np.signbit(want[ok]), err_msg=f"{name}: sign of zero")
+    else:
+        np.testing.assert_allclose(got[ok], want[ok], rtol=1e-13, atol=0, err_msg=name)

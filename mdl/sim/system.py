@@ -80,7 +80,7 @@ class CompiledMode:
         if system.running is not None:
             cost_col = width
             width += 1
-            locks = tuple(range(width, width + len(system.running_tests)))
+            locks = tuple(range(width, width + len(system.running_test_irs)))
             width += len(locks)
         clock_cols = [n] * len(model.system.clocks)
         for j, k in enumerate(integral):
@@ -88,7 +88,6 @@ class CompiledMode:
         self.layout = Layout(n, tuple(clock_cols), integral, cost_col, width, locks)
         self.affine = self._affine_matrix()
         self._affine_flows: dict[float, AffineFlow] = {}  # by time limit (the step's cap)
-        self.break_tests = system.running_tests if self.layout.lock_cols else []
         self._native = None
 
     def codes(self) -> tuple[Code, Code, Code, Code]:
@@ -227,7 +226,6 @@ class CompiledSystem:
         # An if-then-else in the running cost makes the integrand jump; the simulator
         # locks each test's branch per integrator step and ends steps where one changes.
         tests = _cond_tests(cost.running) if cost.running is not None and sysm.continuous else []
-        self.running_tests = [compile_expr(t) for t in tests]
         self.running_test_irs = tuple(tests)
         self.running_locked_ir = _locked(cost.running, tests) if tests else None
         self.running_locked = compile_expr(self.running_locked_ir) if tests else None

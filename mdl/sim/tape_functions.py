@@ -17,9 +17,11 @@ class Functions:
         if f in ("floor", "ceil"):
             return t.op("fn", f, v), self.zero
         if f == "sign":
+            # 1, -1 or 0, and NaN for NaN (as numpy).
             pos, neg = t.op("fcmp", ">", v, self.zero), t.op("fcmp", "<", v, self.zero)
             inner = t.op("select", neg, t.lit(-1.0), t.lit(0.0))
-            return t.op("select", pos, t.lit(1.0), inner), self.zero
+            known = t.op("select", pos, t.lit(1.0), inner)
+            return t.op("select", t.op("fcmp", "!=", v, v), v, known), self.zero
         if f == "abs":
             val = t.op("fn", "fabs", v)
             if not self.derivs:
