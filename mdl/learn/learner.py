@@ -52,6 +52,10 @@ class LearnResult:
     stats: Stats
     trace: Trace
     stopped: str | None = None  # "interrupted", "time_limit" or "state_limit" when cut short
+    # The explored machine (for to_networkx and analyses of the graph): not compared.
+    explorer: Explorer | None = dataclasses.field(default=None, compare=False, repr=False)
+    layers: Layers | None = dataclasses.field(default=None, compare=False, repr=False)
+    solution: object = dataclasses.field(default=None, compare=False, repr=False)  # dp.Solution, or None
 
     def program_text(self, problem: str, out: str | None = None, name: str = "best") -> str:
         """The MDL text ``mdl learn`` prints: a header, an include of ``problem`` (a path,
@@ -225,7 +229,7 @@ def learn(
         learned_cost=learned, exact_cost=exact, optimal=optimal, states=layers.nodes, distinct=ex.size,
         pairs=_pairs(ex, layers), updates=qr.updates if qr else 0,
         converged=(qr.converged if qr else True) and stop is None, stats=ex.stats, trace=trace,
-        stopped=stop.reason if stop is not None else None,
+        stopped=stop.reason if stop is not None else None, explorer=ex, layers=layers, solution=sol,
     )
 
 
