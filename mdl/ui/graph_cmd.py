@@ -1,0 +1,164 @@
+"""The ``mdl graph`` command: the machine mdl learns on, as DOT (drawn by Graphviz), GraphML or JSON."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+from contextlib import contextmanager
+from pathlib import Path
+
+import click
+
+from .. import ExitCode, MdlRuntimeError, load
+
+CONTEXT = {"help_option_names": ["-h", "--help"], "max_content_width": 100}
+FORMATS = {".dot": "dot", ".gv": "dot", ".graphml": "graphml", ".xml": "graphml", ".json": "json"}
+PICTURES = (".png", ".svg", ".pdf")  # drawn from the DOT text by Graphviz
+DOT_SECONDS = 600  # Graphviz on the largest graph it is given (DOT_MAX_NODES nodes) takes well under this
+
+
+def _temporary(path: Path, suffix: str) -> str:
+    """A new temporary file beside ``path``, with the permissions a plain open would give
+    (mkstemp makes it 0600, which os.replace would keep)."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
+    os.close(fd)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)
+    return tmp
+
+
+@contextmanager
+def atomic_output(path: str | os.PathLike):
+    """A text stream to ``path`` through a temporary file in the same folder, moved into
+    place when the block ends without error: a failure or Ctrl-C leaves no partial file.
+
+    (cli.write_atomic does this for a whole text; a graph is streamed, and this module
+    cannot import cli.py, which imports it to register the command.)
+    """
+    path = Path(path)
+    tmp = _temporary(path, ".tmp")
+    try:
+        with open(tmp, "w", encoding="utf-8", newline="\n") as fh:
+            yield fh
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+
+
+def draw(text: str, path: str | os.PathLike) -> None:
+    """Draw DOT text to a PNG, SVG or PDF file with Graphviz's ``dot`` (atomically).
+
+    Raises
+    ------
+    MdlRuntimeError
+        Graphviz is not installed, or ``dot`` failed.
+    """
+    path = Path(path)
+    dot = shutil.which("dot")
+    if dot is None:
+        raise MdlRuntimeError(f"cannot draw {path}: Graphviz's dot program is not installed (apt-get install graphviz, "
+                              f"brew install graphviz, or graphviz.org); -o {path.with_suffix('.dot').name} writes "
+                              "the DOT text instead")
+    tmp = _temporary(path, path.suffix)
+    try:
+        done = subprocess.run([dot, f"-T{path.suffix[1:].lower()}", "-o", tmp], input=text.encode("utf-8"),
+                              capture_output=True, timeout=DOT_SECONDS, check=False)
+        if done.returncode != 0:
+            why = done.stderr.decode("utf-8", "replace").strip().splitlines()
+            raise MdlRuntimeError(f"Graphviz's dot could not draw {path}: {why[0] if why else f'exit {done.returncode}'}")
+        os.replace(tmp, path)
+    except subprocess.TimeoutExpired:
+        raise MdlRuntimeError(f"Graphviz's dot took more than {DOT_SECONDS} s on {path}; lower the horizon with -N") from None
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def output_format(fmt: str | None, output: str | None) -> str:
+    """The format to write: --format, else what the -o file's suffix says, else DOT."""
+    suffix = Path(output).suffix.lower() if output else ""
+    if suffix in PICTURES:
+        if fmt not in (None, "dot"):
+            raise click.UsageError(f"{output} is a picture, drawn from DOT: --format {fmt} cannot be drawn")
+        return "dot"
+    return fmt or FORMATS.get(suffix, "dot")
+
+
+@click.command("graph", context_settings=CONTEXT)
+@click.argument("file", type=click.Path(dir_okay=False))
+@click.option("--horizon", "-N", type=click.IntRange(min=1), help="At most N modes (default: learn.horizon).")
+@click.option("--method", type=click.Choice(["q", "dp"]), help="How the program is learned (default: learn.method).")
+@click.option("--seed", type=int, help="Seed of the one random generator (default: learn.seed).")
+@click.option("--max-states", type=click.IntRange(min=1),
+              help="Stop past this many distinct states (default: learn.max_states).")
+@click.option("--format", "fmt", type=click.Choice(["dot", "graphml", "json"]),
+              help="dot (Graphviz), graphml, or json (networkx node-link); default: from -o's suffix, else dot.")
+@click.option("-o", "--output", type=click.Path(dir_okay=False),
+              help="Write here (atomically): .dot/.gv, .graphml, .json, or .png/.svg/.pdf drawn by Graphviz.")
+@click.option("-q", "--quiet", is_flag=True, help="No summary on stderr.")
+def graph_cmd(file, horizon, method, seed, max_states, fmt, output, quiet) -> None:
+    """The state machine mdl learns on, as a graph.
+
+    Learns FILE as `mdl learn` does, then writes the layered machine it explored: a node
+    per (state, depth) with its state, terminal cost, goal flag and optimal cost-to-go; an
+    edge per (node, mode) pair with duration, cost, cause, no-op and chi-infinity marked;
+    the learned program's path flagged (red in DOT); chi-infinity one sink node. DOT is
+    refused past 2000 nodes (lower -N, or write GraphML or JSON, which are streamed at any
+    size). Without -o the text goes to stdout.
+
+    \b
+    Example:
+      mdl graph programs/planar.mdl -N 2 -o planar_machine.png
+      mdl graph programs/planar.mdl -o planar.graphml
+      mdl graph programs/maze45.mdl --format json > maze45.json
+    """
+    from ..learn import graph  # with the simulation core: not at every start of the command line
+
+    fmt = output_format(fmt, output)
+    problem = load(Path(file))
+    result = problem.learn(horizon=horizon, method=method, seed=seed, max_states=max_states)
+    machine = graph.machine(result, problem.model.name or Path(file).stem)
+    picture = bool(output) and Path(output).suffix.lower() in PICTURES
+    try:
+        if fmt == "dot":
+            text = graph.to_dot(machine)
+            nodes, edges, _chi = graph.counts(machine)
+            if picture:
+                draw(text, output)
+            elif output:
+                with atomic_output(output) as fh:
+                    fh.write(text)
+            else:
+                click.echo(text, nl=False)
+        else:
+            write = graph.write_graphml if fmt == "graphml" else graph.write_json
+            if output:
+                with atomic_output(output) as fh:
+                    nodes, edges = write(machine, fh)
+            else:
+                nodes, edges = write(machine, sys.stdout)
+    except BrokenPipeError:
+        # The reader of stdout stopped (| head): nothing more to say, and nothing to flush.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        sys.exit(ExitCode.OK)
+    except OSError as err:
+        raise click.FileError(output or "<stdout>", hint=err.strerror or str(err)) from None
+    if not quiet:
+        where = f"wrote {output}" if output else f"{fmt} on stdout"
+        click.echo(f"{where}: {nodes} nodes, {edges} edges ({machine.name}, N = {machine.horizon}; "
+                   f"program {machine.program_text or '(empty)'})", err=True)
+    if result.stopped is not None:
+        click.echo(f"incomplete: {result.message}; the graph is the part explored", err=True)
+        sys.exit(ExitCode.RUNTIME)
+    sys.exit(ExitCode.OK)
+
+
+__all__ = ["atomic_output", "draw", "graph_cmd", "output_format"]
