@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import stat
 import subprocess
 import sys
 import tempfile
@@ -20,14 +21,32 @@ PICTURES = (".png", ".svg", ".pdf")  # drawn from the DOT text by Graphviz
 DOT_SECONDS = 600  # Graphviz on the largest graph it is given (DOT_MAX_NODES nodes) takes well under this
 
 
-def _temporary(path: Path, suffix: str) -> str:
-    """A new temporary file beside ``path``, with the permissions a plain open would give
-    (mkstemp makes it 0600, which os.replace would keep)."""
+def _target(path: str | os.PathLike) -> tuple[Path, os.stat_result | None]:
+    """The file a write to ``path`` goes to (a symbolic link is followed) and its status."""
+    real = Path(os.path.realpath(path))
+    try:
+        return real, os.stat(real)
+    except FileNotFoundError:
+        return real, None
+
+
+def _in_place(st: os.stat_result | None) -> bool:
+    # A device or pipe (/dev/stdout) is written as it is; a file with other hard links is
+    # rewritten in place, which a rename would split from its other names.
+    return st is not None and (not stat.S_ISREG(st.st_mode) or st.st_nlink > 1)
+
+
+def _temporary(path: Path, suffix: str, st: os.stat_result | None) -> str:
+    """A new temporary file beside ``path``, with the permissions the target has, or those
+    a plain open would give a new file (mkstemp makes it 0600, which a rename would keep)."""
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
     os.close(fd)
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)
+    if st is not None:
+        os.chmod(tmp, stat.S_IMODE(st.st_mode))
+    else:
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
     return tmp
 
 
@@ -36,11 +55,15 @@ def atomic_output(path: str | os.PathLike):
     """A text stream to ``path`` through a temporary file in the same folder, moved into
     place when the block ends without error: a failure or Ctrl-C leaves no partial file.
 
-    (cli.write_atomic does this for a whole text; a graph is streamed, and this module
-    cannot import cli.py, which imports it to register the command.)
+    (mdl writes its other files whole, from memory; a graph of millions of nodes is
+    streamed, so it has its own writer, with the same rules for links and devices.)
     """
-    path = Path(path)
-    tmp = _temporary(path, ".tmp")
+    path, st = _target(path)
+    if _in_place(st):
+        with open(path, "w", encoding="utf-8", newline="\n") as fh:
+            yield fh
+        return
+    tmp = _temporary(path, ".tmp", st)
     try:
         with open(tmp, "w", encoding="utf-8", newline="\n") as fh:
             yield fh
@@ -61,24 +84,26 @@ def draw(text: str, path: str | os.PathLike) -> None:
     MdlRuntimeError
         Graphviz is not installed, or ``dot`` failed.
     """
-    path = Path(path)
+    shown = Path(path)
+    path, st = _target(path)
     dot = shutil.which("dot")
     if dot is None:
-        raise MdlRuntimeError(f"cannot draw {path}: Graphviz's dot program is not installed (apt-get install graphviz, "
-                              f"brew install graphviz, or graphviz.org); -o {path.with_suffix('.dot').name} writes "
+        raise MdlRuntimeError(f"cannot draw {shown}: Graphviz's dot program is not installed (apt-get install graphviz, "
+                              f"brew install graphviz, or graphviz.org); -o {shown.with_suffix('.dot').name} writes "
                               "the DOT text instead")
-    tmp = _temporary(path, path.suffix)
+    tmp = str(path) if _in_place(st) else _temporary(path, path.suffix, st)
     try:
-        done = subprocess.run([dot, f"-T{path.suffix[1:].lower()}", "-o", tmp], input=text.encode("utf-8"),
+        done = subprocess.run([dot, f"-T{shown.suffix[1:].lower()}", "-o", tmp], input=text.encode("utf-8"),
                               capture_output=True, timeout=DOT_SECONDS, check=False)
         if done.returncode != 0:
             why = done.stderr.decode("utf-8", "replace").strip().splitlines()
-            raise MdlRuntimeError(f"Graphviz's dot could not draw {path}: {why[0] if why else f'exit {done.returncode}'}")
-        os.replace(tmp, path)
+            raise MdlRuntimeError(f"Graphviz's dot could not draw {shown}: {why[0] if why else f'exit {done.returncode}'}")
+        if tmp != str(path):
+            os.replace(tmp, path)
     except subprocess.TimeoutExpired:
-        raise MdlRuntimeError(f"Graphviz's dot took more than {DOT_SECONDS} s on {path}; lower the horizon with -N") from None
+        raise MdlRuntimeError(f"Graphviz's dot took more than {DOT_SECONDS} s on {shown}; lower the horizon with -N") from None
     finally:
-        if os.path.exists(tmp):
+        if tmp != str(path) and os.path.exists(tmp):
             os.unlink(tmp)
 
 
@@ -120,7 +145,8 @@ def graph_cmd(file, horizon, method, seed, max_states, fmt, output, quiet) -> No
       mdl graph programs/planar.mdl -o planar.graphml
       mdl graph programs/maze45.mdl --format json > maze45.json
     """
-    from ..learn import graph  # with the simulation core: not at every start of the command line
+    # Here, not at the top: it brings the simulation core, which `mdl check` need not load.
+    from ..learn import graph
 
     fmt = output_format(fmt, output)
     problem = load(Path(file))
