@@ -126,15 +126,16 @@ class Problem:
             raise
         return model.programs["__modes__"]
 
-    def run(self, program: Program = None, x0=None, *, time_limit: float | None = None) -> Trace:
+    def run(self, program: Program = None, x0=None, *, time_limit: float | None = None,
+            budget: Budget | None = None) -> Trace:
         """Run a program (see ``program``) from x0 (default: the file's); returns its Trace.
 
-        ``time_limit`` (wall-clock seconds) ends a run that takes longer with cause
-        ``deadline``.  A run ending in chi-infinity is a Trace with status "incomplete".
+        ``time_limit`` (wall-clock seconds) or a ``Budget`` ends a run that takes longer with
+        cause ``deadline``.  A run ending in chi-infinity is a Trace with status "incomplete".
         """
         from .sim.interpreter import simulate
 
-        budget = Budget(time_limit) if time_limit else None
+        budget = budget if budget is not None else (Budget(time_limit) if time_limit else None)
         start = None if x0 is None else np.asarray(x0, dtype=float)
         return simulate(self.model, self.program(program), start, system=self.system, budget=budget)
 

@@ -13,6 +13,7 @@ tests/test_tape.py.
 
 from __future__ import annotations
 
+import gc
 import dataclasses
 import logging
 import math
@@ -122,9 +123,11 @@ def test_a_model_whose_numbers_change_keeps_its_machine_code():
     # no new LLVM module, the same function addresses, and the new number takes effect.
     base = CompiledSystem(mdl.check(_planar("1"), file="planar.mdl"))
     base.compile_native()
+    gc.collect()  # engines of earlier tests that are garbage must not leave the count in between
     engines = len(native._ENGINES)
     edited = CompiledSystem(mdl.check(_planar("1.01"), file="planar.mdl"))
     edited.compile_native()
+    gc.collect()
     assert len(native._ENGINES) == engines
     for a, b in zip(base.modes, edited.modes):
         assert [c.tape for c in a.codes()] == [c.tape for c in b.codes()]

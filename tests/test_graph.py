@@ -34,23 +34,7 @@ PLANAR = str(ROOT / "programs" / "planar.mdl")
 MAZE45 = str(ROOT / "programs" / "maze45.mdl")
 GOLDEN = ROOT / "tests" / "cases" / "graph" / "planar_N2.dot"
 # One mode never fires (time_limit, chi-infinity); from x = 2, (up, above[1]) is a no-op.
-DRIFT = """problem drift
-system continuous {
-  state x = 1
-  input u
-  flow x' = u
-}
-law up: u = 1
-law down: u = -1
-interrupt above[j in 1..2]: x > 1 + j
-interrupt never: x < -100
-modes (up, above[1..2]), (down, never)
-cost {
-  terminal: abs(x - 3)
-}
-simulate { time_limit: 10 }
-learn { horizon: 3 }
-"""
+DRIFT = (ROOT / "tests" / "cases" / "drift.mdl").read_text()
 
 
 @pytest.fixture(scope="module")

@@ -663,11 +663,18 @@ def _planar_end_states():
 
 # ---- 6. bad input and limits ------------------------------------------------------------------
 @pytest.mark.parametrize("N", [0, -3])
-def test_horizon_below_one_is_bad_input(N):
-    with pytest.raises(mdl.MdlError) as err:
+def test_horizon_below_one_is_a_usage_error(N):
+    with pytest.raises(mdl.UsageError) as err:
         learn(shipped("maze45"), N, "dp")
-    assert err.value.exit_code == mdl.ExitCode.BAD_INPUT
-    assert "horizon must be at least 1" in err.value.message
+    assert err.value.exit_code == mdl.ExitCode.USAGE
+    assert "horizon must be a whole number of at least 1" in err.value.message
+
+
+@pytest.mark.parametrize("what, value", [("seed", -1), ("seed", 1.5), ("max_states", 0), ("method", "sarsa")])
+def test_learning_arguments_out_of_range_are_usage_errors(what, value):
+    problem = mdl.Problem(shipped("maze45"))
+    with pytest.raises(mdl.UsageError):
+        problem.learn(**{what: value})
 
 
 def test_horizon_zero_in_the_file_is_a_check_error():

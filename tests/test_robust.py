@@ -401,15 +401,15 @@ def test_optimality_reports_a_string_that_is_not_optimal_at_x0(planar):
 @pytest.mark.parametrize("radius", [0.0, -1e-3, float("nan"), float("inf")])
 def test_bad_radius(planar, radius):
     model, program = planar
-    with pytest.raises(MdlRuntimeError, match="the perturbation radius must be a positive number"):
+    with pytest.raises(mdl.UsageError, match="the perturbation radius must be a positive number"):
         perturb(model, program, radius, 10, np.random.default_rng(0))
-    with pytest.raises(MdlRuntimeError, match="the perturbation radius must be a positive number"):
+    with pytest.raises(mdl.UsageError, match="the perturbation radius must be a positive number"):
         check_optimality(model, program, radius, 1, np.random.default_rng(0))
 
 
 def test_bad_sample_count(planar):
     model, program = planar
-    with pytest.raises(MdlRuntimeError, match="number of samples must be a positive whole number"):
+    with pytest.raises(mdl.UsageError, match="number of samples must be a positive whole number"):
         perturb(model, program, 1e-3, 0, np.random.default_rng(0))
 
 
@@ -446,7 +446,7 @@ def test_discrete_system_is_refused():
 
 def test_start_state_of_the_wrong_size(planar):
     model, program = planar
-    with pytest.raises(MdlRuntimeError, match="the start state has 3 components, the system has 2"):
+    with pytest.raises(mdl.UsageError, match="the start state has 3 components, the system has 2"):
         analyse(model, program, 1e-3, 10, np.random.default_rng(0), x0=[1, 1, 1])
 
 

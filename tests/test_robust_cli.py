@@ -45,11 +45,12 @@ def test_text_summary_and_plot(capsys, tmp_path):
 @pytest.mark.parametrize("args, message", [
     (("--radius", "0"), "radius"),
     (("--radius", "-1"), "radius"),
+    (("--radius", "nan"), "radius"),
 ])
-def test_degenerate_radius_is_a_one_line_error(capsys, args, message):
+def test_degenerate_radius_is_a_usage_error(capsys, args, message):
     code, out, err = run(capsys, *args)
-    assert code == 3
-    assert message in err and err.count("\n") <= 2
+    assert code == 2 and out == ""
+    assert message in err and "Traceback" not in err
 
 
 def test_a_program_ending_in_chi_infinity_is_refused(capsys):

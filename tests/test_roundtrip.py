@@ -145,12 +145,26 @@ def test_fmt_check_reports_a_syntax_error(tmp_path: Path, capsys):
     assert "Traceback" not in err
 
 
+# ---- line ends ------------------------------------------------------------------------------
+@pytest.mark.parametrize("end", ["\r", "\r\n"], ids=["cr", "crlf"])
+def test_cr_and_crlf_end_lines(end: str):
+    # A lone CR (old Mac files) and CR LF (Windows) end lines as LF does: comments stop
+    # there and diagnostics give the right line.
+    text = end.join(["// a comment", "const a = 1  // trails a", "const b = 2", ""])
+    tree = mdl.parse(text, "cr.mdl")
+    assert [i.name for i in tree.items] == ["a", "b"]
+    assert tree.items[0].trailing == "// trails a"
+    with pytest.raises(mdl.MdlError) as err:
+        mdl.parse(end.join(["const a = 1", "const = 2", ""]), "cr.mdl")
+    assert str(err.value.span) == "cr.mdl:2:7"
+
+
 # ---- comment text that the line scanner and the lexer disagree on -----------------------------
 # The lexer ends lines at "\n" only; str.splitlines() also splits at \r, \v, \f, \x1c-\x1e,
 # \x85, \u2028 and \u2029, which a comment (or string) may contain.
 
 
-@pytest.mark.parametrize("sep", ["\u2028", "\x0c", "\x85", "\r"], ids=["u2028", "formfeed", "nel", "cr"])
+@pytest.mark.parametrize("sep", ["\u2028", "\x0c", "\x85"], ids=["u2028", "formfeed", "nel"])
 def test_comment_containing_a_line_separator_is_kept_whole(sep: str):
     text = f"const a = 1  // one{sep}two\n// before b\nconst b = 2\n"
     tree = mdl.parse(text, "sep.mdl")
@@ -161,7 +175,7 @@ def test_comment_containing_a_line_separator_is_kept_whole(sep: str):
     assert mdl.parse(formatted, "sep.mdl") == tree
 
 
-@pytest.mark.parametrize("sep", ["\u2028", "\x0c", "\r"], ids=["u2028", "formfeed", "cr"])
+@pytest.mark.parametrize("sep", ["\u2028", "\x0c"], ids=["u2028", "formfeed"])
 def test_string_containing_a_line_separator_keeps_comments_in_place(sep: str):
     # Every later comment is scanned one line too far down: each `mdl fmt` pass moves it
     # one statement further, so formatting is not even idempotent.

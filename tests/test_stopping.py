@@ -61,8 +61,9 @@ def test_budget_reasons():
     with pytest.raises(Stopped) as err:
         Budget(1e-9).check()
     assert err.value.reason == "time_limit" and "--time-limit" in err.value.message
-    with pytest.raises(ValueError):
-        Budget(0)
+    for bad in (0, -1, math.nan, math.inf):
+        with pytest.raises(mdl.UsageError):
+            Budget(bad)
 
 
 def test_catch_sigint_sets_the_flag_then_a_second_raises():

@@ -7,20 +7,27 @@ import math
 
 import numpy as np
 
-from ..base.errors import MdlRuntimeError
+from ..base.errors import UsageError
 from ..model.ir import Model, ModeModel, ProgramModel
+
+
+# Perturbed starts are drawn as one (samples, n) array and run as one batch: 10^7 starts of
+# a 2-state system are 160 MB a copy, and take minutes; more is a mistake, not a wish.
+MAX_SAMPLES = 10_000_000
 
 
 def check_radius(radius: float) -> float:
     r = float(radius)
     if not math.isfinite(r) or r <= 0:
-        raise MdlRuntimeError(f"the perturbation radius must be a positive number, got {radius}")
+        raise UsageError(f"the perturbation radius must be a positive number, got {radius}")
     return r
 
 
 def check_samples(samples: int, what: str = "samples") -> int:
     if int(samples) != samples or samples < 1:
-        raise MdlRuntimeError(f"the number of {what} must be a positive whole number, got {samples}")
+        raise UsageError(f"the number of {what} must be a positive whole number, got {samples}")
+    if samples > MAX_SAMPLES:
+        raise UsageError(f"the number of {what} must be at most {MAX_SAMPLES:_}, got {samples:_}")
     return int(samples)
 
 
@@ -29,7 +36,9 @@ def with_x0(model: Model, x0) -> Model:
         return model
     x = np.array(x0, dtype=float)
     if x.shape != (model.system.n,):
-        raise MdlRuntimeError(f"the start state has {x.size} components, the system has {model.system.n}")
+        raise UsageError(f"the start state has {x.size} components, the system has {model.system.n}")
+    if not np.isfinite(x).all():
+        raise UsageError(f"the start state must be finite, got {list(x)}")
     return dataclasses.replace(model, system=dataclasses.replace(model.system, x0=x))
 
 

@@ -26,6 +26,14 @@ LIMITS = {
     # Nesting is walked recursively in later stages: 200 levels stay far from Python's stack.
     "nesting": Limit("MDL_MAX_NESTING", 200, 200),
     "include_depth": Limit("MDL_MAX_INCLUDE_DEPTH", 16, 256),
+    # Statements after every include is expanded: a file included many times by files
+    # included many times grows exponentially (16 files, 8 includes each: 8^16).
+    "statements": Limit("MDL_MAX_STATEMENTS", 100_000, 1 << 31),
+    # Components of the state: a dense matrix of the closed loop is n x n (the exact
+    # affine flow), and the compiled functions grow with n.
+    "state_size": Limit("MDL_MAX_STATE_SIZE", 2_000, 1 << 20),
+    # Bytes of the transition table the explorer may allocate (states x modes x 33 bytes).
+    "table_bytes": Limit("MDL_MAX_TABLE_BYTES", 8 << 30, 1 << 62),
     "family": Limit("MDL_MAX_FAMILY", 10_000, 1 << 31),
     "repeat": Limit("MDL_MAX_REPEAT", 1_000_000, 1 << 62),
     "grid_cells": Limit("MDL_MAX_GRID_CELLS", 1_000_000, 1 << 31),

@@ -13,14 +13,18 @@ from __future__ import annotations
 
 import _thread
 import contextlib
+import math
 import signal
 import threading
 import time
+
+from .errors import UsageError
 
 # Why a run stopped, as LearnResult.stopped and the JSON "stopped" field say it.
 INTERRUPTED = "interrupted"
 TIME_LIMIT = "time_limit"
 STATE_LIMIT = "state_limit"
+MEMORY_LIMIT = "memory_limit"
 
 # After a first Ctrl-C, if no check has stopped the work this long after it, a
 # KeyboardInterrupt is raised in the main thread so that a stop never waits on a check.
@@ -39,25 +43,28 @@ class Stopped(Exception):
 class Budget:
     """A wall-clock limit in seconds (None: none) and a Ctrl-C flag."""
 
-    def __init__(self, seconds: float | None = None):
-        if seconds is not None and not seconds > 0:
-            raise ValueError("the time limit must be positive")
+    def __init__(self, seconds: float | None = None, start: float | None = None):
+        if seconds is not None and not (math.isfinite(seconds) and seconds > 0):
+            raise UsageError(f"the time limit must be a positive finite number of seconds, got {seconds!r}")
         self.seconds = seconds
-        self.start = time.monotonic()
+        # From ``start`` (time.monotonic) when given: the command line counts from its own
+        # start, imports included, as a user timing the command does.
+        self.start = time.monotonic() if start is None else start
         self.deadline = None if seconds is None else self.start + seconds
         self.interrupted = False
         self._watchdog: threading.Timer | None = None
 
-    def reason(self) -> str | None:
-        """Why work should stop now, or None."""
+    def reason(self, reserve: float = 0.0) -> str | None:
+        """Why work should stop now, or None; ``reserve`` seconds before the deadline
+        count as past it (the time the next piece of work and the wrap-up will take)."""
         if self.interrupted:
             return INTERRUPTED
-        if self.deadline is not None and time.monotonic() >= self.deadline:
+        if self.deadline is not None and time.monotonic() >= self.deadline - reserve:
             return TIME_LIMIT
         return None
 
-    def check(self) -> None:
-        reason = self.reason()
+    def check(self, reserve: float = 0.0) -> None:
+        reason = self.reason(reserve)
         if reason == INTERRUPTED:
             self.honoured()
             raise Stopped(INTERRUPTED, "interrupted (Ctrl-C)")
@@ -98,4 +105,4 @@ def catch_sigint(budget: Budget):
         budget.honoured()
 
 
-__all__ = ["INTERRUPTED", "STATE_LIMIT", "TIME_LIMIT", "Budget", "Stopped", "catch_sigint"]
+__all__ = ["INTERRUPTED", "MEMORY_LIMIT", "STATE_LIMIT", "TIME_LIMIT", "Budget", "Stopped", "catch_sigint"]

@@ -44,7 +44,7 @@ def load(
     sources[file] = module.source
     base = Path(file).resolve().parent if path is not None or Path(file).is_file() else Path.cwd()
     stack = [Path(file).resolve()] if path is not None or Path(file).is_file() else []
-    items = _expand(module, base, stack, sources)
+    items = _expand(module, base, stack, sources, {}, [0])
     if extra is not None:  # (text, name): more statements, e.g. a program given on the command line
         more = parse(extra[0], extra[1])
         sources[extra[1]] = more.source
@@ -52,35 +52,64 @@ def load(
     return Loaded(module, tuple(items), sources)
 
 
-def _expand(module: ast.Module, base: Path, stack: list[Path], sources: dict[str, str]) -> list[ast.Item]:
+def _expand(module: ast.Module, base: Path, stack: list[Path], sources: dict[str, str], parsed: dict,
+            count: list[int]) -> list[ast.Item]:
+    """The statements of ``module`` with each include replaced by the included file's.
+
+    ``parsed`` holds the files read so far (each is read and parsed once however often it
+    is included); ``count`` the statements produced so far, bounded by the
+    ``statements`` limit: expansion can grow exponentially even without a cycle.
+    """
     out: list[ast.Item] = []
     for item in module.items:
+        count[0] += 1  # an include is work too: a file of includes only can grow without end
+        if count[0] > limit("statements"):
+            raise CheckError(f"more than {limit('statements')} statements once every include is expanded; "
+                             f"{limit_hint('statements')}", item.span, module.source)
         if not isinstance(item, ast.Include):
             out.append(item)
             continue
-        if not item.path.endswith(".mdl"):
-            # Only MDL files can be included, so no file of any other kind is ever read.
-            raise CheckError(f"can only include .mdl files, not '{item.path}'", item.span, module.source)
-        try:
-            target = (base / item.path).resolve()
-            exists = target.is_file()
-        except (OSError, ValueError) as err:
-            raise CheckError(f"cannot include '{item.path[:80]}': {getattr(err, 'strerror', None) or err}",
-                             item.span, module.source) from None
+        key = (base, item.path)
+        target = parsed.get(key)
+        if target is None:
+            target = parsed[key] = _resolve(item, base, module)
         if target in stack:
             chain = " -> ".join(p.name for p in stack[stack.index(target):] + [target])
             raise CheckError(f"include cycle: {chain}", item.span, module.source)
         if len(stack) >= limit("include_depth"):
             raise CheckError(f"includes nested deeper than {limit('include_depth')} files; {limit_hint('include_depth')}",
                              item.span, module.source)
-        if not exists:
-            raise CheckError(f"included file '{item.path}' not found (looked for {target})", item.span, module.source)
-        try:
-            child = parse_file(target)
-        except MdlError as err:
-            if err.span is not None and err.span.line == 0:
-                raise CheckError(f"cannot include '{item.path}': {err.message}", item.span, module.source) from None
-            raise
+        child = parsed.get(target)
+        if child is None:
+            try:
+                child = parsed[target] = parse_file(target)
+            except MdlError as err:
+                if err.span is not None and err.span.line == 0:
+                    raise CheckError(f"cannot include '{item.path}': {err.message}", item.span, module.source) from None
+                raise
         sources[str(target)] = child.source
-        out.extend(_expand(child, target.parent, stack + [target], sources))
+        out.extend(_expand(child, target.parent, stack + [target], sources, parsed, count))
     return out
+
+
+def _resolve(item: ast.Include, base: Path, module: ast.Module) -> Path:
+    """The file an include names, checked: an existing regular file whose real name (links
+    followed) ends in .mdl, so that no file of another kind is ever read."""
+    if not item.path.endswith(".mdl"):
+        raise CheckError(f"can only include .mdl files, not '{item.path}'", item.span, module.source)
+    try:
+        target = (base / item.path).resolve()
+        exists = target.exists()
+        regular = target.is_file()
+    except (OSError, ValueError, RuntimeError) as err:  # RuntimeError: a symlink loop (Python < 3.13)
+        raise CheckError(f"cannot include '{item.path[:80]}': {getattr(err, 'strerror', None) or err}",
+                         item.span, module.source) from None
+    if not exists:
+        raise CheckError(f"included file '{item.path}' not found (looked for {target})", item.span, module.source)
+    if not regular:
+        raise CheckError(f"cannot include '{item.path}': not a regular file", item.span, module.source)
+    if target.suffix != ".mdl":
+        # A link named x.mdl to another kind of file: refused by what it is, not its name.
+        raise CheckError(f"can only include .mdl files: '{item.path}' is a link to '{target.name}'",
+                         item.span, module.source)
+    return target

@@ -147,6 +147,10 @@ def parse(text: str | bytes, file: str = "<string>") -> ast.Module:
         raise MdlSyntaxError(f"file is larger than {size} bytes; {limit_hint('source_bytes')}", Span(file, 0, 0, 0, 0))
     if text.startswith("\ufeff"):
         text = text[1:]
+    if "\r" in text:
+        # Line ends as Windows (CR LF) and old Macs (CR alone) write them: a lone CR is a
+        # line end too, or a // comment would run to the end of the file.
+        text = text.replace("\r\n", "\n").replace("\r", "\n")
     _check_tokens(text, file)
     try:
         tree = _parser().parse(text)
@@ -228,12 +232,16 @@ def parse_file(path: str | Path) -> ast.Module:
     """Read and parse one file; OS errors become :class:`MdlError`."""
     p = Path(path)
     size = limit("source_bytes")
+    where = Span(str(path), 0, 0, 0, 0)
     try:
-        # Read at most one byte past the limit: a 10 GB file (or a device) is not loaded whole.
+        # Only a regular file: a FIFO would block the read forever, a device never end.
+        if p.exists() and not p.is_file():
+            raise MdlError(f"cannot read {path}: not a regular file", where)
+        # Read at most one byte past the limit: a 10 GB file is not loaded whole.
         with p.open("rb") as fh:
             data = fh.read(size + 1)
-    except OSError as err:
-        raise MdlError(f"cannot read {path}: {err.strerror or err}", Span(str(path), 0, 0, 0, 0)) from None
+    except (OSError, RuntimeError) as err:  # RuntimeError: a symlink loop (Python < 3.13)
+        raise MdlError(f"cannot read {path}: {getattr(err, 'strerror', None) or err}", where) from None
     return parse(data, str(path))
 
 

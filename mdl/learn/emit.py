@@ -31,7 +31,8 @@ def program_items(result) -> tuple:
 
 def include_path(problem: str, out: str | None) -> str:
     """The problem's path as the output file will see it (relative to its folder)."""
-    base = Path(out).resolve().parent if out else Path.cwd()
+    regular = out is not None and (os.path.isfile(out) or not os.path.exists(out))  # not /dev/stdout
+    base = Path(out).resolve().parent if regular else Path.cwd()
     rel = os.path.relpath(Path(problem).resolve(), base)
     return Path(rel).as_posix()
 

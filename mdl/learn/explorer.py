@@ -20,7 +20,9 @@ import numpy as np
 from ..base.errors import MdlError, MdlRuntimeError
 from ..model.ir import Model, SimSettings
 from ..sim.simulator import CAUSES, NOOP, run_mode
-from ..base.stopping import STATE_LIMIT, Budget
+from ..base.limits import limit
+from ..base.stopping import Budget
+from .table_limits import MemoryLimit, NodeLimit, StateLimit, check_table
 from ..sim.system import CompiledSystem
 
 CHI = -1  # the absorbing chi-infinity state
@@ -110,8 +112,13 @@ class StateIndex:
 class TransitionTable:
     """Per distinct state and mode: successor id, duration, cost and cause."""
 
+    ROW_BYTES = 8 + 8 + 8 + 1 + 8  # next, tau, cost, cause, rate: per state and mode
+
     def __init__(self, modes: int, capacity: int = 1024):
         self.A = modes
+        # Small at first when there are many modes: 1024 states x 10^4 modes is 340 MB.
+        capacity = max(16, min(capacity, (1 << 22) // max(modes, 1)))
+        check_table("the transition table", capacity * modes * self.ROW_BYTES)
         self.next = np.full((capacity, modes), UNKNOWN, dtype=np.int64)
         self.tau = np.zeros((capacity, modes))
         self.cost = np.zeros((capacity, modes))
@@ -123,6 +130,9 @@ class TransitionTable:
         if size <= cap:
             return
         new = max(size, 2 * cap)
+        if new * self.A * self.ROW_BYTES > limit("table_bytes"):
+            new = size  # exactly what is needed, before refusing
+        check_table(f"the transition table of {size} states x {self.A} modes", new * self.A * self.ROW_BYTES)
         for name, fill in (("next", UNKNOWN), ("tau", 0.0), ("cost", 0.0), ("cause", 0), ("rate", np.nan)):
             old = getattr(self, name)
             grown = np.full((new, self.A), fill, dtype=old.dtype)
@@ -228,20 +238,33 @@ class Explorer:
             # A chunk at a time, so that a stop waits for one chunk only.
             for chunk in chunks:
                 if budget is not None:
-                    budget.check()
+                    budget.check(self._reserve())
+                t0 = time.perf_counter()
                 parts = [c for c in np.array_split(chunk, self._nworkers) if c.size]
                 for part, exp in zip(parts, pool.map(_expand_in_worker, [self.index.xs[c] for c in parts])):
                     self._store(part, exp)
                     if progress is not None:
                         progress(part.size)
+                self._last_chunk = time.perf_counter() - t0
             return
         for chunk in chunks:
             if budget is not None:
-                budget.check()
+                budget.check(self._reserve())
+            t0 = time.perf_counter()
             exp = expand_chunk(self.system, self.index.xs[chunk], modes, self.sim)
             self._store(chunk, exp)
+            self._last_chunk = time.perf_counter() - t0
             if progress is not None:
                 progress(chunk.size)
+
+    # Seconds of exact DP per (node, mode) pair, measured here: what stopping must leave
+    # for the wrap-up after exploration stops, so that --time-limit is kept.
+    DP_SECONDS_PER_PAIR = 2e-8
+
+    def _reserve(self) -> float:
+        """Time to keep before a deadline: the next chunk (as long as the last) and the DP."""
+        nodes = sum(int(d.size) for d in self.layers) + (0 if self.frontier is None else int(self.frontier.size))
+        return getattr(self, "_last_chunk", 0.0) + self.DP_SECONDS_PER_PAIR * nodes * self.A + 0.05
 
     def _workers(self, pairs: int) -> ProcessPoolExecutor | None:
         """A pool of worker processes for large frontiers (``learn.workers``), or None.
@@ -290,17 +313,6 @@ class Explorer:
             raise StateLimit(self.max_states, self.index.size)
 
 
-class StateLimit(MdlRuntimeError):
-    reason = STATE_LIMIT
-    def __init__(self, limit: int, reached: int):
-        super().__init__(
-            f"more than {limit} distinct states (learn.max_states or --max-states); reached {reached} "
-            "before stopping; lower the horizon or raise the limit"
-        )
-        self.limit = limit
-        self.reached = reached
-
-
 @dataclass(frozen=True)
 class Layers:
     """The layered graph: distinct-state ids present at each depth 0..N."""
@@ -337,6 +349,9 @@ def explore(ex: Explorer, horizon: int, progress=None, prune=None, budget: Budge
         nxt = ex.table.next[frontier].ravel()
         layers.append(np.unique(nxt[nxt >= 0]))
         ex.frontier = None
+        nodes = sum(int(d.size) for d in layers)
+        if nodes > 2 * ex.max_states:
+            raise NodeLimit(2 * ex.max_states, nodes, k + 1)
     ex.stats.per_depth = [int(d.size) for d in layers]
     ex.stats.seconds["explore"] = ex.stats.seconds.get("explore", 0.0) + time.perf_counter() - t0
     return Layers(tuple(layers))

@@ -12,11 +12,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..base.errors import MdlError, MdlRuntimeError
+from ..base.errors import MdlRuntimeError, UsageError
 from ..base.numbers import dumps, plain
-from ..base.stopping import STATE_LIMIT, Budget, Stopped
-from ..model.ir import Apply, Const, Model, ModeModel
-from ..model.optable import row
+from ..base.stopping import Budget, Stopped
+from ..model.ir import Model, ModeModel
+from ..model.optable import bound_pruning_valid
 from ..sim.interpreter import Trace, simulate
 from ..sim.system import CompiledSystem
 from . import emit
@@ -79,26 +79,11 @@ class LearnResult:
     def to_json(self) -> str:
         return dumps(self.to_dict())
 
+    def to_networkx(self):
+        """The explored machine as a networkx MultiDiGraph (mdl/learn/graph.py; needs networkx)."""
+        from .graph import to_networkx
 
-def _nonneg(ir) -> bool:
-    """A sufficient syntactic check that an expression is never negative (optable's sign rule)."""
-    if ir is None:
-        return True
-    if isinstance(ir, Const):
-        return bool(np.all(ir.value >= 0))
-    if not isinstance(ir, Apply):
-        return False
-    rule = row(ir.op, ir.data).sign
-    if rule == "always":
-        return True
-    if rule == "if_args":
-        return all(_nonneg(a) for a in ir.args)
-    if rule == "if_branches":
-        return _nonneg(ir.args[1]) and _nonneg(ir.args[2])
-    if rule == "power":
-        e = ir.args[1]
-        return (isinstance(e, Const) and float(e.value) % 2 == 0) or _nonneg(ir.args[0])
-    return False
+        return to_networkx(self)
 
 
 class BoundPruner:
@@ -196,8 +181,8 @@ def learn(
 
     Raises
     ------
-    MdlError
-        A horizon or state limit below 1 (bad input, exit 1).
+    UsageError
+        A horizon or state limit below 1, a negative seed, an unknown method (exit 2).
     MdlRuntimeError
         No modes, or ``prune: bound`` on costs that may be negative.
     """
@@ -242,21 +227,21 @@ def _settings(s, horizon, method, seed, max_states):
         seed=s.seed if seed is None else seed,
         max_states=s.max_states if max_states is None else max_states,
     )
-    # Bad arguments are bad input (exit 1), not a runtime failure (exit 3).
-    if s.horizon < 1:
-        raise MdlError(f"the horizon must be at least 1, got {s.horizon}")
-    if s.max_states < 1:
-        raise MdlError(f"the state limit must be at least 1, got {s.max_states}")
+    # Bad arguments are a usage error (exit 2), not a runtime failure (exit 3).
+    for name, value, low in (("horizon", s.horizon, 1), ("state limit", s.max_states, 1), ("seed", s.seed, 0)):
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+            raise UsageError(f"the {name} must be a whole number of at least {low}, got {value!r}")
+    if s.method not in ("q", "dp"):
+        raise UsageError(f"the method is 'q' or 'dp', got {s.method!r}")
     return s
 
 
 def _pruner(model: Model, ex: Explorer, s) -> BoundPruner | None:
     if s.prune == "none":
         return None
-    c = model.cost
-    valid = all(_nonneg(p) for p in (c.running, c.per_mode, c.terminal)) and (
-        c.discount == 1.0 or c.discount_by == "mode")
-    if s.prune == "bound" and not valid:
+    # The checker refuses this with a position (a file's prune: bound); a model made in
+    # code can still ask for it.
+    if s.prune == "bound" and not bound_pruning_valid(model.cost):
         raise MdlRuntimeError("prune: bound needs costs that are provably non-negative and a per-mode "
                               "discount; use prune: heuristic to prune anyway")
     return BoundPruner(ex, beam=s.beam if s.prune == "heuristic" else 0, exactly=s.exactly)
@@ -298,7 +283,7 @@ def _verdict(model, ex, layers, qr, stop, optimal: bool, exact: float) -> tuple[
     if stop is not None:
         done = len(layers.depth) - 1
         why = stop.message
-        if stop.reason == STATE_LIMIT:
+        if type(stop) is StateLimit:  # (its subclasses say what they are in their message)
             why = (f"more than {ex.max_states} distinct states (raise --max-states or learn.max_states, "
                    "or lower the horizon)")
         if qr is None:

@@ -22,7 +22,7 @@ import numpy as np
 from ..base.compiled import njit
 from ..base.stopping import Budget, Stopped
 from ..model.ir import discount_weight
-from .explorer import CHI, UNKNOWN, Explorer, StateLimit
+from .explorer import CHI, UNKNOWN, Explorer, StateLimit, check_table
 
 # The one discount rule (mdl/model/ir.py), compiled into the loop.
 _weight = njit(inline="always")(discount_weight)
@@ -105,6 +105,7 @@ class _Nodes:
 
     def __init__(self, N: int, A: int, init: float):
         self.N, self.A, self.init = N, A, init
+        check_table(f"the node lookup of 1024 states x {N + 1} depths", 1024 * (N + 1) * 8)
         self.lookup = np.full((1024, N + 1), -1, dtype=np.int64)
         self.xid = np.empty(1024, dtype=np.int64)
         self.depth = np.empty(1024, dtype=np.int64)
@@ -117,6 +118,7 @@ class _Nodes:
         if need <= cap:
             return
         new = max(need, 2 * cap)
+        check_table(f"the Q-table of {need} nodes x {self.A} modes", new * self.A * 16)
         self.xid = np.concatenate([self.xid, np.empty(new - cap, dtype=np.int64)])
         self.depth = np.concatenate([self.depth, np.empty(new - cap, dtype=np.int64)])
         self.Q = np.concatenate([self.Q, np.full((new - cap, self.A), self.init)])
@@ -124,6 +126,9 @@ class _Nodes:
 
     def _reserve_states(self, S: int) -> None:
         if S > self.lookup.shape[0]:
+            # One row per state, one column per depth: a horizon of 10^6 makes rows of 8 MB.
+            check_table(f"the node lookup of {S} states x {self.N + 1} depths", max(S, 2 * self.lookup.shape[0])
+                        * (self.N + 1) * 8)
             grown = np.full((max(S, 2 * self.lookup.shape[0]), self.N + 1), -1, dtype=np.int64)
             grown[: self.lookup.shape[0]] = self.lookup
             self.lookup = grown
@@ -186,10 +191,11 @@ def q_learn(ex: Explorer, horizon: int, rng: np.random.Generator, progress=None,
     allowed = s.updates  # the update budget of the file (0: automatic)
     biased = s.exploration == "biased"
     stopped = None
+    last_round = 0.0
     while True:
         if budget is not None:
             try:
-                budget.check()
+                budget.check(last_round)  # the next round takes about as long as the last
             except Stopped as stop:
                 stopped, message = stop.reason, f"{stop.message} after {updates} updates"
                 break
@@ -213,16 +219,11 @@ def q_learn(ex: Explorer, horizon: int, rng: np.random.Generator, progress=None,
             except (Stopped, StateLimit) as stop:
                 stopped, message = stop.reason, f"{stop.message} after {updates} updates"
                 break
-        nodes._reserve_states(ex.size)
-        nodes._reserve_nodes(nodes.count + R)
-        fresh = np.empty(R, dtype=np.int64)
-        nodes.count, n_fresh = _round(
-            pick, acts, nodes.xid, nodes.depth, nodes.lookup, nodes.count, nodes.Q, nodes.visits, nodes.init,
-            ex.table.next, ex.table.cost, ex.table.tau, ex.terminal, ex.goal, N, gamma, by_time,
-            schedule, alpha0, s.exactly, fresh,
-        )
-        if n_fresh:
-            eligible.append(fresh[:n_fresh].copy())
+        round_start = time.perf_counter()
+        fresh = _apply(nodes, ex, pick, acts, N, gamma, by_time, schedule, alpha0, s.exactly)
+        last_round = time.perf_counter() - round_start
+        if fresh.size:
+            eligible.append(fresh)
         updates += R
         since_check += R
         rounds += 1
@@ -240,6 +241,20 @@ def q_learn(ex: Explorer, horizon: int, rng: np.random.Generator, progress=None,
     return QResult(nodes.Q[: nodes.count].copy(), nodes.xid[: nodes.count].copy(),
                    nodes.depth[: nodes.count].copy(), updates, converged, visited_all, message, rounds,
                    time.perf_counter() - t0, nodes.lookup, stopped)
+
+
+def _apply(nodes: _Nodes, ex: Explorer, pick, acts, N, gamma, by_time, schedule, alpha0, exactly) -> np.ndarray:
+    """One round of updates in compiled code; the ids of the nodes it created."""
+    R = pick.size
+    nodes._reserve_states(ex.size)
+    nodes._reserve_nodes(nodes.count + R)
+    fresh = np.empty(R, dtype=np.int64)
+    nodes.count, n_fresh = _round(
+        pick, acts, nodes.xid, nodes.depth, nodes.lookup, nodes.count, nodes.Q, nodes.visits, nodes.init,
+        ex.table.next, ex.table.cost, ex.table.tau, ex.terminal, ex.goal, N, gamma, by_time,
+        schedule, alpha0, exactly, fresh,
+    )
+    return fresh[:n_fresh].copy()
 
 
 def _draw(nodes: _Nodes, pool: np.ndarray, R: int, A: int, rng: np.random.Generator, biased: bool,

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..base.limits import limit, limit_hint
 from ..base.errors import CheckError, Span
 from ..lang import ast
 from .ir import (
@@ -31,8 +32,12 @@ class Systems:
             if isinstance(item, ast.StateDecl):
                 init = lower(item.init, consts)
                 shape = self._declared_shape(item.size, init, item)
+                size = int(np.prod(shape)) if shape else 1
+                if start + size > limit("state_size"):
+                    raise err(f"the state has more than {limit('state_size')} components with '{item.name}' "
+                              f"({start + size}); {limit_hint('state_size')}", item)
                 value = np.broadcast_to(init.value, shape).astype(float)
-                var = Var(item.name, start, int(np.prod(shape)) if shape else 1, shape, item.span)
+                var = Var(item.name, start, size, shape, item.span)
                 self.declare(item.name, Entry("state", var), item)
                 states.append(var)
                 x0_parts.append(value.reshape(-1))

@@ -15,6 +15,7 @@ from .check_modes import Families
 from .check_system import Systems
 from .check_worlds import Worlds
 from .ir import BOOL, NUM, Const, CostModel, Model
+from .optable import bound_pruning_valid
 from .settings import check_settings
 from .typecheck import BUILTINS, KEYWORDS, Entry, Scope, const, lower
 
@@ -125,6 +126,10 @@ class _Checker(Worlds, Systems, Families):
         programs = self.programs(laws, interrupts, modes, named)
         cost = self.cost()
         learn, simulate = check_settings(self.of(ast.Settings), self.scope((), "in a setting"), system.kind)
+        if learn.prune == "bound" and not bound_pruning_valid(cost):
+            item = [i for b in self.of(ast.Settings) if b.kind == "learn" for i in b.items if i.key == "prune"][-1]
+            raise err("prune: bound needs costs that are provably non-negative (running, mode and terminal) and a "
+                      "per-mode discount; use prune: heuristic to prune anyway", item)
         includes = tuple(i.path for i in main.items if isinstance(i, ast.Include))
         return Model(
             name, main.file, system, consts, laws, interrupts, tuple(modes), named, programs, cost,

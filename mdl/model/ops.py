@@ -148,10 +148,27 @@ def _minmax(pick_first_if, args):
     return out
 
 
+# Below this a sum of squares has lost digits to underflow; above the square root of the
+# largest float it has overflowed: there the norm is taken of the vector scaled by its
+# largest component (an x0 of [1e200, 1e200] has norm 1.4e200, not inf).
+NORM_TINY = 1e-290
+
+
 def _norm(a):
     if a.ndim == 1:
         return _abs(a)
-    return np.sqrt(np.sum(a * a, axis=tuple(range(1, a.ndim))))
+    axes = tuple(range(1, a.ndim))
+    sq = np.sum(a * a, axis=axes)
+    out = np.sqrt(sq)
+    with np.errstate(all="ignore"):
+        m = np.max(np.abs(_real(a)), axis=axes)
+        bad = (~np.isfinite(_real(sq)) | (_real(sq) < NORM_TINY)) & np.isfinite(m) & (m > 0)
+        if bad.any():
+            k = np.nonzero(bad)[0]
+            scaled = a[k] / _lift(m[k], a.ndim)
+            out = out.copy()
+            out[k] = m[k] * np.sqrt(np.sum(scaled * scaled, axis=axes))
+    return out
 
 
 def _dot(a, b):

@@ -23,6 +23,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 
 @dataclass(frozen=True)
 class Op:
@@ -82,4 +84,35 @@ def row(op: str, data=None) -> Op:
     return FUNCTIONS[data] if op == "call" else OPERATIONS[op]
 
 
-__all__ = ["FUNCTIONS", "OPERATIONS", "Op", "row"]
+def nonnegative(ir) -> bool:
+    """A sufficient syntactic check that an expression is never negative (the sign rule);
+    None (no expression) counts as 0."""
+    from .ir import Apply, Const
+
+    if ir is None:
+        return True
+    if isinstance(ir, Const):
+        return bool(np.all(ir.value >= 0))
+    if not isinstance(ir, Apply):
+        return False
+    rule = row(ir.op, ir.data).sign
+    if rule == "always":
+        return True
+    if rule == "if_args":
+        return all(nonnegative(a) for a in ir.args)
+    if rule == "if_branches":
+        return nonnegative(ir.args[1]) and nonnegative(ir.args[2])
+    if rule == "power":
+        e = ir.args[1]
+        return (isinstance(e, Const) and e.value.size == 1 and float(e.value) % 2 == 0) or nonnegative(ir.args[0])
+    return False
+
+
+def bound_pruning_valid(cost) -> bool:
+    """Whether ``prune: bound`` may drop nodes: every cost provably non-negative and the
+    discount per mode (the cost so far is then a lower bound on any completion)."""
+    return all(nonnegative(p) for p in (cost.running, cost.per_mode, cost.terminal)) and (
+        cost.discount == 1.0 or cost.discount_by == "mode")
+
+
+__all__ = ["FUNCTIONS", "OPERATIONS", "Op", "bound_pruning_valid", "nonnegative", "row"]

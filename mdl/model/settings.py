@@ -10,6 +10,7 @@ from ..base.errors import CheckError
 from .ir import NUM, Const, LearnSettings, SimSettings
 from .typecheck import Scope, lower
 
+MIN_MERGE_TOL = 1e-15
 # key -> (kind, lower bound, upper bound or choices)
 LEARN_SCHEMA = {
     "horizon": ("int", 1, 10_000),
@@ -24,7 +25,8 @@ LEARN_SCHEMA = {
     "confidence": ("unit", None, None),
     "prune": ("choice", None, ("none", "bound", "heuristic")),
     "beam": ("int", 1, 10**9),
-    "merge_tol": ("pos", None, None),
+    # Cells of sign(x) log(1 + |x|) <= 710 must fit an int64: 710 / 1e-15 < 2^63.
+    "merge_tol": ("pos", MIN_MERGE_TOL, None),
     "max_states": ("int", 1, 10**10),
     "workers": ("int", 0, 1024),
     "seed": ("int", 0, 2**53),  # exact in the float a number literal is read as
@@ -104,6 +106,9 @@ def _value(key: str, spec, value, scope: Scope):
             raise _err(f"'{key}' must be at least {lo}, got {x}", value)
     elif kind == "pos" and not x > 0:
         raise _err(f"'{key}' must be positive, got {x:g}", value)
+    elif kind == "pos" and lo is not None and x < lo:
+        raise _err(f"'{key}' must be at least {lo:g}, got {x:g}: finer than that, the merge cells of large states "
+                   "are not whole numbers a machine integer can hold", value)
     elif kind == "nonneg" and not x >= 0:
         raise _err(f"'{key}' must not be negative, got {x:g}", value)
     elif kind == "unit" and not 0 <= x < 1:

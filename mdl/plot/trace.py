@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..base.files import write_atomic
 from ..sim.compiler import compile_margin
 from ..sim.interpreter import Trace
 from ..model.ir import ClockRef, Model
@@ -33,10 +34,14 @@ def colours() -> list[str]:
 
 
 def finish(fig, path: str | Path | None):
-    """Save to PNG or SVG by the file's suffix (when a path is given); the figure."""
+    """Save to PNG or SVG by the file's suffix (when a path is given); the figure.
+
+    The picture is drawn in memory and then written atomically: a failed drawing leaves
+    no file, and an old picture of the same name stays until the new one is complete."""
     if path is not None:
         fig.tight_layout()
-        fig.savefig(str(path))
+        fmt = Path(path).suffix[1:].lower() or "png"
+        write_atomic(path, lambda fh: fig.savefig(fh, format=fmt))
     return fig
 
 

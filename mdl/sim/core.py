@@ -15,6 +15,7 @@ import logging
 import time
 
 from ..base.compiled import cache_folder, is_cached, repair_all
+from .constants import SERIAL_ROWS
 from . import driver  # mdl/__init__.py chose the cache folder (MDL_CACHE_DIR)
 
 log = logging.getLogger("mdl")
@@ -48,10 +49,12 @@ def _done(name: str) -> None:
 
 
 def run_batch(*args) -> None:
-    """driver.run_batch, compiled on first use (see the module docstring)."""
-    _ensure("run_batch")
-    driver.run_batch(*args)
-    _done("run_batch")
+    """driver.run_batch, or run_serial for a small batch, compiled on first use (see the
+    module docstring).  The two give the same bits: rows are independent."""
+    name = "run_serial" if args[6].shape[0] < SERIAL_ROWS else "run_batch"
+    _ensure(name)
+    getattr(driver, name)(*args)
+    _done(name)
 
 
 def run_recorded(*args) -> int:

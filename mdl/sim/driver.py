@@ -336,6 +336,18 @@ def run_batch(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop):
 
 
 @jit
+def run_serial(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop):
+    """run_row for every row of Y0 on this thread: for small batches, where waking the
+    threads of run_batch costs more than the rows (milliseconds on a busy machine, even
+    for a parallel function that would not use them).  The same bits as run_batch."""
+    rec = np.empty((0, Y0.shape[1]))
+    scratch = new_scratch(ints[I_W], ints[I_NLOCK])
+    rec_n = np.zeros(1, dtype=np.int64)
+    for r in range(Y0.shape[0]):
+        run_row(md, ints, reals, E, MT, eig, Y0, r, out_x, out_res, stop, rec, rec_n, 0, scratch)
+
+
+@jit
 def run_recorded(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop, rec, per_step):
     """run_row for the one row of Y0, recording its states into rec; returns their count."""
     scratch = new_scratch(ints[I_W], ints[I_NLOCK])

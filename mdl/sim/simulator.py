@@ -182,11 +182,17 @@ def _run_discrete(cm: CompiledMode, X0: np.ndarray, sim: SimSettings, budget=Non
         out["x"][hold0] = X0[hold0]
         out["cost"][hold0] = 0.0
         active = ~hold0
-    limit = int(sim.time_limit)
+    # The time limit counts steps; past MAX_STEPS (the integrator's cap too) the mode
+    # ends in step_limit, and a budget (--time-limit, Ctrl-C) is looked at every 1024 steps.
+    limit = min(int(min(sim.time_limit, 2.0**62)), MAX_STEPS)
     rows = np.nonzero(active)[0]
     X, C, armed = X[rows], C[rows], armed[rows]
-    for _ in range(limit):
+    for step in range(limit):
         if rows.size == 0:
+            return out
+        if budget is not None and step % 1024 == 1023 and budget.reason() is not None:
+            out["x"][rows], out["tau"][rows], out["cause"][rows] = X, C[:, 0], DEADLINE
+            out["cost"][rows] = np.inf
             return out
         U = cm.law(X)
         Xn = np.asarray(sysc.flow(X, U, None), dtype=float)
@@ -219,7 +225,7 @@ def _run_discrete(cm: CompiledMode, X0: np.ndarray, sim: SimSettings, budget=Non
     if rows.size:
         out["x"][rows] = X
         out["tau"][rows] = C[:, 0]
-        out["cause"][rows] = TIME_LIMIT
+        out["cause"][rows] = TIME_LIMIT if limit == int(min(sim.time_limit, 2.0**62)) else STEP_LIMIT
         out["cost"][rows] = np.inf
     return out
 

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
+from ..model.ops import NORM_TINY
 from .tape_base import Pair, Unsupported
 
 
@@ -104,7 +107,21 @@ class Functions:
     def _norm(self, xs: list[Pair]) -> Pair:
         """sqrt of the sum of squares; the derivative x.dx / norm (0 at the origin)."""
         t = self.t
-        nv = t.op("fn", "sqrt", self._sum([t.op("fmul", x[0], x[0]) for x in xs]))
+        sq = self._sum([t.op("fmul", x[0], x[0]) for x in xs])
+        nv = t.op("fn", "sqrt", sq)
+        if len(xs) > 1:
+            # Overflow and underflow of the squares: the norm of the vector scaled by its
+            # largest component instead (ops.NORM_TINY; the same rule).
+            m = t.op("fn", "fabs", xs[0][0])
+            for x in xs[1:]:
+                a = t.op("fn", "fabs", x[0])
+                m = t.op("select", t.op("fcmp", ">", a, m), a, m)
+            scaled = [t.op("fdiv", x[0], m) for x in xs]
+            alt = t.op("fmul", m, t.op("fn", "sqrt", self._sum([t.op("fmul", q, q) for q in scaled])))
+            lost = t.op("or", t.op("fcmp", "!=", t.op("fsub", sq, sq), self.zero),  # inf or nan
+                        t.op("fcmp", "<", sq, t.lit(NORM_TINY)))
+            usable = t.op("and", t.op("fcmp", ">", m, self.zero), t.op("fcmp", "<", m, t.lit(math.inf)))
+            nv = t.op("select", t.op("and", lost, usable), alt, nv)
         if not self.derivs:
             return nv, self.zero
         dot = self._sum([t.op("fmul", x[0], x[1]) for x in xs])

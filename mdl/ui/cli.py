@@ -7,59 +7,28 @@ stdout, tables, progress and diagnostics on stderr.  Exit codes are ``mdl.ExitCo
 from __future__ import annotations
 
 import difflib
-import logging
 import os
 import sys
-import tempfile
+import time
 from pathlib import Path
 
 import click
 
-from .. import ExitCode, MdlError, UsageError, __version__, load, parse_file
+# --time-limit counts from the start of the command: from this import when it is the
+# console script (imports included, as a user timing the command sees it), else from main().
+STARTED = time.monotonic()
+
+from .. import ExitCode, MdlError, __version__, load, parse_file
 from .. import format as format_module
+from ..base.files import write_atomic
 from ..base.stopping import INTERRUPTED, Budget, catch_sigint
+from .graph_cmd import graph_cmd
+from .shell import (CONTEXT, POSITIVE, SEED, check_outputs, compile_notices, learning_options, load_program, parse_x0,
+                    plot_to)
 
 
 def _report(err: MdlError) -> None:
     click.echo(err.render(), err=True)
-
-
-class _Notices(logging.Handler):
-    """The ``mdl`` logger's notices (a first compile of the core) as ``mdl: ...`` on stderr."""
-
-    def emit(self, record: logging.LogRecord) -> None:
-        click.echo(f"mdl: {record.getMessage()}", err=True)
-
-
-_NOTICES = _Notices()
-
-
-def _compile_notices(show: bool) -> None:
-    """Say on stderr, terminal or not, when the simulation core is compiled (once, ~1 min)."""
-    log = logging.getLogger("mdl")
-    if _NOTICES not in log.handlers:
-        log.addHandler(_NOTICES)
-        log.propagate = False
-    log.setLevel(logging.WARNING if show else logging.ERROR)
-
-
-def write_atomic(path: str | Path, text: str) -> None:
-    """Write via a temporary file in the same folder, so a failure leaves no partial file."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
-
-
-CONTEXT = {"help_option_names": ["-h", "--help"], "max_content_width": 100}
 
 
 @click.group(context_settings=CONTEXT)
@@ -158,50 +127,6 @@ def fmt_cmd(files: tuple[str, ...], check_only: bool, diff: bool, to_stdout: boo
     sys.exit(status)
 
 
-def _plot(draw, path: str) -> None:
-    """Draw to PNG or SVG; an unwritable path is a one-line error (exit 3)."""
-    if Path(path).suffix.lower() not in (".png", ".svg"):
-        raise click.BadParameter(f"'{path}': the picture is a .png or .svg file", param_hint="--plot")
-    try:
-        draw(path)
-    except OSError as err:
-        click.echo(f"{path}: error: cannot write: {err.strerror or err}", err=True)
-        sys.exit(ExitCode.RUNTIME)
-    click.echo(f"wrote {path}", err=True)
-
-
-def _load_program(file: str, name: str | None, modes: str | None):
-    """(problem, program) for run and robust: --modes, --program NAME, or the only one."""
-    if modes is not None and name is not None:
-        raise click.UsageError("give either --program or --modes, not both")
-    problem = load(Path(file))
-    model = problem.model
-    if modes is None and name is None and len(model.programs) != 1:
-        if not model.programs:
-            raise click.UsageError(f"{model.file} has no program: give --modes \"(law, interrupt) ...\" or add one")
-        raise click.UsageError(f"{model.file} has {len(model.programs)} programs; choose one with --program "
-                               f"({', '.join(model.programs)})")
-    if name is not None and name not in model.programs:
-        have = ", ".join(model.programs) or "none"
-        raise click.UsageError(f"no program '{name}' in {model.file} (programs: {have})")
-    try:
-        return problem, problem.program(modes if modes is not None else name, label="--modes")
-    except UsageError as err:
-        raise click.UsageError(err.message) from None
-
-
-def _parse_x0(text: str | None, n: int):
-    if text is None:
-        return None
-    try:
-        values = [float(v) for v in text.replace("[", "").replace("]", "").split(",") if v.strip()]
-    except ValueError:
-        raise click.BadParameter(f"'{text}' is not a list of numbers such as 1,1", param_hint="--x0") from None
-    if len(values) != n:
-        raise click.BadParameter(f"the system has {n} state components, got {len(values)}", param_hint="--x0")
-    return values
-
-
 @cli.command("run", context_settings=CONTEXT)
 @click.argument("file", type=click.Path(dir_okay=False))
 @click.option("--program", "program_name", metavar="NAME", help="Which program of FILE to run.")
@@ -210,7 +135,7 @@ def _parse_x0(text: str | None, n: int):
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object on stdout (schema in the README).")
 @click.option("--plot", "plot_file", type=click.Path(dir_okay=False), help="Draw the run to a PNG or SVG file.")
 @click.option("--allow-incomplete", is_flag=True, help="Exit 0 even when the run ends in chi-infinity.")
-@click.option("--time-limit", type=click.FloatRange(min=0, min_open=True), metavar="SECONDS",
+@click.option("--time-limit", type=POSITIVE, metavar="SECONDS",
               help="Stop the run after this much wall-clock time (cause: deadline).")
 @click.option("-q", "--quiet", is_flag=True, help="No table on stderr.")
 def run_cmd(file, program_name, modes, x0, as_json, plot_file, allow_incomplete, time_limit, quiet) -> None:
@@ -228,10 +153,11 @@ def run_cmd(file, program_name, modes, x0, as_json, plot_file, allow_incomplete,
     """
     from . import report
 
-    _compile_notices(not quiet)
-    problem, program = _load_program(file, program_name, modes)
-    start = _parse_x0(x0, problem.model.system.n)
-    trace = problem.run(program, start, time_limit=time_limit)
+    compile_notices(not quiet)
+    problem, program = load_program(file, program_name, modes)
+    check_outputs(problem, plot=plot_file)
+    start = parse_x0(x0, problem.model.system.n)
+    trace = problem.run(program, start, budget=Budget(time_limit, start=STARTED) if time_limit else None)
     if as_json:
         click.echo(trace.to_json())
     else:
@@ -239,7 +165,7 @@ def run_cmd(file, program_name, modes, x0, as_json, plot_file, allow_incomplete,
             report.print_trace(trace)
         click.echo(report.trace_summary(trace), nl=False)
     if plot_file:
-        _plot(lambda path: problem.plot(trace, path), plot_file)
+        plot_to(lambda path: problem.plot(trace, path), plot_file)
     if trace.status == "incomplete" and not allow_incomplete:
         if quiet or as_json:
             click.echo(f"incomplete: {trace.message}", err=True)
@@ -249,12 +175,8 @@ def run_cmd(file, program_name, modes, x0, as_json, plot_file, allow_incomplete,
 
 @cli.command("learn", context_settings=CONTEXT)
 @click.argument("file", type=click.Path(dir_okay=False))
-@click.option("--horizon", "-N", type=click.IntRange(min=1), help="At most N modes (default: learn.horizon).")
-@click.option("--method", type=click.Choice(["q", "dp"]), help="Q-learning (the paper) or exact DP.")
-@click.option("--seed", type=int, help="Seed of the one random generator (default: learn.seed).")
-@click.option("--max-states", type=click.IntRange(min=1),
-              help="Stop past this many distinct states (default: learn.max_states).")
-@click.option("--time-limit", type=click.FloatRange(min=0, min_open=True), metavar="SECONDS",
+@learning_options("Q-learning (the paper) or exact DP.")
+@click.option("--time-limit", type=POSITIVE, metavar="SECONDS",
               help="Stop after this much wall-clock time.")
 @click.option("-o", "--output", type=click.Path(dir_okay=False), help="Write the program here (atomically).")
 @click.option("--plot", "plot_file", type=click.Path(dir_okay=False), help="Draw the learned program's run.")
@@ -282,10 +204,11 @@ def learn_cmd(file, horizon, method, seed, max_states, time_limit, output, plot_
     """
     from . import report
 
-    _compile_notices(not quiet)
+    compile_notices(not quiet)
     problem = load(Path(file))
+    check_outputs(problem, output, plot_file)
     progress = None if quiet else report.Progress()
-    budget = Budget(time_limit)
+    budget = Budget(time_limit, start=STARTED)
     settings = dict(horizon=horizon, method=method, seed=seed, max_states=max_states, budget=budget)
     try:
         with catch_sigint(budget):
@@ -319,7 +242,7 @@ def learn_cmd(file, horizon, method, seed, max_states, time_limit, output, plot_
     if not quiet:
         report.print_learn_summary(result)
     if plot_file:
-        _plot(lambda path: problem.plot(result.trace, path), plot_file)
+        plot_to(lambda path: problem.plot(result.trace, path), plot_file)
     if interrupted:
         click.echo(f"incomplete: {result.message}", err=True)
         click.echo("interrupted: the program printed is the best found so far"
@@ -336,12 +259,12 @@ def learn_cmd(file, horizon, method, seed, max_states, time_limit, output, plot_
 @click.option("--program", "program_name", metavar="NAME", help="Which program of FILE to analyse.")
 @click.option("--modes", metavar="STRING", help='An ad-hoc mode string, e.g. "(k1, xi1[3]) (k2, xi2[5])".')
 @click.option("--x0", metavar="LIST", help="Nominal start state instead of the declared one.")
-@click.option("--radius", type=float, default=1e-3, show_default=True, help="Radius of the perturbations of x0.")
-@click.option("--samples", type=int, default=200, show_default=True, help="Monte-Carlo starts (0: none).")
-@click.option("--optimality", "opt_samples", type=int, default=0, show_default=True,
+@click.option("--radius", type=POSITIVE, default=1e-3, show_default=True, help="Radius of the perturbations of x0.")
+@click.option("--samples", type=click.IntRange(min=0), default=200, show_default=True, help="Monte-Carlo starts (0: none).")
+@click.option("--optimality", "opt_samples", type=click.IntRange(min=0), default=0, show_default=True,
               help="Perturbed starts to re-solve exactly (explore + DP): slow.")
-@click.option("--horizon", type=int, help="Horizon of the re-solves (default: learn.horizon).")
-@click.option("--seed", type=int, help="Seed of the random generator (default: learn.seed).")
+@click.option("--horizon", type=click.IntRange(min=1), help="Horizon of the re-solves (default: learn.horizon).")
+@click.option("--seed", type=SEED, help="Seed of the random generator (default: learn.seed).")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object on stdout (schema in the README).")
 @click.option("--plot", "plot_file", type=click.Path(dir_okay=False), help="Draw final states vs. the prediction.")
 def robust_cmd(file, program_name, modes, x0, radius, samples, opt_samples, horizon, seed, as_json, plot_file):
@@ -360,23 +283,27 @@ def robust_cmd(file, program_name, modes, x0, radius, samples, opt_samples, hori
     from ..plot.robust import plot_robust
     from .report import robust_text
 
-    _compile_notices(True)
-    problem, program = _load_program(file, program_name, modes)
-    start = _parse_x0(x0, problem.model.system.n)
-    if samples < 0 or opt_samples < 0:
-        raise click.BadParameter("must not be negative", param_hint="--samples/--optimality")
+    compile_notices(True)
+    problem, program = load_program(file, program_name, modes)
+    check_outputs(problem, plot=plot_file)
+    start = parse_x0(x0, problem.model.system.n)
     result = problem.analyse(program, x0=start, radius=radius, samples=samples, optimality=opt_samples,
                              horizon=horizon, seed=seed)
     click.echo(result.to_json() if as_json else robust_text(result), nl=as_json)
     for w in result.warnings:
         click.echo(f"warning: {w}", err=True)
     if plot_file:
-        _plot(lambda path: plot_robust(problem.model, result, path, system=problem.system), plot_file)
+        plot_to(lambda path: plot_robust(problem.model, result, path, system=problem.system), plot_file)
     sys.exit(ExitCode.OK)
 
 
-def main(argv: list[str] | None = None) -> int:
+cli.add_command(graph_cmd)  # mdl graph (mdl/ui/graph_cmd.py)
+
+
+def main(argv: list[str] | None = None, started: float | None = None) -> int:
     """Run the command line; return the exit code instead of exiting."""
+    global STARTED
+    STARTED = time.monotonic() if started is None else started
     try:
         cli.main(args=argv, prog_name="mdl", standalone_mode=False)
     except SystemExit as exc:
@@ -397,4 +324,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def entry() -> None:  # the console script
-    sys.exit(main())
+    sys.exit(main(started=STARTED))

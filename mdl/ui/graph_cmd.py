@@ -4,76 +4,19 @@ from __future__ import annotations
 
 import os
 import shutil
-import stat
 import subprocess
 import sys
-import tempfile
-from contextlib import contextmanager
 from pathlib import Path
 
 import click
 
 from .. import ExitCode, MdlRuntimeError, load
+from ..base.files import atomic_open, replacing
+from .shell import CONTEXT, check_outputs, learning_options
 
-CONTEXT = {"help_option_names": ["-h", "--help"], "max_content_width": 100}
 FORMATS = {".dot": "dot", ".gv": "dot", ".graphml": "graphml", ".xml": "graphml", ".json": "json"}
 PICTURES = (".png", ".svg", ".pdf")  # drawn from the DOT text by Graphviz
 DOT_SECONDS = 600  # Graphviz on the largest graph it is given (DOT_MAX_NODES nodes) takes well under this
-
-
-def _target(path: str | os.PathLike) -> tuple[Path, os.stat_result | None]:
-    """The file a write to ``path`` goes to (a symbolic link is followed) and its status."""
-    real = Path(os.path.realpath(path))
-    try:
-        return real, os.stat(real)
-    except FileNotFoundError:
-        return real, None
-
-
-def _in_place(st: os.stat_result | None) -> bool:
-    # A device or pipe (/dev/stdout) is written as it is; a file with other hard links is
-    # rewritten in place, which a rename would split from its other names.
-    return st is not None and (not stat.S_ISREG(st.st_mode) or st.st_nlink > 1)
-
-
-def _temporary(path: Path, suffix: str, st: os.stat_result | None) -> str:
-    """A new temporary file beside ``path``, with the permissions the target has, or those
-    a plain open would give a new file (mkstemp makes it 0600, which a rename would keep)."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
-    os.close(fd)
-    if st is not None:
-        os.chmod(tmp, stat.S_IMODE(st.st_mode))
-    else:
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-    return tmp
-
-
-@contextmanager
-def atomic_output(path: str | os.PathLike):
-    """A text stream to ``path`` through a temporary file in the same folder, moved into
-    place when the block ends without error: a failure or Ctrl-C leaves no partial file.
-
-    (mdl writes its other files whole, from memory; a graph of millions of nodes is
-    streamed, so it has its own writer, with the same rules for links and devices.)
-    """
-    path, st = _target(path)
-    if _in_place(st):
-        with open(path, "w", encoding="utf-8", newline="\n") as fh:
-            yield fh
-        return
-    tmp = _temporary(path, ".tmp", st)
-    try:
-        with open(tmp, "w", encoding="utf-8", newline="\n") as fh:
-            yield fh
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
 
 
 def draw(text: str, path: str | os.PathLike) -> None:
@@ -85,26 +28,21 @@ def draw(text: str, path: str | os.PathLike) -> None:
         Graphviz is not installed, or ``dot`` failed.
     """
     shown = Path(path)
-    path, st = _target(path)
     dot = shutil.which("dot")
     if dot is None:
         raise MdlRuntimeError(f"cannot draw {shown}: Graphviz's dot program is not installed (apt-get install graphviz, "
                               f"brew install graphviz, or graphviz.org); -o {shown.with_suffix('.dot').name} writes "
                               "the DOT text instead")
-    tmp = str(path) if _in_place(st) else _temporary(path, path.suffix, st)
-    try:
-        done = subprocess.run([dot, f"-T{shown.suffix[1:].lower()}", "-o", tmp], input=text.encode("utf-8"),
-                              capture_output=True, timeout=DOT_SECONDS, check=False)
+    with replacing(path, shown.suffix) as where:
+        try:
+            done = subprocess.run([dot, f"-T{shown.suffix[1:].lower()}", "-o", where], input=text.encode("utf-8"),
+                                  capture_output=True, timeout=DOT_SECONDS, check=False)
+        except subprocess.TimeoutExpired:
+            raise MdlRuntimeError(f"Graphviz's dot took more than {DOT_SECONDS} s on {shown}; lower the horizon with "
+                                  "-N") from None
         if done.returncode != 0:
             why = done.stderr.decode("utf-8", "replace").strip().splitlines()
             raise MdlRuntimeError(f"Graphviz's dot could not draw {shown}: {why[0] if why else f'exit {done.returncode}'}")
-        if tmp != str(path):
-            os.replace(tmp, path)
-    except subprocess.TimeoutExpired:
-        raise MdlRuntimeError(f"Graphviz's dot took more than {DOT_SECONDS} s on {shown}; lower the horizon with -N") from None
-    finally:
-        if tmp != str(path) and os.path.exists(tmp):
-            os.unlink(tmp)
 
 
 def output_format(fmt: str | None, output: str | None) -> str:
@@ -119,11 +57,7 @@ def output_format(fmt: str | None, output: str | None) -> str:
 
 @click.command("graph", context_settings=CONTEXT)
 @click.argument("file", type=click.Path(dir_okay=False))
-@click.option("--horizon", "-N", type=click.IntRange(min=1), help="At most N modes (default: learn.horizon).")
-@click.option("--method", type=click.Choice(["q", "dp"]), help="How the program is learned (default: learn.method).")
-@click.option("--seed", type=int, help="Seed of the one random generator (default: learn.seed).")
-@click.option("--max-states", type=click.IntRange(min=1),
-              help="Stop past this many distinct states (default: learn.max_states).")
+@learning_options("How the program is learned (default: learn.method).")
 @click.option("--format", "fmt", type=click.Choice(["dot", "graphml", "json"]),
               help="dot (Graphviz), graphml, or json (networkx node-link); default: from -o's suffix, else dot.")
 @click.option("-o", "--output", type=click.Path(dir_okay=False),
@@ -150,6 +84,7 @@ def graph_cmd(file, horizon, method, seed, max_states, fmt, output, quiet) -> No
 
     fmt = output_format(fmt, output)
     problem = load(Path(file))
+    check_outputs(problem, output)
     result = problem.learn(horizon=horizon, method=method, seed=seed, max_states=max_states)
     machine = graph.machine(result, problem.model.name or Path(file).stem)
     picture = bool(output) and Path(output).suffix.lower() in PICTURES
@@ -160,14 +95,14 @@ def graph_cmd(file, horizon, method, seed, max_states, fmt, output, quiet) -> No
             if picture:
                 draw(text, output)
             elif output:
-                with atomic_output(output) as fh:
+                with atomic_open(output) as fh:
                     fh.write(text)
             else:
                 click.echo(text, nl=False)
         else:
             write = graph.write_graphml if fmt == "graphml" else graph.write_json
             if output:
-                with atomic_output(output) as fh:
+                with atomic_open(output) as fh:
                     nodes, edges = write(machine, fh)
             else:
                 nodes, edges = write(machine, sys.stdout)
@@ -187,4 +122,4 @@ def graph_cmd(file, horizon, method, seed, max_states, fmt, output, quiet) -> No
     sys.exit(ExitCode.OK)
 
 
-__all__ = ["atomic_output", "draw", "graph_cmd", "output_format"]
+__all__ = ["draw", "graph_cmd", "output_format"]

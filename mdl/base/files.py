@@ -1,0 +1,116 @@
+"""Writing a result file so that no failure leaves half of it behind.
+
+Every file mdl writes (a learned program, a formatted source, a picture, a graph) goes
+through :func:`write_atomic`: the whole content is made first, in memory, then written to a
+temporary file beside the target and renamed over it, so a reader sees the old file or
+the new one, never a mixture, and a full disk or a Ctrl-C leaves the old file as it was.
+
+What the target already is decides the rest, as a user of ``sed -i`` or an editor expects:
+
+- a symbolic link is followed: the link stays, the file it points to gets the content;
+- an existing file keeps its permission bits; a new one gets ``0666`` less the umask (a
+  temporary file alone would be ``0600``);
+- a file with other hard links is rewritten in place (a rename would split the names);
+- a device or a pipe (``/dev/null``, ``/dev/stdout``) is written as it is.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import stat
+import tempfile
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Callable, Iterator, Union
+
+Content = Union[str, bytes, Callable[[io.BytesIO], object]]
+
+
+def render(content: Content) -> bytes:
+    """The bytes of ``content``: UTF-8 text as it is (no newline translation), bytes, or
+    what a function writes into a binary buffer (``lambda fh: fig.savefig(fh, ...)``)."""
+    if isinstance(content, str):
+        return content.encode("utf-8")
+    if isinstance(content, bytes):
+        return content
+    buf = io.BytesIO()
+    content(buf)
+    return buf.getvalue()
+
+
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+@contextmanager
+def replacing(path: str | os.PathLike, suffix: str = ".tmp") -> Iterator[str]:
+    """A path to write the new content of ``path`` to (by us or by another program, such
+    as Graphviz's ``dot``), put in place when the block ends without error.
+
+    It is a temporary file beside the target, with the target's permission bits (or those
+    a plain open gives a new file), renamed over it at the end and removed on failure; for
+    a device, a pipe or a file with other hard links it is the file itself (see above).
+    """
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        st = None
+    if st is not None and stat.S_ISDIR(st.st_mode):
+        raise IsADirectoryError(21, "is a folder", str(path))
+    if st is not None and not stat.S_ISREG(st.st_mode):
+        yield str(path)  # by its own name: /dev/stdout resolves to no path
+        return
+    target = Path(os.path.realpath(path))
+    if st is not None and st.st_nlink > 1:
+        yield str(target)
+        return
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=suffix, dir=target.parent)
+    os.close(fd)
+    try:
+        os.chmod(tmp, stat.S_IMODE(st.st_mode) if st is not None else 0o666 & ~_umask())
+        yield tmp
+        os.replace(tmp, target)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+
+
+@contextmanager
+def atomic_open(path: str | os.PathLike) -> Iterator[io.TextIOBase]:
+    """A UTF-8 text stream (no newline translation) to ``path``, for content too large to
+    make in memory first (a graph of millions of nodes); the rules of :func:`replacing`."""
+    with replacing(path) as where, open(where, "w", encoding="utf-8", newline="\n") as fh:
+        yield fh
+
+
+def write_atomic(path: str | os.PathLike, content: Content) -> None:
+    """Write ``content`` (see :func:`render`) to ``path``; on failure nothing has changed.
+
+    Raises
+    ------
+    OSError
+        The folder is missing or not writable, the disk is full, the target is a folder.
+    """
+    data = render(content)  # before anything is opened: a failure here touches no file
+    with replacing(path) as where, open(where, "wb") as fh:
+        fh.write(data)
+
+
+def same_file(a: str | os.PathLike, b: str | os.PathLike) -> bool:
+    """True when ``a`` and ``b`` name one file: the same path once links are followed, or
+    one file under two names (a hard link)."""
+    if os.path.realpath(a) == os.path.realpath(b):
+        return True
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return False
+
+
+__all__ = ["atomic_open", "render", "replacing", "same_file", "write_atomic"]

@@ -1,0 +1,135 @@
+"""What the commands share: option types, notices, the checks of outputs and starts.
+
+Every command-line value is checked here, where click can say which option is wrong and
+exit 2, before any work: a NaN time limit, a negative seed, a start that is not finite.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import sys
+from pathlib import Path
+
+import click
+
+from .. import ExitCode, UsageError, load
+from ..base.files import same_file
+
+CONTEXT = {"help_option_names": ["-h", "--help"], "max_content_width": 100}
+
+
+class PositiveNumber(click.ParamType):
+    """A finite number above zero (click's FloatRange lets NaN and infinity through)."""
+
+    name = "number"
+
+    def convert(self, value, param, ctx):
+        try:
+            x = float(value)
+        except (TypeError, ValueError):
+            self.fail(f"'{value}' is not a number", param, ctx)
+        if not (math.isfinite(x) and x > 0):
+            self.fail(f"must be a positive finite number, got {value}", param, ctx)
+        return x
+
+
+POSITIVE = PositiveNumber()
+SEED = click.IntRange(min=0)  # numpy's generators take a non-negative integer of any size
+
+
+def learning_options(method_help: str):
+    """The options of every command that learns: -N, --method, --seed, --max-states."""
+    options = [
+        click.option("--horizon", "-N", type=click.IntRange(min=1), help="At most N modes (default: learn.horizon)."),
+        click.option("--method", type=click.Choice(["q", "dp"]), help=method_help),
+        click.option("--seed", type=SEED, help="Seed of the one random generator (default: learn.seed)."),
+        click.option("--max-states", type=click.IntRange(min=1),
+                     help="Stop past this many distinct states (default: learn.max_states)."),
+    ]
+
+    def decorate(command):
+        for option in reversed(options):
+            command = option(command)
+        return command
+
+    return decorate
+
+
+class _Notices(logging.Handler):
+    """The ``mdl`` logger's notices (a first compile of the core) as ``mdl: ...`` on stderr."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        click.echo(f"mdl: {record.getMessage()}", err=True)
+
+
+_NOTICES = _Notices()
+
+
+def compile_notices(show: bool) -> None:
+    """Say on stderr, terminal or not, when the simulation core is compiled (once, ~1 min)."""
+    log = logging.getLogger("mdl")
+    if _NOTICES not in log.handlers:
+        log.addHandler(_NOTICES)
+        log.propagate = False
+    log.setLevel(logging.WARNING if show else logging.ERROR)
+
+
+def plot_to(draw, path: str) -> None:
+    """Draw to PNG or SVG; an unwritable path is a one-line error (exit 3)."""
+    try:
+        draw(path)
+    except OSError as err:
+        click.echo(f"{path}: error: cannot write: {err.strerror or err}", err=True)
+        sys.exit(ExitCode.RUNTIME)
+    click.echo(f"wrote {path}", err=True)
+
+
+def check_outputs(problem, output: str | None = None, plot: str | None = None) -> None:
+    """Refuse, before any work, a picture that is not .png/.svg and an output that would
+    overwrite the problem or a file it includes (the program would include itself)."""
+    if plot is not None and Path(plot).suffix.lower() not in (".png", ".svg"):
+        raise click.BadParameter(f"'{plot}': the picture is a .png or .svg file", param_hint="--plot")
+    for path, option in ((output, "-o"), (plot, "--plot")):
+        for source in problem.model.sources if path is not None else ():
+            if same_file(path, source):
+                raise click.BadParameter(f"'{path}' is {source}, which the problem is read from", param_hint=option)
+
+
+def load_program(file: str, name: str | None, modes: str | None):
+    """(problem, program) for run and robust: --modes, --program NAME, or the only one."""
+    if modes is not None and name is not None:
+        raise click.UsageError("give either --program or --modes, not both")
+    problem = load(Path(file))
+    model = problem.model
+    if modes is None and name is None and len(model.programs) != 1:
+        if not model.programs:
+            raise click.UsageError(f"{model.file} has no program: give --modes \"(law, interrupt) ...\" or add one")
+        raise click.UsageError(f"{model.file} has {len(model.programs)} programs; choose one with --program "
+                               f"({', '.join(model.programs)})")
+    if name is not None and name not in model.programs:
+        have = ", ".join(model.programs) or "none"
+        raise click.UsageError(f"no program '{name}' in {model.file} (programs: {have})")
+    try:
+        return problem, problem.program(modes if modes is not None else name, label="--modes")
+    except UsageError as err:
+        raise click.UsageError(err.message) from None
+
+
+def parse_x0(text: str | None, n: int):
+    """The start state of --x0 ("1,1" or "[1, 1]"): n finite numbers."""
+    if text is None:
+        return None
+    try:
+        values = [float(v) for v in text.replace("[", "").replace("]", "").split(",") if v.strip()]
+    except ValueError:
+        raise click.BadParameter(f"'{text}' is not a list of numbers such as 1,1", param_hint="--x0") from None
+    if len(values) != n:
+        raise click.BadParameter(f"the system has {n} state components, got {len(values)}", param_hint="--x0")
+    if not all(math.isfinite(v) for v in values):
+        raise click.BadParameter(f"'{text}': every component must be a finite number", param_hint="--x0")
+    return values
+
+
+__all__ = ["CONTEXT", "POSITIVE", "SEED", "check_outputs", "compile_notices", "learning_options", "load_program",
+           "parse_x0", "plot_to"]

@@ -1,0 +1,205 @@
+"""Hostile and mistaken input, second round: each class of break gets a case.
+
+Every case must end in mdl's contract: a positioned diagnostic (exit 1) or a usage error
+(exit 2) or a runtime failure with its reason (exit 3), never a traceback, a hang,
+unbounded memory, a file read or written that should not be, or a wrong answer given
+silently.  (The cases of the attack itself are kept apart; these are this project's own.)
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import mdl
+from mdl.learn.learner import learn
+from mdl.ui.cli import main
+
+ROOT = Path(__file__).resolve().parent.parent
+SYSTEM = "system continuous {\n  state x = [1, 1]\n  input u[2]\n  flow x' = u\n}\n"
+MODES = "law k: u = [-1, 0]\ninterrupt i: x[1] < 0\nmodes (k, i)\n"
+
+
+def cli(capsys, *args):
+    code = main(list(args))
+    out, err = capsys.readouterr()
+    assert "Traceback" not in err
+    return code, out, err
+
+
+# ---- includes --------------------------------------------------------------------------------
+def test_an_include_graph_that_grows_exponentially_is_refused_at_once(tmp_path):
+    # f0 includes f1 eight times, f1 includes f2 eight times, ...: 8^12 statements.
+    for i in range(12):
+        body = "\n".join(f'include "f{i + 1}.mdl"' for _ in range(8)) if i < 11 else "const a = 1"
+        (tmp_path / f"f{i}.mdl").write_text(body + "\n")
+    (tmp_path / "f11.mdl").write_text("const a = 1\n")
+    t0 = time.perf_counter()
+    with pytest.raises(mdl.MdlError, match="statements once every include is expanded; .*MDL_MAX_STATEMENTS"):
+        mdl.check(path=tmp_path / "f0.mdl")
+    assert time.perf_counter() - t0 < 10
+
+
+def test_a_fifo_is_not_read(tmp_path, capsys):
+    fifo = tmp_path / "pipe.mdl"
+    os.mkfifo(fifo)
+    code, _, err = cli(capsys, "check", str(fifo))
+    assert code == 1 and "not a regular file" in err
+    (tmp_path / "main.mdl").write_text('include "pipe.mdl"\n' + SYSTEM + MODES)
+    code, _, err = cli(capsys, "check", str(tmp_path / "main.mdl"))
+    assert code == 1 and "not a regular file" in err and "main.mdl:1:1" in err
+
+
+def test_an_include_through_a_link_is_judged_by_its_target(tmp_path, capsys):
+    secret = tmp_path / "secret.txt"
+    secret.write_text("password = hunter2\n")
+    (tmp_path / "x.mdl").symlink_to(secret)
+    (tmp_path / "main.mdl").write_text('include "x.mdl"\n' + SYSTEM + MODES)
+    code, _, err = cli(capsys, "check", str(tmp_path / "main.mdl"))
+    assert code == 1 and "is a link to 'secret.txt'" in err
+    assert "hunter2" not in err
+
+
+def test_a_symlink_loop_is_a_diagnostic(tmp_path, capsys):
+    (tmp_path / "a.mdl").symlink_to(tmp_path / "b.mdl")
+    (tmp_path / "b.mdl").symlink_to(tmp_path / "a.mdl")
+    (tmp_path / "main.mdl").write_text('include "a.mdl"\n' + SYSTEM + MODES)
+    code, _, err = cli(capsys, "check", str(tmp_path / "main.mdl"))
+    assert code == 1 and "main.mdl:1:1: error: cannot include 'a.mdl'" in err
+    code, _, err = cli(capsys, "check", str(tmp_path / "a.mdl"))
+    assert code == 1 and "cannot read" in err
+
+
+# ---- sizes -----------------------------------------------------------------------------------
+def test_a_huge_state_is_refused_before_any_matrix_is_built():
+    text = "system continuous {\n  state x[1500] = 0\n  state y[1500] = 0\n  input u\n  flow x' = u\n  flow y' = u\n}\n"
+    with pytest.raises(mdl.MdlError, match="more than 2000 components.*MDL_MAX_STATE_SIZE") as err:
+        mdl.check(text, file="big.mdl")
+    assert str(err.value.span).startswith("big.mdl:3:")  # where the state passes the limit
+
+
+def test_ten_thousand_modes_are_refused_before_their_tables_are_allocated(monkeypatch):
+    monkeypatch.setenv("MDL_MAX_TABLE_BYTES", str(64 << 20))  # 64 MB
+    text = SYSTEM + "law k: u = [-1, 0]\ninterrupt i[j in 1..10000]: x[1] < 1 - j / 20000\nmodes (k, i[1..10000])\n"
+    with pytest.raises(mdl.MdlRuntimeError, match=r"transition table would take 0.\d+ GiB, more than the limit of "
+                                                  r"0.06 GiB \(set MDL_MAX_TABLE_BYTES"):
+        learn(mdl.check(text, file="many.mdl"), horizon=3, method="dp")
+
+
+def test_a_table_that_would_outgrow_the_limit_stops_with_the_best_so_far(monkeypatch):
+    # 2000 modes from x0 reach 2000 states at depth 1: the table for them passes 80 MB,
+    # so exploration stops there, keeping the best program over what was explored.
+    monkeypatch.setenv("MDL_MAX_TABLE_BYTES", str(80 << 20))
+    text = SYSTEM + "law k: u = [-1, 0]\ninterrupt i[j in 1..2000]: x[1] < 1 - j / 4000\nmodes (k, i[1..2000])\n"
+    result = learn(mdl.check(text, file="many.mdl"), horizon=3, method="dp")
+    assert result.stopped == "memory_limit" and result.status == "incomplete"
+    assert "MDL_MAX_TABLE_BYTES" in result.message and result.distinct > 1000
+
+
+def test_a_long_horizon_over_few_states_is_bounded_by_nodes():
+    # The maze has 100 cells; at N = 10^5 the (state, depth) nodes, not the states, grow.
+    model = mdl.check(path=ROOT / "programs" / "maze.mdl")
+    t0 = time.perf_counter()
+    result = learn(model, horizon=100_000, method="dp", max_states=500)
+    assert result.stopped == "state_limit" and "(state, depth) nodes" in result.message
+    assert time.perf_counter() - t0 < 30
+
+
+# ---- numbers ---------------------------------------------------------------------------------
+def test_a_merge_tolerance_finer_than_its_cells_can_hold_is_refused():
+    with pytest.raises(mdl.MdlError, match="'merge_tol' must be at least 1e-15") as err:
+        mdl.check(SYSTEM + MODES + "learn { merge_tol: 1e-20 }\n", file="tol.mdl")
+    assert str(err.value.span).startswith("tol.mdl:9:")
+
+
+def test_bound_pruning_of_costs_that_may_be_negative_is_found_by_check(tmp_path, capsys):
+    f = tmp_path / "neg.mdl"
+    f.write_text(SYSTEM + MODES + "cost { terminal: x[1] }\nlearn { prune: bound }\n")
+    code, _, err = cli(capsys, "check", str(f))
+    assert code == 1 and f"{f}:10:9: error: prune: bound needs costs that are provably non-negative" in err
+
+
+def test_norm_of_huge_and_tiny_states_does_not_overflow():
+    text = ("system continuous {\n  state x = [1e200, 1e200]\n  input u[2]\n  flow x' = u\n}\n"
+            "law k: u = [0, 0]\ninterrupt i: norm(x) > 1e250 or norm(x) < 1e300\nmodes (k, i)\n"
+            "program p = (k, i)\ncost { terminal: norm(x) }\nsimulate { divergence: 1e300 }\n")
+    trace = mdl.load(text, file="n.mdl").run()
+    assert math.isclose(trace.cost, math.sqrt(2) * 1e200, rel_tol=1e-15)
+    tiny = mdl.load(text.replace("1e200, 1e200", "3e-200, 4e-200"), file="n.mdl").run()
+    assert math.isclose(tiny.cost, 5e-200, rel_tol=1e-15)
+
+
+# ---- discrete modes that never end ----------------------------------------------------------
+DISCRETE = """system discrete {
+  state p = [0, 0]
+  input d[2]
+  next p = p + d
+}
+law stay: d = [0, 0]
+interrupt never: p[1] > 5
+modes (stay, never)
+program run = (stay, never)
+"""
+
+
+def test_a_discrete_mode_that_never_fires_ends_at_the_step_cap(monkeypatch):
+    from mdl.sim import simulator
+
+    monkeypatch.setattr(simulator, "MAX_STEPS", 3000)  # 200000 in use: the same rule, sooner
+    trace = mdl.load(DISCRETE + "simulate { time_limit: 1e12 }\n", file="d.mdl").run()
+    assert trace.cause == "step_limit" and trace.segments[0].duration == 3000
+
+
+def test_a_discrete_mode_obeys_the_time_limit_of_the_command(capsys, tmp_path):
+    f = tmp_path / "d.mdl"
+    # A state of 2000 components makes each step slow enough to watch the clock.
+    f.write_text(DISCRETE.replace("[0, 0]", "[" + ", ".join(["0"] * 1000) + "]").replace("d[2]", "d[1000]")
+                 .replace("d = [0, 0]", "d = 0 * p") + "simulate { time_limit: 1e12 }\n")
+    t0 = time.perf_counter()
+    code, out, err = cli(capsys, "run", str(f), "--time-limit", "1", "-q")
+    assert code == 3 and "deadline" in err or "stopped" in err
+    assert time.perf_counter() - t0 < 20
+
+
+def test_learning_with_a_discrete_mode_that_never_fires_ends(monkeypatch):
+    from mdl.sim import simulator
+
+    monkeypatch.setattr(simulator, "MAX_STEPS", 3000)
+    model = mdl.check(DISCRETE + "simulate { time_limit: 1e12 }\n", file="d.mdl")
+    result = learn(model, horizon=1, method="dp")
+    assert result.stats.chi == 1 and result.stats.chi_causes == {"step_limit": 1}
+    assert np.isfinite(result.cost)
+
+
+# ---- command-line values -------------------------------------------------------------------
+PLANAR = str(ROOT / "programs" / "planar.mdl")
+ONE = ["--modes", "(k2, xi2[3])"]
+
+
+@pytest.mark.parametrize("args", [
+    ["learn", PLANAR, "--time-limit", "nan"], ["learn", PLANAR, "--time-limit", "inf"],
+    ["learn", PLANAR, "--time-limit", "-1"], ["learn", PLANAR, "--seed", "-1"],
+    ["run", PLANAR, *ONE, "--time-limit", "nan"], ["run", PLANAR, *ONE, "--x0", "nan,1"],
+    ["run", PLANAR, *ONE, "--x0", "1e400,1"], ["robust", PLANAR, *ONE, "--seed", "-5"],
+    ["robust", PLANAR, *ONE, "--radius", "nan"], ["robust", PLANAR, *ONE, "--radius", "-1"],
+    ["robust", PLANAR, *ONE, "--horizon", "0"], ["robust", PLANAR, *ONE, "--samples", "-2"],
+    ["robust", PLANAR, *ONE, "--samples", "100000000000"], ["graph", PLANAR, "--seed", "-1"],
+])
+def test_a_value_out_of_range_is_a_usage_error_before_any_work(capsys, args):
+    code, out, err = cli(capsys, *args)
+    assert code == 2 and out == ""
+    assert "Invalid value" in err or "must be at most" in err
+
+
+def test_the_api_says_the_same_of_the_same_values():
+    problem = mdl.load(PLANAR)
+    for kwargs in ({"time_limit": math.nan}, {"seed": -1}):
+        with pytest.raises(mdl.UsageError):
+            problem.learn(**kwargs)
+    with pytest.raises(mdl.UsageError, match="finite"):
+        problem.analyse(problem.program("(k2, xi2[3])"), x0=[math.inf, 1.0])
