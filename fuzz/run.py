@@ -6,7 +6,9 @@
 
 The built-in driver mutates seed files (programs/*.mdl and the language cases under
 tests/cases) with byte- and token-level edits, splices of two seeds and extreme numbers,
-all from one seeded generator, and runs each through ``fuzz/target.py`` with a time
+and one input in twenty is generated whole by ``fuzz/generate.py`` (include graphs, huge
+shapes, fields over floating point's edge values, whose numpy and compiled forms must
+agree), all from one seeded generator; each runs through ``fuzz/target.py`` with a time
 limit.  A traceback or a hang is saved as a case file under tests/cases/fuzz/ (replayed
 by tests/test_fuzz_cases.py) and makes the run fail.
 """
@@ -29,6 +31,7 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
 sys.path.insert(0, str(HERE))
+from generate import GENERATORS  # noqa: E402
 from target import one_input  # noqa: E402
 
 CASES = REPO / "tests" / "cases" / "fuzz"
@@ -44,6 +47,9 @@ TOKENS = [
 ]
 NUMBERS = [b"0", b"1", b"-1", b"0.5", b"1e308", b"1e-308", b"1e999", b"2^1024", b"10^400",
            b"99999999999999999999", b"1..1000000000", b"0/0", b"1/0", b"-0"]
+
+
+GENERATED = 0.05  # the share of inputs made by fuzz/generate.py
 
 
 class Hang(Exception):
@@ -113,15 +119,23 @@ def run_builtin(inputs: int, seed: int, timeout: float, quiet: bool) -> int:
     valid, broken = seeds()
     pool = valid + broken
     failures = checked = 0
+    made: dict[str, int] = {}
     t0 = time.perf_counter()
     signal.signal(signal.SIGALRM, _alarm)
     for i in range(inputs):
-        # Mostly valid seeds: edits of a valid file reach the checker's and compilers' depths.
-        side = valid if rng.random() < 0.8 else broken
-        data = mutate(side[int(rng.integers(0, len(side)))], pool, rng)
+        # Mostly valid seeds: edits of a valid file reach the checker's and compilers' depths;
+        # one input in twenty generated whole for a class of break that edits rarely make.
+        generated = rng.random() < GENERATED
+        if generated:
+            name = list(GENERATORS)[int(rng.integers(0, len(GENERATORS)))]
+            data = GENERATORS[name](rng)
+            made[name] = made.get(name, 0) + 1
+        else:
+            side = valid if rng.random() < 0.8 else broken
+            data = mutate(side[int(rng.integers(0, len(side)))], pool, rng)
         signal.setitimer(signal.ITIMER_REAL, timeout)
         try:
-            checked += bool(one_input(data))
+            checked += bool(one_input(data, compare=generated))
         except Hang:
             failures += 1
             print(f"HANG (> {timeout} s): saved {save(data, 'hang', f'no result within {timeout} s')}", flush=True)
@@ -135,7 +149,8 @@ def run_builtin(inputs: int, seed: int, timeout: float, quiet: bool) -> int:
             print(f"{i + 1} inputs, {failures} failures, {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
     dt = time.perf_counter() - t0
     print(f"fuzz: {inputs} inputs in {dt:.1f} s ({inputs / dt:.0f}/s), seed {seed}: {checked} passed the checker "
-          f"and were compiled; {failures} failures (tracebacks or hangs)")
+          f"and were compiled; {failures} failures (tracebacks, disagreements or hangs); generated: "
+          + ", ".join(f"{k} {v}" for k, v in sorted(made.items())))
     return 1 if failures else 0
 
 

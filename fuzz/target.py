@@ -54,8 +54,44 @@ def compile_all(model) -> None:
         run_mode(cm, X, short)
 
 
-def one_input(data: bytes) -> bool:
-    """Parse, check and compile ``data``; only MdlError may escape.  True when it checked."""
+EDGES = np.array([np.nan, np.inf, -np.inf, 0.0, -0.0, 1.0, -1.0, 0.5, 2.0**63, -(2.0**63), 1e300, -1e300, 5e-324,
+                  1e-310, -2.5, 3.0])
+
+
+class Disagree(AssertionError):
+    """The numpy closures and the compiled tapes give different values for one field."""
+
+
+def agree(model) -> None:
+    """The field of every mode, by the numpy closures and by the compiled tapes, on every
+    pair of edge values of (x[1], x[2]): the same NaNs, the same infinities, the same
+    finite values to 1e-9 (the generated expressions have no sums whose order could differ).
+    """
+    from mdl.sim.simulator import evaluate
+    from mdl.sim.system import CompiledSystem
+
+    if not model.system.continuous or model.system.n < 2:
+        return
+    a, b = np.meshgrid(EDGES, EDGES, indexing="ij")
+    for cm in CompiledSystem(model).modes:
+        Y = np.zeros((a.size, cm.layout.width))
+        Y[:, 0], Y[:, 1] = a.ravel(), b.ravel()
+        with np.errstate(all="ignore"):
+            want = np.real(cm.field(Y))
+            got = evaluate(cm, Y)[0]
+            same = (np.isnan(got) & np.isnan(want)) | (got == want) | np.isclose(got, want, rtol=1e-9, atol=1e-300)
+        if not same.all():
+            row, col = map(int, np.argwhere(~same)[0])
+            raise Disagree(f"mode {cm.mode.key}, component {col + 1} at x = {Y[row, :2].tolist()}: "
+                           f"numpy {want[row, col]!r}, compiled {got[row, col]!r}")
+
+
+def one_input(data: bytes, compare: bool = False) -> bool:
+    """Parse, check and compile ``data``; only MdlError may escape.  True when it checked.
+
+    ``compare``: also check that both forms of every field agree on edge values (for the
+    generated models of fuzz/generate.py, whose operations the generator chose).
+    """
     with warnings.catch_warnings():
         warnings.simplefilter("error", RuntimeWarning)  # a numpy warning leaking is a bug
         try:
@@ -64,9 +100,11 @@ def one_input(data: bytes) -> bool:
             return False
         try:
             compile_all(model)
+            if compare:
+                agree(model)
         except MdlError:
             pass
         return True
 
 
-__all__ = ["one_input", "compile_all"]
+__all__ = ["Disagree", "agree", "compile_all", "one_input"]

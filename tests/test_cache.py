@@ -95,3 +95,49 @@ def test_no_writable_cache_folder_runs_uncached(tmp_path):
     assert out.returncode == 0, out.stderr
     assert out.stdout.split() == ["15.0", "4.0"]
     assert "no folder for compiled code can be written" in out.stderr and "Traceback" not in out.stderr
+
+
+CALLEE = '''
+from mdl.base.compiled import njit
+
+@njit(nogil=True)
+def helper(x):
+    return 2.0 * x + 1.0
+'''
+CALLER = '''
+from pathlib import Path
+from mdl.base.compiled import cache_folder, drop_stale, njit
+import calleemod
+
+@njit(nogil=True)
+def entry(x):
+    return calleemod.helper(x) * 3.0
+
+def fresh(use_stamp):
+    if use_stamp:
+        drop_stale([calleemod.__file__, __file__], [entry, calleemod.helper], Path(cache_folder(entry)) / "stamp")
+    return entry(2.0)
+'''
+
+
+def _run_caller(folder: Path, use_stamp: bool) -> str:
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(folder), str(ROOT)]), NUMBA_CACHE_DIR=str(folder / "cache"))
+    done = subprocess.run([sys.executable, "-c", f"import callermod; print(callermod.fresh({use_stamp}))"], cwd=folder,
+                          env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    return done.stdout.strip()
+
+
+@pytest.mark.parametrize("use_stamp", [True, False])
+def test_an_edit_of_a_callees_file_alone_recompiles_its_callers(tmp_path, use_stamp):
+    # numba keeps a caller's machine code while the caller's file is unchanged, with its
+    # callees compiled in: an edit of the callee's file alone would run the old code.  The
+    # core's files are stamped with their digest (mdl/sim/core.py, drop_stale) for this.
+    (tmp_path / "calleemod.py").write_text(CALLEE)
+    (tmp_path / "callermod.py").write_text(CALLER)
+    assert _run_caller(tmp_path, use_stamp) == "15.0"
+    (tmp_path / "calleemod.py").write_text(CALLEE.replace("2.0 * x + 1.0", "2.0 * x + 2.0"))
+    st = (tmp_path / "calleemod.py").stat()
+    os.utime(tmp_path / "calleemod.py", ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))
+    # With the stamp, the new code; without it, numba's cache gives the old (the hazard).
+    assert _run_caller(tmp_path, use_stamp) == ("18.0" if use_stamp else "15.0")

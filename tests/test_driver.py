@@ -251,3 +251,30 @@ def test_a_fresh_install_announces_its_one_compile_on_a_pipe(tmp_path):
     again = subprocess.run(cmd, env=env, capture_output=True, text=True)
     assert again.returncode == 0 and "compiling" not in again.stderr
     assert again.stdout == first.stdout
+
+
+def test_a_state_sliding_along_the_edge_of_a_wall_is_not_cut_to_the_step_limit():
+    # Found by the fuzz job: on the edge x = 1 of a wall the distance to it is 0 or 1e-16
+    # from one point to the next, so inside() chatters; each change was cut, with no
+    # progress, to the step limit (5 s a mode).  After a few cuts in a row that make no
+    # progress the step is kept whole: the run reaches its time limit.
+    text = """system continuous {
+  state p = [1, 1.25]
+  input u[2]
+  flow p' = u
+}
+obstacle wall = rect([1, -1], [7, 5])
+law north: u = [0, 1]
+interrupt never: p[2] > 100
+modes (north, never)
+cost {
+  running: if inside(p, wall) then 100 else 1
+}
+simulate { time_limit: 0.5 }
+"""
+    model = mdl.check(text, file="slide.mdl")
+    out = run_mode(CompiledSystem(model).modes[0], model.system.x0[None, :], model.simulate)
+    assert CAUSES[int(out.cause[0])] == "time_limit"
+    assert out.tau[0] == pytest.approx(0.5)
+    path = mdl.load(text).run("(north, never)").segments[0]
+    assert path.cause == "time_limit"

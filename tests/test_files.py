@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from mdl.base.files import same_file, write_atomic
+from mdl.base.files import NotRegular, same_file, write_atomic
 from mdl.ui.cli import main
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -73,9 +73,25 @@ def test_a_file_with_hard_links_is_rewritten_in_place(tmp_path):
     assert b.read_text() == "new\n" and a.stat().st_ino == b.stat().st_ino
 
 
-def test_a_device_is_written_as_it_is():
-    write_atomic(os.devnull, "anything\n")
+def test_a_device_or_a_pipe_is_refused_never_replaced(tmp_path):
+    with pytest.raises(NotRegular):
+        write_atomic(os.devnull, "anything\n")
     assert Path(os.devnull).exists() and not Path(os.devnull).is_file()
+    fifo = tmp_path / "pipe.mdl"
+    os.mkfifo(fifo)
+    with pytest.raises(NotRegular):
+        write_atomic(fifo, "x")  # and no open: a FIFO without a reader would block
+    assert stat.S_ISFIFO(fifo.stat().st_mode)
+
+
+@pytest.mark.parametrize("option", ["-o", "--plot"])
+def test_an_output_onto_a_device_is_a_usage_error_before_learning(planar, capsys, option):
+    target = os.devnull if option == "-o" else "/dev/null.png"
+    if option == "--plot":
+        os.symlink(os.devnull, planar.parent / "dev.png")
+        target = str(planar.parent / "dev.png")
+    code, out, err = cli(capsys, "learn", planar, option, target, "-q")
+    assert code == 2 and "not a regular file" in err and out == ""
 
 
 def test_a_failure_while_drawing_leaves_the_old_file_untouched(tmp_path):

@@ -330,7 +330,7 @@ def test_command_line_usage(run, tmp_path):
 
 
 def test_files_are_written_as_an_editor_would(run, tmp_path):
-    # A link is followed, an existing file keeps its permissions, a device is written as it is.
+    # A link is followed, an existing file keeps its permissions, a device is refused.
     (tmp_path / "real.graphml").write_text("old")
     (tmp_path / "real.graphml").chmod(0o640)
     (tmp_path / "link.graphml").symlink_to("real.graphml")
@@ -339,5 +339,6 @@ def test_files_are_written_as_an_editor_would(run, tmp_path):
     assert (tmp_path / "link.graphml").is_symlink() and (tmp_path / "real.graphml").read_text().startswith("<?xml")
     assert (tmp_path / "real.graphml").stat().st_mode & 0o777 == 0o640
     code, _out, err = run("graph", PLANAR, "-N", "2", "--format", "json", "-o", os.devnull)
-    assert code == 0 and Path(os.devnull).exists() and not Path(os.devnull).is_file()
+    assert code == 2 and "not a regular file" in err
+    assert Path(os.devnull).exists() and not Path(os.devnull).is_file()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["link.graphml", "real.graphml"]

@@ -203,3 +203,112 @@ def test_the_api_says_the_same_of_the_same_values():
             problem.learn(**kwargs)
     with pytest.raises(mdl.UsageError, match="finite"):
         problem.analyse(problem.program("(k2, xi2[3])"), x0=[math.inf, 1.0])
+
+
+# ---- stdout that cannot be written ---------------------------------------------------------
+def _mdl(*args, **kwargs):
+    import subprocess
+    import sys
+
+    return subprocess.run([sys.executable, "-m", "mdl", *args], capture_output=False, text=True, **kwargs)
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not os.path.exists("/dev/full"), reason="needs /dev/full (Linux)")
+def test_stdout_on_a_full_disk_is_a_one_line_runtime_error(tmp_path):
+    import subprocess
+
+    with open("/dev/full", "w") as full:
+        done = _mdl("check", PLANAR, stdout=full, stderr=subprocess.PIPE)
+    assert done.returncode == 3
+    assert done.stderr.strip().splitlines() == ["stdout: error: cannot write: No space left on device"]
+
+
+@pytest.mark.slow
+def test_a_reader_that_stops_early_ends_the_command_quietly():
+    import subprocess
+    import sys
+
+    # GraphML of the planar machine at N = 4 is megabytes: the pipe fills and the reader goes.
+    p = subprocess.Popen([sys.executable, "-m", "mdl", "graph", PLANAR, "-N", "4", "--format", "graphml", "-q"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    assert p.stdout.read(100).startswith(b"<?xml")
+    p.stdout.close()
+    err = p.stderr.read().decode()
+    assert p.wait(timeout=300) == 0, err
+    assert err == ""
+
+
+def test_an_end_of_input_is_not_reported_as_an_interruption(capsys, monkeypatch):
+    import mdl.ui.cli as cli_module
+
+    def eof(*args, **kwargs):
+        raise EOFError
+
+    monkeypatch.setattr(cli_module, "load", eof)
+    code, out, err = cli(capsys, "learn", PLANAR)
+    assert code == 3 and "unexpected end of input" in err and "interrupted" not in err
+
+
+# ---- pictures of runs that fail ------------------------------------------------------------
+FAULTS = ROOT / "tests" / "cases" / "faults"
+
+
+@pytest.mark.parametrize("case", ["explosive_linear", "finite_time_blowup", "never_fires", "division_by_zero_at_entry"])
+def test_a_run_ending_in_chi_infinity_is_drawn_up_to_its_fault_at_a_readable_scale(case):
+    problem = mdl.load(FAULTS / f"{case}.mdl")
+    trace = problem.run()
+    assert trace.status == "incomplete"
+    ax = problem.plot(trace).axes[0]
+    x0, x1 = ax.get_xlim()
+    y0, y1 = ax.get_ylim()
+    assert all(math.isfinite(v) for v in (x0, x1, y0, y1)) and max(abs(x1), abs(y1)) < 1e6
+    labels = ax.get_legend_handles_labels()[1]
+    assert any("chi-infinity" in label for label in labels) or trace.segments[0].duration == 0
+    if problem.model.system.n == 1:
+        assert ax.get_xlabel() == "t"
+
+
+def test_the_failed_mode_of_a_planar_run_is_drawn_dashed_after_the_good_ones():
+    problem = mdl.load(ROOT / "programs" / "planar.mdl")
+    trace = problem.run("(k2, xi2[3]) (k1, xi2[5])")  # the second never meets its surface
+    assert [s.cause for s in trace.segments] == ["interrupt", "diverged"]
+    ax = problem.plot(trace).axes[0]
+    lines = {l.get_label(): l for l in ax.get_lines()}
+    assert lines["1: (k2, xi2[3])"].get_linestyle() == "-"
+    assert lines["2: (k1, xi2[5]), chi-infinity (diverged)"].get_linestyle() == "--"
+    assert ax.get_xlim()[1] < 1e3
+
+
+# ---- file names that are not UTF-8 ---------------------------------------------------------
+@pytest.mark.skipif(os.name != "posix", reason="POSIX file names are bytes")
+def test_a_file_name_that_is_not_utf8_is_checked_and_run_but_not_included(tmp_path, capsysbinary):
+    name = tmp_path / os.fsdecode(b"\xff.mdl")
+    try:
+        name.write_text((ROOT / "programs" / "planar.mdl").read_text())
+    except (OSError, UnicodeEncodeError):
+        pytest.skip("this file system does not take the name")
+
+    def run(*args):
+        code = main(list(args))
+        out, err = capsysbinary.readouterr()
+        return code, out, err.decode("utf-8", "surrogateescape")
+
+    code, out, err = run("check", str(name))
+    assert code == 0 and out.endswith(b"\xff.mdl: ok: continuous system, 2 states, 10 modes, 0 programs\n")
+    code, out, err = run("learn", str(name), "-N", "2", "-q", "-o", str(tmp_path / "best.mdl"))
+    assert code == 2 and "not UTF-8" in err and not (tmp_path / "best.mdl").exists()
+    code, out, err = run("learn", str(name), "-N", "2", "-q", "--json")
+    assert code == 0 and b'"status": "ok"' in out and "Traceback" not in err
+
+
+@pytest.mark.parametrize("x0", [[1e300, 1e300], [-1e308, 1e308], [1e150, -1e150], [1e-300, 0.0]])
+def test_a_run_from_a_huge_or_tiny_start_is_drawn_without_warnings(x0, tmp_path):
+    import warnings
+
+    problem = mdl.load(ROOT / "programs" / "planar.mdl")
+    trace = problem.run("(k2, xi2[3]) (k1, xi1[3])", x0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # matplotlib's and numpy's warnings must not reach a user
+        problem.plot(trace, tmp_path / "run.png")
+    assert (tmp_path / "run.png").read_bytes()[:4] == b"\x89PNG"

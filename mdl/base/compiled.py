@@ -14,9 +14,13 @@ guarded: a numba whose internals differ loses the repair, not the run.
 
 from __future__ import annotations
 
+import hashlib
 import logging
+from pathlib import Path
 
 import numba
+
+from .files import write_atomic
 
 log = logging.getLogger("mdl")
 _said: set[str] = set()
@@ -63,7 +67,7 @@ def cfunc(signature, **options):
         except Exception as err:  # noqa: BLE001 - a damaged cache entry: numba unpickles it
             _once(f"damaged:{fn.__name__}", "the cached code of %s was damaged (%s); compiled again", fn.__name__,
                   type(err).__name__)
-            _drop(lambda: numba.core.caching.FunctionCache(fn))  # what a cfunc caches with
+            drop_cache(lambda: numba.core.caching.FunctionCache(fn))  # what a cfunc caches with
             try:
                 return numba.cfunc(signature, cache=True, **options)(fn)
             except Exception:  # noqa: BLE001 - still not loadable: use it uncached
@@ -73,11 +77,46 @@ def cfunc(signature, **options):
     return decorate
 
 
-def _drop(make_cache) -> None:
+def drop_cache(make_cache) -> None:
+    """Empty the cache index that ``make_cache()`` gives (its entries are then ignored)."""
     try:
         make_cache().flush()  # an empty index, written atomically: the entries are ignored
     except Exception:  # noqa: BLE001 - numba internals changed: nothing to repair with
         pass
+
+
+def dispatchers() -> list:
+    """Every function compiled through ``njit`` so far."""
+    return list(_DISPATCHERS)
+
+
+def drop_stale(sources, functions, stamp) -> bool:
+    """Drop the cached code of ``functions`` unless ``stamp`` holds the digest of
+    ``sources`` (paths), then write it there; True when cached code was dropped.
+
+    numba keeps a function's machine code valid while the file of that function is
+    unchanged, and compiles into a caller the functions it calls from other files: after
+    an edit of a callee's file alone, the caller's cache would still run the old code.
+    """
+    h = hashlib.sha256()
+    for path in sources:
+        path = Path(path)
+        h.update(path.name.encode() + b"\0" + path.read_bytes())
+    digest = h.hexdigest()
+    stamp = Path(stamp)
+    try:
+        if stamp.read_text().strip() == digest:
+            return False
+    except OSError:
+        pass  # no stamp: cached code (if any) of unknown sources
+    stale = any(is_cached(d) for d in functions)
+    for d in functions:
+        drop_cache(lambda: d._cache)
+    try:
+        write_atomic(stamp, digest + "\n")
+    except OSError:
+        pass  # an unwritable cache keeps nothing anyway
+    return stale
 
 
 def cache_folder(dispatcher) -> str | None:
@@ -122,8 +161,8 @@ def repair(dispatcher) -> bool:
     except Exception as err:  # noqa: BLE001 - whatever the damage: drop the entries
         _once("damaged", "the cached code of mdl's simulation core was damaged (%s: %s); compiling it again",
               type(err).__name__, err)
-        _drop(lambda: cache)
+        drop_cache(lambda: cache)
         return True
 
 
-__all__ = ["cache_folder", "cfunc", "is_cached", "njit", "repair", "repair_all"]
+__all__ = ["cache_folder", "cfunc", "dispatchers", "drop_cache", "drop_stale", "is_cached", "njit", "repair", "repair_all"]

@@ -11,11 +11,13 @@ What the target already is decides the rest, as a user of ``sed -i`` or an edito
 - an existing file keeps its permission bits; a new one gets ``0666`` less the umask (a
   temporary file alone would be ``0600``);
 - a file with other hard links is rewritten in place (a rename would split the names);
-- a device or a pipe (``/dev/null``, ``/dev/stdout``) is written as it is.
+- anything else (a device, a pipe, a socket: ``/dev/full``, ``/dev/stdout``) is refused,
+  never replaced: mdl writes regular files only, and program text goes to stdout anyway.
 """
 
 from __future__ import annotations
 
+import errno
 import io
 import os
 import stat
@@ -25,6 +27,21 @@ from pathlib import Path
 from typing import Callable, Iterator, Union
 
 Content = Union[str, bytes, Callable[[io.BytesIO], object]]
+
+
+class NotRegular(OSError):
+    """The target exists and is not a regular file (a device, a pipe, a socket)."""
+
+    def __init__(self, path: str | os.PathLike):
+        super().__init__(errno.EINVAL, "not a regular file (mdl writes regular files only)", str(path))
+
+
+def is_regular_or_new(path: str | os.PathLike) -> bool:
+    """True when ``path`` (a link followed) is a regular file or does not exist yet."""
+    try:
+        return stat.S_ISREG(os.stat(path).st_mode)
+    except FileNotFoundError:
+        return True
 
 
 def render(content: Content) -> bytes:
@@ -52,7 +69,7 @@ def replacing(path: str | os.PathLike, suffix: str = ".tmp") -> Iterator[str]:
 
     It is a temporary file beside the target, with the target's permission bits (or those
     a plain open gives a new file), renamed over it at the end and removed on failure; for
-    a device, a pipe or a file with other hard links it is the file itself (see above).
+    a file with other hard links it is the file itself (see above).
     """
     try:
         st = os.stat(path)
@@ -61,8 +78,7 @@ def replacing(path: str | os.PathLike, suffix: str = ".tmp") -> Iterator[str]:
     if st is not None and stat.S_ISDIR(st.st_mode):
         raise IsADirectoryError(21, "is a folder", str(path))
     if st is not None and not stat.S_ISREG(st.st_mode):
-        yield str(path)  # by its own name: /dev/stdout resolves to no path
-        return
+        raise NotRegular(path)
     target = Path(os.path.realpath(path))
     if st is not None and st.st_nlink > 1:
         yield str(target)
@@ -113,4 +129,4 @@ def same_file(a: str | os.PathLike, b: str | os.PathLike) -> bool:
         return False
 
 
-__all__ = ["atomic_open", "render", "replacing", "same_file", "write_atomic"]
+__all__ = ["NotRegular", "atomic_open", "is_regular_or_new", "render", "replacing", "same_file", "write_atomic"]

@@ -16,11 +16,13 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
-from ..base.compiled import njit
+from ..base.compiled import cache_folder, drop_stale, njit
 from ..base.stopping import Budget, Stopped
+from ..model import ir
 from ..model.ir import discount_weight
 from .explorer import CHI, UNKNOWN, Explorer, StateLimit, check_table
 
@@ -243,9 +245,24 @@ def q_learn(ex: Explorer, horizon: int, rng: np.random.Generator, progress=None,
                    time.perf_counter() - t0, nodes.lookup, stopped)
 
 
+_fresh = False
+
+
+def _drop_stale() -> None:
+    """The loop compiles in the discount rule of mdl/model/ir.py: its cached code is
+    dropped when either file changed (base/compiled.py ``drop_stale``).  Once per process."""
+    global _fresh
+    if not _fresh:
+        _fresh = True
+        folder = cache_folder(_round)
+        if folder is not None:
+            drop_stale([Path(__file__), Path(ir.__file__)], [_round], Path(folder) / "mdl-qlearn.sha256")
+
+
 def _apply(nodes: _Nodes, ex: Explorer, pick, acts, N, gamma, by_time, schedule, alpha0, exactly) -> np.ndarray:
     """One round of updates in compiled code; the ids of the nodes it created."""
     R = pick.size
+    _drop_stale()
     nodes._reserve_states(ex.size)
     nodes._reserve_nodes(nodes.count + R)
     fresh = np.empty(R, dtype=np.int64)

@@ -16,6 +16,9 @@ from ..sim.system import CompiledSystem
 from ..model.typecheck import uses
 
 
+PLOT_RANGE = 1e150  # states beyond it are drawn at it
+
+
 def new_axes(ax=None, figsize=(7, 6.2)):
     """(figure, axes): ``ax`` and its figure, or a new figure made without pyplot (no global
     state, no backend switched: it saves to a file, and a notebook shows it inline)."""
@@ -46,13 +49,24 @@ def finish(fig, path: str | Path | None):
 
 
 def trace_paths(model: Model, trace: Trace, system: CompiledSystem) -> list[np.ndarray]:
-    """The sampled states of every segment, (K_i, n) each."""
-    paths = []
+    """The sampled states of every segment that ended by its interrupt, (K_i, n) each."""
+    return [p[:, 1:] for p in trace_samples(model, trace, system, failed=False)]
+
+
+def trace_samples(model: Model, trace: Trace, system: CompiledSystem, failed: bool = True) -> list[np.ndarray]:
+    """(K_i, 1 + n) per segment: the time since the run began, then the state; with
+    ``failed``, the mode that ended in chi-infinity too, up to its last finite state."""
+    out = []
     for mode, seg in zip(trace.modes, trace.segments):
-        if seg.cause not in ("interrupt", "noop"):
+        done = seg.cause in ("interrupt", "noop")
+        if not done and not failed:
             break
-        paths.append(sample_segment(system.mode(mode), np.array(seg.start_state), seg.duration, model.simulate))
-    return paths
+        p = sample_segment(system.mode(mode), np.array(seg.start_state), seg.duration, model.simulate, times=True)
+        p[:, 0] += seg.start_time
+        out.append(p[np.all(np.isfinite(p), axis=1)])
+        if not done:
+            break
+    return out
 
 
 def _grid_axes(ax, grid):
@@ -141,6 +155,16 @@ def _goal(ax, model: Model, system: CompiledSystem, box):
         ax.plot([], [], "s", color="tab:green", alpha=0.35, ms=8, label="goal")
 
 
+def _component_names(model: Model) -> list[str]:
+    """The state's components as MDL names them: x[1], x[2] for a vector, the name alone
+    for a scalar state."""
+    names = []
+    for v in model.system.states:
+        size = int(np.prod(v.shape)) if v.shape else 1
+        names += [f"{v.name}[{k}]" for k in range(1, size + 1)] if v.shape else [v.name]
+    return names
+
+
 def plot_trace(model: Model, trace: Trace, path: str | Path | None = None, *, title: str | None = None, ax=None,
                system: CompiledSystem | None = None):
     """Draw one run into ``ax`` (or a new figure), and to PNG or SVG when ``path`` is given.
@@ -148,49 +172,67 @@ def plot_trace(model: Model, trace: Trace, path: str | Path | None = None, *, ti
     Returns the matplotlib Figure.  ``system`` reuses the model compiled by the caller.
     """
     system = system if system is not None else CompiledSystem(model)
-    paths = trace_paths(model, trace, system)
+    samples = trace_samples(model, trace, system)
+    ended = [seg.cause in ("interrupt", "noop") for seg in trace.segments[:len(samples)]]
+    # The plane of the picture: the first two state components, or (t, x) for one state.
+    one = model.system.n == 1
+    # Clipped where matplotlib's transforms and tick arithmetic still hold (a start at 1e308
+    # has an extent that overflows): the picture of such a run is its shape, not its digits.
+    plane = [np.clip(p[:, :2] if one else p[:, 1:3], -PLOT_RANGE, PLOT_RANGE) for p in samples]
     fig, ax = new_axes(ax)
     grid = next(iter(model.grids.values()), None)
     if grid is not None and model.system.n == 2:
         _grid_axes(ax, grid)
     if model.obstacles:
         _obstacle_axes(ax, model)
-    pts = np.vstack(paths) if paths else np.array([trace.x0])
-    xy = pts[:, :2] if pts.shape[1] >= 2 else np.column_stack([np.arange(len(pts)), pts[:, 0]])
-    finite = xy[np.all(np.isfinite(xy), axis=1)]
+    start = np.clip(np.array([0.0, trace.x0[0]]) if one else np.asarray(trace.x0[:2], dtype=float),
+                    -PLOT_RANGE, PLOT_RANGE)
+    shown = [q for q, ok in zip(plane, ended) if ok] + [start[None, :]]
+    finite = np.vstack(shown)
+    if plane and not ended[-1] and len(plane[-1]):
+        # The mode that failed is drawn as far as it stays near the rest of the run: a
+        # divergence to 1e40 must not shrink the whole picture to a point.
+        lo, hi = finite.min(axis=0), finite.max(axis=0)
+        reach = 10 * np.maximum(hi - lo, np.maximum(1.0, np.abs(np.concatenate([lo, hi])).max()))
+        near = np.all(np.abs(plane[-1] - (lo + hi) / 2) <= reach, axis=1)
+        finite = np.vstack([finite, plane[-1][near]])
     if model.obstacles and model.system.n >= 2:
         # Show the world, not just the path: the walls' extent joins the box.
         verts = np.vstack([poly for ob in model.obstacles.values() for poly in ob.polygons])
         finite = np.vstack([finite, verts])
     lo, hi = finite.min(axis=0), finite.max(axis=0)
-    pad = 0.08 * np.maximum(hi - lo, 1e-9) + 1e-9
+    scale = np.maximum(1.0, np.maximum(np.abs(lo), np.abs(hi)))  # the pad of a point is relative to where it is
+    pad = 0.08 * np.maximum(hi - lo, 1e-9 * scale) + 1e-9 * scale
     box = ((lo[0] - pad[0], hi[0] + pad[0]), (lo[1] - pad[1], hi[1] + pad[1]))
-    if grid is None:
+    if grid is None and not one:
         _goal(ax, model, system, box)
         if not model.obstacles:
             _surfaces(ax, model, trace, system, box)
     palette = colours()
-    for i, (seg, p) in enumerate(zip(trace.segments, paths)):
-        q = p[:, :2] if p.shape[1] >= 2 else np.column_stack([np.arange(len(p)), p[:, 0]])
-        ax.plot(q[:, 0], q[:, 1], "-", color=palette[i % len(palette)], lw=2, label=f"{i + 1}: {seg.mode}")
-    ax.plot([trace.x0[0]], [trace.x0[1] if len(trace.x0) > 1 else 0], "o", color="k", ms=6, zorder=5)
-    for i, seg in enumerate(trace.segments, start=1):
-        if seg.cause not in ("interrupt", "noop"):
+    for i, (seg, q, ok) in enumerate(zip(trace.segments, plane, ended)):
+        if ok:
+            ax.plot(q[:, 0], q[:, 1], "-", color=palette[i % len(palette)], lw=2, label=f"{i + 1}: {seg.mode}")
             continue
-        sx, sy = seg.state[0], seg.state[1] if len(seg.state) > 1 else 0.0
-        ax.plot([sx], [sy], "s", color="k", ms=5, zorder=5)
-        ax.annotate(str(i), (sx, sy), textcoords="offset points", xytext=(5, 5), fontsize=9)
+        ax.plot(q[:, 0], q[:, 1], "--", color="tab:red", lw=1.5, label=f"{i + 1}: {seg.mode}, chi-infinity ({seg.cause})")
+        if len(q):
+            ax.plot([q[-1, 0]], [q[-1, 1]], "x", color="tab:red", ms=9, mew=2, zorder=6)
+    ax.plot([start[0]], [start[1]], "o", color="k", ms=6, zorder=5)
+    for i, (seg, q, ok) in enumerate(zip(trace.segments, plane, ended), start=1):
+        if ok and len(q):
+            sx, sy = q[-1]
+            ax.plot([sx], [sy], "s", color="k", ms=5, zorder=5)
+            ax.annotate(str(i), (sx, sy), textcoords="offset points", xytext=(5, 5), fontsize=9)
     if grid is None:
         ax.set_xlim(*box[0])
         ax.set_ylim(*box[1])
     if model.obstacles:
         ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7, framealpha=0.85)
-    labels = [v.name for v in model.system.states]
-    ax.set_xlabel(f"{labels[0]}[1]" if model.system.states[0].shape else labels[0])
-    ax.set_ylabel(f"{labels[0]}[2]" if model.system.states[0].shape else (labels[1] if len(labels) > 1 else ""))
+    names = _component_names(model)
+    ax.set_xlabel("t" if one else names[0])
+    ax.set_ylabel(names[0] if one else names[1])
     cost = "inf" if not np.isfinite(trace.cost) else f"{trace.cost:.6g}"
     ax.set_title(title or f"{model.name}: {len(trace.segments)} modes, cost {cost} ({trace.status})")
-    if not model.obstacles:
+    if not model.obstacles and ax.get_legend_handles_labels()[0]:
         ax.legend(loc="best", fontsize=7, framealpha=0.85)
     ax.set_aspect("equal" if grid is not None or model.obstacles else "auto")
     return finish(fig, path)

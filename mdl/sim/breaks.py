@@ -30,13 +30,15 @@ def set_lock(y, first, nlock, bits):
 
 
 @jit
-def cut_at_breaks(md, y, y1, h, n, w, first, nlock, event_tol, Ks, Fd, ys, tmp, bits):
+def cut_at_breaks(md, y, y1, h, n, w, first, nlock, event_tol, Ks, Fd, ys, tmp, bits, stalled):
     # End a step where a condition of the running cost changes, and relock it.  After
     # the step the conditions are evaluated at its end
     # and at BREAK_SAMPLES interior points of its cubic Hermite interpolant; where one
     # differs from the lock, the step is cut at the change (bisection on the dense output
     # to max(event_tol, BREAK_TOL)) and the next step starts there on the new branch.
-    # Features thinner than 1/BREAK_SAMPLES of a step can be missed (simulate.max_step).
+    # Features thinner than 1/BREAK_SAMPLES of a step can be missed (simulate.max_step);
+    # ``stalled``: the cuts before made no progress (a change within the cut tolerance of
+    # the step's start is then not cut, see below).
     # Returns (the step, whether the dense output is built in Fd); y1 is left at the
     # step's end with the lock columns set for the next step.
     hi = h
@@ -74,6 +76,15 @@ def cut_at_breaks(md, y, y1, h, n, w, first, nlock, event_tol, Ks, Fd, ys, tmp, 
             lo = mid
         else:
             hi = mid
+    if lo <= tol and stalled:
+        # Cuts that made no progress, several in a row: the conditions chatter within
+        # rounding (a state sliding along the edge of a wall, where the distance to it is
+        # 0 or 1e-16 from one point to the next).  Cutting again would make no progress,
+        # step after step, to the step limit; the step is kept whole instead, and the
+        # branches are locked again from its end.
+        breaks(md, y1, bits)
+        set_lock(y1, first, nlock, bits)
+        return h, True
     dense_eval(y, hi, h, Fd, w, n, ys)
     breaks(md, ys, bits)  # the new branches, just past the change
     dense_eval(y, lo, h, Fd, w, n, y1)

@@ -21,6 +21,7 @@ SAFETY, MIN_FACTOR, MAX_FACTOR = 0.9, 0.2, 10.0
 STIFF_HLAMB, STIFF_RUN, STIFF_MIN_STEPS = 6.1, 15, 2000
 BREAK_SAMPLES = 16  # interior samples per step for the conditions of a running cost
 BREAK_TOL = 1e-9  # the cut at a jump of the running cost, at least this fine
+MAX_STALLS = 4  # cuts in a row within BREAK_TOL of their step's start: the conditions chatter
 POLISH_TAYLOR = 1e-7  # polish moves an event state to first order by up to this part of the step
 SURFACE_TOL = 1e3  # a state within SURFACE_TOL * event_tol of the surface is on it (entry rule)
 PEAK_ITERATIONS = 60  # the bracketed search for a kinked margin's interior peak

@@ -13,13 +13,41 @@ from __future__ import annotations
 
 import logging
 import time
+from pathlib import Path
 
-from ..base.compiled import cache_folder, is_cached, repair_all
+from ..base import compiled
+from ..base.compiled import cache_folder, dispatchers, is_cached, repair_all
 from .constants import SERIAL_ROWS
 from . import driver  # mdl/__init__.py chose the cache folder (MDL_CACHE_DIR)
 
 log = logging.getLogger("mdl")
 _checked: set[str] = set()
+
+
+# The files of the core's code.  numba keeps a function's machine code valid while the
+# file of that function is unchanged, and an entry point compiles in everything it calls
+# from the other files: an edit of breaks.py alone would leave the cached driver as it was.
+SOURCES = ("driver.py", "breaks.py", "events.py", "flows.py", "geometry.py", "constants.py", "_calls.py",
+           "_tableau.py")
+STAMP = "mdl-core.sha256"
+
+
+def drop_stale() -> bool:
+    """Drop the core's cached code when its sources differ from those it was compiled
+    from (a stamp beside it, base/compiled.py); True when it did.  Once per process."""
+    global _stamped
+    if _stamped:
+        return False
+    _stamped = True
+    folder = cache_folder(driver.run_batch)
+    if folder is None:
+        return False
+    ours = {f"{__package__}.{name[:-3]}" for name in SOURCES}
+    funcs = [d for d in dispatchers() if getattr(d, "py_func", None) is not None and d.py_func.__module__ in ours]
+    return compiled.drop_stale([Path(__file__).parent / name for name in SOURCES], funcs, Path(folder) / STAMP)
+
+
+_stamped = False
 
 
 def _ensure(name: str) -> None:
@@ -30,6 +58,7 @@ def _ensure(name: str) -> None:
     disp = getattr(driver, name)
     if disp.signatures:
         return
+    drop_stale()
     repair_all()  # damaged cache entries (of the core and what it calls) are dropped: compiled anew
     if is_cached(disp) is not False:
         return

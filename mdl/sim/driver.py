@@ -26,10 +26,10 @@ from ..base.compiled import njit
 from ._calls import breaks, field, jit, level
 from ._tableau import RK_DENSE, RK_STAGES, RK_STAGES_EXT, dense_build, rk_error, rk_stages
 from .breaks import cut_at_breaks, set_lock
-from .constants import (CHUNKS, DEADLINE, DIVERGED, H_FLOOR, I_AFFINE, I_COST, I_EDGE, I_N, I_NLOCK, I_W,
-                        INTERRUPT, MAX_FACTOR, MAX_STEPS, MAX_TRIES, MIN_FACTOR, NAN, NOOP, R_ATOL, R_DIVERGENCE,
-                        R_EVENT_TOL, R_H_AFFINE, R_MAX_STEP, R_RTOL, R_T, SAFETY, SINGULAR, STEP_LIMIT, STIFF,
-                        STIFF_HLAMB, STIFF_MIN_STEPS, STIFF_RUN, TIME_LIMIT, TIME_LIMIT_SLACK)
+from .constants import (BREAK_TOL, CHUNKS, DEADLINE, DIVERGED, H_FLOOR, I_AFFINE, I_COST, I_EDGE, I_N, I_NLOCK, I_W,
+                        INTERRUPT, MAX_FACTOR, MAX_STALLS, MAX_STEPS, MAX_TRIES, MIN_FACTOR, NAN, NOOP, R_ATOL,
+                        R_DIVERGENCE, R_EVENT_TOL, R_H_AFFINE, R_MAX_STEP, R_RTOL, R_T, SAFETY, SINGULAR, STEP_LIMIT,
+                        STIFF, STIFF_HLAMB, STIFF_MIN_STEPS, STIFF_RUN, TIME_LIMIT, TIME_LIMIT_SLACK)
 from .events import entry_inside, hermite_peak, level_at, locate, peak_search, polish
 from .flows import affine_advance, affine_step, seg_at
 
@@ -188,6 +188,7 @@ def run_row(md, ints, reals, E, MT, eig, Y0, r, out_x, out_res, stop, rec, rec_n
     h_try = min(h_aff, T) if affine else _first_step(md, y, w, T, rtol, atol, f, tmp, ys)
     m0, d0v, _h0 = level_at(md, y, f, res)
     stiff_run = 0
+    stalls = 0  # cuts at a running cost's break in a row that made no progress
     k0_valid = False  # Ks[0] holds field(y): the last stage of the step before (first same as last)
     for _step in range(MAX_STEPS):
         if stop[0] != 0:
@@ -251,8 +252,10 @@ def run_row(md, ints, reals, E, MT, eig, Y0, r, out_x, out_res, stop, rec, rec_n
                 den += (y1[j] - tmp[j]) ** 2
             stiff_run = stiff_run + 1 if den > 0.0 and h * math.sqrt(num / den) > STIFF_HLAMB else 0
             if nlock > 0:
-                h, dense_ok = cut_at_breaks(md, y, y1, h, n, w, w - nlock, nlock, event_tol, Ks, Fd, ys, tmp, bits)
+                h, dense_ok = cut_at_breaks(md, y, y1, h, n, w, w - nlock, nlock, event_tol, Ks, Fd, ys, tmp, bits,
+                                            stalls >= MAX_STALLS)
                 cut = h != h_step
+                stalls = stalls + 1 if cut and h <= max(event_tol, BREAK_TOL) * (1.0 + t) else 0
             # field(y1), the last stage, is the next step's first unless the step was cut
             # (copied at the end: the dense output still needs this step's first stage).
             k0_valid = not cut

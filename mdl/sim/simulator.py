@@ -243,12 +243,14 @@ def evaluate(cm: CompiledMode, Y: np.ndarray) -> tuple[np.ndarray, np.ndarray, n
     return F, L[:, 0], L[:, 1], L[:, 2] != 0.0, bits[:, : len(cm.layout.lock_cols)]
 
 
-def sample_segment(cm: CompiledMode, x: np.ndarray, tau: float, sim: SimSettings, per_step: int = 8) -> np.ndarray:
+def sample_segment(cm: CompiledMode, x: np.ndarray, tau: float, sim: SimSettings, per_step: int = 8,
+                   times: bool = False) -> np.ndarray:
     """States along one mode from x, for plots: (K, n), x first.
 
     A continuous mode is run again by the driver from x, recording its state at every
     integrator step and ``per_step`` points inside it, up to where it ended (``tau`` is
     not needed: the run is the same run); a discrete mode is sampled at every step.
+    ``times``: a first column of the time since the mode began (steps, when discrete).
     """
     n = x.size
     with np.errstate(all="ignore"):
@@ -258,9 +260,11 @@ def sample_segment(cm: CompiledMode, x: np.ndarray, tau: float, sim: SimSettings
             for _ in range(int(round(tau))):
                 X = np.asarray(cm.system.flow(X, cm.law(X), None), dtype=float)
                 pts.append(X[0].copy())
-            return np.array(pts)
+            pts = np.array(pts)
+            return np.column_stack([np.arange(len(pts), dtype=float), pts]) if times else pts
         if tau <= 0:
-            return np.array([np.array(x, dtype=float)])
+            x0 = np.array(x, dtype=float)[None, :]
+            return np.column_stack([np.zeros(1), x0]) if times else x0
         args = parameters(cm, sim)
         Y0 = _augmented(cm, np.asarray(x, dtype=float)[None, :])
         size = 4096
@@ -269,7 +273,8 @@ def sample_segment(cm: CompiledMode, x: np.ndarray, tau: float, sim: SimSettings
             out_x, res = np.empty((1, n)), np.zeros((1, 4))
             count = core.run_recorded(*args, Y0, out_x, res, np.zeros(1, dtype=np.int64), rec, per_step)
             if count <= size:
-                return rec[:count, :n].copy()
+                # Column n is the mode's own clock: the time since it began.
+                return np.column_stack([rec[:count, n], rec[:count, :n]]) if times else rec[:count, :n].copy()
             size = int(count)
 
 

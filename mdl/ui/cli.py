@@ -7,6 +7,7 @@ stdout, tables, progress and diagnostics on stderr.  Exit codes are ``mdl.ExitCo
 from __future__ import annotations
 
 import difflib
+import io
 import os
 import sys
 import time
@@ -23,15 +24,27 @@ from .. import format as format_module
 from ..base.files import write_atomic
 from ..base.stopping import INTERRUPTED, Budget, catch_sigint
 from .graph_cmd import graph_cmd
-from .shell import (CONTEXT, POSITIVE, SEED, check_outputs, compile_notices, learning_options, load_program, parse_x0,
-                    plot_to)
+from .shell import (CONTEXT, POSITIVE, SEED, check_includable, check_outputs, compile_notices, learning_options,
+                    load_program, parse_x0, plot_to)
 
 
 def _report(err: MdlError) -> None:
     click.echo(err.render(), err=True)
 
 
-@click.group(context_settings=CONTEXT)
+class _ReaderGone(Exception):
+    """stdout's reader closed the pipe (``| head``); click would make it exit 1, bad input."""
+
+
+class _Group(click.Group):
+    def invoke(self, ctx):
+        try:
+            return super().invoke(ctx)
+        except BrokenPipeError as err:
+            raise _ReaderGone() from err
+
+
+@click.group(cls=_Group, context_settings=CONTEXT)
 @click.version_option(__version__, "--version", prog_name="mdl")
 def cli() -> None:
     """Learn optimal multi-modal control programs.
@@ -207,6 +220,8 @@ def learn_cmd(file, horizon, method, seed, max_states, time_limit, output, plot_
     compile_notices(not quiet)
     problem = load(Path(file))
     check_outputs(problem, output, plot_file)
+    if not as_json:
+        check_includable(file)
     progress = None if quiet else report.Progress()
     budget = Budget(time_limit, start=STARTED)
     settings = dict(horizon=horizon, method=method, seed=seed, max_states=max_states, budget=budget)
@@ -304,11 +319,32 @@ def main(argv: list[str] | None = None, started: float | None = None) -> int:
     """Run the command line; return the exit code instead of exiting."""
     global STARTED
     STARTED = time.monotonic() if started is None else started
+    _name_safe_streams()
+    try:
+        code = _dispatch(argv)
+        sys.stdout.flush()  # here, not at exit: a full disk or a closed pipe is reported
+        return code
+    except (BrokenPipeError, _ReaderGone):
+        # The reader of stdout stopped (| head): it has what it wanted; nothing to say.
+        _drop_stdout()
+        return ExitCode.OK
+    except OSError as err:  # stdout on a full disk or a failing device
+        _drop_stdout()
+        where = f"{err.filename}: " if err.filename else "stdout: "
+        click.echo(f"{where}error: cannot write: {err.strerror or err}", err=True)
+        return ExitCode.RUNTIME
+
+
+def _dispatch(argv: list[str] | None) -> int:
     try:
         cli.main(args=argv, prog_name="mdl", standalone_mode=False)
     except SystemExit as exc:
         return int(exc.code or 0)
-    except click.exceptions.Abort:
+    except click.exceptions.Abort as exc:
+        # click turns an EOFError into Abort too; only Ctrl-C is an interruption.
+        if isinstance(exc.__context__, EOFError):
+            click.echo("error: unexpected end of input", err=True)
+            return ExitCode.RUNTIME
         click.echo("interrupted", err=True)
         return ExitCode.INTERRUPTED
     except click.ClickException as exc:
@@ -321,6 +357,24 @@ def main(argv: list[str] | None = None, started: float | None = None) -> int:
         click.echo("interrupted", err=True)
         return ExitCode.INTERRUPTED
     return ExitCode.OK
+
+
+def _name_safe_streams() -> None:
+    """A file name that is not UTF-8 reaches Python as surrogates; printed, it must not
+    raise. stdout gives its bytes back as they were (as ls does), stderr escapes them."""
+    for stream, errors in ((sys.stdout, "surrogateescape"), (sys.stderr, "backslashreplace")):
+        try:
+            stream.reconfigure(errors=errors)
+        except (AttributeError, ValueError, io.UnsupportedOperation):  # not a text file (captured, replaced)
+            pass
+
+
+def _drop_stdout() -> None:
+    """Point stdout at the null device, so that the flush at exit fails no more."""
+    try:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    except (OSError, ValueError):  # no file descriptor (captured in tests)
+        pass
 
 
 def entry() -> None:  # the console script

@@ -107,9 +107,7 @@ def graph_cmd(file, horizon, method, seed, max_states, fmt, output, quiet) -> No
             else:
                 nodes, edges = write(machine, sys.stdout)
     except BrokenPipeError:
-        # The reader of stdout stopped (| head): nothing more to say, and nothing to flush.
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        sys.exit(ExitCode.OK)
+        raise  # the reader of stdout stopped (| head): mdl.ui.cli.main ends quietly
     except OSError as err:
         raise click.FileError(output or "<stdout>", hint=err.strerror or str(err)) from None
     if not quiet:

@@ -14,7 +14,7 @@ from pathlib import Path
 import click
 
 from .. import ExitCode, UsageError, load
-from ..base.files import same_file
+from ..base.files import is_regular_or_new, same_file
 
 CONTEXT = {"help_option_names": ["-h", "--help"], "max_content_width": 100}
 
@@ -86,14 +86,29 @@ def plot_to(draw, path: str) -> None:
 
 
 def check_outputs(problem, output: str | None = None, plot: str | None = None) -> None:
-    """Refuse, before any work, a picture that is not .png/.svg and an output that would
-    overwrite the problem or a file it includes (the program would include itself)."""
+    """Refuse, before any work, a picture that is not .png/.svg, an output that is not a
+    regular file, and one that would overwrite the problem or a file it includes (the
+    program would include itself)."""
     if plot is not None and Path(plot).suffix.lower() not in (".png", ".svg"):
         raise click.BadParameter(f"'{plot}': the picture is a .png or .svg file", param_hint="--plot")
     for path, option in ((output, "-o"), (plot, "--plot")):
+        if path is not None and not is_regular_or_new(path):
+            raise click.BadParameter(f"'{path}' is not a regular file (a device or a pipe); mdl writes regular files "
+                                     "only (without -o the program goes to stdout)", param_hint=option)
         for source in problem.model.sources if path is not None else ():
             if same_file(path, source):
                 raise click.BadParameter(f"'{path}' is {source}, which the problem is read from", param_hint=option)
+
+
+def check_includable(file: str) -> None:
+    """A learned program includes its problem by name, in a UTF-8 file: a name that is not
+    UTF-8 (bytes kept as surrogates by Python) cannot be written there."""
+    try:
+        str(Path(file).resolve()).encode("utf-8")  # the include is a path along this one
+    except UnicodeEncodeError:
+        shown = file.encode("utf-8", "surrogateescape").decode("utf-8", "replace")
+        raise click.BadParameter(f"the name '{shown}' is not UTF-8, so the learned program cannot include it; "
+                                 "rename the file (or use --json)", param_hint="FILE") from None
 
 
 def load_program(file: str, name: str | None, modes: str | None):
@@ -131,5 +146,5 @@ def parse_x0(text: str | None, n: int):
     return values
 
 
-__all__ = ["CONTEXT", "POSITIVE", "SEED", "check_outputs", "compile_notices", "learning_options", "load_program",
+__all__ = ["CONTEXT", "POSITIVE", "SEED", "check_includable", "check_outputs", "compile_notices", "learning_options", "load_program",
            "parse_x0", "plot_to"]
