@@ -62,6 +62,7 @@ def module(tmp_path):
     return tmp_path
 
 
+@pytest.mark.slow  # fresh processes
 @pytest.mark.parametrize("damage", ["garbage index", "truncated data", "empty data", "garbage data"])
 def test_a_damaged_cache_entry_is_compiled_again(module, damage):
     cache = module / "cache"
@@ -83,6 +84,7 @@ def test_a_damaged_cache_entry_is_compiled_again(module, damage):
     assert third.returncode == 0 and "damaged" not in third.stderr and third.stdout == again.stdout
 
 
+@pytest.mark.slow  # fresh processes
 def test_no_writable_cache_folder_runs_uncached(tmp_path):
     (tmp_path / "cachedmod.py").write_text(MODULE)
     blocker = tmp_path / "not-a-folder"
@@ -128,6 +130,7 @@ def _run_caller(folder: Path, use_stamp: bool) -> str:
     return done.stdout.strip()
 
 
+@pytest.mark.slow  # fresh processes
 @pytest.mark.parametrize("use_stamp", [True, False])
 def test_an_edit_of_a_callees_file_alone_recompiles_its_callers(tmp_path, use_stamp):
     # numba keeps a caller's machine code while the caller's file is unchanged, with its
