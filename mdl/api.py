@@ -16,6 +16,7 @@ import numpy as np
 
 from .base.errors import MdlError, Span, UsageError
 from .base.stopping import Budget
+from .lang import ast
 from .lang.printer import format_module
 from .model.checker import check
 from .model.ir import Model, ModeModel, ProgramModel
@@ -84,17 +85,27 @@ class Problem:
             self._system = CompiledSystem(self.model)
         return self._system
 
+    def default_program(self) -> ProgramModel | None:
+        """The program to run when none is named: the only one, or else the only one the
+        main file declares itself (a learned program beside its problem's own); None when
+        there is none or the choice is not clear."""
+        m = self.model
+        if len(m.programs) == 1:
+            return next(iter(m.programs.values()))
+        own = [i.name for i in getattr(m.module, "items", ()) if isinstance(i, ast.Program)]
+        return m.programs[own[0]] if len(own) == 1 and own[0] in m.programs else None
+
     def program(self, spec: Program = None, *, label: str = "<modes>") -> ProgramModel | tuple[ModeModel, ...]:
         """The program ``spec`` names.
 
-        ``None``: the file's only program; a name of one of its programs; a mode string
+        ``None``: the ``default_program``; a name of one of its programs; a mode string
         such as ``"(k1, xi1[3]) (k2, xi2[5])"`` (checked against the file, its errors
         pointing into the string, named ``label``); or a sequence of modes.
         """
         m = self.model
         if spec is None:
-            if len(m.programs) == 1:
-                return next(iter(m.programs.values()))
+            if self.default_program() is not None:
+                return self.default_program()
             if not m.programs:
                 raise UsageError(f"{m.file} has no program: give a mode string \"(law, interrupt) ...\" or add one")
             raise UsageError(f"{m.file} has {len(m.programs)} programs; choose one ({', '.join(m.programs)})")
@@ -151,6 +162,13 @@ class Problem:
 
         budget = budget if budget is not None else (Budget(time_limit) if time_limit else None)
         return learn(self.model, horizon, method, seed, max_states, progress, budget, system=self.system)
+
+    def program_name(self, name: str | None = None) -> str:
+        """The name a learned program of this problem gets: ``name`` if the problem does not
+        declare it (UsageError otherwise), else ``best``, or ``best_2``, ... when taken."""
+        from .learn.emit import program_name
+
+        return program_name(self.model.names, name)
 
     def analyse(self, program: Program = None, *, x0=None, radius: float = 1e-3, samples: int = 200,
                 optimality: int = 0, horizon: int | None = None, seed: int | None = None) -> RobustReport:

@@ -160,3 +160,24 @@ def test_a_program_written_through_a_link_includes_the_problem_from_the_links_ta
     assert 'include "../planar.mdl"' in (tmp / "keep" / "best.mdl").read_text()
     code, out, _ = cli(capsys, "run", tmp / "best.mdl", "-q")
     assert code == 0 and "status: ok" in out
+
+
+# ---- the file behind a stream (where `mdl learn > FILE` writes) ------------------------------
+def test_stream_file_names_the_regular_file_a_stream_writes_to(tmp_path):
+    import io
+
+    from mdl.base.files import stream_file
+
+    target = tmp_path / "sub" / "best.mdl"
+    target.parent.mkdir()
+    with open(target, "w") as fh:
+        assert Path(stream_file(fh)).resolve() == target.resolve()
+    with open(target, "a") as fh:
+        os.unlink(target)  # deleted while open: its name no longer leads to it
+        assert stream_file(fh) is None
+    r, w = os.pipe()
+    with os.fdopen(r) as rf, os.fdopen(w, "w") as wf:
+        assert stream_file(wf) is None and stream_file(rf) is None
+    assert stream_file(io.StringIO()) is None
+    with open(os.devnull, "w") as null:
+        assert stream_file(null) is None  # a device

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import re
 from pathlib import Path
 
@@ -129,7 +130,11 @@ def test_output_file_is_the_text_and_nothing_goes_to_stdout(capsys, in_tmp):
     code, out, err = mdl(capsys, "learn", MAZE45, "-q", "-o", "best.mdl")
     assert code == 0 and out == ""
     assert "wrote best.mdl" in err
-    assert (in_tmp / "best.mdl").read_text() == printed
+    # The same text, but for the include: relative to the file's folder, not absolute.
+    target = Path(MAZE45).resolve()
+    relative = Path(os.path.relpath(target, in_tmp)).as_posix()
+    assert f'include "{target.as_posix()}"' in printed
+    assert (in_tmp / "best.mdl").read_text() == printed.replace(target.as_posix(), relative)
     assert sorted(p.name for p in in_tmp.iterdir()) == ["best.mdl"]  # no temporary left
 
 
@@ -182,7 +187,8 @@ def test_same_seed_gives_identical_output(capsys, in_tmp):
         assert code == code2 == 0
         runs.append((out, (in_tmp / f"best{i}.mdl").read_bytes()))
     assert runs[0][0] == runs[1][0]
-    assert runs[0][1] == runs[1][1] == runs[0][0].encode()
+    assert runs[0][1] == runs[1][1]
+    assert runs[0][1].split(b"include")[0] == runs[0][0].encode().split(b"include")[0]  # the header
     first, second = (mdl(capsys, "learn", MAZE45, "--seed", "5", "--json", "-q")[1] for _ in range(2))
     assert first == second
 
@@ -285,3 +291,67 @@ def test_update_budget(capsys, in_tmp):
     assert code == 0 and out2 == out
     code, rec, _ = learn_json(capsys, f)
     assert code == 3 and rec["status"] == "incomplete" and rec["optimal"] is False and rec["updates"] == 100
+
+
+# ---- where the program is saved, and its name (a learned program runs wherever it lands) ----
+def _problem_copy(folder: Path, extra: str = "") -> Path:
+    folder.mkdir()
+    problem = folder / "planar.mdl"
+    problem.write_text(Path(PLANAR).read_text() + extra)
+    return problem
+
+
+def test_a_program_redirected_to_a_file_elsewhere_runs_from_anywhere(capsys, in_tmp):
+    import subprocess
+    import sys
+
+    _problem_copy(in_tmp / "programs")
+    (in_tmp / "elsewhere").mkdir()
+    with open(in_tmp / "elsewhere" / "best.mdl", "w") as out:  # the shell's `> elsewhere/best.mdl`
+        done = subprocess.run([sys.executable, "-m", "mdl", "learn", "programs/planar.mdl", "-N", "2", "-q"],
+                              stdout=out, stderr=subprocess.PIPE, text=True, cwd=in_tmp)
+    assert done.returncode == 0, done.stderr
+    text = (in_tmp / "elsewhere" / "best.mdl").read_text()
+    assert 'include "../programs/planar.mdl"' in text  # from the file's own folder
+    code, out, _ = mdl(capsys, "run", "elsewhere/best.mdl", "-q")
+    assert code == 0 and "status: ok" in out
+    os.chdir("/")
+    assert mdl(capsys, "run", str(in_tmp / "elsewhere" / "best.mdl"), "-q")[0] == 0
+
+
+def test_a_program_whose_destination_is_unknown_includes_an_absolute_path(capsys, in_tmp):
+    problem = _problem_copy(in_tmp / "programs")
+    code, out, _ = mdl(capsys, "learn", "programs/planar.mdl", "-N", "2", "-q")  # stdout: a buffer
+    assert code == 0
+    assert f'include "{problem.resolve().as_posix()}"' in out
+    (in_tmp / "deep" / "er").mkdir(parents=True)
+    saved = in_tmp / "deep" / "er" / "best.mdl"
+    saved.write_text(out)  # as `| tee deep/er/best.mdl` would
+    assert mdl(capsys, "run", str(saved), "-q")[0] == 0
+
+
+def test_a_problem_that_declares_best_gets_the_next_free_name(capsys, in_tmp):
+    _problem_copy(in_tmp / "programs", "\nprogram best = (k1, xi1[1])\nconst best_2 = 1\n")
+    code, out, _ = mdl(capsys, "learn", "programs/planar.mdl", "-q", "-o", "mine.mdl")
+    assert code == 0
+    text = (in_tmp / "mine.mdl").read_text()
+    assert "program best_3 = " in text and "program best " not in text
+    # Two programs now (the problem's and the learned one): `run` takes the file's own.
+    code, out, _ = mdl(capsys, "run", "mine.mdl", "--json")
+    assert code == 0 and json.loads(out)["program"] == program_line(text.replace("best_3", "best"))
+
+
+@pytest.mark.parametrize("name, message", [
+    ("best", "already declares 'best'"), ("k1", "already declares 'k1'"), ("2x", "cannot name a program"),
+    ("law", "cannot name a program"), ("a-b", "cannot name a program"),
+])
+def test_a_name_that_cannot_be_the_programs_is_a_usage_error_before_any_work(capsys, in_tmp, name, message):
+    _problem_copy(in_tmp / "programs", "\nprogram best = (k1, xi1[1])\n")
+    code, out, err = mdl(capsys, "learn", "programs/planar.mdl", "--name", name, "-o", "mine.mdl")
+    assert code == 2 and message in err and "--name" in err
+    assert out == "" and not (in_tmp / "mine.mdl").exists()
+
+
+def test_the_name_option_names_the_program(capsys, in_tmp):
+    code, out, _ = mdl(capsys, "learn", PLANAR, "-q", "--name", "short_run")
+    assert code == 0 and "\nprogram short_run = " in out

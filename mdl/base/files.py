@@ -129,4 +129,40 @@ def same_file(a: str | os.PathLike, b: str | os.PathLike) -> bool:
         return False
 
 
-__all__ = ["NotRegular", "atomic_open", "is_regular_or_new", "render", "replacing", "same_file", "write_atomic"]
+def stream_file(stream) -> str | None:
+    """The path of the regular file that ``stream`` writes to (a shell's ``> file``), or
+    None for a terminal, a pipe, or a stream without a descriptor (a string buffer).
+
+    The kernel knows the name behind a descriptor (``/proc/self/fd`` on Linux,
+    ``F_GETPATH`` on macOS); it is trusted only if that name is still the same file.
+    """
+    try:
+        fd = stream.fileno()
+        here = os.fstat(fd)
+    except (AttributeError, OSError, ValueError):  # io.UnsupportedOperation is both
+        return None
+    if not stat.S_ISREG(here.st_mode):
+        return None
+    names = []
+    for link in (f"/proc/self/fd/{fd}", f"/dev/fd/{fd}"):
+        try:
+            names.append(os.readlink(link))
+        except OSError:
+            pass
+    try:
+        import fcntl
+
+        names.append(os.fsdecode(fcntl.fcntl(fd, fcntl.F_GETPATH, bytes(1024)).rstrip(b"\0")))
+    except (ImportError, AttributeError, OSError, ValueError):
+        pass
+    for name in names:
+        try:
+            if os.path.isabs(name) and os.path.samestat(os.stat(name), here):
+                return name
+        except OSError:
+            continue
+    return None
+
+
+__all__ = ["NotRegular", "atomic_open", "is_regular_or_new", "render", "replacing", "same_file", "stream_file",
+           "write_atomic"]

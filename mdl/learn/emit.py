@@ -1,14 +1,26 @@
-"""A learned program as MDL text: a provenance header, an include, the program."""
+"""A learned program as MDL text: a provenance header, an include, the program.
+
+Where the text lands decides the include: written to a known file, the problem's path is
+relative to that file's folder (so the pair moves together, as includes resolve from the
+including file's folder); written somewhere unknown (a pipe, a terminal, a string in the
+API), the path is absolute, so the text runs wherever it is saved on this machine.
+"""
 
 from __future__ import annotations
 
 import math
 import os
+import re
 from pathlib import Path
 
+from ..base.errors import UsageError
 from ..base.numbers import short
 from ..lang import ast
 from ..lang.printer import format_module
+from ..model.typecheck import BUILTINS, KEYWORDS
+
+DEFAULT_NAME = "best"
+_IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")  # the grammar's NAME
 
 
 def _ref(key: str) -> ast.Ref:
@@ -30,17 +42,37 @@ def program_items(result) -> tuple:
 
 
 def include_path(problem: str, out: str | None) -> str:
-    """The problem's path as the output file will see it (relative to its folder)."""
-    regular = out is not None and (os.path.isfile(out) or not os.path.exists(out))  # not /dev/stdout
-    base = Path(out).resolve().parent if regular else Path.cwd()
-    rel = os.path.relpath(Path(problem).resolve(), base)
-    return Path(rel).as_posix()
+    """The problem's path as the file ``out`` will see it: relative to its folder, or
+    absolute when ``out`` is None or not a regular file (``/dev/stdout``)."""
+    target = Path(problem).resolve()
+    if out is None or not (os.path.isfile(out) or not os.path.exists(out)):
+        return target.as_posix()
+    return Path(os.path.relpath(target, Path(out).resolve().parent)).as_posix()
 
 
-def program_text(result, problem_path: str, out: str | None = None, name: str = "best") -> str:
+def program_name(taken: frozenset[str], requested: str | None = None) -> str:
+    """The learned program's name: ``requested``, which must be a new name, or ``best``,
+    or the first of ``best_2``, ``best_3``, ... that the problem does not declare (a second
+    ``program best`` would not load)."""
+    if requested is not None:
+        if not _IDENTIFIER.match(requested) or requested in KEYWORDS or requested in BUILTINS:
+            raise UsageError(f"'{requested}' cannot name a program: use letters, digits and _, "
+                             "not starting with a digit, and not a keyword")
+        if requested in taken:
+            raise UsageError(f"the problem already declares '{requested}': choose another program name")
+        return requested
+    name, i = DEFAULT_NAME, 1
+    while name in taken:
+        i += 1
+        name = f"{DEFAULT_NAME}_{i}"
+    return name
+
+
+def program_text(result, problem_path: str, out: str | None = None, name: str | None = None) -> str:
     """The text ``mdl learn`` prints for a ``LearnResult``: runnable by ``mdl run`` as it
-    is, and editable."""
+    is, and editable (``out`` and ``name`` as in ``include_path`` and ``program_name``)."""
     r = result
+    name = program_name(r.names, name)
     verdict = "agree: exactly optimal" if r.optimal else "DIFFER: not optimal"
     if r.stopped and math.isnan(r.exact_cost):  # stopped while learning Q: no DP was run
         optimum = "exact optimum not computed (stopped early)"
@@ -61,4 +93,4 @@ def program_text(result, problem_path: str, out: str | None = None, name: str = 
     return format_module(ast.Module((inc, prog)))
 
 
-__all__ = ["program_text"]
+__all__ = ["DEFAULT_NAME", "include_path", "program_name", "program_text"]

@@ -56,10 +56,16 @@ class LearnResult:
     explorer: Explorer | None = dataclasses.field(default=None, compare=False, repr=False)
     layers: Layers | None = dataclasses.field(default=None, compare=False, repr=False)
     solution: object = dataclasses.field(default=None, compare=False, repr=False)  # dp.Solution, or None
+    names: frozenset = dataclasses.field(default=frozenset(), compare=False, repr=False)  # the problem's, for a new name
 
-    def program_text(self, problem: str, out: str | None = None, name: str = "best") -> str:
-        """The MDL text ``mdl learn`` prints: a header, an include of ``problem`` (a path,
-        relative to the folder of ``out`` when the text is written there), the program."""
+    def program_text(self, problem: str, out: str | None = None, name: str | None = None) -> str:
+        """The MDL text ``mdl learn`` prints: a header, an include of ``problem`` and the
+        program.
+
+        The include is relative to the folder of ``out``, the file the text will be written
+        to, or absolute when that is not known (None). The program is called ``name``, a
+        name the problem does not declare (UsageError otherwise), or by default ``best``, or
+        ``best_2``, ... when the problem declares ``best`` already."""
         return emit.program_text(self, problem, out, name)
 
     def to_dict(self) -> dict:
@@ -215,6 +221,7 @@ def learn(
         pairs=_pairs(ex, layers), updates=qr.updates if qr else 0,
         converged=(qr.converged if qr else True) and stop is None, stats=ex.stats, trace=trace,
         stopped=stop.reason if stop is not None else None, explorer=ex, layers=layers, solution=sol,
+        names=model.names,
     )
 
 

@@ -134,6 +134,7 @@ class _Checker(Worlds, Systems, Families):
         return Model(
             name, main.file, system, consts, laws, interrupts, tuple(modes), named, programs, cost,
             learn, simulate, grids, obstacles, main, dict(self.loaded.sources), includes,
+            frozenset(n for n, e in self.names.items() if e.kind != "pending"),
         )
 
     def cost(self) -> CostModel:

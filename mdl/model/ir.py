@@ -292,6 +292,7 @@ class Model:
     module: object = None  # the ast.Module of the main file
     sources: dict[str, str] = field(default_factory=dict)
     includes: tuple[str, ...] = ()  # include statements of the main file, as written
+    names: frozenset[str] = frozenset()  # every name declared, in this file or an included one
 
     def mode_name(self, mode: ModeModel) -> str:
         return mode.name or mode.key

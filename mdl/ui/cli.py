@@ -19,9 +19,9 @@ import click
 # console script (imports included, as a user timing the command sees it), else from main().
 STARTED = time.monotonic()
 
-from .. import ExitCode, MdlError, __version__, load, parse_file
+from .. import ExitCode, MdlError, UsageError, __version__, load, parse_file
 from .. import format as format_module
-from ..base.files import write_atomic
+from ..base.files import stream_file, write_atomic
 from ..base.stopping import INTERRUPTED, Budget, catch_sigint
 from .graph_cmd import graph_cmd
 from .shell import (CONTEXT, POSITIVE, SEED, check_includable, check_outputs, compile_notices, learning_options,
@@ -154,8 +154,9 @@ def fmt_cmd(files: tuple[str, ...], check_only: bool, diff: bool, to_stdout: boo
 def run_cmd(file, program_name, modes, x0, as_json, plot_file, allow_incomplete, time_limit, quiet) -> None:
     """Run a control program on its system and show what happened.
 
-    The program is the only one in FILE, the one named with --program, or an ad-hoc string
-    given with --modes. A table of segments (mode, start, duration, state at the switch,
+    The program is the one named with --program, an ad-hoc string given with --modes, or
+    else the only one in FILE (or the only one FILE declares itself, beside those of the
+    files it includes). A table of segments (mode, start, duration, state at the switch,
     cause, |L_f g|) goes to stderr; the status, final state and cost to stdout. A run that
     ends in chi-infinity (an interrupt that never fires, divergence, NaN) exits 3.
 
@@ -192,12 +193,13 @@ def run_cmd(file, program_name, modes, x0, as_json, plot_file, allow_incomplete,
 @click.option("--time-limit", type=POSITIVE, metavar="SECONDS",
               help="Stop after this much wall-clock time.")
 @click.option("-o", "--output", type=click.Path(dir_okay=False), help="Write the program here (atomically).")
+@click.option("--name", metavar="NAME", help="Call the program NAME (default: best, or best_2, ... if FILE has one).")
 @click.option("--plot", "plot_file", type=click.Path(dir_okay=False), help="Draw the learned program's run.")
 @click.option("--stats", is_flag=True, help="A table of states per depth, merges, no-ops, chi-infinity, times.")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead of program text.")
 @click.option("--allow-incomplete", is_flag=True, help="Exit 0 even when learning did not converge.")
 @click.option("-q", "--quiet", is_flag=True, help="No progress bar.")
-def learn_cmd(file, horizon, method, seed, max_states, time_limit, output, plot_file, stats, as_json,
+def learn_cmd(file, horizon, method, seed, max_states, time_limit, output, name, plot_file, stats, as_json,
               allow_incomplete, quiet):
     """Learn the optimal control program and print it as MDL text.
 
@@ -205,7 +207,9 @@ def learn_cmd(file, horizon, method, seed, max_states, time_limit, output, plot_
     best mode string by Q-learning with simultaneous exploration (--method q, the paper's
     algorithm) or exact dynamic programming (--method dp), and checks the result against
     the exact optimum. The output starts with a comment header of provenance and runs
-    as it is with `mdl run`.
+    as it is with `mdl run`, wherever it is saved: its include of FILE is relative to the
+    folder of the file it is written to (-o, or stdout redirected to a file), absolute when
+    that is not known (a pipe, a terminal).
 
     Stopped early by --max-states, --time-limit or Ctrl-C, it prints the best program
     found so far, marked INCOMPLETE, and exits 3 (130 for Ctrl-C, which writes no -o file).
@@ -222,6 +226,10 @@ def learn_cmd(file, horizon, method, seed, max_states, time_limit, output, plot_
     check_outputs(problem, output, plot_file)
     if not as_json:
         check_includable(file)
+    try:
+        name = problem.program_name(name)
+    except UsageError as err:
+        raise click.BadParameter(err.message, param_hint="--name") from None
     progress = None if quiet else report.Progress()
     budget = Budget(time_limit, start=STARTED)
     settings = dict(horizon=horizon, method=method, seed=seed, max_states=max_states, budget=budget)
@@ -241,7 +249,7 @@ def learn_cmd(file, horizon, method, seed, max_states, time_limit, output, plot_
         # The best program so far goes to stdout only: an -o file is a finished result,
         # and an interrupted run must not leave one behind (nor a partial one).
         output = None
-    text = result.program_text(file, output)
+    text = result.program_text(file, output or stream_file(sys.stdout), name)
     if output:
         try:
             write_atomic(output, text)

@@ -112,12 +112,13 @@ def check_includable(file: str) -> None:
 
 
 def load_program(file: str, name: str | None, modes: str | None):
-    """(problem, program) for run and robust: --modes, --program NAME, or the only one."""
+    """(problem, program) for run and robust: --modes, --program NAME, or the problem's
+    default program (the only one, or the only one the file declares itself)."""
     if modes is not None and name is not None:
         raise click.UsageError("give either --program or --modes, not both")
     problem = load(Path(file))
     model = problem.model
-    if modes is None and name is None and len(model.programs) != 1:
+    if modes is None and name is None and problem.default_program() is None:
         if not model.programs:
             raise click.UsageError(f"{model.file} has no program: give --modes \"(law, interrupt) ...\" or add one")
         raise click.UsageError(f"{model.file} has {len(model.programs)} programs; choose one with --program "
