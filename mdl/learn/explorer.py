@@ -222,6 +222,8 @@ class Explorer:
     def ensure(self, xids: np.ndarray, progress=None, budget: Budget | None = None) -> None:
         """Integrate every mode from the given distinct states that has not been yet.
 
+        ``progress(done, total)`` after each chunk: states expanded so far of those to do.
+
         ``budget`` is checked before each chunk; a stop raises ``Stopped`` with every
         finished chunk stored, so the graph explored so far stays consistent.
         """
@@ -232,6 +234,9 @@ class Explorer:
         step = max(1, (CHUNK if affine else CHUNK_RK) // self.A)
         chunks = [todo[i:i + step] for i in range(0, todo.size, step)]
         pool = self._workers(todo.size * self.A)
+        done = 0
+        if progress is not None:
+            progress(0, todo.size)  # a depth begins
         if pool is not None:
             # Each row's result does not depend on the other rows of its batch, so
             # splitting a frontier between processes changes nothing but the time.
@@ -243,8 +248,9 @@ class Explorer:
                 parts = [c for c in np.array_split(chunk, self._nworkers) if c.size]
                 for part, exp in zip(parts, pool.map(_expand_in_worker, [self.index.xs[c] for c in parts])):
                     self._store(part, exp)
+                    done += part.size
                     if progress is not None:
-                        progress(part.size)
+                        progress(done, todo.size)
                 self._last_chunk = time.perf_counter() - t0
             return
         for chunk in chunks:
@@ -254,8 +260,9 @@ class Explorer:
             exp = expand_chunk(self.system, self.index.xs[chunk], modes, self.sim)
             self._store(chunk, exp)
             self._last_chunk = time.perf_counter() - t0
+            done += chunk.size
             if progress is not None:
-                progress(chunk.size)
+                progress(done, todo.size)
 
     # Seconds of exact DP per (node, mode) pair, measured here: what stopping must leave
     # for the wrap-up after exploration stops, so that --time-limit is kept.
@@ -327,6 +334,9 @@ class Layers:
 def explore(ex: Explorer, horizon: int, progress=None, prune=None, budget: Budget | None = None) -> Layers:
     """Breadth-first: expand each whole frontier by all modes in batched calls.
 
+    ``progress(done, total, depth)`` after each batch: frontier states expanded at the
+    depth being built (1 to ``horizon``).
+
     ``prune`` (optional) maps (depth, xids of the whole layer, ends) to a keep-mask, for
     bound pruning; ``ends`` marks the goal nodes, which end their program.  The layers
     finished so far are kept in ``ex.layers``, for ``partial_layers`` after a stop.
@@ -345,7 +355,8 @@ def explore(ex: Explorer, horizon: int, progress=None, prune=None, budget: Budge
             keep &= bound
         frontier = layer[keep]
         ex.frontier = frontier
-        ex.ensure(frontier, progress, budget)
+        tick = None if progress is None else (lambda done, total, depth=k + 1: progress(done, total, depth))
+        ex.ensure(frontier, tick, budget)
         nxt = ex.table.next[frontier].ravel()
         layers.append(np.unique(nxt[nxt >= 0]))
         ex.frontier = None

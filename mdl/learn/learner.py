@@ -22,6 +22,7 @@ from ..sim.system import CompiledSystem
 from . import emit
 from .dp import solve
 from .explorer import Explorer, Layers, StateLimit, Stats, explore, partial_layers
+from .progress import Tick
 from .qlearn import q_learn, q_program
 
 
@@ -175,7 +176,8 @@ def learn(
     horizon, method, seed, max_states : optional
         Override the file's ``learn { }`` settings.
     progress : callable, optional
-        ``progress(phase, done, total)`` for a progress display.
+        ``progress(phase, done, tick)`` after each batch, for a progress display: phase
+        ``"explore"`` or ``"learn"``, ``tick`` a ``Tick`` (depth k of N, states, pairs).
     budget : Budget, optional
         A wall-clock limit and Ctrl-C flag, checked between batches.  When it stops the
         work, or the state limit is passed, the result is marked incomplete (``stopped``
@@ -265,10 +267,16 @@ def _search(ex: Explorer, s, report, prune, budget):
     qr = stop = None
     t0 = time.perf_counter()
     try:
-        layers: Layers = explore(ex, s.horizon, lambda done: report("explore", done, None), prune, budget)
+        def explored(done, total, depth):
+            report("explore", done, Tick("explore", done, total, depth, s.horizon, ex.size, ex.stats.integrated, 0, ex.A))
+
+        def learned(done, nodes):
+            report("learn", done, Tick("learn", done, 0, 0, s.horizon, ex.size, ex.stats.integrated, nodes, ex.A))
+
+        layers: Layers = explore(ex, s.horizon, explored, prune, budget)
         if s.method == "q":
             rng = np.random.default_rng(s.seed)
-            qr = q_learn(ex, s.horizon, rng, lambda done, nodes: report("learn", done, nodes), budget)
+            qr = q_learn(ex, s.horizon, rng, learned, budget)
             ex.stats.seconds["learn"] = qr.seconds
     except (Stopped, StateLimit) as err:
         # Exploration was cut short: the best program is the exact optimum over the part

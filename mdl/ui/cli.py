@@ -7,8 +7,6 @@ stdout, tables, progress and diagnostics on stderr.  Exit codes are ``mdl.ExitCo
 from __future__ import annotations
 
 import difflib
-import io
-import os
 import sys
 import time
 from pathlib import Path
@@ -23,7 +21,9 @@ from .. import ExitCode, MdlError, UsageError, __version__, load, parse_file
 from .. import format as format_module
 from ..base.files import stream_file, write_atomic
 from ..base.stopping import INTERRUPTED, Budget, catch_sigint
+from . import streams
 from .graph_cmd import graph_cmd
+from .streams import Group, ReaderGone, drop_stdout
 from .shell import (CONTEXT, POSITIVE, SEED, check_includable, check_outputs, compile_notices, learning_options,
                     load_program, parse_x0, plot_to)
 
@@ -32,19 +32,7 @@ def _report(err: MdlError) -> None:
     click.echo(err.render(), err=True)
 
 
-class _ReaderGone(Exception):
-    """stdout's reader closed the pipe (``| head``); click would make it exit 1, bad input."""
-
-
-class _Group(click.Group):
-    def invoke(self, ctx):
-        try:
-            return super().invoke(ctx)
-        except BrokenPipeError as err:
-            raise _ReaderGone() from err
-
-
-@click.group(cls=_Group, context_settings=CONTEXT)
+@click.group(cls=Group, context_settings=CONTEXT)
 @click.version_option(__version__, "--version", prog_name="mdl")
 def cli() -> None:
     """Learn optimal multi-modal control programs.
@@ -150,7 +138,8 @@ def fmt_cmd(files: tuple[str, ...], check_only: bool, diff: bool, to_stdout: boo
 @click.option("--allow-incomplete", is_flag=True, help="Exit 0 even when the run ends in chi-infinity.")
 @click.option("--time-limit", type=POSITIVE, metavar="SECONDS",
               help="Stop the run after this much wall-clock time (cause: deadline).")
-@click.option("-q", "--quiet", is_flag=True, help="No table on stderr.")
+@click.option("-q", "--quiet", is_flag=True,
+              help="No table, warnings or compile notice on stderr (errors and 'incomplete' still).")
 def run_cmd(file, program_name, modes, x0, as_json, plot_file, allow_incomplete, time_limit, quiet) -> None:
     """Run a control program on its system and show what happened.
 
@@ -198,7 +187,8 @@ def run_cmd(file, program_name, modes, x0, as_json, plot_file, allow_incomplete,
 @click.option("--stats", is_flag=True, help="A table of states per depth, merges, no-ops, chi-infinity, times.")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead of program text.")
 @click.option("--allow-incomplete", is_flag=True, help="Exit 0 even when learning did not converge.")
-@click.option("-q", "--quiet", is_flag=True, help="No progress bar.")
+@click.option("-q", "--quiet", is_flag=True,
+              help="No progress, summary line or compile notice on stderr (errors, 'wrote' and 'incomplete' still).")
 def learn_cmd(file, horizon, method, seed, max_states, time_limit, output, name, plot_file, stats, as_json,
               allow_incomplete, quiet):
     """Learn the optimal control program and print it as MDL text.
@@ -290,7 +280,8 @@ def learn_cmd(file, horizon, method, seed, max_states, time_limit, output, name,
 @click.option("--seed", type=SEED, help="Seed of the random generator (default: learn.seed).")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object on stdout (schema in the README).")
 @click.option("--plot", "plot_file", type=click.Path(dir_okay=False), help="Draw final states vs. the prediction.")
-def robust_cmd(file, program_name, modes, x0, radius, samples, opt_samples, horizon, seed, as_json, plot_file):
+@click.option("-q", "--quiet", is_flag=True, help="No warnings or compile notice on stderr (errors and 'wrote' still).")
+def robust_cmd(file, program_name, modes, x0, radius, samples, opt_samples, horizon, seed, as_json, plot_file, quiet):
     """Appendix A: how the final state of a program depends on its start.
 
     Computes the sensitivity dx_f/dx0 through every switch (flow Jacobians composed with
@@ -306,14 +297,14 @@ def robust_cmd(file, program_name, modes, x0, radius, samples, opt_samples, hori
     from ..plot.robust import plot_robust
     from .report import robust_text
 
-    compile_notices(True)
+    compile_notices(not quiet)
     problem, program = load_program(file, program_name, modes)
     check_outputs(problem, plot=plot_file)
     start = parse_x0(x0, problem.model.system.n)
     result = problem.analyse(program, x0=start, radius=radius, samples=samples, optimality=opt_samples,
                              horizon=horizon, seed=seed)
     click.echo(result.to_json() if as_json else robust_text(result), nl=as_json)
-    for w in result.warnings:
+    for w in () if quiet else result.warnings:
         click.echo(f"warning: {w}", err=True)
     if plot_file:
         plot_to(lambda path: plot_robust(problem.model, result, path, system=problem.system), plot_file)
@@ -327,17 +318,17 @@ def main(argv: list[str] | None = None, started: float | None = None) -> int:
     """Run the command line; return the exit code instead of exiting."""
     global STARTED
     STARTED = time.monotonic() if started is None else started
-    _name_safe_streams()
+    streams.install()
     try:
         code = _dispatch(argv)
         sys.stdout.flush()  # here, not at exit: a full disk or a closed pipe is reported
         return code
-    except (BrokenPipeError, _ReaderGone):
+    except (BrokenPipeError, ReaderGone):
         # The reader of stdout stopped (| head): it has what it wanted; nothing to say.
-        _drop_stdout()
+        drop_stdout()
         return ExitCode.OK
     except OSError as err:  # stdout on a full disk or a failing device
-        _drop_stdout()
+        drop_stdout()
         where = f"{err.filename}: " if err.filename else "stdout: "
         click.echo(f"{where}error: cannot write: {err.strerror or err}", err=True)
         return ExitCode.RUNTIME
@@ -365,24 +356,6 @@ def _dispatch(argv: list[str] | None) -> int:
         click.echo("interrupted", err=True)
         return ExitCode.INTERRUPTED
     return ExitCode.OK
-
-
-def _name_safe_streams() -> None:
-    """A file name that is not UTF-8 reaches Python as surrogates; printed, it must not
-    raise. stdout gives its bytes back as they were (as ls does), stderr escapes them."""
-    for stream, errors in ((sys.stdout, "surrogateescape"), (sys.stderr, "backslashreplace")):
-        try:
-            stream.reconfigure(errors=errors)
-        except (AttributeError, ValueError, io.UnsupportedOperation):  # not a text file (captured, replaced)
-            pass
-
-
-def _drop_stdout() -> None:
-    """Point stdout at the null device, so that the flush at exit fails no more."""
-    try:
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-    except (OSError, ValueError):  # no file descriptor (captured in tests)
-        pass
 
 
 def entry() -> None:  # the console script

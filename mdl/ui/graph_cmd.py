@@ -105,9 +105,10 @@ def graph_cmd(file, horizon, method, seed, max_states, fmt, output, quiet) -> No
                 with atomic_open(output) as fh:
                     nodes, edges = write(machine, fh)
             else:
-                nodes, edges = write(machine, sys.stdout)
+                nodes, edges = write(machine, _UntilReaderGone(sys.stdout))
     except BrokenPipeError:
-        raise  # the reader of stdout stopped (| head): mdl.ui.cli.main ends quietly
+        # The reader of stdout stopped (| head): no more to write; the code is the work's.
+        sys.exit(ExitCode.RUNTIME if result.stopped is not None else ExitCode.OK)
     except OSError as err:
         raise click.FileError(output or "<stdout>", hint=err.strerror or str(err)) from None
     if not quiet:
@@ -118,6 +119,21 @@ def graph_cmd(file, horizon, method, seed, max_states, fmt, output, quiet) -> No
         click.echo(f"incomplete: {result.message}; the graph is the part explored", err=True)
         sys.exit(ExitCode.RUNTIME)
     sys.exit(ExitCode.OK)
+
+
+class _UntilReaderGone:
+    """A stream for the graph writers that ends a streamed graph once stdout's reader has
+    gone (mdl.ui.cli's stdout then swallows the rest): a million nodes need not be written
+    to the null device."""
+
+    def __init__(self, stream):
+        self._stream = stream
+
+    def write(self, text: str) -> int:
+        n = self._stream.write(text)
+        if getattr(self._stream, "gone", False):
+            raise BrokenPipeError("stdout's reader has gone")
+        return n
 
 
 __all__ = ["draw", "graph_cmd", "output_format"]

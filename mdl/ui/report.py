@@ -8,9 +8,12 @@ from __future__ import annotations
 
 import math
 import sys
+import time
 from typing import TYPE_CHECKING
 
+from rich import box
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 
 from ..base.numbers import short, vec
@@ -23,24 +26,74 @@ if TYPE_CHECKING:
 stderr = Console(stderr=True, highlight=False, width=None if sys.stderr.isatty() else 140)
 
 
-def trace_table(trace: Trace) -> Table:
-    table = Table(title="segments", title_justify="left", show_lines=False)
-    for col in ("#", "mode", "start", "duration", "state at switch", "cause", "|L_f g|", "cost"):
-        table.add_column(col, justify="right" if col not in ("mode", "cause", "state at switch") else "left",
-                         no_wrap=True)
-    for i, s in enumerate(trace.segments, start=1):
-        rate = "-" if math.isnan(s.rate) else short(abs(s.rate), 3)
-        cause = f"{s.cause}, grazing" if s.grazing else s.cause
-        table.add_row(str(i), s.mode, short(s.start_time), short(s.duration), vec(s.state), cause, rate, short(s.cost))
+_SEGMENT_COLUMNS = ("#", "mode", "start", "duration", "state at switch", "cause", "|L_f g|", "cost")
+_SHRINK = ("state at switch", "mode", "cause")  # wrapped at their spaces, in this order
+_GAP = 2  # spaces between columns (no borders: 80 columns hold a 3-state system's table)
+
+
+def _segment_cells(i: int, s) -> tuple[str, ...]:
+    rate = "-" if math.isnan(s.rate) else short(abs(s.rate), 3)
+    cause = f"{s.cause}, grazing" if s.grazing else s.cause
+    return (str(i), s.mode, short(s.start_time), short(s.duration), vec(s.state), cause, rate, short(s.cost))
+
+
+def segment_widths(rows: list[tuple[str, ...]], width: int) -> list[int] | None:
+    """Column widths that fit ``width``: numbers whole, and the state, then the mode, then
+    the cause narrowed (they wrap at spaces) as far as their longest word; None when even
+    that does not fit."""
+    cells = [[r[j] for r in rows] + [col] for j, col in enumerate(_SEGMENT_COLUMNS)]
+    widths = [max(map(len, c)) for c in cells]
+    over = sum(widths) + _GAP * (len(widths) - 1) - width
+    for col in _SHRINK:
+        if over <= 0:
+            break
+        j = _SEGMENT_COLUMNS.index(col)
+        word = max(len(w) for c in cells[j] for w in c.split())
+        cut = min(over, widths[j] - word)
+        widths[j] -= cut
+        over -= cut
+    return widths if over <= 0 else None
+
+
+def trace_table(trace: Trace, width: int = 80) -> Table | None:
+    """The segments of a run, one row each, in ``width`` columns; numbers are never cut
+    (rich would end them in an ellipsis) and text wraps at its spaces. None when the
+    table cannot fit: see ``trace_records``."""
+    rows = [_segment_cells(i, s) for i, s in enumerate(trace.segments, start=1)]
+    widths = segment_widths(rows, width)
+    if widths is None:
+        return None
+    table = Table(title="segments", title_justify="left", box=box.SIMPLE_HEAD, show_edge=False, pad_edge=False,
+                  padding=(0, _GAP // 2), collapse_padding=True)
+    for col, w in zip(_SEGMENT_COLUMNS, widths):
+        text = col in _SHRINK
+        table.add_column(col, justify="left" if text else "right", width=w, no_wrap=not text, overflow="fold")
+    for r in rows:
+        table.add_row(*r)
     return table
 
 
+def trace_records(trace: Trace) -> str:
+    """The segments as records of ``name: value`` lines, for a terminal too narrow for the
+    table (every number still whole)."""
+    out = []
+    for i, s in enumerate(trace.segments, start=1):
+        cells = dict(zip(_SEGMENT_COLUMNS, _segment_cells(i, s)))
+        out.append(f"segment {i}: {cells['mode']}")
+        out += [f"  {col}: {cells[col]}" for col in _SEGMENT_COLUMNS[2:]]
+    return "\n".join(out)
+
+
 def print_trace(trace: Trace) -> None:
-    stderr.print(trace_table(trace))
+    table = trace_table(trace, stderr.width)
+    if table is None:
+        stderr.print(trace_records(trace), markup=False, highlight=False)
+    else:
+        stderr.print(table)
     for w in trace.warnings:
-        stderr.print(f"[yellow]warning:[/] {w}")
+        stderr.print(f"[yellow]warning:[/] {escape(w)}", soft_wrap=True)  # one line each, for grep
     if trace.status == "incomplete":
-        stderr.print(f"[red]incomplete:[/] {trace.message}")
+        stderr.print(f"[red]incomplete:[/] {escape(trace.message)}", soft_wrap=True)
 
 
 def trace_summary(trace: Trace) -> str:
@@ -52,38 +105,87 @@ def trace_summary(trace: Trace) -> str:
     )
 
 
+active = None  # the Progress on screen, which shows the compile notice while it lasts
+
+
 class Progress:
-    """A rich progress display on stderr for the phases of ``learn``."""
+    """The live display of ``learn`` on a terminal's stderr: depth k of N, states, pairs/s
+    and the time left at this depth, and a line while the simulation core compiles.
+
+    A Tick comes after each batch; rates are measured here, from the pairs integrated
+    between ticks (the first batch of a depth after a compile would skew a mean).
+    """
 
     def __init__(self):
-        from rich.progress import BarColumn, TextColumn, TimeElapsedColumn
+        from rich.progress import BarColumn, SpinnerColumn, TextColumn, TimeElapsedColumn
         from rich.progress import Progress as RichProgress
 
         self._bar = RichProgress(
-            TextColumn("{task.description}"), BarColumn(), TextColumn("{task.fields[info]}"),
-            TimeElapsedColumn(), console=stderr, transient=True,
+            SpinnerColumn(), BarColumn(bar_width=10), TextColumn("{task.fields[info]}"), TimeElapsedColumn(),
+            console=stderr, transient=True,
+            disable=not stderr.is_terminal,  # a log file gets the summary, not frames of a bar
         )
         self._tasks: dict[str, int] = {}
-        self._done: dict[str, int] = {}
+        self._since: tuple[float, int] | None = None  # (time, pairs) at the last rate sample
+        self._rate = math.nan  # pairs/s
 
     def __enter__(self):
+        global active
         self._bar.__enter__()
+        active = self
         return self
 
     def __exit__(self, *exc):
+        global active
+        active = None
+        self.note(None)
         return self._bar.__exit__(*exc)
 
-    def update(self, phase: str, done: int, extra) -> None:
-        if phase not in self._tasks:
-            self._tasks[phase] = self._bar.add_task(phase, total=None, info="")
-            self._done[phase] = 0
+    def _task(self, key: str, description: str) -> int:
+        if key not in self._tasks:
+            self._tasks[key] = self._bar.add_task(description, total=None, info="")
+        return self._tasks[key]
+
+    def note(self, text: str | None) -> None:
+        """Show ``text`` (a compile under way) as a line of its own; None clears it."""
+        if text is None:
+            if "note" in self._tasks:
+                self._bar.remove_task(self._tasks.pop("note"))
+            return
+        self._bar.update(self._task("note", "compile"), info=text)
+
+    def update(self, phase: str, done: int, tick) -> None:
+        self.note(None)
+        now = time.perf_counter()
+        if self._since is None:
+            self._since = (now, tick.pairs)
+        elif now - self._since[0] > 0.25:  # a rate over a quarter second at least
+            self._rate = (tick.pairs - self._since[1]) / (now - self._since[0])
+            self._since = (now, tick.pairs)
         if phase == "explore":
-            self._done[phase] += done
-            info = f"{self._done[phase]} states expanded"
+            left = (tick.total - done) * tick.modes  # pairs still to integrate at this depth
+            eta = f" · ~{_seconds(left / self._rate)} left" if left and self._rate > 0 else ""
+            # Short enough for 80 columns with the bar (this depth's frontier) and the clock.
+            info = f"depth {tick.depth} of {tick.horizon} · {_count(tick.states)} states · {_count(self._rate)} pairs/s{eta}"
+            self._bar.update(self._task("explore", "explore"), total=max(1, tick.total), completed=done, info=info)
         else:
-            self._done[phase] = done
-            info = f"{done} updates, {extra} nodes"
-        self._bar.update(self._tasks[phase], completed=self._done[phase], info=info)
+            info = f"Q-learning · {_count(done)} updates over {_count(tick.nodes)} nodes"
+            self._bar.update(self._task("learn", "learn"), total=None, completed=done, info=info)
+
+
+def _count(x: float) -> str:
+    """3 significant digits at most: 987, 9.75k, 194k, 1.19M (a live display, not a record)."""
+    if not math.isfinite(x):
+        return "-"
+    for scale, unit in ((1e9, "G"), (1e6, "M"), (1e3, "k")):
+        if x >= scale:
+            v = x / scale
+            return f"{v:.3g}{unit}" if v < 100 else f"{v:.0f}{unit}"
+    return f"{x:.0f}"
+
+
+def _seconds(t: float) -> str:
+    return "<1 s" if t < 1 else f"{t:.0f} s" if t < 120 else f"{t / 60:.0f} min"
 
 
 def print_learn_stats(result) -> None:
@@ -117,8 +219,20 @@ def print_learn_summary(result) -> None:
         verdict = f"[red]stopped early ({r.stopped.replace('_', ' ')})[/], not verified"
     stderr.print(
         f"{r.method}: cost {short(r.cost, 10)} (learned {short(r.learned_cost, 10)}, exact optimum "
-        f"{short(r.exact_cost, 10)}): {verdict}; {len(r.program)} modes, {r.distinct} distinct states"
+        f"{short(r.exact_cost, 10)}): {verdict}; {len(r.program)} modes, {r.distinct} distinct states",
+        soft_wrap=True,  # one line, however long: a terminal wraps it, a log keeps it whole
     )
+
+
+def aligned(header: tuple[str, ...], rows: list[tuple[str, ...]], left: tuple[int, ...] = ()) -> list[str]:
+    """Plain text columns for stdout (no colour, no box): numbers right-aligned, the
+    columns in ``left`` left-aligned, two spaces between, the header above."""
+    widths = [max(len(c) for c in col) for col in zip(header, *rows)]
+
+    def line(cells):
+        return "  ".join(c.ljust(w) if j in left else c.rjust(w) for j, (c, w) in enumerate(zip(cells, widths)))
+
+    return [line(header).rstrip()] + [line(r).rstrip() for r in rows]
 
 
 def robust_text(report: RobustReport) -> str:
@@ -129,15 +243,17 @@ def robust_text(report: RobustReport) -> str:
            f"final state: {vec(s.final_state)}", "sensitivity dx_f/dx0:"]
     out += [f"  {vec(row)}" for row in s.matrix]
     out.append(f"singular values: {vec(s.singular_values)}")
-    out.append("switch  mode  tau  L_f g  margin  flip radius")
-    out += [f"  {w.index}  {w.mode}  {short(w.tau)}  {short(w.rate, 3)}  {short(w.transversality, 3)}  "
-            f"{short(w.flip_radius, 3)}" + ("  (no-op)" if w.cause == "noop" else "") for w in s.switches]
+    rows = [(str(w.index), w.mode, short(w.tau), short(w.rate, 3), short(w.transversality, 3),
+             short(w.flip_radius, 3) + ("  (no-op)" if w.cause == "noop" else "")) for w in s.switches]
+    out += aligned(("switch", "mode", "tau", "L_f g", "margin", "flip radius"), rows, left=(1,))
     mc = report.monte_carlo
     if mc is not None:
-        out.append(f"monte carlo: {mc.samples} starts, {mc.distribution} of radius {short(mc.radius)}: spread mean "
-                   f"{short(mc.spread_mean)}, max {short(mc.spread_max)} (linear model max {short(mc.linear_max)}); "
-                   f"prediction error mean {short(mc.error_mean)}, max {short(mc.error_max)}; relative error "
-                   f"{short(mc.relative_error, 3)}; chi-infinity {mc.chi}; other no-op pattern {mc.changed}")
+        out += [f"monte carlo: {mc.samples} starts, {mc.distribution} of radius {short(mc.radius)}",
+                f"  spread mean {short(mc.spread_mean)}, max {short(mc.spread_max)} "
+                f"(linear model max {short(mc.linear_max)})",
+                f"  prediction error mean {short(mc.error_mean)}, max {short(mc.error_max)}; relative error "
+                f"{short(mc.relative_error, 3)}",
+                f"  chi-infinity {mc.chi}; other no-op pattern {mc.changed}"]
     op = report.optimality
     if op is not None:
         bound = "at least " if op.censored else ""

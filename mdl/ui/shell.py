@@ -61,6 +61,9 @@ class _Notices(logging.Handler):
 
     def emit(self, record: logging.LogRecord) -> None:
         click.echo(f"mdl: {record.getMessage()}", err=True)
+        report = sys.modules.get("mdl.ui.report")  # a progress display, if one is on screen
+        if report is not None and report.active is not None and record.getMessage().startswith("compiling"):
+            report.active.note("waiting for the simulation core to compile (once)")
 
 
 _NOTICES = _Notices()
