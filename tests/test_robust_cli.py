@@ -58,3 +58,25 @@ def test_a_program_ending_in_chi_infinity_is_refused(capsys):
     _, err = capsys.readouterr()
     assert code == 3
     assert "chi" in err.lower() and "Traceback" not in err
+
+
+def test_the_readme_documents_every_key_of_the_robust_record(capsys):
+    import re
+
+    readme = (Path(__file__).resolve().parent.parent / "README.md").read_text(encoding="utf-8")
+    table = readme.split("`mdl robust --json` prints one object:", 1)[1].split("\n\n", 2)[1]
+    rows = {}
+    for line in table.splitlines()[2:]:
+        key, what = line.strip("|").split("|", 1)
+        for k in re.findall(r"`(\w+)`", key):
+            rows[k] = what
+    program = Path(__file__).resolve().parent.parent / "programs" / "planar.mdl"
+    assert main(["robust", str(program), "--modes", "(k2, xi2[3]) (k1, xi1[3])", "--samples", "4",
+                 "--optimality", "1", "--json", "-q"]) == 0
+    record = json.loads(capsys.readouterr().out)
+    assert set(record) == set(rows)
+    for part in ("monte_carlo", "optimality"):
+        documented = set(re.findall(r"`(\w+)`", rows[part])) - {"null", "ball", "ok", "not_optimal"}
+        assert set(record[part]) == documented, part
+    documented = set(re.findall(r"`(\w+)`", rows["margins"])) - {"interrupt", "noop", "null"}
+    assert set(record["margins"][0]) == documented

@@ -189,3 +189,52 @@ def test_a_reader_that_goes_away_leaves_the_code_of_the_work_done(tmp_path):
     assert code == 1 and "bad.mdl:1:6: error:" in err and "Traceback" not in err  # the bad file still counts
     code, err = _piped("check", *many)
     assert code == 0 and err == ""
+
+
+# ---- every --help example runs as written ----------------------------------------------------
+def _examples() -> list[tuple[str, str]]:
+    """(command, example line) of every command's --help, as a user would copy them."""
+    from mdl.ui.cli import cli
+
+    found = []
+    for name in [None, *sorted(cli.commands)]:
+        args = ["--help"] if name is None else [name, "--help"]
+        done = subprocess.run([sys.executable, "-m", "mdl", *args], capture_output=True, text=True)
+        block = done.stdout.split("Example:", 1)[1].split("\n\n", 1)[0] if "Example:" in done.stdout else ""
+        found += [(name or "mdl", line.split("  #")[0].strip()) for line in block.splitlines() if line.strip()]
+    return found
+
+
+@pytest.mark.slow  # a dozen fresh processes
+def test_every_help_example_runs_as_written(tmp_path):
+    import os
+    import shutil
+
+    examples = _examples()
+    commands = {c for c, _ in examples}
+    assert {"mdl", "check", "fmt", "run", "learn", "robust", "graph"} <= commands  # each has one
+    bin_dir = Path(sys.executable).parent  # where pip put the mdl script
+    env = dict(os.environ, PATH=f"{bin_dir}{os.pathsep}{os.environ.get('PATH', '')}")
+    for command, line in examples:
+        if ".png" in line and "graph" in line and shutil.which("dot") is None:
+            continue  # Graphviz draws the machine; without it mdl says so (tested in test_graph)
+        work = tmp_path / f"{command}-{abs(hash(line))}"
+        shutil.copytree(PROGRAMS, work / "programs")
+        done = subprocess.run(["bash", "-c", line], cwd=work, env=env, capture_output=True, text=True)
+        assert done.returncode == 0, f"mdl {command} --help: {line}\n{done.stderr}"
+        assert "Traceback" not in done.stderr
+
+
+def test_python_dash_m_mdl_and_shell_completion_work_as_the_readme_says():
+    import os
+
+    done = subprocess.run([sys.executable, "-m", "mdl", "--version"], capture_output=True, text=True)
+    assert done.returncode == 0 and done.stdout.startswith("mdl, version ")
+    env = dict(os.environ, COMP_WORDS="mdl le", COMP_CWORD="1", _MDL_COMPLETE="bash_complete")
+    done = subprocess.run([sys.executable, "-c", "from mdl.ui.cli import entry; entry()"], env=env,
+                          capture_output=True, text=True)
+    assert done.stdout.split() == ["plain,learn"]
+    env["_MDL_COMPLETE"] = "bash_source"
+    done = subprocess.run([sys.executable, "-c", "from mdl.ui.cli import entry; entry()"], env=env,
+                          capture_output=True, text=True)
+    assert "_mdl_completion()" in done.stdout and "complete -o nosort -F _mdl_completion" in done.stdout

@@ -151,7 +151,7 @@ def run_cmd(file, program_name, modes, x0, as_json, plot_file, allow_incomplete,
 
     \b
     Example:
-      mdl run programs/planar_best.mdl --plot run.png
+      mdl learn programs/planar.mdl -o best.mdl && mdl run best.mdl --plot run.png
       mdl run programs/planar.mdl --modes "(k2, xi2[3]) (k1, xi1[3])" --json
     """
     from . import report
