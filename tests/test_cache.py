@@ -144,3 +144,19 @@ def test_an_edit_of_a_callees_file_alone_recompiles_its_callers(tmp_path, use_st
     os.utime(tmp_path / "calleemod.py", ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))
     # With the stamp, the new code; without it, numba's cache gives the old (the hazard).
     assert _run_caller(tmp_path, use_stamp) == ("18.0" if use_stamp else "15.0")
+
+
+def test_the_grammars_parse_tables_are_kept_and_a_damaged_copy_is_rebuilt(tmp_path, monkeypatch):
+    from mdl.lang import parser
+
+    monkeypatch.setenv("MDL_CACHE_DIR", str(tmp_path))
+    tables = Path(parser._tables_file())
+    assert tables.parent == tmp_path / "lark"
+    parser._parser.cache_clear()
+    try:
+        assert parser.parse("problem p\n", "a.mdl") is not None and tables.stat().st_size > 1000
+        tables.write_bytes(b"not the tables\n\x80\x04junk")  # damaged (a crash while writing it)
+        parser._parser.cache_clear()
+        assert parser.parse("problem p\n", "a.mdl") is not None  # built again, nothing said
+    finally:
+        parser._parser.cache_clear()

@@ -9,9 +9,11 @@ transformer, wrapped by lark as ``VisitError``) is translated here, once, into a
 from __future__ import annotations
 
 import functools
+import os
 import re
 from pathlib import Path
 
+import lark
 from lark import Lark, Token
 from lark.exceptions import UnexpectedCharacters, UnexpectedEOF, UnexpectedInput, UnexpectedToken, VisitError
 
@@ -31,6 +33,22 @@ def grammar_path() -> Path:
     raise FileNotFoundError("grammars/mdl.lark is missing from the installation")
 
 
+def _tables_file() -> str | bool:
+    """Where lark keeps the parse tables it builds from the grammar (a fifth of a second
+    at every start otherwise): beside the package's bytecode, as Python and numba keep
+    theirs, or in ``$MDL_CACHE_DIR/lark``; False (no cache) where neither can be written.
+    lark stores the grammar's hash with the tables and builds them again if it changed."""
+    base = os.environ.get("MDL_CACHE_DIR")
+    folder = Path(base) / "lark" if base else Path(__file__).resolve().parent / "__pycache__"
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return False
+    if not os.access(folder, os.W_OK):
+        return False
+    return str(folder / f"mdl-grammar.lark-{lark.__version__}.tables")
+
+
 @functools.lru_cache(maxsize=1)
 def _parser() -> Lark:
     return Lark(
@@ -39,6 +57,7 @@ def _parser() -> Lark:
         lexer="contextual",
         propagate_positions=True,
         maybe_placeholders=False,
+        cache=_tables_file(),
     )
 
 
