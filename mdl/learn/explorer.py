@@ -22,6 +22,7 @@ from ..model.ir import Model, SimSettings
 from ..sim.simulator import CAUSES, NOOP, run_mode
 from ..base.limits import limit
 from ..base.stopping import Budget
+from .cells import CellTable, cells
 from .table_limits import MemoryLimit, NodeLimit, StateLimit, check_table
 from ..sim.system import CompiledSystem
 
@@ -56,48 +57,26 @@ def _expand_in_worker(X: np.ndarray) -> Expansion:
 
 
 class StateIndex:
-    """Distinct states with merge lookups by hash-grid cell, vectorised.
-
-    The cells of all known states are kept sorted, so a batch is merged by one sort of
-    its own cells and a binary search into the known ones, never a scan.
-    """
+    """Distinct states, merged by hash-grid cell (``cells.CellTable``) as they arrive."""
 
     def __init__(self, n: int, tol: float, capacity: int = 1024):
         self.n = n
         self.tol = tol
         self.xs = np.empty((capacity, n))
         self.size = 0
-        self._cell = np.dtype((np.void, 8 * n))
-        self.sorted_keys = np.empty(0, dtype=self._cell)
-        self.sorted_ids = np.empty(0, dtype=np.int64)
-
-    def keys(self, X: np.ndarray) -> np.ndarray:
-        phi = np.sign(X) * np.log1p(np.abs(X))
-        cell = np.floor(phi / self.tol).astype(np.int64)
-        return np.ascontiguousarray(cell).view(self._cell).ravel()
+        self.cells = CellTable(n, capacity)
 
     def insert(self, X: np.ndarray) -> tuple[np.ndarray, int]:
-        """Ids of the rows of X (B, n), adding the new ones; returns (ids, number added)."""
+        """Ids of the rows of X (B, n), adding the new ones; returns (ids, number added).
+
+        New states get their ids in order of first appearance in X: the first row of a
+        cell is the state kept for it."""
         if X.shape[0] == 0:
             return np.empty(0, dtype=np.int64), 0
-        uniq, first, inverse = np.unique(self.keys(X), return_index=True, return_inverse=True)
-        pos = np.searchsorted(self.sorted_keys, uniq)
-        known = self.sorted_keys.size
-        found = np.zeros(uniq.size, dtype=bool)
-        if known:
-            inside = pos < known
-            found[inside] = self.sorted_keys[pos[inside]] == uniq[inside]
-        ids = np.empty(uniq.size, dtype=np.int64)
-        ids[found] = self.sorted_ids[pos[found]]
-        new = np.nonzero(~found)[0]
-        if new.size:
-            # Ids in order of first appearance in the batch, as the rows arrive.
-            order = new[np.argsort(first[new], kind="stable")]
-            ids[order] = np.arange(self.size, self.size + order.size)
-            self._append(X[first[order]])
-            self.sorted_keys = np.insert(self.sorted_keys, pos[new], uniq[new])
-            self.sorted_ids = np.insert(self.sorted_ids, pos[new], ids[new])
-        return ids[inverse.ravel()], int(new.size)
+        ids, fresh = self.cells.insert(cells(X, self.tol))
+        if fresh.size:
+            self._append(X[fresh])
+        return ids, int(fresh.size)
 
     def _append(self, X: np.ndarray) -> None:
         need = self.size + X.shape[0]

@@ -86,7 +86,9 @@ def trace_records(trace: Trace) -> str:
 
 def print_trace(trace: Trace) -> None:
     table = trace_table(trace, stderr.width)
-    if table is None:
+    if not trace.segments:
+        stderr.print("segments: none (the empty program: the run ends where it starts)")
+    elif table is None:
         stderr.print(trace_records(trace), markup=False, highlight=False)
     else:
         stderr.print(table)

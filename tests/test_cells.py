@@ -1,0 +1,48 @@
+"""The merge of states by hash-grid cell (mdl/learn/cells.py) against a plain dict."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mdl.learn.cells import CellTable, cells
+from mdl.learn.explorer import StateIndex
+
+
+def by_dict(batches: list[np.ndarray]) -> list[np.ndarray]:
+    """Ids by first appearance of each cell over the batches, in order: the reference."""
+    seen: dict[tuple, int] = {}
+    out = []
+    for keys in batches:
+        ids = []
+        for row in map(tuple, keys.tolist()):
+            ids.append(seen.setdefault(row, len(seen)))
+        out.append(np.array(ids, dtype=np.int64))
+    return out
+
+
+@pytest.mark.parametrize("n", [1, 2, 5])
+def test_ids_are_those_of_first_appearance_across_growing_batches(n):
+    rng = np.random.default_rng(n)
+    pool = rng.integers(-(2**62), 2**62, size=(3000, n))  # huge and negative cells too
+    pool[:50] = rng.integers(-3, 3, size=(50, n))  # and small ones, near each other
+    batches = [pool[rng.integers(0, 3000, size=rng.integers(0, 700))] for _ in range(25)]
+    table = CellTable(n, capacity=4)  # grows many times: every rehash is exercised
+    for keys, want in zip(batches, by_dict(batches)):
+        before = table.size
+        ids, fresh = table.insert(np.ascontiguousarray(keys))
+        assert (ids == want).all()
+        assert (fresh == np.array([i for i, v in enumerate(want) if v >= before and v not in want[:i]])).all()
+        assert table.size == before + fresh.size
+
+
+def test_states_in_one_cell_are_one_state_and_the_first_is_kept():
+    index = StateIndex(2, 1e-6)
+    X = np.array([[1.0, 2.0], [1.0 + 1e-9, 2.0], [-1.0, 2.0], [1.0, 2.0 - 1e-9], [5e30, -5e30]])
+    ids, added = index.insert(X)
+    same = cells(X, 1e-6)
+    assert (same[0] == same[1]).all()  # ~1e-9 apart: the same cell here
+    assert ids.tolist()[:3] == [0, 0, 1] and added == 3 + int(not (same[3] == same[0]).all())
+    assert (index.xs[0] == X[0]).all()  # the first of its cell is the state kept
+    again, more = index.insert(X[::-1])
+    assert more == 0 and again.tolist() == ids.tolist()[::-1]
