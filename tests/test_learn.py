@@ -20,6 +20,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import heapq
+import logging
 import math
 from pathlib import Path
 
@@ -760,14 +761,51 @@ def test_update_budget_runs_out():
 
 
 @pytest.mark.slow
-def test_worker_processes_give_the_same_result():
-    # learn.workers: 2 on planar at N = 6 (frontiers past the pool's threshold): spawned
-    # workers, each compiling the model again and running the core on one thread, give
-    # the same graph and program as one process (the core's rows do not depend on their
-    # batch).  A forked pool used to die here: the core's OpenMP threads were started.
-    text = (PROGRAMS / "planar.mdl").read_text()
-    one = learn(mdl.check(text, file=str(PROGRAMS / "planar.mdl")), horizon=6)
-    two = learn(mdl.check(text.replace("learn {", "learn { workers: 2"), file=str(PROGRAMS / "planar.mdl")),
-                horizon=6)
+@pytest.mark.parametrize("name, N", [("planar", 6), ("unicycle", 4)])  # exact affine modes; Runge-Kutta ones
+def test_worker_processes_give_the_same_result(name, N):
+    # learn.workers: 2 (frontiers past the pool's threshold): spawned workers, each
+    # compiling the model again and running the core on one thread, give the same graph
+    # and program as one process (the core's rows do not depend on their batch).  A
+    # forked pool used to die here: the core's OpenMP threads were started.
+    path = PROGRAMS / f"{name}.mdl"
+    text = path.read_text()
+    one = learn(mdl.check(text, file=str(path)), horizon=N)
+    two = learn(mdl.check(text.replace("learn {", "learn { workers: 2", 1), file=str(path)), horizon=N)
     assert two.program == one.program or [m.key for m in two.program] == [m.key for m in one.program]
     assert (two.states, two.distinct, two.cost) == (one.states, one.distinct, one.cost)
+
+
+def test_a_pool_that_breaks_leaves_the_work_to_this_process(monkeypatch, caplog):
+    from concurrent.futures.process import BrokenProcessPool
+
+    from mdl.learn import explorer
+
+    class Breaking:
+        """A pool whose workers return the first part of a chunk, then die."""
+
+        def map(self, fn, parts):
+            parts = list(parts)
+            yield explorer.expand_chunk(self.system, parts[0], tuple(range(self.A)), self.sim)
+            raise BrokenProcessPool("a worker was killed")
+
+        def shutdown(self, **kwargs):
+            pass
+
+    def workers(self, pairs):
+        if self._pool is None and not getattr(self, "_broke", False):
+            self._broke = True
+            pool = Breaking()
+            pool.system, pool.A, pool.sim = self.system, self.A, self.sim
+            self._pool, self._nworkers = pool, 2
+        return self._pool
+
+    model = shipped("planar")
+    one = learn(model, 4, "dp", 0)
+    monkeypatch.setattr(explorer.Explorer, "_workers", workers)
+    # The command line's notice handler stops propagation (a CLI test may have run first).
+    monkeypatch.setattr(logging.getLogger("mdl"), "propagate", True)
+    with caplog.at_level("WARNING", logger="mdl"):
+        two = learn(model, 4, "dp", 0)
+    assert "the worker processes stopped (a worker was killed)" in caplog.text
+    assert (two.states, two.distinct, two.pairs, two.cost) == (one.states, one.distinct, one.pairs, one.cost)
+    assert [m.key for m in two.program] == [m.key for m in one.program]

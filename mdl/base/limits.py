@@ -11,6 +11,14 @@ import os
 from dataclasses import dataclass
 
 
+def _half_memory() -> int:
+    """Half the physical memory (8 GiB where the system does not say)."""
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE") // 2
+    except (AttributeError, ValueError, OSError):
+        return 8 << 30
+
+
 @dataclass(frozen=True)
 class Limit:
     env: str
@@ -32,8 +40,9 @@ LIMITS = {
     # Components of the state: a dense matrix of the closed loop is n x n (the exact
     # affine flow), and the compiled functions grow with n.
     "state_size": Limit("MDL_MAX_STATE_SIZE", 2_000, 1 << 20),
-    # Bytes of the transition table the explorer may allocate (states x modes x 33 bytes).
-    "table_bytes": Limit("MDL_MAX_TABLE_BYTES", 8 << 30, 1 << 62),
+    # Bytes of the transition table the explorer may allocate (states x modes x 29 bytes):
+    # half the machine's memory, so that the rest of the process and the machine fit too.
+    "table_bytes": Limit("MDL_MAX_TABLE_BYTES", _half_memory(), 1 << 62),
     "family": Limit("MDL_MAX_FAMILY", 10_000, 1 << 31),
     "repeat": Limit("MDL_MAX_REPEAT", 1_000_000, 1 << 62),
     "grid_cells": Limit("MDL_MAX_GRID_CELLS", 1_000_000, 1 << 31),

@@ -9,10 +9,12 @@ graph of (state, depth) nodes is layered, so the horizon is never lost by mergin
 
 from __future__ import annotations
 
+import logging
 import multiprocessing
 import os
 import time
 from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -26,6 +28,7 @@ from .cells import CellTable, cells
 from .table_limits import MemoryLimit, NodeLimit, StateLimit, check_table
 from ..sim.system import CompiledSystem
 
+log = logging.getLogger("mdl")
 CHI = -1  # the absorbing chi-infinity state
 UNKNOWN = -2  # transition not integrated yet
 CHUNK = 1 << 16  # (state, mode) pairs per batched call of exact affine modes
@@ -91,14 +94,15 @@ class StateIndex:
 class TransitionTable:
     """Per distinct state and mode: successor id, duration, cost and cause."""
 
-    ROW_BYTES = 8 + 8 + 8 + 1 + 8  # next, tau, cost, cause, rate: per state and mode
+    # next (int32: ids stay below 2^31, far past any table that fits), tau, cost, cause, rate.
+    ROW_BYTES = 4 + 8 + 8 + 1 + 8  # per state and mode
 
     def __init__(self, modes: int, capacity: int = 1024):
         self.A = modes
         # Small at first when there are many modes: 1024 states x 10^4 modes is 340 MB.
         capacity = max(16, min(capacity, (1 << 22) // max(modes, 1)))
         check_table("the transition table", capacity * modes * self.ROW_BYTES)
-        self.next = np.full((capacity, modes), UNKNOWN, dtype=np.int64)
+        self.next = np.full((capacity, modes), UNKNOWN, dtype=np.int32)
         self.tau = np.zeros((capacity, modes))
         self.cost = np.zeros((capacity, modes))
         self.cause = np.zeros((capacity, modes), dtype=np.int8)
@@ -208,7 +212,6 @@ class Explorer:
         """
         xids = np.unique(xids)
         todo = xids[(self.table.next[xids] == UNKNOWN).any(axis=1)]
-        modes = tuple(range(self.A))
         affine = all(cm.affine is not None for cm in self.system.modes)
         step = max(1, (CHUNK if affine else CHUNK_RK) // self.A)
         chunks = [todo[i:i + step] for i in range(0, todo.size, step)]
@@ -216,32 +219,40 @@ class Explorer:
         done = 0
         if progress is not None:
             progress(0, todo.size)  # a depth begins
-        if pool is not None:
-            # Each row's result does not depend on the other rows of its batch, so
-            # splitting a frontier between processes changes nothing but the time.
-            # A chunk at a time, so that a stop waits for one chunk only.
-            for chunk in chunks:
-                if budget is not None:
-                    budget.check(self._reserve())
-                t0 = time.perf_counter()
-                parts = [c for c in np.array_split(chunk, self._nworkers) if c.size]
-                for part, exp in zip(parts, pool.map(_expand_in_worker, [self.index.xs[c] for c in parts])):
-                    self._store(part, exp)
-                    done += part.size
-                    if progress is not None:
-                        progress(done, todo.size)
-                self._last_chunk = time.perf_counter() - t0
-            return
-        for chunk in chunks:
+        for chunk in chunks:  # a chunk at a time, so that a stop waits for one chunk only
             if budget is not None:
                 budget.check(self._reserve())
             t0 = time.perf_counter()
-            exp = expand_chunk(self.system, self.index.xs[chunk], modes, self.sim)
-            self._store(chunk, exp)
+            for part, exp in self._expansions(chunk, pool):
+                self._store(part, exp)
+                done += part.size
+                if progress is not None:
+                    progress(done, todo.size)
+            pool = self._pool
             self._last_chunk = time.perf_counter() - t0
-            done += chunk.size
-            if progress is not None:
-                progress(done, todo.size)
+
+    def _expansions(self, chunk: np.ndarray, pool):
+        """(rows, Expansion) of a chunk: split between the worker processes, or here.
+
+        Each row's result does not depend on the other rows of its batch, so splitting a
+        frontier between processes changes nothing but the time. A pool that breaks (a
+        worker that cannot start, e.g. from a script on stdin, or is killed) leaves the
+        rest of the work to this process, with a notice.
+        """
+        if pool is not None:
+            parts = [c for c in np.array_split(chunk, self._nworkers) if c.size]
+            finished = 0
+            try:
+                for part, exp in zip(parts, pool.map(_expand_in_worker, [self.index.xs[c] for c in parts])):
+                    yield part, exp
+                    finished += 1
+                return
+            except BrokenProcessPool as err:
+                log.warning("the worker processes stopped (%s); the exploration goes on in this process",
+                            err or type(err).__name__)
+                self.close()
+                chunk = np.concatenate(parts[finished:])
+        yield chunk, expand_chunk(self.system, self.index.xs[chunk], tuple(range(self.A)), self.sim)
 
     # Seconds of exact DP per (node, mode) pair, measured here: what stopping must leave
     # for the wrap-up after exploration stops, so that --time-limit is kept.
@@ -335,7 +346,13 @@ def explore(ex: Explorer, horizon: int, progress=None, prune=None, budget: Budge
         frontier = layer[keep]
         ex.frontier = frontier
         tick = None if progress is None else (lambda done, total, depth=k + 1: progress(done, total, depth))
-        ex.ensure(frontier, tick, budget)
+        try:
+            ex.ensure(frontier, tick, budget)
+        except MemoryLimit as err:
+            # Say what the layer being built would need at most: every pair a new state.
+            most = (ex.size + frontier.size * ex.A) * ex.A * TransitionTable.ROW_BYTES
+            raise MemoryLimit(f"{err.what}, at depth {k + 1} of {horizon} (whose {frontier.size} states and "
+                              f"{ex.A} modes could need up to {most / 2**30:.2f} GiB),", err.reached) from None
         nxt = ex.table.next[frontier].ravel()
         layers.append(np.unique(nxt[nxt >= 0]))
         ex.frontier = None

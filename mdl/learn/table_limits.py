@@ -44,6 +44,7 @@ class MemoryLimit(StateLimit):
                   f"(set {LIMITS['table_bytes'].env}, in bytes, to raise it); lower the horizon or the number of modes")
         self.limit = limit("table_bytes")
         self.reached = nbytes
+        self.what = what
 
 
 class NodeLimit(StateLimit):

@@ -235,7 +235,7 @@ class LearnSettings:
     prune: str = "none"  # "none" | "bound" | "heuristic"
     beam: int = 1000  # nodes kept per depth by heuristic pruning
     merge_tol: float = 1e-6
-    max_states: int = 2_000_000
+    max_states: int = 20_000_000
     seed: int = 0
     workers: int = 1  # processes for large frontiers of affine modes; 0 = one per core
 
