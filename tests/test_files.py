@@ -150,6 +150,36 @@ def test_a_picture_path_is_checked_before_learning(planar, capsys):
     assert planar.with_suffix(".png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+@pytest.mark.parametrize("option", ["--plot", "-o"])
+def test_an_output_in_a_missing_folder_is_refused_before_learning(planar, capsys, option):
+    # Learning, then -o, then the picture: a missing folder found only at the picture
+    # would come after the work and after -o was written.
+    target = str(planar.parent / "no" / ("p.png" if option == "--plot" else "best.mdl"))
+    others = ["-o", "best.mdl"] if option == "--plot" else ["--plot", "p.png"]
+    code, out, err = cli(capsys, "learn", planar, option, target, *others, "-q")
+    assert code == 2 and out == ""
+    assert "cannot write: the folder" in err and "does not exist" in err
+    assert not (planar.parent / "best.mdl").exists() and not (planar.parent / "p.png").exists()
+
+
+def test_a_picture_through_a_link_into_a_missing_folder_is_refused_before_learning(planar, capsys):
+    (planar.parent / "p.png").symlink_to(planar.parent / "gone" / "p.png")
+    code, _, err = cli(capsys, "learn", planar, "--plot", "p.png", "-o", "best.mdl", "-q")
+    assert code == 2 and "does not exist" in err and not (planar.parent / "best.mdl").exists()
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders")
+def test_a_picture_in_a_read_only_folder_is_refused_before_learning(planar, capsys):
+    ro = planar.parent / "ro"
+    ro.mkdir()
+    ro.chmod(0o555)
+    try:
+        code, _, err = cli(capsys, "learn", planar, "--plot", str(ro / "p.png"), "-o", "best.mdl", "-q")
+    finally:
+        ro.chmod(0o755)
+    assert code == 2 and "is not writable" in err and not (planar.parent / "best.mdl").exists()
+
+
 def test_a_program_written_through_a_link_includes_the_problem_from_the_links_target(planar, capsys):
     tmp = planar.parent
     (tmp / "keep").mkdir()

@@ -240,10 +240,10 @@ def test_plot_draws_sets_of_the_plane_only_where_they_do_not_depend_on_other_sta
     plt.close(fig)
 
 
-def test_plot_to_an_unwritable_path_is_an_error_not_a_traceback(tmp_path, capsys):
-    code, _out, err = mdl_run(capsys, PLANAR, "--modes", "(k1, xi1[3])", "--plot", str(tmp_path / "no" / "run.png"))
-    assert code == 3
-    assert "error: cannot write" in err and "Traceback" not in err
+def test_plot_to_an_unwritable_path_is_a_usage_error_before_the_run(tmp_path, capsys):
+    code, out, err = mdl_run(capsys, PLANAR, "--modes", "(k1, xi1[3])", "--plot", str(tmp_path / "no" / "run.png"))
+    assert code == 2 and out == ""  # refused before the run: no summary printed
+    assert "cannot write: the folder" in err and "does not exist" in err and "Traceback" not in err
 
 
 def test_plot_to_another_format_is_a_usage_error(tmp_path, capsys):

@@ -14,7 +14,7 @@ from pathlib import Path
 import click
 
 from .. import ExitCode, UsageError, load
-from ..base.files import is_regular_or_new, same_file
+from ..base.files import is_regular_or_new, same_file, why_unwritable
 
 CONTEXT = {"help_option_names": ["-h", "--help"], "max_content_width": 100}
 
@@ -87,15 +87,20 @@ def plot_to(draw, path: str) -> None:
 
 def check_outputs(problem, output: str | None = None, plot: str | None = None) -> None:
     """Refuse, before any work, a picture that is not .png/.svg, an output that is not a
-    regular file, and one that would overwrite the problem or a file it includes (the
-    program would include itself)."""
+    regular file, one in a folder that is missing or not writable, and one that would
+    overwrite the problem or a file it includes (the program would include itself)."""
     if plot is not None and Path(plot).suffix.lower() not in (".png", ".svg"):
         raise click.BadParameter(f"'{plot}': the picture is a .png or .svg file", param_hint="--plot")
     for path, option in ((output, "-o"), (plot, "--plot")):
-        if path is not None and not is_regular_or_new(path):
+        if path is None:
+            continue
+        if not is_regular_or_new(path):
             raise click.BadParameter(f"'{path}' is not a regular file (a device or a pipe); mdl writes regular files "
                                      "only (without -o the program goes to stdout)", param_hint=option)
-        for source in problem.model.sources if path is not None else ():
+        reason = why_unwritable(path)
+        if reason is not None:
+            raise click.BadParameter(f"'{path}': cannot write: {reason}", param_hint=option)
+        for source in problem.model.sources:
             if same_file(path, source):
                 raise click.BadParameter(f"'{path}' is {source}, which the problem is read from", param_hint=option)
 
