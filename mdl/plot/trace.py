@@ -1,5 +1,12 @@
 """Pictures of runs: the phase plane with switch points and interrupt surfaces, grid mazes
-(as the paper's Fig. 2) and continuous worlds with walls (as Fig. 5)."""
+(as the paper's Fig. 2) and continuous worlds with walls (as Fig. 5).
+
+What a reader needs to find is marked in every picture: the start (in the legend), the
+target of the cost (the goal set shaded, the point a terminal cost norm(x - c) aims at),
+the order of the modes (numbered switch points, labels that do not cover each other) and
+which colour is which mode (a legend outside the data; a maze colours by law, since a run
+of forty one-step modes needs a key of four directions, not forty colours).
+"""
 
 from __future__ import annotations
 
@@ -8,13 +15,13 @@ from pathlib import Path
 import numpy as np
 
 from ..base.files import write_atomic
-from ..sim.compiler import compile_margin
+from ..base.numbers import short
+from ..model.ir import Model
 from ..sim.interpreter import Trace
-from ..model.ir import ClockRef, Model
 from ..sim.simulator import sample_segment
 from ..sim.system import CompiledSystem
-from ..model.typecheck import uses
-
+from .sets import _goal, _surface_colours, _surfaces, cost_target
+from .style import FAILED, GOAL, MARK, distinct, equal_box, legend_outside, place_labels
 
 PLOT_RANGE = 1e150  # states beyond it are drawn at it
 
@@ -30,12 +37,6 @@ def new_axes(ax=None, figsize=(7, 6.2)):
     return fig, fig.add_subplot()
 
 
-def colours() -> list[str]:
-    import matplotlib
-
-    return matplotlib.rcParams["axes.prop_cycle"].by_key()["color"]
-
-
 def finish(fig, path: str | Path | None):
     """Save to PNG or SVG by the file's suffix (when a path is given); the figure.
 
@@ -44,7 +45,7 @@ def finish(fig, path: str | Path | None):
     if path is not None:
         fig.tight_layout()
         fmt = Path(path).suffix[1:].lower() or "png"
-        write_atomic(path, lambda fh: fig.savefig(fh, format=fmt))
+        write_atomic(path, lambda fh: fig.savefig(fh, format=fmt, bbox_inches="tight", pad_inches=0.15))
     return fig
 
 
@@ -69,7 +70,18 @@ def trace_samples(model: Model, trace: Trace, system: CompiledSystem, failed: bo
     return out
 
 
+def _outlined(colour: str = "white", width: float = 3.0):
+    """A halo round text, so that a letter reads on a wall, a path or a marker alike."""
+    from matplotlib import patheffects
+
+    return [patheffects.withStroke(linewidth=width, foreground=colour)]
+
+
 def _grid_axes(ax, grid):
+    """The cells (walls dark), the goal cell shaded, and S and G in the upper left corner
+    of their cells, where the path (drawn through cell centres) and its markers are not."""
+    from matplotlib.patches import Rectangle
+
     cells = grid.cells
     w, h = cells.shape
     ax.imshow(cells.T, origin="lower", cmap="Greys", vmin=0, vmax=1.4, extent=(-0.5, w - 0.5, -0.5, h - 0.5))
@@ -79,9 +91,13 @@ def _grid_axes(ax, grid):
     ax.set_yticks(np.arange(-0.5, h, 1), minor=True)
     ax.grid(which="minor", color="0.8", lw=0.5)
     ax.tick_params(which="minor", length=0)
-    for cell, label, colour in ((grid.start, "S", "tab:blue"), (grid.goal, "G", "tab:green")):
+    if grid.goal is not None:
+        ax.add_patch(Rectangle((grid.goal[0] - 0.5, grid.goal[1] - 0.5), 1, 1, facecolor=GOAL, alpha=0.35,
+                               edgecolor=GOAL, lw=1.2, zorder=1, label="goal"))
+    for cell, letter in ((grid.start, "S"), (grid.goal, "G")):
         if cell is not None:
-            ax.text(cell[0], cell[1], label, ha="center", va="center", fontsize=12, weight="bold", color=colour)
+            ax.text(cell[0] - 0.42, cell[1] + 0.42, letter, ha="left", va="top", fontsize=11, weight="bold",
+                    color=MARK, zorder=8, path_effects=_outlined(), gid=f"grid-{letter}")
 
 
 def _obstacle_axes(ax, model: Model):
@@ -92,67 +108,14 @@ def _obstacle_axes(ax, model: Model):
             ax.add_patch(Polygon(poly, closed=True, facecolor="0.35", edgecolor="0.2", alpha=0.9))
 
 
-def _plane(model: Model, box, size: int = 300):
-    """A grid over the plotted plane (the first two state coordinates): (gx, gy, states).
-
-    States of n > 2 are returned twice, with the other coordinates at 0 and at 0.731: a
-    set is drawn only where it does not depend on them (a guard on the position of a
-    unicycle, not on its heading), since one picture cannot show it otherwise.
-    """
-    (x0, x1), (y0, y1) = box
-    gx, gy = np.meshgrid(np.linspace(x0, x1, size), np.linspace(y0, y1, size))
-    pts = np.stack([gx.ravel(), gy.ravel()], axis=1)
-    rest = model.system.n - 2
-    fills = (0.0,) if rest == 0 else (0.0, 0.731)
-    return gx, gy, [np.concatenate([pts, np.full((pts.shape[0], rest), v)], axis=1) for v in fills]
-
-
-def _on_plane(values: list[np.ndarray], shape) -> np.ndarray | None:
-    """The values on the plane when they agree for every fill of the other coordinates."""
-    first = values[0]
-    for other in values[1:]:
-        if not np.array_equal(np.isnan(first), np.isnan(other)) or np.nanmax(np.abs(first - other), initial=0) > 1e-12:
-            return None
-    return first.reshape(shape)
-
-
-def _surfaces(ax, model: Model, trace: Trace, system: CompiledSystem, box):
-    """Zero contours of the margins of the interrupts used, where they are sets in the plane
-    of the first two state coordinates (no clocks, no other state)."""
-    if model.system.n < 2:
-        return
-    gx, gy, planes = _plane(model, box)
-    seen = set()
-    surface_colours = ["tab:orange", "tab:purple", "tab:cyan", "tab:olive", "tab:pink", "tab:brown"]
-    for mode in trace.modes:
-        key = mode.interrupt.key
-        if key in seen or uses(mode.interrupt.cond, (ClockRef,)):
-            continue
-        seen.add(key)
-        cm = system.mode(mode)
-        with np.errstate(all="ignore"):
-            pad = cm.layout.width - model.system.n
-            m = _on_plane([np.asarray(cm.level(np.concatenate([P, np.zeros((P.shape[0], pad))], axis=1)),
-                                      dtype=float) for P in planes], gx.shape)
-        if m is not None and np.nanmin(m) < 0 < np.nanmax(m):
-            c = surface_colours[len(seen) % len(surface_colours)]
-            ax.contour(gx, gy, m, levels=[0.0], colors=[c], linewidths=0.8, linestyles="--")
-            ax.plot([], [], "--", color=c, lw=0.8, label=f"surface of {key}")
-
-
-def _goal(ax, model: Model, system: CompiledSystem, box):
-    """The goal set (cost.goal), shaded, where it is a set in the plotted plane."""
-    if model.system.n < 2 or system.goal is None:
-        return
-    gx, gy, planes = _plane(model, box)
-    margin = compile_margin(model.cost.goal)  # smooth where the condition is, unlike its truth
-    with np.errstate(all="ignore"):
-        m = _on_plane([np.asarray(margin(P, None, None), dtype=float).reshape(P.shape[0]) for P in planes],
-                      gx.shape)
-    if m is not None and np.nanmax(m) > 0:
-        ax.contourf(gx, gy, m, levels=[0.0, np.inf], colors=["tab:green"], alpha=0.18)
-        ax.contour(gx, gy, m, levels=[0.0], colors=["tab:green"], linewidths=0.8)
-        ax.plot([], [], "s", color="tab:green", alpha=0.35, ms=8, label="goal")
+def same_quantity(model: Model) -> bool:
+    """Whether the picture's two axes measure one quantity (the first two components of
+    one vector state, a grid cell, a position among walls): then one unit is one length on
+    both, and a disc is drawn as a disc."""
+    if model.grids or model.obstacles:
+        return model.system.n >= 2
+    first = model.system.states[0] if model.system.states else None
+    return first is not None and len(first.shape) == 1 and first.size >= 2
 
 
 def _component_names(model: Model) -> list[str]:
@@ -165,11 +128,113 @@ def _component_names(model: Model) -> list[str]:
     return names
 
 
+def _point(v) -> str:
+    return "(" + ", ".join(short(float(x), 4) for x in v) + ")"
+
+
+def _ranges(numbers: list[int]) -> str:
+    """1, 8, 11-18: the mode numbers of a family, runs of three or more as a range."""
+    out, i = [], 0
+    while i < len(numbers):
+        j = i
+        while j + 1 < len(numbers) and numbers[j + 1] == numbers[j] + 1:
+            j += 1
+        out += [f"{numbers[i]}\u2013{numbers[j]}"] if j - i >= 2 else [str(k) for k in numbers[i:j + 1]]
+        i = j + 1
+    return ", ".join(out)
+
+
+def _box(plane, ended, start, extra: list[np.ndarray]):
+    """The plotted box ((x0, x1), (y0, y1)): the completed modes, the start, ``extra``
+    points (walls, the target), and the failed mode as far as it stays near the rest."""
+    finite = np.vstack([q for q, ok in zip(plane, ended) if ok] + [start[None, :]])
+    if plane and not ended[-1] and len(plane[-1]):
+        # The mode that failed is drawn as far as it stays near the rest of the run: a
+        # divergence to 1e40 must not shrink the whole picture to a point.
+        lo, hi = finite.min(axis=0), finite.max(axis=0)
+        reach = 10 * np.maximum(hi - lo, np.maximum(1.0, np.abs(np.concatenate([lo, hi])).max()))
+        near = np.all(np.abs(plane[-1] - (lo + hi) / 2) <= reach, axis=1)
+        finite = np.vstack([finite, plane[-1][near]])
+    finite = np.vstack([finite] + [e.reshape(-1, 2) for e in extra])
+    lo, hi = finite.min(axis=0), finite.max(axis=0)
+    scale = np.maximum(1.0, np.maximum(np.abs(lo), np.abs(hi)))  # the pad of a point is relative to where it is
+    # A run that does not move along an axis (no mode, or a mode along the other axis)
+    # gets a unit window there; any extent at all is drawn as the shape it has.
+    flat = hi - lo <= 1e-12 * scale
+    pad = np.where(flat, 0.5 * scale, 0.08 * np.maximum(hi - lo, 1e-9 * scale) + 1e-9 * scale)
+    return (lo[0] - pad[0], hi[0] + pad[0]), (lo[1] - pad[1], hi[1] + pad[1])
+
+
+def _near_target(target, plane, ended, start) -> bool:
+    """Whether the target lies near enough to the run to join its box (within three times
+    the run's own extent): a far target is named in the legend, not drawn."""
+    pts = np.vstack([q for q, ok in zip(plane, ended) if ok and len(q)] + [start[None, :]])
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    size = max(float(np.max(hi - lo)), 1.0)
+    return bool(np.all(target >= lo - 3 * size) and np.all(target <= hi + 3 * size))
+
+
+def _figsize(box, equal: bool, rows: int):
+    """Inches for a new figure: room for the legend on the right, and at equal aspect the
+    data area shaped as the box (no wide empty margins round a flat picture)."""
+    (x0, x1), (y0, y1) = box
+    w, h = 6.0, 5.2
+    if equal:
+        ratio = (y1 - y0) / (x1 - x0)
+        w, h = (6.0, 6.0 * ratio) if ratio <= 1 else (6.0 / ratio, 6.0)
+    h = max(h, 0.19 * rows + 0.4, 2.4)  # the legend's rows fit beside the axes
+    return w + 2.8, h + 1.1
+
+
+def _segment_colours(trace: Trace, ended, grid) -> tuple[list[str], dict[str, list[int]]]:
+    """A colour per segment, and the families (law to segment numbers) when coloured by law.
+
+    In a maze the modes are coloured by their law (the direction), one colour a law;
+    elsewhere one colour a mode.  A failed mode is red in both."""
+    k = len(trace.segments)
+    if grid is None:
+        return [c if i >= len(ended) or ended[i] else FAILED for i, c in enumerate(distinct(k))], {}
+    families: dict[str, list[int]] = {}
+    for i, mode in enumerate(trace.modes[:k]):
+        if i < len(ended) and ended[i]:
+            families.setdefault(mode.law.key, []).append(i)
+    by_law = dict(zip(families, distinct(len(families))))
+    return [by_law.get(mode.law.key, FAILED) for mode in trace.modes[:k]], families
+
+
+def _draw_families(ax, plane, families, colours, marker):
+    """One line a law through all its modes (broken between them), labelled with the mode
+    numbers: a legend row a direction, however long the run."""
+    for law, members in families.items():
+        parts = []
+        for i in members:
+            parts += [plane[i], np.full((1, 2), np.nan)]
+        q = np.vstack(parts[:-1])
+        ax.plot(q[:, 0], q[:, 1], "-", color=colours[members[0]], lw=2, marker=marker, ms=3.5, zorder=3,
+                label=f"{law}: mode{'s' * (len(members) > 1)} {_ranges([i + 1 for i in members])}")
+
+
+def _draw_segments(ax, trace, plane, ended, colours, marker, families):
+    """The completed modes (unless drawn by family), then the failed one dashed red to its
+    last finite state, marked x."""
+    for i, (seg, q, ok) in enumerate(zip(trace.segments, plane, ended)):
+        if ok and not families:
+            ax.plot(q[:, 0], q[:, 1], "-", color=colours[i], lw=2, marker=marker, ms=3.5, zorder=3,
+                    label=f"{i + 1}: {seg.mode}")
+        elif not ok:
+            ax.plot(q[:, 0], q[:, 1], "--", color=FAILED, lw=1.5, marker=marker, ms=3, zorder=3,
+                    label=f"{i + 1}: {seg.mode}, chi-infinity ({seg.cause})")
+            if len(q):
+                ax.plot([q[-1, 0]], [q[-1, 1]], "x", color=FAILED, ms=9, mew=2, zorder=6)
+
+
 def plot_trace(model: Model, trace: Trace, path: str | Path | None = None, *, title: str | None = None, ax=None,
                system: CompiledSystem | None = None):
     """Draw one run into ``ax`` (or a new figure), and to PNG or SVG when ``path`` is given.
 
     Returns the matplotlib Figure.  ``system`` reuses the model compiled by the caller.
+    A discrete run has a marker at every step; switch points are black squares numbered
+    by the mode that ends there.
     """
     system = system if system is not None else CompiledSystem(model)
     samples = trace_samples(model, trace, system)
@@ -179,60 +244,60 @@ def plot_trace(model: Model, trace: Trace, path: str | Path | None = None, *, ti
     # Clipped where matplotlib's transforms and tick arithmetic still hold (a start at 1e308
     # has an extent that overflows): the picture of such a run is its shape, not its digits.
     plane = [np.clip(p[:, :2] if one else p[:, 1:3], -PLOT_RANGE, PLOT_RANGE) for p in samples]
-    fig, ax = new_axes(ax)
-    grid = next(iter(model.grids.values()), None)
-    if grid is not None and model.system.n == 2:
+    grid = next(iter(model.grids.values()), None) if model.system.n == 2 else None
+    start = np.clip(np.array([0.0, trace.x0[0]]) if one else np.asarray(trace.x0[:2], dtype=float),
+                    -PLOT_RANGE, PLOT_RANGE)
+    target = None if grid is not None or one else cost_target(model)
+    near = target is not None and _near_target(target, plane, ended, start)
+    extra = [target] if near else []
+    if model.obstacles and model.system.n >= 2:
+        # Show the world, not just the path: the walls' extent joins the box.
+        extra += [poly for ob in model.obstacles.values() for poly in ob.polygons]
+    box = _box(plane, ended, start, extra)
+    equal = same_quantity(model)
+    if equal and grid is None:
+        box = equal_box(box)
+    elif grid is not None:
+        w, h = grid.cells.shape
+        box = ((-0.5, w - 0.5), (-0.5, h - 0.5))
+    colours, families = _segment_colours(trace, ended, grid)
+    rows = (len(families) if grid is not None else 2 * len(trace.segments)) + 4
+    own = ax is None
+    fig, ax = new_axes(ax, figsize=_figsize(box, equal, rows))
+    if grid is not None:
         _grid_axes(ax, grid)
     if model.obstacles:
         _obstacle_axes(ax, model)
-    start = np.clip(np.array([0.0, trace.x0[0]]) if one else np.asarray(trace.x0[:2], dtype=float),
-                    -PLOT_RANGE, PLOT_RANGE)
-    shown = [q for q, ok in zip(plane, ended) if ok] + [start[None, :]]
-    finite = np.vstack(shown)
-    if plane and not ended[-1] and len(plane[-1]):
-        # The mode that failed is drawn as far as it stays near the rest of the run: a
-        # divergence to 1e40 must not shrink the whole picture to a point.
-        lo, hi = finite.min(axis=0), finite.max(axis=0)
-        reach = 10 * np.maximum(hi - lo, np.maximum(1.0, np.abs(np.concatenate([lo, hi])).max()))
-        near = np.all(np.abs(plane[-1] - (lo + hi) / 2) <= reach, axis=1)
-        finite = np.vstack([finite, plane[-1][near]])
-    if model.obstacles and model.system.n >= 2:
-        # Show the world, not just the path: the walls' extent joins the box.
-        verts = np.vstack([poly for ob in model.obstacles.values() for poly in ob.polygons])
-        finite = np.vstack([finite, verts])
-    lo, hi = finite.min(axis=0), finite.max(axis=0)
-    scale = np.maximum(1.0, np.maximum(np.abs(lo), np.abs(hi)))  # the pad of a point is relative to where it is
-    pad = 0.08 * np.maximum(hi - lo, 1e-9 * scale) + 1e-9 * scale
-    box = ((lo[0] - pad[0], hi[0] + pad[0]), (lo[1] - pad[1], hi[1] + pad[1]))
+    marker = "o" if not model.system.continuous else None
+    _draw_families(ax, plane, families, colours, marker)
+    _draw_segments(ax, trace, plane, ended, colours, marker, families)
     if grid is None and not one:
-        _goal(ax, model, system, box)
         if not model.obstacles:
-            _surfaces(ax, model, trace, system, box)
-    palette = colours()
-    for i, (seg, q, ok) in enumerate(zip(trace.segments, plane, ended)):
-        if ok:
-            ax.plot(q[:, 0], q[:, 1], "-", color=palette[i % len(palette)], lw=2, label=f"{i + 1}: {seg.mode}")
-            continue
-        ax.plot(q[:, 0], q[:, 1], "--", color="tab:red", lw=1.5, label=f"{i + 1}: {seg.mode}, chi-infinity ({seg.cause})")
-        if len(q):
-            ax.plot([q[-1, 0]], [q[-1, 1]], "x", color="tab:red", ms=9, mew=2, zorder=6)
-    ax.plot([start[0]], [start[1]], "o", color="k", ms=6, zorder=5)
-    for i, (seg, q, ok) in enumerate(zip(trace.segments, plane, ended), start=1):
-        if ok and len(q):
-            sx, sy = q[-1]
-            ax.plot([sx], [sy], "s", color="k", ms=5, zorder=5)
-            ax.annotate(str(i), (sx, sy), textcoords="offset points", xytext=(5, 5), fontsize=9)
-    if grid is None:
-        ax.set_xlim(*box[0])
-        ax.set_ylim(*box[1])
-    if model.obstacles:
-        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7, framealpha=0.85)
+            _surfaces(ax, model, trace, system, box, _surface_colours(trace, colours))
+        _goal(ax, model, system, box)
+    ax.plot([start[0]], [start[1]], "o", color=MARK, ms=7, zorder=6, label=f"start {_point(trace.x0[:2])}")
+    if target is not None:
+        shown = "" if near else ", outside the picture"
+        # Hollow: a goal set round the target (the same point, often) shows through.
+        ax.plot([target[0]] if near else [], [target[1]] if near else [], "P", color=MARK, mfc="none", ms=10,
+                mew=1.2, zorder=6, label=f"target of the cost {_point(target)}{shown}")
+    switches = [(i, q[-1]) for i, (q, ok) in enumerate(zip(plane, ended), start=1) if ok and len(q)]
+    if switches:
+        pts = np.array([q for _, q in switches])
+        ax.plot(pts[:, 0], pts[:, 1], "s", color=MARK, ms=5, zorder=5, ls="none")
+    ax.set_xlim(*box[0])
+    ax.set_ylim(*box[1])
+    ax.set_aspect("equal" if equal else "auto", adjustable="box")
     names = _component_names(model)
     ax.set_xlabel("t" if one else names[0])
     ax.set_ylabel(names[0] if one else names[1])
     cost = "inf" if not np.isfinite(trace.cost) else f"{trace.cost:.6g}"
     ax.set_title(title or f"{model.name}: {len(trace.segments)} modes, cost {cost} ({trace.status})")
-    if not model.obstacles and ax.get_legend_handles_labels()[0]:
-        ax.legend(loc="best", fontsize=7, framealpha=0.85)
-    ax.set_aspect("equal" if grid is not None or model.obstacles else "auto")
+    legend_outside(ax)
+    if own:
+        fig.tight_layout()  # the labels are placed on the final layout
+    if switches:
+        steps = np.vstack([q for q, ok in zip(plane, ended) if ok] + [start[None, :]])
+        place_labels(ax, np.array([q for _, q in switches]), [str(i) for i, _ in switches],
+                     avoid=np.vstack([steps] + ([target[None, :]] if near else [])))
     return finish(fig, path)
