@@ -11,7 +11,7 @@ from ..model.typecheck import uses
 from ..sim.compiler import compile_margin
 from ..sim.interpreter import Trace
 from ..sim.system import CompiledSystem
-from .style import GOAL, MARK, distinct
+from .style import GOAL, MARK, distinct, point_text
 
 
 def _plane(model: Model, box, size: int = 300):
@@ -73,19 +73,32 @@ def _surface_colours(trace: Trace, segment_colours: list[str]) -> dict[str, str]
     return out
 
 
-def _goal(ax, model: Model, system: CompiledSystem, box):
-    """The goal set (cost.goal), shaded, where it is a set in the plotted plane."""
+def _goal(ax, model: Model, system: CompiledSystem, box, target: np.ndarray | None = None) -> bool:
+    """The goal set (cost.goal), shaded, where it is a set in the plotted plane.
+
+    Returns whether it holds ``target`` (the target of the terminal cost): then the goal
+    marks it, and a marker on top would hide a small goal (the continuous maze's disc of
+    radius 0.25); the legend names the point instead.
+    """
     if model.system.n < 2 or system.goal is None:
-        return
+        return False
     gx, gy, planes = _plane(model, box)
     margin = compile_margin(model.cost.goal)  # smooth where the condition is, unlike its truth
     with np.errstate(all="ignore"):
         m = _on_plane([np.asarray(margin(P, None, None), dtype=float).reshape(P.shape[0]) for P in planes],
                       gx.shape)
-    if m is not None and np.nanmax(m) > 0:
-        ax.contourf(gx, gy, m, levels=[0.0, np.inf], colors=[GOAL], alpha=0.18, zorder=0.5)
-        ax.contour(gx, gy, m, levels=[0.0], colors=[GOAL], linewidths=0.8, zorder=0.5)
-        ax.plot([], [], "s", color=GOAL, alpha=0.35, ms=8, label="goal")
+    if m is None or not np.nanmax(m) > 0:
+        return False
+    holds = False
+    if target is not None:
+        _, _, at = _plane(model, ((target[0], target[0]), (target[1], target[1])), size=1)
+        with np.errstate(all="ignore"):
+            holds = all(float(np.asarray(margin(P, None, None), dtype=float).ravel()[0]) > 0 for P in at)
+    ax.contourf(gx, gy, m, levels=[0.0, np.inf], colors=[GOAL], alpha=0.25, zorder=0.5)
+    ax.contour(gx, gy, m, levels=[0.0], colors=[GOAL], linewidths=1.2, zorder=0.5)
+    where = f", round the target of the cost {point_text(target)}" if holds else ""
+    ax.plot([], [], "s", color=GOAL, alpha=0.45, ms=8, label=f"goal{where}")
+    return holds
 
 
 def cost_target(model: Model) -> np.ndarray | None:

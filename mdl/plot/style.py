@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..base.numbers import short
+
 PALETTE = ("tab:blue", "tab:orange", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan")
 FAILED = "tab:red"  # a mode that ended in chi-infinity
 GOAL = "tab:green"  # the goal set, the goal cell
@@ -17,6 +19,11 @@ MARK = "black"  # start, switch points, the target of the cost
 
 LABEL_SIZE = 8  # points: the numbers of switch points
 LEGEND_SIZE = 8
+
+
+def point_text(v) -> str:
+    """(1, 1), (9.5, 9.5): a point as the legend names it, four digits a coordinate."""
+    return "(" + ", ".join(short(float(x), 4) for x in v) + ")"
 
 
 def distinct(k: int) -> list:
@@ -63,12 +70,13 @@ def equal_box(box, least: float = 1 / 3):
     return tuple(out)
 
 
-# Where a label may go, in points from its point, with the alignment that keeps it there:
-# up right first (the reader's habit), then the other corners and sides.
-_SPOTS = ((4, 3, "left", "bottom"), (4, -3, "left", "top"), (-4, 3, "right", "bottom"),
-          (-4, -3, "right", "top"), (0, 6, "center", "bottom"), (0, -6, "center", "top"),
-          (7, 0, "left", "center"), (-7, 0, "right", "center"), (10, 10, "left", "bottom"),
-          (-10, -10, "right", "top"), (10, -10, "left", "top"), (-10, 10, "right", "bottom"))
+# Where a label may go, in points from its point (beyond its marker, ``marker`` = 5 points),
+# with the alignment that keeps it there: up right first (the reader's habit), then the
+# other corners, the sides, and farther out.
+_SPOTS = ((6, 6, "left", "bottom"), (6, -6, "left", "top"), (-6, 6, "right", "bottom"),
+          (-6, -6, "right", "top"), (0, 7, "center", "bottom"), (0, -7, "center", "top"),
+          (7, 0, "left", "center"), (-7, 0, "right", "center"), (12, 12, "left", "bottom"),
+          (-12, -12, "right", "top"), (12, -12, "left", "top"), (-12, 12, "right", "bottom"))
 
 
 def _extent(dx, dy, ha, va, w, h):
@@ -133,8 +141,8 @@ def place_labels(ax, points: np.ndarray, texts: list[str], avoid=None, marker: f
         best, cost = None, np.inf
         for dx, dy, ha, va in _SPOTS:
             e = _extent(x + dx, y + dy, ha, va, w, h)
-            outside = w * h - _overlap(e, np.array([frame]))
-            c = _overlap(e, boxes) + 4 * outside
+            outside = w * h - _overlap(e, np.array([frame]))  # rounding leaves 1e-14 of a label inside
+            c = _overlap(e, boxes) + 4 * (outside if outside > 1e-6 * w * h else 0.0)
             if c < cost:
                 best, cost = (dx, dy, ha, va, e), c
             if c == 0:
@@ -147,4 +155,4 @@ def place_labels(ax, points: np.ndarray, texts: list[str], avoid=None, marker: f
 
 
 __all__ = ["FAILED", "GOAL", "LABEL_SIZE", "LEGEND_SIZE", "MARK", "PALETTE", "distinct", "equal_box",
-           "legend_outside", "merge_labels", "place_labels"]
+           "legend_outside", "merge_labels", "place_labels", "point_text"]

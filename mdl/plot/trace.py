@@ -15,13 +15,21 @@ from pathlib import Path
 import numpy as np
 
 from ..base.files import write_atomic
-from ..base.numbers import short
 from ..model.ir import Model
 from ..sim.interpreter import Trace
 from ..sim.simulator import sample_segment
 from ..sim.system import CompiledSystem
 from .sets import _goal, _surface_colours, _surfaces, cost_target
-from .style import FAILED, GOAL, MARK, distinct, equal_box, legend_outside, place_labels
+from .style import (
+    FAILED,
+    GOAL,
+    MARK,
+    distinct,
+    equal_box,
+    legend_outside,
+    place_labels,
+    point_text,
+)
 
 PLOT_RANGE = 1e150  # states beyond it are drawn at it
 
@@ -126,10 +134,6 @@ def _component_names(model: Model) -> list[str]:
         size = int(np.prod(v.shape)) if v.shape else 1
         names += [f"{v.name}[{k}]" for k in range(1, size + 1)] if v.shape else [v.name]
     return names
-
-
-def _point(v) -> str:
-    return "(" + ", ".join(short(float(x), 4) for x in v) + ")"
 
 
 def _ranges(numbers: list[int]) -> str:
@@ -248,6 +252,7 @@ def plot_trace(model: Model, trace: Trace, path: str | Path | None = None, *, ti
     start = np.clip(np.array([0.0, trace.x0[0]]) if one else np.asarray(trace.x0[:2], dtype=float),
                     -PLOT_RANGE, PLOT_RANGE)
     target = None if grid is not None or one else cost_target(model)
+    held = False
     near = target is not None and _near_target(target, plane, ended, start)
     extra = [target] if near else []
     if model.obstacles and model.system.n >= 2:
@@ -274,13 +279,12 @@ def plot_trace(model: Model, trace: Trace, path: str | Path | None = None, *, ti
     if grid is None and not one:
         if not model.obstacles:
             _surfaces(ax, model, trace, system, box, _surface_colours(trace, colours))
-        _goal(ax, model, system, box)
-    ax.plot([start[0]], [start[1]], "o", color=MARK, ms=7, zorder=6, label=f"start {_point(trace.x0[:2])}")
-    if target is not None:
+        held = _goal(ax, model, system, box, target if near else None)  # then the goal marks the target
+    ax.plot([start[0]], [start[1]], "o", color=MARK, ms=7, zorder=6, label=f"start {point_text(trace.x0[:2])}")
+    if target is not None and not held:
         shown = "" if near else ", outside the picture"
-        # Hollow: a goal set round the target (the same point, often) shows through.
         ax.plot([target[0]] if near else [], [target[1]] if near else [], "P", color=MARK, mfc="none", ms=10,
-                mew=1.2, zorder=6, label=f"target of the cost {_point(target)}{shown}")
+                mew=1.2, zorder=6, label=f"target of the cost {point_text(target)}{shown}")
     switches = [(i, q[-1]) for i, (q, ok) in enumerate(zip(plane, ended), start=1) if ok and len(q)]
     if switches:
         pts = np.array([q for _, q in switches])
