@@ -322,7 +322,7 @@ def test_command_line_usage(run, tmp_path):
     code, out, err = run("graph", PLANAR, "-N", "2", "--format", "graphml", "-o", "m.png")
     assert code == 2 and "cannot be drawn" in err
     code, out, err = run("graph", PLANAR, "-N", "2", "-o", str(tmp_path / "missing" / "m.dot"))
-    assert code == 1 and "missing" in err
+    assert code == 2 and "missing" in err and "does not exist" in err  # refused before exploring
     code, out, err = run("graph", "nope.mdl")
     assert code == 1 and "nope.mdl" in err
     code, out, err = run("graph", PLANAR, "--method", "dp", "--max-states", "300", "-o", "part.graphml")

@@ -144,8 +144,8 @@ def test_output_into_another_folder_includes_the_problem_from_there(capsys, in_t
 
 def test_output_into_a_missing_folder_fails_and_writes_nothing(capsys, in_tmp):
     code, out, err = mdl(capsys, "learn", MAZE45, "-q", "-o", "missing/best.mdl")
-    assert code != 0
-    assert "missing/best.mdl" in err and "No such file or directory" in err
+    assert code == 2  # refused before learning, not after it
+    assert "missing/best.mdl" in err and "does not exist" in err
     assert out == ""
     assert list(in_tmp.iterdir()) == []
 

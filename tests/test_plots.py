@@ -238,10 +238,10 @@ def test_the_robust_predictions_and_runs_are_told_apart(robust):
 
 # ---- the parts --------------------------------------------------------------------------------
 def test_distinct_colours_never_repeat():
-    for k in (1, len(PALETTE), len(PALETTE) + 1, 40):
+    for k in (1, len(PALETTE), len(PALETTE) + 1, 14, 15, 40):
         colours = [to_rgba(c) for c in distinct(k)]
         assert len(colours) == k and len(set(colours)) == k
-    assert not any(same_color(c, "tab:red") or same_color(c, "tab:green") for c in PALETTE)
+    assert not any(same_color(c, "tab:red") or same_color(c, "tab:green") for c in distinct(14))
 
 
 def test_labels_of_crowded_points_do_not_overlap():

@@ -13,6 +13,8 @@ import numpy as np
 from ..base.numbers import short
 
 PALETTE = ("tab:blue", "tab:orange", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan")
+# The same hues, light (tab20's pairs): the second seven modes of a long run.
+LIGHT = ("#aec7e8", "#ffbb78", "#c5b0d5", "#c49c94", "#f7b6d2", "#dbdb8d", "#9edae5")
 FAILED = "tab:red"  # a mode that ended in chi-infinity
 GOAL = "tab:green"  # the goal set, the goal cell
 MARK = "black"  # start, switch points, the target of the cost
@@ -27,10 +29,11 @@ def point_text(v) -> str:
 
 
 def distinct(k: int) -> list:
-    """``k`` colours, no two alike: the palette, or (past its length) hues spread evenly
-    round the colour wheel, since a repeated colour would say two modes are one."""
-    if k <= len(PALETTE):
-        return list(PALETTE[:k])
+    """``k`` colours, no two alike: the palette, then its light variants, or (past both)
+    hues spread evenly round the colour wheel, since a repeated colour would say two
+    modes are one."""
+    if k <= len(PALETTE) + len(LIGHT):
+        return list((PALETTE + LIGHT)[:k])
     import matplotlib
 
     wheel = matplotlib.colormaps["hsv"]
@@ -154,5 +157,5 @@ def place_labels(ax, points: np.ndarray, texts: list[str], avoid=None, marker: f
     return out
 
 
-__all__ = ["FAILED", "GOAL", "LABEL_SIZE", "LEGEND_SIZE", "MARK", "PALETTE", "distinct", "equal_box",
+__all__ = ["FAILED", "GOAL", "LABEL_SIZE", "LEGEND_SIZE", "LIGHT", "MARK", "PALETTE", "distinct", "equal_box",
            "legend_outside", "merge_labels", "place_labels", "point_text"]
