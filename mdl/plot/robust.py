@@ -55,7 +55,7 @@ def plot_robust(model: Model, report, path: str | Path | None = None, *, axes=No
     else:
         ax, az = axes
         fig = ax.figure
-    _nominal(ax, model, report.sensitivity, system)
+    drawn = _nominal(ax, model, report.sensitivity, system)
     _zoom(az, report.sensitivity, report)
     names = _component_names(model)
     for a in (ax, az):
@@ -64,26 +64,32 @@ def plot_robust(model: Model, report, path: str | Path | None = None, *, axes=No
         _legend_below(a)
     if own:
         fig.tight_layout()  # the labels are placed on the final layout
-    _switch_labels(ax, report.sensitivity)
+    _switch_labels(ax, report.sensitivity, drawn)
     return finish(fig, path)
 
 
 def _legend_below(ax) -> None:
+    """The legend under the axes' labels: a fixed distance in points (``borderaxespad``, in
+    font sizes), not a fraction of the axes, which a flat panel at equal aspect makes small."""
     if ax.get_legend_handles_labels()[0]:
-        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=2, fontsize=8, framealpha=0.9)
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, 0.0), borderaxespad=4.6, ncol=2, fontsize=8,
+                  framealpha=0.9)
 
 
 def _grazes(sw, sens) -> bool:
     return sw.cause == "interrupt" and not sw.transversality >= sens.graze_tol
 
 
-def _nominal(ax, model: Model, sens, system: CompiledSystem) -> None:
+def _nominal(ax, model: Model, sens, system: CompiledSystem) -> np.ndarray:
     """The nominal run: a colour a mode, the start, the switch points (a grazing one as a
-    red X) and the final state x_f; equal aspect where the axes are one quantity."""
+    red X) and the final state x_f; equal aspect where the axes are one quantity.
+    Returns the points drawn, (K, 2), for the labels to keep clear of."""
     trace = sens.trace
     palette = distinct(len(trace.segments))
+    drawn = [_plane(sens.x0[None, :]), _plane(sens.final_state[None, :])]
     for i, (seg, p) in enumerate(zip(trace.segments, trace_paths(model, trace, system))):
         q = _plane(p)
+        drawn.append(q)
         ax.plot(q[:, 0], q[:, 1], "-", color=palette[i], lw=1.8, label=f"{i + 1}: {seg.mode}")
     x0 = _plane(sens.x0[None, :])[0]
     ax.plot(*x0, "o", color=MARK, ms=7, zorder=5, label=f"start x0 ({short(x0[0], 4)}, {short(x0[1], 4)})")
@@ -105,16 +111,17 @@ def _nominal(ax, model: Model, sens, system: CompiledSystem) -> None:
         ax.set_aspect("equal", adjustable="box")
     else:
         _pad(ax)
+    return np.vstack(drawn)
 
 
-def _switch_labels(ax, sens) -> None:
+def _switch_labels(ax, sens, drawn: np.ndarray) -> None:
     """Number the switch points (a no-op switches where the previous mode did: one label),
     on the final layout, clear of each other and of the markers."""
     if not sens.switches:
         return
     pts = _plane(np.array([sw.state for sw in sens.switches]))
     texts = [f"{sw.index}" + (" (no-op)" if sw.cause == "noop" else "") for sw in sens.switches]
-    place_labels(ax, pts, texts, avoid=np.vstack([_plane(sens.x0[None, :]), _plane(sens.final_state[None, :])]))
+    place_labels(ax, pts, texts, avoid=drawn)
 
 
 def _zoom(az, sens, report) -> None:
@@ -125,13 +132,15 @@ def _zoom(az, sens, report) -> None:
     finite_S = bool(np.all(np.isfinite(S)))
     predicted, runs = PALETTE[0], PALETTE[1]  # the model's region and points in one colour, the runs in another
     if finite_S:
+        # The region light and thin, so that the model's points (crosses, same hue) stand out on it.
         if mc is not None and mc.distribution == "normal":
             for k, style in ((1, "-"), (3, "--")):
                 e = ellipse(S, k * r, centre)
-                az.plot(e[:, 0], e[:, 1], style, color=predicted, lw=1.2, label=f"linear model, {k} sigma")
+                az.plot(e[:, 0], e[:, 1], style, color=predicted, lw=0.8, alpha=0.6, label=f"linear model, {k} sigma")
         else:
             e = ellipse(S, r, centre)
-            az.plot(e[:, 0], e[:, 1], "-", color=predicted, lw=1.2, label="S (ball of radius r): linear model")
+            az.fill(e[:, 0], e[:, 1], color=predicted, alpha=0.08, lw=0)
+            az.plot(e[:, 0], e[:, 1], "-", color=predicted, lw=0.8, alpha=0.6, label="S (ball of radius r): linear model")
     q = np.empty((0, 2))
     if mc is not None:
         ok = np.all(np.isfinite(mc.final_states), axis=1)

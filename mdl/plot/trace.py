@@ -262,9 +262,9 @@ def plot_trace(model: Model, trace: Trace, path: str | Path | None = None, *, ti
     equal = same_quantity(model)
     if equal and grid is None:
         box = equal_box(box)
-    elif grid is not None:
+    elif grid is not None:  # the whole map, and the run where it leaves the map
         w, h = grid.cells.shape
-        box = ((-0.5, w - 0.5), (-0.5, h - 0.5))
+        box = ((min(-0.5, box[0][0]), max(w - 0.5, box[0][1])), (min(-0.5, box[1][0]), max(h - 0.5, box[1][1])))
     colours, families = _segment_colours(trace, ended, grid)
     rows = (len(families) if grid is not None else 2 * len(trace.segments)) + 4
     own = ax is None
