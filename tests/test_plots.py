@@ -196,10 +196,36 @@ def test_axes_of_two_quantities_are_not_at_equal_aspect(text, program, axes):
     assert (ax.get_xlabel(), ax.get_ylabel()) == axes
 
 
+COUNTER = """problem counter
+system discrete {
+  state k = [0, 0]
+  input u[2]
+  next k = k + u
+}
+law up: u = [0, 1]
+law right: u = [1, 0]
+interrupt go[m in 1..4]: steps >= m
+modes {up, right} * {go[1..4]}
+cost { terminal: norm(k - [3, 3]) }
+"""
+
+
+def test_a_discrete_run_off_a_grid_has_a_marker_per_step():
+    problem = mdl.load(COUNTER)
+    trace = problem.run("(up, go[3]) (right, go[2]) (up, go[1])")
+    ax = problem.plot(trace).axes[0]
+    lines = paths(ax)
+    assert [len(line.get_xdata()) for line in lines] == [int(seg.duration) + 1 for seg in trace.segments]
+    assert all(line.get_marker() == "o" for line in lines)
+    assert ax.get_aspect() == 1.0  # k[1], k[2] of one vector
+
+
 # ---- the robustness picture -------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def robust(planar):
-    report = planar.analyse("(k2, xi2[3]) (k1, xi1[3])", radius=1e-2, samples=60)
+    # The learned program: its last mode stops on x[1]^2 = delta^5, so the final states
+    # spread along x[2] alone.
+    report = planar.analyse(PLANAR_BEST, radius=1e-3, samples=60)
     from mdl.plot import plot_robust
 
     return report, plot_robust(planar.model, report)
@@ -222,8 +248,23 @@ def test_the_robust_right_panel_is_scaled_to_the_final_states(robust):
     y = mc.final_states[ok, 1]
     lo, hi = az.get_ylim()
     assert lo <= y.min() and y.max() <= hi
-    reach = max(np.ptp(mc.final_states[ok], axis=0).max(), 1e-12)  # a flat cloud: its longer extent
-    assert hi - lo <= 10 * reach
+    assert hi - lo <= 10 * np.ptp(y)
+    x = mc.final_states[ok, 0]
+    lo, hi = az.get_xlim()
+    assert lo <= x.min() and x.max() <= hi and hi - lo <= 10 * np.ptp(y)  # a line: the x window as wide
+
+
+def test_a_cloud_along_x1_is_framed_along_x1(planar):
+    # This program's last mode stops on x[2]^2 = delta^3: the final states differ in x[1].
+    from mdl.plot import plot_robust
+
+    report = planar.analyse("(k2, xi2[3]) (k1, xi1[3])", radius=1e-2, samples=30)
+    az = plot_robust(planar.model, report).axes[1]
+    mc = report.monte_carlo
+    for values, (lo, hi) in zip(mc.final_states.T, (az.get_xlim(), az.get_ylim())):
+        assert lo <= values.min() and values.max() <= hi
+    ok = np.all(np.isfinite(mc.final_states), axis=1)
+    assert az.get_xlim()[1] - az.get_xlim()[0] <= 10 * np.ptp(mc.final_states[ok, 0])
 
 
 def test_the_robust_predictions_and_runs_are_told_apart(robust):
