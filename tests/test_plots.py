@@ -306,3 +306,16 @@ def test_the_target_of_a_terminal_cost(name, target):
     model = mdl.load(PROGRAMS / f"{name}.mdl").model
     found = cost_target(model)
     assert (found is None) if target is None else np.allclose(found, target)
+
+
+def test_a_flat_cloud_that_is_not_a_line_gets_its_axes_scaled_apart():
+    from matplotlib.figure import Figure
+
+    from mdl.plot.robust import _frame
+
+    az = Figure().add_subplot()
+    pts = np.column_stack([np.linspace(0, 1, 20), 0.01 * np.sin(np.arange(20))])
+    _frame(az, pts)
+    for values, (lo, hi) in zip(pts.T, (az.get_xlim(), az.get_ylim())):
+        assert lo <= values.min() and values.max() <= hi and hi - lo <= 2 * np.ptp(values)
+    assert any("scaled apart" in t.get_text() for t in az.texts)
