@@ -232,6 +232,53 @@ def _draw_segments(ax, trace, plane, ended, colours, marker, families):
                 ax.plot([q[-1, 0]], [q[-1, 1]], "x", color=FAILED, ms=9, mew=2, zorder=6)
 
 
+def _frame(model: Model, plane, ended, start, grid):
+    """(box, target, near, equal): the plotted box, the cost's target (or None) and
+    whether it is near enough to be drawn, and whether both axes share one scale."""
+    one = model.system.n == 1
+    target = None if grid is not None or one else cost_target(model)
+    near = target is not None and _near_target(target, plane, ended, start)
+    extra = [target] if near else []
+    if model.obstacles and model.system.n >= 2:
+        # Show the world, not just the path: the walls' extent joins the box.
+        extra += [poly for ob in model.obstacles.values() for poly in ob.polygons]
+    box = _box(plane, ended, start, extra)
+    equal = same_quantity(model)
+    if equal and grid is None:
+        box = equal_box(box)
+    elif grid is not None:  # the whole map, and the run where it leaves the map
+        w, h = grid.cells.shape
+        pts = np.vstack([q for q in plane if len(q)] + [start[None, :]])
+        inside = np.all((pts >= -0.5) & (pts <= np.array([w, h]) - 0.5))
+        box = ((-0.5, w - 0.5), (-0.5, h - 0.5)) if inside else (
+            (min(-0.5, box[0][0]), max(w - 0.5, box[0][1])), (min(-0.5, box[1][0]), max(h - 0.5, box[1][1])))
+    return box, target, near, equal
+
+
+def _marks(ax, trace: Trace, plane, ended, start, target, near: bool) -> list:
+    """The start and the target of the cost (both in the legend) and the switch points;
+    returns the switch points, (mode number, state) each."""
+    ax.plot([start[0]], [start[1]], "o", color=MARK, ms=7, zorder=6, label=f"start {point_text(trace.x0[:2])}")
+    if target is not None:
+        shown = "" if near else ", outside the picture"
+        ax.plot([target[0]] if near else [], [target[1]] if near else [], "P", color=MARK, mfc="none", ms=10,
+                mew=1.2, zorder=6, label=f"target of the cost {point_text(target)}{shown}")
+    switches = [(i, q[-1]) for i, (q, ok) in enumerate(zip(plane, ended), start=1) if ok and len(q)]
+    if switches:
+        pts = np.array([q for _, q in switches])
+        ax.plot(pts[:, 0], pts[:, 1], "s", color=MARK, ms=5, zorder=5, ls="none")
+    return switches
+
+
+def _axes_text(ax, model: Model, trace: Trace, title: str | None) -> None:
+    names = _component_names(model)
+    one = model.system.n == 1
+    ax.set_xlabel("t" if one else names[0])
+    ax.set_ylabel(names[0] if one else names[1])
+    cost = "inf" if not np.isfinite(trace.cost) else f"{trace.cost:.6g}"
+    ax.set_title(title or f"{model.name}: {len(trace.segments)} modes, cost {cost} ({trace.status})")
+
+
 def plot_trace(model: Model, trace: Trace, path: str | Path | None = None, *, title: str | None = None, ax=None,
                system: CompiledSystem | None = None):
     """Draw one run into ``ax`` (or a new figure), and to PNG or SVG when ``path`` is given.
@@ -251,20 +298,7 @@ def plot_trace(model: Model, trace: Trace, path: str | Path | None = None, *, ti
     grid = next(iter(model.grids.values()), None) if model.system.n == 2 else None
     start = np.clip(np.array([0.0, trace.x0[0]]) if one else np.asarray(trace.x0[:2], dtype=float),
                     -PLOT_RANGE, PLOT_RANGE)
-    target = None if grid is not None or one else cost_target(model)
-    held = False
-    near = target is not None and _near_target(target, plane, ended, start)
-    extra = [target] if near else []
-    if model.obstacles and model.system.n >= 2:
-        # Show the world, not just the path: the walls' extent joins the box.
-        extra += [poly for ob in model.obstacles.values() for poly in ob.polygons]
-    box = _box(plane, ended, start, extra)
-    equal = same_quantity(model)
-    if equal and grid is None:
-        box = equal_box(box)
-    elif grid is not None:  # the whole map, and the run where it leaves the map
-        w, h = grid.cells.shape
-        box = ((min(-0.5, box[0][0]), max(w - 0.5, box[0][1])), (min(-0.5, box[1][0]), max(h - 0.5, box[1][1])))
+    box, target, near, equal = _frame(model, plane, ended, start, grid)
     colours, families = _segment_colours(trace, ended, grid)
     rows = (len(families) if grid is not None else 2 * len(trace.segments)) + 4
     own = ax is None
@@ -276,27 +310,16 @@ def plot_trace(model: Model, trace: Trace, path: str | Path | None = None, *, ti
     marker = "o" if not model.system.continuous else None
     _draw_families(ax, plane, families, colours, marker)
     _draw_segments(ax, trace, plane, ended, colours, marker, families)
+    held = False  # whether the goal holds the target, and so marks it
     if grid is None and not one:
         if not model.obstacles:
             _surfaces(ax, model, trace, system, box, _surface_colours(trace, colours))
-        held = _goal(ax, model, system, box, target if near else None)  # then the goal marks the target
-    ax.plot([start[0]], [start[1]], "o", color=MARK, ms=7, zorder=6, label=f"start {point_text(trace.x0[:2])}")
-    if target is not None and not held:
-        shown = "" if near else ", outside the picture"
-        ax.plot([target[0]] if near else [], [target[1]] if near else [], "P", color=MARK, mfc="none", ms=10,
-                mew=1.2, zorder=6, label=f"target of the cost {point_text(target)}{shown}")
-    switches = [(i, q[-1]) for i, (q, ok) in enumerate(zip(plane, ended), start=1) if ok and len(q)]
-    if switches:
-        pts = np.array([q for _, q in switches])
-        ax.plot(pts[:, 0], pts[:, 1], "s", color=MARK, ms=5, zorder=5, ls="none")
+        held = _goal(ax, model, system, box, target if near else None)
+    switches = _marks(ax, trace, plane, ended, start, None if held else target, near)
     ax.set_xlim(*box[0])
     ax.set_ylim(*box[1])
     ax.set_aspect("equal" if equal else "auto", adjustable="box")
-    names = _component_names(model)
-    ax.set_xlabel("t" if one else names[0])
-    ax.set_ylabel(names[0] if one else names[1])
-    cost = "inf" if not np.isfinite(trace.cost) else f"{trace.cost:.6g}"
-    ax.set_title(title or f"{model.name}: {len(trace.segments)} modes, cost {cost} ({trace.status})")
+    _axes_text(ax, model, trace, title)
     legend_outside(ax)
     if own:
         fig.tight_layout()  # the labels are placed on the final layout
