@@ -137,6 +137,16 @@ def test_a_run_that_does_nothing_is_drawn_at_the_scale_of_its_start_and_target()
     assert x0 < 0 and x1 > 1 and y0 < 0 and y1 > 1 and x1 - x0 < 3  # the start (1, 1), the target (0, 0)
 
 
+@pytest.mark.parametrize("name, target", [("unicycle", (4, 3)), ("continuous_maze", (9.5, 9.5))])
+def test_a_run_that_stays_at_its_start_shows_the_goal_it_should_have_reached(name, target):
+    problem = mdl.load(PROGRAMS / f"{name}.mdl")
+    ax = problem.plot(problem.run("")).axes[0]
+    rows = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert f"goal, round the target of the cost ({target[0]:g}, {target[1]:g})" in rows
+    assert not any("outside the picture" in row for row in rows)
+    assert ax.get_xlim()[1] > target[0] and ax.get_ylim()[1] > target[1]
+
+
 def test_the_failed_mode_and_its_surface_are_red(planar):
     from mdl.sim.interpreter import simulate
 

@@ -169,11 +169,19 @@ def _box(plane, ended, start, extra: list[np.ndarray]):
     return (lo[0] - pad[0], hi[0] + pad[0]), (lo[1] - pad[1], hi[1] + pad[1])
 
 
+def _within(point, box) -> bool:
+    return all(lo <= v <= hi for v, (lo, hi) in zip(point, box))
+
+
 def _near_target(target, plane, ended, start) -> bool:
     """Whether the target lies near enough to the run to join its box (within three times
-    the run's own extent): a far target is named in the legend, not drawn."""
+    the run's own extent, at least 1): a far target is named in the legend, not drawn.  A
+    run that stays at its start (no mode, or modes that end at once) has no extent to
+    lose, and shows where it should have gone."""
     pts = np.vstack([q for q, ok in zip(plane, ended) if ok and len(q)] + [start[None, :]])
     lo, hi = pts.min(axis=0), pts.max(axis=0)
+    if np.all(hi == lo):
+        return True
     size = max(float(np.max(hi - lo)), 1.0)
     return bool(np.all(target >= lo - 3 * size) and np.all(target <= hi + 3 * size))
 
@@ -237,12 +245,14 @@ def _frame(model: Model, plane, ended, start, grid):
     whether it is near enough to be drawn, and whether both axes share one scale."""
     one = model.system.n == 1
     target = None if grid is not None or one else cost_target(model)
-    near = target is not None and _near_target(target, plane, ended, start)
-    extra = [target] if near else []
+    walls = []
     if model.obstacles and model.system.n >= 2:
         # Show the world, not just the path: the walls' extent joins the box.
-        extra += [poly for ob in model.obstacles.values() for poly in ob.polygons]
-    box = _box(plane, ended, start, extra)
+        walls = [poly for ob in model.obstacles.values() for poly in ob.polygons]
+    box = _box(plane, ended, start, walls)
+    near = target is not None and (_within(target, box) or _near_target(target, plane, ended, start))
+    if near:
+        box = _box(plane, ended, start, walls + [target])
     equal = same_quantity(model)
     if equal and grid is None:
         box = equal_box(box)
