@@ -44,21 +44,6 @@ def is_regular_or_new(path: str | os.PathLike) -> bool:
         return True
 
 
-def why_unwritable(path: str | os.PathLike) -> str | None:
-    """Why :func:`write_atomic` could not write ``path``, or None when it can be tried.
-
-    The new content goes to a temporary file in the folder of the target (a link followed),
-    so that folder must exist and take new files; asked before any work, so that a long
-    run does not end in a picture or program that cannot be written.
-    """
-    folder = Path(os.path.realpath(path)).parent
-    if not folder.is_dir():
-        return f"the folder {folder} does not exist"
-    if not os.access(folder, os.W_OK | os.X_OK):
-        return f"the folder {folder} is not writable"
-    return None
-
-
 def render(content: Content) -> bytes:
     """The bytes of ``content``: UTF-8 text as it is (no newline translation), bytes, or
     what a function writes into a binary buffer (``lambda fh: fig.savefig(fh, ...)``)."""
@@ -144,5 +129,4 @@ def same_file(a: str | os.PathLike, b: str | os.PathLike) -> bool:
         return False
 
 
-__all__ = ["NotRegular", "atomic_open", "is_regular_or_new", "render", "replacing", "same_file", "why_unwritable",
-           "write_atomic"]
+__all__ = ["NotRegular", "atomic_open", "is_regular_or_new", "render", "replacing", "same_file", "write_atomic"]

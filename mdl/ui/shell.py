@@ -8,13 +8,14 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import sys
 from pathlib import Path
 
 import click
 
 from .. import ExitCode, UsageError, load
-from ..base.files import is_regular_or_new, same_file, why_unwritable
+from ..base.files import is_regular_or_new, same_file
 
 CONTEXT = {"help_option_names": ["-h", "--help"], "max_content_width": 100}
 
@@ -83,6 +84,21 @@ def plot_to(draw, path: str) -> None:
         click.echo(f"{path}: error: cannot write: {err.strerror or err}", err=True)
         sys.exit(ExitCode.RUNTIME)
     click.echo(f"wrote {path}", err=True)
+
+
+def why_unwritable(path: str) -> str | None:
+    """Why mdl could not write ``path``, or None when it can be tried.
+
+    mdl writes a temporary file in the folder of the target (a link followed) and renames
+    it (mdl/base/files.py), so that folder must exist and take new files; asked before
+    any work, so that a long run does not end in a picture or program it cannot write.
+    """
+    folder = Path(os.path.realpath(path)).parent
+    if not folder.is_dir():
+        return f"the folder {folder} does not exist"
+    if not os.access(folder, os.W_OK | os.X_OK):
+        return f"the folder {folder} is not writable"
+    return None
 
 
 def check_outputs(problem, output: str | None = None, plot: str | None = None) -> None:
