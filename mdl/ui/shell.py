@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import sys
 from pathlib import Path
 
@@ -88,17 +89,37 @@ def plot_to(draw, path: str) -> None:
     click.echo(f"wrote {path}", err=True)
 
 
+def why_unwritable(path: str) -> str | None:
+    """Why mdl could not write ``path``, or None when it can be tried.
+
+    mdl writes a temporary file in the folder of the target (a link followed) and renames
+    it (mdl/base/files.py), so that folder must exist and take new files; asked before
+    any work, so that a long run does not end in a picture or program it cannot write.
+    """
+    folder = Path(os.path.realpath(path)).parent
+    if not folder.is_dir():
+        return f"the folder {folder} does not exist"
+    if not os.access(folder, os.W_OK | os.X_OK):
+        return f"the folder {folder} is not writable"
+    return None
+
+
 def check_outputs(problem, output: str | None = None, plot: str | None = None) -> None:
     """Refuse, before any work, a picture that is not .png/.svg, an output that is not a
-    regular file, and one that would overwrite the problem or a file it includes (the
-    program would include itself)."""
+    regular file, one in a folder that is missing or not writable, and one that would
+    overwrite the problem or a file it includes (the program would include itself)."""
     if plot is not None and Path(plot).suffix.lower() not in (".png", ".svg"):
         raise click.BadParameter(f"'{plot}': the picture is a .png or .svg file", param_hint="--plot")
     for path, option in ((output, "-o"), (plot, "--plot")):
-        if path is not None and not is_regular_or_new(path):
+        if path is None:
+            continue
+        if not is_regular_or_new(path):
             raise click.BadParameter(f"'{path}' is not a regular file (a device or a pipe); mdl writes regular files "
                                      "only (without -o the program goes to stdout)", param_hint=option)
-        for source in problem.model.sources if path is not None else ():
+        reason = why_unwritable(path)
+        if reason is not None:
+            raise click.BadParameter(f"'{path}': cannot write: {reason}", param_hint=option)
+        for source in problem.model.sources:
             if same_file(path, source):
                 raise click.BadParameter(f"'{path}' is {source}, which the problem is read from", param_hint=option)
 
