@@ -97,6 +97,8 @@ class TransitionTable:
     # next (int32: ids stay below 2^31, far past any table that fits), tau, cost, cause, rate.
     ROW_BYTES = 4 + 8 + 8 + 1 + 8  # per state and mode
 
+    FILL = (("next", UNKNOWN), ("tau", 0.0), ("cost", 0.0), ("cause", 0), ("rate", np.nan))  # a new state's row
+
     def __init__(self, modes: int, capacity: int = 1024):
         self.A = modes
         # Small at first when there are many modes: 1024 states x 10^4 modes is 340 MB.
@@ -109,6 +111,9 @@ class TransitionTable:
         self.rate = np.full((capacity, modes), np.nan)
 
     def reserve(self, size: int) -> None:
+        """Room for ``size`` states (doubling). The rows past the states are not filled:
+        ``clear`` fills a state's row when it becomes one (filling the whole capacity at
+        each doubling touched every page twice and cost a fifth of the exploration)."""
         cap = self.next.shape[0]
         if size <= cap:
             return
@@ -116,11 +121,16 @@ class TransitionTable:
         if new * self.A * self.ROW_BYTES > limit("table_bytes"):
             new = size  # exactly what is needed, before refusing
         check_table(f"the transition table of {size} states x {self.A} modes", new * self.A * self.ROW_BYTES)
-        for name, fill in (("next", UNKNOWN), ("tau", 0.0), ("cost", 0.0), ("cause", 0), ("rate", np.nan)):
+        for name, _ in self.FILL:
             old = getattr(self, name)
-            grown = np.full((new, self.A), fill, dtype=old.dtype)
+            grown = np.empty((new, self.A), dtype=old.dtype)
             grown[:cap] = old
             setattr(self, name, grown)
+
+    def clear(self, rows: slice) -> None:
+        """The rows of new states: not expanded yet."""
+        for name, fill in self.FILL:
+            getattr(self, name)[rows] = fill
 
 
 @dataclass(frozen=True)
@@ -195,6 +205,7 @@ class Explorer:
         self.table.reserve(S)
         old = self.terminal.size
         if S > old:
+            self.table.clear(slice(old, S))
             X = self.index.xs[old:S]
             with np.errstate(all="ignore"):
                 term = self.system.terminal_cost(X)
@@ -210,7 +221,7 @@ class Explorer:
         ``budget`` is checked before each chunk; a stop raises ``Stopped`` with every
         finished chunk stored, so the graph explored so far stays consistent.
         """
-        xids = np.unique(xids)
+        xids = _sorted_unique(xids, self.size)
         todo = xids[(self.table.next[xids] == UNKNOWN).any(axis=1)]
         affine = all(cm.affine is not None for cm in self.system.modes)
         step = max(1, (CHUNK if affine else CHUNK_RK) // self.A)
@@ -310,6 +321,16 @@ class Explorer:
             raise StateLimit(self.max_states, self.index.size)
 
 
+def _sorted_unique(ids: np.ndarray, size: int) -> np.ndarray:
+    """np.unique of the state ids among ``ids`` (negative ones, chi-infinity and unknown,
+    dropped), by a mark per state: O(ids + states) where a sort of millions is not."""
+    if ids.size and np.all(ids[1:] > ids[:-1]) and ids[0] >= 0:
+        return ids.astype(np.int64, copy=False)  # a layer already: sorted, unique
+    seen = np.zeros(size, dtype=bool)
+    seen[ids[ids >= 0]] = True
+    return np.flatnonzero(seen)
+
+
 @dataclass(frozen=True)
 class Layers:
     """The layered graph: distinct-state ids present at each depth 0..N."""
@@ -353,8 +374,7 @@ def explore(ex: Explorer, horizon: int, progress=None, prune=None, budget: Budge
             most = (ex.size + frontier.size * ex.A) * ex.A * TransitionTable.ROW_BYTES
             raise MemoryLimit(f"{err.what}, at depth {k + 1} of {horizon} (whose {frontier.size} states and "
                               f"{ex.A} modes could need up to {most / 2**30:.2f} GiB),", err.reached) from None
-        nxt = ex.table.next[frontier].ravel()
-        layers.append(np.unique(nxt[nxt >= 0]))
+        layers.append(_sorted_unique(ex.table.next[frontier].ravel(), ex.size))
         ex.frontier = None
         nodes = sum(int(d.size) for d in layers)
         if nodes > 2 * ex.max_states:
