@@ -8,7 +8,8 @@ The public API, small enough to read here::
     report = mdl.analyse(problem, result.program) # -> RobustReport (Appendix A)
 
 and, stage by stage: ``mdl.parse(text)`` (text -> syntax tree), ``mdl.check(...)`` (-> the
-checked model), ``mdl.format(module)`` (-> canonical MDL text).  Errors are ``MdlError``s
+checked model), ``mdl.format(module)`` (-> canonical MDL text), ``mdl.diagnose(text)`` (every error and warning
+of a file, as ``mdl check`` and the editor show them).  Errors are ``MdlError``s
 with a position; ``err.render()`` is the ``file:line:col: error:`` diagnostic.
 """
 
@@ -24,12 +25,13 @@ from .base.errors import CheckError, ExitCode, MdlError, MdlRuntimeError, MdlSyn
 from .lang.parser import parse, parse_file  # noqa: E402
 from .lang.printer import format_module as format  # noqa: E402
 from .model.checker import check  # noqa: E402
+from .model.diagnose import Diagnosis, Diagnostic, diagnose  # noqa: E402
 
 __version__ = "0.1.0"
 
 __all__ = [
     "load", "analyse", "Problem",
-    "parse", "parse_file", "check", "format",
+    "parse", "parse_file", "check", "diagnose", "Diagnosis", "Diagnostic", "format",
     "MdlError", "MdlSyntaxError", "CheckError", "MdlRuntimeError", "UsageError", "ExitCode", "Span",
     "__version__",
 ]

@@ -428,8 +428,8 @@ simulate {
 def test_setting_spellings():
     m = check('learn { alpha: 0.5\n init: optimistic\n method: "q" }\n' + SYSTEM + "law k: u = x\n")
     assert m.learn.alpha == "0.5" and m.learn.init == "optimistic" and m.learn.method == "q"
-    m = check("learn { horizon: 3 }\nlearn { horizon: 4 }\n" + SYSTEM + "law k: u = x\n")  # the later block wins
-    assert m.learn.horizon == 4
+    with pytest.raises(mdl.MdlError, match="a second 'learn' block in this file"):  # one block per file
+        check("learn { horizon: 3 }\nlearn { horizon: 4 }\n" + SYSTEM + "law k: u = x\n")
     defaults = check(SYSTEM + "law k: u = x\n")
     assert defaults.learn == LearnSettings() and defaults.simulate == SimSettings()
     discrete = check(SYSTEM.replace("continuous", "discrete").replace("flow x' = u", "next x = x + u")

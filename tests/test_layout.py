@@ -17,8 +17,9 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGE = ROOT / "mdl"
-# Bottom to top.  The top-level modules of mdl/ (the public API) sit between plot and ui.
-LAYERS = ("base", "lang", "model", "sim", "learn", "analysis", "plot", "", "ui")
+# Bottom to top.  The top-level modules of mdl/ (the public API) sit between plot and lsp,
+# the language server, which the command line starts.
+LAYERS = ("base", "lang", "model", "sim", "learn", "analysis", "plot", "", "lsp", "ui")
 MAX_MODULE_LINES = 400
 MAX_FUNCTION_LINES = 80
 GENERATED = {"mdl/sim/_tableau.py"}  # written by mdl/sim/tableau.py

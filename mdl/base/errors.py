@@ -92,6 +92,28 @@ class MdlError(Exception):
         return self.render()
 
 
+@dataclass(frozen=True)
+class Diagnostic:
+    """One error or warning at its span; ``related`` are other places it names, with words."""
+
+    severity: str  # "error" | "warning"
+    message: str
+    span: Span
+    source: str | None = None
+    related: tuple[tuple[str, Span], ...] = ()
+    # The whole diagnostic where it really is, when it is shown elsewhere (an included
+    # file's error at the include line): what the command line prints.
+    detail: str | None = None
+
+    def render(self) -> str:
+        """``file:line:col: error: message`` (or ``warning:``), the source line and a caret."""
+        text = MdlError(self.message, self.span, self.source).render()
+        if self.severity == "warning":
+            text = text.replace(": error: ", ": warning: ", 1) if self.span.line > 0 else "warning:" + text[6:]
+        return text
+
+
+
 class MdlSyntaxError(MdlError):
     """The text does not follow the grammar."""
 

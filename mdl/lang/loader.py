@@ -21,6 +21,9 @@ class Loaded:
     module: ast.Module  # the main file
     items: tuple[ast.Item, ...]  # every statement, included files' in place of their include
     sources: dict[str, str]
+    # Per item, the include statement of the main file it came through (None: the main file's
+    # own); filled by load_each, where an editor shows an included file's errors.
+    origins: tuple[ast.Include | None, ...] = ()
 
 
 def load(
@@ -50,6 +53,34 @@ def load(
         sources[extra[1]] = more.source
         items.extend(more.items)
     return Loaded(module, tuple(items), sources)
+
+
+def load_each(module: ast.Module, real_file: bool) -> tuple[Loaded, list[tuple[ast.Include, MdlError]]]:
+    """The statements of a parsed main file with its includes expanded one by one: an
+    include that fails (missing, a cycle, an error in the file) is left out and returned
+    with its error, the others kept.  ``real_file``: ``module.file`` names a file on disk,
+    whose folder the includes are relative to (else the current directory)."""
+    file = module.file
+    sources = {file: module.source}
+    base = Path(file).resolve().parent if real_file else Path.cwd()
+    stack = [Path(file).resolve()] if real_file else []
+    parsed: dict = {}
+    count = [0]
+    items: list[ast.Item] = []
+    origins: list[ast.Include | None] = []
+    failed: list[tuple[ast.Include, MdlError]] = []
+    for item in module.items:
+        one = ast.Module((item,), (), module.source, span=module.span)
+        try:
+            got = _expand(one, base, stack, sources, parsed, count)
+        except MdlError as err:
+            if not isinstance(item, ast.Include):
+                raise
+            failed.append((item, err))
+            continue
+        items.extend(got)
+        origins.extend([item if isinstance(item, ast.Include) else None] * len(got))
+    return Loaded(module, tuple(items), sources, tuple(origins)), failed
 
 
 def _expand(module: ast.Module, base: Path, stack: list[Path], sources: dict[str, str], parsed: dict,

@@ -97,13 +97,52 @@ def _syntax_error(err: UnexpectedInput, file: str, text: str) -> MdlSyntaxError:
         col = len(lines[-1]) + 1
         expected = getattr(err, "expected", None) or getattr(err, "accepts", None) or ()
         span = Span(file, line, col, line, col + 1)
+        empty = _EMPTY_LAW.search(text.rstrip())
+        if empty:
+            return MdlSyntaxError(_empty_law(empty), span, text)
         return MdlSyntaxError("unexpected end of file" + _expected(expected), span, text)
     assert isinstance(err, UnexpectedToken)
     tok = err.token
     span = tok_span(tok, file)
     if str(tok) == "'":
         return MdlSyntaxError("unexpected \"'\" (a derivative is written only as `flow x' = ...`)", span, text)
+    hint = _newcomer_hint(err, text, file)
+    if hint is not None:
+        return hint
     return MdlSyntaxError(f"unexpected {_describe(tok)}{_expected(err.accepts or err.expected)}", span, text)
+
+
+# `law coast:` with nothing after the colon, at the end of the text or before the next
+# statement (whose keyword the lexer then reads as the name of an input).
+_EMPTY_LAW = re.compile(r"\blaw\s+([A-Za-z_]\w*)\s*(\[[^\]]*\])?\s*:\s*$")
+_STATEMENT_WORDS = ("problem include const system law interrupt mode modes program cost learn simulate grid "
+                    "obstacle").split()
+
+
+def _empty_law(m: re.Match) -> str:
+    return f"law '{m.group(1)}' assigns no input: write `law {m.group(1)}: u = ...`, one assignment per input"
+
+
+def _newcomer_hint(err: UnexpectedToken, text: str, file: str) -> MdlSyntaxError | None:
+    """Friendlier words for the mistakes people coming from other languages make."""
+    tok = err.token
+    pos = tok.start_pos if tok.start_pos is not None else -1
+    if str(tok) == "*" and pos > 0 and text[pos - 1] == "*":
+        span = Span(file, tok.line, tok.column - 1, tok.line, tok.column + 1)
+        return MdlSyntaxError("'**' is not an operator: power is written `^`, as in x^2", span, text)
+    if str(tok) == "=" and tok.type != "$END":
+        return MdlSyntaxError("unexpected '=': to compare, use `==` (`=` only gives a value, as in const, law "
+                              "and state)", tok_span(tok, file), text)
+    if tok.type == "NAME" and pos > 0:
+        before = text[:pos].rstrip()
+        words = before.split()
+        if words and words[-1] in _STATEMENT_WORDS:
+            m = _EMPTY_LAW.search(before[:len(before) - len(words[-1])].rstrip())
+            if m:
+                line = text.count("\n", 0, m.start()) + 1
+                col = m.start() - (text.rfind("\n", 0, m.start()) + 1) + 1
+                return MdlSyntaxError(_empty_law(m), Span(file, line, col, line, col + 3), text)
+    return None
 
 
 def _decode(data: bytes, file: str) -> str:

@@ -45,6 +45,36 @@ SIM_SCHEMA = {
     "max_step": ("pos", None, None),
 }
 ALPHA_SCHEDULES = ("1/k", "1/sqrt(k)")
+# key -> what it means, for people (the editor's hover; the README's settings tables say the same)
+MEANINGS = {
+    "horizon": "at most N modes",
+    "exactly": "exactly N modes (no early stop)",
+    "method": "q (the paper's Q-learning) or dp (exact dynamic programming)",
+    "alpha": 'learning rate: a number in (0, 1], or "1/k", "1/sqrt(k)" per pair',
+    "init": "initial Q: pessimistic (above any cost), optimistic (0) or a number",
+    "interval": "stationarity interval L (0, auto: 4 x the number of pairs)",
+    "epsilon": "stationarity threshold epsilon",
+    "updates": "update budget (0, auto: 200 per pair)",
+    "exploration": "uniform, or biased (section 4) with confidence c in [0, 1)",
+    "confidence": "the confidence c of biased exploration, in [0, 1)",
+    "prune": "none, bound (provably safe) or heuristic (keep the best beam per depth)",
+    "beam": "nodes kept per depth by heuristic pruning",
+    "merge_tol": "merge tolerance (relative, absolute near 0)",
+    "max_states": "stop past this many distinct states (best program so far kept)",
+    "workers": "processes for large frontiers (0: one per core)",
+    "seed": "the one random generator's seed",
+    "time_limit": "per mode (model time, or steps); past it the mode ends in chi-infinity",
+    "divergence": "a state beyond it ends in chi-infinity",
+    "max_switches": "cap on the switches of repeat loops",
+    "max_zero_length": "cap on zero-length modes in a row",
+    "rtol": "Runge-Kutta relative tolerance",
+    "atol": "Runge-Kutta absolute tolerance",
+    "event_tol": "event times, relative to 1 + t",
+    "graze_tol": "|L_f g| below this is a grazing switch",
+    "semantics": "level or edge for every interrupt",
+    "backend": "accepted for files written for mdl 0.1 and ignored",
+    "max_step": "largest Runge-Kutta step",
+}
 
 
 def _err(message, node):
@@ -121,7 +151,12 @@ def _value(key: str, spec, value, scope: Scope):
 def check_settings(blocks: list[ast.Settings], scope: Scope, system_kind: str):
     """Merge every ``learn`` and ``simulate`` block (later files override earlier ones)."""
     found = {"learn": {}, "simulate": {}}
+    first: dict[tuple[str, str], ast.Settings] = {}
     for block in blocks:
+        other = first.setdefault((block.span.file, block.kind), block)
+        if other is not block:  # across files a later block overrides; in one file it is a slip
+            raise _err(f"a second '{block.kind}' block in this file (the first is at {other.span}); "
+                       f"put its settings in one", block)
         schema = LEARN_SCHEMA if block.kind == "learn" else SIM_SCHEMA
         here = set()
         for item in block.items:

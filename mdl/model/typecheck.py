@@ -142,6 +142,11 @@ def _name(e: ast.Name, scope: Scope) -> Ir:
                 have = "t and dist" if scope.system_kind == "continuous" else "steps and dist"
                 raise _err(f"clock '{e.id}' does not exist in a {scope.system_kind} system (it has {have})", e)
             raise _err(f"clock '{e.id}' can only be used in an interrupt, not {scope.where}", e)
+        if e.id.lower() in ("time", "tau"):
+            # The clock is what a newcomer means; a similar name (`tim`) would mislead.
+            clock = "steps" if scope.system_kind == "discrete" else "t"
+            meaning = "the steps taken in the mode" if clock == "steps" else "the time in the mode"
+            raise _err(f"undefined name '{e.id}'; did you mean the clock '{clock}' ({meaning}, in interrupts)?", e)
         hint = difflib.get_close_matches(e.id, list(scope.names), n=1)
         extra = f"; did you mean '{hint[0]}'?" if hint else ""
         raise _err(f"undefined name '{e.id}'{extra}", e)
@@ -272,6 +277,11 @@ def _index(e: ast.Index, scope: Scope) -> Ir:
     _expect_num(base, e.base, "a vector or a matrix")
     shape = base.type.shape
     if not shape:
+        entry = scope.names.get(e.base.id) if isinstance(e.base, ast.Name) else None
+        if entry is not None and entry.kind in ("state", "input"):
+            # The fix is at the declaration, so point there too.
+            raise _err(f"cannot index '{e.base.id}': it is a scalar {entry.kind} (declared at {entry.value.span}; "
+                       f"give it a size, as {entry.kind} {e.base.id}[2], or use it without an index)", e)
         raise _err("cannot index a number", e)
     if len(e.items) > len(shape):
         raise _err(f"too many indices for {base.type}", e)

@@ -172,7 +172,7 @@ class _Run:
         if self.noops:
             many = self.noops > 1
             warnings.append(f"{self.noops} mode{'s were' if many else ' was a'} no-op{'s' if many else ''}: "
-                            "its interrupt already held at entry")
+                            f"{'their interrupts' if many else 'its interrupt'} already held at entry")
         for i, s in enumerate(self.segments, start=1):
             if s.grazing:
                 warnings.append(f"grazing switch at the end of mode {i} {s.mode}: |L_f g| = {abs(s.rate):.3g} < "

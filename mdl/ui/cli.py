@@ -6,7 +6,6 @@ stdout, tables, progress and diagnostics on stderr.  Exit codes are ``mdl.ExitCo
 
 from __future__ import annotations
 
-import difflib
 import io
 import os
 import sys
@@ -19,11 +18,11 @@ import click
 # console script (imports included, as a user timing the command sees it), else from main().
 STARTED = time.monotonic()
 
-from .. import ExitCode, MdlError, __version__, load, parse_file
-from .. import format as format_module
+from .. import ExitCode, MdlError, __version__, load
 from ..base.files import write_atomic
 from ..base.stopping import INTERRUPTED, Budget, catch_sigint
 from .graph_cmd import graph_cmd
+from .text_cmds import check_cmd, fmt_cmd, lsp_cmd
 from .shell import (CONTEXT, POSITIVE, SEED, check_includable, check_outputs, compile_notices, learning_options,
                     load_program, parse_x0, plot_to)
 
@@ -61,83 +60,6 @@ def cli() -> None:
 
     Exit codes: 0 ok, 1 bad input, 2 usage error, 3 runtime failure, 130 interrupted.
     """
-
-
-@cli.command("check", context_settings=CONTEXT)
-@click.argument("files", nargs=-1, required=True, type=click.Path(dir_okay=False))
-@click.option("-q", "--quiet", is_flag=True, help="Print nothing for files that pass.")
-def check_cmd(files: tuple[str, ...], quiet: bool) -> None:
-    """Parse and check MDL files; report the first error of each.
-
-    Errors are printed as `file:line:col: error: message` with the source line and a
-    caret. Exits 1 if any file has an error.
-
-    \b
-    Example:
-      mdl check programs/planar.mdl programs/maze.mdl
-    """
-    failed = False
-    for f in files:
-        try:
-            model = load(Path(f)).model
-        except MdlError as err:
-            _report(err)
-            failed = True
-            continue
-        if not quiet:
-            s = model.system
-            click.echo(
-                f"{f}: ok: {s.kind} system, {s.n} state{'s' * (s.n != 1)}, {len(model.modes)} mode"
-                f"{'s' * (len(model.modes) != 1)}, {len(model.programs)} program{'s' * (len(model.programs) != 1)}"
-            )
-    sys.exit(ExitCode.BAD_INPUT if failed else ExitCode.OK)
-
-
-@cli.command("fmt", context_settings=CONTEXT)
-@click.argument("files", nargs=-1, required=True, type=click.Path(dir_okay=False))
-@click.option("--check", "check_only", is_flag=True, help="Change nothing; exit 1 if a file is not canonical.")
-@click.option("--diff", is_flag=True, help="Print a unified diff instead of rewriting.")
-@click.option("--stdout", "to_stdout", is_flag=True, help="Print the canonical text instead of rewriting.")
-def fmt_cmd(files: tuple[str, ...], check_only: bool, diff: bool, to_stdout: bool) -> None:
-    """Rewrite MDL files in canonical form, keeping comments.
-
-    Formatting is idempotent and parsing the output gives back the same syntax tree.
-    Only syntax is checked; `mdl check` checks meaning.
-
-    \b
-    Example:
-      mdl fmt programs/*.mdl
-      mdl fmt --check programs/*.mdl   # for CI
-    """
-    status = ExitCode.OK
-    for f in files:
-        try:
-            module = parse_file(f)
-        except MdlError as err:
-            _report(err)
-            status = ExitCode.BAD_INPUT
-            continue
-        new = format_module(module)
-        if to_stdout:
-            click.echo(new, nl=False)
-            continue
-        if new == module.source:
-            continue
-        if diff:
-            click.echo("".join(difflib.unified_diff(
-                module.source.splitlines(True), new.splitlines(True), f, f + " (formatted)")), nl=False)
-        if check_only or diff:
-            click.echo(f"would reformat {f}", err=True)
-            status = ExitCode.BAD_INPUT
-        else:
-            try:
-                write_atomic(f, new)
-            except OSError as err:
-                click.echo(f"{f}: error: cannot write: {err.strerror or err}", err=True)
-                status = ExitCode.RUNTIME
-                continue
-            click.echo(f"reformatted {f}", err=True)
-    sys.exit(status)
 
 
 @cli.command("run", context_settings=CONTEXT)
@@ -313,6 +235,9 @@ def robust_cmd(file, program_name, modes, x0, radius, samples, opt_samples, hori
 
 
 cli.add_command(graph_cmd)  # mdl graph (mdl/ui/graph_cmd.py)
+cli.add_command(check_cmd)  # mdl check, fmt and lsp (mdl/ui/text_cmds.py)
+cli.add_command(fmt_cmd)
+cli.add_command(lsp_cmd)
 
 
 def main(argv: list[str] | None = None, started: float | None = None) -> int:

@@ -1,0 +1,179 @@
+"""Every error and warning of a file in one pass, for ``mdl check`` and the editor alike.
+
+The rules are the parser's and the checker's, written once; this module only keeps going
+after the first.  Syntax errors: each statement with one is left out (lang/recover.py).
+An include that fails is reported at its include line.  Check errors: the statement
+holding the error is left out and the checker runs again; an error about a name that a
+left-out statement declared is an echo of the first error and is not reported.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..base.errors import Diagnostic, MdlError, MdlSyntaxError, Span
+from ..lang import ast
+from ..lang.loader import Loaded, load_each
+from ..lang.parser import parse, parse_file
+from ..lang.recover import DECLARES, parse_recovering
+from .checker import _Checker
+from .ir import Model
+from .lint import lint
+
+MAX_ROUNDS = 60  # checker runs per file; each leaves out one statement
+_QUOTED = re.compile(r"'([A-Za-z_]\w*)'")
+
+
+@dataclass(frozen=True)
+class Diagnosis:
+    """What ``diagnose`` found: diagnostics in file order, and what parsed.
+
+    ``model`` is the checked model when there is no error; ``loaded`` the statements that
+    parsed (the main file's and its includes'), for an outline and lookups of names.
+    """
+
+    file: str
+    diagnostics: tuple[Diagnostic, ...]
+    loaded: Loaded | None
+    model: Model | None
+    source: str
+
+    @property
+    def errors(self) -> tuple[Diagnostic, ...]:
+        return tuple(d for d in self.diagnostics if d.severity == "error")
+
+    @property
+    def warnings(self) -> tuple[Diagnostic, ...]:
+        return tuple(d for d in self.diagnostics if d.severity == "warning")
+
+
+def diagnose(text: str | bytes | None = None, file: str = "<string>", path: str | Path | None = None) -> Diagnosis:
+    """Check a file and report everything found, not only the first error.
+
+    Give ``text`` (named ``file``; its includes resolve against ``file``'s folder when it
+    is a real file, else the current directory) or ``path``.  Never raises ``MdlError``:
+    a file that cannot be read at all is one diagnostic.
+    """
+    if path is not None:
+        file = str(path)
+        try:
+            text = parse_file(path).source
+        except MdlSyntaxError as err:
+            if err.span is None or err.span.line <= 0 or err.source is None \
+                    or err.message.startswith(("invalid UTF-8", "this is a binary file")):
+                return _failed(file, err, err.source or "")
+            text = err.source
+        except MdlError as err:
+            return _failed(file, err, "")
+    if isinstance(text, bytes):
+        try:
+            decoded = text.decode("utf-8")
+        except UnicodeDecodeError:
+            decoded = None
+        if decoded is None or "\x00" in decoded:
+            try:
+                parse(text, file)  # the parser's own words for a file that is not text
+            except MdlError as err:
+                return _failed(file, err, err.source or "")
+        text = decoded
+    text = text or ""
+    recovered = parse_recovering(text, file)
+    found = [_diagnostic(e, text) for e in recovered.errors]
+    if recovered.module is None:
+        return Diagnosis(file, tuple(found), None, None, recovered.text)
+    real = path is not None or Path(file).is_file()
+    try:
+        loaded, failed = load_each(recovered.module, real)
+    except MdlError as err:  # past the statement limit: nothing more is reliable
+        return Diagnosis(file, tuple(found + [_diagnostic(err, text)]), None, None, recovered.text)
+    lost = set(recovered.lost)
+    unknown = False  # an include that could not be read: any name may have been in it
+    for include, err in failed:
+        found.append(_at_include(err, include, text, file))
+        if err.source is not None and err.span is not None and err.span.file != file:
+            lost.update(DECLARES.findall(err.source))
+        else:
+            unknown = True
+    model, checked = _check_all(loaded, file, text, lost, unknown, bool(found), found)
+    if model is not None and not found:
+        found.extend(lint(model, loaded))
+    found.sort(key=lambda d: (d.span.line, d.span.column, d.severity))
+    return Diagnosis(file, tuple(found), checked, model if not any(d.severity == "error" for d in found) else None,
+                     recovered.text)
+
+
+def _check_all(loaded: Loaded, file: str, text: str, lost: set[str], unknown: bool, partial: bool, found: list):
+    """Run the checker, leaving out one statement per error, until it passes."""
+    items, origins = list(loaded.items), list(loaded.origins)
+    for _ in range(MAX_ROUNDS):
+        current = Loaded(loaded.module, tuple(items), loaded.sources, tuple(origins))
+        try:
+            return _Checker(current).run(), current
+        except MdlError as err:
+            where = _owner(items, err.span)
+            if not _echo(err, lost, unknown, partial or bool(found)):
+                if where is not None and origins[where] is not None and err.span.file != file:
+                    found.append(_at_include(err, origins[where], text, file, loaded.sources))
+                else:
+                    found.append(_diagnostic(err, loaded.sources.get(err.span.file if err.span else file, text)))
+            if where is None or err.message.startswith("missing required part: no "):
+                return None, current
+            lost.update(_declared(items[where]))
+            del items[where], origins[where]
+    return None, Loaded(loaded.module, tuple(items), loaded.sources, tuple(origins))
+
+
+def _echo(err: MdlError, lost: set[str], unknown: bool, partial: bool) -> bool:
+    """An error caused by a statement already reported and left out (``partial``: some
+    were; ``unknown``: an include that could not be read, whose names are unknown)."""
+    if set(_QUOTED.findall(err.message)) & lost:
+        return True
+    if unknown and err.message.startswith("undefined"):
+        return True
+    return partial and err.message.startswith("missing required part")
+
+
+def _owner(items: list, span: Span | None) -> int | None:
+    """The index of the statement whose span holds ``span``."""
+    if span is None or span.line <= 0:
+        return None
+    at = (span.line, span.column)
+    for i, item in enumerate(items):
+        s = item.span
+        if s.file == span.file and (s.line, s.column) <= at <= (s.end_line, s.end_column):
+            return i
+    return None
+
+
+def _declared(item) -> set[str]:
+    if isinstance(item, ast.System):
+        return {i.name for i in item.items if hasattr(i, "name") and not isinstance(i, ast.Flow)}
+    name = getattr(item, "name", None)
+    return {name} if isinstance(name, str) else set()
+
+
+def _diagnostic(err: MdlError, source: str | None) -> Diagnostic:
+    span = err.span or Span("<string>", 0, 0, 0, 0)
+    return Diagnostic("error", err.message, span, err.source if err.source is not None else source)
+
+
+def _at_include(err: MdlError, include: ast.Include, text: str, file: str, sources=None) -> Diagnostic:
+    """An included file's error, shown at the include line (where the editor can show it)."""
+    span = err.span
+    if span is None or span.file == file or span.line <= 0:
+        return Diagnostic("error", err.message, include.span if span is None or span.file != file else span, text)
+    name = Path(span.file).name
+    related = ((err.message, span),)
+    if err.source is None and sources is not None:
+        err.source = sources.get(span.file)
+    return Diagnostic("error", f"in {name}:{span.line}:{span.column}: {err.message}", include.span, text, related,
+                      err.render())
+
+
+def _failed(file: str, err: MdlError, source: str) -> Diagnosis:
+    return Diagnosis(file, (_diagnostic(err, source),), None, None, source)
+
+
+__all__ = ["Diagnosis", "Diagnostic", "diagnose"]
