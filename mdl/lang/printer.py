@@ -184,6 +184,11 @@ def _stmt_lines(stmt) -> list[str]:
     raise TypeError(f"not a statement: {stmt!r}")
 
 
+def statement_text(stmt) -> str:
+    """One statement in canonical form, without its comments (the editor's hover)."""
+    return "\n".join(_stmt_lines(stmt))
+
+
 def _with_comments(stmt: ast.Stmt) -> list[str]:
     lines = list(stmt.comments) + _stmt_lines(stmt)
     if stmt.trailing:

@@ -83,7 +83,8 @@ def diagnose(text: str | bytes | None = None, file: str = "<string>", path: str 
     found = [_diagnostic(e, text) for e in recovered.errors]
     if recovered.module is None:
         return Diagnosis(file, tuple(found), None, None, recovered.text)
-    real = path is not None or Path(file).is_file()
+    # A file's includes are relative to its folder, even before it is saved (an editor's).
+    real = path is not None or Path(file).is_file() or (Path(file).is_absolute() and Path(file).parent.is_dir())
     try:
         loaded, failed = load_each(recovered.module, real)
     except MdlError as err:  # past the statement limit: nothing more is reliable

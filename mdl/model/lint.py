@@ -7,7 +7,7 @@ import re
 from ..base.errors import Diagnostic, Span
 from ..lang import ast
 from ..lang.loader import Loaded
-from .ir import CostModel, Model
+from .ir import Model
 
 
 def name_span(node, name: str, sources: dict[str, str]) -> Span:
@@ -28,7 +28,7 @@ def lint(model: Model, loaded: Loaded) -> list:
     found = []
     if not model.modes and not model.named_modes:
         return [_no_modes(model, loaded, source)]  # the rest would be the same news
-    if model.cost == CostModel() and not any(isinstance(i, ast.Cost) for i in loaded.items):
+    if not any(isinstance(i, ast.Cost) for i in loaded.items):
         at = next((i for i in loaded.module.items if isinstance(i, (ast.ModesDecl, ast.ModeDecl))), None)
         span = _keyword(at) if at is not None else Span(main, 1, 1, 1, 2)
         found.append(Diagnostic("warning", "no 'cost' block: every program costs 0, so learning gives the empty "

@@ -1,0 +1,156 @@
+"""mdl lsp: the language server, over stdin and stdout (pygls 2, the lsp extra).
+
+Every request is answered from one analysis of the document's current text (features.py),
+made again when the text changes; diagnostics are published on open, change and save.
+A program's run (the "run" lens, command ``mdl.run``) happens in a worker thread with a
+wall-clock cap, so the server keeps answering while it runs.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import threading
+
+from lsprotocol import types
+from pygls.lsp.server import LanguageServer
+
+from .. import __version__
+from . import features
+from .convert import file_of
+
+TRIGGERS = ["(", ",", "{", " ", "[", "\n"]
+
+
+class MdlServer(LanguageServer):
+    """The server and what it remembers: one analysis per open document, run results."""
+
+    def __init__(self):
+        super().__init__("mdl", __version__)
+        self.analyses: dict[str, features.Analysis] = {}
+        self.results: dict[tuple[str, str, str], dict] = {}
+        self.lock = threading.Lock()
+
+    def analysis(self, uri: str) -> features.Analysis:
+        text = self.workspace.get_text_document(uri).source
+        with self.lock:
+            cached = self.analyses.get(uri)
+        if cached is None or cached.text != text.replace("\r\n", "\n"):
+            cached = features.analyse(text, file_of(uri))
+            with self.lock:
+                self.analyses[uri] = cached
+        return cached
+
+    def publish(self, uri: str) -> None:
+        a = self.analysis(uri)
+        doc = self.workspace.get_text_document(uri)
+        self.text_document_publish_diagnostics(types.PublishDiagnosticsParams(
+            uri=uri, version=doc.version, diagnostics=features.diagnostics(a)))
+
+
+server = MdlServer()
+
+
+@server.feature(types.TEXT_DOCUMENT_DID_OPEN)
+def did_open(ls: MdlServer, params: types.DidOpenTextDocumentParams) -> None:
+    ls.publish(params.text_document.uri)
+
+
+@server.feature(types.TEXT_DOCUMENT_DID_CHANGE)
+def did_change(ls: MdlServer, params: types.DidChangeTextDocumentParams) -> None:
+    ls.publish(params.text_document.uri)
+
+
+@server.feature(types.TEXT_DOCUMENT_DID_SAVE)
+def did_save(ls: MdlServer, params: types.DidSaveTextDocumentParams) -> None:
+    with ls.lock:  # an included file may have changed on disk: analyse again
+        ls.analyses.pop(params.text_document.uri, None)
+    ls.publish(params.text_document.uri)
+
+
+@server.feature(types.TEXT_DOCUMENT_DID_CLOSE)
+def did_close(ls: MdlServer, params: types.DidCloseTextDocumentParams) -> None:
+    with ls.lock:
+        ls.analyses.pop(params.text_document.uri, None)
+    ls.text_document_publish_diagnostics(types.PublishDiagnosticsParams(uri=params.text_document.uri, diagnostics=[]))
+
+
+@server.feature(types.TEXT_DOCUMENT_FORMATTING)
+def formatting(ls: MdlServer, params: types.DocumentFormattingParams) -> list[types.TextEdit]:
+    doc = ls.workspace.get_text_document(params.text_document.uri)
+    return features.formatting(doc.source.replace("\r\n", "\n"), file_of(doc.uri))
+
+
+@server.feature(types.TEXT_DOCUMENT_HOVER)
+def hover(ls: MdlServer, params: types.HoverParams) -> types.Hover | None:
+    return features.hover(ls.analysis(params.text_document.uri), params.position)
+
+
+@server.feature(types.TEXT_DOCUMENT_DEFINITION)
+def definition(ls: MdlServer, params: types.DefinitionParams) -> list[types.Location]:
+    return features.definition(ls.analysis(params.text_document.uri), params.position)
+
+
+@server.feature(types.TEXT_DOCUMENT_REFERENCES)
+def references(ls: MdlServer, params: types.ReferenceParams) -> list[types.Location]:
+    return features.references(ls.analysis(params.text_document.uri), params.position,
+                               params.context.include_declaration)
+
+
+@server.feature(types.TEXT_DOCUMENT_COMPLETION, types.CompletionOptions(trigger_characters=TRIGGERS))
+def completion(ls: MdlServer, params: types.CompletionParams) -> types.CompletionList:
+    return features.completion(ls.analysis(params.text_document.uri), params.position)
+
+
+@server.feature(types.TEXT_DOCUMENT_DOCUMENT_SYMBOL)
+def document_symbols(ls: MdlServer, params: types.DocumentSymbolParams) -> list[types.DocumentSymbol]:
+    return features.document_symbols(ls.analysis(params.text_document.uri))
+
+
+@server.feature(types.TEXT_DOCUMENT_CODE_LENS)
+def code_lens(ls: MdlServer, params: types.CodeLensParams) -> list[types.CodeLens]:
+    uri = params.text_document.uri
+    with ls.lock:
+        results = dict(ls.results)
+    return features.lenses(ls.analysis(uri), uri, results)
+
+
+@server.command(features.RUN_COMMAND)
+@server.thread()
+def run(ls: MdlServer, *args) -> dict:
+    """``mdl.run [uri, program]``: run it, remember the result for the lens, say it."""
+    if len(args) != 2 or not all(isinstance(a, str) for a in args):
+        return {"status": "error", "message": "mdl.run takes a document URI and a program name"}
+    uri, name = args
+    a = ls.analysis(uri)
+    result = features.run_program(a.text, a.file, name)
+    with ls.lock:
+        ls.results[(uri, name, a.text)] = result
+    ls.window_show_message(types.ShowMessageParams(type=types.MessageType.Info,
+                                                   message=f"{name}: {features.lens_title(result)}"))
+    caps = ls.client_capabilities.workspace
+    if caps is not None and caps.code_lens is not None and caps.code_lens.refresh_support:
+        # The answer is nothing to wait for (and a client may refuse the request).
+        ls.workspace_code_lens_refresh(None).add_done_callback(_ignore)
+    return result
+
+
+def _ignore(future) -> None:
+    if not future.cancelled():
+        future.exception()  # retrieved: a refusal is not an error of the server
+
+
+def serve() -> None:
+    """Answer an editor on stdin and stdout until it says exit.
+
+    The protocol gets copies of the two descriptors, and Python's stdout becomes stderr:
+    a stray print cannot corrupt the stream, and the command line's own flush at exit
+    finds its stdout open after the server closed its copy.
+    """
+    stdin = os.fdopen(os.dup(sys.stdin.fileno()), "rb")
+    stdout = os.fdopen(os.dup(sys.stdout.fileno()), "wb")
+    sys.stdout = sys.stderr
+    server.start_io(stdin, stdout)
+
+
+__all__ = ["MdlServer", "serve", "server"]

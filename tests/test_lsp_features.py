@@ -1,0 +1,63 @@
+"""The language server's answers on text alone (mdl/lsp/features.py, hover.py, symbols.py),
+and its tables against the tables they describe."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("lsprotocol")
+
+from lsprotocol import types  # noqa: E402
+
+from mdl.lsp import features  # noqa: E402
+from mdl.lsp.convert import to_column, to_range  # noqa: E402
+from mdl.lsp.hover import FUNCTION_DOCS, setting_doc  # noqa: E402
+from mdl.base.errors import Span  # noqa: E402
+from mdl.model.optable import FUNCTIONS  # noqa: E402
+from mdl.model.settings import LEARN_SCHEMA, MEANINGS, SIM_SCHEMA  # noqa: E402
+
+PROGRAMS = Path(__file__).resolve().parent.parent / "programs"
+
+
+def test_every_function_has_a_signature_and_every_setting_a_meaning():
+    assert set(FUNCTION_DOCS) == set(FUNCTIONS)
+    assert set(MEANINGS) == set(LEARN_SCHEMA) | set(SIM_SCHEMA)
+    assert all(setting_doc(k) for k in MEANINGS)
+    assert "default `auto`" in setting_doc("updates") and "one of q, dp" in setting_doc("method")
+
+
+@pytest.mark.parametrize("before,context", [
+    ("modes (", "law"), ("modes (k1, ", "interrupt"), ("modes (k1, xi1[1..5]), (k2", "law"),
+    ("modes {k1, k2} * {", "interrupt"), ("modes {k1, ", "law"), ("mode N = (k1, x", "interrupt"),
+    ("program p = (k1, xi) ", "mode"), ("learn {\n  ", "learn"), ("learn { horizon: 5 me", "learn"),
+    ("simulate { rtol: ", "expression"), ("cost {\n  terminal: norm(x)\n  ", "cost"),
+    ("law k: u = ", "expression"), ("", "statement"), ("modes (k1, xi1)\n", "statement"),
+    ("modes (k1, xi1)\nla", "statement"), ("system continuous {\n  ", "system"),
+    ("interrupt i: x[1] <\n  ", "expression"),
+])
+def test_what_the_grammar_expects_where(before, context):
+    assert features.completion_context(before) == context
+
+
+def test_utf16_columns():
+    lines = ["const é = 1 // 🙂 x"]
+    r = to_range(Span("f", 1, 18, 1, 19), lines[0])
+    assert (r.start.character, r.end.character) == (18, 19)  # the emoji is two code units
+    assert to_column(lines, types.Position(line=0, character=19)) == (1, 19)
+
+
+def test_every_shipped_program_analyses_without_a_diagnostic():
+    for path in sorted(PROGRAMS.glob("*.mdl")):
+        a = features.analyse(path.read_text(), str(path))
+        assert a.diagnosis.diagnostics == (), path.name
+        assert features.document_symbols(a), path.name
+        assert not features.formatting(a.text, str(path)), f"{path.name} is not canonical"
+
+
+def test_run_errors_are_records_not_exceptions():
+    text = (PROGRAMS / "planar.mdl").read_text()
+    result = features.run_program(text, str(PROGRAMS / "planar.mdl"), "nothing")
+    assert result["status"] == "error" and "no program 'nothing'" in result["message"]
+    assert features.lens_title(result).startswith("error: ")
