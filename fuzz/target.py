@@ -1,4 +1,5 @@
-"""The fuzz target: one input through the parser, the checker and the compilers.
+"""The fuzz target: one input through the parser, the checker (one error, and all of them
+with ``mdl.diagnose``) and the compilers.
 
 ``one_input(data)`` must return normally or raise ``MdlError``; anything else is a bug.
 The compiled stage is exercised for real: the numpy closures of every mode (field,
@@ -94,9 +95,12 @@ def one_input(data: bytes, compare: bool = False) -> bool:
     """
     with warnings.catch_warnings():
         warnings.simplefilter("error", RuntimeWarning)  # a numpy warning leaking is a bug
+        found = mdl.diagnose(data, file="fuzz.mdl")  # every error in one pass: raises nothing
         try:
             model = mdl.check(data, file="fuzz.mdl")
-        except MdlError:
+        except MdlError as err:
+            if not found.errors:
+                raise Disagree(f"mdl.check raises ({err.message}) where mdl.diagnose finds no error") from None
             return False
         try:
             compile_all(model)

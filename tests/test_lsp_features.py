@@ -61,3 +61,32 @@ def test_run_errors_are_records_not_exceptions():
     result = features.run_program(text, str(PROGRAMS / "planar.mdl"), "nothing")
     assert result["status"] == "error" and "no program 'nothing'" in result["message"]
     assert features.lens_title(result).startswith("error: ")
+
+
+def test_mutated_programs_never_break_an_answer():
+    """Damaged copies of the shipped programs (the fuzz job's mutations) through every
+    answer of the server, at the start, the middle and the end of the text: none raises."""
+    import sys
+
+    import numpy as np
+
+    sys.path.insert(0, str(PROGRAMS.parent / "fuzz"))
+    from run import mutate, seeds
+
+    rng = np.random.default_rng(13)
+    valid, broken = seeds()
+    for _ in range(150):
+        data = mutate(valid[int(rng.integers(0, len(valid)))], valid + broken, rng)
+        text = data.decode("utf-8", "replace")
+        a = features.analyse(text, "/nonexistent/fuzz.mdl")
+        lines = a.text.split("\n")
+        for line in (0, len(lines) // 2, len(lines) - 1):
+            p = types.Position(line=line, character=int(rng.integers(0, len(lines[line]) + 1)))
+            features.hover(a, p)
+            features.completion(a, p)
+            features.definition(a, p)
+            features.references(a, p, True)
+        features.diagnostics(a)
+        features.document_symbols(a)
+        features.lenses(a, "file:///nonexistent/fuzz.mdl", {})
+        features.formatting(a.text, a.file)

@@ -99,7 +99,7 @@ def _syntax_error(err: UnexpectedInput, file: str, text: str) -> MdlSyntaxError:
         span = Span(file, line, col, line, col + 1)
         empty = _EMPTY_LAW.search(text.rstrip())
         if empty:
-            return MdlSyntaxError(_empty_law(empty), span, text)
+            return MdlSyntaxError(_empty_law(empty), _law_span(empty, text, file), text)
         return MdlSyntaxError("unexpected end of file" + _expected(expected), span, text)
     assert isinstance(err, UnexpectedToken)
     tok = err.token
@@ -139,10 +139,15 @@ def _newcomer_hint(err: UnexpectedToken, text: str, file: str) -> MdlSyntaxError
         if words and words[-1] in _STATEMENT_WORDS:
             m = _EMPTY_LAW.search(before[:len(before) - len(words[-1])].rstrip())
             if m:
-                line = text.count("\n", 0, m.start()) + 1
-                col = m.start() - (text.rfind("\n", 0, m.start()) + 1) + 1
-                return MdlSyntaxError(_empty_law(m), Span(file, line, col, line, col + 3), text)
+                return MdlSyntaxError(_empty_law(m), _law_span(m, text, file), text)
     return None
+
+
+def _law_span(m: re.Match, text: str, file: str) -> Span:
+    """The keyword of the law an ``_EMPTY_LAW`` match found: where the statement is."""
+    line = text.count("\n", 0, m.start()) + 1
+    col = m.start() - (text.rfind("\n", 0, m.start()) + 1) + 1
+    return Span(file, line, col, line, col + 3)
 
 
 def _decode(data: bytes, file: str) -> str:

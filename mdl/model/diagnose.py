@@ -9,6 +9,7 @@ left-out statement declared is an echo of the first error and is not reported.
 
 from __future__ import annotations
 
+import dataclasses
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -106,24 +107,47 @@ def diagnose(text: str | bytes | None = None, file: str = "<string>", path: str 
 
 
 def _check_all(loaded: Loaded, file: str, text: str, lost: set[str], unknown: bool, partial: bool, found: list):
-    """Run the checker, leaving out one statement per error, until it passes."""
+    """Run the checker, setting aside one statement per error, until it passes.
+
+    A law or interrupt in error is replaced by a stand-in of the same name (inputs set to
+    0, a condition that is false), so the modes and programs that name it are still
+    checked; any other statement is left out, and its names with it.
+    """
     items, origins = list(loaded.items), list(loaded.origins)
+    inputs = tuple(i.name for s in items if isinstance(s, ast.System) for i in s.items if isinstance(i, ast.InputDecl))
+    stand_ins: set[int] = set()
     for _ in range(MAX_ROUNDS):
         current = Loaded(loaded.module, tuple(items), loaded.sources, tuple(origins))
         try:
             return _Checker(current).run(), current
         except MdlError as err:
             where = _owner(items, err.span)
-            if not _echo(err, lost, unknown, partial or bool(found)):
+            if not _echo(err, lost, unknown, partial or bool(found)) and (where is None or
+                                                                            id(items[where]) not in stand_ins):
                 if where is not None and origins[where] is not None and err.span.file != file:
                     found.append(_at_include(err, origins[where], text, file, loaded.sources))
                 else:
                     found.append(_diagnostic(err, loaded.sources.get(err.span.file if err.span else file, text)))
             if where is None or err.message.startswith("missing required part: no "):
                 return None, current
+            stand_in = _stand_in(items[where], inputs) if id(items[where]) not in stand_ins else None
+            if stand_in is not None:
+                items[where] = stand_in
+                stand_ins.add(id(stand_in))
+                continue
             lost.update(_declared(items[where]))
             del items[where], origins[where]
     return None, Loaded(loaded.module, tuple(items), loaded.sources, tuple(origins))
+
+
+def _stand_in(item, inputs: tuple[str, ...]):
+    """A law or interrupt that checks, named and placed as ``item`` (None for others)."""
+    if isinstance(item, ast.Law) and inputs:
+        zero = tuple(ast.Assign(n, ast.Number(0.0, span=item.span), span=item.span) for n in inputs)
+        return dataclasses.replace(item, assigns=zero)
+    if isinstance(item, ast.Interrupt):
+        return dataclasses.replace(item, cond=ast.Bool(False, span=item.span))
+    return None
 
 
 def _echo(err: MdlError, lost: set[str], unknown: bool, partial: bool) -> bool:

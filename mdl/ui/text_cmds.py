@@ -118,7 +118,8 @@ def lsp_cmd() -> None:
     try:
         from ..lsp.server import serve
     except ImportError as err:  # pygls is the lsp extra
-        click.echo(f"error: mdl lsp needs pygls ({err.name or err}): pip install 'mdl[lsp]'", err=True)
+        missing = (err.name or "pygls").split(".")[0]
+        click.echo(f"error: mdl lsp needs the lsp extra ({missing} is missing): pip install 'mdl[lsp]'", err=True)
         sys.exit(ExitCode.RUNTIME)
     serve()
 
