@@ -39,12 +39,15 @@ class Recovered:
         Names declared by the statements left out.
     text : str
         The source with the statements left out blanked.
+    left_out : tuple of (str, int, int)
+        Each statement left out: its text and its first and last offset in ``text``.
     """
 
     module: ast.Module | None
     errors: tuple[MdlSyntaxError, ...]
     lost: frozenset[str]
     text: str
+    left_out: tuple[tuple[str, int, int], ...] = ()
 
 
 def statement_starts(text: str) -> list[int]:
@@ -102,6 +105,7 @@ def parse_recovering(text: str, file: str = "<string>") -> Recovered:
     bounds = list(zip(starts, starts[1:] + [len(text)]))
     errors: list[MdlSyntaxError] = []
     lost: set[str] = set()
+    left_out: list[tuple[str, int, int]] = []
     current = text
     for lo, hi in bounds:
         if len(errors) >= MAX_ERRORS:
@@ -116,6 +120,7 @@ def parse_recovering(text: str, file: str = "<string>") -> Recovered:
                 err = first  # the file's own first error, as mdl.check reports it
             errors.append(_in_statement(err, hi < len(text)).with_source(text))
             lost.update(DECLARES.findall(text[lo:hi]))
+            left_out.append((text[lo:hi], lo, hi))
             current = _blank(current, lo, hi)
     try:
         module = parse(current, file)
@@ -123,7 +128,7 @@ def parse_recovering(text: str, file: str = "<string>") -> Recovered:
         return Recovered(None, _ordered(errors or [err.with_source(text)]), frozenset(lost), current)
     if not errors:  # the file fails but no statement alone does: report the file's error
         return Recovered(None, (first.with_source(text),), frozenset(lost), current)
-    return Recovered(module, _ordered(errors), frozenset(lost), current)
+    return Recovered(module, _ordered(errors), frozenset(lost), current, tuple(left_out))
 
 
 def _only_comments(text: str) -> bool:

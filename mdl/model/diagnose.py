@@ -84,6 +84,8 @@ def diagnose(text: str | bytes | None = None, file: str = "<string>", path: str 
     found = [_diagnostic(e, text) for e in recovered.errors]
     if recovered.module is None:
         return Diagnosis(file, tuple(found), None, None, recovered.text)
+    module, lost = _with_stand_ins(recovered, file)
+    recovered = dataclasses.replace(recovered, module=module, lost=lost)
     # A file's includes are relative to its folder, even before it is saved (an editor's).
     real = path is not None or Path(file).is_file() or (Path(file).is_absolute() and Path(file).parent.is_dir())
     try:
@@ -138,6 +140,34 @@ def _check_all(loaded: Loaded, file: str, text: str, lost: set[str], unknown: bo
             lost.update(_declared(items[where]))
             del items[where], origins[where]
     return None, Loaded(loaded.module, tuple(items), loaded.sources, tuple(origins))
+
+
+_HEADER = re.compile(r"\s*(law|interrupt)\s+([A-Za-z_]\w*)(\s*\[[^\]:]*\])?(\s+edge)?\s*:")
+
+
+def _with_stand_ins(recovered, file: str):
+    """The parsed module with a stand-in for each law and interrupt a syntax error left out,
+    when its head (name, family) parses: its uses are then checked, not taken for echoes."""
+    module, lost = recovered.module, set(recovered.lost)
+    inputs = [i.name for s in module.items if isinstance(s, ast.System) for i in s.items
+              if isinstance(i, ast.InputDecl)]
+    added = []
+    for text, lo, _hi in recovered.left_out:
+        m = _HEADER.match(text)
+        if m is None or (m.group(1) == "law" and not inputs):
+            continue
+        body = ", ".join(f"{n} = 0" for n in inputs) if m.group(1) == "law" else "false"
+        pad = re.sub(r"[^\n]", " ", recovered.text[:lo])
+        try:
+            (item,) = parse(pad + m.group() + " " + body, file).items
+        except (MdlError, ValueError):  # the head has an error of its own
+            continue
+        added.append(item)
+        lost.discard(m.group(2))
+    if not added:
+        return module, frozenset(lost)
+    items = tuple(sorted(module.items + tuple(added), key=lambda i: (i.span.line, i.span.column)))
+    return dataclasses.replace(module, items=items), frozenset(lost)
 
 
 def _stand_in(item, inputs: tuple[str, ...]):
