@@ -118,6 +118,10 @@ class MdlSyntaxError(MdlError):
     """The text does not follow the grammar."""
 
 
+class LimitError(MdlSyntaxError):
+    """The text is past a size limit (MDL_MAX_*): refused whole, before it is parsed."""
+
+
 class CheckError(MdlError):
     """The text parses but does not describe a valid problem."""
 

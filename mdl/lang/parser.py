@@ -17,7 +17,7 @@ from lark.exceptions import UnexpectedCharacters, UnexpectedEOF, UnexpectedInput
 
 from . import ast
 from .transform import ToAst, tok_span
-from ..base.errors import MdlError, MdlSyntaxError, Span
+from ..base.errors import LimitError, MdlError, MdlSyntaxError, Span
 from ..base.limits import limit, limit_hint
 
 
@@ -231,7 +231,7 @@ def _check_tokens(text: str, file: str) -> None:
             if count > most:
                 line = text.count("\n", 0, m.start()) + 1
                 col = m.start() - (text.rfind("\n", 0, m.start()) + 1) + 1
-                raise MdlSyntaxError(f"more than {most} tokens in one file (a huge literal?); {limit_hint('tokens')}",
+                raise LimitError(f"more than {most} tokens in one file (a huge literal?); {limit_hint('tokens')}",
                                      Span(file, line, col, line, col + len(m.group())), text)
 
 

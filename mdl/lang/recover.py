@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 from . import ast
 from .parser import parse
-from ..base.errors import MdlSyntaxError
+from ..base.errors import LimitError, MdlSyntaxError
 
 # Words that start a statement (the `item` rule of grammars/mdl.lark).
 STATEMENT_KEYWORDS = frozenset(
@@ -97,7 +97,7 @@ def parse_recovering(text: str, file: str = "<string>") -> Recovered:
         return Recovered(parse(text, file), (), frozenset(), text)
     except MdlSyntaxError as err:
         first = err
-    if first.span is None or first.span.line <= 0 or "\x00" in text:
+    if first.span is None or first.span.line <= 0 or "\x00" in text or isinstance(first, LimitError):
         return Recovered(None, (first.with_source(text),), frozenset(), text)
     starts = statement_starts(text)
     if not starts or starts[0] > 0 and text[:starts[0]].strip() and not _only_comments(text[:starts[0]]):
