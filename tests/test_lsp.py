@@ -127,6 +127,32 @@ async def test_an_included_files_error_is_at_the_include_line(client: LanguageCl
     assert info and info[0].location.uri == (tmp_path / "base.mdl").as_uri()
 
 
+async def test_a_scalar_state_indexed_points_at_its_declaration(client: LanguageClient, tmp_path):
+    text = FIXED.replace("state x = [1, 1]", "state x = [1, 1]\n  state th = 0").replace(
+        "flow x' = u", "flow x' = u\n  flow th' = 1").replace("x[1] == 0", "th[1] == 0")
+    uri = await open_doc(client, tmp_path / "scalar.mdl", text)
+    (d,) = [d for d in client.diagnostics[uri] if d.severity == types.DiagnosticSeverity.Error]
+    assert start(d.range) == at(text, "th[1]") and "it is a scalar state" in d.message
+    (info,) = d.related_information
+    assert info.location.uri == uri and start(info.location.range) == at(text, "state th")
+
+
+async def test_saving_an_included_file_refreshes_the_files_that_include_it(client: LanguageClient, tmp_path):
+    base = tmp_path / "base.mdl"
+    base.write_text("const A = 1 +\n")
+    main = tmp_path / "main.mdl"
+    main_uri = await open_doc(client, main, 'include "base.mdl"\n' + FIXED)
+    assert any(d.severity == types.DiagnosticSeverity.Error for d in client.diagnostics[main_uri])
+    base.write_text("const A = 1\n")
+    base_uri = await open_doc(client, base)
+    client.text_document_did_save(types.DidSaveTextDocumentParams(text_document=types.TextDocumentIdentifier(base_uri)))
+    for _ in range(200):
+        if not any(d.severity == types.DiagnosticSeverity.Error for d in client.diagnostics[main_uri]):
+            break
+        await asyncio.sleep(0.02)
+    assert not any(d.severity == types.DiagnosticSeverity.Error for d in client.diagnostics[main_uri])
+
+
 async def test_warnings_have_exact_ranges(client: LanguageClient, tmp_path):
     text = FIXED.replace("cost { terminal: norm(x) }\n", "")
     uri = await open_doc(client, tmp_path / "nocost.mdl", text)

@@ -348,3 +348,10 @@ def test_time_limit_is_chi_infinity_too(tmp_path, capsys):
     assert code == 3
     assert rec["cause"] == "time_limit"
     assert rec["segments"][0]["duration"] == pytest.approx(5.0, abs=1e-12)
+
+
+def test_the_no_op_warning_agrees_with_its_count(capsys):
+    _code, _out, err = mdl_run(capsys, PLANAR, "--modes", "(k1, xi1[1]) (k1, xi1[1]) (k1, xi1[1])")
+    assert "warning: 2 modes were no-ops: their interrupts already held at entry" in err
+    _code, _out, err = mdl_run(capsys, PLANAR, "--modes", "(k1, xi1[1]) (k1, xi1[1])")
+    assert "warning: 1 mode was a no-op: its interrupt already held at entry" in err

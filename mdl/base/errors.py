@@ -45,15 +45,19 @@ class MdlError(Exception):
         Where in the source the problem is.
     source : str, optional
         The text of ``span.file``, to print the offending line with a caret.
+    related : tuple of (str, Span), optional
+        Other places the message speaks of (a declaration), for an editor.
     """
 
     exit_code = ExitCode.BAD_INPUT
 
-    def __init__(self, message: str, span: Span | None = None, source: str | None = None):
+    def __init__(self, message: str, span: Span | None = None, source: str | None = None,
+                 related: tuple[tuple[str, Span], ...] = ()):
         super().__init__(message)
         self.message = message
         self.span = span
         self.source = source
+        self.related = related  # other places the message speaks of, with words (an editor shows them)
 
     def with_source(self, source: str) -> "MdlError":
         if self.source is None:

@@ -63,9 +63,10 @@ def did_change(ls: MdlServer, params: types.DidChangeTextDocumentParams) -> None
 
 @server.feature(types.TEXT_DOCUMENT_DID_SAVE)
 def did_save(ls: MdlServer, params: types.DidSaveTextDocumentParams) -> None:
-    with ls.lock:  # an included file may have changed on disk: analyse again
-        ls.analyses.pop(params.text_document.uri, None)
-    ls.publish(params.text_document.uri)
+    with ls.lock:  # the saved file may be included by the others: analyse every one again
+        ls.analyses.clear()
+    for uri in list(ls.workspace.text_documents):
+        ls.publish(uri)
 
 
 @server.feature(types.TEXT_DOCUMENT_DID_CLOSE)

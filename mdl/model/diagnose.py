@@ -211,7 +211,8 @@ def _declared(item) -> set[str]:
 
 def _diagnostic(err: MdlError, source: str | None) -> Diagnostic:
     span = err.span or Span("<string>", 0, 0, 0, 0)
-    return Diagnostic("error", err.message, span, err.source if err.source is not None else source)
+    return Diagnostic("error", err.message, span, err.source if err.source is not None else source,
+                      err.related)
 
 
 def _at_include(err: MdlError, include: ast.Include, text: str, file: str, sources=None) -> Diagnostic:

@@ -280,8 +280,10 @@ def _index(e: ast.Index, scope: Scope) -> Ir:
         entry = scope.names.get(e.base.id) if isinstance(e.base, ast.Name) else None
         if entry is not None and entry.kind in ("state", "input"):
             # The fix is at the declaration, so point there too.
-            raise _err(f"cannot index '{e.base.id}': it is a scalar {entry.kind} (declared at {entry.value.span}; "
-                       f"give it a size, as {entry.kind} {e.base.id}[2], or use it without an index)", e)
+            raise CheckError(f"cannot index '{e.base.id}': it is a scalar {entry.kind} (declared at "
+                             f"{entry.value.span}; give it a size, as {entry.kind} {e.base.id}[2], or use it without "
+                             f"an index)", e.span, related=((f"'{e.base.id}' is declared a scalar here",
+                                                               entry.value.span),))
         raise _err("cannot index a number", e)
     if len(e.items) > len(shape):
         raise _err(f"too many indices for {base.type}", e)
