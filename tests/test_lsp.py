@@ -226,6 +226,8 @@ async def test_completion_by_kind(client: LanguageClient, tmp_path):
     assert "horizon" in await labels(client, uri, *at(text, "hor", offset=3))
     assert "atol" in await labels(client, uri, *at(text, "1e-9 ", offset=5))
     assert {"norm", "x", "t"} <= await labels(client, uri, *at(text, "< 0.1", offset=2))  # in a condition
+    in_law = await labels(client, uri, *at(text, "= -x", offset=3))  # a law: the state, no clock, no input
+    assert {"x", "sin"} <= in_law and not {"t", "u"} & in_law
 
 
 async def test_document_symbols(client: LanguageClient):

@@ -33,9 +33,10 @@ def test_every_function_has_a_signature_and_every_setting_a_meaning():
     ("modes {k1, k2} * {", "interrupt"), ("modes {k1, ", "law"), ("mode N = (k1, x", "interrupt"),
     ("program p = (k1, xi) ", "mode"), ("learn {\n  ", "learn"), ("learn { horizon: 5 me", "learn"),
     ("simulate { rtol: ", "expression"), ("cost {\n  terminal: norm(x)\n  ", "cost"),
-    ("law k: u = ", "expression"), ("", "statement"), ("modes (k1, xi1)\n", "statement"),
+    ("law k: u = ", "expression law"), ("", "statement"), ("modes (k1, xi1)\n", "statement"),
     ("modes (k1, xi1)\nla", "statement"), ("system continuous {\n  ", "system"),
-    ("interrupt i: x[1] <\n  ", "expression"),
+    ("interrupt i: x[1] <\n  ", "expression interrupt"), ("cost { terminal: ", "expression cost"),
+    ("system continuous {\n  flow x' = ", "expression system"), ("const A = ", "expression const"),
 ])
 def test_what_the_grammar_expects_where(before, context):
     assert features.completion_context(before) == context

@@ -96,7 +96,11 @@ _KINDS = {
     "input": types.CompletionItemKind.Variable, "clock": types.CompletionItemKind.Variable,
     "grid": types.CompletionItemKind.Struct, "obstacle": types.CompletionItemKind.Struct,
 }
-_VALUES = ("const", "state", "input", "clock", "grid", "obstacle")
+# What an expression may name, by the statement it is in (the checker's scopes).
+_SCOPES = {
+    "law": ("const", "state"), "interrupt": ("const", "state", "input", "clock"), "system": ("const", "state", "input"),
+    "cost": ("const", "state", "input"),
+}
 
 
 def _declared(a: Analysis, *kinds: str) -> list[types.CompletionItem]:
@@ -116,7 +120,8 @@ def _words(words, kind, detail=None) -> list[types.CompletionItem]:
 
 def completion_context(text: str) -> str:
     """What the grammar expects at the end of ``text`` (the document up to the cursor):
-    law, interrupt, mode, learn, simulate, cost, system, statement or expression."""
+    law, interrupt, mode, learn, simulate, cost, system, statement, or "expression" and the
+    statement's keyword (which says what an expression there may use)."""
     starts = statement_starts(text)
     stmt = text[starts[-1]:] if starts else text
     word = re.match(r"[A-Za-z_]\w*", stmt)
@@ -128,7 +133,7 @@ def completion_context(text: str) -> str:
         # A key where an item starts: nothing typed but a word, or a word after a value.
         if ":" not in last or re.search(r":\s*[^\s:]+\s+[A-Za-z_]*$", last):
             return keyword
-        return "expression"
+        return "expression" if keyword != "cost" else "expression cost"
     if keyword in ("modes", "mode", "program"):
         paren = stmt.rfind("(")
         if paren > stmt.rfind(")"):
@@ -141,10 +146,10 @@ def completion_context(text: str) -> str:
     if re.fullmatch(r"\s*[A-Za-z_]*", line):
         before = text[:len(text) - len(line)].rstrip()
         if keyword == "system" and open_block:
-            return "system" if before.endswith(("{", "}")) or not before.endswith(_CONTINUES) else "expression"
+            return "system" if before.endswith(("{", "}")) or not before.endswith(_CONTINUES) else "expression system"
         if not before or not before.endswith(_CONTINUES):
             return "statement"
-    return "expression"
+    return f"expression {keyword}".rstrip()
 
 
 _CONTINUES = tuple("=,:(+-*/^<>[{") + ("and", "or", "not", "then", "else", "if")
@@ -168,9 +173,12 @@ def completion(a: Analysis, pos: types.Position) -> types.CompletionList:
     elif context == "system":
         items = _words(_SYSTEM_WORDS, types.CompletionItemKind.Keyword)
     else:
-        items = (_declared(a, *_VALUES)
+        where = context.removeprefix("expression").strip()
+        kinds = _SCOPES.get(where, ("const",))
+        items = (_declared(a, *kinds, "grid", "obstacle")
                  + _words(sorted(FUNCTION_DOCS), types.CompletionItemKind.Function, lambda w: FUNCTION_DOCS[w][0])
-                 + _words(sorted(CLOCK_DOCS), types.CompletionItemKind.Variable, builtin_doc))
+                 + (_words(sorted(CLOCK_DOCS), types.CompletionItemKind.Variable, builtin_doc) if "clock" in kinds
+                    else []))
     return types.CompletionList(is_incomplete=False, items=items)
 
 
