@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 from . import ast
 from .parser import parse
-from ..base.errors import LimitError, MdlSyntaxError
+from ..base.errors import LimitError, MdlSyntaxError, Span
 
 # Words that start a statement (the `item` rule of grammars/mdl.lark).
 STATEMENT_KEYWORDS = frozenset(
@@ -87,8 +87,8 @@ def _blank(text: str, lo: int, hi: int) -> str:
 def parse_recovering(text: str, file: str = "<string>") -> Recovered:
     """Parse ``text``, leaving out each statement with a syntax error; see ``Recovered``.
 
-    The whole file first (one parse when it is right); else each statement alone, at its
-    place (padded with the newlines and spaces before it), then the file without the
+    The whole file first (one parse when it is right); else each statement alone (at its
+    column, its lines then counted from its first line), then the file without the
     statements that failed.
     """
     # As the parser reads it, so that offsets and the parser's positions agree.
@@ -103,22 +103,40 @@ def parse_recovering(text: str, file: str = "<string>") -> Recovered:
     if not starts or starts[0] > 0 and text[:starts[0]].strip() and not _only_comments(text[:starts[0]]):
         starts = [0] + starts
     bounds = list(zip(starts, starts[1:] + [len(text)]))
+    at_first = offset(text, first.span.line, first.span.column)
+    k = next((i for i, (lo, hi) in enumerate(bounds) if lo <= at_first < hi), len(bounds) - 1)
+    # The parser read the statements before the error's: they parse, but for the one or
+    # two before it, where a keyword read as a name can have run on into the next.
+    found = _statements(text, file, first, bounds, max(0, k - 2))
+    if found.module is None and k > 2:
+        found = _statements(text, file, first, bounds, 0)
+    return found
+
+
+def _statements(text: str, file: str, first: MdlSyntaxError, bounds, skip: int) -> Recovered:
+    """Each statement from ``bounds[skip]`` on parsed alone, then the file without the failed."""
     errors: list[MdlSyntaxError] = []
     lost: set[str] = set()
     left_out: list[tuple[str, int, int]] = []
     current = text
-    for lo, hi in bounds:
+    at_first = offset(text, first.span.line, first.span.column)
+    for lo, hi in bounds[skip:]:
         if len(errors) >= MAX_ERRORS:
             current = _blank(current, lo, len(text))
             break
-        pad = text[:lo]
-        alone = re.sub(r"[^\n]", " ", pad) + text[lo:hi]
+        # The statement alone, at its column; its lines are counted from its first.
+        line = text.count("\n", 0, lo)
+        column = lo - (text.rfind("\n", 0, lo) + 1)
         try:
-            parse(alone, file)
+            parse(" " * column + text[lo:hi], file)
         except MdlSyntaxError as err:
-            if not errors and lo <= offset(text, first.span.line, first.span.column) <= hi:
+            if not errors and lo <= at_first <= hi:
                 err = first  # the file's own first error, as mdl.check reports it
-            errors.append(_in_statement(err, hi < len(text)).with_source(text))
+            else:
+                sp = err.span
+                err.span = Span(sp.file, sp.line + line, sp.column, sp.end_line + line, sp.end_column)
+            err.source = text
+            errors.append(_in_statement(err, hi < len(text)))
             lost.update(DECLARES.findall(text[lo:hi]))
             left_out.append((text[lo:hi], lo, hi))
             current = _blank(current, lo, hi)
