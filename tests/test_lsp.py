@@ -211,6 +211,32 @@ async def test_definition_and_references_across_includes(client: LanguageClient,
     assert places == [("best.mdl", (3, 17)), ("planar.mdl", at(planar, "k2")), ("planar.mdl", at(planar, "k2", 1))]
 
 
+async def test_references_from_an_included_file_reach_the_open_files_that_include_it(client, tmp_path):
+    planar_text = (PROGRAMS / "planar.mdl").read_text()
+    best = await open_doc(client, tmp_path / "best2.mdl",
+                          f'include "{PROGRAMS / "planar.mdl"}"\n\nprogram best = (k2, xi2[3])\n')
+    planar = await open_doc(client, PROGRAMS / "planar.mdl")
+    refs = await client.text_document_references_async(types.ReferenceParams(
+        text_document=types.TextDocumentIdentifier(uri=planar), position=pos(*at(planar_text, "k2")),
+        context=types.ReferenceContext(include_declaration=False)))
+    places = {(r.uri, start(r.range)) for r in refs}
+    assert {(planar, at(planar_text, "k2", 1)), (best, (3, 17))} <= places
+    # the others are in the files other tests opened that include planar.mdl too
+    assert all(u == planar or u.endswith(("/best.mdl", "/best2.mdl")) for u, _ in places), places
+
+
+async def test_an_include_links_to_its_file(client: LanguageClient, tmp_path):
+    (tmp_path / "base.mdl").write_text("const A = 1\n")
+    text = 'include "base.mdl"\n' + FIXED
+    uri = await open_doc(client, tmp_path / "linking.mdl", text)
+    links = await client.text_document_document_link_async(types.DocumentLinkParams(
+        text_document=types.TextDocumentIdentifier(uri=uri)))
+    assert [(start(k.range), k.target) for k in links] == [((1, 9), (tmp_path / "base.mdl").resolve().as_uri())]
+    found = await client.text_document_definition_async(types.DefinitionParams(
+        text_document=types.TextDocumentIdentifier(uri=uri), position=pos(1, 12)))
+    assert [f.uri for f in found] == [(tmp_path / "base.mdl").resolve().as_uri()]
+
+
 async def labels(client, uri, line, col) -> set[str]:
     result = await client.text_document_completion_async(types.CompletionParams(
         text_document=types.TextDocumentIdentifier(uri=uri), position=pos(line, col)))

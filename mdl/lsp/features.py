@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
+from pathlib import Path
 
 from lsprotocol import types
 
@@ -76,16 +77,55 @@ def _location(a: Analysis, span) -> types.Location:
 
 
 def definition(a: Analysis, pos: types.Position) -> list[types.Location]:
+    """Where the name under the cursor is declared; on an include, the included file."""
     occ = a.occurrence(pos)
     decl = a.index.declarations.get(occ.key) if occ is not None else None
-    return [_location(a, decl.span)] if decl is not None else []
+    if decl is not None:
+        return [_location(a, decl.span)]
+    line, col = to_column(a.lines, pos)
+    for link in _includes(a):
+        if link[0].line == line and link[0].column <= col <= link[0].end_column:
+            return [types.Location(uri=uri_of(str(link[1])), range=types.Range(types.Position(0, 0),
+                                                                                types.Position(0, 0)))]
+    return []
 
 
-def references(a: Analysis, pos: types.Position, with_declaration: bool) -> list[types.Location]:
+def references(a: Analysis, pos: types.Position, with_declaration: bool, others=()) -> list[types.Location]:
+    """Every place the name under the cursor is written: in this file and its includes, and
+    in the other open files that include this one (``others``: their analyses)."""
     occ = a.occurrence(pos)
     if occ is None or occ.role in ("setting", "cost"):
         return []
-    return [_location(a, o.span) for o in a.index.uses(occ.key) if with_declaration or o.role != "declaration"]
+    found = {}
+    for b in (a, *[o for o in others if a.file in o.sources]):
+        for o in b.index.uses(occ.key):
+            if with_declaration or o.role != "declaration":
+                found.setdefault((o.span.file, o.span.line, o.span.column), _location(b, o.span))
+    return list(found.values())
+
+
+def _includes(a: Analysis) -> list[tuple]:
+    """(span of the quoted path, the file) of each include of the document that exists."""
+    loaded = a.diagnosis.loaded
+    if loaded is None:
+        return []
+    out = []
+    base = Path(a.file).parent
+    for item in loaded.module.items:
+        if isinstance(item, ast.Include) and item.span.line > 0:
+            target = base / item.path
+            text = a.lines[item.span.line - 1] if item.span.line <= len(a.lines) else ""
+            start = text.find('"', item.span.column - 1)
+            if start >= 0 and target.is_file():
+                span = type(item.span)(a.file, item.span.line, start + 1, item.span.line, start + len(item.path) + 3)
+                out.append((span, target.resolve()))
+    return out
+
+
+def document_links(a: Analysis) -> list[types.DocumentLink]:
+    """Each include's path, a link to the file it names."""
+    return [types.DocumentLink(range=to_range(span, a.text), target=uri_of(str(target)))
+            for span, target in _includes(a)]
 
 
 # ---- completion ------------------------------------------------------------------------------
@@ -276,5 +316,6 @@ def run_program(text: str, file: str, name: str, seconds: float = RUN_SECONDS) -
             "final_state": [float(v) for v in trace.final_state]}
 
 
-__all__ = ["Analysis", "RUN_COMMAND", "analyse", "completion", "definition", "diagnostics", "document_symbols",
+__all__ = ["Analysis", "RUN_COMMAND", "analyse", "completion", "definition", "diagnostics", "document_links",
+           "document_symbols",
            "formatting", "hover", "lens_title", "lenses", "references", "run_program"]

@@ -94,8 +94,15 @@ def definition(ls: MdlServer, params: types.DefinitionParams) -> list[types.Loca
 
 @server.feature(types.TEXT_DOCUMENT_REFERENCES)
 def references(ls: MdlServer, params: types.ReferenceParams) -> list[types.Location]:
-    return features.references(ls.analysis(params.text_document.uri), params.position,
-                               params.context.include_declaration)
+    uri = params.text_document.uri
+    with ls.lock:  # the other open files, which may include this one
+        others = [a for u, a in ls.analyses.items() if u != uri]
+    return features.references(ls.analysis(uri), params.position, params.context.include_declaration, others)
+
+
+@server.feature(types.TEXT_DOCUMENT_DOCUMENT_LINK)
+def document_links(ls: MdlServer, params: types.DocumentLinkParams) -> list[types.DocumentLink]:
+    return features.document_links(ls.analysis(params.text_document.uri))
 
 
 @server.feature(types.TEXT_DOCUMENT_COMPLETION, types.CompletionOptions(trigger_characters=TRIGGERS))
