@@ -51,7 +51,7 @@ async def client(lsp_client: LanguageClient):
         lsp_client.refreshes.append(params)
 
     params = types.InitializeParams(capabilities=client_capabilities("visual-studio-code"), root_uri=ROOT.as_uri())
-    await lsp_client.initialize_session(params)
+    lsp_client.init_result = await lsp_client.initialize_session(params)
     yield
     await lsp_client.shutdown_session()
 
@@ -89,8 +89,13 @@ def start(r: types.Range) -> tuple[int, int]:
 
 
 async def test_server_says_what_it_can(client: LanguageClient):
-    caps = client.capabilities  # the client's; the server's result was checked by initialize
-    assert caps is not None
+    caps = client.init_result.capabilities
+    assert client.init_result.server_info.name == "mdl"
+    assert caps.hover_provider and caps.definition_provider and caps.references_provider
+    assert caps.document_formatting_provider and caps.document_symbol_provider
+    assert caps.code_lens_provider is not None and caps.document_link_provider is not None
+    assert "(" in caps.completion_provider.trigger_characters
+    assert list(caps.execute_command_provider.commands) == ["mdl.run"]  # what the run lens calls
     result = await client.text_document_hover_async(types.HoverParams(
         text_document=types.TextDocumentIdentifier(uri=(PROGRAMS / "planar.mdl").as_uri()), position=pos(1, 1)))
     assert result is None  # a document not opened yet: nothing, and no error
