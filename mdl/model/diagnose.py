@@ -3,8 +3,11 @@
 The rules are the parser's and the checker's, written once; this module only keeps going
 after the first.  Syntax errors: each statement with one is left out (lang/recover.py).
 An include that fails is reported at its include line.  Check errors: the statement
-holding the error is left out and the checker runs again; an error about a name that a
-left-out statement declared is an echo of the first error and is not reported.
+holding the error is set aside and the checker runs again.  A law or interrupt set aside
+stands in under its name (inputs 0, a false condition; for a syntax error, when its head
+parses), so the modes that name it are checked; an error about a name that another
+statement set aside declared is an echo of an error already reported, and is dropped.
+The warnings (model/lint.py) are those of a file without errors.
 """
 
 from __future__ import annotations
@@ -32,7 +35,8 @@ class Diagnosis:
     """What ``diagnose`` found: diagnostics in file order, and what parsed.
 
     ``model`` is the checked model when there is no error; ``loaded`` the statements that
-    parsed (the main file's and its includes'), for an outline and lookups of names.
+    parsed (the main file's and its includes'), for an outline and lookups of names;
+    ``source`` the text as read (line ends made "\\n").
     """
 
     file: str
@@ -79,11 +83,11 @@ def diagnose(text: str | bytes | None = None, file: str = "<string>", path: str 
             except MdlError as err:
                 return _failed(file, err, err.source or "")
         text = decoded
-    text = text or ""
+    text = (text or "").removeprefix("\ufeff").replace("\r\n", "\n").replace("\r", "\n")  # as the lexer reads it
     recovered = parse_recovering(text, file)
     found = [_diagnostic(e, text) for e in recovered.errors]
     if recovered.module is None:
-        return Diagnosis(file, tuple(found), None, None, recovered.text)
+        return Diagnosis(file, tuple(found), None, None, text)
     module, lost = _with_stand_ins(recovered, file)
     recovered = dataclasses.replace(recovered, module=module, lost=lost)
     # A file's includes are relative to its folder, even before it is saved (an editor's).
@@ -91,7 +95,7 @@ def diagnose(text: str | bytes | None = None, file: str = "<string>", path: str 
     try:
         loaded, failed = load_each(recovered.module, real)
     except MdlError as err:  # past the statement limit: nothing more is reliable
-        return Diagnosis(file, tuple(found + [_diagnostic(err, text)]), None, None, recovered.text)
+        return Diagnosis(file, tuple(found + [_diagnostic(err, text)]), None, None, text)
     lost = set(recovered.lost)
     unknown = False  # an include that could not be read: any name may have been in it
     for include, err in failed:
@@ -105,7 +109,7 @@ def diagnose(text: str | bytes | None = None, file: str = "<string>", path: str 
         found.extend(lint(model, loaded))
     found.sort(key=lambda d: (d.span.line, d.span.column, d.severity))
     return Diagnosis(file, tuple(found), checked, model if not any(d.severity == "error" for d in found) else None,
-                     recovered.text)
+                     text)
 
 
 def _check_all(loaded: Loaded, file: str, text: str, lost: set[str], unknown: bool, partial: bool, found: list):
