@@ -41,7 +41,7 @@ cost { terminal: norm(x) }
 FIXED = BROKEN.replace("x ** 2", "x^2").replace("x[1] = 0", "x[1] == 0").replace("far", "xi")
 
 
-@pytest_lsp.fixture(scope="module", config=ClientServerConfig(server_command=[sys.executable, "-m", "mdl", "lsp"],
+@pytest_lsp.fixture(scope="module", config=ClientServerConfig(server_command=[sys.executable, "-m", "mdl", "lsp", "--stdio"],
                                                                server_env=ENV))
 async def client(lsp_client: LanguageClient):
     lsp_client.refreshes = []

@@ -108,7 +108,8 @@ def fmt_cmd(files: tuple[str, ...], check_only: bool, diff: bool, to_stdout: boo
 
 
 @click.command("lsp", context_settings=CONTEXT)
-def lsp_cmd() -> None:
+@click.option("--stdio", is_flag=True, help="Accepted for clients that pass it: stdio is the one transport.")
+def lsp_cmd(stdio: bool) -> None:
     """Run the MDL language server on stdin and stdout (for editors).
 
     Diagnostics, formatting, hover, go to definition and references, completion, the
