@@ -41,8 +41,10 @@ cost { terminal: norm(x) }
 FIXED = BROKEN.replace("x ** 2", "x^2").replace("x[1] = 0", "x[1] == 0").replace("far", "xi")
 
 
-@pytest_lsp.fixture(scope="module", config=ClientServerConfig(server_command=[sys.executable, "-m", "mdl", "lsp", "--stdio"],
-                                                               server_env=ENV))
+SERVER = ClientServerConfig(server_command=[sys.executable, "-m", "mdl", "lsp", "--stdio"], server_env=ENV)
+
+
+@pytest_lsp.fixture(scope="module", config=SERVER)
 async def client(lsp_client: LanguageClient):
     lsp_client.refreshes = []
 

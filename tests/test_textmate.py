@@ -133,7 +133,9 @@ def test_the_shipped_programs_every_token_classified(path):
 
 
 def test_declared_names_are_entities():
-    tokens = textmate.tokenize("law push[j in 1..3]: u = j * x\ninterrupt near edge: norm(x) < 0.1\nmode N1 = (push[1], near)")
+    tokens = textmate.tokenize("law push[j in 1..3]: u = j * x\n"
+                               "interrupt near edge: norm(x) < 0.1\n"
+                               "mode N1 = (push[1], near)")
     scopes = {}
     for t in tokens:
         scopes.setdefault(t.text, t.scope)  # where each is first written
@@ -167,5 +169,6 @@ def test_the_readme_picture_is_drawn_from_the_grammar_and_the_server(tmp_path):
     from mdl.lsp import features
 
     shown = features.diagnostics(features.analyse(screenshot.SAMPLE, str(ROOT / "programs" / "planar.mdl")))
-    assert [d.message.split(":")[0] for d in shown] == ["'**' is not an operator", "undefined interrupt 'xi3'; did you mean 'xi2'?"]
+    assert [d.message.split(":")[0] for d in shown] == ["'**' is not an operator",
+                                                        "undefined interrupt 'xi3'; did you mean 'xi2'?"]
     assert (ROOT / "docs" / "editor.png").is_file()
