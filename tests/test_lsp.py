@@ -98,9 +98,11 @@ async def test_server_says_what_it_can(client: LanguageClient):
     assert caps.code_lens_provider is not None and caps.document_link_provider is not None
     assert "(" in caps.completion_provider.trigger_characters
     assert list(caps.execute_command_provider.commands) == ["mdl.run"]  # what the run lens calls
-    result = await client.text_document_hover_async(types.HoverParams(
-        text_document=types.TextDocumentIdentifier(uri=(PROGRAMS / "planar.mdl").as_uri()), position=pos(1, 1)))
-    assert result is None  # a document not opened yet: nothing, and no error
+    for uri in ((PROGRAMS / "planar.mdl").as_uri(), "untitled:Untitled-1", "file:///nonexistent/x.mdl"):
+        result = await client.text_document_hover_async(types.HoverParams(  # never opened: no error
+            text_document=types.TextDocumentIdentifier(uri=uri), position=pos(1, 1)))
+        assert result is None
+        await client.text_document_code_lens_async(types.CodeLensParams(text_document=types.TextDocumentIdentifier(uri)))
 
 
 async def test_errors_at_their_ranges_then_cleared(client: LanguageClient, tmp_path):

@@ -11,6 +11,8 @@ from __future__ import annotations
 import os
 import sys
 import threading
+from pathlib import Path
+from urllib.parse import unquote
 
 from lsprotocol import types
 from pygls.lsp.server import LanguageServer
@@ -32,7 +34,8 @@ class MdlServer(LanguageServer):
         self.lock = threading.Lock()
 
     def analysis(self, uri: str) -> features.Analysis:
-        text = self.workspace.get_text_document(uri).source
+        doc = self.workspace.text_documents.get(unquote(uri))  # pygls keys them unquoted
+        text = doc.source if doc is not None else _read(uri)
         with self.lock:
             cached = self.analyses.get(uri)
         if cached is None or cached.text != text.replace("\r\n", "\n"):
@@ -46,6 +49,15 @@ class MdlServer(LanguageServer):
         doc = self.workspace.get_text_document(uri)
         self.text_document_publish_diagnostics(types.PublishDiagnosticsParams(
             uri=uri, version=doc.version, diagnostics=features.diagnostics(a)))
+
+
+def _read(uri: str) -> str:
+    """A document the client asks about without having opened it: as it is on disk, if it
+    is a readable text file; else nothing."""
+    try:
+        return Path(file_of(uri)).read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError, ValueError):
+        return ""
 
 
 server = MdlServer()
@@ -78,8 +90,8 @@ def did_close(ls: MdlServer, params: types.DidCloseTextDocumentParams) -> None:
 
 @server.feature(types.TEXT_DOCUMENT_FORMATTING)
 def formatting(ls: MdlServer, params: types.DocumentFormattingParams) -> list[types.TextEdit]:
-    doc = ls.workspace.get_text_document(params.text_document.uri)
-    return features.formatting(doc.source.replace("\r\n", "\n"), file_of(doc.uri))
+    a = ls.analysis(params.text_document.uri)
+    return features.formatting(a.text, a.file)
 
 
 @server.feature(types.TEXT_DOCUMENT_HOVER)
