@@ -97,7 +97,7 @@ async def test_server_says_what_it_can(client: LanguageClient):
     assert caps.document_formatting_provider and caps.document_symbol_provider
     assert caps.code_lens_provider is not None and caps.document_link_provider is not None
     assert "(" in caps.completion_provider.trigger_characters
-    assert list(caps.execute_command_provider.commands) == ["mdl.run"]  # what the run lens calls
+    assert sorted(caps.execute_command_provider.commands) == ["mdl.learn", "mdl.run"]  # what the lenses call
     for uri in ((PROGRAMS / "planar.mdl").as_uri(), "untitled:Untitled-1", "file:///nonexistent/x.mdl"):
         result = await client.text_document_hover_async(types.HoverParams(  # never opened: no error
             text_document=types.TextDocumentIdentifier(uri=uri), position=pos(1, 1)))
@@ -295,9 +295,21 @@ async def test_run_lens_on_the_planar_program(client: LanguageClient, tmp_path):
             break
         await asyncio.sleep(0.02)
     assert client.refreshes
-    planar = await open_doc(client, PROGRAMS / "planar.mdl")  # no program: no lens, no error
-    assert not await client.text_document_code_lens_async(types.CodeLensParams(
-        text_document=types.TextDocumentIdentifier(uri=planar)))
+
+
+
+async def test_learn_lens_on_planar(client: LanguageClient):
+    planar = await open_doc(client, PROGRAMS / "planar.mdl")  # no program: a learn lens on `modes`
+    text = (PROGRAMS / "planar.mdl").read_text()
+    ident = types.TextDocumentIdentifier(uri=planar)
+    (lens,) = await client.text_document_code_lens_async(types.CodeLensParams(text_document=ident))
+    assert (start(lens.range), lens.command.title) == (at(text, "modes (k1"), "▶ learn")
+    result = await client.workspace_execute_command_async(types.ExecuteCommandParams(
+        command=lens.command.command, arguments=lens.command.arguments))
+    assert result["status"] == "ok" and result["optimal"] and abs(result["cost"] - 0.494989596366) < 1e-9
+    assert result["program"] == "(k2, xi2[3]) (k1, xi1[3]) (k2, xi2[1]) (k1, xi1[4]) (k2, xi2[5])"
+    (again,) = await client.text_document_code_lens_async(types.CodeLensParams(text_document=ident))
+    assert again.command.title.startswith("learned (ok, optimal): cost 0.4949896, (k2, xi2[3]) (k1, xi1[3])")
 
 
 HOSTILE = [

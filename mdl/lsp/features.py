@@ -24,7 +24,9 @@ from .hover import CLOCK_DOCS, FUNCTION_DOCS, builtin_doc, describe, schema_keys
 from .symbols import Index, build
 
 RUN_COMMAND = "mdl.run"
+LEARN_COMMAND = "mdl.learn"
 RUN_SECONDS = 10.0  # wall-clock cap of a run started from the editor
+LEARN_SECONDS = 30.0  # of learning (the best program so far is kept)
 
 
 @dataclass(frozen=True)
@@ -281,20 +283,27 @@ def formatting(text: str, file: str) -> list[types.TextEdit]:
 
 
 def lenses(a: Analysis, uri: str, results: dict) -> list[types.CodeLens]:
-    """A "run" lens on each program of the file; after a run, its status, cost and state."""
+    """A "run" lens on each program of the file, after a run its status, cost and final
+    state; a "learn" lens on the first ``modes`` (or ``mode``), after it the learned program."""
     loaded = a.diagnosis.loaded
     if loaded is None:
         return []
     out = []
+    first_modes = next((i for i in loaded.module.items if isinstance(i, (ast.ModesDecl, ast.ModeDecl))), None)
     for item in loaded.module.items:
-        if not isinstance(item, ast.Program):
+        if isinstance(item, ast.Program):
+            done = results.get((uri, item.name, a.text))
+            title = f"▶ run {item.name}" if done is None else f"{lens_title(done)}  (▶ run again)"
+            command, arguments, word = RUN_COMMAND, [uri, item.name], "program"
+        elif item is first_modes:
+            done = results.get((uri, LEARN_COMMAND, a.text))
+            title = "▶ learn" if done is None else f"{learn_title(done)}  (▶ learn again)"
+            command, arguments, word = LEARN_COMMAND, [uri], "modes" if isinstance(item, ast.ModesDecl) else "mode"
+        else:
             continue
-        done = results.get((uri, item.name, a.text))
-        title = f"▶ run {item.name}" if done is None else f"{lens_title(done)}  (▶ run again)"
         span = item.span
-        r = to_range(type(span)(span.file, span.line, span.column, span.line, span.column + len("program")), a.text)
-        out.append(types.CodeLens(range=r, command=types.Command(title=title, command=RUN_COMMAND,
-                                                                   arguments=[uri, item.name])))
+        r = to_range(type(span)(span.file, span.line, span.column, span.line, span.column + len(word)), a.text)
+        out.append(types.CodeLens(range=r, command=types.Command(title=title, command=command, arguments=arguments)))
     return out
 
 
@@ -302,6 +311,27 @@ def lens_title(result: dict) -> str:
     if result["status"] == "error":
         return f"error: {result['message']}"
     return f"{result['status']}: cost {short(result['cost'], 8)}, final state {vec(result['final_state'])}"
+
+
+def learn_title(result: dict) -> str:
+    if result["status"] == "error":
+        return f"error: {result['message']}"
+    program = result["program"] or "the empty program"
+    if len(program) > 70:
+        program = program[:67] + "..."
+    exact = "optimal" if result["optimal"] else "not the exact optimum"
+    return f"learned ({result['status']}, {exact}): cost {short(result['cost'], 8)}, {program}"
+
+
+def learn_problem(text: str, file: str, seconds: float = LEARN_SECONDS) -> dict:
+    """Learn a document's optimal program through the public API (``Problem.learn``, its
+    settings the file's) within ``seconds``; the record the lens and the command show."""
+    try:
+        result = Problem(check(text, file=file)).learn(time_limit=seconds)
+    except MdlError as err:
+        return {"status": "error", "message": err.message}
+    return {"status": result.status, "message": result.message, "cost": float(result.cost),
+            "optimal": bool(result.optimal), "program": " ".join(m.name or m.key for m in result.program)}
 
 
 def run_program(text: str, file: str, name: str, seconds: float = RUN_SECONDS) -> dict:
@@ -316,6 +346,6 @@ def run_program(text: str, file: str, name: str, seconds: float = RUN_SECONDS) -
             "final_state": [float(v) for v in trace.final_state]}
 
 
-__all__ = ["Analysis", "RUN_COMMAND", "analyse", "completion", "definition", "diagnostics", "document_links",
+__all__ = ["Analysis", "LEARN_COMMAND", "RUN_COMMAND", "analyse", "completion", "definition", "diagnostics", "document_links",
            "document_symbols",
-           "formatting", "hover", "lens_title", "lenses", "references", "run_program"]
+           "formatting", "hover", "learn_problem", "learn_title", "lens_title", "lenses", "references", "run_program"]

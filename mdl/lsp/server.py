@@ -2,8 +2,9 @@
 
 Every request is answered from one analysis of the document's current text (features.py),
 made again when the text changes; diagnostics are published on open, change and save.
-A program's run (the "run" lens, command ``mdl.run``) happens in a worker thread with a
-wall-clock cap, so the server keeps answering while it runs.
+A program's run (the "run" lens, command ``mdl.run``) and learning (the "learn" lens,
+``mdl.learn``) happen in a worker thread with a wall-clock cap, so the server keeps
+answering meanwhile.
 """
 
 from __future__ import annotations
@@ -43,6 +44,16 @@ class MdlServer(LanguageServer):
             with self.lock:
                 self.analyses[uri] = cached
         return cached
+
+    def tell(self, key: tuple, result: dict, message: str) -> None:
+        """Keep a command's result for the lenses, say it, and ask the client to redraw them."""
+        with self.lock:
+            self.results[key] = result
+        self.window_show_message(types.ShowMessageParams(type=types.MessageType.Info, message=message))
+        caps = self.client_capabilities.workspace
+        if caps is not None and caps.code_lens is not None and caps.code_lens.refresh_support:
+            # The answer is nothing to wait for (and a client may refuse the request).
+            self.workspace_code_lens_refresh(None).add_done_callback(_ignore)
 
     def publish(self, uri: str) -> None:
         a = self.analysis(uri)
@@ -144,14 +155,20 @@ def run(ls: MdlServer, *args) -> dict:
     uri, name = args
     a = ls.analysis(uri)
     result = features.run_program(a.text, a.file, name)
-    with ls.lock:
-        ls.results[(uri, name, a.text)] = result
-    ls.window_show_message(types.ShowMessageParams(type=types.MessageType.Info,
-                                                   message=f"{name}: {features.lens_title(result)}"))
-    caps = ls.client_capabilities.workspace
-    if caps is not None and caps.code_lens is not None and caps.code_lens.refresh_support:
-        # The answer is nothing to wait for (and a client may refuse the request).
-        ls.workspace_code_lens_refresh(None).add_done_callback(_ignore)
+    ls.tell((uri, name, a.text), result, f"{name}: {features.lens_title(result)}")
+    return result
+
+
+@server.command(features.LEARN_COMMAND)
+@server.thread()
+def learn(ls: MdlServer, *args) -> dict:
+    """``mdl.learn [uri]``: learn the document's optimal program, show it on the lens."""
+    if len(args) != 1 or not isinstance(args[0], str):
+        return {"status": "error", "message": "mdl.learn takes a document URI"}
+    (uri,) = args
+    a = ls.analysis(uri)
+    result = features.learn_problem(a.text, a.file)
+    ls.tell((uri, features.LEARN_COMMAND, a.text), result, features.learn_title(result))
     return result
 
 
