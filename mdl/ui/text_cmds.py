@@ -112,9 +112,9 @@ def fmt_cmd(files: tuple[str, ...], check_only: bool, diff: bool, to_stdout: boo
 def lsp_cmd(stdio: bool) -> None:
     """Run the MDL language server on stdin and stdout (for editors).
 
-    Diagnostics, formatting, hover, go to definition and references, completion, the
-    outline and a "run" lens on each program. Needs the lsp extra:
-    pip install 'mdl[lsp]'.
+    Diagnostics (as mdl check), formatting (as mdl fmt), hover, go to definition and
+    references, completion, the outline, a "run" lens on each program and a "learn" lens
+    on the modes. Needs the lsp extra: pip install 'mdl[lsp]'.
     """
     try:
         from ..lsp.server import serve
