@@ -229,7 +229,7 @@ def _at_include(err: MdlError, include: ast.Include, text: str, file: str, sourc
     if err.source is None and sources is not None:
         err.source = sources.get(span.file)
     return Diagnostic("error", f"in {name}:{span.line}:{span.column}: {err.message}", include.span, text, related,
-                      err.render())
+                      f"{err.render()}\n    (included at {include.span})")
 
 
 def _failed(file: str, err: MdlError, source: str) -> Diagnosis:
