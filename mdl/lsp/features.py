@@ -14,6 +14,7 @@ from pathlib import Path
 from lsprotocol import types
 
 from .. import MdlError, Problem, check, diagnose, format as format_module, parse
+from ..base.errors import Span
 from ..base.numbers import short, vec
 from ..lang import ast
 from ..lang.recover import STATEMENT_KEYWORDS, statement_starts
@@ -21,7 +22,7 @@ from ..model.checker import COST_KEYS
 from ..model.diagnose import Diagnosis
 from .convert import diagnostic, to_column, to_range, uri_of
 from .hover import CLOCK_DOCS, FUNCTION_DOCS, builtin_doc, describe, schema_keys, setting_doc
-from .symbols import Index, build
+from .symbols import DECLARATIONS, Index, build
 
 RUN_COMMAND = "mdl.run"
 LEARN_COMMAND = "mdl.learn"
@@ -119,7 +120,7 @@ def _includes(a: Analysis) -> list[tuple]:
             text = a.lines[item.span.line - 1] if item.span.line <= len(a.lines) else ""
             start = text.find('"', item.span.column - 1)
             if start >= 0 and target.is_file():
-                span = type(item.span)(a.file, item.span.line, start + 1, item.span.line, start + len(item.path) + 3)
+                span = Span(a.file, item.span.line, start + 1, item.span.line, start + len(item.path) + 3)
                 out.append((span, target.resolve()))
     return out
 
@@ -146,8 +147,6 @@ _SCOPES = {
 
 
 def _declared(a: Analysis, *kinds: str) -> list[types.CompletionItem]:
-    from .symbols import DECLARATIONS
-
     out = []
     for key, occ in a.index.declarations.items():
         kind = DECLARATIONS.get(type(occ.node))
@@ -302,7 +301,7 @@ def lenses(a: Analysis, uri: str, results: dict) -> list[types.CodeLens]:
         else:
             continue
         span = item.span
-        r = to_range(type(span)(span.file, span.line, span.column, span.line, span.column + len(word)), a.text)
+        r = to_range(Span(span.file, span.line, span.column, span.line, span.column + len(word)), a.text)
         out.append(types.CodeLens(range=r, command=types.Command(title=title, command=command, arguments=arguments)))
     return out
 
