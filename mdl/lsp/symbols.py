@@ -109,6 +109,8 @@ def _walk(root, source: str, local: dict, found: list) -> None:
             found.append(Occurrence(_head(span, node.name), node.name, node.name, "use"))
         elif isinstance(node, ast.Call):
             found.append(Occurrence(_head(span, node.func), node.func, node.func, "use"))
+        elif isinstance(node, ast.Shape):  # rect(...), polygon(...), circle(...) of an obstacle
+            found.append(Occurrence(_head(span, node.kind), node.kind, node.kind, "use"))
         elif isinstance(node, ast.Assign):
             found.append(Occurrence(_head(span, node.name), node.name, node.name, "use"))
         elif isinstance(node, ast.Flow):
