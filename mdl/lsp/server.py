@@ -64,9 +64,12 @@ class MdlServer(LanguageServer):
 
 def _read(uri: str) -> str:
     """A document the client asks about without having opened it: as it is on disk, if it
-    is a readable text file; else nothing."""
+    is a readable ``.mdl`` file (the server reads no other kind); else nothing."""
+    path = Path(file_of(uri))
+    if path.suffix != ".mdl":
+        return ""
     try:
-        return Path(file_of(uri)).read_text(encoding="utf-8")
+        return path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError, ValueError):
         return ""
 
