@@ -19,6 +19,7 @@ from lsprotocol import types
 from pygls.lsp.server import LanguageServer
 
 from .. import __version__
+from ..base.limits import limit
 from . import features
 from .convert import file_of
 
@@ -66,11 +67,12 @@ def _read(uri: str) -> str:
     """A document the client asks about without having opened it: as it is on disk, if it
     is a readable ``.mdl`` file (the server reads no other kind); else nothing."""
     path = Path(file_of(uri))
-    if path.suffix != ".mdl":
-        return ""
     try:
-        return path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError, ValueError):
+        if path.suffix != ".mdl" or not path.is_file():  # a FIFO would block the server
+            return ""
+        with path.open("rb") as fh:  # no more than the parser takes (it refuses the rest)
+            return fh.read(limit("source_bytes") + 1).decode("utf-8", "replace")
+    except (OSError, ValueError):
         return ""
 
 
