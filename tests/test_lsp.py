@@ -65,10 +65,17 @@ async def open_doc(client: LanguageClient, path: Path, text: str | None = None) 
     """Open ``path`` (with ``text``, or its contents) and wait for its diagnostics."""
     uri = path.resolve().as_uri()
     _versions[uri] = _versions.get(uri, 0) + 1
+    client.diagnostics.pop(uri, None)
     client.text_document_did_open(types.DidOpenTextDocumentParams(text_document=types.TextDocumentItem(
         uri=uri, language_id="mdl", version=_versions[uri], text=path.read_text() if text is None else text)))
-    await client.wait_for_notification(types.TEXT_DOCUMENT_PUBLISH_DIAGNOSTICS)
+    await diagnostics_of(client, uri)
     return uri
+
+
+async def diagnostics_of(client: LanguageClient, uri: str) -> None:
+    """Wait for this document's diagnostics (others' may come first: a save republishes all)."""
+    while uri not in client.diagnostics:
+        await asyncio.wait_for(client.wait_for_notification(types.TEXT_DOCUMENT_PUBLISH_DIAGNOSTICS), 30)
 
 
 def pos(line: int, col: int) -> types.Position:
@@ -118,10 +125,11 @@ async def test_errors_at_their_ranges_then_cleared(client: LanguageClient, tmp_p
     assert all(d.severity == types.DiagnosticSeverity.Error and d.source == "mdl" for d in found)
 
     _versions[uri] += 1
+    client.diagnostics.pop(uri, None)
     client.text_document_did_change(types.DidChangeTextDocumentParams(
         text_document=types.VersionedTextDocumentIdentifier(uri=uri, version=_versions[uri]),
         content_changes=[types.TextDocumentContentChangeWholeDocument(text=FIXED)]))
-    await client.wait_for_notification(types.TEXT_DOCUMENT_PUBLISH_DIAGNOSTICS)
+    await diagnostics_of(client, uri)
     assert [d for d in client.diagnostics[uri] if d.severity == types.DiagnosticSeverity.Error] == []
 
 
