@@ -124,6 +124,13 @@ async def test_errors_at_their_ranges_then_cleared(client: LanguageClient, tmp_p
     assert (far.range.end.line + 1, far.range.end.character + 1) == at(BROKEN, "far", offset=3)
     assert all(d.severity == types.DiagnosticSeverity.Error and d.source == "mdl" for d in found)
 
+    actions = await client.text_document_code_action_async(types.CodeActionParams(
+        text_document=types.TextDocumentIdentifier(uri=uri), range=found[0].range,
+        context=types.CodeActionContext(diagnostics=list(found))))
+    fixes = {a.title: a.edit.changes[uri][0] for a in actions}
+    assert fixes["Write the power as ^"].new_text == "^" and fixes["Compare with =="].new_text == "=="
+    assert (start(fixes["Write the power as ^"].range), len(fixes)) == (at(BROKEN, "**"), 2)
+
     _versions[uri] += 1
     client.diagnostics.pop(uri, None)
     client.text_document_did_change(types.DidChangeTextDocumentParams(

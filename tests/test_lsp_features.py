@@ -91,3 +91,16 @@ def test_mutated_programs_never_break_an_answer():
         features.document_symbols(a)
         features.lenses(a, "file:///nonexistent/fuzz.mdl", {})
         features.formatting(a.text, a.file)
+
+
+def test_quick_fixes_take_the_suggestion():
+    text = (PROGRAMS / "planar.mdl").read_text().replace("(k2, xi2[1..5])", "(k2, xj2[1..5])").replace(
+        "x[2]^2 < M", "x[2]^2 < time + M")
+    a = features.analyse(text, str(PROGRAMS / "planar.mdl"))
+    found = features.diagnostics(a)
+    fixes = features.code_actions(a, "file:///p.mdl", found)
+    edits = sorted((f.title, f.edit.changes["file:///p.mdl"][0]) for f in fixes)
+    assert [(t, e.new_text) for t, e in edits] == [("Change 'time' to 't'", "t"), ("Change 'xj2' to 'xi2'", "xi2")]
+    xj2 = next(e for t, e in edits if "xj2" in t)
+    line = text.split("\n")[xj2.range.start.line]
+    assert line[xj2.range.start.character:xj2.range.end.character] == "xj2"  # the name, not its index

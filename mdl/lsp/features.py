@@ -131,6 +131,38 @@ def document_links(a: Analysis) -> list[types.DocumentLink]:
             for span, target in _includes(a)]
 
 
+# ---- quick fixes -----------------------------------------------------------------------------
+_SUGGESTION = re.compile(r"^undefined [a-z]+ '(\w+)'; did you mean (?:the clock )?'(\w+)'")
+
+
+def _fix(d: types.Diagnostic) -> tuple[str, types.Range, str] | None:
+    """(title, range, new text) of the one edit a diagnostic suggests, if it says one."""
+    r = d.range
+    m = _SUGGESTION.match(d.message)
+    if m:
+        old, new = m.groups()
+        end = types.Position(line=r.start.line, character=r.start.character + len(old))
+        return f"Change '{old}' to '{new}'", types.Range(r.start, end), new
+    if d.message.startswith("'**' is not an operator"):
+        return "Write the power as ^", r, "^"
+    if d.message.startswith("unexpected '=': to compare, use `==`"):
+        return "Compare with ==", r, "=="
+    return None
+
+
+def code_actions(a: Analysis, uri: str, wanted: list[types.Diagnostic]) -> list[types.CodeAction]:
+    """Quick fixes for the diagnostics the client names that suggest their own fix."""
+    out = []
+    for d in wanted:
+        fix = _fix(d) if d.source == "mdl" else None
+        if fix is not None:
+            title, r, text = fix
+            out.append(types.CodeAction(title=title, kind=types.CodeActionKind.QuickFix, diagnostics=[d],
+                                        is_preferred=True,
+                                        edit=types.WorkspaceEdit(changes={uri: [types.TextEdit(range=r, new_text=text)]})))
+    return out
+
+
 # ---- completion ------------------------------------------------------------------------------
 _KINDS = {
     "law": types.CompletionItemKind.Function, "interrupt": types.CompletionItemKind.Event,
@@ -345,6 +377,6 @@ def run_program(text: str, file: str, name: str, seconds: float = RUN_SECONDS) -
             "final_state": [float(v) for v in trace.final_state]}
 
 
-__all__ = ["Analysis", "LEARN_COMMAND", "RUN_COMMAND", "analyse", "completion", "definition", "diagnostics", "document_links",
+__all__ = ["Analysis", "LEARN_COMMAND", "RUN_COMMAND", "analyse", "code_actions", "completion", "definition", "diagnostics", "document_links",
            "document_symbols",
            "formatting", "hover", "learn_problem", "learn_title", "lens_title", "lenses", "references", "run_program"]

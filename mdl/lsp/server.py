@@ -128,6 +128,13 @@ def references(ls: MdlServer, params: types.ReferenceParams) -> list[types.Locat
     return features.references(ls.analysis(uri), params.position, params.context.include_declaration, others)
 
 
+@server.feature(types.TEXT_DOCUMENT_CODE_ACTION,
+                types.CodeActionOptions(code_action_kinds=[types.CodeActionKind.QuickFix]))
+def code_actions(ls: MdlServer, params: types.CodeActionParams) -> list[types.CodeAction]:
+    uri = params.text_document.uri
+    return features.code_actions(ls.analysis(uri), uri, list(params.context.diagnostics))
+
+
 @server.feature(types.TEXT_DOCUMENT_DOCUMENT_LINK)
 def document_links(ls: MdlServer, params: types.DocumentLinkParams) -> list[types.DocumentLink]:
     return features.document_links(ls.analysis(params.text_document.uri))
