@@ -109,7 +109,8 @@ async def test_server_says_what_it_can(client: LanguageClient):
         result = await client.text_document_hover_async(types.HoverParams(  # never opened: no error
             text_document=types.TextDocumentIdentifier(uri=uri), position=pos(1, 1)))
         assert result is None
-        await client.text_document_code_lens_async(types.CodeLensParams(text_document=types.TextDocumentIdentifier(uri)))
+        ident = types.TextDocumentIdentifier(uri)
+        await client.text_document_code_lens_async(types.CodeLensParams(text_document=ident))
 
 
 async def test_errors_at_their_ranges_then_cleared(client: LanguageClient, tmp_path):

@@ -157,9 +157,9 @@ def code_actions(a: Analysis, uri: str, wanted: list[types.Diagnostic]) -> list[
         fix = _fix(d) if d.source == "mdl" else None
         if fix is not None:
             title, r, text = fix
+            edit = types.WorkspaceEdit(changes={uri: [types.TextEdit(range=r, new_text=text)]})
             out.append(types.CodeAction(title=title, kind=types.CodeActionKind.QuickFix, diagnostics=[d],
-                                        is_preferred=True,
-                                        edit=types.WorkspaceEdit(changes={uri: [types.TextEdit(range=r, new_text=text)]})))
+                                        is_preferred=True, edit=edit))
     return out
 
 
@@ -377,6 +377,8 @@ def run_program(text: str, file: str, name: str, seconds: float = RUN_SECONDS) -
             "final_state": [float(v) for v in trace.final_state]}
 
 
-__all__ = ["Analysis", "LEARN_COMMAND", "RUN_COMMAND", "analyse", "code_actions", "completion", "definition", "diagnostics", "document_links",
-           "document_symbols",
-           "formatting", "hover", "learn_problem", "learn_title", "lens_title", "lenses", "references", "run_program"]
+__all__ = [
+    "Analysis", "LEARN_COMMAND", "RUN_COMMAND", "analyse", "code_actions", "completion", "definition", "diagnostics",
+    "document_links", "document_symbols", "formatting", "hover", "learn_problem", "learn_title", "lens_title", "lenses",
+    "references", "run_program",
+]
