@@ -348,6 +348,10 @@ async def test_never_crashes_on_hostile_text_and_the_fuzz_corpus(client: Languag
             await client.text_document_completion_async(types.CompletionParams(text_document=ident, position=p))
             await client.text_document_definition_async(types.DefinitionParams(text_document=ident, position=p))
         await client.text_document_document_symbol_async(types.DocumentSymbolParams(text_document=ident))
+        await client.text_document_code_action_async(types.CodeActionParams(
+            text_document=ident, range=types.Range(types.Position(0, 0), last),
+            context=types.CodeActionContext(diagnostics=list(client.diagnostics.get(uri, ())))))
+        await client.text_document_document_link_async(types.DocumentLinkParams(text_document=ident))
         await client.text_document_code_lens_async(types.CodeLensParams(text_document=ident))
         await client.text_document_formatting_async(types.DocumentFormattingParams(
             text_document=ident, options=types.FormattingOptions(2, True)))
