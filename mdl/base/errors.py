@@ -45,15 +45,19 @@ class MdlError(Exception):
         Where in the source the problem is.
     source : str, optional
         The text of ``span.file``, to print the offending line with a caret.
+    related : tuple of (str, Span), optional
+        Other places the message speaks of (a declaration), for an editor.
     """
 
     exit_code = ExitCode.BAD_INPUT
 
-    def __init__(self, message: str, span: Span | None = None, source: str | None = None):
+    def __init__(self, message: str, span: Span | None = None, source: str | None = None,
+                 related: tuple[tuple[str, Span], ...] = ()):
         super().__init__(message)
         self.message = message
         self.span = span
         self.source = source
+        self.related = related  # other places the message speaks of, with words (an editor shows them)
 
     def with_source(self, source: str) -> "MdlError":
         if self.source is None:
@@ -92,8 +96,34 @@ class MdlError(Exception):
         return self.render()
 
 
+@dataclass(frozen=True)
+class Diagnostic:
+    """One error or warning at its span; ``related`` are other places it names, with words."""
+
+    severity: str  # "error" | "warning"
+    message: str
+    span: Span
+    source: str | None = None
+    related: tuple[tuple[str, Span], ...] = ()
+    # The whole diagnostic where it really is, when it is shown elsewhere (an included
+    # file's error at the include line): what the command line prints.
+    detail: str | None = None
+
+    def render(self) -> str:
+        """``file:line:col: error: message`` (or ``warning:``), the source line and a caret."""
+        text = MdlError(self.message, self.span, self.source).render()
+        if self.severity == "warning":
+            text = text.replace(": error: ", ": warning: ", 1) if self.span.line > 0 else "warning:" + text[6:]
+        return text
+
+
+
 class MdlSyntaxError(MdlError):
     """The text does not follow the grammar."""
+
+
+class LimitError(MdlSyntaxError):
+    """The text is past a size limit (MDL_MAX_*): refused whole, before it is parsed."""
 
 
 class CheckError(MdlError):
