@@ -74,7 +74,7 @@ def fmt_cmd(files: tuple[str, ...], check_only: bool, diff: bool, to_stdout: boo
     Example:
       mdl fmt programs/*.mdl
       mdl fmt --check programs/*.mdl   # for CI
-      mdl fmt - < draft.mdl > clean.mdl
+      mdl fmt - < programs/maze.mdl > clean.mdl
     """
     status = ExitCode.OK
     for f in files:
