@@ -6,6 +6,7 @@ The public API, small enough to read here::
     trace = problem.run("(k2, xi2[3]) (k1, xi1[3])")  # -> Trace (segments, cost, to_json())
     result = problem.learn(horizon=5)             # -> LearnResult (program_text(), to_json())
     report = mdl.analyse(problem, result.program) # -> RobustReport (Appendix A)
+    refined = mdl.refine(problem, result.program) # -> RefineResult (thresholds tuned)
 
 and, stage by stage: ``mdl.parse(text)`` (text -> syntax tree), ``mdl.check(...)`` (-> the
 checked model), ``mdl.format(module)`` (-> canonical MDL text).  Errors are ``MdlError``s
@@ -19,7 +20,7 @@ import os as _os
 if _os.environ.get("MDL_CACHE_DIR") and not _os.environ.get("NUMBA_CACHE_DIR"):
     _os.environ["NUMBA_CACHE_DIR"] = _os.path.join(_os.environ["MDL_CACHE_DIR"], "numba")
 
-from .api import Problem, analyse, load  # noqa: E402
+from .api import Problem, analyse, load, refine  # noqa: E402
 from .base.errors import CheckError, ExitCode, MdlError, MdlRuntimeError, MdlSyntaxError, Span, UsageError  # noqa: E402
 from .lang.parser import parse, parse_file  # noqa: E402
 from .lang.printer import format_module as format  # noqa: E402
@@ -28,7 +29,7 @@ from .model.checker import check  # noqa: E402
 __version__ = "0.1.0"
 
 __all__ = [
-    "load", "analyse", "Problem",
+    "load", "analyse", "refine", "Problem",
     "parse", "parse_file", "check", "format",
     "MdlError", "MdlSyntaxError", "CheckError", "MdlRuntimeError", "UsageError", "ExitCode", "Span",
     "__version__",

@@ -21,6 +21,7 @@ from .model.checker import check
 from .model.ir import Model, ModeModel, ProgramModel
 
 if TYPE_CHECKING:
+    from .analysis.refine import RefineResult
     from .analysis.robust import RobustReport
     from .learn.learner import LearnResult
     from .sim.interpreter import Trace
@@ -162,6 +163,15 @@ class Problem:
         return analyse(self.model, self.program(program), radius, samples, rng, start,
                        optimality_samples=optimality, horizon=horizon, system=self.system)
 
+    def refine(self, program: Program = None, *, starts: int = 1, free: bool = False, seed: int | None = None,
+               iterations: int | None = None) -> RefineResult:
+        """Tune the thresholds of a program's interrupts, its structure kept: see ``mdl.refine``."""
+        from .analysis.refine import MAX_ITERATIONS, refine
+
+        rng = np.random.default_rng(self.model.learn.seed if seed is None else seed)
+        return refine(self.model, self.program(program), rng, starts=starts, free=free,
+                      max_iterations=MAX_ITERATIONS if iterations is None else iterations, system=self.system)
+
     def format(self) -> str:
         """The main file in canonical form (``mdl fmt``), comments kept."""
         return format_module(self.model.module)
@@ -187,4 +197,20 @@ def analyse(problem: Problem | str | os.PathLike, program: Program = None, **opt
     return problem.analyse(program, **options)
 
 
-__all__ = ["Problem", "analyse", "load"]
+def refine(problem: Problem | str | os.PathLike, program: Program = None, **options) -> RefineResult:
+    """Polish a learned program: the thresholds of its interrupts tuned for a lower cost.
+
+    One threshold per comparison of each mode's interrupt, within the range its family
+    spans (``free=True``: anywhere); L-BFGS-B on the exact gradient (flow Jacobians and the
+    switching-time derivative -(dg/da)/(L_f g)) from the program's values and ``starts - 1``
+    random ones (``seed``), the switching structure kept; discrete systems search the
+    neighbouring whole numbers of ``steps`` thresholds.  Returns a RefineResult
+    (``cost``, ``values``, ``program_text()``, ``to_json()``).  ``options`` are those of
+    ``Problem.refine``.
+    """
+    if not isinstance(problem, Problem):
+        problem = load(problem)
+    return problem.refine(program, **options)
+
+
+__all__ = ["Problem", "analyse", "load", "refine"]

@@ -24,8 +24,9 @@ from .. import format as format_module
 from ..base.files import write_atomic
 from ..base.stopping import INTERRUPTED, Budget, catch_sigint
 from .graph_cmd import graph_cmd
-from .shell import (CONTEXT, POSITIVE, SEED, check_includable, check_outputs, compile_notices, learning_options,
-                    load_program, parse_x0, plot_to)
+from .refine_cmd import refine_cmd
+from .shell import (CONTEXT, POSITIVE, SEED, check_includable, check_outputs, compile_notices, emit_program,
+                    learning_options, load_program, parse_x0, plot_to)
 
 
 def _report(err: MdlError) -> None:
@@ -241,17 +242,7 @@ def learn_cmd(file, horizon, method, seed, max_states, time_limit, output, plot_
         # The best program so far goes to stdout only: an -o file is a finished result,
         # and an interrupted run must not leave one behind (nor a partial one).
         output = None
-    text = result.program_text(file, output)
-    if output:
-        try:
-            write_atomic(output, text)
-        except OSError as err:
-            raise click.FileError(output, hint=err.strerror or str(err)) from None
-        click.echo(f"wrote {output}", err=True)
-    if as_json:
-        click.echo(result.to_json())
-    elif not output:
-        click.echo(text, nl=False)
+    emit_program(result.program_text(file, output), output, result.to_json() if as_json else None)
     if stats:
         report.print_learn_stats(result)
     if not quiet:
@@ -313,6 +304,7 @@ def robust_cmd(file, program_name, modes, x0, radius, samples, opt_samples, hori
 
 
 cli.add_command(graph_cmd)  # mdl graph (mdl/ui/graph_cmd.py)
+cli.add_command(refine_cmd)  # mdl refine (mdl/ui/refine_cmd.py)
 
 
 def main(argv: list[str] | None = None, started: float | None = None) -> int:

@@ -14,7 +14,7 @@ from pathlib import Path
 import click
 
 from .. import ExitCode, UsageError, load
-from ..base.files import is_regular_or_new, same_file
+from ..base.files import is_regular_or_new, same_file, write_atomic
 
 CONTEXT = {"help_option_names": ["-h", "--help"], "max_content_width": 100}
 
@@ -100,6 +100,21 @@ def check_outputs(problem, output: str | None = None, plot: str | None = None) -
                 raise click.BadParameter(f"'{path}' is {source}, which the problem is read from", param_hint=option)
 
 
+def emit_program(text: str, output: str | None, record: str | None = None) -> None:
+    """A program's text to ``output`` (atomically) or to stdout; ``record`` (JSON) goes
+    to stdout instead of the text when given."""
+    if output:
+        try:
+            write_atomic(output, text)
+        except OSError as err:
+            raise click.FileError(output, hint=err.strerror or str(err)) from None
+        click.echo(f"wrote {output}", err=True)
+    if record is not None:
+        click.echo(record)
+    elif not output:
+        click.echo(text, nl=False)
+
+
 def check_includable(file: str) -> None:
     """A learned program includes its problem by name, in a UTF-8 file: a name that is not
     UTF-8 (bytes kept as surrogates by Python) cannot be written there."""
@@ -146,5 +161,5 @@ def parse_x0(text: str | None, n: int):
     return values
 
 
-__all__ = ["CONTEXT", "POSITIVE", "SEED", "check_includable", "check_outputs", "compile_notices", "learning_options", "load_program",
-           "parse_x0", "plot_to"]
+__all__ = ["CONTEXT", "POSITIVE", "SEED", "check_includable", "check_outputs", "compile_notices", "emit_program",
+           "learning_options", "load_program", "parse_x0", "plot_to"]

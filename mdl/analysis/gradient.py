@@ -1,0 +1,277 @@
+"""The cost of a mode string as a function of its interrupts' thresholds, with its exact gradient.
+
+Mode k starts at x_{k-1}, which depends on the thresholds a through the modes before it
+(X = dx_{k-1}/da, n x p), and runs until its level function g_k(Y, a) reaches 0.  With
+Psi the derivative of the evolving part of Y = [x, t, clocks, cost] at the switch with
+respect to the start state (the flow Jacobian of mdl robust, here with the row of the
+running-cost integral added), the switching time moves by
+
+    dtau_k/da = -(grad_Y g . Psi X + dg/da) / (grad g . F)
+
+(the rate L_F g in the denominator; dg/da = +-1 for a plain comparison, by the complex step
+for any ``and``/``or``), and then dx_k/da = Psi_x X + f dtau, and the integral of the
+running cost moves by Psi_cost X + l(x_k) dtau.  Where the running cost jumps inside a mode
+(an ``if`` over the state: a wall) its integral also moves by (l- - l+) dt_c at every
+crossing t_c of the jump's surface h = 0, dt_c = -grad h . Psi_x(t_c) X / (grad h . f): the
+crossings are the events of the variational integration.  The per-mode cost, the terminal
+cost and a discount per time chain on top.  Everything here is first-order exact; the
+switching structure (which modes are no-ops, where the goal is reached, how many jumps each
+mode crosses) must be the nominal one, which ``Evaluation.signature`` records.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.integrate
+import scipy.linalg
+
+from ..base.errors import MdlRuntimeError
+from ..model.ir import Model, ModeModel
+from ..sim.compiler import compile_margin
+from ..sim.interpreter import Trace, simulate
+from ..sim.system import CompiledMode, CompiledSystem
+from .derivatives import H_CS, VAR_ATOL, VAR_RTOL, evolving, gradient, static_checks
+from .thresholds import Threshold, substitute, with_values
+
+
+@dataclass(frozen=True, eq=False)
+class Evaluation:
+    """The program run at one point of threshold space.
+
+    ``gradient`` is NaN when the run is incomplete (chi-infinity); ``signature`` is the
+    switching structure; ``tau`` the durations and ``dtau`` their derivatives (K, p).
+    """
+
+    values: np.ndarray
+    trace: Trace
+    cost: float
+    gradient: np.ndarray
+    tau: np.ndarray
+    dtau: np.ndarray
+    signature: tuple
+
+
+def _closures(system: CompiledSystem, cm: CompiledMode):
+    """The rows of the variational equation: (F, clock rates, running cost) at a batch of x."""
+    sysm = system.model.system
+    lay = cm.layout
+    coords = [list(sysm.clocks[k].coords) for k in lay.integral_clocks]
+
+    def rates(X):
+        U = cm.law(X)
+        F = system.flow(X, U, None)
+        cols = [F] + [np.sqrt(np.sum(F[:, c] * F[:, c], axis=1))[:, None] for c in coords]
+        if lay.cost_col is not None:
+            cols.append(np.asarray(system.running(X, U, None)).reshape(X.shape[0], 1) * np.ones((1, 1)))
+        return np.concatenate(cols, axis=1)
+
+    return rates
+
+
+def _tests(system: CompiledSystem):
+    return [compile_margin(t) for t in system.running_test_irs]
+
+
+def _cs_grad(fn, x: np.ndarray) -> np.ndarray:
+    """d fn / dx at x (fn maps (B, n) -> (B,) or (B, m)), by the complex step."""
+    n = x.size
+    X = np.repeat(x[None, :].astype(complex), n + 1, axis=0)
+    X[1:] += 1j * H_CS * np.eye(n)
+    with np.errstate(all="ignore"):
+        out = np.asarray(fn(X))
+    return out[1:].imag.T / H_CS if out.ndim == 2 else out[1:].imag / H_CS
+
+
+def mode_jacobian(system: CompiledSystem, cm: CompiledMode, x: np.ndarray, tau: float):
+    """Psi (m, n): d[x, integral clocks, running-cost integral](tau) / dx(0), with the jump
+    terms of the running cost folded in; the integral clocks at tau; jumps crossed."""
+    lay = cm.layout
+    n, k = lay.n, len(lay.integral_clocks)
+    run = lay.cost_col is not None
+    m = n + k + run
+    if cm.affine is not None:  # no clocks, no running cost: Phi = e^{A tau}
+        return scipy.linalg.expm(cm.affine[:n, :n] * tau), np.zeros(0), 0
+    if tau <= 0:
+        return np.vstack([np.eye(n), np.zeros((m - n, n))]), np.zeros(k), 0
+    rates = _closures(system, cm)
+    tests = _tests(system) if run else []
+
+    def rhs(s, z):
+        X = np.repeat(z[None, :n].astype(complex), n + 1, axis=0)
+        X[1:] += 1j * H_CS * np.eye(n)
+        with np.errstate(all="ignore"):
+            R = rates(X)
+        J = (R[1:].imag / H_CS).T  # (m, n)
+        return np.concatenate([R[0, :n + k].real, (J @ z[n + k:n + k + n * n].reshape(n, n)).ravel()])
+
+    events = []
+    for h in tests:
+        def ev(s, z, h=h):
+            with np.errstate(all="ignore"):
+                return float(np.real(h(z[None, :n], None, None))[0])
+        events.append(ev)
+    z0 = np.concatenate([x, np.zeros(k), np.eye(n).ravel(), np.zeros(((m - n) * n))])
+    sol = scipy.integrate.solve_ivp(rhs, (0.0, tau), z0[:n + k + m * n], method="DOP853", rtol=VAR_RTOL,
+                                    atol=VAR_ATOL, events=events or None, dense_output=bool(events),
+                                    max_step=system.model.simulate.max_step)
+    if sol.status != 0 or not np.all(np.isfinite(sol.y[:, -1])):
+        raise MdlRuntimeError(f"mode {cm.mode.key}: the variational equation could not be integrated "
+                              f"over its {tau:.6g} time units ({sol.message})")
+    z = sol.y[:, -1]
+    Psi = z[n + k:].reshape(m, n)
+    crossed = 0
+    for h, times in zip(tests, sol.t_events or ()):
+        for tc in times:
+            crossed += 1
+            Psi = Psi + _jump(system, cm, rates, h, sol, float(tc), tau)
+    return Psi, z[n:n + k], crossed
+
+
+def _jump(system, cm, rates, h, sol, tc: float, tau: float) -> np.ndarray:
+    """(l- - l+) dt_c/dx0 in the running-cost row at a crossing of a jump's surface."""
+    n = cm.layout.n
+    k = len(cm.layout.integral_clocks)
+    zc = sol.sol(tc)
+    xc, Psi_x = zc[:n], zc[n + k:n + k + n * n].reshape(n, n)
+    dt = 1e-9 * (1.0 + tau)
+    with np.errstate(all="ignore"):
+        before = float(np.real(rates(sol.sol(max(tc - dt, 0.0))[None, :n]))[0, -1])
+        after = float(np.real(rates(sol.sol(min(tc + dt, tau))[None, :n]))[0, -1])
+        grad_h = _cs_grad(lambda X: h(X, None, None), xc)
+        f = np.real(rates(xc[None, :]))[0, :n]
+    out = np.zeros((n + k + 1, n))
+    out[-1] = (before - after) * (-(grad_h @ Psi_x) / float(grad_h @ f))
+    return out
+
+
+def _threshold_slopes(cm: CompiledMode, Y: np.ndarray, subs) -> np.ndarray:
+    """dg/da for each threshold of the mode at its switch state (complex step on the constant)."""
+    out = []
+    cond = cm.mode.interrupt.cond
+    X = Y[None, :cm.layout.n]
+    U = cm.law(X) if cm.uses_input else None
+    C = cm.clocks(Y[None, :])
+    for path, (side, v) in subs.items():
+        m = compile_margin(substitute(cond, {path: (side, complex(v) + 1j * H_CS)}))
+        with np.errstate(all="ignore"):
+            out.append(float(np.imag(m(X.astype(complex), U, C.astype(complex)))[0]) / H_CS)
+    return np.array(out)
+
+
+class Objective:
+    """The cost J(a) of a mode string over its thresholds, evaluated with its gradient.
+
+    ``values`` are in the order of ``found``; each point is run once (cached by value).
+    """
+
+    def __init__(self, model: Model, modes: tuple[ModeModel, ...], found: tuple[Threshold, ...],
+                 system: CompiledSystem):
+        self.model, self.modes, self.found, self.system = model, modes, found, system
+        self.cache: dict[tuple, Evaluation] = {}
+        self.evaluations = 0
+        self._checked: set[int] = set()
+
+    def __call__(self, values) -> Evaluation:
+        key = tuple(float(v) for v in values)
+        hit = self.cache.get(key)
+        if hit is None:
+            hit = self.cache[key] = self._evaluate(np.array(key))
+            self.evaluations += 1
+        return hit
+
+    def _evaluate(self, a: np.ndarray) -> Evaluation:
+        modes = with_values(self.modes, self.found, a)
+        trace = simulate(self.model, modes, None, self.system)
+        causes = tuple(s.cause for s in trace.segments)
+        grazing = tuple(s.grazing for s in trace.segments)
+        p, K = a.size, len(trace.segments)
+        if trace.status == "incomplete" or not self.model.system.continuous:
+            sig = (trace.status, trace.cause, causes, grazing, ())
+            return Evaluation(a, trace, trace.cost, np.full(p, np.nan), np.array([s.duration for s in trace.segments]),
+                              np.full((K, p), np.nan), sig)
+        grad, tau, dtau, crossed = self._chain(a, trace, modes)
+        sig = (trace.status, trace.cause, causes, grazing, crossed)
+        return Evaluation(a, trace, trace.cost, grad, tau, dtau, sig)
+
+    def _chain(self, a, trace: Trace, modes):
+        """Forward sensitivities through the string: dJ/da, durations, dtau/da, jumps crossed."""
+        model, system = self.model, self.system
+        n, p = model.system.n, a.size
+        cost = model.cost
+        gamma, by_time = cost.discount, cost.discount_by == "time"
+        X = np.zeros((n, p))
+        T, dT = 0.0, np.zeros(p)
+        dJ = np.zeros(p)
+        taus, dtaus, crossed = [], [], []
+        index = {}
+        for j, th in enumerate(self.found):
+            index.setdefault(th.position, []).append(j)
+        for k, (mode, seg) in enumerate(zip(trace.modes, trace.segments)):
+            w = cost.weight(k, T)
+            dw = w * math.log(gamma) * dT if (by_time and gamma != 1.0) else np.zeros(p)
+            cm = system.mode(mode)
+            if seg.cause == "noop":
+                c = seg.cost
+                dc = self._per_mode_grad(np.array(seg.state)) @ X
+                taus.append(0.0), dtaus.append(np.zeros(p)), crossed.append(0)
+            else:
+                if k not in self._checked:
+                    static_checks(model, mode, k + 1, seg.mode)
+                    self._checked.add(k)
+                dtau, X, dC, cr = self._mode(cm, seg, X, a, index.get(k + 1, []))
+                c = seg.cost
+                dc = dC + self._per_mode_grad(np.array(seg.state)) @ X
+                taus.append(seg.duration), dtaus.append(dtau), crossed.append(cr)
+                T, dT = T + seg.duration, dT + dtau
+            dJ += w * dc + c * dw
+        w = cost.weight(len(trace.segments), T)
+        dw = w * math.log(gamma) * dT if (by_time and gamma != 1.0) else np.zeros(p)
+        xf = np.array(trace.final_state)
+        dJ += w * (self._terminal_grad(xf) @ X) + trace.terminal_cost * dw
+        return dJ, np.array(taus), np.array(dtaus).reshape(len(taus), p), tuple(crossed)
+
+    def _mode(self, cm: CompiledMode, seg, X, a, params):
+        """One mode's step of the chain: (dtau/da, dx_end/da, d running cost/da, jumps)."""
+        n = cm.layout.n
+        lay = cm.layout
+        x0, xh = np.array(seg.start_state), np.array(seg.state)
+        Psi, clocks_h, cr = mode_jacobian(self.system, cm, x0, seg.duration)
+        kc = len(lay.integral_clocks)
+        Y = np.zeros(lay.width)
+        Y[:n], Y[n] = xh, seg.duration
+        Y[n + 1:n + 1 + kc] = clocks_h
+        cols = list(range(n + 1 + kc))
+        g = gradient(cm, Y, cols)
+        rates = _closures(self.system, cm)
+        with np.errstate(all="ignore"):
+            R = np.real(rates(xh[None, :]))[0]
+        F = np.concatenate([R[:n], [1.0], R[n:n + kc]])
+        rate = float(g @ F)
+        ga = np.zeros(a.size)
+        if params:
+            subs = {self.found[j].path: (self.found[j].side, a[j]) for j in params}
+            ga[params] = _threshold_slopes(cm, Y, subs)
+        ev = evolving(cm)
+        dY = Psi @ X  # (m, p)
+        dtau = -(g[[cols.index(c) for c in ev]] @ dY[:n + kc] + ga) / rate
+        Xh = dY[:n] + np.outer(R[:n], dtau)
+        dC = dY[n + kc] + R[n + kc] * dtau if lay.cost_col is not None else np.zeros(a.size)
+        return dtau, Xh, dC, cr
+
+    def _per_mode_grad(self, x):
+        sysm = self.system
+        if sysm.per_mode is None:
+            return np.zeros(x.size)
+        return _cs_grad(lambda X: np.asarray(sysm.per_mode(X, None, None)).reshape(X.shape[0]), x)
+
+    def _terminal_grad(self, x):
+        sysm = self.system
+        if sysm.terminal is None:
+            return np.zeros(x.size)
+        return _cs_grad(lambda X: np.asarray(sysm.terminal(X, None, None)).reshape(X.shape[0]), x)
+
+
+__all__ = ["Evaluation", "Objective", "mode_jacobian"]

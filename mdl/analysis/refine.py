@@ -1,0 +1,365 @@
+"""``mdl refine``: tune the thresholds of a program's interrupts for a lower cost, structure kept.
+
+The learner picks the best string out of a finite set of interrupts; keeping that string
+and its laws, the numbers of its interrupts (thresholds.py) are then tuned continuously:
+scipy's L-BFGS-B on the exact gradient of gradient.py, within the range each interrupt's
+family spans (or, ``free``, anywhere), from the program's own values and from ``starts - 1``
+random points drawn from one generator.  The switching structure is kept: a step of the
+optimiser that would make a switch vanish (its interrupt true at entry), graze, reach the
+goal elsewhere, cross a jump of the running cost more or fewer times, or fire at a
+different crossing (its switching time jumping, seen by a trapezoid test on tau(a) that
+halves the step until it either holds or has found the jump) is cut back by bisection to
+the boundary, where the search goes on; when it can go no further there, it stops and says
+which boundary held it.  Discrete systems: a threshold over ``steps`` is a whole number and
+the cost is a step function of it, so refine searches the neighbouring integers exactly
+(every combination of +-1 while there are few, else one threshold at a time) until no
+neighbour is better; their other thresholds are left as they are.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.optimize
+
+from ..base.errors import MdlRuntimeError, UsageError
+from ..base.numbers import dumps, plain
+from ..model.ir import Model, ModeModel, ProgramModel
+from ..sim.interpreter import Trace
+from ..sim.system import CompiledSystem
+from .arguments import mode_string
+from .gradient import Evaluation, Objective
+from .thresholds import Threshold, find
+
+MAX_ITERATIONS = 200
+MAX_RESTARTS = 20  # restarts of L-BFGS-B from a boundary it was cut back to
+BISECTIONS = 48  # to a boundary: 2^-48 of the step
+HALVINGS = 6  # of a step whose switching times do not look continuous
+FULL_NEIGHBOURHOOD = 729  # 3^6 combinations of +-1: searched whole below this
+
+
+@dataclass(frozen=True, eq=False)
+class RefineResult:
+    """What ``mdl refine`` reports; ``status`` is "ok" (converged), "boundary" (stopped at
+    a structure boundary), "unchanged" (nothing to tune or nothing better) or "iterations"."""
+
+    status: str
+    message: str
+    problem: str
+    thresholds: tuple[Threshold, ...]
+    values_before: np.ndarray
+    values: np.ndarray
+    cost_before: float
+    cost: float
+    gradient: np.ndarray
+    gradient_norm: float
+    iterations: int
+    evaluations: int
+    starts: tuple[dict, ...]
+    boundary: str | None
+    method: str  # "lbfgsb" or "integer"
+    trace_before: Trace
+    trace: Trace
+    modes: tuple[ModeModel, ...]
+    warnings: tuple[str, ...] = ()
+    model: Model | None = dataclasses.field(default=None, repr=False)
+
+    def program_text(self, source: str | None = None, out: str | None = None, name: str | None = None) -> str:
+        """The text ``mdl refine`` prints (see refine_text.program_text); ``source`` is the
+        program's file (default: the model's), ``out`` where the text goes."""
+        from .refine_text import program_text
+
+        return program_text(self.model, self, source or self.model.file, out, name)
+
+    def to_dict(self) -> dict:
+        """The record of ``mdl refine --json`` (schema in the README): plain, JSON-ready."""
+        return plain({
+            "status": self.status, "message": self.message, "problem": self.problem, "method": self.method,
+            "program": [m.name or m.key for m in self.modes],
+            "cost": self.cost, "cost_before": self.cost_before,
+            "parameters_before": self.values_before, "parameters": self.values,
+            "gradient": self.gradient, "gradient_norm": self.gradient_norm,
+            "iterations": self.iterations, "evaluations": self.evaluations, "boundary": self.boundary,
+            "thresholds": [
+                {"position": t.position, "mode": t.mode, "interrupt": t.interrupt, "clock": t.clock,
+                 "integer": t.integer, "fixed": t.fixed, "lower": t.lower, "upper": t.upper,
+                 "before": float(b), "after": float(a)}
+                for t, b, a in zip(self.thresholds, self.values_before, self.values)
+            ],
+            "starts": list(self.starts), "warnings": list(self.warnings),
+        })
+
+    def to_json(self) -> str:
+        return dumps(self.to_dict())
+
+
+# ---- the structure ---------------------------------------------------------------------------
+def difference(model: Model, ref: Evaluation, new: Evaluation) -> str | None:
+    """Why ``new`` has another switching structure than ``ref`` (None if it has the same)."""
+    if new.signature == ref.signature:
+        return None
+    names = [s.mode for s in ref.trace.segments]
+    a, b = ref.signature, new.signature
+    for k, (ca, cb) in enumerate(zip(a[2], b[2])):
+        where = f"switch {k + 1} ({names[k]})"
+        if ca != cb:
+            if cb == "noop":
+                return f"{where} would vanish: its interrupt would hold at entry"
+            if ca == "noop":
+                return f"{where}, a no-op, would become a mode that runs"
+            return f"{where} would end in chi-infinity ({cb})"
+        if a[3][k] != b[3][k]:
+            return f"{where} would graze its surface (|L_f g| < simulate.graze_tol)"
+        if a[4] and b[4] and a[4][k] != b[4][k]:
+            return f"mode {k + 1} ({names[k]}) would cross a jump of the running cost {b[4][k]} times, not {a[4][k]}"
+    if len(a[2]) != len(b[2]) or a[0] != b[0]:
+        if a[0] == "goal":
+            return f"the goal would no longer be reached after mode {len(a[2])}"
+        return f"the program would end after {len(b[2])} modes ({b[1]}), not {len(a[2])} ({a[1]})"
+    return "the switching structure would change"
+
+
+def _jumped(e0: Evaluation, e1: Evaluation) -> bool:
+    """Whether the switching times between two points of one structure fail the trapezoid
+    test: a smooth tau(a) changes by (dtau0 + dtau1)/2 . d to third order, a jump does not."""
+    d = e1.values - e0.values
+    pred = 0.5 * (e0.dtau + e1.dtau) @ d
+    err = np.abs(e1.tau - e0.tau - pred)
+    scale = 0.5 * (np.abs(e0.dtau @ d) + np.abs(e1.dtau @ d))
+    return bool(np.any(err > 0.25 * scale + 1e-7 * (1.0 + np.abs(e0.tau))))
+
+
+class _Search:
+    """The feasible region of one structure, as seen from evaluated points."""
+
+    def __init__(self, model: Model, objective: Objective, nominal: Evaluation):
+        self.model, self.objective, self.nominal = model, objective, nominal
+
+    def reason(self, e0: Evaluation, e1: Evaluation, depth: int = 0) -> str | None:
+        """Why the segment e0 -> e1 leaves the structure (None if it does not)."""
+        why = difference(self.model, self.nominal, e1)
+        if why is not None or not self.model.system.continuous or not _jumped(e0, e1):
+            return why
+        if depth >= HALVINGS:
+            k = int(np.argmax(np.abs(e1.tau - e0.tau - 0.5 * (e0.dtau + e1.dtau) @ (e1.values - e0.values))))
+            return f"switch {k + 1} ({e0.trace.segments[k].mode}) would fire at a different crossing of its surface"
+        mid = self.objective(0.5 * (e0.values + e1.values))
+        return self.reason(e0, mid, depth + 1) or self.reason(mid, e1, depth + 1)
+
+    def edge(self, good: Evaluation, bad_values: np.ndarray) -> tuple[Evaluation, str]:
+        """The last point of the structure on the segment good -> bad, and what ends it."""
+        bad = self.objective(bad_values)
+        why = self.reason(good, bad) or "the switching structure would change"
+        for _ in range(BISECTIONS):
+            mid = self.objective(0.5 * (good.values + bad.values))
+            if np.array_equal(mid.values, good.values) or np.array_equal(mid.values, bad.values):
+                break
+            r = self.reason(good, mid)
+            if r is None:
+                good = mid
+            else:
+                bad, why = mid, r
+        return good, why
+
+
+class _Crossed(Exception):
+    def __init__(self, values: np.ndarray):
+        super().__init__("left the structure")
+        self.values = values
+
+
+# ---- continuous: L-BFGS-B ----------------------------------------------------------------------
+def _descend(search: _Search, start: Evaluation, free: list[int], bounds, max_iterations: int):
+    """L-BFGS-B from ``start`` over the ``free`` thresholds: (best, iterations, boundary)."""
+    obj = search.objective
+    state = {"best": start, "iterations": 0}
+    base = start.values.copy()
+
+    def full(z):
+        a = base.copy()
+        a[free] = z
+        return a
+
+    def fun(z):
+        e = obj(full(z))
+        if search.reason(state["best"], e) is not None:
+            raise _Crossed(e.values)
+        if e.cost < state["best"].cost:
+            state["best"] = e
+        return e.cost, e.gradient[free]
+
+    def count(_):
+        state["iterations"] += 1
+
+    boundary, restarts = None, 0
+    while True:
+        try:
+            scipy.optimize.minimize(fun, state["best"].values[free], jac=True, method="L-BFGS-B", bounds=bounds,
+                                    callback=count, options={"maxiter": max(1, max_iterations - state["iterations"]),
+                                                             "ftol": 1e-15, "gtol": 1e-11})
+            return state["best"], state["iterations"], None
+        except _Crossed as crossed:
+            edge, boundary = search.edge(state["best"], crossed.values)
+            improved = edge.cost < state["best"].cost
+            if improved:
+                state["best"] = edge
+            restarts += 1
+            if not improved or restarts > MAX_RESTARTS or state["iterations"] >= max_iterations:
+                return state["best"], state["iterations"], boundary
+
+
+def _draw(rng: np.random.Generator, a0: np.ndarray, found, free: list[int]) -> np.ndarray:
+    """A random start: uniform in the bounds, or within half the value's size of it (unbounded)."""
+    a = a0.copy()
+    for j in free:
+        th = found[j]
+        lo, hi = th.lower, th.upper
+        if not (math.isfinite(lo) and math.isfinite(hi)):
+            s = 0.5 * max(abs(a0[j]), 1.0)
+            lo, hi = max(lo, a0[j] - s), min(hi, a0[j] + s)
+        a[j] = rng.uniform(lo, hi)
+    return a
+
+
+def _continuous(search: _Search, found, rng, starts: int, max_iterations: int):
+    nominal = search.nominal
+    free = [j for j, th in enumerate(found) if not th.fixed]
+    bounds = [(None if math.isinf(found[j].lower) else found[j].lower,
+               None if math.isinf(found[j].upper) else found[j].upper) for j in free]
+    records, best = [], None
+    for s in range(starts):
+        start = nominal if s == 0 else search.objective(_draw(rng, nominal.values, found, free))
+        why = search.reason(nominal, start) if s else None
+        if why is not None:
+            records.append({"start": s, "parameters": start.values, "skipped": why})
+            continue
+        e, iterations, boundary = _descend(search, start, free, bounds, max_iterations)
+        records.append({"start": s, "parameters": start.values, "cost_start": start.cost, "cost": e.cost,
+                        "iterations": iterations, "boundary": boundary})
+        if best is None or e.cost < best[0].cost:
+            best = (e, iterations, boundary)
+    return best, records, free
+
+
+# ---- discrete: the neighbouring integers -------------------------------------------------------
+def _integer(search: _Search, found, max_iterations: int):
+    obj, current = search.objective, search.nominal
+    free = [j for j, th in enumerate(found) if th.integer and not th.fixed]
+    rounds = 0
+    while free and rounds < max_iterations:
+        rounds += 1
+        if 3 ** len(free) <= FULL_NEIGHBOURHOOD:
+            steps = [s for s in itertools.product((-1, 0, 1), repeat=len(free)) if any(s)]
+        else:
+            steps = [tuple(sign if i == k else 0 for i in range(len(free))) for k in range(len(free)) for sign in (-1, 1)]
+        better = current
+        for step in steps:
+            a = current.values.copy()
+            a[free] += step
+            if any(not found[j].lower <= a[j] <= found[j].upper for j in free):
+                continue
+            e = obj(a)
+            if difference(search.model, search.nominal, e) is None and e.cost < better.cost:
+                better = e
+        if better is current:
+            break
+        current = better
+    return current, rounds, free
+
+
+# ---- the whole ---------------------------------------------------------------------------------
+def _projected(e: Evaluation, found, free: list[int]) -> tuple[np.ndarray, float]:
+    g = np.where(np.isfinite(e.gradient), e.gradient, 0.0)
+    pg = np.zeros_like(g)
+    for j in free:
+        th, v = found[j], e.values[j]
+        if (v <= th.lower and g[j] > 0) or (v >= th.upper and g[j] < 0):
+            continue
+        pg[j] = g[j]
+    return g, float(np.linalg.norm(pg))
+
+
+def refine(model: Model, program: ProgramModel | tuple[ModeModel, ...], rng: np.random.Generator, *,
+           starts: int = 1, free: bool = False, max_iterations: int = MAX_ITERATIONS,
+           system: CompiledSystem | None = None) -> RefineResult:
+    """Tune the thresholds of a program's interrupts for a lower cost, its structure kept.
+
+    Parameters
+    ----------
+    model : Model
+        The checked problem.
+    program : ProgramModel or tuple of ModeModel
+        The mode string (a ``repeat`` is unrolled).
+    rng : numpy.random.Generator
+        Draws the starts after the first (the program's own thresholds).
+    starts : int
+        Starts of the optimiser (continuous systems).
+    free : bool
+        Thresholds anywhere (a clock's >= 0) instead of within their family's range.
+    max_iterations : int
+        Iterations of L-BFGS-B per start, or rounds of the integer search.
+
+    Raises
+    ------
+    MdlRuntimeError
+        An empty program, a run that does not complete, a grazing switch, a guard that is
+        a step function of the state.
+    UsageError
+        ``starts`` or ``max_iterations`` below 1.
+    """
+    if int(starts) != starts or starts < 1 or int(max_iterations) != max_iterations or max_iterations < 1:
+        raise UsageError(f"starts and iterations are whole numbers >= 1, got {starts} and {max_iterations}")
+    modes = mode_string(program, model.simulate.max_switches + 1)
+    if not modes:
+        raise MdlRuntimeError("the program is empty: it has no thresholds to refine")
+    system = system if system is not None else CompiledSystem(model)
+    found = find(model, modes, free)
+    objective = Objective(model, modes, found, system)
+    nominal = objective(np.array([t.value for t in found]))
+    trace = nominal.trace
+    if trace.status == "incomplete":
+        raise MdlRuntimeError(f"the program does not complete, so its cost has no thresholds to tune: {trace.message}")
+    graze = [k + 1 for k, s in enumerate(trace.segments) if s.grazing]
+    if graze:
+        raise MdlRuntimeError(f"switch {graze[0]} ({trace.segments[graze[0] - 1].mode}) grazes its interrupt surface "
+                              "(|L_f g| < simulate.graze_tol): its switching time has no derivative there")
+    search = _Search(model, objective, nominal)
+    if model.system.continuous:
+        (best, iterations, boundary), records, free_idx = _continuous(search, found, rng, int(starts), max_iterations)
+        method = "lbfgsb"
+    else:
+        best, iterations, free_idx = _integer(search, found, max_iterations)
+        boundary, records, method = None, ({"start": 0, "parameters": nominal.values, "cost": best.cost},), "integer"
+    return _result(model, modes, found, nominal, best, iterations, boundary, records, free_idx, method, objective)
+
+
+def _result(model, modes, found, nominal, best, iterations, boundary, records, free, method, objective):
+    g, gnorm = _projected(best, found, free)
+    warnings = []
+    if not model.system.continuous:
+        gnorm, g = math.nan, np.full(len(found), np.nan)
+        other = [t for t in found if not t.integer and not t.fixed]
+        if other:
+            warnings.append(f"{len(other)} threshold{'s' * (len(other) > 1)} not over steps left as they are: "
+                            "in a discrete system the cost is a step function of them")
+    if not free:
+        status, message = "unchanged", "no threshold can move (an interrupt that is not a family spans one value; --free)"
+    elif best.cost < nominal.cost:
+        status = "boundary" if boundary else "ok"
+        message = (f"stopped at a structure boundary: {boundary}" if boundary else
+                   f"converged: cost {nominal.cost:.12g} -> {best.cost:.12g}")
+    else:
+        status = "unchanged"
+        message = "no better thresholds keep the structure" + (f" ({boundary})" if boundary else "")
+    if status == "unchanged":
+        best = nominal
+    return RefineResult(status, message, model.name, found, nominal.values, best.values, nominal.cost, best.cost,
+                        g, gnorm, iterations, objective.evaluations, tuple(records), boundary, method,
+                        nominal.trace, best.trace, modes, tuple(warnings), model)
+
+
+__all__ = ["RefineResult", "difference", "refine"]
