@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.integrate
 import scipy.linalg
+import scipy.optimize
 
 from ..base.errors import MdlRuntimeError
 from ..model.ir import Model, ModeModel
@@ -35,6 +36,8 @@ from ..sim.interpreter import Trace, simulate
 from ..sim.system import CompiledMode, CompiledSystem
 from .derivatives import H_CS, VAR_ATOL, VAR_RTOL, evolving, gradient, static_checks
 from .thresholds import Threshold, substitute, with_values
+
+SAMPLES = 32  # points per step of the variational integration where a running cost's jump is looked for
 
 
 @dataclass(frozen=True, eq=False)
@@ -107,40 +110,58 @@ def mode_jacobian(system: CompiledSystem, cm: CompiledMode, x: np.ndarray, tau: 
         J = (R[1:].imag / H_CS).T  # (m, n)
         return np.concatenate([R[0, :n + k].real, (J @ z[n + k:n + k + n * n].reshape(n, n)).ravel()])
 
-    events = []
-    for h in tests:
-        def ev(s, z, h=h):
-            with np.errstate(all="ignore"):
-                return float(np.real(h(z[None, :n], None, None))[0])
-        events.append(ev)
     z0 = np.concatenate([x, np.zeros(k), np.eye(n).ravel(), np.zeros(((m - n) * n))])
-    sol = scipy.integrate.solve_ivp(rhs, (0.0, tau), z0[:n + k + m * n], method="DOP853", rtol=VAR_RTOL,
-                                    atol=VAR_ATOL, events=events or None, dense_output=bool(events),
-                                    max_step=system.model.simulate.max_step)
+    sol = scipy.integrate.solve_ivp(rhs, (0.0, tau), z0, method="DOP853", rtol=VAR_RTOL, atol=VAR_ATOL,
+                                    dense_output=bool(tests), max_step=system.model.simulate.max_step)
     if sol.status != 0 or not np.all(np.isfinite(sol.y[:, -1])):
         raise MdlRuntimeError(f"mode {cm.mode.key}: the variational equation could not be integrated "
                               f"over its {tau:.6g} time units ({sol.message})")
     z = sol.y[:, -1]
     Psi = z[n + k:].reshape(m, n)
     crossed = 0
-    for h, times in zip(tests, sol.t_events or ()):
-        for tc in times:
+    for h in tests:
+        for tc in _crossings(sol, h, n):
             crossed += 1
-            Psi = Psi + _jump(system, cm, rates, h, sol, float(tc), tau)
+            Psi = Psi + _jump(cm, rates, h, sol, tc, tau)
     return Psi, z[n:n + k], crossed
 
 
-def _jump(system, cm, rates, h, sol, tc: float, tau: float) -> np.ndarray:
-    """(l- - l+) dt_c/dx0 in the running-cost row at a crossing of a jump's surface."""
+def _crossings(sol, h, n: int) -> list[float]:
+    """Times where the test h changes sign along the integrated mode: each solver step is
+    looked at in SAMPLES points (as the simulator looks at 16), and a change found there
+    solved for on the dense output."""
+    def at(t):
+        with np.errstate(all="ignore"):
+            return float(np.real(h(sol.sol(t)[None, :n], None, None))[0])
+
+    out = []
+    for t0, t1 in zip(sol.t[:-1], sol.t[1:]):
+        ts = np.linspace(t0, t1, SAMPLES + 1)
+        with np.errstate(all="ignore"):
+            v = np.real(h(sol.sol(ts)[:n].T, None, None))
+        for i in np.nonzero(np.sign(v[:-1]) != np.sign(v[1:]))[0]:
+            if v[i] == 0 and i > 0:
+                continue  # counted at the step that reached it
+            out.append(float(scipy.optimize.brentq(at, ts[i], ts[i + 1], xtol=1e-14, rtol=1e-15))
+                       if v[i] != 0 and v[i + 1] != 0 else float(ts[i + 1] if v[i + 1] == 0 else ts[i]))
+    return out
+
+
+def _jump(cm, rates, h, sol, tc: float, tau: float) -> np.ndarray:
+    """(l- - l+) dt_c/dx0 in the running-cost row at a crossing of a jump's surface.
+
+    The surface's normal is read just off it, on both sides: on it a distance to a wall
+    has no gradient (the nearest boundary point is the point itself)."""
     n = cm.layout.n
     k = len(cm.layout.integral_clocks)
     zc = sol.sol(tc)
     xc, Psi_x = zc[:n], zc[n + k:n + k + n * n].reshape(n, n)
-    dt = 1e-9 * (1.0 + tau)
+    dt = 1e-7 * (1.0 + tau)
+    x_before, x_after = sol.sol(max(tc - dt, 0.0))[:n], sol.sol(min(tc + dt, tau))[:n]
     with np.errstate(all="ignore"):
-        before = float(np.real(rates(sol.sol(max(tc - dt, 0.0))[None, :n]))[0, -1])
-        after = float(np.real(rates(sol.sol(min(tc + dt, tau))[None, :n]))[0, -1])
-        grad_h = _cs_grad(lambda X: h(X, None, None), xc)
+        before = float(np.real(rates(x_before[None, :]))[0, -1])
+        after = float(np.real(rates(x_after[None, :]))[0, -1])
+        grad_h = 0.5 * (_cs_grad(lambda X: h(X, None, None), x_before) + _cs_grad(lambda X: h(X, None, None), x_after))
         f = np.real(rates(xc[None, :]))[0, :n]
     out = np.zeros((n + k + 1, n))
     out[-1] = (before - after) * (-(grad_h @ Psi_x) / float(grad_h @ f))

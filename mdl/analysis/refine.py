@@ -37,7 +37,7 @@ from .thresholds import Threshold, find
 
 MAX_ITERATIONS = 200
 MAX_RESTARTS = 20  # restarts of L-BFGS-B from a boundary it was cut back to
-BISECTIONS = 48  # to a boundary: 2^-48 of the step
+BISECTIONS = 40  # to a boundary: 2^-40 of the step
 HALVINGS = 6  # of a step whose switching times do not look continuous
 FULL_NEIGHBOURHOOD = 729  # 3^6 combinations of +-1: searched whole below this
 
@@ -98,11 +98,11 @@ class RefineResult:
 
 
 # ---- the structure ---------------------------------------------------------------------------
-def difference(model: Model, ref: Evaluation, new: Evaluation) -> str | None:
-    """Why ``new`` has another switching structure than ``ref`` (None if it has the same)."""
+def difference(names: list[str], ref: Evaluation, new: Evaluation) -> str | None:
+    """Why ``new`` has another switching structure than ``ref`` (None if it has the same);
+    ``names`` are the modes of the string as the program names them."""
     if new.signature == ref.signature:
         return None
-    names = [s.mode for s in ref.trace.segments]
     a, b = ref.signature, new.signature
     for k, (ca, cb) in enumerate(zip(a[2], b[2])):
         where = f"switch {k + 1} ({names[k]})"
@@ -136,17 +136,17 @@ def _jumped(e0: Evaluation, e1: Evaluation) -> bool:
 class _Search:
     """The feasible region of one structure, as seen from evaluated points."""
 
-    def __init__(self, model: Model, objective: Objective, nominal: Evaluation):
-        self.model, self.objective, self.nominal = model, objective, nominal
+    def __init__(self, model: Model, objective: Objective, nominal: Evaluation, names: list[str]):
+        self.model, self.objective, self.nominal, self.names = model, objective, nominal, names
 
     def reason(self, e0: Evaluation, e1: Evaluation, depth: int = 0) -> str | None:
         """Why the segment e0 -> e1 leaves the structure (None if it does not)."""
-        why = difference(self.model, self.nominal, e1)
+        why = difference(self.names, self.nominal, e1)
         if why is not None or not self.model.system.continuous or not _jumped(e0, e1):
             return why
         if depth >= HALVINGS:
             k = int(np.argmax(np.abs(e1.tau - e0.tau - 0.5 * (e0.dtau + e1.dtau) @ (e1.values - e0.values))))
-            return f"switch {k + 1} ({e0.trace.segments[k].mode}) would fire at a different crossing of its surface"
+            return f"switch {k + 1} ({self.names[k]}) would fire at a different crossing of its surface"
         mid = self.objective(0.5 * (e0.values + e1.values))
         return self.reason(e0, mid, depth + 1) or self.reason(mid, e1, depth + 1)
 
@@ -204,7 +204,8 @@ def _descend(search: _Search, start: Evaluation, free: list[int], bounds, max_it
             return state["best"], state["iterations"], None
         except _Crossed as crossed:
             edge, boundary = search.edge(state["best"], crossed.values)
-            improved = edge.cost < state["best"].cost
+            # Less than rounding better is no progress: the boundary holds the search.
+            improved = edge.cost < state["best"].cost - 1e-10 * (1.0 + abs(state["best"].cost))
             if improved:
                 state["best"] = edge
             restarts += 1
@@ -263,7 +264,7 @@ def _integer(search: _Search, found, max_iterations: int):
             if any(not found[j].lower <= a[j] <= found[j].upper for j in free):
                 continue
             e = obj(a)
-            if difference(search.model, search.nominal, e) is None and e.cost < better.cost:
+            if difference(search.names, search.nominal, e) is None and e.cost < better.cost:
                 better = e
         if better is current:
             break
@@ -327,7 +328,7 @@ def refine(model: Model, program: ProgramModel | tuple[ModeModel, ...], rng: np.
     if graze:
         raise MdlRuntimeError(f"switch {graze[0]} ({trace.segments[graze[0] - 1].mode}) grazes its interrupt surface "
                               "(|L_f g| < simulate.graze_tol): its switching time has no derivative there")
-    search = _Search(model, objective, nominal)
+    search = _Search(model, objective, nominal, [model.mode_name(m) for m in modes])
     if model.system.continuous:
         (best, iterations, boundary), records, free_idx = _continuous(search, found, rng, int(starts), max_iterations)
         method = "lbfgsb"
