@@ -232,6 +232,8 @@ def _continuous(search: _Search, found, rng, starts: int, max_iterations: int):
     bounds = [(None if math.isinf(found[j].lower) else found[j].lower,
                None if math.isinf(found[j].upper) else found[j].upper) for j in free]
     records, best = [], None
+    if not free:
+        return (nominal, 0, None), ({"start": 0, "parameters": nominal.values, "cost": nominal.cost},), free
     for s in range(starts):
         start = nominal if s == 0 else search.objective(_draw(rng, nominal.values, found, free))
         why = search.reason(nominal, start) if s else None
