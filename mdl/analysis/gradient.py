@@ -30,8 +30,9 @@ import scipy.linalg
 import scipy.optimize
 
 from ..base.errors import MdlRuntimeError
-from ..model.ir import Model, ModeModel
-from ..sim.compiler import compile_margin
+from ..model.ir import InputRef, Model, ModeModel, StateRef
+from ..model.typecheck import uses
+from ..sim.compiler import affine_degree, compile_margin
 from ..sim.interpreter import Trace, simulate
 from ..sim.system import CompiledMode, CompiledSystem
 from .derivatives import H_CS, VAR_ATOL, VAR_RTOL, evolving, gradient, static_checks
@@ -57,18 +58,28 @@ class Evaluation:
     signature: tuple
 
 
-def _closures(system: CompiledSystem, cm: CompiledMode):
-    """The rows of the variational equation: (F, clock rates, running cost) at a batch of x."""
+def _closures(system: CompiledSystem, cm: CompiledMode, slopes: bool = False):
+    """The rows of the variational equation: (F, clock rates, running cost) at a batch of x.
+
+    ``slopes``: for the derivatives only; a running cost whose branches do not read the
+    state (the maze's ``if inside(p, walls) then 100 else 1``) is then the constant 0, and
+    its walls are not measured at every stage of every step (its jumps are the crossings)."""
     sysm = system.model.system
     lay = cm.layout
     coords = [list(sysm.clocks[k].coords) for k in lay.integral_clocks]
+    running = lay.cost_col is not None
+    if running and slopes:
+        locked = system.running_locked_ir if system.running_locked_ir is not None else system.model.cost.running
+        running = uses(locked, (StateRef, InputRef))
 
     def rates(X):
         U = cm.law(X)
         F = system.flow(X, U, None)
         cols = [F] + [np.sqrt(np.sum(F[:, c] * F[:, c], axis=1))[:, None] for c in coords]
-        if lay.cost_col is not None:
+        if running:
             cols.append(np.asarray(system.running(X, U, None)).reshape(X.shape[0], 1) * np.ones((1, 1)))
+        elif lay.cost_col is not None:
+            cols.append(np.zeros((X.shape[0], 1), dtype=X.dtype))
         return np.concatenate(cols, axis=1)
 
     return rates
@@ -99,14 +110,18 @@ def mode_jacobian(system: CompiledSystem, cm: CompiledMode, x: np.ndarray, tau: 
         return scipy.linalg.expm(cm.affine[:n, :n] * tau), np.zeros(0), 0
     if tau <= 0:
         return np.vstack([np.eye(n), np.zeros((m - n, n))]), np.zeros(k), 0
-    rates = _closures(system, cm)
+    rates, slopes = _closures(system, cm), _closures(system, cm, slopes=True)
     tests = _tests(system) if run else []
+    if _constant(system, cm) and not np.any(slopes(x[None, :] + 0j)[:, n + k:]):
+        sol = _Line(x, np.real(rates(x[None, :]))[0, :n + k], tau, system.model.simulate.max_step)
+        Psi = np.vstack([np.eye(n), np.zeros((m - n, n))])
+        return _with_jumps(cm, rates, tests, sol, tau, Psi, sol.sol(tau)[n:n + k])
+    probe = 1j * H_CS * np.vstack([np.zeros(n), np.eye(n)])
 
     def rhs(s, z):
-        X = np.repeat(z[None, :n].astype(complex), n + 1, axis=0)
-        X[1:] += 1j * H_CS * np.eye(n)
+        X = z[None, :n] + probe
         with np.errstate(all="ignore"):
-            R = rates(X)
+            R = slopes(X)
         J = (R[1:].imag / H_CS).T  # (m, n)
         return np.concatenate([R[0, :n + k].real, (J @ z[n + k:n + k + n * n].reshape(n, n)).ravel()])
 
@@ -117,13 +132,43 @@ def mode_jacobian(system: CompiledSystem, cm: CompiledMode, x: np.ndarray, tau: 
         raise MdlRuntimeError(f"mode {cm.mode.key}: the variational equation could not be integrated "
                               f"over its {tau:.6g} time units ({sol.message})")
     z = sol.y[:, -1]
-    Psi = z[n + k:].reshape(m, n)
+    return _with_jumps(cm, rates, tests, sol, tau, z[n + k:].reshape(m, n), z[n:n + k])
+
+
+def _with_jumps(cm, rates, tests, sol, tau, Psi, clocks):
+    """(Psi with the jump terms of every crossing added, the clocks at tau, crossings)."""
+    n = cm.layout.n
     crossed = 0
     for h in tests:
         for tc in _crossings(sol, h, n):
             crossed += 1
             Psi = Psi + _jump(cm, rates, h, sol, tc, tau)
-    return Psi, z[n:n + k], crossed
+    return Psi, clocks, crossed
+
+
+def _constant(system: CompiledSystem, cm: CompiledMode) -> bool:
+    """Whether the closed loop's field is a constant (a robot at constant velocity)."""
+    sysm = system.model.system
+    law = tuple((v.start, affine_degree(cm.mode.law.assigns[i])) for i, v in enumerate(sysm.inputs))
+    return all(affine_degree(f, law) == 0 for f in sysm.flow)
+
+
+class _Line:
+    """The variational solution of a constant field, x0 + f t (Psi = I, clocks |f| t, the
+    running cost's slope 0), in the form of solve_ivp's result: pieces of ``max_step``
+    (the whole mode in 16 when it has none), looked at as solver steps are."""
+
+    def __init__(self, x0: np.ndarray, rate: np.ndarray, tau: float, max_step: float):
+        pieces = max(1, math.ceil(tau / max_step)) if math.isfinite(max_step) else 16
+        self.t = np.linspace(0.0, tau, pieces + 1)
+        self.x0, self.rate = np.concatenate([x0, np.zeros(rate.size - x0.size)]), rate
+        self.psi = np.eye(x0.size).ravel()
+
+    def sol(self, t):
+        t = np.asarray(t, dtype=float)
+        head = self.x0[:, None] + self.rate[:, None] * np.atleast_1d(t)[None, :]
+        out = np.vstack([head, np.repeat(self.psi[:, None], head.shape[1], axis=1)])
+        return out[:, 0] if t.ndim == 0 else out
 
 
 def _crossings(sol, h, n: int) -> list[float]:
@@ -164,7 +209,8 @@ def _jump(cm, rates, h, sol, tc: float, tau: float) -> np.ndarray:
         grad_h = 0.5 * (_cs_grad(lambda X: h(X, None, None), x_before) + _cs_grad(lambda X: h(X, None, None), x_after))
         f = np.real(rates(xc[None, :]))[0, :n]
     out = np.zeros((n + k + 1, n))
-    out[-1] = (before - after) * (-(grad_h @ Psi_x) / float(grad_h @ f))
+    with np.errstate(all="ignore"):  # a crossing along the surface: no derivative (NaN, a boundary)
+        out[-1] = (before - after) * (-(grad_h @ Psi_x) / float(grad_h @ f))
     return out
 
 

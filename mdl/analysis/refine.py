@@ -142,8 +142,12 @@ class _Search:
     def reason(self, e0: Evaluation, e1: Evaluation, depth: int = 0) -> str | None:
         """Why the segment e0 -> e1 leaves the structure (None if it does not)."""
         why = difference(self.names, self.nominal, e1)
-        if why is not None or not self.model.system.continuous or not _jumped(e0, e1):
+        if why is not None or not self.model.system.continuous:
             return why
+        if not np.all(np.isfinite(e1.gradient)):
+            return "the run would meet a jump of the running cost (a wall) tangentially: no derivative there"
+        if not _jumped(e0, e1):
+            return None
         if depth >= HALVINGS:
             k = int(np.argmax(np.abs(e1.tau - e0.tau - 0.5 * (e0.dtau + e1.dtau) @ (e1.values - e0.values))))
             return f"switch {k + 1} ({self.names[k]}) would fire at a different crossing of its surface"
