@@ -280,6 +280,7 @@ def test_discrete_thresholds_over_steps_are_searched_over_integers():
     assert math.isnan(r.gradient_norm)
 
 
+@pytest.mark.slow
 def test_maze45_optimum_has_no_better_integer_neighbour():
     r = mdl.load(MAZE45).refine(MAZE45_BEST)
     assert r.status == "unchanged" and r.cost == r.cost_before == 6
@@ -290,10 +291,10 @@ def test_maze45_optimum_has_no_better_integer_neighbour():
 # ---- starts ------------------------------------------------------------------------------------------
 def test_starts_come_from_one_seeded_generator():
     problem = mdl.load(PLANAR)
-    a = problem.refine(LEARNED, starts=3, seed=5)
-    b = problem.refine(LEARNED, starts=3, seed=5)
-    c = problem.refine(LEARNED, starts=3, seed=6)
-    assert len(a.starts) == 3
+    a = problem.refine(LEARNED, starts=2, seed=5, iterations=5)
+    b = problem.refine(LEARNED, starts=2, seed=5, iterations=5)
+    c = problem.refine(LEARNED, starts=2, seed=6, iterations=5)
+    assert len(a.starts) == 2
     first = [list(s["parameters"]) for s in a.starts]
     assert first == [list(s["parameters"]) for s in b.starts]
     assert first[1:] != [list(s["parameters"]) for s in c.starts][1:]

@@ -36,7 +36,6 @@ from .gradient import Evaluation, Objective
 from .thresholds import Threshold, find
 
 MAX_ITERATIONS = 200
-MAX_RESTARTS = 20  # restarts of L-BFGS-B from a boundary it was cut back to
 BISECTIONS = 40  # to a boundary: 2^-40 of the step
 HALVINGS = 6  # of a step whose switching times do not look continuous
 FULL_NEIGHBOURHOOD = 729  # 3^6 combinations of +-1: searched whole below this
@@ -45,7 +44,9 @@ FULL_NEIGHBOURHOOD = 729  # 3^6 combinations of +-1: searched whole below this
 @dataclass(frozen=True, eq=False)
 class RefineResult:
     """What ``mdl refine`` reports; ``status`` is "ok" (converged), "boundary" (stopped at
-    a structure boundary), "unchanged" (nothing to tune or nothing better) or "iterations"."""
+    a structure boundary), "stopped" (better, but the optimiser stopped before converging:
+    its line search failed or the iterations ran out) or "unchanged" (nothing to tune, or
+    nothing better)."""
 
     status: str
     message: str
@@ -162,7 +163,8 @@ class _Search:
             mid = self.objective(0.5 * (good.values + bad.values))
             if np.array_equal(mid.values, good.values) or np.array_equal(mid.values, bad.values):
                 break
-            r = self.reason(good, mid)
+            # Short segments need few halvings to tell a jump from a curve.
+            r = self.reason(good, mid, HALVINGS - 2)
             if r is None:
                 good = mid
             else:
@@ -170,17 +172,17 @@ class _Search:
         return good, why
 
 
-class _Crossed(Exception):
-    def __init__(self, values: np.ndarray):
-        super().__init__("left the structure")
-        self.values = values
-
-
 # ---- continuous: L-BFGS-B ----------------------------------------------------------------------
 def _descend(search: _Search, start: Evaluation, free: list[int], bounds, max_iterations: int):
-    """L-BFGS-B from ``start`` over the ``free`` thresholds: (best, iterations, boundary)."""
+    """L-BFGS-B from ``start`` over the ``free`` thresholds: (best, iterations, boundary).
+
+    A trial point outside the structure is answered with a rise: a value above the line
+    search's start (by twice the first-order decrease it promised) and the slope reversed,
+    so that the line search cuts the step back as it would for any rise, and the iterates
+    stay in the structure.  When the search ends next to a boundary it crossed in its
+    last iteration, the point is carried up to that boundary by bisection."""
     obj = search.objective
-    state = {"best": start, "iterations": 0}
+    state = {"best": start, "anchor": start, "iterations": 0, "crossed": None}
     base = start.values.copy()
 
     def full(z):
@@ -190,31 +192,33 @@ def _descend(search: _Search, start: Evaluation, free: list[int], bounds, max_it
 
     def fun(z):
         e = obj(full(z))
-        if search.reason(state["best"], e) is not None:
-            raise _Crossed(e.values)
+        why = search.reason(state["best"], e)
+        if why is not None:
+            anchor = state["anchor"]
+            state["crossed"] = (e.values, why, state["iterations"])
+            rise = abs(float(anchor.gradient[free] @ (e.values - anchor.values)[free]))
+            return anchor.cost + 2.0 * rise + 1e-12 * (1.0 + abs(anchor.cost)), -anchor.gradient[free]
         if e.cost < state["best"].cost:
             state["best"] = e
         return e.cost, e.gradient[free]
 
-    def count(_):
+    def count(z):
         state["iterations"] += 1
+        state["anchor"] = obj(full(z))  # the accepted iterate (evaluated, so cached)
 
-    boundary, restarts = None, 0
-    while True:
-        try:
-            scipy.optimize.minimize(fun, state["best"].values[free], jac=True, method="L-BFGS-B", bounds=bounds,
-                                    callback=count, options={"maxiter": max(1, max_iterations - state["iterations"]),
-                                                             "ftol": 1e-15, "gtol": 1e-11})
-            return state["best"], state["iterations"], None
-        except _Crossed as crossed:
-            edge, boundary = search.edge(state["best"], crossed.values)
-            # Less than rounding better is no progress: the boundary holds the search.
-            improved = edge.cost < state["best"].cost - 1e-10 * (1.0 + abs(state["best"].cost))
-            if improved:
-                state["best"] = edge
-            restarts += 1
-            if not improved or restarts > MAX_RESTARTS or state["iterations"] >= max_iterations:
-                return state["best"], state["iterations"], boundary
+    res = scipy.optimize.minimize(fun, start.values[free], jac=True, method="L-BFGS-B", bounds=bounds,
+                                  callback=count, options={"maxiter": max_iterations, "ftol": 1e-15, "gtol": 1e-11})
+    best, crossed, n = state["best"], state["crossed"], state["iterations"]
+    # scipy's own words: why it stopped, and whether that is convergence
+    unfinished = None if res.success else str(res.message)
+    if crossed is None or crossed[2] < n - 1:
+        return best, n, None, unfinished
+    edge, why = search.edge(best, crossed[0])
+    # Less than rounding better is no progress; an edge this close is where the search was held.
+    if edge.cost < best.cost - 1e-10 * (1.0 + abs(best.cost)):
+        return edge, n, why, None
+    near = np.linalg.norm(edge.values - best.values) <= 1e-6 * (1.0 + np.linalg.norm(best.values))
+    return best, n, (why if near else None), (None if near else unfinished)
 
 
 def _draw(rng: np.random.Generator, a0: np.ndarray, found, free: list[int]) -> np.ndarray:
@@ -237,18 +241,18 @@ def _continuous(search: _Search, found, rng, starts: int, max_iterations: int):
                None if math.isinf(found[j].upper) else found[j].upper) for j in free]
     records, best = [], None
     if not free:
-        return (nominal, 0, None), ({"start": 0, "parameters": nominal.values, "cost": nominal.cost},), free
+        return (nominal, 0, None, None), ({"start": 0, "parameters": nominal.values, "cost": nominal.cost},), free
     for s in range(starts):
         start = nominal if s == 0 else search.objective(_draw(rng, nominal.values, found, free))
         why = search.reason(nominal, start) if s else None
         if why is not None:
             records.append({"start": s, "parameters": start.values, "skipped": why})
             continue
-        e, iterations, boundary = _descend(search, start, free, bounds, max_iterations)
+        e, iterations, boundary, unfinished = _descend(search, start, free, bounds, max_iterations)
         records.append({"start": s, "parameters": start.values, "cost_start": start.cost, "cost": e.cost,
-                        "iterations": iterations, "boundary": boundary})
+                        "iterations": iterations, "boundary": boundary, "unfinished": unfinished})
         if best is None or e.cost < best[0].cost:
-            best = (e, iterations, boundary)
+            best = (e, iterations, boundary, unfinished)
     return best, records, free
 
 
@@ -336,15 +340,19 @@ def refine(model: Model, program: ProgramModel | tuple[ModeModel, ...], rng: np.
                               "(|L_f g| < simulate.graze_tol): its switching time has no derivative there")
     search = _Search(model, objective, nominal, [model.mode_name(m) for m in modes])
     if model.system.continuous:
-        (best, iterations, boundary), records, free_idx = _continuous(search, found, rng, int(starts), max_iterations)
+        (best, iterations, boundary, unfinished), records, free_idx = _continuous(search, found, rng, int(starts),
+                                                                                max_iterations)
         method = "lbfgsb"
     else:
         best, iterations, free_idx = _integer(search, found, max_iterations)
+        unfinished = "the rounds ran out" if iterations >= max_iterations else None
         boundary, records, method = None, ({"start": 0, "parameters": nominal.values, "cost": best.cost},), "integer"
-    return _result(model, modes, found, nominal, best, iterations, boundary, records, free_idx, method, objective)
+    return _result(model, modes, found, nominal, best, (iterations, boundary, unfinished), records, free_idx, method,
+                   objective)
 
 
-def _result(model, modes, found, nominal, best, iterations, boundary, records, free, method, objective):
+def _result(model, modes, found, nominal, best, outcome, records, free, method, objective):
+    iterations, boundary, unfinished = outcome
     g, gnorm = _projected(best, found, free)
     warnings = []
     if not model.system.continuous:
@@ -356,9 +364,10 @@ def _result(model, modes, found, nominal, best, iterations, boundary, records, f
     if not free:
         status, message = "unchanged", "no threshold can move (an interrupt that is not a family spans one value; --free)"
     elif best.cost < nominal.cost:
-        status = "boundary" if boundary else "ok"
+        status = "boundary" if boundary else "stopped" if unfinished else "ok"
         message = (f"stopped at a structure boundary: {boundary}" if boundary else
-                   f"converged: cost {nominal.cost:.12g} -> {best.cost:.12g}")
+                   f"stopped before converging ({unfinished}): cost {nominal.cost:.12g} -> {best.cost:.12g}"
+                   if unfinished else f"converged: cost {nominal.cost:.12g} -> {best.cost:.12g}")
     else:
         status = "unchanged"
         message = "no better thresholds keep the structure" + (f" ({boundary})" if boundary else "")
