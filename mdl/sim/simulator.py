@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..model.ir import SimSettings
-from . import core
+from . import core, straight
 from .constants import (DEADLINE, DIVERGED, I_AFFINE, I_COST, I_EDGE, I_N, I_NLOCK, I_W, INTERRUPT, MAX_STEPS, NAN,
                      NOOP, R_ATOL, R_DIVERGENCE, R_EVENT_TOL, R_H_AFFINE, R_MAX_STEP, R_RTOL, R_T, SINGULAR,
                      STEP_LIMIT, STIFF, TIME_LIMIT)
@@ -81,7 +81,9 @@ def run_mode(cm: CompiledMode, X0: np.ndarray, sim: SimSettings, budget=None) ->
     if X0.ndim != 2:
         raise ValueError("X0 must have shape (B, n)")
     with np.errstate(all="ignore"):
-        if cm.system.model.system.continuous:
+        if cm.system.model.system.continuous and cm.straight is not None:
+            out = straight.run(cm.straight, X0, sim.time_limit, sim.divergence)
+        elif cm.system.model.system.continuous:
             out = _run_continuous(cm, X0, sim, budget)
         else:
             out = _run_discrete(cm, X0, sim, budget)

@@ -113,6 +113,14 @@ class CompiledMode:
             self.system.compile_native([self])
         return self._native
 
+    @cached_property
+    def straight(self):
+        """The plan of mdl/sim/straight.py when the mode moves at constant velocity through
+        walls and stops by a clock (the continuous maze), else None."""
+        from .straight import plan
+
+        return plan(self)
+
     def affine_flow(self, time_limit: float) -> AffineFlow:
         flow = self._affine_flows.get(time_limit)  # e^{Mh} and the eigen-decomposition
         if flow is None:
