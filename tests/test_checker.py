@@ -133,7 +133,7 @@ def test_continuous_maze():
     assert len(walls.polygons) == 4 + 22  # the frame around the box, then the maze's walls
     close(walls.polygons[4], [[2, 0], [3, 0], [3, 1], [2, 1]])  # rect([2, 0], [3, 1])
     laws = ["north", "south", "east", "west"]
-    assert keys(m.modes) == [f"({k}, go[{j}])" for k in laws for j in range(1, 6)] + ["(still, wait)"]
+    assert keys(m.modes) == [f"({k}, go[{j}])" for k in laws for j in range(1, 10)] + ["(still, wait)"]
     close(m.consts["goal"], [9.5, 9.5])
     P = rows([0.5, 0.5], [2.5, 0.5], [9.5, 9.4], [9.5, 6.5])
     close(compile_expr(m.cost.running)(P, np.zeros((4, 2))), [1, 100, 1, 1])

@@ -200,17 +200,23 @@ def test_dense_output_events_match_solve_ivp():
 def test_continuous_maze_costs_across_walls_are_exact():
     # Obstacles compile to the driver's signed-distance helpers, and the running cost that
     # jumps at every wall is integrated with locked branches: a start on the cell lattice
-    # moving one way crosses walls at known times, so costs are checked exactly.
+    # moving one way crosses walls at known times, so costs are checked exactly.  (run_mode
+    # takes these modes in closed form, mdl/sim/straight.py; here the core runs them.)
+    from mdl.sim.simulator import _run_continuous
+
     model = mdl.check(path=PROGRAMS / "continuous_maze.mdl")
     system = CompiledSystem(model)
     rng = np.random.default_rng(3)
     X0 = rng.integers(0, 10, size=(40, 2)) + 0.5
-    for a_mode in (0, 9, 14):  # (north, go[1]), (south, go[5]), (east, go[5])
-        b = run_mode(system.modes[a_mode], X0, model.simulate)
-        assert b.finite.all()
+    for a_mode in (0, 13, 22):  # (north, go[1]), (south, go[5]), (east, go[5])
+        with np.errstate(all="ignore"):
+            b = _run_continuous(system.modes[a_mode], X0, model.simulate)
+        assert (b["cause"] == 0).all()
         # cost = time + 99 x time inside walls, an integer plus a multiple of 49.5 here
-        whole = (b.cost - b.tau) / 49.5
+        whole = (b["cost"] - b["tau"]) / 49.5
         np.testing.assert_allclose(whole, np.round(whole), atol=1e-6)
+        fast = run_mode(system.modes[a_mode], X0, model.simulate)
+        np.testing.assert_allclose(fast.cost, b["cost"], atol=1e-6)
 
 
 def test_a_first_compile_of_the_core_is_announced_once(monkeypatch, caplog):
