@@ -78,14 +78,20 @@ def _rebased(item, source_dir: Path, out: str | None):
     return dataclasses.replace(item, path=include_path(str(target), out))
 
 
+def _count(k: int, noun: str) -> str:
+    return f"{k} {noun}{'s' * (k != 1)}"
+
+
 def header(result, source: str) -> tuple[str, ...]:
     r = result
     free = sum(not t.fixed for t in r.thresholds)
-    how = "L-BFGS-B" if r.method == "lbfgsb" else "search over neighbouring integers"
-    starts = f", {len(r.starts)} start{'s' * (len(r.starts) != 1)}" if r.method == "lbfgsb" else ""
+    if r.method == "lbfgsb":
+        how = f"L-BFGS-B from {_count(len(r.starts), 'start')}, {_count(r.iterations, 'iteration')}"
+    else:
+        how = f"an exact search of the neighbouring integers, {_count(r.iterations, 'round')}"
     lines = [
-        f"// refined by mdl from {Path(source).name}: {how} over {len(r.thresholds)} thresholds ({free} free)"
-        f"{starts}, {r.iterations} iterations, {r.evaluations} runs",
+        f"// refined by mdl from {Path(source).name}: {_count(len(r.thresholds), 'threshold')} ({free} free), "
+        f"{how}, {_count(r.evaluations, 'run')}",
         f"// cost before {short(r.cost_before, 12)}, refined cost {short(r.cost, 12)} ({r.status})",
     ]
     if r.boundary:

@@ -67,7 +67,8 @@ def refine_cmd(file, program_name, modes, starts, free, seed, iterations, output
         for w in result.warnings:
             click.echo(f"warning: {w}", err=True)
         click.echo(f"refined: cost {short(result.cost_before, 12)} -> {short(result.cost, 12)} ({result.message}; "
-                   f"{result.iterations} iterations, {result.evaluations} runs)", err=True)
+                   f"{result.iterations} iteration{'s' * (result.iterations != 1)}, {result.evaluations} runs)",
+                   err=True)
     if plot_file:
         from ..plot.refine import plot_refine
 
