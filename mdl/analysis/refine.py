@@ -266,7 +266,8 @@ def _integer(search: _Search, found, max_iterations: int):
         if 3 ** len(free) <= FULL_NEIGHBOURHOOD:
             steps = [s for s in itertools.product((-1, 0, 1), repeat=len(free)) if any(s)]
         else:
-            steps = [tuple(sign if i == k else 0 for i in range(len(free))) for k in range(len(free)) for sign in (-1, 1)]
+            steps = [tuple(sign if i == k else 0 for i in range(len(free)))
+                     for k in range(len(free)) for sign in (-1, 1)]
         better = current
         for step in steps:
             a = current.values.copy()
@@ -362,7 +363,8 @@ def _result(model, modes, found, nominal, best, outcome, records, free, method, 
             warnings.append(f"{len(other)} threshold{'s' * (len(other) > 1)} not over steps left as they are: "
                             "in a discrete system the cost is a step function of them")
     if not free:
-        status, message = "unchanged", "no threshold can move (an interrupt that is not a family spans one value; --free)"
+        status = "unchanged"
+        message = "no threshold can move (an interrupt that is not a family spans one value; --free)"
     elif best.cost < nominal.cost:
         status = "boundary" if boundary else "stopped" if unfinished else "ok"
         message = (f"stopped at a structure boundary: {boundary}" if boundary else
