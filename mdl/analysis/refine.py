@@ -4,13 +4,14 @@ The learner picks the best string out of a finite set of interrupts; keeping tha
 and its laws, the numbers of its interrupts (thresholds.py) are then tuned continuously:
 scipy's L-BFGS-B on the exact gradient of gradient.py, within the range each interrupt's
 family spans (or, ``free``, anywhere), from the program's own values and from ``starts - 1``
-random points drawn from one generator.  The switching structure is kept: a step of the
-optimiser that would make a switch vanish (its interrupt true at entry), graze, reach the
-goal elsewhere, cross a jump of the running cost more or fewer times, or fire at a
-different crossing (its switching time jumping, seen by a trapezoid test on tau(a) that
-halves the step until it either holds or has found the jump) is cut back by bisection to
-the boundary, where the search goes on; when it can go no further there, it stops and says
-which boundary held it.  Discrete systems: a threshold over ``steps`` is a whole number and
+random points drawn from one generator (a start that the nominal thresholds do not reach
+within the structure is skipped).  The switching structure is kept: a trial point where a
+switch would vanish (its interrupt true at entry), graze, end in chi-infinity, the goal
+would be reached elsewhere, a jump of the running cost crossed more or fewer times, or a
+switch fire at a different crossing (its switching time jumping, seen by a trapezoid test
+on tau(a) that halves the step until it either holds or has found the jump) is answered
+as a rise, so that the line search cuts the step back; a search that ends against such a
+boundary is carried up to it by bisection and says which boundary held it.  Discrete systems: a threshold over ``steps`` is a whole number and
 the cost is a step function of it, so refine searches the neighbouring integers exactly
 (every combination of +-1 while there are few, else one threshold at a time) until no
 neighbour is better; their other thresholds are left as they are.
