@@ -396,3 +396,16 @@ def test_discrete_text_holds_whole_numbers(capsys, tmp_path):
     assert "interrupt go_1r: steps >= 2" in stdout and "interrupt go_2r: steps >= 3" in stdout
     assert "program best = (right, go_1r) (right, go_2r)" in stdout
     assert mdl.load(stdout, file=str(tmp_path / "out.mdl")).run().cost == 0
+
+
+def test_new_names_do_not_clash_and_a_chosen_program_keeps_its_name(capsys, tmp_path):
+    text = (Path(PLANAR).read_text(encoding="utf-8") + "const xi2_1r = 2\n"
+            + f"program first = {LEARNED}\nprogram second = (k2, xi2[3]) (k1, xi1[3])\n")
+    source = tmp_path / "two.mdl"
+    source.write_text(text, encoding="utf-8")
+    code, stdout, _ = run_cli(capsys, "refine", str(source), "--program", "first", "-q")
+    assert code == 0
+    assert "interrupt xi2_1r2: x[1]^2 < " in stdout and "const xi2_1r = 2" in stdout
+    assert "program first = (k2, xi2_1r2)" in stdout and "program second" not in stdout
+    refined = mdl.load(stdout, file=str(tmp_path / "out.mdl"))
+    assert refined.run().cost < LEARNED_COST

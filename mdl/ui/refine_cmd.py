@@ -59,7 +59,7 @@ def refine_cmd(file, program_name, modes, starts, free, seed, iterations, output
         check_includable(file)
     result = problem.refine(program, starts=starts, free=free, seed=seed, iterations=iterations)
     trace, checked = rerun(problem.model, result, file)
-    emit_program(result.program_text(file, output), output, result.to_json() if as_json else None)
+    emit_program(result.program_text(file, output, program_name), output, result.to_json() if as_json else None)
     if not abs(trace.cost - result.cost) <= AGREE * (1.0 + abs(result.cost)):
         click.echo(f"warning: the refined text runs to cost {trace.cost!r}, the optimiser found {result.cost!r}",
                    err=True)
