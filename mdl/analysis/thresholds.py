@@ -140,7 +140,7 @@ def with_values(modes: tuple[ModeModel, ...], found: tuple[Threshold, ...], valu
     """The string with every threshold set to ``values`` (same order as ``found``).
 
     Each changed interrupt gets a key naming its values, so a compiled system caches the
-    mode per point (an unchanged value is the very same mode)."""
+    mode per point; a mode whose values are its own is the very same mode."""
     by_pos: dict[int, dict] = {}
     for th, v in zip(found, values):
         by_pos.setdefault(th.position, {})[th.path] = (th.side, v)
@@ -151,6 +151,10 @@ def with_values(modes: tuple[ModeModel, ...], found: tuple[Threshold, ...], valu
             out.append(mode)
             continue
         xi = mode.interrupt
+        have = {path: float(cmp.args[side].value) for path, side, cmp in comparisons(xi.cond)}
+        if all(not np.iscomplexobj(v) and float(v) == have.get(path) for path, (_, v) in subs.items()):
+            out.append(mode)  # its own values: the mode itself, by its own name
+            continue
         text = ",".join(repr(complex(v) if np.iscomplexobj(v) else float(v)) for _, v in subs.values())
         new = InterruptModel(f"{xi.key}@{text}", substitute(xi.cond, subs), xi.edge, xi.span)
         out.append(ModeModel(mode.law, new))
