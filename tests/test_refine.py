@@ -151,6 +151,9 @@ def central(obj, a, h):
     (PLANAR, LEARNED, 1e-6, 1e-5),  # affine modes: e^{A tau}, five switches
     (LINE, None, 1e-6, 1e-6),  # a clock threshold and a per-mode cost
     (BLOB, None, 1e-4, 1e-5),  # a running cost that jumps, crossed twice
+    # a running cost over time, discounted per time (the weight gamma^t moves with tau)
+    (TWO.replace("  terminal: (x - 1)^2\n", "  terminal: (x - 1)^2\n  discount: 0.9 per time\n"), None, 1e-6, 1e-6),
+    (str(ROOT / "programs" / "planar_travel.mdl"), "(k2, xi2[3]) (k1, xi1[3]) (k2, xi2[1])", 1e-6, 1e-6),
 ])
 def test_gradient_matches_central_differences(source, program, h, rtol):
     obj, a = objective(mdl.load(source, file="<toy>"), program)
