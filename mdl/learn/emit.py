@@ -23,7 +23,7 @@ DEFAULT_NAME = "best"
 _IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")  # the grammar's NAME
 
 
-def _ref(key: str) -> ast.Ref:
+def mode_ref(key: str) -> ast.Ref:
     """'xi1[3]' or 'k1' back to a reference (family indices are whole numbers)."""
     if "[" not in key:
         return ast.Ref(key)
@@ -37,7 +37,7 @@ def program_items(result) -> tuple:
         if mode.name is not None:
             items.append(ast.NamedMode(mode.name))
         else:
-            items.append(ast.Pair(_ref(mode.law.key), _ref(mode.interrupt.key)))
+            items.append(ast.Pair(mode_ref(mode.law.key), mode_ref(mode.interrupt.key)))
     return tuple(items)
 
 
@@ -93,4 +93,4 @@ def program_text(result, problem_path: str, out: str | None = None, name: str | 
     return format_module(ast.Module((inc, prog)))
 
 
-__all__ = ["DEFAULT_NAME", "include_path", "program_name", "program_text"]
+__all__ = ["DEFAULT_NAME", "include_path", "mode_ref", "program_name", "program_text"]

@@ -17,14 +17,15 @@ import click
 STARTED = time.monotonic()
 
 from .. import ExitCode, MdlError, UsageError, __version__, load
-from ..base.files import stream_file, write_atomic
+from ..base.files import stream_file
 from ..base.stopping import INTERRUPTED, Budget, catch_sigint
 from . import streams
 from .graph_cmd import graph_cmd
+from .refine_cmd import refine_cmd
 from .streams import Group, ReaderGone, drop_stdout
 from .text_cmds import check_cmd, fmt_cmd, lsp_cmd
-from .shell import (CONTEXT, POSITIVE, SEED, check_includable, check_outputs, compile_notices, learning_options,
-                    load_program, parse_x0, plot_to)
+from .shell import (CONTEXT, POSITIVE, SEED, check_includable, check_outputs, compile_notices, emit_program,
+                    learning_options, load_program, parse_x0, plot_to)
 
 
 def _report(err: MdlError) -> None:
@@ -162,16 +163,7 @@ def learn_cmd(file, horizon, method, seed, max_states, time_limit, output, name,
         # and an interrupted run must not leave one behind (nor a partial one).
         output = None
     text = result.program_text(file, output or stream_file(sys.stdout), name)
-    if output:
-        try:
-            write_atomic(output, text)
-        except OSError as err:
-            raise click.FileError(output, hint=err.strerror or str(err)) from None
-        click.echo(f"wrote {output}", err=True)
-    if as_json:
-        click.echo(result.to_json())
-    elif not output:
-        click.echo(text, nl=False)
+    emit_program(text, output, result.to_json() if as_json else None)
     if stats:
         report.print_learn_stats(result)
     if not quiet:
@@ -237,6 +229,7 @@ cli.add_command(graph_cmd)  # mdl graph (mdl/ui/graph_cmd.py)
 cli.add_command(check_cmd)  # mdl check, fmt and lsp (mdl/ui/text_cmds.py)
 cli.add_command(fmt_cmd)
 cli.add_command(lsp_cmd)
+cli.add_command(refine_cmd)  # mdl refine (mdl/ui/refine_cmd.py)
 
 
 def main(argv: list[str] | None = None, started: float | None = None) -> int:
