@@ -301,6 +301,7 @@ def _problem_copy(folder: Path, extra: str = "") -> Path:
     return problem
 
 
+@pytest.mark.slow  # a fresh process
 def test_a_program_redirected_to_a_file_elsewhere_runs_from_anywhere(capsys, in_tmp):
     import subprocess
     import sys

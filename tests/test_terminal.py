@@ -85,6 +85,7 @@ def test_a_wide_terminal_keeps_one_line_per_segment(monkeypatch):
 
 
 # ---- stderr ----------------------------------------------------------------------------------
+@pytest.mark.slow  # fresh processes
 def test_stderr_begins_with_what_happened_not_a_blank_line():
     # A fresh process with stderr a pipe, as a log file or CI sees it.
     done = subprocess.run([sys.executable, "-m", "mdl", "learn", PLANAR, "-N", "3"],
@@ -181,6 +182,7 @@ def _piped(*args: str, read: int = 1) -> tuple[int, str]:
     return p.wait(timeout=300), err
 
 
+@pytest.mark.slow  # fresh processes
 def test_a_reader_that_goes_away_leaves_the_code_of_the_work_done(tmp_path):
     bad = tmp_path / "bad.mdl"
     bad.write_text("law x\n")
@@ -225,6 +227,7 @@ def test_every_help_example_runs_as_written(tmp_path):
         assert "Traceback" not in done.stderr
 
 
+@pytest.mark.slow  # fresh processes
 def test_python_dash_m_mdl_and_shell_completion_work_as_the_readme_says():
     import os
 
