@@ -153,16 +153,19 @@ class Problem:
 
     def learn(self, *, horizon: int | None = None, method: str | None = None, seed: int | None = None,
               max_states: int | None = None, time_limit: float | None = None, budget: Budget | None = None,
-              progress=None) -> LearnResult:
+              progress=None, cluster: str | None = None) -> LearnResult:
         """Learn the optimal program of at most ``horizon`` modes (default: the file's
         ``learn { }`` settings); returns a LearnResult (``program_text()``, ``to_json()``).
 
         ``time_limit`` or a ``Budget`` stops it early with the best program so far.
+        ``cluster="ray"`` (or ``"ray://HOST:PORT"``) expands the frontiers on a Ray
+        cluster (the ``ray`` extra), with the same result.
         """
         from .learn.learner import learn
 
         budget = budget if budget is not None else (Budget(time_limit) if time_limit else None)
-        return learn(self.model, horizon, method, seed, max_states, progress, budget, system=self.system)
+        return learn(self.model, horizon, method, seed, max_states, progress, budget, system=self.system,
+                     cluster=cluster)
 
     def program_name(self, name: str | None = None) -> str:
         """The name a learned program of this problem gets: ``name`` if the problem does not

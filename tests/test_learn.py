@@ -783,12 +783,12 @@ def test_a_pool_that_breaks_leaves_the_work_to_this_process(monkeypatch, caplog)
     class Breaking:
         """A pool whose workers return the first part of a chunk, then die."""
 
-        def map(self, fn, parts):
+        def expand(self, parts):
             parts = list(parts)
             yield explorer.expand_chunk(self.system, parts[0], tuple(range(self.A)), self.sim)
             raise BrokenProcessPool("a worker was killed")
 
-        def shutdown(self, **kwargs):
+        def close(self):
             pass
 
     def workers(self, pairs):

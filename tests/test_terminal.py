@@ -214,16 +214,20 @@ def test_every_help_example_runs_as_written(tmp_path):
 
     examples = _examples()
     commands = {c for c, _ in examples}
-    assert {"mdl", "check", "fmt", "run", "learn", "robust", "graph"} <= commands  # each has one
+    assert {"mdl", "check", "fmt", "run", "learn", "robust", "graph", "refine"} <= commands  # each has one
     bin_dir = Path(sys.executable).parent  # where pip put the mdl script
     env = dict(os.environ, PATH=f"{bin_dir}{os.pathsep}{os.environ.get('PATH', '')}")
-    for command, line in examples:
-        if ".png" in line and "graph" in line and shutil.which("dot") is None:
-            continue  # Graphviz draws the machine; without it mdl says so (tested in test_graph)
-        work = tmp_path / f"{command}-{abs(hash(line))}"
+    for command in sorted(commands):
+        # A command's example lines are one session, in order (a line may use the file
+        # the one before wrote), in a folder with a copy of programs/.
+        lines = [line for c, line in examples if c == command]
+        if shutil.which("dot") is None:
+            lines = [line for line in lines if not ("graph" in line and ".png" in line)]  # Graphviz draws it
+        work = tmp_path / command
         shutil.copytree(PROGRAMS, work / "programs")
-        done = subprocess.run(["bash", "-c", line], cwd=work, env=env, capture_output=True, text=True)
-        assert done.returncode == 0, f"mdl {command} --help: {line}\n{done.stderr}"
+        done = subprocess.run(["bash", "-e", "-c", "\n".join(lines)], cwd=work, env=env, capture_output=True,
+                              text=True)
+        assert done.returncode == 0, f"mdl {command} --help:\n" + "\n".join(lines) + f"\n{done.stderr}"
         assert "Traceback" not in done.stderr
 
 

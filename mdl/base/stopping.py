@@ -25,6 +25,7 @@ INTERRUPTED = "interrupted"
 TIME_LIMIT = "time_limit"
 STATE_LIMIT = "state_limit"
 MEMORY_LIMIT = "memory_limit"
+CLUSTER_FAULT = "cluster_fault"
 
 # After a first Ctrl-C, if no check has stopped the work this long after it, a
 # KeyboardInterrupt is raised in the main thread so that a stop never waits on a check.
@@ -105,4 +106,4 @@ def catch_sigint(budget: Budget):
         budget.honoured()
 
 
-__all__ = ["INTERRUPTED", "MEMORY_LIMIT", "STATE_LIMIT", "TIME_LIMIT", "Budget", "Stopped", "catch_sigint"]
+__all__ = ["CLUSTER_FAULT", "INTERRUPTED", "MEMORY_LIMIT", "STATE_LIMIT", "TIME_LIMIT", "Budget", "Stopped", "catch_sigint"]

@@ -10,21 +10,20 @@ graph of (state, depth) nodes is layered, so the horizon is never lost by mergin
 from __future__ import annotations
 
 import logging
-import multiprocessing
 import os
 import time
-from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..base.errors import MdlError, MdlRuntimeError
-from ..model.ir import Model, SimSettings
-from ..sim.simulator import CAUSES, NOOP, run_mode
+from ..model.ir import Model
+from ..sim.simulator import CAUSES, NOOP
 from ..base.limits import limit
 from ..base.stopping import Budget
 from .cells import CellTable, cells
+from .expand import Expansion, Processes, expand_chunk
 from .table_limits import MemoryLimit, NodeLimit, StateLimit, check_table
 from ..sim.system import CompiledSystem
 
@@ -37,27 +36,6 @@ CHUNK = 1 << 16  # (state, mode) pairs per batched call of exact affine modes
 # never on timing, so that runs stay byte-for-byte reproducible.
 CHUNK_RK = 1 << 12
 PARALLEL_MIN = 20_000  # pairs in one ensure() before worker processes are worth their start
-
-# The system a worker process expands with, built by _start_worker in each worker.
-_WORKER: dict = {}
-
-
-def _start_worker(model: Model, sim: SimSettings) -> None:
-    """A worker process: the model compiled again here (milliseconds; the core comes from
-    numba's cache), one thread for the core (the processes share the cores), and Ctrl-C
-    left to the parent, which stops the work between chunks."""
-    import signal
-
-    import numba
-
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    numba.set_num_threads(1)
-    _WORKER.update(system=CompiledSystem(model), modes=tuple(range(len(model.modes))), sim=sim)
-
-
-def _expand_in_worker(X: np.ndarray) -> Expansion:
-    return expand_chunk(_WORKER["system"], X, _WORKER["modes"], _WORKER["sim"])
-
 
 class StateIndex:
     """Distinct states, merged by hash-grid cell (``cells.CellTable``) as they arrive."""
@@ -133,33 +111,6 @@ class TransitionTable:
             getattr(self, name)[rows] = fill
 
 
-@dataclass(frozen=True)
-class Expansion:
-    """Results of one expanded chunk: arrays of shape (F, A[, n])."""
-
-    x: np.ndarray
-    tau: np.ndarray
-    cost: np.ndarray
-    cause: np.ndarray
-    rate: np.ndarray
-
-
-def expand_chunk(system: CompiledSystem, X: np.ndarray, modes: tuple[int, ...], sim: SimSettings) -> Expansion:
-    """Run every mode in ``modes`` from every row of X (F, n): a pure function of its inputs.
-
-    It touches no shared state, so chunks can be farmed out to other processes.
-    """
-    F, n = X.shape
-    A = len(modes)
-    out_x = np.empty((F, A, n))
-    tau, cost, rate = np.empty((F, A)), np.empty((F, A)), np.empty((F, A))
-    cause = np.empty((F, A), dtype=np.int8)
-    for j, a in enumerate(modes):
-        o = run_mode(system.modes[a], X, sim)
-        out_x[:, j], tau[:, j], cost[:, j], cause[:, j], rate[:, j] = o.x, o.tau, o.cost, o.cause, o.rate
-    return Expansion(out_x, tau, cost, cause, rate)
-
-
 @dataclass
 class Stats:
     per_depth: list[int] = field(default_factory=list)  # (x, k) nodes per depth
@@ -175,7 +126,8 @@ class Stats:
 class Explorer:
     """The growing state machine shared by breadth-first exploration and Q-learning."""
 
-    def __init__(self, model: Model, system: CompiledSystem | None = None, max_states: int | None = None):
+    def __init__(self, model: Model, system: CompiledSystem | None = None, max_states: int | None = None,
+                 farm=None):
         self.model = model
         self.system = system or CompiledSystem(model)
         self.A = len(model.modes)
@@ -189,7 +141,8 @@ class Explorer:
         self.stats = Stats()
         self.terminal = np.empty(0)
         self.goal = np.empty(0, dtype=bool)
-        self._pool: ProcessPoolExecutor | None = None
+        self._pool: Processes | None = None
+        self.farm = farm  # where frontiers are expanded when not here: cluster.RayFarm
         self.layers: list[np.ndarray] = []  # explore()'s finished layers
         self.frontier: np.ndarray | None = None  # the frontier it is expanding
         ids, _ = self.index.insert(model.system.x0[None, :])
@@ -254,7 +207,7 @@ class Explorer:
             parts = [c for c in np.array_split(chunk, self._nworkers) if c.size]
             finished = 0
             try:
-                for part, exp in zip(parts, pool.map(_expand_in_worker, [self.index.xs[c] for c in parts])):
+                for part, exp in zip(parts, pool.expand([self.index.xs[c] for c in parts])):
                     yield part, exp
                     finished += 1
                 return
@@ -274,24 +227,27 @@ class Explorer:
         nodes = sum(int(d.size) for d in self.layers) + (0 if self.frontier is None else int(self.frontier.size))
         return getattr(self, "_last_chunk", 0.0) + self.DP_SECONDS_PER_PAIR * nodes * self.A + 0.05
 
-    def _workers(self, pairs: int) -> ProcessPoolExecutor | None:
-        """A pool of worker processes for large frontiers (``learn.workers``), or None.
+    def _workers(self, pairs: int):
+        """Where a frontier's batches run: the cluster (``farm``, whatever the size), a pool
+        of worker processes for large frontiers (``learn.workers``), or None (here).
 
-        Started by ``spawn``: a process that has run the compiled core has its threads
-        (OpenMP), and forking it is not safe.  Each worker compiles the model again from
-        its pickled checked form and runs the core on one thread.
+        Processes are started by ``spawn``: a process that has run the compiled core has
+        its threads (OpenMP), and forking it is not safe.  Each worker compiles the model
+        again from its pickled checked form and runs the core on one thread.
         """
+        if self.farm is not None:
+            self._nworkers = self.farm.workers
+            return self.farm
         self._nworkers = min(os.cpu_count() or 1, self.model.learn.workers or os.cpu_count() or 1)
         if self._nworkers < 2 or pairs < PARALLEL_MIN:
             return None
         if self._pool is None:
-            self._pool = ProcessPoolExecutor(self._nworkers, mp_context=multiprocessing.get_context("spawn"),
-                                             initializer=_start_worker, initargs=(self.model, self.sim))
+            self._pool = Processes(self._nworkers, self.model, self.sim)
         return self._pool
 
     def close(self) -> None:
         if self._pool is not None:
-            self._pool.shutdown(cancel_futures=True)
+            self._pool.close()
             self._pool = None
 
     def _store(self, chunk: np.ndarray, exp: Expansion) -> None:

@@ -166,6 +166,7 @@ def learn(
     progress=None,
     budget: Budget | None = None,
     system: CompiledSystem | None = None,
+    cluster: str | None = None,
 ) -> LearnResult:
     """Find the optimal control program of at most N modes.
 
@@ -186,6 +187,9 @@ def learn(
         values learned so far (not verified by DP, which would be more work).
     system : CompiledSystem, optional
         The model compiled (reused, e.g. by ``Problem``); built when not given.
+    cluster : str, optional
+        ``"ray"`` or ``"ray://HOST:PORT"``: expand the frontiers as tasks on a Ray cluster
+        (``cluster.RayFarm``); the result is the same, bit for bit.
 
     Raises
     ------
@@ -197,7 +201,12 @@ def learn(
     s = _settings(model.learn, horizon, method, seed, max_states)
     model = dataclasses.replace(model, learn=s)
     system = system if system is not None else CompiledSystem(model)
-    ex = Explorer(model, system, s.max_states)
+    farm = None
+    if cluster is not None:
+        from .cluster import RayFarm, parse_cluster
+
+        farm = RayFarm(model, model.simulate, parse_cluster(cluster))
+    ex = Explorer(model, system, s.max_states, farm=farm)
     layers, qr, stop = _search(ex, s, progress or (lambda *a: None), _pruner(model, ex, s), budget)
     N = s.horizon
     t1 = time.perf_counter()

@@ -106,13 +106,15 @@ def run_cmd(file, program_name, modes, x0, as_json, plot_file, allow_incomplete,
               help="Stop after this much wall-clock time.")
 @click.option("-o", "--output", type=click.Path(dir_okay=False), help="Write the program here (atomically).")
 @click.option("--name", metavar="NAME", help="Call the program NAME (default: best, or best_2, ... if FILE has one).")
+@click.option("--cluster", metavar="ray|ray://HOST:PORT",
+              help="Expand on a Ray cluster: RAY_ADDRESS's, or a local one; or the one at HOST:PORT (the ray extra).")
 @click.option("--plot", "plot_file", type=click.Path(dir_okay=False), help="Draw the learned program's run.")
 @click.option("--stats", is_flag=True, help="A table of states per depth, merges, no-ops, chi-infinity, times.")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead of program text.")
 @click.option("--allow-incomplete", is_flag=True, help="Exit 0 even when learning did not converge.")
 @click.option("-q", "--quiet", is_flag=True,
               help="No progress, summary line or compile notice on stderr (errors, 'wrote' and 'incomplete' still).")
-def learn_cmd(file, horizon, method, seed, max_states, time_limit, output, name, plot_file, stats, as_json,
+def learn_cmd(file, horizon, method, seed, max_states, time_limit, output, name, cluster, plot_file, stats, as_json,
               allow_incomplete, quiet):
     """Learn the optimal control program and print it as MDL text.
 
@@ -145,7 +147,7 @@ def learn_cmd(file, horizon, method, seed, max_states, time_limit, output, name,
         raise click.BadParameter(err.message, param_hint="--name") from None
     progress = None if quiet else report.Progress()
     budget = Budget(time_limit, start=STARTED)
-    settings = dict(horizon=horizon, method=method, seed=seed, max_states=max_states, budget=budget)
+    settings = dict(horizon=horizon, method=method, seed=seed, max_states=max_states, budget=budget, cluster=cluster)
     try:
         with catch_sigint(budget):
             if progress is not None:

@@ -1,0 +1,131 @@
+"""Exploration on a Ray cluster: the expansion of each frontier as Ray tasks.
+
+The costly part of learning is the expansion: running every mode from every state of a
+frontier (three quarters of the time of the planar problem at N = 8). Its result for a
+state does not depend on the other states of its batch, so a frontier is cut into batches
+of thousands of (state, mode) pairs and each batch is a Ray task. The merge of the end
+states, the ids they get and everything after (DP, Q-learning, the program) stay in this
+process, in the order of the batches: the graph, the program and every byte of output are
+those of a run in one process.
+
+A task is a pure function of its batch, so Ray runs it again when its worker is lost
+(``max_retries``) and no state is lost or doubled. A worker process builds each model's
+compiled form once (the simulation core itself comes from numba's cache of the
+installation) and keeps it for the tasks that follow.
+
+Ray is the ``ray`` extra; ``--cluster ray`` connects to the cluster that ``RAY_ADDRESS``
+names, or starts a local one (``ray.init()``'s default); ``--cluster ray://HOST:PORT``
+names one by its client address.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import pickle
+import socket
+from urllib.parse import urlsplit
+
+import numpy as np
+
+from ..base.errors import MdlRuntimeError, UsageError
+from ..base.stopping import CLUSTER_FAULT
+from .table_limits import StateLimit
+
+RETRIES = 3  # runs of a task whose worker was lost, before the cluster is said to fail
+REACH_SECONDS = 5.0  # to open a connection to a named cluster before saying it is unreachable
+
+# Each worker process: compiled models by digest (a model's tasks reuse its compiled form).
+_COMPILED: dict[str, object] = {}
+
+
+class ClusterFault(StateLimit):
+    """The cluster failed mid-exploration (a worker lost past its retries, memory
+    exhausted on a node): learning stops with the best program of the layers finished."""
+
+    reason = CLUSTER_FAULT
+
+    def __init__(self, message: str):
+        MdlRuntimeError.__init__(self, message)
+        self.limit = self.reached = 0
+
+
+def _expand(digest: str, model_and_sim, X: np.ndarray):
+    """The Ray task: every mode from every row of X, by this worker's compiled model."""
+    from ..sim.system import CompiledSystem
+    from .expand import expand_chunk
+
+    model, sim = model_and_sim
+    system = _COMPILED.get(digest)
+    if system is None:
+        system = _COMPILED[digest] = CompiledSystem(model)
+    return expand_chunk(system, X, tuple(range(len(model.modes))), sim)
+
+
+def parse_cluster(spec: str) -> str | None:
+    """The address ``ray.init`` is given: None for ``ray`` (RAY_ADDRESS, else a local
+    cluster), ``ray://HOST:PORT`` as it is; anything else is a usage error."""
+    if spec == "ray":
+        return None
+    parts = urlsplit(spec)
+    if parts.scheme == "ray" and parts.hostname and parts.port:
+        return spec
+    raise UsageError(f"'{spec}' is not a cluster: use ray (RAY_ADDRESS, or a local cluster) or ray://HOST:PORT")
+
+
+def _check_reachable(address: str) -> None:
+    """A named cluster that does not answer is one line at once, not minutes of retries."""
+    if address in ("auto", "local"):
+        return
+    parts = urlsplit(address if "://" in address else f"gcs://{address}")
+    if not (parts.hostname and parts.port):
+        return
+    try:
+        with socket.create_connection((parts.hostname, parts.port), timeout=REACH_SECONDS):
+            pass
+    except OSError as err:
+        raise MdlRuntimeError(f"cannot reach the Ray cluster at {address}: {err.strerror or err}") from None
+
+
+class RayFarm:
+    """Expansion batches as Ray tasks (the interface of ``Explorer``'s worker pools)."""
+
+    def __init__(self, model, sim, address: str | None = None, task=None):
+        try:
+            import ray
+        except ImportError:
+            raise MdlRuntimeError("--cluster ray needs the ray extra: pip install 'mdl[ray]'") from None
+        self._ray = ray
+        target = address or os.environ.get("RAY_ADDRESS")
+        if target:
+            _check_reachable(target)
+        try:
+            if not ray.is_initialized():
+                ray.init(address=address, logging_level="ERROR", log_to_driver=False, include_dashboard=False)
+        except Exception as err:  # noqa: BLE001 - ray's own errors: connection, version, client
+            raise MdlRuntimeError(f"cannot start or reach the Ray cluster{f' at {target}' if target else ''}: "
+                                  f"{str(err).splitlines()[0] if str(err) else type(err).__name__}") from None
+        self.workers = max(1, int(ray.cluster_resources().get("CPU", 1)))
+        blob = pickle.dumps((model, sim))
+        self._digest = hashlib.sha256(blob).hexdigest()
+        self._model = ray.put((model, sim))
+        self._task = ray.remote(max_retries=RETRIES, retry_exceptions=False)(task or _expand)
+
+    def expand(self, parts: list[np.ndarray]):
+        """The Expansion of each part, in order (a list: all parts run at once)."""
+        ray = self._ray
+        refs = [self._task.remote(self._digest, self._model, X) for X in parts]
+        try:
+            return ray.get(refs)
+        except (ray.exceptions.WorkerCrashedError, ray.exceptions.NodeDiedError,
+                ray.exceptions.OutOfMemoryError, ray.exceptions.RaySystemError,
+                ray.exceptions.ObjectLostError) as err:
+            raise ClusterFault(f"the Ray cluster failed ({type(err).__name__}: "
+                               f"{str(err).splitlines()[0] if str(err) else 'no detail'}) after {RETRIES} "
+                               "retries of a task") from None
+
+    def close(self) -> None:
+        """Nothing to stop: the cluster outlives the learning (a local one ends with this process)."""
+
+
+__all__ = ["ClusterFault", "RayFarm", "parse_cluster"]

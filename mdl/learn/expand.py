@@ -1,0 +1,83 @@
+"""The expansion of a batch of states by every mode, here or in worker processes.
+
+``expand_chunk`` is a pure function of its batch: it touches no shared state, so batches
+can be farmed out to processes of this machine (``Processes``) or to a cluster
+(``cluster.RayFarm``), and the results are the same bits wherever they ran.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..model.ir import Model, SimSettings
+from ..sim.simulator import run_mode
+from ..sim.system import CompiledSystem
+
+
+@dataclass(frozen=True)
+class Expansion:
+    """Results of one expanded chunk: arrays of shape (F, A[, n])."""
+
+    x: np.ndarray
+    tau: np.ndarray
+    cost: np.ndarray
+    cause: np.ndarray
+    rate: np.ndarray
+
+
+def expand_chunk(system: CompiledSystem, X: np.ndarray, modes: tuple[int, ...], sim: SimSettings) -> Expansion:
+    """Run every mode in ``modes`` from every row of X (F, n): a pure function of its inputs.
+
+    It touches no shared state, so chunks can be farmed out to other processes.
+    """
+    F, n = X.shape
+    A = len(modes)
+    out_x = np.empty((F, A, n))
+    tau, cost, rate = np.empty((F, A)), np.empty((F, A)), np.empty((F, A))
+    cause = np.empty((F, A), dtype=np.int8)
+    for j, a in enumerate(modes):
+        o = run_mode(system.modes[a], X, sim)
+        out_x[:, j], tau[:, j], cost[:, j], cause[:, j], rate[:, j] = o.x, o.tau, o.cost, o.cause, o.rate
+    return Expansion(out_x, tau, cost, cause, rate)
+
+
+# The system a worker process expands with, built by _start_worker in each worker.
+_WORKER: dict = {}
+
+
+def _start_worker(model: Model, sim: SimSettings) -> None:
+    """A worker process: the model compiled again here (milliseconds; the core comes from
+    numba's cache), one thread for the core (the processes share the cores), and Ctrl-C
+    left to the parent, which stops the work between chunks."""
+    import signal
+
+    import numba
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    numba.set_num_threads(1)
+    _WORKER.update(system=CompiledSystem(model), modes=tuple(range(len(model.modes))), sim=sim)
+
+
+def _expand_in_worker(X: np.ndarray) -> Expansion:
+    return expand_chunk(_WORKER["system"], X, _WORKER["modes"], _WORKER["sim"])
+
+
+class Processes:
+    """Worker processes of this machine, with the interface of ``cluster.RayFarm``."""
+
+    def __init__(self, workers: int, model: Model, sim: SimSettings):
+        self._pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
+                                         initializer=_start_worker, initargs=(model, sim))
+
+    def expand(self, parts: list[np.ndarray]):
+        return self._pool.map(_expand_in_worker, parts)
+
+    def close(self) -> None:
+        self._pool.shutdown(cancel_futures=True)
+
+
+__all__ = ["Expansion", "Processes", "expand_chunk"]

@@ -1,0 +1,140 @@
+"""Exploration on a Ray cluster (``mdl learn --cluster``): the same bytes as one process.
+
+A real local cluster of two worker CPUs is started by ``ray start --head`` for the module,
+and the command line reaches it as a user would: through ``RAY_ADDRESS`` with
+``--cluster ray``, and through its client address with ``--cluster ray://HOST:PORT``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import mdl
+
+ROOT = Path(__file__).resolve().parent.parent
+PROGRAMS = ROOT / "programs"
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _mdl(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "mdl", *args], capture_output=True, text=True, cwd=ROOT,
+                          env={**os.environ, **(env or {})}, timeout=600)
+
+
+@pytest.fixture(scope="module")
+def cluster(tmp_path_factory):
+    """A local Ray cluster with 2 worker CPUs: (GCS address, client address)."""
+    pytest.importorskip("ray")
+    ray_bin = Path(sys.executable).parent / "ray"
+    if not ray_bin.exists():
+        ray_bin = Path(shutil.which("ray") or "ray")
+    port, client = _free_port(), _free_port()
+    temp = tmp_path_factory.mktemp("ray")
+    # Without tokens: a token file in ~/.ray (from an earlier Ray) would turn them on.
+    start = subprocess.run(
+        [str(ray_bin), "start", "--head", "--num-cpus=2", f"--port={port}", f"--ray-client-server-port={client}",
+         "--include-dashboard=false", "--disable-usage-stats", f"--temp-dir={temp}"],
+        capture_output=True, text=True, timeout=300, env={**os.environ, "RAY_AUTH_MODE": "disabled"})
+    assert start.returncode == 0, start.stderr
+    try:
+        yield f"127.0.0.1:{port}", f"ray://127.0.0.1:{client}"
+    finally:
+        subprocess.run([str(ray_bin), "stop", "--force"], capture_output=True, timeout=300)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name, N", [("planar", 6), ("unicycle", 3)])  # exact affine modes; Runge-Kutta ones
+def test_the_cluster_gives_the_bytes_of_one_process(cluster, name, N):
+    gcs, _ = cluster
+    problem = str(PROGRAMS / f"{name}.mdl")
+    for extra in ([], ["--json"]):
+        alone = _mdl("learn", problem, "-N", str(N), "--method", "dp", "-q", *extra)
+        spread = _mdl("learn", problem, "-N", str(N), "--method", "dp", "-q", "--cluster", "ray", *extra,
+                      env={"RAY_ADDRESS": gcs})
+        assert alone.returncode == spread.returncode == 0, spread.stderr
+        assert spread.stdout == alone.stdout  # program, cost, states, pairs: every byte
+    record = json.loads(spread.stdout)
+    assert record["optimal"] and record["states"] > 1000
+
+
+@pytest.mark.slow
+def test_a_cluster_named_by_its_client_address_gives_the_same_program(cluster):
+    _, client = cluster
+    alone = _mdl("learn", str(PROGRAMS / "planar.mdl"), "-N", "4", "-q")
+    spread = _mdl("learn", str(PROGRAMS / "planar.mdl"), "-N", "4", "-q", "--cluster", client)
+    assert spread.returncode == 0, spread.stderr
+    assert spread.stdout == alone.stdout
+
+
+def _kill_once(marker: str):
+    """A task that kills its own worker process the first time it runs anywhere."""
+    from mdl.learn.cluster import _expand
+
+    def task(digest, model_and_sim, X):
+        if not os.path.exists(marker):
+            open(marker, "w").close()
+            os._exit(1)  # the worker dies mid-layer, as a lost node would
+        return _expand(digest, model_and_sim, X)
+
+    return task
+
+
+@pytest.mark.slow
+def test_a_worker_lost_mid_layer_is_retried_without_losing_states(cluster, tmp_path):
+    import ray
+
+    from mdl.learn.cluster import RayFarm
+    from mdl.learn.dp import solve
+    from mdl.learn.explorer import Explorer, explore
+
+    gcs, _ = cluster
+    model = mdl.load(PROGRAMS / "planar.mdl").model
+    one = Explorer(model)
+    best = solve(one, explore(one, 4))
+    ray.init(address=gcs, logging_level="ERROR", log_to_driver=False)
+    try:
+        farm = RayFarm(model, model.simulate, task=_kill_once(str(tmp_path / "killed")))
+        spread = Explorer(model, farm=farm)
+        again = solve(spread, explore(spread, 4))
+    finally:
+        ray.shutdown()
+    assert (tmp_path / "killed").exists()  # a worker did die
+    assert spread.size == one.size and spread.stats.integrated == one.stats.integrated
+    assert np.array_equal(spread.index.xs[: one.size], one.index.xs[: one.size])
+    assert np.array_equal(spread.table.next[: one.size], one.table.next[: one.size])
+    assert again.value == best.value
+
+
+def test_a_cluster_that_cannot_be_reached_is_one_line_and_no_file(tmp_path):
+    out = tmp_path / "best.mdl"
+    for args, env in (([f"--cluster", f"ray://127.0.0.1:{_free_port()}"], {}),
+                      (["--cluster", "ray"], {"RAY_ADDRESS": f"127.0.0.1:{_free_port()}"})):
+        done = _mdl("learn", str(PROGRAMS / "planar.mdl"), "-N", "3", "-o", str(out), *args, env=env)
+        assert done.returncode == 3, done.stderr
+        assert done.stderr.strip().count("\n") == 0 and "cannot reach the Ray cluster at" in done.stderr
+        assert not out.exists()
+
+
+def test_a_cluster_that_is_not_one_is_a_usage_error():
+    done = _mdl("learn", str(PROGRAMS / "planar.mdl"), "-N", "2", "--cluster", "spark://x:1")
+    assert done.returncode == 2 and "'spark://x:1' is not a cluster" in done.stderr
+
+
+def test_without_the_ray_extra_the_cluster_says_what_to_install(monkeypatch):
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray fails, as without the extra
+    with pytest.raises(mdl.MdlRuntimeError, match=r"needs the ray extra: pip install 'mdl\[ray\]'"):
+        mdl.load(PROGRAMS / "planar.mdl").learn(horizon=2, cluster="ray")
