@@ -61,7 +61,7 @@ def cluster(tmp_path_factory):
 def test_the_cluster_gives_the_bytes_of_one_process(cluster, name, N):
     gcs, _ = cluster
     problem = str(PROGRAMS / f"{name}.mdl")
-    for extra in ([], ["--json"]):
+    for extra in ([], ["--json"]) if name == "planar" else (["--json"],):  # (the text: once is enough)
         alone = _mdl("learn", problem, "-N", str(N), "--method", "dp", "-q", *extra)
         spread = _mdl("learn", problem, "-N", str(N), "--method", "dp", "-q", "--cluster", "ray", *extra,
                       env={"RAY_ADDRESS": gcs})

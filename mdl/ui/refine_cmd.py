@@ -49,7 +49,7 @@ def refine_cmd(file, program_name, modes, starts, free, seed, iterations, output
     Example:
       mdl learn programs/planar.mdl -o best.mdl && mdl refine best.mdl -o refined.mdl
       mdl run refined.mdl
-      mdl refine best.mdl --starts 8 --json --plot refine.png
+      mdl refine best.mdl --starts 3 --json --plot refine.png
     """
     from ..analysis.refine_text import rerun
 
