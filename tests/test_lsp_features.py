@@ -104,3 +104,15 @@ def test_quick_fixes_take_the_suggestion():
     xj2 = next(e for t, e in edits if "xj2" in t)
     line = text.split("\n")[xj2.range.start.line]
     assert line[xj2.range.start.character:xj2.range.end.character] == "xj2"  # the name, not its index
+
+
+def test_a_run_in_chi_infinity_is_a_json_record_without_infinity():
+    import json
+
+    from mdl.lsp.features import lens_title, run_program
+
+    case = Path(__file__).resolve().parent / "cases" / "faults" / "explosive_linear.mdl"
+    record = run_program(case.read_text(), str(case), "p")
+    json.dumps(record, allow_nan=False)  # what goes on the wire: NaN and Infinity are not JSON
+    assert record["status"] == "incomplete" and record["cost"] is None
+    assert lens_title(record).startswith("incomplete: cost nan, final state [1.48676e+40]")

@@ -412,3 +412,14 @@ def test_new_names_do_not_clash_and_a_chosen_program_keeps_its_name(capsys, tmp_
     assert "program first = (k2, xi2_1r2)" in stdout and "program second" not in stdout
     refined = mdl.load(stdout, file=str(tmp_path / "out.mdl"))
     assert refined.run().cost < LEARNED_COST
+
+
+def test_an_empty_program_has_nothing_to_tune_and_is_written_as_it_is(tmp_path, capsys):
+    # planar_travel's optimum is the empty program: refining it is no error.
+    learned = tmp_path / "best.mdl"
+    learned.write_text(f'include "{ROOT.as_posix()}/programs/planar_travel.mdl"\nprogram best =\n')
+    out = tmp_path / "refined.mdl"
+    assert main(["refine", str(learned), "-o", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "nothing to tune: the program is empty; 0 iterations, 1 run)" in err
+    assert main(["run", str(out), "-q"]) == 0 and "cost: 1.414213562" in capsys.readouterr().out

@@ -220,7 +220,7 @@ def test_plot_draws_sets_of_the_plane_only_where_they_do_not_depend_on_other_sta
 
     import mdl
     from mdl.sim.interpreter import simulate
-    from mdl.plot.trace import _goal, _surfaces
+    from mdl.plot.sets import goal_patch, surfaces
     from mdl.sim.system import CompiledSystem
 
     model = mdl.check(path=PROGRAMS / "unicycle.mdl")
@@ -229,8 +229,8 @@ def test_plot_draws_sets_of_the_plane_only_where_they_do_not_depend_on_other_sta
     trace = simulate(model, modes)
     fig, ax = plt.subplots()
     box = ((3.0, 5.0), (2.0, 4.0))
-    _goal(ax, model, system, box)
-    _surfaces(ax, model, trace, system, box)
+    goal_patch(ax, model, system, box)
+    surfaces(ax, model, trace, system, box)
     labels = [line.get_label() for line in ax.get_lines()]
     assert labels == ["goal", "surface of near[1]"]
     # The drawn zero contour of near[1] is the circle of radius 0.25 around the goal (4, 3).

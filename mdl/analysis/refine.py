@@ -319,7 +319,7 @@ def refine(model: Model, program: ProgramModel | tuple[ModeModel, ...], rng: np.
     Raises
     ------
     MdlRuntimeError
-        An empty program, a run that does not complete, a grazing switch, a guard that is
+        A run that does not complete, a grazing switch, a guard that is
         a step function of the state.
     UsageError
         ``starts`` or ``max_iterations`` below 1.
@@ -327,8 +327,6 @@ def refine(model: Model, program: ProgramModel | tuple[ModeModel, ...], rng: np.
     if int(starts) != starts or starts < 1 or int(max_iterations) != max_iterations or max_iterations < 1:
         raise UsageError(f"starts and iterations are whole numbers >= 1, got {starts} and {max_iterations}")
     modes = mode_string(program, model.simulate.max_switches + 1)
-    if not modes:
-        raise MdlRuntimeError("the program is empty: it has no thresholds to refine")
     system = system if system is not None else CompiledSystem(model)
     found = find(model, modes, free)
     objective = Objective(model, modes, found, system)
@@ -363,14 +361,17 @@ def _result(model, modes, found, nominal, best, outcome, records, free, method, 
         if other:
             warnings.append(f"{len(other)} threshold{'s' * (len(other) > 1)} not over steps left as they are: "
                             "in a discrete system the cost is a step function of them")
-    if not free:
+    if not found:
         status = "unchanged"
-        message = "no threshold can move (an interrupt that is not a family spans one value; --free)"
+        message = "nothing to tune: " + ("the program is empty" if not modes else "its interrupts have no thresholds")
+    elif not free:
+        status = "unchanged"
+        message = ("no threshold can move (an interrupt that is not a family spans one value: --free lets it "
+                   "move)")
     elif best.cost < nominal.cost:
         status = "boundary" if boundary else "stopped" if unfinished else "ok"
         message = (f"stopped at a structure boundary: {boundary}" if boundary else
-                   f"stopped before converging ({unfinished}): cost {nominal.cost:.12g} -> {best.cost:.12g}"
-                   if unfinished else f"converged: cost {nominal.cost:.12g} -> {best.cost:.12g}")
+                   f"stopped before converging ({unfinished})" if unfinished else "converged")
     else:
         status = "unchanged"
         message = "no better thresholds keep the structure" + (f" ({boundary})" if boundary else "")

@@ -7,6 +7,7 @@ errors and warnings ``mdl check`` prints) and the index of names of what parsed.
 
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -15,7 +16,7 @@ from lsprotocol import types
 
 from .. import MdlError, Problem, check, diagnose, format as format_module, parse
 from ..base.errors import Span
-from ..base.numbers import short, vec
+from ..base.numbers import plain, short, vec
 from ..lang import ast
 from ..lang.recover import STATEMENT_KEYWORDS, statement_starts
 from ..model.checker import COST_KEYS
@@ -338,10 +339,16 @@ def lenses(a: Analysis, uri: str, results: dict) -> list[types.CodeLens]:
     return out
 
 
+def _finite(v):
+    """A record's number back for display: JSON has no infinity or NaN (None there)."""
+    return math.nan if v is None else v
+
+
 def lens_title(result: dict) -> str:
     if result["status"] == "error":
         return f"error: {result['message']}"
-    return f"{result['status']}: cost {short(result['cost'], 8)}, final state {vec(result['final_state'])}"
+    state = vec([_finite(v) for v in result["final_state"]])
+    return f"{result['status']}: cost {short(_finite(result['cost']), 8)}, final state {state}"
 
 
 def learn_title(result: dict) -> str:
@@ -351,7 +358,7 @@ def learn_title(result: dict) -> str:
     if len(program) > 70:
         program = program[:67] + "..."
     exact = "optimal" if result["optimal"] else "not the exact optimum"
-    return f"learned ({result['status']}, {exact}): cost {short(result['cost'], 8)}, {program}"
+    return f"learned ({result['status']}, {exact}): cost {short(_finite(result['cost']), 8)}, {program}"
 
 
 def learn_problem(text: str, file: str, seconds: float = LEARN_SECONDS) -> dict:
@@ -361,8 +368,8 @@ def learn_problem(text: str, file: str, seconds: float = LEARN_SECONDS) -> dict:
         result = Problem(check(text, file=file)).learn(time_limit=seconds)
     except MdlError as err:
         return {"status": "error", "message": err.message}
-    return {"status": result.status, "message": result.message, "cost": float(result.cost),
-            "optimal": bool(result.optimal), "program": " ".join(m.name or m.key for m in result.program)}
+    return plain({"status": result.status, "message": result.message, "cost": result.cost,  # JSON: no inf
+                  "optimal": bool(result.optimal), "program": " ".join(m.name or m.key for m in result.program)})
 
 
 def run_program(text: str, file: str, name: str, seconds: float = RUN_SECONDS) -> dict:
@@ -373,8 +380,8 @@ def run_program(text: str, file: str, name: str, seconds: float = RUN_SECONDS) -
         trace = problem.run(name, time_limit=seconds)
     except MdlError as err:
         return {"program": name, "status": "error", "message": err.message}
-    return {"program": name, "status": trace.status, "message": trace.message, "cost": float(trace.cost),
-            "final_state": [float(v) for v in trace.final_state]}
+    return plain({"program": name, "status": trace.status, "message": trace.message, "cost": trace.cost,
+                  "final_state": trace.final_state})  # JSON: no inf or NaN (a run in chi-infinity)
 
 
 __all__ = [

@@ -52,14 +52,14 @@ def check(
     """
     loaded = load(text, file, path, extra)
     try:
-        return _Checker(loaded).run()
+        return Checker(loaded).run()
     except MdlError as err:
         if err.span is not None and err.source is None:
             err.source = loaded.sources.get(err.span.file)
         raise
 
 
-class _Checker(Worlds, Systems, Families):
+class Checker(Worlds, Systems, Families):
     """The checks of one loaded file, part by part (check_worlds, check_system, check_modes)."""
 
 

@@ -22,7 +22,7 @@ from ..lang import ast
 from ..lang.loader import Loaded, load_each
 from ..lang.parser import parse, parse_file
 from ..lang.recover import DECLARES, parse_recovering
-from .checker import _Checker
+from .checker import Checker
 from .ir import Model
 from .lint import lint
 
@@ -125,7 +125,7 @@ def _check_all(loaded: Loaded, file: str, text: str, lost: set[str], unknown: bo
     for _ in range(MAX_ROUNDS):
         current = Loaded(loaded.module, tuple(items), loaded.sources, tuple(origins))
         try:
-            return _Checker(current).run(), current
+            return Checker(current).run(), current
         except MdlError as err:
             where = _owner(items, err.span)
             if not _echo(err, lost, unknown, partial or bool(found)) and (where is None or

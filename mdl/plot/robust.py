@@ -17,7 +17,7 @@ from ..base.numbers import short
 from ..model.ir import Model
 from ..sim.system import CompiledSystem
 from .style import FAILED, MARK, PALETTE, distinct, equal_box, place_labels
-from .trace import _component_names, finish, same_quantity, trace_paths
+from .trace import component_names, finish, same_quantity, trace_paths
 
 
 def _plane(v: np.ndarray) -> np.ndarray:
@@ -57,7 +57,7 @@ def plot_robust(model: Model, report, path: str | Path | None = None, *, axes=No
         fig = ax.figure
     drawn = _nominal(ax, model, report.sensitivity, system)
     _zoom(az, report.sensitivity, report)
-    names = _component_names(model)
+    names = component_names(model)
     for a in (ax, az):
         a.set_xlabel(names[0])
         a.set_ylabel(names[1] if len(names) > 1 else "")

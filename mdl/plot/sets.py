@@ -38,7 +38,7 @@ def _on_plane(values: list[np.ndarray], shape) -> np.ndarray | None:
     return first.reshape(shape)
 
 
-def _surfaces(ax, model: Model, trace: Trace, system: CompiledSystem, box, colours: dict[str, str] | None = None):
+def surfaces(ax, model: Model, trace: Trace, system: CompiledSystem, box, colours: dict[str, str] | None = None):
     """Zero contours of the margins of the interrupts used, where they are sets in the plane
     of the first two state coordinates (no clocks, no other state); each in the colour of
     the first mode that used it (``colours``: interrupt key to colour; by default the
@@ -46,7 +46,7 @@ def _surfaces(ax, model: Model, trace: Trace, system: CompiledSystem, box, colou
     if model.system.n < 2:
         return
     if colours is None:
-        colours = _surface_colours(trace, distinct(len(trace.segments)))
+        colours = surface_colours(trace, distinct(len(trace.segments)))
     gx, gy, planes = _plane(model, box)
     seen = set()
     for mode in trace.modes:
@@ -65,7 +65,7 @@ def _surfaces(ax, model: Model, trace: Trace, system: CompiledSystem, box, colou
             ax.plot([], [], "--", color=c, lw=0.8, label=f"surface of {key}")
 
 
-def _surface_colours(trace: Trace, segment_colours: list[str]) -> dict[str, str]:
+def surface_colours(trace: Trace, segment_colours: list[str]) -> dict[str, str]:
     """Interrupt key to the colour of the first segment whose mode uses it."""
     out: dict[str, str] = {}
     for mode, colour in zip(trace.modes, segment_colours):
@@ -73,7 +73,7 @@ def _surface_colours(trace: Trace, segment_colours: list[str]) -> dict[str, str]
     return out
 
 
-def _goal(ax, model: Model, system: CompiledSystem, box, target: np.ndarray | None = None) -> bool:
+def goal_patch(ax, model: Model, system: CompiledSystem, box, target: np.ndarray | None = None) -> bool:
     """The goal set (cost.goal), shaded, where it is a set in the plotted plane.
 
     Returns whether it holds ``target`` (the target of the terminal cost): then the goal

@@ -19,7 +19,7 @@ from ..model.ir import Model
 from ..sim.interpreter import Trace
 from ..sim.simulator import sample_segment
 from ..sim.system import CompiledSystem
-from .sets import _goal, _surface_colours, _surfaces, cost_target
+from .sets import cost_target, goal_patch, surface_colours, surfaces
 from .style import (
     FAILED,
     GOAL,
@@ -126,7 +126,7 @@ def same_quantity(model: Model) -> bool:
     return first is not None and len(first.shape) == 1 and first.size >= 2
 
 
-def _component_names(model: Model) -> list[str]:
+def component_names(model: Model) -> list[str]:
     """The state's components as MDL names them: x[1], x[2] for a vector, the name alone
     for a scalar state."""
     names = []
@@ -281,7 +281,7 @@ def _marks(ax, trace: Trace, plane, ended, start, target, near: bool) -> list:
 
 
 def _axes_text(ax, model: Model, trace: Trace, title: str | None) -> None:
-    names = _component_names(model)
+    names = component_names(model)
     one = model.system.n == 1
     ax.set_xlabel("t" if one else names[0])
     ax.set_ylabel(names[0] if one else names[1])
@@ -323,8 +323,8 @@ def plot_trace(model: Model, trace: Trace, path: str | Path | None = None, *, ti
     held = False  # whether the goal holds the target, and so marks it
     if grid is None and not one:
         if not model.obstacles:
-            _surfaces(ax, model, trace, system, box, _surface_colours(trace, colours))
-        held = _goal(ax, model, system, box, target if near else None)
+            surfaces(ax, model, trace, system, box, surface_colours(trace, colours))
+        held = goal_patch(ax, model, system, box, target if near else None)
     switches = _marks(ax, trace, plane, ended, start, None if held else target, near)
     ax.set_xlim(*box[0])
     ax.set_ylim(*box[1])

@@ -60,15 +60,19 @@ def refine_cmd(file, program_name, modes, starts, free, seed, iterations, output
         check_includable(file)
     result = problem.refine(program, starts=starts, free=free, seed=seed, iterations=iterations)
     trace, checked = rerun(problem.model, result, file)
-    emit_program(result.program_text(file, output or stream_file(sys.stdout), program_name), output, result.to_json() if as_json else None)
     if not abs(trace.cost - result.cost) <= AGREE * (1.0 + abs(result.cost)):
-        click.echo(f"warning: the refined text runs to cost {trace.cost!r}, the optimiser found {result.cost!r}",
-                   err=True)
+        # The text must run to the cost it reports: a disagreement is a fault, and no file.
+        click.echo(f"error: the refined text runs to cost {trace.cost!r}, the optimiser found {result.cost!r}; "
+                   "nothing was written", err=True)
+        sys.exit(ExitCode.RUNTIME)
+    text = result.program_text(file, output or stream_file(sys.stdout), program_name)
+    emit_program(text, output, result.to_json() if as_json else None)
     if not quiet:
         for w in result.warnings:
             click.echo(f"warning: {w}", err=True)
         click.echo(f"refined: cost {short(result.cost_before, 12)} -> {short(result.cost, 12)} ({result.message}; "
-                   f"{result.iterations} iteration{'s' * (result.iterations != 1)}, {result.evaluations} runs)",
+                   f"{result.iterations} iteration{'s' * (result.iterations != 1)}, {result.evaluations} "
+                   f"run{'s' * (result.evaluations != 1)})",
                    err=True)
     if plot_file:
         from ..plot.refine import plot_refine
