@@ -67,3 +67,19 @@ def test_a_file_that_is_not_text_is_one_diagnostic(tmp_path):
     assert "binary file" in only.message
     (bad,) = mdl.diagnose(b"const A = \xff\n", file="x.mdl").diagnostics
     assert "invalid UTF-8" in bad.message
+
+
+def test_a_time_budget_bounds_the_rounds_and_keeps_what_was_found():
+    import mdl
+
+    lines = ["problem p", "system continuous {", "  state x[2] = [1, 1]", "  input u[2]", "  flow x' = u", "}"]
+    lines += [f"law k{i}: u = [1, zz{i}] * x" for i in range(60)]  # 60 errors, a checker round each
+    lines += ["law k: u = [1, 0]", "interrupt i: x[1] < 0"] + [f"interrupt j{i}: x[1] < {i}" for i in range(400)]
+    lines += ["modes (k, i)"]
+    text = "\n".join(lines) + "\n"
+    whole = mdl.diagnose(text, file="many.mdl")
+    assert sum(d.severity == "error" for d in whole.diagnostics) == 60
+    quick = mdl.diagnose(text, file="many.mdl", seconds=0.0)  # one round, then the budget is spent
+    errors = [d for d in quick.diagnostics if d.severity == "error"]
+    assert 1 <= len(errors) < 60 and errors[0] == next(d for d in whole.diagnostics if d.severity == "error")
+

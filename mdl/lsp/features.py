@@ -29,6 +29,9 @@ RUN_COMMAND = "mdl.run"
 LEARN_COMMAND = "mdl.learn"
 RUN_SECONDS = 10.0  # wall-clock cap of a run started from the editor
 LEARN_SECONDS = 30.0  # of learning (the best program so far is kept)
+# The checker's rounds at each change: the editor waits for the answer (a 66 kB file of a
+# hundred errors took 11 s); past this, the errors found so far (mdl check finds them all).
+DIAGNOSE_SECONDS = 1.5
 
 
 @dataclass(frozen=True)
@@ -53,7 +56,7 @@ class Analysis:
 def analyse(text: str, file: str) -> Analysis:
     """Diagnose ``text`` (the document ``file``) and index its names and its includes'."""
     text = text.replace("\r\n", "\n")
-    found = diagnose(text, file=file)
+    found = diagnose(text, file=file, seconds=DIAGNOSE_SECONDS)
     loaded = found.loaded
     sources = dict(loaded.sources) if loaded is not None else {}
     sources[file] = text

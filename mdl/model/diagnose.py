@@ -13,7 +13,9 @@ The warnings (model/lint.py) are those of a file without errors.
 from __future__ import annotations
 
 import dataclasses
+import math
 import re
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -54,12 +56,14 @@ class Diagnosis:
         return tuple(d for d in self.diagnostics if d.severity == "warning")
 
 
-def diagnose(text: str | bytes | None = None, file: str = "<string>", path: str | Path | None = None) -> Diagnosis:
+def diagnose(text: str | bytes | None = None, file: str = "<string>", path: str | Path | None = None,
+             seconds: float | None = None) -> Diagnosis:
     """Check a file and report everything found, not only the first error.
 
     Give ``text`` (named ``file``; its includes resolve against ``file``'s folder when it
     is a real file, else the current directory) or ``path``.  Never raises ``MdlError``:
-    a file that cannot be read at all is one diagnostic.
+    a file that cannot be read at all is one diagnostic.  ``seconds`` bounds the checker's
+    rounds (an editor's answer at each keystroke): past it, the errors found so far.
     """
     if path is not None:
         file = str(path)
@@ -104,7 +108,7 @@ def diagnose(text: str | bytes | None = None, file: str = "<string>", path: str 
             lost.update(DECLARES.findall(err.source))
         else:
             unknown = True
-    model, checked = _check_all(loaded, file, text, lost, unknown, bool(found), found)
+    model, checked = _check_all(loaded, file, text, lost, unknown, bool(found), found, seconds)
     if model is not None and not found:
         found.extend(lint(model, loaded))
     found.sort(key=lambda d: (d.span.line, d.span.column, d.severity))
@@ -112,7 +116,8 @@ def diagnose(text: str | bytes | None = None, file: str = "<string>", path: str 
                      text)
 
 
-def _check_all(loaded: Loaded, file: str, text: str, lost: set[str], unknown: bool, partial: bool, found: list):
+def _check_all(loaded: Loaded, file: str, text: str, lost: set[str], unknown: bool, partial: bool, found: list,
+               seconds: float | None = None):
     """Run the checker, setting aside one statement per error, until it passes.
 
     A law or interrupt in error is replaced by a stand-in of the same name (inputs set to
@@ -122,7 +127,10 @@ def _check_all(loaded: Loaded, file: str, text: str, lost: set[str], unknown: bo
     items, origins = list(loaded.items), list(loaded.origins)
     inputs = tuple(i.name for s in items if isinstance(s, ast.System) for i in s.items if isinstance(i, ast.InputDecl))
     stand_ins: set[int] = set()
+    deadline = math.inf if seconds is None else time.monotonic() + seconds
     for _ in range(MAX_ROUNDS):
+        if time.monotonic() > deadline and found:
+            break
         current = Loaded(loaded.module, tuple(items), loaded.sources, tuple(origins))
         try:
             return Checker(current).run(), current
