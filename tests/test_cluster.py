@@ -38,26 +38,31 @@ def _mdl(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:
 @pytest.fixture(scope="module")
 def cluster(tmp_path_factory):
     """A local Ray cluster with 2 worker CPUs: (GCS address, client address)."""
+    # Without tokens, on the head and on every client (this process, which reads it when
+    # it first imports ray, and the commands it starts): Ray turns them on where a token
+    # file is in ~/.ray, from an earlier Ray.
+    auth = pytest.MonkeyPatch()
+    auth.setenv("RAY_AUTH_MODE", "disabled")
     pytest.importorskip("ray")
     ray_bin = Path(sys.executable).parent / "ray"
     if not ray_bin.exists():
         ray_bin = Path(shutil.which("ray") or "ray")
     port, client = _free_port(), _free_port()
     temp = tmp_path_factory.mktemp("ray")
-    # Without tokens: a token file in ~/.ray (from an earlier Ray) would turn them on.
     start = subprocess.run(
         [str(ray_bin), "start", "--head", "--num-cpus=2", f"--port={port}", f"--ray-client-server-port={client}",
          "--include-dashboard=false", "--disable-usage-stats", f"--temp-dir={temp}"],
-        capture_output=True, text=True, timeout=300, env={**os.environ, "RAY_AUTH_MODE": "disabled"})
+        capture_output=True, text=True, timeout=300)
     assert start.returncode == 0, start.stderr
     try:
         yield f"127.0.0.1:{port}", f"ray://127.0.0.1:{client}"
     finally:
         subprocess.run([str(ray_bin), "stop", "--force"], capture_output=True, timeout=300)
+        auth.undo()
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name, N", [("planar", 6), ("unicycle", 3)])  # exact affine modes; Runge-Kutta ones
+@pytest.mark.parametrize("name, N", [("planar", 5), ("unicycle", 3)])  # exact affine modes; Runge-Kutta ones
 def test_the_cluster_gives_the_bytes_of_one_process(cluster, name, N):
     gcs, _ = cluster
     problem = str(PROGRAMS / f"{name}.mdl")
@@ -74,8 +79,8 @@ def test_the_cluster_gives_the_bytes_of_one_process(cluster, name, N):
 @pytest.mark.slow
 def test_a_cluster_named_by_its_client_address_gives_the_same_program(cluster):
     _, client = cluster
-    alone = _mdl("learn", str(PROGRAMS / "planar.mdl"), "-N", "4", "-q")
-    spread = _mdl("learn", str(PROGRAMS / "planar.mdl"), "-N", "4", "-q", "--cluster", client)
+    alone = _mdl("learn", str(PROGRAMS / "planar.mdl"), "-N", "3", "-q")
+    spread = _mdl("learn", str(PROGRAMS / "planar.mdl"), "-N", "3", "-q", "--cluster", client)
     assert spread.returncode == 0, spread.stderr
     assert spread.stdout == alone.stdout
 

@@ -196,13 +196,15 @@ def test_a_reader_that_goes_away_leaves_the_code_of_the_work_done(tmp_path):
 # ---- every --help example runs as written ----------------------------------------------------
 def _examples() -> list[tuple[str, str]]:
     """(command, example line) of every command's --help, as a user would copy them."""
+    from click.testing import CliRunner
+
     from mdl.ui.cli import cli
 
     found = []
     for name in [None, *sorted(cli.commands)]:
         args = ["--help"] if name is None else [name, "--help"]
-        done = subprocess.run([sys.executable, "-m", "mdl", *args], capture_output=True, text=True)
-        block = done.stdout.split("Example:", 1)[1].split("\n\n", 1)[0] if "Example:" in done.stdout else ""
+        text = CliRunner().invoke(cli, args, prog_name="mdl").output  # the help as the command prints it
+        block = text.split("Example:", 1)[1].split("\n\n", 1)[0] if "Example:" in text else ""
         found += [(name or "mdl", line.split("  #")[0].strip()) for line in block.splitlines() if line.strip()]
     return found
 
@@ -217,7 +219,7 @@ def test_every_help_example_runs_as_written(tmp_path):
     assert {"mdl", "check", "fmt", "run", "learn", "robust", "graph", "refine"} <= commands  # each has one
     bin_dir = Path(sys.executable).parent  # where pip put the mdl script
     env = dict(os.environ, PATH=f"{bin_dir}{os.pathsep}{os.environ.get('PATH', '')}")
-    for command in sorted(commands):
+    def session(command: str) -> tuple[str, list[str], subprocess.CompletedProcess]:
         # A command's example lines are one session, in order (a line may use the file
         # the one before wrote), in a folder with a copy of programs/.
         lines = [line for c, line in examples if c == command]
@@ -227,8 +229,14 @@ def test_every_help_example_runs_as_written(tmp_path):
         shutil.copytree(PROGRAMS, work / "programs")
         done = subprocess.run(["bash", "-e", "-c", "\n".join(lines)], cwd=work, env=env, capture_output=True,
                               text=True)
-        assert done.returncode == 0, f"mdl {command} --help:\n" + "\n".join(lines) + f"\n{done.stderr}"
-        assert "Traceback" not in done.stderr
+        return command, lines, done
+
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(max_workers=os.cpu_count() or 2) as pool:  # the sessions are independent
+        for command, lines, done in pool.map(session, sorted(commands)):
+            assert done.returncode == 0, f"mdl {command} --help:\n" + "\n".join(lines) + f"\n{done.stderr}"
+            assert "Traceback" not in done.stderr
 
 
 @pytest.mark.slow  # fresh processes
