@@ -60,7 +60,10 @@ def test_budget_reasons():
     assert err.value.reason == "interrupted"
     with pytest.raises(Stopped) as err:
         Budget(1e-9).check()
-    assert err.value.reason == "time_limit" and "--time-limit" in err.value.message
+    assert err.value.reason == "time_limit" and err.value.message.endswith("ran out (time_limit)")  # the API's
+    with pytest.raises(Stopped) as err:
+        Budget(1e-9, label="--time-limit").check()
+    assert err.value.message == "the time limit of 1e-09 s ran out (--time-limit)"  # what set it, said
     for bad in (0, -1, math.nan, math.inf):
         with pytest.raises(mdl.UsageError):
             Budget(bad)

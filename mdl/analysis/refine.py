@@ -77,6 +77,13 @@ class RefineResult:
 
         return program_text(self.model, self, source or self.model.file, out, name)
 
+    def rerun(self, source: str | None = None) -> tuple[Trace, Model]:
+        """The refined text checked and run anew, as ``mdl run`` would run it: (its Trace,
+        its Model). Its cost must be ``cost`` (the command refuses to write it otherwise)."""
+        from .refine_text import rerun
+
+        return rerun(self.model, self, source or self.model.file)
+
     def to_dict(self) -> dict:
         """The record of ``mdl refine --json`` (schema in the README): plain, JSON-ready."""
         return plain({

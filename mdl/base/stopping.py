@@ -44,7 +44,7 @@ class Stopped(Exception):
 class Budget:
     """A wall-clock limit in seconds (None: none) and a Ctrl-C flag."""
 
-    def __init__(self, seconds: float | None = None, start: float | None = None):
+    def __init__(self, seconds: float | None = None, start: float | None = None, label: str = "time_limit"):
         if seconds is not None and not (math.isfinite(seconds) and seconds > 0):
             raise UsageError(f"the time limit must be a positive finite number of seconds, got {seconds!r}")
         self.seconds = seconds
@@ -54,6 +54,7 @@ class Budget:
         self.deadline = None if seconds is None else self.start + seconds
         self.interrupted = False
         self._watchdog: threading.Timer | None = None
+        self.label = label  # what set the limit, for the message: "--time-limit" on the command line
 
     def reason(self, reserve: float = 0.0) -> str | None:
         """Why work should stop now, or None; ``reserve`` seconds before the deadline
@@ -64,13 +65,19 @@ class Budget:
             return TIME_LIMIT
         return None
 
+    def why(self) -> str:
+        """What the stop is, said as a message (the interrupt, else the time limit)."""
+        if self.interrupted:
+            return "interrupted (Ctrl-C)"
+        return f"the time limit of {self.seconds:g} s ran out ({self.label})"
+
     def check(self, reserve: float = 0.0) -> None:
         reason = self.reason(reserve)
         if reason == INTERRUPTED:
             self.honoured()
-            raise Stopped(INTERRUPTED, "interrupted (Ctrl-C)")
+            raise Stopped(INTERRUPTED, self.why())
         if reason == TIME_LIMIT:
-            raise Stopped(TIME_LIMIT, f"the time limit of {self.seconds:g} s ran out (--time-limit)")
+            raise Stopped(TIME_LIMIT, self.why())
 
     def honoured(self) -> None:
         """The stop was seen: the work winds down itself, so no KeyboardInterrupt follows."""

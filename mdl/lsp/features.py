@@ -16,6 +16,7 @@ from lsprotocol import types
 
 from .. import MdlError, Problem, check, diagnose, format as format_module, parse
 from ..base.errors import Span
+from ..base.stopping import Budget
 from ..base.numbers import plain, short, vec
 from ..lang import ast
 from ..lang.recover import STATEMENT_KEYWORDS, statement_starts
@@ -368,7 +369,7 @@ def learn_problem(text: str, file: str, seconds: float = LEARN_SECONDS) -> dict:
     """Learn a document's optimal program through the public API (``Problem.learn``, its
     settings the file's) within ``seconds``; the record the lens and the command show."""
     try:
-        result = Problem(check(text, file=file)).learn(time_limit=seconds)
+        result = Problem(check(text, file=file)).learn(budget=Budget(seconds, label="the lens's limit"))
     except MdlError as err:
         return {"status": "error", "message": err.message}
     return plain({"status": result.status, "message": result.message, "cost": result.cost,  # JSON: no inf
@@ -380,7 +381,7 @@ def run_program(text: str, file: str, name: str, seconds: float = RUN_SECONDS) -
     within ``seconds`` of wall-clock time; the record the lens and the command show."""
     try:
         problem = Problem(check(text, file=file))  # text, never taken for a path
-        trace = problem.run(name, time_limit=seconds)
+        trace = problem.run(name, budget=Budget(seconds, label="the lens's limit"))
     except MdlError as err:
         return {"program": name, "status": "error", "message": err.message}
     return plain({"program": name, "status": trace.status, "message": trace.message, "cost": trace.cost,

@@ -18,7 +18,7 @@ from ..base.errors import MdlRuntimeError
 from ..base.numbers import dumps, plain
 from ..model.ir import Model, ModeModel, ProgramModel, SimSettings
 from .simulator import CAUSES, INTERRUPT, MAX_STEPS, NOOP, run_mode
-from ..base.stopping import INTERRUPTED, Budget
+from ..base.stopping import Budget
 from .system import CompiledSystem
 
 
@@ -195,9 +195,7 @@ class _Run:
 
 
 def _why(budget: Budget) -> str:
-    if budget.reason() == INTERRUPTED:
-        return "interrupted (Ctrl-C)"
-    return f"the time limit of {budget.seconds:g} s ran out (--time-limit)"
+    return budget.why()
 
 
 def _chi_message(cause: int, seg: Segment, k: int, budget: Budget | None = None) -> str:

@@ -83,7 +83,8 @@ def run_cmd(file, program_name, modes, x0, as_json, plot_file, allow_incomplete,
     problem, program = load_program(file, program_name, modes)
     check_outputs(problem, plot=plot_file)
     start = parse_x0(x0, problem.model.system.n)
-    trace = problem.run(program, start, budget=Budget(time_limit, start=STARTED) if time_limit else None)
+    budget = Budget(time_limit, start=STARTED, label="--time-limit") if time_limit else None
+    trace = problem.run(program, start, budget=budget)
     if as_json:
         click.echo(trace.to_json())
     else:
@@ -146,7 +147,7 @@ def learn_cmd(file, horizon, method, seed, max_states, time_limit, output, name,
     except UsageError as err:
         raise click.BadParameter(err.message, param_hint="--name") from None
     progress = None if quiet else report.Progress()
-    budget = Budget(time_limit, start=STARTED)
+    budget = Budget(time_limit, start=STARTED, label="--time-limit")
     settings = dict(horizon=horizon, method=method, seed=seed, max_states=max_states, budget=budget, cluster=cluster)
     try:
         with catch_sigint(budget):

@@ -51,15 +51,13 @@ def refine_cmd(file, program_name, modes, starts, free, seed, iterations, output
       mdl run refined.mdl
       mdl refine best.mdl --starts 3 --json --plot refine.png
     """
-    from ..analysis.refine_text import rerun
-
     compile_notices(not quiet)
     problem, program = load_program(file, program_name, modes)
     check_outputs(problem, output, plot_file)
     if output or not as_json:
         check_includable(file)
     result = problem.refine(program, starts=starts, free=free, seed=seed, iterations=iterations)
-    trace, checked = rerun(problem.model, result, file)
+    trace, checked = result.rerun(file)
     if not abs(trace.cost - result.cost) <= AGREE * (1.0 + abs(result.cost)):
         # The text must run to the cost it reports: a disagreement is a fault, and no file.
         click.echo(f"error: the refined text runs to cost {trace.cost!r}, the optimiser found {result.cost!r}; "
