@@ -11,7 +11,7 @@ import pytest
 
 import mdl
 from mdl.sim import simulator, straight
-from mdl.sim.constants import INTERRUPT, TIME_LIMIT
+from mdl.sim.constants import DIVERGED, INTERRUPT, TIME_LIMIT
 
 ROOT = Path(__file__).resolve().parent.parent
 MAZE = ROOT / "programs" / "continuous_maze.mdl"
@@ -111,3 +111,27 @@ def test_the_continuous_maze_reaches_the_goal_without_touching_a_wall():
     assert [m.key for m in r.program] == ["(north, go[3])", "(east, go[5])", "(south, go[2])", "(east, go[2])",
                                           "(north, go[8])", "(east, go[2])"]
     assert np.allclose(r.trace.final_state, [9.5, 9.5], atol=1e-9)
+
+
+@pytest.mark.parametrize("limits, cause", [("time_limit: 1.5", TIME_LIMIT), ("divergence: 3", DIVERGED)])
+def test_a_row_that_ends_in_chi_infinity_ends_as_the_compiled_core_ends_it(limits, cause):
+    # The walls' world with a short time limit (w at speed 2 reaches ran[3] exactly at the
+    # limit: a tie) or a small divergence bound: the closed form ends the rows its
+    # interrupt ends and leaves the others to the core's rules (when a run is seen to
+    # diverge, who wins a tie), so a mode ends as the core would end it, row by row.
+    text = WORLD.replace("simulate { max_step: 0.02 }", f"simulate {{ max_step: 0.02, {limits} }}")
+    problem = mdl.load(text, file="<world>")
+    sim = problem.model.simulate
+    X = np.random.default_rng(5).uniform(-2.5, 2.5, size=(40, 3))
+    ended = 0
+    for cm in problem.system.modes:
+        got = simulator.run_mode(cm, X, sim)
+        with np.errstate(all="ignore"):
+            core = simulator._run_continuous(cm, X, sim)
+        assert np.array_equal(got.cause, core["cause"]), cm.mode.key
+        gone = got.cause != INTERRUPT
+        ended += int((got.cause == cause).sum())
+        for key in ("x", "tau", "rate"):  # the core's own numbers where it decided
+            assert np.array_equal(getattr(got, key)[gone], core[key][gone], equal_nan=True), (cm.mode.key, key)
+        assert np.allclose(got.tau, core["tau"], rtol=0, atol=1e-9) and np.allclose(got.x, core["x"], atol=1e-9)
+    assert ended > 0  # the case is exercised

@@ -83,6 +83,14 @@ def run_mode(cm: CompiledMode, X0: np.ndarray, sim: SimSettings, budget=None) ->
     with np.errstate(all="ignore"):
         if cm.system.model.system.continuous and cm.straight is not None:
             out = straight.run(cm.straight, X0, sim.time_limit, sim.divergence)
+            rest = out["cause"] != INTERRUPT
+            if rest.any():
+                # The closed form ends the rows its interrupt ends; how a row ends in
+                # chi-infinity (when it is seen to diverge, a tie with the time limit) is
+                # the core's rule, written once there.
+                again = _run_continuous(cm, X0[rest], sim, budget)
+                for key, values in again.items():
+                    out[key][rest] = values
         elif cm.system.model.system.continuous:
             out = _run_continuous(cm, X0, sim, budget)
         else:
