@@ -58,6 +58,11 @@ def _expand(digest: str, model_and_sim, X: np.ndarray):
     model, sim = model_and_sim
     system = _COMPILED.get(digest)
     if system is None:
+        import numba
+
+        # One thread per worker: Ray runs a worker per CPU, and the core's threads on each
+        # would oversubscribe the node (the worker processes of one machine do the same).
+        numba.set_num_threads(1)
         system = _COMPILED[digest] = CompiledSystem(model)
     return expand_chunk(system, X, tuple(range(len(model.modes))), sim)
 
