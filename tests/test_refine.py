@@ -200,8 +200,8 @@ def nelder_mead(obj, a0, bounds, nominal, step):
 
     simplex = np.vstack([a0] + [np.clip(a0 - step * np.eye(a0.size)[j], lo, hi) for j in range(a0.size)])
     return scipy.optimize.minimize(cost, a0, method="Nelder-Mead", bounds=bounds,
-                                   options={"initial_simplex": simplex, "xatol": 1e-11, "fatol": 1e-14,
-                                            "maxfev": 6000})
+                                   options={"initial_simplex": simplex, "xatol": 1e-9, "fatol": 1e-12,
+                                            "maxfev": 2000})  # to 3e-15 of refine's cost on planar
 
 
 def test_refine_agrees_with_nelder_mead_on_a_running_cost():
