@@ -809,3 +809,35 @@ def test_a_pool_that_breaks_leaves_the_work_to_this_process(monkeypatch, caplog)
     assert "the worker processes stopped (a worker was killed)" in caplog.text
     assert (two.states, two.distinct, two.pairs, two.cost) == (one.states, one.distinct, one.pairs, one.cost)
     assert [m.key for m in two.program] == [m.key for m in one.program]
+
+
+def test_a_cluster_gets_every_batch_of_every_frontier():
+    # A stand-in for cluster.RayFarm that expands here and counts: every chunk of a large
+    # frontier goes to the cluster (once only the first chunk of each frontier did), and
+    # the graph is that of one process.
+    from mdl.learn import explorer
+
+    class Counting:
+        workers, pairs = 2, 0
+
+        def __init__(self, ex_model):
+            self.model = ex_model
+
+        def expand(self, parts):
+            for X in parts:
+                self.pairs += X.shape[0] * len(self.model.modes)
+                yield explorer.expand_chunk(system, X, tuple(range(len(self.model.modes))), self.model.simulate)
+
+        def close(self):
+            pass
+
+    model = shipped("planar")
+    alone = explorer.Explorer(model)
+    explorer.explore(alone, 7)
+    system = alone.system
+    farm = Counting(model)
+    spread = explorer.Explorer(model, system, farm=farm)
+    explorer.explore(spread, 7)
+    assert max(alone.stats.per_depth[:-1]) > 2 * explorer.CHUNK // len(model.modes)  # frontiers of 3+ chunks
+    assert farm.pairs == spread.stats.integrated == alone.stats.integrated
+    assert np.array_equal(spread.table.next[: alone.size], alone.table.next[: alone.size])

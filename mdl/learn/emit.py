@@ -14,6 +14,7 @@ import re
 from pathlib import Path
 
 from ..base.errors import UsageError
+from ..base.files import is_regular_or_new
 from ..base.numbers import short
 from ..lang import ast
 from ..lang.printer import format_module
@@ -45,7 +46,7 @@ def include_path(problem: str, out: str | None) -> str:
     """The problem's path as the file ``out`` will see it: relative to its folder, or
     absolute when ``out`` is None or not a regular file (``/dev/stdout``)."""
     target = Path(problem).resolve()
-    if out is None or not (os.path.isfile(out) or not os.path.exists(out)):
+    if out is None or not is_regular_or_new(out):
         return target.as_posix()
     return Path(os.path.relpath(target, Path(out).resolve().parent)).as_posix()
 

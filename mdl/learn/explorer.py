@@ -75,18 +75,17 @@ class TransitionTable:
     # next (int32: ids stay below 2^31, far past any table that fits), tau, cost, cause, rate.
     ROW_BYTES = 4 + 8 + 8 + 1 + 8  # per state and mode
 
-    FILL = (("next", UNKNOWN), ("tau", 0.0), ("cost", 0.0), ("cause", 0), ("rate", np.nan))  # a new state's row
+    # Each column, its type and what a new state's row holds (not expanded yet).
+    FILL = (("next", np.int32, UNKNOWN), ("tau", np.float64, 0.0), ("cost", np.float64, 0.0),
+            ("cause", np.int8, 0), ("rate", np.float64, np.nan))
 
     def __init__(self, modes: int, capacity: int = 1024):
         self.A = modes
         # Small at first when there are many modes: 1024 states x 10^4 modes is 340 MB.
         capacity = max(16, min(capacity, (1 << 22) // max(modes, 1)))
         check_table("the transition table", capacity * modes * self.ROW_BYTES)
-        self.next = np.full((capacity, modes), UNKNOWN, dtype=np.int32)
-        self.tau = np.zeros((capacity, modes))
-        self.cost = np.zeros((capacity, modes))
-        self.cause = np.zeros((capacity, modes), dtype=np.int8)
-        self.rate = np.full((capacity, modes), np.nan)
+        for name, dtype, fill in self.FILL:
+            setattr(self, name, np.full((capacity, modes), fill, dtype=dtype))
 
     def reserve(self, size: int) -> None:
         """Room for ``size`` states (doubling). The rows past the states are not filled:
@@ -99,7 +98,7 @@ class TransitionTable:
         if new * self.A * self.ROW_BYTES > limit("table_bytes"):
             new = size  # exactly what is needed, before refusing
         check_table(f"the transition table of {size} states x {self.A} modes", new * self.A * self.ROW_BYTES)
-        for name, _ in self.FILL:
+        for name, _, _ in self.FILL:
             old = getattr(self, name)
             grown = np.empty((new, self.A), dtype=old.dtype)
             grown[:cap] = old
@@ -107,7 +106,7 @@ class TransitionTable:
 
     def clear(self, rows: slice) -> None:
         """The rows of new states: not expanded yet."""
-        for name, fill in self.FILL:
+        for name, _, fill in self.FILL:
             getattr(self, name)[rows] = fill
 
 
@@ -142,6 +141,7 @@ class Explorer:
         self.terminal = np.empty(0)
         self.goal = np.empty(0, dtype=bool)
         self._pool: Processes | None = None
+        self._active = None  # where the frontier being expanded runs: _workers' choice
         self.farm = farm  # where frontiers are expanded when not here: cluster.RayFarm
         self.layers: list[np.ndarray] = []  # explore()'s finished layers
         self.frontier: np.ndarray | None = None  # the frontier it is expanding
@@ -179,7 +179,7 @@ class Explorer:
         affine = all(cm.affine is not None for cm in self.system.modes)
         step = max(1, (CHUNK if affine else CHUNK_RK) // self.A)
         chunks = [todo[i:i + step] for i in range(0, todo.size, step)]
-        pool = self._workers(todo.size * self.A)
+        self._active = self._workers(todo.size * self.A)
         done = 0
         if progress is not None:
             progress(0, todo.size)  # a depth begins
@@ -187,22 +187,22 @@ class Explorer:
             if budget is not None:
                 budget.check(self._reserve())
             t0 = time.perf_counter()
-            for part, exp in self._expansions(chunk, pool):
+            for part, exp in self._expansions(chunk):
                 self._store(part, exp)
                 done += part.size
                 if progress is not None:
                     progress(done, todo.size)
-            pool = self._pool
             self._last_chunk = time.perf_counter() - t0
 
-    def _expansions(self, chunk: np.ndarray, pool):
-        """(rows, Expansion) of a chunk: split between the worker processes, or here.
+    def _expansions(self, chunk: np.ndarray):
+        """(rows, Expansion) of a chunk: split between the workers in use, or here.
 
         Each row's result does not depend on the other rows of its batch, so splitting a
         frontier between processes changes nothing but the time. A pool that breaks (a
         worker that cannot start, e.g. from a script on stdin, or is killed) leaves the
         rest of the work to this process, with a notice.
         """
+        pool = self._active
         if pool is not None:
             parts = [c for c in np.array_split(chunk, self._nworkers) if c.size]
             finished = 0
@@ -215,6 +215,7 @@ class Explorer:
                 log.warning("the worker processes stopped (%s); the exploration goes on in this process",
                             err or type(err).__name__)
                 self.close()
+                self._active = None  # the rest of this frontier here too
                 chunk = np.concatenate(parts[finished:])
         yield chunk, expand_chunk(self.system, self.index.xs[chunk], tuple(range(self.A)), self.sim)
 

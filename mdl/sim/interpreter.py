@@ -133,7 +133,7 @@ class _Run:
         if k >= sim.max_switches:
             return self._stop("too_many_switches", f"more than {sim.max_switches} modes (simulate.max_switches); stopped")
         if budget is not None and budget.reason() is not None:
-            return self._stop("deadline", f"stopped before mode {k + 1}: {_why(budget)}")
+            return self._stop("deadline", f"stopped before mode {k + 1}: {budget.why()}")
         out = run_mode(self.system.mode(mode), self.x[None, :], sim, budget)
         self.ran.append(mode)
         c = int(out.cause[0])
@@ -194,13 +194,9 @@ class _Run:
                      tuple(map(float, x)), self.total, term, tuple(self._warnings()), tuple(self.ran))
 
 
-def _why(budget: Budget) -> str:
-    return budget.why()
-
-
 def _chi_message(cause: int, seg: Segment, k: int, budget: Budget | None = None) -> str:
     if CAUSES[cause] == "deadline":
-        return f"mode {k + 1} {seg.mode} was stopped at t = {seg.start_time + seg.duration:.6g}: {_why(budget)}"
+        return f"mode {k + 1} {seg.mode} was stopped at t = {seg.start_time + seg.duration:.6g}: {budget.why()}"
     what = {
         "time_limit": "its interrupt never fired within the time limit per mode (simulate.time_limit)",
         "diverged": "the state left the divergence bound (simulate.divergence)",
