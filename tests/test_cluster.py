@@ -143,3 +143,31 @@ def test_without_the_ray_extra_the_cluster_says_what_to_install(monkeypatch):
     monkeypatch.setitem(sys.modules, "ray", None)  # import ray fails, as without the extra
     with pytest.raises(mdl.MdlRuntimeError, match=r"needs the ray extra: pip install 'mdl\[ray\]'"):
         mdl.load(PROGRAMS / "planar.mdl").learn(horizon=2, cluster="ray")
+
+
+def test_a_client_connection_the_head_fails_to_start_is_tried_once_more():
+    # A busy head's client server can miss the start-up of a client's process once
+    # ("Initialization failure from server"); a second failure is the user's error to see.
+    from mdl.learn.cluster import _init
+
+    class Flaky:
+        def __init__(self, failures):
+            self.failures, self.calls = failures, []
+
+        def init(self, **options):
+            self.calls.append("init")
+            if self.calls.count("init") <= self.failures:
+                raise ConnectionAbortedError("Initialization failure from server:\n")
+
+        def shutdown(self):
+            self.calls.append("shutdown")
+
+    once = Flaky(1)
+    _init(once, "ray://127.0.0.1:10001")
+    assert once.calls == ["init", "shutdown", "init"]
+    twice = Flaky(2)
+    with pytest.raises(ConnectionAbortedError):
+        _init(twice, "ray://127.0.0.1:10001")
+    local = Flaky(1)  # a GCS address or a local cluster: Ray's own retries, none of ours
+    with pytest.raises(ConnectionAbortedError):
+        _init(local, None)

@@ -24,6 +24,7 @@ import hashlib
 import os
 import pickle
 import socket
+import time
 from urllib.parse import urlsplit
 
 import numpy as np
@@ -92,6 +93,21 @@ def _check_reachable(address: str) -> None:
         raise MdlRuntimeError(f"cannot reach the Ray cluster at {address}: {err.strerror or err}") from None
 
 
+def _init(ray, address: str | None) -> None:
+    """ray.init, once more for a client address: the cluster's client server starts a
+    process per client, and a busy head can miss its own start-up timeout once."""
+    options = dict(address=address, logging_level="ERROR", log_to_driver=False, include_dashboard=False)
+    if address is None or not address.startswith("ray://"):
+        ray.init(**options)
+        return
+    try:
+        ray.init(**options)
+    except ConnectionError:  # (ConnectionAbortedError: "Initialization failure from server")
+        ray.shutdown()  # whatever half of the first connection was made
+        time.sleep(1.0)
+        ray.init(**options)
+
+
 class RayFarm:
     """Expansion batches as Ray tasks (the interface of ``Explorer``'s worker pools)."""
 
@@ -106,7 +122,7 @@ class RayFarm:
             _check_reachable(target)
         try:
             if not ray.is_initialized():
-                ray.init(address=address, logging_level="ERROR", log_to_driver=False, include_dashboard=False)
+                _init(ray, address)
         except Exception as err:  # noqa: BLE001 - ray's own errors: connection, version, client
             raise MdlRuntimeError(f"cannot start or reach the Ray cluster{f' at {target}' if target else ''}: "
                                   f"{str(err).splitlines()[0] if str(err) else type(err).__name__}") from None
