@@ -1,19 +1,23 @@
-"""Exploration on a local Ray cluster of 1 and 2 workers against one process, and a written
-projection for longer horizons on many nodes, from the measured per-pair and per-state costs.
+"""Exploration and DP on a local Ray cluster of 1 and 2 workers against one process, and a
+written projection for longer horizons on many nodes, from the measured costs.
 
     python bench/bench_cluster.py              # planar, N = 7, 3 rounds
     python bench/bench_cluster.py -N 8 --rounds 1 --cores-per-node 32
 
-Each round explores the same problem in this process (``Explorer`` alone) and with the
-frontiers' batches as Ray tasks on a local cluster of W worker CPUs (``ray.init(num_cpus=W)``,
-started before timing; the workers' first load of the core is paid in a warm-up run). The
-graphs must be equal. The projection extrapolates the states per layer by the growth of the
-last two measured layers and prices each layer with:
+Each round explores the same problem and solves it by exact DP: in this process
+(``Explorer``, ``dp.solve``), with the states on W shards (``shards.ShardedExplorer``, what
+``--cluster`` runs), and with the frontiers' batches as tasks and the graph in this process
+(``cluster.RayFarm``, what ``--cluster`` runs for a problem that prunes), on a local cluster
+of W worker CPUs (``ray.init(num_cpus=W)``, started before timing; the workers' first load of
+the core is paid in a warm-up run). The graphs and the optimum must be equal. The projection
+extrapolates the states per layer by the growth of the last two measured layers and prices
+each layer with:
 
 - expansion: pairs x the measured seconds per pair of one core (spread over the cluster);
-- merge: new end states x the measured seconds per state (in the command's process today;
-  over the owners' shards when states are owned by the hash of their merge cell);
-- shuffle: each end state sent to its owner (n floats and a 16-byte key);
+- merge: new end states x the measured seconds per state, in one process (``RayFarm``) or
+  over the owners' shards;
+- shuffle: each end state sent to its owner (n floats, its n-integer cell and an 8-byte key);
+- the driver: 8 bytes per new state (its key, for its id), sorted;
 - memory: the measured bytes per state (transition table, states, cells).
 """
 
@@ -27,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 import mdl
+from mdl.learn.dp import solve
 from mdl.learn.explorer import Explorer, TransitionTable, explore
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -37,6 +42,25 @@ def timed_explore(model, N: int, farm=None) -> tuple[float, Explorer]:
     t0 = time.perf_counter()
     explore(ex, N)
     return time.perf_counter() - t0, ex
+
+
+def timed_shards(model, system, N: int) -> tuple[float, Explorer, float]:
+    from mdl.learn.shards import ShardedExplorer
+
+    t0 = time.perf_counter()
+    sx = ShardedExplorer(model, system, max_states=10**9)
+    sx.explore(N)
+    value = sx.solve(exactly=False).value
+    seconds = time.perf_counter() - t0
+    ex, _, _ = sx.gather()
+    return seconds, ex, value
+
+
+def solved(model, N: int, farm=None) -> tuple[float, Explorer, float]:
+    t0 = time.perf_counter()
+    ex = Explorer(model, farm=farm)
+    value = solve(ex, explore(ex, N)).value
+    return time.perf_counter() - t0, ex, value
 
 
 def same(a: Explorer, b: Explorer) -> bool:
@@ -56,20 +80,22 @@ def project(ex: Explorer, seconds: float, N: int, targets: list[int], nodes: lis
     out = [f"measured at N = {N}: {st.integrated:,} pairs, {per_pair * 1e6:.2f} us per pair (this process), "
            f"{per_state * 1e9:.0f} ns per merged end state, {bytes_state} B per state; layers grow "
            f"{growth:.2f}x per depth", "",
-           "| N | states | pairs (last layer) | shuffle per layer | memory | nodes | expansion | merge here | "
-           "merge sharded |", "|---|---|---|---|---|---|---|---|---|"]
+           "| N | states | pairs (last layer) | shuffle (last layer) | keys to the driver (last layer) | memory | "
+           "nodes | expansion | merge in one process | merge on the shards |", "|---|---|---|---|---|---|---|---|---|---|"]
     for target in targets:
         sizes = list(layers) + [layers[-1] * growth ** k for k in range(1, target - N + 1)]
         states = sum(sizes)
         pairs = sizes[-2] * A  # the last expanded layer
         total_pairs = sum(sizes[:-1]) * A
-        shuffle = pairs * (8 * n + 16)
+        shuffle = pairs * (16 * n + 8)
+        driver = sizes[-1] * 8
         for k in nodes:
             expand = total_pairs * per_pair * 2 / (k * cores)  # per_pair was on this machine's 2 cores
             here = total_pairs * per_state
             sharded = here / k
             out.append(f"| {target} | {states:,.0f} | {pairs:,.0f} | {shuffle / 2**30:.1f} GiB | "
-                       f"{states * bytes_state / 2**30:,.0f} GiB | {k} x {cores} cores | {expand:,.0f} s | "
+                       f"{driver / 2**30:.1f} GiB | {states * bytes_state / 2**30:,.0f} GiB | {k} x {cores} cores | "
+                       f"{expand:,.0f} s | "
                        f"{here:,.0f} s | {sharded:,.0f} s |")
     return out
 
@@ -85,25 +111,29 @@ def main() -> None:
 
     from mdl.learn.cluster import RayFarm
 
-    model = mdl.load(ROOT / args.problem).model
+    problem = mdl.load(ROOT / args.problem)
+    model, system = problem.model, problem.system
     timed_explore(model, 3)  # the core loaded here before timing
-    alone = [timed_explore(model, args.N) for _ in range(args.rounds)]
-    t_alone = statistics.median(t for t, _ in alone)
-    print(f"{Path(args.problem).name}, N = {args.N}, medians of {args.rounds}; machine: 2 cores")
-    print(f"one process: {t_alone:.2f} s exploring")
+    alone = [solved(model, args.N) for _ in range(args.rounds)]
+    t_alone = statistics.median(t for t, _, _ in alone)
+    print(f"{Path(args.problem).name}, N = {args.N}, explore + exact DP, medians of {args.rounds}; machine: 2 cores")
+    print(f"one process: {t_alone:.2f} s")
     for workers in (1, 2):
         ray.init(num_cpus=workers, include_dashboard=False, logging_level="ERROR", log_to_driver=False)
         try:
             farm = RayFarm(model, model.simulate)
-            timed_explore(model, 3, farm)  # the workers' first load of the core, not timed
-            runs = [timed_explore(model, args.N, farm) for _ in range(args.rounds)]
+            for way, run in (("states on shards", lambda: timed_shards(model, system, args.N)),
+                             ("batches as tasks", lambda: solved(model, args.N, farm))):
+                run()  # the workers' first load of the core, not timed
+                runs = [run() for _ in range(args.rounds)]
+                t = statistics.median(s for s, _, _ in runs)
+                print(f"Ray, {workers} worker{'s' * (workers > 1)}, {way}: {t:.2f} s ({t_alone / t:.2f}x one process); "
+                      f"same graph and optimum: {all(same(alone[0][1], ex) and v == alone[0][2] for _, ex, v in runs)}")
         finally:
             ray.shutdown()
-        t = statistics.median(s for s, _ in runs)
-        print(f"Ray, {workers} worker{'s' * (workers > 1)}: {t:.2f} s exploring ({t_alone / t:.2f}x one process); "
-              f"same graph: {all(same(alone[0][1], ex) for _, ex in runs)}")
     print()
-    print("\n".join(project(alone[0][1], t_alone, args.N, [11, 12], [8, 32], args.cores_per_node)))
+    t_explore = statistics.median(ex.stats.seconds["explore"] for _, ex, _ in alone)
+    print("\n".join(project(alone[0][1], t_explore, args.N, [11, 12], [8, 32], args.cores_per_node)))
 
 
 if __name__ == "__main__":

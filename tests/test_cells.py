@@ -46,3 +46,20 @@ def test_states_in_one_cell_are_one_state_and_the_first_is_kept():
     assert (index.xs[0] == X[0]).all()  # the first of its cell is the state kept
     again, more = index.insert(X[::-1])
     assert more == 0 and again.tolist() == ids.tolist()[::-1]
+
+
+def test_the_owner_of_a_cell_is_the_same_everywhere_and_spread_evenly():
+    from mdl.learn.cells import owners
+
+    # Fixed values: a cluster's driver and workers (other machines, other Python
+    # processes with other hash salts) must agree on every cell's shard.
+    keys = np.array([[0, 0], [1, -1], [123456789, -987654321]], dtype=np.int64)
+    assert owners(keys, 7).tolist() == [1, 2, 4]
+    rng = np.random.default_rng(5)
+    many = rng.integers(-10**6, 10**6, size=(80_000, 3))
+    for parts in (1, 2, 5, 32):
+        got = owners(many, parts)
+        assert got.min() >= 0 and got.max() < parts
+        counts = np.bincount(got, minlength=parts)
+        assert counts.min() > 0.9 * many.shape[0] / parts  # no shard holds much less than its share
+    assert owners(np.empty((0, 2), dtype=np.int64), 3).size == 0

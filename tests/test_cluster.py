@@ -3,6 +3,8 @@
 A real local cluster of two worker CPUs is started by ``ray start --head`` for the module,
 and the command line reaches it as a user would: through ``RAY_ADDRESS`` with
 ``--cluster ray``, and through its client address with ``--cluster ray://HOST:PORT``.
+The states live on two shards (learn/shards.py); a problem that prunes sends its batches
+as tasks (learn/cluster.py's RayFarm).
 """
 
 from __future__ import annotations
@@ -62,7 +64,7 @@ def cluster(tmp_path_factory):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name, N", [("planar", 5), ("unicycle", 3)])  # exact affine modes; Runge-Kutta ones
+@pytest.mark.parametrize("name, N", [("planar", 6), ("unicycle", 3)])  # exact affine modes; Runge-Kutta ones
 def test_the_cluster_gives_the_bytes_of_one_process(cluster, name, N):
     gcs, _ = cluster
     problem = str(PROGRAMS / f"{name}.mdl")
@@ -83,6 +85,81 @@ def test_a_cluster_named_by_its_client_address_gives_the_same_program(cluster):
     spread = _mdl("learn", str(PROGRAMS / "planar.mdl"), "-N", "3", "-q", "--cluster", client)
     assert spread.returncode == 0, spread.stderr
     assert spread.stdout == alone.stdout
+
+
+@pytest.mark.slow
+def test_a_graph_too_big_for_this_machine_is_solved_on_the_shards(cluster):
+    # The transition table may take 50 kB here: the graph of planar N = 5 (7808 states)
+    # is not gathered, and the shards' backward sweeps give the optimum and its program.
+    gcs, _ = cluster
+    problem = str(PROGRAMS / "planar.mdl")
+    alone = json.loads(_mdl("learn", problem, "-N", "5", "--method", "dp", "--json").stdout)
+    small = {"RAY_ADDRESS": gcs, "MDL_MAX_TABLE_BYTES": "50000"}
+    for method in ("dp", "q"):
+        done = _mdl("learn", problem, "-N", "5", "--method", method, "--json", "--cluster", "ray", env=small)
+        assert done.returncode == 0, done.stderr
+        spread = json.loads(done.stdout)
+        for key in ("program", "cost", "exact_cost", "learned_cost", "optimal", "states", "distinct_states",
+                    "pairs", "states_per_depth", "merges", "integrated"):
+            assert spread[key] == alone[key], key
+        assert spread["method"] == "dp"
+    assert "does not fit this machine for Q-learning" in spread["message"]
+    assert "exact DP on the cluster answered" in spread["message"]
+
+
+@pytest.mark.slow
+def test_a_shard_worker_lost_mid_layer_is_retried_without_losing_states(cluster, tmp_path):
+    import ray
+
+    from mdl.learn import shard_tasks
+    from mdl.learn.dp import solve
+    from mdl.learn.explorer import Explorer, explore
+    from mdl.learn.shards import ShardedExplorer
+
+    gcs, _ = cluster
+    model = mdl.load(PROGRAMS / "planar.mdl").model
+    one = Explorer(model)
+    layers = explore(one, 4)
+    best = solve(one, layers)
+    marker = str(tmp_path / "killed")
+
+    def merge(*args):  # the first merge anywhere kills its worker, as a lost node would
+        if not os.path.exists(marker):
+            open(marker, "w").close()
+            os._exit(1)
+        return shard_tasks.merge_task(*args)
+
+    ray.init(address=gcs, logging_level="ERROR", log_to_driver=False)
+    try:
+        sx = ShardedExplorer(model, one.system, max_states=10**6, tasks={"merge": merge})
+        assert sx.explore(4) is None
+        found = sx.solve(exactly=False)
+        ex, spread, V = sx.gather()
+    finally:
+        ray.shutdown()
+    assert os.path.exists(marker)  # a worker did die
+    assert (found.value, found.program) == (best.value, best.program)
+    assert ex.size == one.size and ex.stats.integrated == one.stats.integrated
+    assert np.array_equal(ex.index.xs[: one.size], one.index.xs[: one.size])
+    for name in ("next", "tau", "cost", "cause", "rate"):
+        assert np.array_equal(getattr(ex.table, name)[: one.size], getattr(one.table, name)[: one.size],
+                              equal_nan=name != "next" and name != "cause")
+    assert all(np.array_equal(a, b) for a, b in zip(spread.depth, layers.depth))
+    assert all(np.array_equal(a, b) for a, b in zip(V, best.V))
+
+
+@pytest.mark.slow
+def test_the_state_limit_on_a_cluster_keeps_the_best_program_of_the_layers_finished(cluster):
+    gcs, _ = cluster
+    done = _mdl("learn", str(PROGRAMS / "planar.mdl"), "-N", "6", "--method", "dp", "--json", "--max-states", "2000",
+                "--cluster", "ray", env={"RAY_ADDRESS": gcs})
+    record = json.loads(done.stdout)
+    assert record["stopped"] == "state_limit" and record["status"] == "incomplete"
+    assert len(record["states_per_depth"]) - 1 < 6 and record["program"] and np.isfinite(record["cost"])
+    depth = len(record["states_per_depth"]) - 1
+    alone = json.loads(_mdl("learn", str(PROGRAMS / "planar.mdl"), "-N", str(depth), "--method", "dp",
+                            "--json").stdout)
+    assert record["program"] == alone["program"] and record["exact_cost"] == alone["exact_cost"]
 
 
 def _kill_once(marker: str):

@@ -25,14 +25,35 @@ def cells(X: np.ndarray, tol: float) -> np.ndarray:
 
 
 @njit(nogil=True)
-def _slot(key: np.ndarray, mask: np.uint64) -> np.int64:
+def _hash(key: np.ndarray) -> np.uint64:
     h = np.uint64(0x9E3779B97F4A7C15)
     for v in key:
         h ^= np.uint64(v) + np.uint64(0x9E3779B97F4A7C15) + (h << np.uint64(6)) + (h >> np.uint64(2))
         h = (h ^ (h >> np.uint64(30))) * _MIX1
         h = (h ^ (h >> np.uint64(27))) * _MIX2
         h ^= h >> np.uint64(31)
-    return np.int64(h & mask)
+    return h
+
+
+@njit(nogil=True)
+def _slot(key: np.ndarray, mask: np.uint64) -> np.int64:
+    return np.int64(_hash(key) & mask)
+
+
+@njit(nogil=True)
+def _owners(keys: np.ndarray, parts: int, out: np.ndarray) -> None:
+    for i in range(keys.shape[0]):
+        # The high bits: the low ones choose the slot within the owner's own table.
+        out[i] = np.int64((_hash(keys[i]) >> np.uint64(32)) % np.uint64(parts))
+
+
+def owners(keys: np.ndarray, parts: int) -> np.ndarray:
+    """The owner, in 0..parts-1, of each cell of ``keys`` (B, n): the same on every
+    machine (a hash of the cell's integers, not Python's salted ``hash``)."""
+    out = np.empty(keys.shape[0], dtype=np.int64)
+    if keys.shape[0]:
+        _owners(np.ascontiguousarray(keys), parts, out)
+    return out
 
 
 @njit(nogil=True)
@@ -113,4 +134,4 @@ def _pow2(n: int) -> int:
     return 1 << max(4, int(n - 1).bit_length())
 
 
-__all__ = ["CellTable", "cells"]
+__all__ = ["CellTable", "cells", "owners"]

@@ -51,12 +51,10 @@ class ClusterFault(StateLimit):
         self.limit = self.reached = 0
 
 
-def _expand(digest: str, model_and_sim, X: np.ndarray):
-    """The Ray task: every mode from every row of X, by this worker's compiled model."""
+def compiled(digest: str, model):
+    """This worker's compiled form of the model with that digest, built on its first task."""
     from ..sim.system import CompiledSystem
-    from .expand import expand_chunk
 
-    model, sim = model_and_sim
     system = _COMPILED.get(digest)
     if system is None:
         import numba
@@ -65,7 +63,15 @@ def _expand(digest: str, model_and_sim, X: np.ndarray):
         # would oversubscribe the node (the worker processes of one machine do the same).
         numba.set_num_threads(1)
         system = _COMPILED[digest] = CompiledSystem(model)
-    return expand_chunk(system, X, tuple(range(len(model.modes))), sim)
+    return system
+
+
+def _expand(digest: str, model_and_sim, X: np.ndarray):
+    """The Ray task: every mode from every row of X, by this worker's compiled model."""
+    from .expand import expand_chunk
+
+    model, sim = model_and_sim
+    return expand_chunk(compiled(digest, model), X, tuple(range(len(model.modes))), sim)
 
 
 def parse_cluster(spec: str) -> str | None:
@@ -108,28 +114,49 @@ def _init(ray, address: str | None) -> None:
         ray.init(**options)
 
 
+def connect(address: str | None):
+    """The ``ray`` module, connected to the cluster (``parse_cluster``'s address), or a
+    one-line error: Ray missing, a cluster that cannot be reached or started."""
+    try:
+        import ray
+    except ImportError:
+        raise MdlRuntimeError("--cluster ray needs the ray extra: pip install 'mdl[ray]'") from None
+    target = address or os.environ.get("RAY_ADDRESS")
+    if target:
+        _check_reachable(target)
+    try:
+        if not ray.is_initialized():
+            _init(ray, address)
+    except Exception as err:  # noqa: BLE001 - ray's own errors: connection, version, client
+        raise MdlRuntimeError(f"cannot start or reach the Ray cluster{f' at {target}' if target else ''}: "
+                              f"{str(err).splitlines()[0] if str(err) else type(err).__name__}") from None
+    return ray
+
+
+def shipped(ray, model, sim) -> tuple[str, object]:
+    """(digest, object ref) of the checked model and its settings, put once in the
+    cluster's store: every task gets the reference, and a worker compiles by the digest."""
+    blob = pickle.dumps((model, sim))
+    return hashlib.sha256(blob).hexdigest(), ray.put((model, sim))
+
+
+def fault(ray, err) -> "ClusterFault":
+    """The ClusterFault of one of Ray's failures (None for any other error)."""
+    kinds = (ray.exceptions.WorkerCrashedError, ray.exceptions.NodeDiedError, ray.exceptions.OutOfMemoryError,
+             ray.exceptions.RaySystemError, ray.exceptions.ObjectLostError)
+    if not isinstance(err, kinds):
+        return None
+    return ClusterFault(f"the Ray cluster failed ({type(err).__name__}: "
+                        f"{str(err).splitlines()[0] if str(err) else 'no detail'}) after {RETRIES} retries of a task")
+
+
 class RayFarm:
     """Expansion batches as Ray tasks (the interface of ``Explorer``'s worker pools)."""
 
     def __init__(self, model, sim, address: str | None = None, task=None):
-        try:
-            import ray
-        except ImportError:
-            raise MdlRuntimeError("--cluster ray needs the ray extra: pip install 'mdl[ray]'") from None
-        self._ray = ray
-        target = address or os.environ.get("RAY_ADDRESS")
-        if target:
-            _check_reachable(target)
-        try:
-            if not ray.is_initialized():
-                _init(ray, address)
-        except Exception as err:  # noqa: BLE001 - ray's own errors: connection, version, client
-            raise MdlRuntimeError(f"cannot start or reach the Ray cluster{f' at {target}' if target else ''}: "
-                                  f"{str(err).splitlines()[0] if str(err) else type(err).__name__}") from None
+        ray = self._ray = connect(address)
         self.workers = max(1, int(ray.cluster_resources().get("CPU", 1)))
-        blob = pickle.dumps((model, sim))
-        self._digest = hashlib.sha256(blob).hexdigest()
-        self._model = ray.put((model, sim))
+        self._digest, self._model = shipped(ray, model, sim)
         self._task = ray.remote(max_retries=RETRIES, retry_exceptions=False)(task or _expand)
 
     def expand(self, parts: list[np.ndarray]):
@@ -138,12 +165,11 @@ class RayFarm:
         refs = [self._task.remote(self._digest, self._model, X) for X in parts]
         try:
             return ray.get(refs)
-        except (ray.exceptions.WorkerCrashedError, ray.exceptions.NodeDiedError,
-                ray.exceptions.OutOfMemoryError, ray.exceptions.RaySystemError,
-                ray.exceptions.ObjectLostError) as err:
-            raise ClusterFault(f"the Ray cluster failed ({type(err).__name__}: "
-                               f"{str(err).splitlines()[0] if str(err) else 'no detail'}) after {RETRIES} "
-                               "retries of a task") from None
+        except Exception as err:
+            failed = fault(ray, err)
+            if failed is None:
+                raise
+            raise failed from None
 
     def close(self) -> None:
         """Nothing to stop: the cluster outlives the learning (a local one ends with this process)."""

@@ -15,19 +15,31 @@ import numpy as np
 from .explorer import Explorer, Layers
 
 
-def discount_weights(ex: Explorer, xids: np.ndarray) -> np.ndarray:
-    """The weight of V_{k+1} after one mode from each of ``xids``: (len(xids), A)."""
-    w = ex.model.cost.weight(1, ex.table.tau[xids])
-    return np.broadcast_to(w, (xids.size, ex.A))
-
-
 def successor_values(ex: Explorer, xids: np.ndarray, V_next: np.ndarray) -> np.ndarray:
     """Q(x, s) = c + w V_{k+1}(x') for rows xids, with chi-infinity at inf."""
     nxt = ex.table.next[xids]
     v = np.where(nxt >= 0, V_next[np.maximum(nxt, 0)], np.inf)
+    return q_values(ex.model, ex.table.cost[xids], ex.table.tau[xids], v)
+
+
+def q_values(model, cost: np.ndarray, tau: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Q = c + w v from the rows' costs, durations and successor values v (inf for
+    chi-infinity), NaN read as inf: the one rule, wherever the rows live (cluster shards too)."""
+    w = np.broadcast_to(model.cost.weight(1, tau), cost.shape)
     with np.errstate(invalid="ignore", over="ignore"):
-        q = ex.table.cost[xids] + discount_weights(ex, xids) * v
+        q = cost + w * v
     return np.where(np.isnan(q), np.inf, q)
+
+
+def node_values(q: np.ndarray, terminal: np.ndarray, goal: np.ndarray, k: int, exactly: bool) -> np.ndarray:
+    """V_k of nodes from their Q rows: the best mode, or stopping (unless ``exactly``);
+    a goal node past the root ends its program."""
+    best = q.min(axis=1)
+    if not exactly:
+        best = np.minimum(best, terminal)
+    if k > 0:
+        best = np.where(goal, terminal, best)
+    return best
 
 
 @dataclass(frozen=True)
@@ -50,13 +62,7 @@ def solve(ex: Explorer, layers: Layers, exactly: bool = False) -> Solution:
         if xs.size == 0:
             continue
         q = successor_values(ex, xs, V[k + 1])
-        best = q.min(axis=1)
-        if not exactly:
-            best = np.minimum(best, ex.terminal[xs])
-        if k > 0:
-            at_goal = ex.goal[xs]
-            best = np.where(at_goal, ex.terminal[xs], best)
-        V[k][xs] = best
+        V[k][xs] = node_values(q, ex.terminal[xs], ex.goal[xs], k, exactly)
     program = read_program(ex, lambda k, x: successor_values(ex, np.array([x]), V[k + 1])[0], N, exactly)
     return Solution(float(V[0][ex.root]), program, tuple(V))
 
@@ -64,19 +70,27 @@ def solve(ex: Explorer, layers: Layers, exactly: bool = False) -> Solution:
 def read_program(ex: Explorer, q_of, N: int, exactly: bool) -> tuple[int, ...]:
     """Greedy program from the root: the lowest Q (first on ties), stopping when stopping
     is at least as good (or at a goal, or at depth N)."""
+    return walk(ex.root, q_of, lambda x: (ex.terminal[x], ex.goal[x], ex.table.next[x]), N, exactly)
+
+
+def walk(root: int, q_of, node_of, N: int, exactly: bool) -> tuple[int, ...]:
+    """``read_program`` over any store of the nodes: ``q_of(k, x)`` the Q row of state x
+    at depth k, ``node_of(x)`` its (terminal cost, goal flag, successor per mode); a
+    negative successor is chi-infinity, or not integrated (a stopped exploration)."""
     out: list[int] = []
-    x = ex.root
+    x = root
     for k in range(N):
-        if k > 0 and ex.goal[x]:
+        terminal, goal, nxt = node_of(x)
+        if k > 0 and goal:
             break
         q = np.asarray(q_of(k, x))
         a = int(np.argmin(q))
         if not np.isfinite(q[a]):
             break
-        if not exactly and ex.terminal[x] <= q[a]:
+        if not exactly and terminal <= q[a]:
             break
         out.append(a)
-        x = int(ex.table.next[x, a])
-        if x < 0:  # chi-infinity, or not integrated (a stopped exploration)
+        x = int(nxt[a])
+        if x < 0:
             break
     return tuple(out)

@@ -149,6 +149,27 @@ class Explorer:
         self.root = int(ids[0])
         self._grow()
 
+    @classmethod
+    def assembled(cls, model: Model, system: CompiledSystem, size: int, max_states: int, stats: Stats) -> "Explorer":
+        """An explorer of ``size`` states whose graph was built elsewhere (a cluster's
+        shards, learn/shards.py): its table has room for them, unexpanded; ``fill``
+        then gives the states."""
+        ex = cls(model, system, max_states)
+        ex.table.reserve(size)
+        ex.table.clear(slice(0, size))
+        ex.stats = stats
+        return ex
+
+    def fill(self, xs: np.ndarray, keys: np.ndarray, terminal: np.ndarray, goal: np.ndarray) -> None:
+        """The states of an ``assembled`` explorer by id, with their cells, terminal costs
+        and goal flags (the root, id 0, is already there)."""
+        self.index = StateIndex(self.model.system.n, self.model.learn.merge_tol, max(1024, xs.shape[0]))
+        _ids, fresh = self.index.cells.insert(np.ascontiguousarray(keys))
+        if fresh.size != xs.shape[0]:
+            raise MdlRuntimeError("the cluster's shards gave two states of one cell")
+        self.index._append(xs)
+        self.terminal, self.goal = terminal, goal
+
     @property
     def size(self) -> int:
         return self.index.size

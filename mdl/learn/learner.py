@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..base.errors import MdlRuntimeError, UsageError
+from ..base.limits import limit
 from ..base.numbers import dumps, plain
 from ..base.stopping import Budget, Stopped
 from ..model.ir import Model, ModeModel
@@ -21,7 +22,8 @@ from ..sim.interpreter import Trace, simulate
 from ..sim.system import CompiledSystem
 from . import emit
 from .dp import solve
-from .explorer import Explorer, Layers, StateLimit, Stats, explore, partial_layers
+from .explorer import Explorer, Layers, StateLimit, Stats, TransitionTable, explore, partial_layers
+from .found import Found, size_text, verdict
 from .progress import Tick
 from .qlearn import q_learn, q_program
 
@@ -144,19 +146,6 @@ class BoundPruner:
         return keep
 
 
-def _graph_cost(ex: Explorer, program: tuple[int, ...]) -> float:
-    """The cost of a program on the explored graph (cached transitions)."""
-    cost = ex.model.cost
-    x, total, t = ex.root, 0.0, 0.0
-    for k, a in enumerate(program):
-        total += cost.weight(k, t) * ex.table.cost[x, a]
-        t += ex.table.tau[x, a]
-        x = int(ex.table.next[x, a])
-        if x < 0:  # chi-infinity, or not integrated (a stopped exploration)
-            return float("inf")
-    return float(total + cost.weight(len(program), t) * ex.terminal[x])
-
-
 def learn(
     model: Model,
     horizon: int | None = None,
@@ -201,37 +190,86 @@ def learn(
     s = _settings(model.learn, horizon, method, seed, max_states)
     model = dataclasses.replace(model, learn=s)
     system = system if system is not None else CompiledSystem(model)
-    farm = None
-    if cluster is not None:
-        from .cluster import RayFarm, parse_cluster
+    report = progress or (lambda *a: None)
+    if cluster is not None and s.prune == "none":
+        g = _sharded(model, s, system, cluster, report, budget)
+    else:
+        farm = None
+        if cluster is not None:  # pruning needs the whole layer in one place: batches as tasks
+            from .cluster import RayFarm, parse_cluster
 
-        farm = RayFarm(model, model.simulate, parse_cluster(cluster))
-    ex = Explorer(model, system, s.max_states, farm=farm)
-    layers, qr, stop = _search(ex, s, progress or (lambda *a: None), _pruner(model, ex, s), budget)
-    N = s.horizon
-    t1 = time.perf_counter()
-    sol = None
-    if qr is None or not qr.stopped:
-        sol = solve(ex, layers, s.exactly)
-        ex.stats.seconds["dp"] = time.perf_counter() - t1
-    program_ids = q_program(ex, qr, N, s.exactly) if qr is not None else sol.program
+            farm = RayFarm(model, model.simulate, parse_cluster(cluster))
+        ex = Explorer(model, system, s.max_states, farm=farm)
+        layers, qr, stop = _search(ex, s, report, _pruner(model, ex, s), budget)
+        t1 = time.perf_counter()
+        sol = None
+        if qr is None or not qr.stopped:
+            sol = solve(ex, layers, s.exactly)
+            ex.stats.seconds["dp"] = time.perf_counter() - t1
+        g = Found.local(ex, layers, qr, stop, sol)
+    return _result(model, s, system, g)
+
+
+def _sharded(model: Model, s, system: CompiledSystem, cluster: str, report, budget) -> Found:
+    """Explore and solve with the states owned by shards on the cluster (learn/shards.py);
+    the graph is gathered here when it fits, for Q-learning and the graph's export."""
+    from .cluster import parse_cluster
+    from .dp import Solution
+    from .shards import ShardedExplorer
+
+    sx = ShardedExplorer(model, system, parse_cluster(cluster), s.max_states)
+
+    def explored(depth, size, integrated):
+        report("explore", 0, Tick("explore", 0, 0, depth, s.horizon, size, integrated, 0, sx.A))
+
+    stop = sx.explore(s.horizon, explored, budget)
+    best = sx.solve(s.exactly)
+    if sx.fits():
+        ex, layers, V = sx.gather()
+        sol = Solution(best.value, best.program, V)
+        qr = None
+        if s.method == "q" and stop is None:
+            t0 = time.perf_counter()
+            try:
+                qr = q_learn(ex, s.horizon, np.random.default_rng(s.seed), lambda done, nodes: report(
+                    "learn", done, Tick("learn", done, 0, 0, s.horizon, ex.size, ex.stats.integrated, nodes, ex.A)),
+                    budget)
+            finally:
+                ex.stats.seconds["learn"] = time.perf_counter() - t0
+            if qr.stopped:
+                stop = Stopped(qr.stopped, qr.message)
+        return Found.local(ex, layers, qr, stop, sol)
+    note = ""
+    if s.method == "q":
+        need = sx.size * sx.A * TransitionTable.ROW_BYTES
+        note = (f"the graph of {sx.size} states does not fit this machine for Q-learning ({size_text(need)} of "
+                f"transitions, above {size_text(limit('table_bytes'))}); exact DP on the cluster answered")
+    return Found(None, None, None, stop, Solution(best.value, best.program, ()), sx.size, sx.max_states, sx.stats,
+                  sum(sx.per_depth), sx.pairs(), sx.goal_reached(), sx.path_cost, note)
+
+
+def _result(model: Model, s, system: CompiledSystem, g: Found) -> LearnResult:
+    """The LearnResult of a search: the program run by the interpreter, the verdict."""
+    N, qr, sol, stop = s.horizon, g.qr, g.sol, g.stop
+    program_ids = q_program(g.ex, qr, N, s.exactly) if qr is not None else sol.program
     modes = tuple(model.modes[a] for a in program_ids)
     t2 = time.perf_counter()
     trace = simulate(model, modes, system=system)
-    ex.stats.seconds["verify"] = time.perf_counter() - t2
-    learned = _graph_cost(ex, program_ids)
+    g.stats.seconds["verify"] = time.perf_counter() - t2
+    learned = g.graph_cost(program_ids)
     exact = sol.value if sol is not None else float("nan")
     optimal = bool(np.isfinite(exact) and learned <= exact + 1e-9 * (1 + abs(exact))) or (
         not np.isfinite(exact) and not np.isfinite(learned) and sol is not None)
-    status, message = _verdict(model, ex, layers, qr, stop, optimal, exact)
+    status, message = verdict(model, g, optimal, exact)
     if stop is not None and qr is None:
         optimal = False  # only over the part explored
     return LearnResult(
-        status=status, message=message, method=s.method, horizon=N, seed=s.seed, program=modes, cost=trace.cost,
-        learned_cost=learned, exact_cost=exact, optimal=optimal, states=layers.nodes, distinct=ex.size,
-        pairs=_pairs(ex, layers), updates=qr.updates if qr else 0,
-        converged=(qr.converged if qr else True) and stop is None, stats=ex.stats, trace=trace,
-        stopped=stop.reason if stop is not None else None, explorer=ex, layers=layers, solution=sol,
+        status=status, message=message, method=s.method if g.ex is not None or s.method == "dp" else "dp",
+        horizon=N, seed=s.seed, program=modes, cost=trace.cost,
+        learned_cost=learned, exact_cost=exact, optimal=optimal, states=g.nodes, distinct=g.size,
+        pairs=g.pairs, updates=qr.updates if qr else 0,
+        converged=(qr.converged if qr else True) and stop is None, stats=g.stats, trace=trace,
+        stopped=stop.reason if stop is not None else None, explorer=g.ex, layers=g.layers, solution=sol,
         names=model.names,
     )
 
@@ -300,37 +338,3 @@ def _search(ex: Explorer, s, report, prune, budget):
     return layers, qr, stop
 
 
-def _verdict(model, ex, layers, qr, stop, optimal: bool, exact: float) -> tuple[str, str]:
-    """The status and the message of a learn result."""
-    N = model.learn.horizon
-    status, message = "ok", "optimal on the explored graph" if optimal else "not optimal on the explored graph"
-    if stop is not None:
-        done = len(layers.depth) - 1
-        why = stop.message
-        if type(stop) is StateLimit:  # (its subclasses say what they are in their message)
-            why = (f"more than {ex.max_states} distinct states (raise --max-states or learn.max_states, "
-                   "or lower the horizon)")
-        if qr is None:
-            return "incomplete", (f"stopped: {why}; exploration reached depth {done} of {N} with {ex.size} distinct "
-                                  "states; the program is the best over the part explored")
-        return "incomplete", f"stopped: {why}; the program is the greedy one under the Q values so far, not verified by DP"
-    if qr is not None and not qr.converged:
-        status, message = "incomplete", qr.message
-    elif qr is not None:
-        message = f"{qr.message}; {message}"
-    if model.cost.goal is not None and not any(bool(ex.goal[d].any()) for d in layers.depth[1:]):
-        # A declared goal that no program of at most N modes ends on is almost always a
-        # horizon too short or a goal walled in: say so rather than report a quiet "ok".
-        status = "incomplete"
-        message = (f"no program of at most {N} mode{'s' * (N != 1)} ends on the goal set (horizon too short, "
-                   f"or the goal cannot be reached); the program shown is the best that stops short of it"
-                   + ("" if qr is None or qr.converged else f"; {qr.message}"))
-    if not np.isfinite(exact):
-        status = "incomplete"
-        message = f"no program of at most {N} modes has a finite cost (a goal that cannot be reached?)"
-    return status, message
-
-
-def _pairs(ex: Explorer, layers: Layers) -> int:
-    """(node, mode) pairs that can be chosen: depth < N, not a goal node."""
-    return sum(int((~ex.goal[d] if k else np.ones(d.size, bool)).sum()) for k, d in enumerate(layers.depth[:-1])) * ex.A

@@ -1,0 +1,107 @@
+"""What a search found, wherever its graph lives, and what is said of it: the verdict.
+
+``Found`` holds the explorer and layers of this process (or none, when a cluster's graph
+did not fit here), the Q and DP results, why the search stopped, and the facts of the
+graph a ``LearnResult`` reports; ``verdict`` is its status and message.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .explorer import Explorer, Layers, StateLimit, Stats
+
+
+@dataclass(frozen=True)
+class Found:
+    """What learning found, wherever the graph lives: the explorer and layers of this
+    process (None when a cluster's graph did not fit here), the Q and DP results, why it
+    stopped, and the facts of the graph the report needs."""
+
+    ex: Explorer | None
+    layers: Layers | None
+    qr: object
+    stop: Exception | None
+    sol: object  # dp.Solution (value, program, V), or None
+    size: int
+    max_states: int
+    stats: Stats
+    nodes: int
+    pairs: int
+    goal_reached: bool
+    graph_cost: object  # program ids -> its cost on the graph
+    note: str = ""  # said first in the message
+
+    @classmethod
+    def local(cls, ex, layers, qr, stop, sol, note: str = "") -> "Found":
+        reached = any(bool(ex.goal[d].any()) for d in layers.depth[1:])
+        return cls(ex, layers, qr, stop, sol, ex.size, ex.max_states, ex.stats, layers.nodes, _pairs(ex, layers),
+                   reached, lambda program: _graph_cost(ex, program), note)
+
+
+def _graph_cost(ex: Explorer, program: tuple[int, ...]) -> float:
+    """The cost of a program on the explored graph (cached transitions)."""
+    cost = ex.model.cost
+    x, total, t = ex.root, 0.0, 0.0
+    for k, a in enumerate(program):
+        total += cost.weight(k, t) * ex.table.cost[x, a]
+        t += ex.table.tau[x, a]
+        x = int(ex.table.next[x, a])
+        if x < 0:  # chi-infinity, or not integrated (a stopped exploration)
+            return float("inf")
+    return float(total + cost.weight(len(program), t) * ex.terminal[x])
+
+
+def verdict(model, g: Found, optimal: bool, exact: float) -> tuple[str, str]:
+    """The status and the message of a learn result."""
+    status, message = _verdict_of(model, g, optimal, exact)
+    return status, f"{g.note}; {message}" if g.note else message
+
+
+def _verdict_of(model, g: Found, optimal: bool, exact: float) -> tuple[str, str]:
+    N = model.learn.horizon
+    qr, stop = g.qr, g.stop
+    status, message = "ok", "optimal on the explored graph" if optimal else "not optimal on the explored graph"
+    if stop is not None:
+        done = len(g.stats.per_depth) - 1
+        why = stop.message
+        if type(stop) is StateLimit:  # (its subclasses say what they are in their message)
+            why = (f"more than {g.max_states} distinct states (raise --max-states or learn.max_states, "
+                   "or lower the horizon)")
+        if qr is None:
+            return "incomplete", (f"stopped: {why}; exploration reached depth {done} of {N} with {g.size} distinct "
+                                  "states; the program is the best over the part explored")
+        return "incomplete", f"stopped: {why}; the program is the greedy one under the Q values so far, not verified by DP"
+    if qr is not None and not qr.converged:
+        status, message = "incomplete", qr.message
+    elif qr is not None:
+        message = f"{qr.message}; {message}"
+    if model.cost.goal is not None and not g.goal_reached:
+        # A declared goal that no program of at most N modes ends on is almost always a
+        # horizon too short or a goal walled in: say so rather than report a quiet "ok".
+        status = "incomplete"
+        message = (f"no program of at most {N} mode{'s' * (N != 1)} ends on the goal set (horizon too short, "
+                   f"or the goal cannot be reached); the program shown is the best that stops short of it"
+                   + ("" if qr is None or qr.converged else f"; {qr.message}"))
+    if not np.isfinite(exact):
+        status = "incomplete"
+        message = f"no program of at most {N} modes has a finite cost (a goal that cannot be reached?)"
+    return status, message
+
+
+def _pairs(ex: Explorer, layers: Layers) -> int:
+    """(node, mode) pairs that can be chosen: depth < N, not a goal node."""
+    return sum(int((~ex.goal[d] if k else np.ones(d.size, bool)).sum()) for k, d in enumerate(layers.depth[:-1])) * ex.A
+
+
+def size_text(nbytes: int) -> str:
+    """Bytes for people: GiB, MiB or KiB, whichever reads best."""
+    for unit, scale in (("GiB", 2**30), ("MiB", 2**20)):
+        if nbytes >= scale:
+            return f"{nbytes / scale:.{2 if unit == 'GiB' else 1}f} {unit}"
+    return f"{nbytes / 2**10:.1f} KiB"
+
+
+__all__ = ["Found", "size_text", "verdict"]
