@@ -149,6 +149,39 @@ def test_a_shard_worker_lost_mid_layer_is_retried_without_losing_states(cluster,
 
 
 @pytest.mark.slow
+def test_memory_exhausted_on_a_worker_keeps_the_layers_finished(cluster):
+    import ray
+
+    from mdl.learn import shard_tasks
+    from mdl.learn.cluster import ClusterFault
+    from mdl.learn.dp import solve
+    from mdl.learn.explorer import Explorer, explore
+    from mdl.learn.shards import ShardedExplorer
+
+    gcs, _ = cluster
+    model = mdl.load(PROGRAMS / "planar.mdl").model
+    one = Explorer(model)
+    best = solve(one, explore(one, 2))
+
+    def settle(digest, model_and_sim, merged, gids, *earlier):  # a node out of memory at layer 3
+        if len(earlier) == 3:
+            raise ray.exceptions.OutOfMemoryError("Task was killed due to the node running low on memory.")
+        return shard_tasks.settle_task(digest, model_and_sim, merged, gids, *earlier)
+
+    ray.init(address=gcs, logging_level="ERROR", log_to_driver=False)
+    try:
+        sx = ShardedExplorer(model, one.system, max_states=10**6, tasks={"settle": settle})
+        stop = sx.explore(5)
+        found = sx.solve(exactly=False)
+    finally:
+        ray.shutdown()
+    assert isinstance(stop, ClusterFault) and stop.reason == "cluster_fault"
+    assert "the Ray cluster failed (OutOfMemoryError: Task was killed due to the node running low" in str(stop)
+    assert sx.horizon == 2 and sx.stats.per_depth == one.stats.per_depth  # the layers before the fault, whole
+    assert (found.value, found.program) == (best.value, best.program)
+
+
+@pytest.mark.slow
 def test_the_state_limit_on_a_cluster_keeps_the_best_program_of_the_layers_finished(cluster):
     gcs, _ = cluster
     done = _mdl("learn", str(PROGRAMS / "planar.mdl"), "-N", "6", "--method", "dp", "--json", "--max-states", "2000",

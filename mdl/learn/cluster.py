@@ -23,6 +23,7 @@ from __future__ import annotations
 import hashlib
 import os
 import pickle
+import re
 import socket
 import time
 from urllib.parse import urlsplit
@@ -146,8 +147,10 @@ def fault(ray, err) -> "ClusterFault":
              ray.exceptions.RaySystemError, ray.exceptions.ObjectLostError)
     if not isinstance(err, kinds):
         return None
-    return ClusterFault(f"the Ray cluster failed ({type(err).__name__}: "
-                        f"{str(err).splitlines()[0] if str(err) else 'no detail'}) after {RETRIES} retries of a task")
+    cause = getattr(err, "cause", None) or err  # a task's own error: what it raised, not Ray's wrapper
+    detail = re.sub(r"\x1b\[[0-9;]*m", "", str(cause)).strip().splitlines()
+    return ClusterFault(f"the Ray cluster failed ({type(cause).__name__}: {detail[0] if detail else 'no detail'}) "
+                        f"after {RETRIES} retries of a task")
 
 
 class RayFarm:
