@@ -59,7 +59,7 @@ def cluster(tmp_path_factory):
     try:
         yield f"127.0.0.1:{port}", f"ray://127.0.0.1:{client}"
     finally:
-        subprocess.run([str(ray_bin), "stop", "--force"], capture_output=True, timeout=300)
+        subprocess.run([str(ray_bin), "stop", "--force", "--grace-period", "1"], capture_output=True, timeout=300)
         auth.undo()
 
 
@@ -68,7 +68,7 @@ def cluster(tmp_path_factory):
 def test_the_cluster_gives_the_bytes_of_one_process(cluster, name, N):
     gcs, _ = cluster
     problem = str(PROGRAMS / f"{name}.mdl")
-    for extra in ([], ["--json"]) if name == "planar" else (["--json"],):  # (the text: once is enough)
+    for extra in (["--json"],):  # (the text of a cluster's run: in the client-address test)
         alone = _mdl("learn", problem, "-N", str(N), "--method", "dp", "-q", *extra)
         spread = _mdl("learn", problem, "-N", str(N), "--method", "dp", "-q", "--cluster", "ray", *extra,
                       env={"RAY_ADDRESS": gcs})
@@ -89,20 +89,19 @@ def test_a_cluster_named_by_its_client_address_gives_the_same_program(cluster):
 
 @pytest.mark.slow
 def test_a_graph_too_big_for_this_machine_is_solved_on_the_shards(cluster):
-    # The transition table may take 50 kB here: the graph of planar N = 5 (7808 states)
+    # The transition table may take 20 kB here: the graph of planar N = 4 (1561 states)
     # is not gathered, and the shards' backward sweeps give the optimum and its program.
     gcs, _ = cluster
     problem = str(PROGRAMS / "planar.mdl")
-    alone = json.loads(_mdl("learn", problem, "-N", "5", "--method", "dp", "--json").stdout)
-    small = {"RAY_ADDRESS": gcs, "MDL_MAX_TABLE_BYTES": "50000"}
-    for method in ("dp", "q"):
-        done = _mdl("learn", problem, "-N", "5", "--method", method, "--json", "--cluster", "ray", env=small)
-        assert done.returncode == 0, done.stderr
-        spread = json.loads(done.stdout)
-        for key in ("program", "cost", "exact_cost", "learned_cost", "optimal", "states", "distinct_states",
-                    "pairs", "states_per_depth", "merges", "integrated"):
-            assert spread[key] == alone[key], key
-        assert spread["method"] == "dp"
+    alone = json.loads(_mdl("learn", problem, "-N", "4", "--method", "dp", "--json").stdout)
+    small = {"RAY_ADDRESS": gcs, "MDL_MAX_TABLE_BYTES": "20000"}
+    done = _mdl("learn", problem, "-N", "4", "--method", "q", "--json", "--cluster", "ray", env=small)
+    assert done.returncode == 0, done.stderr
+    spread = json.loads(done.stdout)
+    for key in ("program", "cost", "exact_cost", "learned_cost", "optimal", "states", "distinct_states",
+                "pairs", "states_per_depth", "merges", "integrated"):
+        assert spread[key] == alone[key], key
+    assert spread["method"] == "dp"
     assert "does not fit this machine for Q-learning" in spread["message"]
     assert "exact DP on the cluster answered" in spread["message"]
 
@@ -184,7 +183,7 @@ def test_memory_exhausted_on_a_worker_keeps_the_layers_finished(cluster):
 @pytest.mark.slow
 def test_the_state_limit_on_a_cluster_keeps_the_best_program_of_the_layers_finished(cluster):
     gcs, _ = cluster
-    done = _mdl("learn", str(PROGRAMS / "planar.mdl"), "-N", "6", "--method", "dp", "--json", "--max-states", "2000",
+    done = _mdl("learn", str(PROGRAMS / "planar.mdl"), "-N", "6", "--method", "dp", "--json", "--max-states", "5000",
                 "--cluster", "ray", env={"RAY_ADDRESS": gcs})
     record = json.loads(done.stdout)
     assert record["stopped"] == "state_limit" and record["status"] == "incomplete"

@@ -233,7 +233,7 @@ def _sharded(model: Model, s, system: CompiledSystem, cluster: str, report, budg
             try:
                 qr = q_learn(ex, s.horizon, np.random.default_rng(s.seed), lambda done, nodes: report(
                     "learn", done, Tick("learn", done, 0, 0, s.horizon, ex.size, ex.stats.integrated, nodes, ex.A)),
-                    budget)
+                    budget, layers.nodes)
             finally:
                 ex.stats.seconds["learn"] = time.perf_counter() - t0
             if qr.stopped:
@@ -323,7 +323,8 @@ def _search(ex: Explorer, s, report, prune, budget):
         layers: Layers = explore(ex, s.horizon, explored, prune, budget)
         if s.method == "q":
             rng = np.random.default_rng(s.seed)
-            qr = q_learn(ex, s.horizon, rng, learned, budget)
+            # A pruned layer leaves states the draws still reach: no bound on the nodes then.
+            qr = q_learn(ex, s.horizon, rng, learned, budget, layers.nodes if prune is None else None)
             ex.stats.seconds["learn"] = qr.seconds
     except (Stopped, StateLimit) as err:
         # Exploration was cut short: the best program is the exact optimum over the part

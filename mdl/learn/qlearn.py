@@ -105,8 +105,9 @@ class QResult:
 class _Nodes:
     """(distinct state, depth) nodes with a dense lookup table and growing Q rows."""
 
-    def __init__(self, N: int, A: int, init: float):
+    def __init__(self, N: int, A: int, init: float, most: int | None = None):
         self.N, self.A, self.init = N, A, init
+        self.most = most  # no more nodes than this (the layered graph's), when known
         check_table(f"the node lookup of 1024 states x {N + 1} depths", 1024 * (N + 1) * 8)
         self.lookup = np.full((1024, N + 1), -1, dtype=np.int64)
         self.xid = np.empty(1024, dtype=np.int64)
@@ -117,9 +118,11 @@ class _Nodes:
 
     def _reserve_nodes(self, need: int) -> None:
         cap = self.xid.size
+        if self.most is not None:
+            need = min(need, self.most)
         if need <= cap:
             return
-        new = max(need, 2 * cap)
+        new = max(need, 2 * cap) if self.most is None else max(need, min(2 * cap, self.most))
         check_table(f"the Q-table of {need} nodes x {self.A} modes", new * self.A * 16)
         self.xid = np.concatenate([self.xid, np.empty(new - cap, dtype=np.int64)])
         self.depth = np.concatenate([self.depth, np.empty(new - cap, dtype=np.int64)])
@@ -153,6 +156,28 @@ class _Nodes:
         return self.lookup[xids, depth], new
 
 
+class _Pool:
+    """The eligible node ids, in order of arrival, in a buffer that doubles: joining the
+    whole pool to each round's new nodes copied millions of ids per round."""
+
+    def __init__(self, first: np.ndarray):
+        self._buf = np.array(first, dtype=np.int64)
+        self._size = self._buf.size
+
+    @property
+    def ids(self) -> np.ndarray:
+        return self._buf[: self._size]
+
+    def add(self, new: np.ndarray) -> None:
+        need = self._size + new.size
+        if need > self._buf.size:
+            grown = np.empty(max(need, 2 * self._buf.size), dtype=np.int64)
+            grown[: self._size] = self._buf[: self._size]
+            self._buf = grown
+        self._buf[self._size:need] = new
+        self._size = need
+
+
 def _schedule(alpha: str) -> tuple[int, float]:
     if alpha == "1/k":
         return 1, 1.0
@@ -170,8 +195,11 @@ def _init_value(init: str) -> float:
 
 
 def q_learn(ex: Explorer, horizon: int, rng: np.random.Generator, progress=None,
-            budget: Budget | None = None) -> QResult:
+            budget: Budget | None = None, nodes_at_most: int | None = None) -> QResult:
     """The paper's learning loop on a (possibly partly) explored machine.
+
+    ``nodes_at_most``: the nodes of the layered graph when it is explored to the horizon
+    (no draw can reach more), so that the Q-table is sized once rather than grown.
 
     ``budget`` is checked before every round (a round is at most 2^20 updates in compiled
     code, well under a second); when it says stop, the Q-table so far is returned with
@@ -180,11 +208,11 @@ def q_learn(ex: Explorer, horizon: int, rng: np.random.Generator, progress=None,
     t0 = time.perf_counter()
     s = ex.model.learn
     N, A = horizon, ex.A
-    nodes = _Nodes(N, A, _init_value(s.init))
+    nodes = _Nodes(N, A, _init_value(s.init), nodes_at_most)
     schedule, alpha0 = _schedule(s.alpha)
     gamma, by_time = ex.model.cost.discount, ex.model.cost.discount_by == "time"
     root, _ = nodes.get_or_add(np.array([ex.root]), np.array([0]), ex.size)
-    eligible = [root]  # node ids with depth < N that are not goal nodes
+    eligible = _Pool(root)  # node ids with depth < N that are not goal nodes, in order of arrival
     updates, rounds = 0, 0
     snapshot = None
     since_check = 0
@@ -201,8 +229,7 @@ def q_learn(ex: Explorer, horizon: int, rng: np.random.Generator, progress=None,
             except Stopped as stop:
                 stopped, message = stop.reason, f"{stop.message} after {updates} updates"
                 break
-        pool = np.concatenate(eligible) if len(eligible) > 1 else eligible[0]
-        eligible = [pool]
+        pool = eligible.ids
         pairs = pool.size * A
         interval = s.interval or max(4 * pairs, 2000)
         limit = allowed or max(200 * pairs, 200_000)
@@ -225,7 +252,7 @@ def q_learn(ex: Explorer, horizon: int, rng: np.random.Generator, progress=None,
         fresh = _apply(nodes, ex, pick, acts, N, gamma, by_time, schedule, alpha0, s.exactly)
         last_round = time.perf_counter() - round_start
         if fresh.size:
-            eligible.append(fresh)
+            eligible.add(fresh)
         updates += R
         since_check += R
         rounds += 1
@@ -233,7 +260,7 @@ def q_learn(ex: Explorer, horizon: int, rng: np.random.Generator, progress=None,
             progress(updates, nodes.count)
         if since_check >= interval:
             since_check = 0
-            converged, visited_all, snapshot = _stationary(nodes, np.concatenate(eligible), snapshot, s.epsilon)
+            converged, visited_all, snapshot = _stationary(nodes, eligible.ids, snapshot, s.epsilon)
             if converged:
                 message = f"Q stationary over {interval} updates (max change < {s.epsilon:g}), every pair visited"
                 break
