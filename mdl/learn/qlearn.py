@@ -32,50 +32,77 @@ _weight = njit(inline="always")(discount_weight)
 BIG = 1e300  # the pessimistic initial value: above any finite cost
 
 
+# A pair's columns in ``_Nodes.P``: its visits, then what its first draw looked up and
+# keeps (the cost and discount weight of its transition, its successor node: UNSET before
+# the first draw, CHI_NODE for chi-infinity), so that later draws read one cache line
+# where they read five (the node's state and depth, the transition, the node lookup).
+VISITS, COST, WEIGHT, SUCC = range(4)
+UNSET, CHI_NODE = -2.0, -1.0
+# A node's columns in ``_Nodes.V``: the terminal cost of its state, and whether reaching it
+# ends the program (depth N or the goal), so that the value of a successor is V[t, 0].
+TERMINAL, ENDS = range(2)
+
+
 @njit(nogil=True)
-def _round(pick, acts, node_xid, node_depth, lookup, count, Q, visits, init, nxt, cost, tau, terminal, goal, N,
+def _round(pick, acts, node_xid, node_depth, V, lookup, count, Q, P, init, nxt, cost, tau, terminal, goal, N,
            gamma, by_time, schedule, alpha0, exactly, fresh):
     """One round of draws, in order: successor lookup (adding unseen (state, depth) nodes
     with Q = init), then the update law of §2.2.  Returns (node count, eligible new nodes
-    written to ``fresh``).  The arrays must have room for every new node."""
+    written to ``fresh``).  The arrays must have room for every new node.  Visits are
+    counted in floats: exact to 2^53, and 1 / visits is the same number as from an int."""
     A = Q.shape[1]
     n_fresh = 0
     for i in range(pick.size):
         s, a = pick[i], acts[i]
-        x, k = node_xid[s], node_depth[s]
-        nx = nxt[x, a]
-        if nx < 0:
+        t = P[s, a, SUCC]
+        if t == UNSET:  # the pair's first draw: look up its successor once
+            x, k = node_xid[s], node_depth[s]
+            nx = nxt[x, a]
+            if nx == UNKNOWN:  # not integrated (q_learn integrates every draw first): not kept
+                t = CHI_NODE
+            elif nx < 0:
+                t = P[s, a, SUCC] = CHI_NODE
+            else:
+                u = lookup[nx, k + 1]
+                if u < 0:
+                    u = count
+                    count += 1
+                    node_xid[u] = nx
+                    node_depth[u] = k + 1
+                    lookup[nx, k + 1] = u
+                    for b in range(A):
+                        Q[u, b] = init
+                        P[u, b, VISITS] = 0.0
+                        P[u, b, SUCC] = UNSET
+                    ends = k + 1 >= N or goal[nx]
+                    V[u, TERMINAL] = terminal[nx]
+                    V[u, ENDS] = 1.0 if ends else 0.0
+                    if not ends:
+                        fresh[n_fresh] = u
+                        n_fresh += 1
+                P[s, a, COST] = cost[x, a]
+                # The duration is read only when it matters: this loop is bound by memory access.
+                P[s, a, WEIGHT] = _weight(gamma, by_time, 1, tau[x, a] if by_time else 0.0)
+                t = P[s, a, SUCC] = float(u)
+        if t < 0:
             target = np.inf
         else:
-            t = lookup[nx, k + 1]
-            if t < 0:
-                t = count
-                count += 1
-                node_xid[t] = nx
-                node_depth[t] = k + 1
-                lookup[nx, k + 1] = t
-                for b in range(A):
-                    Q[t, b] = init
-                    visits[t, b] = 0
-                if k + 1 < N and not goal[nx]:
-                    fresh[n_fresh] = t
-                    n_fresh += 1
-            if k + 1 >= N or goal[nx]:
-                v = terminal[nx]
+            u = int(t)
+            if V[u, ENDS] != 0.0:
+                v = V[u, TERMINAL]
             else:
-                v = np.inf if exactly else terminal[nx]
+                v = np.inf if exactly else V[u, TERMINAL]
                 for b in range(A):
-                    v = min(v, Q[t, b])
-            # The duration is read only when it matters: this loop is bound by memory access.
-            w = _weight(gamma, by_time, 1, tau[x, a] if by_time else 0.0)
-            target = cost[x, a] + w * v
-        visits[s, a] += 1
+                    v = min(v, Q[u, b])
+            target = P[s, a, COST] + P[s, a, WEIGHT] * v
+        visits = P[s, a, VISITS] + 1.0
+        P[s, a, VISITS] = visits
         if schedule == 0:
             alpha = alpha0
         elif schedule == 1:
-            alpha = 1.0 / visits[s, a]
+            alpha = 1.0 / visits
         else:
-            alpha = 1.0 / np.sqrt(visits[s, a])
+            alpha = 1.0 / np.sqrt(visits)
         old = Q[s, a]
         if np.isinf(target) or alpha == 1.0:
             new = target
@@ -105,16 +132,27 @@ class QResult:
 class _Nodes:
     """(distinct state, depth) nodes with a dense lookup table and growing Q rows."""
 
+    PAIR_BYTES = 8 + 4 * 8  # Q, and P's visits, cost, weight and successor
+
     def __init__(self, N: int, A: int, init: float, most: int | None = None):
         self.N, self.A, self.init = N, A, init
         self.most = most  # no more nodes than this (the layered graph's), when known
         check_table(f"the node lookup of 1024 states x {N + 1} depths", 1024 * (N + 1) * 8)
         self.lookup = np.full((1024, N + 1), -1, dtype=np.int64)
-        self.xid = np.empty(1024, dtype=np.int64)
-        self.depth = np.empty(1024, dtype=np.int64)
-        self.Q = np.full((1024, A), init)
-        self.visits = np.zeros((1024, A), dtype=np.int64)
+        # Room for every node at once when their number is known: np.empty takes no memory
+        # until a row is written, and nothing is copied as the table fills.
+        cap = 1024 if most is None else max(1, most)
+        check_table(f"the Q-table of {cap} nodes x {A} modes", cap * (A * self.PAIR_BYTES + 32))
+        self.xid = np.empty(cap, dtype=np.int64)
+        self.depth = np.empty(cap, dtype=np.int64)
+        self.V = np.empty((cap, 2))
+        self.Q = np.empty((cap, A))  # a node's rows are set when it is added
+        self.P = np.empty((cap, A, 4))
         self.count = 0
+
+    @property
+    def visits(self) -> np.ndarray:
+        return self.P[:, :, VISITS]
 
     def _reserve_nodes(self, need: int) -> None:
         cap = self.xid.size
@@ -123,11 +161,12 @@ class _Nodes:
         if need <= cap:
             return
         new = max(need, 2 * cap) if self.most is None else max(need, min(2 * cap, self.most))
-        check_table(f"the Q-table of {need} nodes x {self.A} modes", new * self.A * 16)
-        self.xid = np.concatenate([self.xid, np.empty(new - cap, dtype=np.int64)])
-        self.depth = np.concatenate([self.depth, np.empty(new - cap, dtype=np.int64)])
-        self.Q = np.concatenate([self.Q, np.full((new - cap, self.A), self.init)])
-        self.visits = np.concatenate([self.visits, np.zeros((new - cap, self.A), dtype=np.int64)])
+        check_table(f"the Q-table of {need} nodes x {self.A} modes", new * (self.A * self.PAIR_BYTES + 32))
+        for name in ("xid", "depth", "V", "Q", "P"):
+            old = getattr(self, name)
+            grown = np.empty((new,) + old.shape[1:], dtype=old.dtype)  # rows are set as nodes are added
+            grown[:cap] = old
+            setattr(self, name, grown)
 
     def _reserve_states(self, S: int) -> None:
         if S > self.lookup.shape[0]:
@@ -151,6 +190,8 @@ class _Nodes:
         new = np.arange(self.count, self.count + keys.size)
         self._reserve_nodes(self.count + keys.size)
         self.xid[new], self.depth[new] = px, pd
+        self.Q[new], self.P[new, :, VISITS], self.P[new, :, SUCC] = self.init, 0.0, UNSET
+        self.V[new] = np.nan  # (read only for a successor, which _round adds itself)
         self.lookup[px, pd] = new
         self.count += keys.size
         return self.lookup[xids, depth], new
@@ -198,8 +239,9 @@ def q_learn(ex: Explorer, horizon: int, rng: np.random.Generator, progress=None,
             budget: Budget | None = None, nodes_at_most: int | None = None) -> QResult:
     """The paper's learning loop on a (possibly partly) explored machine.
 
-    ``nodes_at_most``: the nodes of the layered graph when it is explored to the horizon
-    (no draw can reach more), so that the Q-table is sized once rather than grown.
+    ``nodes_at_most``: the nodes of the layered graph when it is explored to the horizon:
+    no draw can reach more nodes, or a pair not integrated yet, so the Q-table is sized
+    once rather than grown, and the draws are not looked over for pairs to integrate.
 
     ``budget`` is checked before every round (a round is at most 2^20 updates in compiled
     code, well under a second); when it says stop, the Q-table so far is returned with
@@ -237,8 +279,7 @@ def q_learn(ex: Explorer, horizon: int, rng: np.random.Generator, progress=None,
         if allowed:
             R = min(R, limit - updates)  # a round must not overrun a budget given in the file
         pick, acts = _draw(nodes, pool, R, A, rng, biased, s.confidence)
-        xid = nodes.xid[pick]
-        if (ex.table.next[xid, acts] == UNKNOWN).any():
+        if nodes_at_most is None and (ex.table.next[nodes.xid[pick], acts] == UNKNOWN).any():
             # Integrate every known state not yet expanded in one batched call, not only
             # the drawn ones: the cache fills ahead, while the known set still grows by
             # draws alone, as in the paper's loop.
@@ -294,7 +335,7 @@ def _apply(nodes: _Nodes, ex: Explorer, pick, acts, N, gamma, by_time, schedule,
     nodes._reserve_nodes(nodes.count + R)
     fresh = np.empty(R, dtype=np.int64)
     nodes.count, n_fresh = _round(
-        pick, acts, nodes.xid, nodes.depth, nodes.lookup, nodes.count, nodes.Q, nodes.visits, nodes.init,
+        pick, acts, nodes.xid, nodes.depth, nodes.V, nodes.lookup, nodes.count, nodes.Q, nodes.P, nodes.init,
         ex.table.next, ex.table.cost, ex.table.tau, ex.terminal, ex.goal, N, gamma, by_time,
         schedule, alpha0, exactly, fresh,
     )
