@@ -150,6 +150,18 @@ class _Lowering:
         b.ret_void()
 
 
+class Helpers(dict):
+    """The addresses of the obstacle and grid helpers (geometry.py), loaded when a tape
+    first calls one: loading their compiled code from numba's cache is a quarter of a
+    second of every command's start, and most problems have no walls or grids."""
+
+    def __missing__(self, name: str) -> int:
+        from .geometry import helper_addresses
+
+        self.update(helper_addresses())
+        return self[name]
+
+
 def compile_tapes(tapes: list[tuple[tuple, ...]], helpers: dict[str, int]) -> Machine:
     """Machine code for each tape: a ``Machine`` with the function addresses, in order.
 
@@ -192,4 +204,4 @@ def unique(codes: list[Code]) -> tuple[list[tuple[tuple, ...]], list[int]]:
     return tapes, index
 
 
-__all__ = ["Machine", "compile_tapes", "unique"]
+__all__ = ["Helpers", "Machine", "compile_tapes", "unique"]

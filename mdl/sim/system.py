@@ -270,15 +270,13 @@ class CompiledSystem:
         The distinct tapes are compiled once (per process, by native.compile_tapes); each
         mode gets the addresses of its three functions and its constant vectors.
         """
-        from .geometry import helper_addresses
-
         todo = [cm for cm in list(self.modes) + list(extra) if cm._native is None]
         todo = list({id(cm): cm for cm in todo}.values())
         if not todo:
             return
         codes = [c for cm in todo for c in cm.codes()]
         tapes, index = native.unique(codes)
-        machine = native.compile_tapes(tapes, helper_addresses())
+        machine = native.compile_tapes(tapes, native.Helpers())
         self._machines.append(machine)  # the code lives while this system does
         addresses = machine.addresses
         for i, cm in enumerate(todo):
