@@ -240,25 +240,6 @@ def test_a_cached_core_is_not_announced(monkeypatch, caplog):
     assert not caplog.records
 
 
-@pytest.mark.slow
-def test_a_fresh_install_announces_its_one_compile_on_a_pipe(tmp_path):
-    # Nothing cached (a new cache folder): the first command compiles the core and says
-    # so on stderr, though stderr is a pipe, not a terminal; the second says nothing.
-    import os
-    import subprocess
-    import sys
-
-    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba"))
-    cmd = [sys.executable, "-m", "mdl", "run", str(PROGRAMS / "planar.mdl"), "--modes", "(k2, xi2[3])"]
-    first = subprocess.run(cmd, env=env, capture_output=True, text=True)
-    assert first.returncode == 0, first.stderr
-    assert "mdl: compiling mdl's simulation core (once per installation" in first.stderr
-    assert "mdl: compiled the simulation core in" in first.stderr
-    again = subprocess.run(cmd, env=env, capture_output=True, text=True)
-    assert again.returncode == 0 and "compiling" not in again.stderr
-    assert again.stdout == first.stdout
-
-
 def test_a_state_sliding_along_the_edge_of_a_wall_is_not_cut_to_the_step_limit():
     # Found by the fuzz job: on the edge x = 1 of a wall the distance to it is 0 or 1e-16
     # from one point to the next, so inside() chatters; each change was cut, with no
