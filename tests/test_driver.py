@@ -19,12 +19,13 @@ import logging
 import math
 from pathlib import Path
 
+import numba
 import numpy as np
 import pytest
 import scipy.integrate
 
 import mdl
-from mdl.sim import core, driver, native, tableau
+from mdl.sim import core, driver, flows, native, tableau
 from mdl.sim.simulator import CAUSES, run_mode
 from mdl.sim.system import CompiledSystem
 
@@ -284,3 +285,41 @@ simulate { time_limit: 0.5 }
     assert out.tau[0] == pytest.approx(0.5)
     path = mdl.load(text).run("(north, never)").segments[0]
     assert path.cause == "time_limit"
+
+
+@numba.njit
+def _eigen_both(Y, S, lam, VT, VinvT, P, fast, slow):
+    # The real path of the affine flow and the complex one, at every (row of Y, s).
+    n = lam.size
+    for r in range(Y.shape[0]):
+        flows.eigen_advance_real(Y[r], S[r], lam, VT, VinvT, P, n, fast[r])
+        flows.eigen_advance(Y[r], S[r], lam, VT, VinvT, P[:, 0], n, slow[r])
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 4])
+def test_the_real_path_of_the_affine_flow_gives_the_bits_of_the_complex_one(n):
+    # The real arithmetic of a real decomposition must give the complex arithmetic's bits
+    # (results, and so every merge of states, depend on them): on many random flows and
+    # states, of every magnitude, with zeros of both signs, and states so large that the
+    # real path overflows and hands over to the complex one.
+    rng = np.random.default_rng(n)
+    rows = 200_000
+    for trial in range(5):
+        lam = rng.normal(size=n) * 10.0 ** rng.integers(-3, 2)
+        V = rng.normal(size=(n, n))
+        xstar = np.where(rng.random(n) < 0.3, 0.0, rng.normal(size=n))
+        lam_c, VT, VinvT = (np.ascontiguousarray(a, dtype=complex) for a in (lam, V.T, np.linalg.inv(V).T))
+        P = flows.eigen_pack(lam_c, VT, VinvT, xstar)
+        assert P.shape == (n, 2 + 2 * n)
+        Y = rng.normal(size=(rows, n + 1)) * 10.0 ** rng.integers(-320, 300, size=(rows, n + 1))
+        Y[rng.random(Y.shape) < 0.1] = -0.0
+        Y[rng.random(Y.shape) < 0.1] = 0.0
+        Y[rng.random(Y.shape) < 0.01] = np.inf
+        Y[:100, :n] = xstar  # exactly at the equilibrium
+        S = rng.uniform(0, 1, size=rows) * 10.0 ** rng.integers(-5, 1, size=rows)
+        S[rng.random(rows) < 0.01] = 800.0 / max(abs(lam).max(), 1e-300)  # e^{lam s} overflows
+        fast, slow = np.empty((rows, n + 1)), np.empty((rows, n + 1))
+        _eigen_both(Y, S, lam_c, VT, VinvT, P, fast, slow)
+        assert np.array_equal(fast.view(np.int64), slow.view(np.int64)), trial
+    rot = np.array([1.0 + 1.0j, 1.0 - 1.0j])  # a complex decomposition has no real path
+    assert flows.eigen_pack(rot, np.eye(2, dtype=complex), np.eye(2, dtype=complex), np.zeros(2)).shape == (2, 1)

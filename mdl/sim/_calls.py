@@ -47,6 +47,25 @@ def call(typingctx, address, y, dy, c, out):
     return sig, codegen
 
 
+@intrinsic
+def borrowed(typingctx, arr):
+    """The array ``arr`` without its reference count (no meminfo, no parent): views and
+    calls with it skip the atomic increments and decrements of numba's reference counting,
+    which were half the run time of a short affine row.  Only for an array that outlives
+    every use of the result (an argument of the function that borrows it)."""
+    if not isinstance(arr, types.Array):
+        return None
+    sig = arr(arr)
+
+    def codegen(context, builder, signature, args):
+        ary = context.make_array(signature.args[0])(context, builder, value=args[0])
+        ary.meminfo = cgutils.get_null_value(ary.meminfo.type)
+        ary.parent = cgutils.get_null_value(ary.parent.type)
+        return ary._getvalue()
+
+    return sig, codegen
+
+
 @inline
 def field(md, y, out):
     """out = dY/dt at y, the augmented field of the mode."""

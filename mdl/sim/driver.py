@@ -23,7 +23,7 @@ import numba
 import numpy as np
 
 from ..base.compiled import njit
-from ._calls import breaks, field, jit, level
+from ._calls import borrowed, breaks, field, jit, level
 from ._tableau import RK_DENSE, RK_STAGES, RK_STAGES_EXT, dense_build, rk_error, rk_stages
 from .breaks import cut_at_breaks, set_lock
 from .constants import (BREAK_TOL, CHUNKS, DEADLINE, DIVERGED, H_FLOOR, I_AFFINE, I_COST, I_EDGE, I_N, I_NLOCK, I_W,
@@ -31,7 +31,7 @@ from .constants import (BREAK_TOL, CHUNKS, DEADLINE, DIVERGED, H_FLOOR, I_AFFINE
                         R_DIVERGENCE, R_EVENT_TOL, R_H_AFFINE, R_MAX_STEP, R_RTOL, R_T, SAFETY, SINGULAR, STEP_LIMIT,
                         STIFF, STIFF_HLAMB, STIFF_MIN_STEPS, STIFF_RUN, TIME_LIMIT, TIME_LIMIT_SLACK)
 from .events import entry_inside, hermite_peak, level_at, locate, peak_search, polish
-from .flows import affine_advance, affine_step, seg_at
+from .flows import affine_advance, affine_step, eigen_pack, seg_at
 
 
 @jit
@@ -325,6 +325,25 @@ def new_scratch(w, nlock):
     return Fd, Ks, work, vec, bits, res
 
 
+@jit
+def _run_rows(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop, rec, per_step, scratch, first, end):
+    # run_row for rows first..end-1 with borrowed arrays (_calls.borrowed): the caller
+    # holds every array until this call returns, so no row needs their reference counts.
+    lam, VT, VinvT, xstar = eig
+    Fd, Ks, work, vec, bits, res = scratch
+    P = eigen_pack(lam, VT, VinvT, xstar)
+    eig_b = (borrowed(lam), borrowed(VT), borrowed(VinvT), borrowed(P))
+    scratch_b = (borrowed(Fd), borrowed(Ks), borrowed(work), borrowed(vec), borrowed(bits), borrowed(res))
+    ints_b, reals_b, E_b, MT_b, Y0_b = borrowed(ints), borrowed(reals), borrowed(E), borrowed(MT), borrowed(Y0)
+    out_x_b, out_res_b, stop_b, rec_b = borrowed(out_x), borrowed(out_res), borrowed(stop), borrowed(rec)
+    rec_n = np.zeros(1, dtype=np.int64)
+    rec_n_b = borrowed(rec_n)
+    for r in range(first, end):
+        run_row(md, ints_b, reals_b, E_b, MT_b, eig_b, Y0_b, r, out_x_b, out_res_b, stop_b, rec_b, rec_n_b, per_step,
+                scratch_b)
+    return rec_n[0]
+
+
 @njit(error_model="numpy", nogil=True, parallel=True)
 def run_batch(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop):
     """run_row for every row of Y0, in parallel chunks."""
@@ -333,9 +352,8 @@ def run_batch(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop):
     rec = np.empty((0, Y0.shape[1]))
     for c in numba.prange(chunks):
         scratch = new_scratch(ints[I_W], ints[I_NLOCK])
-        rec_n = np.zeros(1, dtype=np.int64)
-        for r in range(c * rows // chunks, (c + 1) * rows // chunks):
-            run_row(md, ints, reals, E, MT, eig, Y0, r, out_x, out_res, stop, rec, rec_n, 0, scratch)
+        _run_rows(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop, rec, 0, scratch, c * rows // chunks,
+                  (c + 1) * rows // chunks)
 
 
 @jit
@@ -344,19 +362,15 @@ def run_serial(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop):
     threads of run_batch costs more than the rows (milliseconds on a busy machine, even
     for a parallel function that would not use them).  The same bits as run_batch."""
     rec = np.empty((0, Y0.shape[1]))
-    scratch = new_scratch(ints[I_W], ints[I_NLOCK])
-    rec_n = np.zeros(1, dtype=np.int64)
-    for r in range(Y0.shape[0]):
-        run_row(md, ints, reals, E, MT, eig, Y0, r, out_x, out_res, stop, rec, rec_n, 0, scratch)
+    _run_rows(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop, rec, 0, new_scratch(ints[I_W], ints[I_NLOCK]),
+              0, Y0.shape[0])
 
 
 @jit
 def run_recorded(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop, rec, per_step):
     """run_row for the one row of Y0, recording its states into rec; returns their count."""
-    scratch = new_scratch(ints[I_W], ints[I_NLOCK])
-    rec_n = np.zeros(1, dtype=np.int64)
-    run_row(md, ints, reals, E, MT, eig, Y0, 0, out_x, out_res, stop, rec, rec_n, per_step, scratch)
-    return rec_n[0]
+    return _run_rows(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop, rec, per_step,
+                     new_scratch(ints[I_W], ints[I_NLOCK]), 0, 1)
 
 
 @jit

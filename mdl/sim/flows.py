@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ._calls import inline, jit
@@ -48,6 +50,57 @@ def eigen_advance(y, s, lam, VT, VinvT, xstar, n, out):
 
 
 @jit
+def eigen_pack(lam, VT, VinvT, xstar):
+    # x* as the driver's flows take it, (n, 1), or with the real parts of the decomposition
+    # when every imaginary part is 0, (n, 2 + 2n): x*, lam, V^-T, V^T by columns (the real
+    # path of eigen_advance_real).  One array, not four: a call passes every array as
+    # seven arguments, and these calls are the hot path.
+    n = xstar.size
+    real = n > 0  # n = 0: no decomposition (the Taylor series)
+    for a in (lam.ravel(), VT.ravel(), VinvT.ravel()):
+        for v in a:
+            if v.imag != 0.0:
+                real = False
+    P = np.zeros((n, 2 + 2 * n if real else 1))
+    for i in range(n):
+        P[i, 0] = xstar[i]
+        if real:
+            P[i, 1] = lam[i].real
+            for q in range(n):
+                P[i, 2 + q] = VinvT[i, q].real
+                P[i, 2 + n + q] = VT[i, q].real
+    return P
+
+
+@jit
+def eigen_advance_real(y, s, lam, VT, VinvT, P, n, out):
+    # eigen_advance in real arithmetic, for a real decomposition (eigen_pack): the same
+    # bits.  With every imaginary part 0 and every value finite, the real parts of the
+    # complex products and sums are these real ones, but for the sign of a zero, and the
+    # sums start at +0, which a zero of either sign leaves +0: (a + 0i)(b + 0i) has the real
+    # part ab - 0*0, and numba's exp(x + 0i) is (e^x cos 0, e^x sin 0) = (e^x, 0).  A value
+    # that is not finite (e^x overflowing, an infinite x - x*) makes every output not
+    # finite, where the complex arithmetic may differ (inf * 0i is nan): that call is
+    # done again by eigen_advance.
+    for j in range(n):
+        out[j] = 0.0
+    for q in range(n):
+        c = 0.0
+        for i in range(n):
+            c += (y[i] - P[i, 0]) * P[i, 2 + q]
+        ce = c * math.exp(P[q, 1] * s)
+        for j in range(n):
+            out[j] += ce * P[q, 2 + n + j]
+    ok = True
+    for j in range(n):
+        out[j] += P[j, 0]
+        ok = ok and math.isfinite(out[j])
+    if not ok:
+        eigen_advance(y, s, lam, VT, VinvT, P[:, 0], n, out)
+    out[n] = y[n] + s
+
+
+@jit
 def affine_step(y, E, w, out):
     for j in range(w):
         v = E[j, w]
@@ -78,9 +131,11 @@ def seg_at(affine, y, s, h_step, n, MT, w, out, work, eig, Fd):
     # The state at s inside the step just taken from y: the exact affine flow, or the
     # dense output of the Runge-Kutta step (built by dense_build).
     if affine:
-        lam, VT, VinvT, xstar = eig
-        if lam.size:
-            eigen_advance(y, s, lam, VT, VinvT, xstar, w - 1, out)
+        lam, VT, VinvT, P = eig
+        if P.shape[1] > 1:
+            eigen_advance_real(y, s, lam, VT, VinvT, P, w - 1, out)
+        elif lam.size:
+            eigen_advance(y, s, lam, VT, VinvT, P[:, 0], w - 1, out)
         else:
             affine_advance(y, s, MT, w, out, work)
     else:
