@@ -29,6 +29,7 @@ import pytest
 
 import mdl
 from mdl.sim.interpreter import simulate
+from mdl.learn.explorer import TransitionTable
 from mdl.learn.learner import learn
 from mdl.model.ir import Model
 from mdl.sim.simulator import NOOP, run_mode
@@ -841,3 +842,19 @@ def test_a_cluster_gets_every_batch_of_every_frontier():
     assert max(alone.stats.per_depth[:-1]) > 2 * explorer.CHUNK // len(model.modes)  # frontiers of 3+ chunks
     assert farm.pairs == spread.stats.integrated == alone.stats.integrated
     assert np.array_equal(spread.table.next[: alone.size], alone.table.next[: alone.size])
+
+
+def test_the_transition_table_grows_in_place_or_copies_a_column_referred_to():
+    table = TransitionTable(3, capacity=16)
+    table.clear(slice(0, 16))
+    table.next[:16] = np.arange(48).reshape(16, 3)
+    table.tau[:16] = 0.5
+    view = table.tau[:4]  # a view: its column cannot be resized in place
+    before = table.tau
+    table.reserve(100)
+    for name, _, _ in TransitionTable.FILL:
+        assert getattr(table, name).shape[0] >= 100 and getattr(table, name).shape[1] == 3
+    assert np.array_equal(table.next[:16], np.arange(48).reshape(16, 3))
+    assert table.tau is not before and np.all(table.tau[:16] == 0.5) and np.all(view == 0.5)
+    table.clear(slice(16, 100))
+    assert np.all(table.next[16:100] == table.FILL[0][2]) and np.all(np.isnan(table.rate[16:100]))

@@ -74,6 +74,7 @@ class TransitionTable:
 
     # next (int32: ids stay below 2^31, far past any table that fits), tau, cost, cause, rate.
     ROW_BYTES = 4 + 8 + 8 + 1 + 8  # per state and mode
+    GROWTH = 8  # reserve grows the table by at least 1/GROWTH of its rows
 
     # Each column, its type and what a new state's row holds (not expanded yet).
     FILL = (("next", np.int32, UNKNOWN), ("tau", np.float64, 0.0), ("cost", np.float64, 0.0),
@@ -88,21 +89,30 @@ class TransitionTable:
             setattr(self, name, np.full((capacity, modes), fill, dtype=dtype))
 
     def reserve(self, size: int) -> None:
-        """Room for ``size`` states (doubling). The rows past the states are not filled:
-        ``clear`` fills a state's row when it becomes one (filling the whole capacity at
-        each doubling touched every page twice and cost a fifth of the exploration)."""
+        """Room for ``size`` states.  The rows past the states are not filled: ``clear``
+        fills a state's row when it becomes one (filling the whole capacity at each growth
+        touched every page twice and cost a fifth of the exploration).
+
+        A column grows in place (``ndarray.resize``: realloc, which moves a large block's
+        pages instead of copying them; copying into fresh memory touched every page again
+        and was a sixth of the exploration).  numpy zeroes the new rows, so they grow by
+        only an eighth at least (``GROWTH``).  A column that something else refers to (a
+        view, a profiler) cannot be resized; it is copied into a new array."""
         cap = self.next.shape[0]
         if size <= cap:
             return
-        new = max(size, 2 * cap)
+        new = max(size, cap + cap // self.GROWTH)
         if new * self.A * self.ROW_BYTES > limit("table_bytes"):
             new = size  # exactly what is needed, before refusing
         check_table(f"the transition table of {size} states x {self.A} modes", new * self.A * self.ROW_BYTES)
         for name, _, _ in self.FILL:
-            old = getattr(self, name)
-            grown = np.empty((new, self.A), dtype=old.dtype)
-            grown[:cap] = old
-            setattr(self, name, grown)
+            try:
+                getattr(self, name).resize((new, self.A), refcheck=True)
+            except ValueError:  # referred to from elsewhere
+                old = getattr(self, name)
+                grown = np.empty((new, self.A), dtype=old.dtype)
+                grown[:cap] = old
+                setattr(self, name, grown)
 
     def clear(self, rows: slice) -> None:
         """The rows of new states: not expanded yet."""
