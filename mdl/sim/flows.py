@@ -72,7 +72,7 @@ def eigen_pack(lam, VT, VinvT, xstar):
     return P
 
 
-@jit
+@inline
 def eigen_advance_real(y, s, lam, VT, VinvT, P, n, out):
     # eigen_advance in real arithmetic, for a real decomposition (eigen_pack): the same
     # bits.  With every imaginary part 0 and every value finite, the real parts of the
