@@ -23,7 +23,7 @@ import numba
 import numpy as np
 
 from ..base.compiled import njit
-from ._calls import borrowed, breaks, field, jit, level
+from ._calls import borrowed, breaks, field, inline, jit, level
 from ._tableau import RK_DENSE, RK_STAGES, RK_STAGES_EXT, dense_build, rk_error, rk_stages
 from .breaks import cut_at_breaks, set_lock
 from .constants import (BREAK_TOL, CHUNKS, DEADLINE, DIVERGED, H_FLOOR, I_AFFINE, I_COST, I_EDGE, I_N, I_NLOCK, I_W,
@@ -113,7 +113,7 @@ def _inside_step(md, affine, y, y1, spk, h, h_step, n, m0, m1, d0, d1, tol_t, MT
     return -1.0, dense_ok
 
 
-@jit
+@inline
 def _event(md, affine, y, y1, right, h, h_step, n, m0, m1, tol_t, cost_col, MT, w, E_scratch, eig, Fd, Ks, f, res,
            res_x, out, rec, rec_n, per_step):
     # The interrupt holds at ``right`` inside the step from y: locate the crossing, take
@@ -140,7 +140,10 @@ def _event(md, affine, y, y1, right, h, h_step, n, m0, m1, tol_t, cost_col, MT, 
 
 # One function: the integration loop of one mode, step by step; its parts (trial steps,
 # breaks, interior peaks, the event) are functions, the loop keeps the state between them.
-@jit
+# It is inlined into its one caller, as are the parts that run once a row (the entry rule,
+# the event and its location): a call passes each array as seven arguments and counts its
+# references, which cost more than the arithmetic of a short affine row (0.70 -> 0.40 us).
+@inline
 def run_row(md, ints, reals, E, MT, eig, Y0, r, out_x, out_res, stop, rec, rec_n, per_step, scratch):
     """Run the mode from row r of Y0 (the augmented start state) until its interrupt.
 

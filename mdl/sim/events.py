@@ -142,7 +142,7 @@ def peak_search(md, affine, y, h, h_step, n, m0, m1, d0, d1, tol_t, MT, w, ys, w
     return -1.0
 
 
-@jit
+@inline
 def locate(md, affine, y, right, h, h_step, n, m0, m1, tol_t, MT, w, ys, work, eig, Fd, f, res):
     # Shrink [0, right] (interrupt false at 0, true at right) to the event time: Newton on
     # the margin with its exact rate, kept inside the bracket; regula falsi when Newton
@@ -196,7 +196,7 @@ def locate(md, affine, y, right, h, h_step, n, m0, m1, tol_t, MT, w, ys, work, e
     return hi
 
 
-@jit
+@inline
 def entry_inside(md, y, n, w, event_tol, f, tmp, res):
     # Whether the interrupt counts as true at entry: it holds, except on the surface
     # (|g| / |grad g| within SURFACE_TOL * event_tol relative to the state), where the flow
