@@ -72,7 +72,7 @@ def polish(md, y, hi, h, tol_t, Ks, w, y1, yr, tmp, ys, f, res):
     return ys, rate
 
 
-@jit
+@inline
 def hermite_peak(m0, m1, d0, d1, h):
     # The interior maximum of the cubic Hermite interpolant of the margin on [0, h] from
     # its values and rates at both ends (-1: none).  The roots of p'(u) = 3a u^2 + 2b u + c

@@ -100,7 +100,7 @@ def eigen_advance_real(y, s, lam, VT, VinvT, P, n, out):
     out[n] = y[n] + s
 
 
-@jit
+@inline
 def affine_step(y, E, w, out):
     for j in range(w):
         v = E[j, w]
