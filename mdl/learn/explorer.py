@@ -93,26 +93,38 @@ class TransitionTable:
         fills a state's row when it becomes one (filling the whole capacity at each growth
         touched every page twice and cost a fifth of the exploration).
 
-        A column grows in place (``ndarray.resize``: realloc, which moves a large block's
+        The columns grow in place (``ndarray.resize``: realloc, which moves a large block's
         pages instead of copying them; copying into fresh memory touched every page again
         and was a sixth of the exploration).  numpy zeroes the new rows, so they grow by
-        only an eighth at least (``GROWTH``).  A column that something else refers to (a
-        view, a profiler) cannot be resized; it is copied into a new array."""
+        only an eighth at least (``GROWTH``).  When a column is referred to from elsewhere
+        (a view, a profiler) it cannot be resized: the columns are copied into new ones,
+        twice as large."""
         cap = self.next.shape[0]
         if size <= cap:
             return
-        new = max(size, cap + cap // self.GROWTH)
-        if new * self.A * self.ROW_BYTES > limit("table_bytes"):
-            new = size  # exactly what is needed, before refusing
-        check_table(f"the transition table of {size} states x {self.A} modes", new * self.A * self.ROW_BYTES)
+        new = self._capacity(size, cap + cap // self.GROWTH)
         for name, _, _ in self.FILL:
             try:
                 getattr(self, name).resize((new, self.A), refcheck=True)
-            except ValueError:  # referred to from elsewhere
-                old = getattr(self, name)
-                grown = np.empty((new, self.A), dtype=old.dtype)
-                grown[:cap] = old
-                setattr(self, name, grown)
+            except ValueError:
+                break
+        else:
+            return
+        new = self._capacity(size, 2 * cap)
+        for name, _, _ in self.FILL:
+            old = getattr(self, name)
+            grown = np.empty((new, self.A), dtype=old.dtype)
+            grown[:cap] = old[:cap]
+            setattr(self, name, grown)
+
+    def _capacity(self, size: int, want: int) -> int:
+        """``want`` rows, or ``size`` when ``want`` would pass the memory limit (refused
+        beyond it)."""
+        new = max(size, want)
+        if new * self.A * self.ROW_BYTES > limit("table_bytes"):
+            new = size  # exactly what is needed, before refusing
+        check_table(f"the transition table of {size} states x {self.A} modes", new * self.A * self.ROW_BYTES)
+        return new
 
     def clear(self, rows: slice) -> None:
         """The rows of new states: not expanded yet."""
