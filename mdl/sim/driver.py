@@ -119,13 +119,15 @@ def _event(md, affine, y, y1, right, h, h_step, n, m0, m1, tol_t, cost_col, MT, 
     # The interrupt holds at ``right`` inside the step from y: locate the crossing, take
     # the state there (polished for Runge-Kutta), and end the row.
     work, ys, yr, tmp = E_scratch
-    hi = locate(md, affine, y, right, h, h_step, n, m0, m1, tol_t, MT, w, ys, work, eig, Fd, f, res)
+    hi, rate, fresh = locate(md, affine, y, right, h, h_step, n, m0, m1, tol_t, MT, w, ys, work, eig, Fd, f, res)
     if rec.shape[0] > 0:
         _record_inside(rec, rec_n, per_step, affine, y, hi, h_step, n, MT, w, yr, work, eig, Fd)
-    seg_at(affine, y, hi, h_step, n, MT, w, ys, work, eig, Fd)
+    if not fresh:  # else ys is the state at hi already, and rate L_f g there
+        seg_at(affine, y, hi, h_step, n, MT, w, ys, work, eig, Fd)
     ye = ys
     if affine:
-        _me, rate, _he = level_at(md, ys, f, res)
+        if not fresh:
+            _me, rate, _he = level_at(md, ys, f, res)
     else:
         ye, rate = polish(md, y, hi, h, tol_t, Ks, w, y1, yr, tmp, ys, f, res)
     for i in range(n):

@@ -148,13 +148,17 @@ def locate(md, affine, y, right, h, h_step, n, m0, m1, tol_t, MT, w, ys, work, e
     # the margin with its exact rate, kept inside the bracket; regula falsi when Newton
     # leaves it, and bisection whenever the bracket failed to halve twice, so step-function
     # guards (grid cells) converge too.  The interrupt itself, not the margin's sign,
-    # decides which end moves, so the result always satisfies it.
+    # decides which end moves, so the result always satisfies it.  Returns (the time,
+    # L_f g there, whether ys holds the state there): the last state looked at is often
+    # the end, which then need not be computed again.
     lo = 0.0
     hi = right
     m_lo = m0
-    if right < h:
+    d_hi = np.nan
+    fresh = right < h
+    if fresh:
         seg_at(affine, y, hi, h_step, n, MT, w, ys, work, eig, Fd)
-        m_hi, _dh, _hh = level_at(md, ys, f, res)
+        m_hi, d_hi, _hh = level_at(md, ys, f, res)
     else:
         m_hi = m1
     newton = np.nan
@@ -184,16 +188,18 @@ def locate(md, affine, y, right, h, h_step, n, m0, m1, tol_t, MT, w, ys, work, e
             stale += 1
         else:
             stale = 0
+        fresh = ins
         if ins:
             hi = s
             m_hi = ms
+            d_hi = ds
         else:
             lo = s
             m_lo = ms
         # Newton converges to the root from one side: step just across it to close.
         if math.isfinite(newton) and abs(newton - s) < 0.5 * tol_t:
             newton = s - 0.5 * tol_t if ins else s + 0.5 * tol_t
-    return hi
+    return hi, d_hi, fresh
 
 
 @inline
