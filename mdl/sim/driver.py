@@ -140,11 +140,11 @@ def _event(md, affine, y, y1, right, h, h_step, n, m0, m1, tol_t, cost_col, MT, 
         _record(rec, rec_n, ye, w)
 
 
+# Inlined into its one caller, as are the parts that run once a row (the entry rule, the
+# event and its location): a call passes each array as seven arguments and counts its
+# references, which cost more than the arithmetic of a short affine row (0.70 -> 0.40 us).
 # One function: the integration loop of one mode, step by step; its parts (trial steps,
 # breaks, interior peaks, the event) are functions, the loop keeps the state between them.
-# It is inlined into its one caller, as are the parts that run once a row (the entry rule,
-# the event and its location): a call passes each array as seven arguments and counts its
-# references, which cost more than the arithmetic of a short affine row (0.70 -> 0.40 us).
 @inline
 def run_row(md, ints, reals, E, MT, eig, Y0, r, out_x, out_res, stop, rec, rec_n, per_step, scratch):
     """Run the mode from row r of Y0 (the augmented start state) until its interrupt.
