@@ -72,7 +72,7 @@ def polish(md, y, hi, h, tol_t, Ks, w, y1, yr, tmp, ys, f, res):
     return ys, rate
 
 
-@jit
+@inline
 def hermite_peak(m0, m1, d0, d1, h):
     # The interior maximum of the cubic Hermite interpolant of the margin on [0, h] from
     # its values and rates at both ends (-1: none).  The roots of p'(u) = 3a u^2 + 2b u + c
@@ -142,19 +142,23 @@ def peak_search(md, affine, y, h, h_step, n, m0, m1, d0, d1, tol_t, MT, w, ys, w
     return -1.0
 
 
-@jit
+@inline
 def locate(md, affine, y, right, h, h_step, n, m0, m1, tol_t, MT, w, ys, work, eig, Fd, f, res):
     # Shrink [0, right] (interrupt false at 0, true at right) to the event time: Newton on
     # the margin with its exact rate, kept inside the bracket; regula falsi when Newton
     # leaves it, and bisection whenever the bracket failed to halve twice, so step-function
     # guards (grid cells) converge too.  The interrupt itself, not the margin's sign,
-    # decides which end moves, so the result always satisfies it.
+    # decides which end moves, so the result always satisfies it.  Returns (the time,
+    # L_f g there, whether ys holds the state there): the last state looked at is often
+    # the end, which then need not be computed again.
     lo = 0.0
     hi = right
     m_lo = m0
-    if right < h:
+    d_hi = np.nan
+    fresh = right < h
+    if fresh:
         seg_at(affine, y, hi, h_step, n, MT, w, ys, work, eig, Fd)
-        m_hi, _dh, _hh = level_at(md, ys, f, res)
+        m_hi, d_hi, _hh = level_at(md, ys, f, res)
     else:
         m_hi = m1
     newton = np.nan
@@ -184,19 +188,21 @@ def locate(md, affine, y, right, h, h_step, n, m0, m1, tol_t, MT, w, ys, work, e
             stale += 1
         else:
             stale = 0
+        fresh = ins
         if ins:
             hi = s
             m_hi = ms
+            d_hi = ds
         else:
             lo = s
             m_lo = ms
         # Newton converges to the root from one side: step just across it to close.
         if math.isfinite(newton) and abs(newton - s) < 0.5 * tol_t:
             newton = s - 0.5 * tol_t if ins else s + 0.5 * tol_t
-    return hi
+    return hi, d_hi, fresh
 
 
-@jit
+@inline
 def entry_inside(md, y, n, w, event_tol, f, tmp, res):
     # Whether the interrupt counts as true at entry: it holds, except on the surface
     # (|g| / |grad g| within SURFACE_TOL * event_tol relative to the state), where the flow
