@@ -74,7 +74,7 @@ def project(ex: Explorer, seconds: float, N: int, targets: list[int], nodes: lis
     per_pair = (seconds - st.seconds.get("merge", 0.0)) / st.integrated  # one process: its threads
     per_state = st.seconds.get("merge", 0.0) / max(1, st.integrated)  # each end state is merged
     A, n = ex.A, ex.model.system.n
-    bytes_state = A * TransitionTable.ROW_BYTES + 8 * n + 8 * n + 8  # table row, x, cell, slot
+    bytes_state = A * TransitionTable.STATE_BYTES + 8 * n + 8 * n + 8  # a shard's row, x, cell, slot
     layers = st.per_depth
     growth = layers[-1] / max(1, layers[-2])
     out = [f"measured at N = {N}: {st.integrated:,} pairs, {per_pair * 1e6:.2f} us per pair (this process), "

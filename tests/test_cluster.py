@@ -140,9 +140,10 @@ def test_a_shard_worker_lost_mid_layer_is_retried_without_losing_states(cluster,
     assert (found.value, found.program) == (best.value, best.program)
     assert ex.size == one.size and ex.stats.integrated == one.stats.integrated
     assert np.array_equal(ex.index.xs[: one.size], one.index.xs[: one.size])
-    for name in ("next", "tau", "cost", "cause", "rate"):
-        assert np.array_equal(getattr(ex.table, name)[: one.size], getattr(one.table, name)[: one.size],
-                              equal_nan=name != "next" and name != "cause")
+    assert np.array_equal(ex.table.next[: one.size], one.table.next[: one.size])
+    every = np.arange(one.size)
+    for name in ("tau", "cost", "cause", "rate"):
+        assert np.array_equal(ex.table.column(name, every), one.table.column(name, every), equal_nan=name != "cause")
     assert all(np.array_equal(a, b) for a, b in zip(spread.depth, layers.depth))
     assert all(np.array_equal(a, b) for a, b in zip(V, best.V))
 

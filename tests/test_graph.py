@@ -138,7 +138,7 @@ def test_edges_carry_the_transition(planar5):
         x, k = u
         assert v == (int(ex.table.next[x, a]), k + 1)
         assert d["mode"] == planar5.explorer.model.modes[a].key and d["action"] == a
-        assert d["duration"] == ex.table.tau[x, a] and d["cost"] == ex.table.cost[x, a]
+        assert d["duration"] == ex.table.at("tau", x, a) and d["cost"] == ex.table.at("cost", x, a)
         assert d["noop"] == (d["cause"] == "noop") and not d["chi"]
         if d["noop"]:
             assert v[0] == x and d["duration"] == 0.0

@@ -15,11 +15,23 @@ import numpy as np
 from .explorer import Explorer, Layers
 
 
-def successor_values(ex: Explorer, xids: np.ndarray, V_next: np.ndarray) -> np.ndarray:
-    """Q(x, s) = c + w V_{k+1}(x') for rows xids, with chi-infinity at inf."""
-    nxt = ex.table.next[xids]
-    v = np.where(nxt >= 0, V_next[np.maximum(nxt, 0)], np.inf)
-    return q_values(ex.model, ex.table.cost[xids], ex.table.tau[xids], v)
+ROWS = 1 << 16  # nodes solved at a time: the temporaries of a layer of millions stay small
+
+
+def at_layer(ids: np.ndarray, layer: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """The values of states ``ids`` in a layer (its sorted ids, ``values`` beside them):
+    inf for an id that is not in the layer, or negative (chi-infinity, not integrated)."""
+    if layer.size == 0:
+        return np.full(ids.shape, np.inf)
+    pos = np.minimum(np.searchsorted(layer, ids), layer.size - 1)
+    return np.where((ids >= 0) & (layer[pos] == ids), values[pos], np.inf)
+
+
+def successor_values(ex: Explorer, xids: np.ndarray, V_next: np.ndarray, next_layer: np.ndarray) -> np.ndarray:
+    """Q(x, s) = c + w V_{k+1}(x') for rows xids, with chi-infinity at inf (``V_next``
+    beside the ids of layer k + 1, ``next_layer``)."""
+    v = at_layer(ex.table.next[xids], next_layer, V_next)
+    return q_values(ex.model, ex.table.column("cost", xids), ex.table.column("tau", xids), v)
 
 
 def q_values(model, cost: np.ndarray, tau: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -48,23 +60,26 @@ class Solution:
 
     value: float
     program: tuple[int, ...]  # mode indices
-    V: tuple[np.ndarray, ...]  # V[k][xid] over all distinct states; inf off layer k
+    # V[k][i]: the value of node (layers.depth[k][i], k): 8 bytes a node, where an array
+    # over every distinct state per depth took 8 (N + 1) bytes a state.
+    V: tuple[np.ndarray, ...]
 
 
 def solve(ex: Explorer, layers: Layers, exactly: bool = False) -> Solution:
     N = len(layers.depth) - 1
-    S = ex.size
-    V = [np.full(S, np.inf) for _ in range(N + 1)]
-    last = layers.depth[N]
-    V[N][last] = ex.terminal[last]
+    depth = layers.depth
+    V: list[np.ndarray] = [np.empty(0)] * (N + 1)
+    V[N] = ex.terminal[depth[N]]
     for k in range(N - 1, -1, -1):
-        xs = layers.depth[k]
-        if xs.size == 0:
-            continue
-        q = successor_values(ex, xs, V[k + 1])
-        V[k][xs] = node_values(q, ex.terminal[xs], ex.goal[xs], k, exactly)
-    program = read_program(ex, lambda k, x: successor_values(ex, np.array([x]), V[k + 1])[0], N, exactly)
-    return Solution(float(V[0][ex.root]), program, tuple(V))
+        xs = depth[k]
+        V[k] = np.empty(xs.size)
+        for i in range(0, xs.size, ROWS):
+            part = xs[i:i + ROWS]
+            q = successor_values(ex, part, V[k + 1], depth[k + 1])
+            V[k][i:i + ROWS] = node_values(q, ex.terminal[part], ex.goal[part], k, exactly)
+    program = read_program(ex, lambda k, x: successor_values(ex, np.array([x]), V[k + 1], depth[k + 1])[0], N,
+                           exactly)
+    return Solution(float(at_layer(np.array([ex.root]), depth[0], V[0])[0]), program, tuple(V))
 
 
 def read_program(ex: Explorer, q_of, N: int, exactly: bool) -> tuple[int, ...]:

@@ -70,22 +70,39 @@ class StateIndex:
 
 
 class TransitionTable:
-    """Per distinct state and mode: successor id, duration, cost and cause."""
+    """Per distinct state and mode: the successor's id; per expanded state and mode, the
+    duration, cost, cause and rate.
 
-    # next (int32: ids stay below 2^31, far past any table that fits), tau, cost, cause, rate.
-    ROW_BYTES = 4 + 8 + 8 + 1 + 8  # per state and mode
+    ``next`` has a row for every state (UNKNOWN until it is expanded): the graph's shape.
+    The other columns have a row only for the states expanded, ``row[x]`` (-1 for none), in
+    the order they were expanded: the states first reached at the last layer (four fifths of
+    a planar graph) are never expanded, and their 25 bytes per mode were most of the
+    memory. ``column`` and ``at`` read them.
+    """
 
-    # Each column, its type and what a new state's row holds (not expanded yet).
+    NEXT_BYTES = 4 + 4 / 16  # per state and mode: next (int32: ids stay below 2^31), and row's share
+    ROW_BYTES = 8 + 8 + 1 + 8  # per expanded state and mode: tau, cost, cause, rate
+    STATE_BYTES = 4 + 8 + 8 + 1 + 8  # a state and mode in one row everywhere (the shards' pieces, a gathered graph)
+
+    # Each column, its type and what an unexpanded state reads.
     FILL = (("next", np.int32, UNKNOWN), ("tau", np.float64, 0.0), ("cost", np.float64, 0.0),
             ("cause", np.int8, 0), ("rate", np.float64, np.nan))
+    ROWS = FILL[1:]  # the columns of expanded states
 
     def __init__(self, modes: int, capacity: int = 1024):
         self.A = modes
         # Small at first when there are many modes: 1024 states x 10^4 modes is 340 MB.
         capacity = max(16, min(capacity, (1 << 22) // max(modes, 1)))
-        check_table("the transition table", capacity * modes * self.ROW_BYTES)
-        for name, dtype, fill in self.FILL:
+        check_table("the transition table", capacity * modes * (4 + self.ROW_BYTES))
+        self.next = np.full((capacity, modes), UNKNOWN, dtype=np.int32)
+        self.row = np.full(capacity, -1, dtype=np.int32)
+        self.rows = 0  # expanded states
+        for name, dtype, fill in self.ROWS:
             setattr(self, name, np.full((capacity, modes), fill, dtype=dtype))
+
+    def nbytes(self, states: int, expanded: int) -> int:
+        """The bytes of a table of that many states and expanded states."""
+        return int(states * (self.A * 4 + 4) + expanded * self.A * self.ROW_BYTES)
 
     def reserve(self, size: int) -> None:
         """Room for ``size`` states (doubling). The rows past the states are not filled:
@@ -95,19 +112,57 @@ class TransitionTable:
         if size <= cap:
             return
         new = max(size, 2 * cap)
-        if new * self.A * self.ROW_BYTES > limit("table_bytes"):
+        if self.nbytes(new, self.rows) > limit("table_bytes"):
             new = size  # exactly what is needed, before refusing
-        check_table(f"the transition table of {size} states x {self.A} modes", new * self.A * self.ROW_BYTES)
-        for name, _, _ in self.FILL:
-            old = getattr(self, name)
-            grown = np.empty((new, self.A), dtype=old.dtype)
-            grown[:cap] = old
-            setattr(self, name, grown)
+        check_table(f"the transition table of {size} states x {self.A} modes", self.nbytes(new, self.rows))
+        self.next, self.row = _grown(self.next, new), _grown(self.row, new)
 
     def clear(self, rows: slice) -> None:
         """The rows of new states: not expanded yet."""
-        for name, _, fill in self.FILL:
-            getattr(self, name)[rows] = fill
+        self.next[rows] = UNKNOWN
+        self.row[rows] = -1
+
+    def store(self, xids: np.ndarray, nxt: np.ndarray, **columns: np.ndarray) -> None:
+        """The transitions of newly expanded states ``xids``: their successors and the
+        ``ROWS`` columns (each (len(xids), A))."""
+        self.next[xids] = nxt
+        fresh = self.row[xids] < 0
+        need = self.rows + int(fresh.sum())
+        cap = self.tau.shape[0]
+        if need > cap:
+            new = max(need, 2 * cap)
+            if self.nbytes(self.next.shape[0], new) > limit("table_bytes"):
+                new = need
+            check_table(f"the transitions of {need} expanded states x {self.A} modes",
+                        self.nbytes(self.next.shape[0], new))
+            for name, _, _ in self.ROWS:
+                setattr(self, name, _grown(getattr(self, name), new))
+        self.row[xids[fresh]] = np.arange(self.rows, need, dtype=np.int32)
+        self.rows = need
+        r = self.row[xids]
+        for name, _, _ in self.ROWS:
+            getattr(self, name)[r] = columns[name]
+
+    def column(self, name: str, xids: np.ndarray) -> np.ndarray:
+        """(len(xids), A): a ``ROWS`` column of the states, what ``FILL`` says where a
+        state is not expanded."""
+        r = self.row[xids]
+        values = getattr(self, name)[np.maximum(r, 0)]
+        missing = r < 0
+        if missing.any():
+            values[missing] = dict((n, f) for n, _, f in self.ROWS)[name]
+        return values
+
+    def at(self, name: str, xids, modes):
+        """A ``ROWS`` column at (state, mode) pairs of expanded states (arrays or one pair)."""
+        return getattr(self, name)[self.row[xids], modes]
+
+
+def _grown(a: np.ndarray, rows: int) -> np.ndarray:
+    """``a`` with room for ``rows`` rows: the first rows copied, the rest not touched."""
+    grown = np.empty((rows,) + a.shape[1:], dtype=a.dtype)
+    grown[: a.shape[0]] = a
+    return grown
 
 
 @dataclass
@@ -285,9 +340,8 @@ class Explorer:
             self.stats.merges += int(ok.sum()) - added
             if self.index.size > before:
                 self._grow()
-        t = self.table
-        t.next[chunk], t.tau[chunk], t.cost[chunk] = nxt, exp.tau, np.where(ok, exp.cost, np.inf)
-        t.cause[chunk], t.rate[chunk] = exp.cause, exp.rate
+        self.table.store(chunk, nxt, tau=exp.tau, cost=np.where(ok, exp.cost, np.inf), cause=exp.cause,
+                         rate=exp.rate)
         self.stats.integrated += F * A
         self.stats.noops += int((exp.cause == NOOP).sum())
         bad = exp.cause[~ok]
@@ -349,7 +403,7 @@ def explore(ex: Explorer, horizon: int, progress=None, prune=None, budget: Budge
             ex.ensure(frontier, tick, budget)
         except MemoryLimit as err:
             # Say what the layer being built would need at most: every pair a new state.
-            most = (ex.size + frontier.size * ex.A) * ex.A * TransitionTable.ROW_BYTES
+            most = ex.table.nbytes(ex.size + frontier.size * ex.A, ex.table.rows + frontier.size)
             raise MemoryLimit(f"{err.what}, at depth {k + 1} of {horizon} (whose {frontier.size} states and "
                               f"{ex.A} modes could need up to {most / 2**30:.2f} GiB),", err.reached) from None
         layers.append(_sorted_unique(ex.table.next[frontier].ravel(), ex.size))

@@ -46,8 +46,8 @@ def _graph_cost(ex: Explorer, program: tuple[int, ...]) -> float:
     cost = ex.model.cost
     x, total, t = ex.root, 0.0, 0.0
     for k, a in enumerate(program):
-        total += cost.weight(k, t) * ex.table.cost[x, a]
-        t += ex.table.tau[x, a]
+        total += cost.weight(k, t) * ex.table.at("cost", x, a)
+        t += ex.table.at("tau", x, a)
         x = int(ex.table.next[x, a])
         if x < 0:  # chi-infinity, or not integrated (a stopped exploration)
             return float("inf")

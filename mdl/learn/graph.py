@@ -51,7 +51,7 @@ class Machine:
 
     ex: object  # the Explorer
     depth: tuple[np.ndarray, ...]  # distinct-state ids at each depth (sorted)
-    V: tuple[np.ndarray, ...] | None  # V[k][x], the DP's cost-to-go; None when no DP ran
+    V: tuple[np.ndarray, ...] | None  # V[k][i], the DP's cost-to-go of (depth[k][i], k); None: no DP ran
     modes: tuple[str, ...]
     laws: tuple[int, ...]  # per mode, its law's rank among the laws the modes use (DOT colours)
     coords: tuple[str, ...]  # the state's components as MDL names them: x[1], x[2], th
@@ -147,7 +147,7 @@ def _node_blocks(m: Machine) -> Iterator[tuple[int, np.ndarray, dict[str, list]]
             cols.update({c: X[:, j].tolist() for j, c in enumerate(m.coords)})
             cols["terminal"] = ex.terminal[b].tolist()
             cols["goal"] = ex.goal[b].tolist()
-            cols["value"] = m.V[k][b].tolist() if m.V is not None else [math.nan] * b.size
+            cols["value"] = m.V[k][i:i + BLOCK].tolist() if m.V is not None else [math.nan] * b.size
             cols["program"] = [(k, x) in m.path_nodes for x in b.tolist()]
             cols["chi"] = [False] * b.size
             yield k, b, cols
@@ -164,10 +164,10 @@ def _edge_blocks(m: Machine) -> Iterator[tuple[int, np.ndarray, np.ndarray, dict
     for k, rows, nxt, keep in _edge_rows(m):
         r, a = np.nonzero(keep)
         src, dst = rows[r], nxt[r, a]
-        cause = t.cause[src, a]
-        cols = {"action": a.tolist(), "mode": [m.modes[j] for j in a.tolist()], "duration": t.tau[src, a].tolist(),
-                "cost": t.cost[src, a].tolist(), "cause": [CAUSES[c] for c in cause.tolist()],
-                "rate": t.rate[src, a].tolist(), "noop": (cause == NOOP).tolist(), "chi": (dst == CHI).tolist(),
+        cause = t.at("cause", src, a)
+        cols = {"action": a.tolist(), "mode": [m.modes[j] for j in a.tolist()],
+                "duration": t.at("tau", src, a).tolist(), "cost": t.at("cost", src, a).tolist(),
+                "cause": [CAUSES[c] for c in cause.tolist()], "rate": t.at("rate", src, a).tolist(), "noop": (cause == NOOP).tolist(), "chi": (dst == CHI).tolist(),
                 "program": [(k, s, j) in m.path_edges for s, j in zip(src.tolist(), a.tolist())]}
         yield k, src, dst, cols
 

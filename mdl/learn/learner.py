@@ -128,7 +128,7 @@ class BoundPruner:
             # and the DP.  It was gamma^k: every cost so far shrank by gamma against the
             # terminal term, still a valid bound but a weaker one than the costs allow.
             w = ex.model.cost.weight(k - 1, 0.0)  # per mode: pruning needs it
-            step = self.g[prev][:, None] + w * ex.table.cost[prev]
+            step = self.g[prev][:, None] + w * ex.table.column("cost", prev)
             ok = nxt >= 0
             np.minimum.at(g, nxt[ok], step[ok])
         weight_k = ex.model.cost.weight(k, 0.0)
@@ -241,7 +241,7 @@ def _sharded(model: Model, s, system: CompiledSystem, cluster: str, report, budg
         return Found.local(ex, layers, qr, stop, sol)
     note = ""
     if s.method == "q":
-        need = sx.size * sx.A * TransitionTable.ROW_BYTES
+        need = sx.size * sx.A * TransitionTable.STATE_BYTES
         note = (f"the graph of {sx.size} states does not fit this machine for Q-learning ({size_text(need)} of "
                 f"transitions, above {size_text(limit('table_bytes'))}); exact DP on the cluster answered")
     return Found(None, None, None, stop, Solution(best.value, best.program, ()), sx.size, sx.max_states, sx.stats,

@@ -44,7 +44,7 @@ TERMINAL, ENDS = range(2)
 
 
 @njit(nogil=True)
-def _round(pick, acts, node_xid, node_depth, V, lookup, count, Q, P, init, nxt, cost, tau, terminal, goal, N,
+def _round(pick, acts, node_xid, node_depth, V, lookup, count, Q, P, init, nxt, row, cost, tau, terminal, goal, N,
            gamma, by_time, schedule, alpha0, exactly, fresh):
     """One round of draws, in order: successor lookup (adding unseen (state, depth) nodes
     with Q = init), then the update law of §2.2.  Returns (node count, eligible new nodes
@@ -80,9 +80,10 @@ def _round(pick, acts, node_xid, node_depth, V, lookup, count, Q, P, init, nxt, 
                     if not ends:
                         fresh[n_fresh] = u
                         n_fresh += 1
-                P[s, a, COST] = cost[x, a]
+                rx = row[x]  # the transitions of x (expanded: its successor is known)
+                P[s, a, COST] = cost[rx, a]
                 # The duration is read only when it matters: this loop is bound by memory access.
-                P[s, a, WEIGHT] = _weight(gamma, by_time, 1, tau[x, a] if by_time else 0.0)
+                P[s, a, WEIGHT] = _weight(gamma, by_time, 1, tau[rx, a] if by_time else 0.0)
                 t = P[s, a, SUCC] = float(u)
         if t < 0:
             target = np.inf
@@ -336,7 +337,7 @@ def _apply(nodes: _Nodes, ex: Explorer, pick, acts, N, gamma, by_time, schedule,
     fresh = np.empty(R, dtype=np.int64)
     nodes.count, n_fresh = _round(
         pick, acts, nodes.xid, nodes.depth, nodes.V, nodes.lookup, nodes.count, nodes.Q, nodes.P, nodes.init,
-        ex.table.next, ex.table.cost, ex.table.tau, ex.terminal, ex.goal, N, gamma, by_time,
+        ex.table.next, ex.table.row, ex.table.cost, ex.table.tau, ex.terminal, ex.goal, N, gamma, by_time,
         schedule, alpha0, exactly, fresh,
     )
     return fresh[:n_fresh].copy()

@@ -42,7 +42,7 @@ from . import shard_tasks
 from .cells import cells, owners
 from .cluster import RETRIES, connect, fault, shipped
 from .dp import q_values, walk
-from .explorer import Explorer, Layers, Stats, TransitionTable
+from .explorer import UNKNOWN, Explorer, Layers, Stats, TransitionTable
 from .shard_tasks import TASKS, by_local, new_fresh
 from .table_limits import StateLimit
 
@@ -267,14 +267,13 @@ class ShardedExplorer:
 
     def fits(self) -> bool:
         """Whether the whole graph fits this process (the transition table's limit)."""
-        return self.size * self.A * TransitionTable.ROW_BYTES <= limit("table_bytes")
+        return self.size * self.A * TransitionTable.STATE_BYTES <= limit("table_bytes")
 
     def gather(self) -> tuple[Explorer, Layers, tuple[np.ndarray, ...]]:
         """The graph as one process's ``Explorer`` holds it, its layers and the DP values."""
         S, n, N = self.size, self.model.system.n, self.horizon
         ex = Explorer.assembled(self.model, self.system, S, self.max_states, self.stats)
-        depth = [[] for _ in range(N + 1)]
-        V = [np.full(S, np.inf) for _ in range(N + 1)]
+        depth, V = [[] for _ in range(N + 1)], [[] for _ in range(N + 1)]
         xs, cs = np.empty((S, n)), np.empty((S, n), dtype=np.int64)
         terminal, goal = np.empty(S), np.zeros(S, dtype=bool)
         for sh in self.shards:
@@ -284,16 +283,19 @@ class ShardedExplorer:
             terminal[gid], goal[gid] = by_local(fresh, "terminal"), by_local(fresh, "goal")
             rows = self._get(sh.rows)
             done = sum(f.gid.size for f in fresh[:len(rows)])
-            for name, dtype, _ in TransitionTable.FILL:
-                getattr(ex.table, name)[gid[:done]] = by_local(rows, name).astype(dtype)
+            nxt = by_local(rows, "next")
+            run = (nxt != UNKNOWN).any(axis=1)  # the states expanded (not those on the goal)
+            ex.table.store(gid[:done][run], nxt[run], **{name: by_local(rows, name)[run].astype(dtype)
+                                                        for name, dtype, _ in TransitionTable.ROWS})
             layers = self._get(sh.layers)
             values = self._get(sh.V) if sh.V else [None] * (N + 1)
             for k in range(N + 1):
                 depth[k].append(gid[layers[k]])
-                if values[k] is not None:
-                    V[k][gid[layers[k]]] = values[k]
+                V[k].append(values[k] if values[k] is not None else np.full(layers[k].size, np.inf))
         ex.fill(xs, cs, terminal, goal)
-        return ex, Layers(tuple(np.sort(np.concatenate(d)) for d in depth)), tuple(V)
+        order = [np.argsort(np.concatenate(d)) for d in depth]  # each layer's ids sorted, values beside
+        return (ex, Layers(tuple(np.concatenate(d)[o] for d, o in zip(depth, order))),
+                tuple(np.concatenate(v)[o] for v, o in zip(V, order)))
 
     def goal_reached(self) -> bool:
         """Whether a node past the root lies on the goal (``found.verdict``)."""
