@@ -193,8 +193,9 @@ class Explorer:
         self.table = TransitionTable(self.A)
         self.max_states = max_states or model.learn.max_states
         self.stats = Stats()
-        self.terminal = np.empty(0)
-        self.goal = np.empty(0, dtype=bool)
+        self._terminal = np.empty(1024)  # by state id, with room to grow (see terminal, goal)
+        self._goal = np.empty(1024, dtype=bool)
+        self._known = 0  # states whose terminal cost and goal flag are set
         self._pool: Processes | None = None
         self._active = None  # where the frontier being expanded runs: _workers' choice
         self.farm = farm  # where frontiers are expanded when not here: cluster.RayFarm
@@ -223,24 +224,37 @@ class Explorer:
         if fresh.size != xs.shape[0]:
             raise MdlRuntimeError("the cluster's shards gave two states of one cell")
         self.index._append(xs)
-        self.terminal, self.goal = terminal, goal
+        self._terminal, self._goal, self._known = terminal, goal, terminal.size
 
     @property
     def size(self) -> int:
         return self.index.size
 
+    @property
+    def terminal(self) -> np.ndarray:
+        """The terminal cost of each state (inf where it is not finite)."""
+        return self._terminal[: self._known]
+
+    @property
+    def goal(self) -> np.ndarray:
+        """Whether each state lies on the goal."""
+        return self._goal[: self._known]
+
     def _grow(self) -> None:
         S = self.index.size
         self.table.reserve(S)
-        old = self.terminal.size
+        old = self._known
         if S > old:
             self.table.clear(slice(old, S))
             X = self.index.xs[old:S]
             with np.errstate(all="ignore"):
                 term = self.system.terminal_cost(X)
                 goal = self.system.at_goal(X)
-            self.terminal = np.concatenate([self.terminal, np.where(np.isfinite(term), term, np.inf)])
-            self.goal = np.concatenate([self.goal, goal])
+            if S > self._terminal.size:  # doubling: joining per chunk copied every state per chunk
+                self._terminal, self._goal = _grown(self._terminal, 2 * S), _grown(self._goal, 2 * S)
+            self._terminal[old:S] = np.where(np.isfinite(term), term, np.inf)
+            self._goal[old:S] = goal
+            self._known = S
 
     def ensure(self, xids: np.ndarray, progress=None, budget: Budget | None = None) -> None:
         """Integrate every mode from the given distinct states that has not been yet.
