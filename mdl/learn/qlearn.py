@@ -19,6 +19,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from llvmlite import ir as llvm_ir
+from numba import types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 from ..base.compiled import cache_folder, drop_stale, njit
 from ..base.stopping import Budget, Stopped
@@ -43,6 +47,32 @@ UNSET, CHI_NODE = -2.0, -1.0
 TERMINAL, ENDS = range(2)
 
 
+# Draws ahead whose memory is asked for before their turn: a draw's pair, then (half as
+# far ahead, once the pair's line has come) its successor's row. The loop waits on memory,
+# and a draw's successor is known only from its pair: fetched in turn, each draw waited for
+# three misses one after the other. The requests change no number.
+AHEAD = 16
+
+
+@intrinsic
+def _prefetch(typingctx, arr, i):
+    """Ask the CPU for the cache line of element ``i`` (a flat index) of a C-contiguous array."""
+    sig = types.void(arr, i)
+
+    def codegen(context, builder, signature, args):
+        ary = context.make_array(signature.args[0])(context, builder, args[0])
+        i8p = llvm_ir.IntType(8).as_pointer()
+        i32 = llvm_ir.IntType(32)
+        fn = cgutils.get_or_insert_function(builder.module, llvm_ir.FunctionType(llvm_ir.VoidType(), [i8p, i32, i32, i32]),
+                                            "llvm.prefetch.p0")
+        # (address, read, the highest locality, data cache)
+        builder.call(fn, [builder.bitcast(builder.gep(ary.data, [args[1]]), i8p), llvm_ir.Constant(i32, 0),
+                          llvm_ir.Constant(i32, 3), llvm_ir.Constant(i32, 1)])
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
 @njit(nogil=True)
 def _round(pick, acts, node_xid, node_depth, V, lookup, count, Q, P, init, nxt, row, cost, tau, terminal, goal, N,
            gamma, by_time, schedule, alpha0, exactly, fresh):
@@ -52,7 +82,19 @@ def _round(pick, acts, node_xid, node_depth, V, lookup, count, Q, P, init, nxt, 
     counted in floats: exact to 2^53, and 1 / visits is the same number as from an int."""
     A = Q.shape[1]
     n_fresh = 0
-    for i in range(pick.size):
+    n = pick.size
+    for i in range(n):
+        if i + AHEAD < n:
+            s2, a2 = pick[i + AHEAD], acts[i + AHEAD]
+            _prefetch(P, (s2 * A + a2) * 4)
+            _prefetch(Q, s2 * A + a2)
+        if i + AHEAD // 2 < n:
+            t2 = P[pick[i + AHEAD // 2], acts[i + AHEAD // 2], SUCC]
+            if t2 >= 0.0:
+                u2 = int(t2)
+                _prefetch(V, 2 * u2)
+                _prefetch(Q, u2 * A)
+                _prefetch(Q, u2 * A + A - 1)
         s, a = pick[i], acts[i]
         t = P[s, a, SUCC]
         if t == UNSET:  # the pair's first draw: look up its successor once
