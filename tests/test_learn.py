@@ -844,17 +844,30 @@ def test_a_cluster_gets_every_batch_of_every_frontier():
     assert np.array_equal(spread.table.next[: alone.size], alone.table.next[: alone.size])
 
 
-def test_the_transition_table_grows_in_place_or_copies_a_column_referred_to():
+def test_the_transition_table_grows_in_place_or_copies_a_column_referred_to(monkeypatch):
+    from mdl.learn import table as tables
+
+    copies = []
+    grown = tables.grown
+    monkeypatch.setattr(tables, "grown", lambda a, *args: copies.append(a.shape) or grown(a, *args))
     table = TransitionTable(3, capacity=16)
     table.clear(slice(0, 16))
-    table.next[:16] = np.arange(48).reshape(16, 3)
-    table.tau[:16] = 0.5
-    view = table.tau[:4]  # a view: its column cannot be resized in place
-    before = table.tau
+
+    def rows(k, tau):
+        return dict(tau=np.full((k, 3), tau), cost=np.zeros((k, 3)), cause=np.zeros((k, 3), np.int8),
+                    rate=np.ones((k, 3)))
+
+    table.store(np.arange(16), np.arange(48).reshape(16, 3), **rows(16, 0.5))
+    view = table.next[:4]  # a view: its column cannot be resized in place
     table.reserve(100)
-    for name, _, _ in TransitionTable.FILL:
-        assert getattr(table, name).shape[0] >= 100 and getattr(table, name).shape[1] == 3
+    assert copies == [(16, 3), (16,)] and np.all(view == np.arange(12).reshape(4, 3))  # copied, both
+    assert table.next.shape[0] >= 100 and table.row.shape[0] >= 100
     assert np.array_equal(table.next[:16], np.arange(48).reshape(16, 3))
-    assert table.tau is not before and np.all(table.tau[:16] == 0.5) and np.all(view == 0.5)
     table.clear(slice(16, 100))
-    assert np.all(table.next[16:100] == table.FILL[0][2]) and np.all(np.isnan(table.rate[16:100]))
+    assert np.all(table.next[16:100] == table.FILL[0][2]) and np.all(table.row[16:100] == -1)
+    every = np.arange(100)
+    assert np.all(np.isnan(table.column("rate", every)[16:])) and np.all(table.column("tau", every)[16:] == 0)
+    table.store(np.arange(16, 40), np.zeros((24, 3), dtype=np.int64), **rows(24, 2.0))  # 16 rows grow to 40
+    assert len(copies) == 2 and table.tau.shape[0] >= 40  # in place: nothing refers to it
+    assert table.rows == 40 and np.all(table.column("tau", every[:16]) == 0.5)
+    assert np.all(table.column("tau", every[16:40]) == 2.0) and table.at("tau", 20, 1) == 2.0

@@ -20,117 +20,19 @@ import numpy as np
 from ..base.errors import MdlError, MdlRuntimeError
 from ..model.ir import Model
 from ..sim.simulator import CAUSES, NOOP
-from ..base.limits import limit
 from ..base.stopping import Budget
-from .cells import CellTable, cells
+from .table import CHI, UNKNOWN, StateIndex, TransitionTable, grown
 from .expand import Expansion, Processes, expand_chunk
-from .table_limits import MemoryLimit, NodeLimit, StateLimit, check_table
+from .table_limits import MemoryLimit, NodeLimit, StateLimit
 from ..sim.system import CompiledSystem
 
 log = logging.getLogger("mdl")
-CHI = -1  # the absorbing chi-infinity state
-UNKNOWN = -2  # transition not integrated yet
 CHUNK = 1 << 16  # (state, mode) pairs per batched call of exact affine modes
 # Runge-Kutta pairs cost ~10x more: smaller calls keep each well under a second, so that a
 # stop (Ctrl-C, --time-limit) is honoured promptly; the size depends on the problem only,
 # never on timing, so that runs stay byte-for-byte reproducible.
 CHUNK_RK = 1 << 12
 PARALLEL_MIN = 20_000  # pairs in one ensure() before worker processes are worth their start
-
-class StateIndex:
-    """Distinct states, merged by hash-grid cell (``cells.CellTable``) as they arrive."""
-
-    def __init__(self, n: int, tol: float, capacity: int = 1024):
-        self.n = n
-        self.tol = tol
-        self.xs = np.empty((capacity, n))
-        self.size = 0
-        self.cells = CellTable(n, capacity)
-
-    def insert(self, X: np.ndarray) -> tuple[np.ndarray, int]:
-        """Ids of the rows of X (B, n), adding the new ones; returns (ids, number added).
-
-        New states get their ids in order of first appearance in X: the first row of a
-        cell is the state kept for it."""
-        if X.shape[0] == 0:
-            return np.empty(0, dtype=np.int64), 0
-        ids, fresh = self.cells.insert(cells(X, self.tol))
-        if fresh.size:
-            self._append(X[fresh])
-        return ids, int(fresh.size)
-
-    def _append(self, X: np.ndarray) -> None:
-        need = self.size + X.shape[0]
-        if need > self.xs.shape[0]:
-            grown = np.empty((max(need, 2 * self.xs.shape[0]), self.n))
-            grown[: self.size] = self.xs[: self.size]
-            self.xs = grown
-        self.xs[self.size:need] = X
-        self.size = need
-
-
-class TransitionTable:
-    """Per distinct state and mode: successor id, duration, cost and cause."""
-
-    # next (int32: ids stay below 2^31, far past any table that fits), tau, cost, cause, rate.
-    ROW_BYTES = 4 + 8 + 8 + 1 + 8  # per state and mode
-    GROWTH = 8  # reserve grows the table by at least 1/GROWTH of its rows
-
-    # Each column, its type and what a new state's row holds (not expanded yet).
-    FILL = (("next", np.int32, UNKNOWN), ("tau", np.float64, 0.0), ("cost", np.float64, 0.0),
-            ("cause", np.int8, 0), ("rate", np.float64, np.nan))
-
-    def __init__(self, modes: int, capacity: int = 1024):
-        self.A = modes
-        # Small at first when there are many modes: 1024 states x 10^4 modes is 340 MB.
-        capacity = max(16, min(capacity, (1 << 22) // max(modes, 1)))
-        check_table("the transition table", capacity * modes * self.ROW_BYTES)
-        for name, dtype, fill in self.FILL:
-            setattr(self, name, np.full((capacity, modes), fill, dtype=dtype))
-
-    def reserve(self, size: int) -> None:
-        """Room for ``size`` states.  The rows past the states are not filled: ``clear``
-        fills a state's row when it becomes one (filling the whole capacity at each growth
-        touched every page twice and cost a fifth of the exploration).
-
-        The columns grow in place (``ndarray.resize``: realloc, which moves a large block's
-        pages instead of copying them; copying into fresh memory touched every page again
-        and was a sixth of the exploration).  numpy zeroes the new rows, so they grow by
-        only an eighth at least (``GROWTH``).  When a column is referred to from elsewhere
-        (a view, a profiler) it cannot be resized: the columns are copied into new ones,
-        twice as large."""
-        cap = self.next.shape[0]
-        if size <= cap:
-            return
-        new = self._capacity(size, cap + cap // self.GROWTH)
-        for name, _, _ in self.FILL:
-            try:
-                getattr(self, name).resize((new, self.A), refcheck=True)
-            except ValueError:
-                break
-        else:
-            return
-        new = self._capacity(size, 2 * cap)
-        for name, _, _ in self.FILL:
-            old = getattr(self, name)
-            grown = np.empty((new, self.A), dtype=old.dtype)
-            grown[:cap] = old[:cap]
-            setattr(self, name, grown)
-
-    def _capacity(self, size: int, want: int) -> int:
-        """``want`` rows, or ``size`` when ``want`` would pass the memory limit (refused
-        beyond it)."""
-        new = max(size, want)
-        if new * self.A * self.ROW_BYTES > limit("table_bytes"):
-            new = size  # exactly what is needed, before refusing
-        check_table(f"the transition table of {size} states x {self.A} modes", new * self.A * self.ROW_BYTES)
-        return new
-
-    def clear(self, rows: slice) -> None:
-        """The rows of new states: not expanded yet."""
-        for name, _, fill in self.FILL:
-            getattr(self, name)[rows] = fill
-
 
 @dataclass
 class Stats:
@@ -160,8 +62,9 @@ class Explorer:
         self.table = TransitionTable(self.A)
         self.max_states = max_states or model.learn.max_states
         self.stats = Stats()
-        self.terminal = np.empty(0)
-        self.goal = np.empty(0, dtype=bool)
+        self._terminal = np.empty(1024)  # by state id, with room to grow (see terminal, goal)
+        self._goal = np.empty(1024, dtype=bool)
+        self._known = 0  # states whose terminal cost and goal flag are set
         self._pool: Processes | None = None
         self._active = None  # where the frontier being expanded runs: _workers' choice
         self.farm = farm  # where frontiers are expanded when not here: cluster.RayFarm
@@ -190,24 +93,37 @@ class Explorer:
         if fresh.size != xs.shape[0]:
             raise MdlRuntimeError("the cluster's shards gave two states of one cell")
         self.index._append(xs)
-        self.terminal, self.goal = terminal, goal
+        self._terminal, self._goal, self._known = terminal, goal, terminal.size
 
     @property
     def size(self) -> int:
         return self.index.size
 
+    @property
+    def terminal(self) -> np.ndarray:
+        """The terminal cost of each state (inf where it is not finite)."""
+        return self._terminal[: self._known]
+
+    @property
+    def goal(self) -> np.ndarray:
+        """Whether each state lies on the goal."""
+        return self._goal[: self._known]
+
     def _grow(self) -> None:
         S = self.index.size
         self.table.reserve(S)
-        old = self.terminal.size
+        old = self._known
         if S > old:
             self.table.clear(slice(old, S))
             X = self.index.xs[old:S]
             with np.errstate(all="ignore"):
                 term = self.system.terminal_cost(X)
                 goal = self.system.at_goal(X)
-            self.terminal = np.concatenate([self.terminal, np.where(np.isfinite(term), term, np.inf)])
-            self.goal = np.concatenate([self.goal, goal])
+            if S > self._terminal.size:  # doubling: joining per chunk copied every state per chunk
+                self._terminal, self._goal = grown(self._terminal, 2 * S), grown(self._goal, 2 * S)
+            self._terminal[old:S] = np.where(np.isfinite(term), term, np.inf)
+            self._goal[old:S] = goal
+            self._known = S
 
     def ensure(self, xids: np.ndarray, progress=None, budget: Budget | None = None) -> None:
         """Integrate every mode from the given distinct states that has not been yet.
@@ -307,9 +223,8 @@ class Explorer:
             self.stats.merges += int(ok.sum()) - added
             if self.index.size > before:
                 self._grow()
-        t = self.table
-        t.next[chunk], t.tau[chunk], t.cost[chunk] = nxt, exp.tau, np.where(ok, exp.cost, np.inf)
-        t.cause[chunk], t.rate[chunk] = exp.cause, exp.rate
+        self.table.store(chunk, nxt, tau=exp.tau, cost=np.where(ok, exp.cost, np.inf), cause=exp.cause,
+                         rate=exp.rate)
         self.stats.integrated += F * A
         self.stats.noops += int((exp.cause == NOOP).sum())
         bad = exp.cause[~ok]
@@ -371,7 +286,7 @@ def explore(ex: Explorer, horizon: int, progress=None, prune=None, budget: Budge
             ex.ensure(frontier, tick, budget)
         except MemoryLimit as err:
             # Say what the layer being built would need at most: every pair a new state.
-            most = (ex.size + frontier.size * ex.A) * ex.A * TransitionTable.ROW_BYTES
+            most = ex.table.nbytes(ex.size + frontier.size * ex.A, ex.table.rows + frontier.size)
             raise MemoryLimit(f"{err.what}, at depth {k + 1} of {horizon} (whose {frontier.size} states and "
                               f"{ex.A} modes could need up to {most / 2**30:.2f} GiB),", err.reached) from None
         layers.append(_sorted_unique(ex.table.next[frontier].ravel(), ex.size))

@@ -4,7 +4,7 @@ Each update draws a known (state, depth) node with depth below N and a mode, int
 the transition if it is new (cached ever after), adds the successor node if unseen, and
 applies the update law of §2.2 with a "stop here" option worth the terminal cost.  Draws
 come in rounds so that the new transitions of a round are integrated in one batched call;
-the updates themselves then run one by one, in draw order, in a compiled loop (``_round``).
+the updates themselves then run one by one, in draw order, in a compiled loop (``run_round``).
 
 §4 biased exploration: with probability ``confidence`` c < 1 the mode of a draw is chosen
 by rank of its current Q (the lowest Q most likely, P proportional to 1/rank), otherwise
@@ -16,103 +16,13 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
-from ..base.compiled import cache_folder, drop_stale, njit
 from ..base.stopping import Budget, Stopped
-from ..model import ir
-from ..model.ir import discount_weight
-from .explorer import CHI, UNKNOWN, Explorer, StateLimit, check_table
-
-# The one discount rule (mdl/model/ir.py), compiled into the loop.
-_weight = njit(inline="always")(discount_weight)
-
-BIG = 1e300  # the pessimistic initial value: above any finite cost
-
-
-# A pair's columns in ``_Nodes.P``: its visits, then what its first draw looked up and
-# keeps (the cost and discount weight of its transition, its successor node: UNSET before
-# the first draw, CHI_NODE for chi-infinity), so that later draws read one cache line
-# where they read five (the node's state and depth, the transition, the node lookup).
-VISITS, COST, WEIGHT, SUCC = range(4)
-UNSET, CHI_NODE = -2.0, -1.0
-# A node's columns in ``_Nodes.V``: the terminal cost of its state, and whether reaching it
-# ends the program (depth N or the goal), so that the value of a successor is V[t, 0].
-TERMINAL, ENDS = range(2)
-
-
-@njit(nogil=True)
-def _round(pick, acts, node_xid, node_depth, V, lookup, count, Q, P, init, nxt, cost, tau, terminal, goal, N,
-           gamma, by_time, schedule, alpha0, exactly, fresh):
-    """One round of draws, in order: successor lookup (adding unseen (state, depth) nodes
-    with Q = init), then the update law of §2.2.  Returns (node count, eligible new nodes
-    written to ``fresh``).  The arrays must have room for every new node.  Visits are
-    counted in floats: exact to 2^53, and 1 / visits is the same number as from an int."""
-    A = Q.shape[1]
-    n_fresh = 0
-    for i in range(pick.size):
-        s, a = pick[i], acts[i]
-        t = P[s, a, SUCC]
-        if t == UNSET:  # the pair's first draw: look up its successor once
-            x, k = node_xid[s], node_depth[s]
-            nx = nxt[x, a]
-            if nx == UNKNOWN:  # not integrated (q_learn integrates every draw first): not kept
-                t = CHI_NODE
-            elif nx < 0:
-                t = P[s, a, SUCC] = CHI_NODE
-            else:
-                u = lookup[nx, k + 1]
-                if u < 0:
-                    u = count
-                    count += 1
-                    node_xid[u] = nx
-                    node_depth[u] = k + 1
-                    lookup[nx, k + 1] = u
-                    for b in range(A):
-                        Q[u, b] = init
-                        P[u, b, VISITS] = 0.0
-                        P[u, b, SUCC] = UNSET
-                    ends = k + 1 >= N or goal[nx]
-                    V[u, TERMINAL] = terminal[nx]
-                    V[u, ENDS] = 1.0 if ends else 0.0
-                    if not ends:
-                        fresh[n_fresh] = u
-                        n_fresh += 1
-                P[s, a, COST] = cost[x, a]
-                # The duration is read only when it matters: this loop is bound by memory access.
-                P[s, a, WEIGHT] = _weight(gamma, by_time, 1, tau[x, a] if by_time else 0.0)
-                t = P[s, a, SUCC] = float(u)
-        if t < 0:
-            target = np.inf
-        else:
-            u = int(t)
-            if V[u, ENDS] != 0.0:
-                v = V[u, TERMINAL]
-            else:
-                v = np.inf if exactly else V[u, TERMINAL]
-                for b in range(A):
-                    v = min(v, Q[u, b])
-            target = P[s, a, COST] + P[s, a, WEIGHT] * v
-        visits = P[s, a, VISITS] + 1.0
-        P[s, a, VISITS] = visits
-        if schedule == 0:
-            alpha = alpha0
-        elif schedule == 1:
-            alpha = 1.0 / visits
-        else:
-            alpha = 1.0 / np.sqrt(visits)
-        old = Q[s, a]
-        if np.isinf(target) or alpha == 1.0:
-            new = target
-        else:
-            new = old + alpha * (target - old)
-        if new > BIG:
-            new = np.inf if np.isinf(target) else BIG
-        Q[s, a] = new
-    return count, n_fresh
-
+from .explorer import CHI, UNKNOWN, Explorer, StateLimit
+from .qloop import BIG, SUCC, UNSET, VISITS, run_round, drop_stale_loop
+from .table_limits import check_table
 
 @dataclass(frozen=True)
 class QResult:
@@ -191,7 +101,7 @@ class _Nodes:
         self._reserve_nodes(self.count + keys.size)
         self.xid[new], self.depth[new] = px, pd
         self.Q[new], self.P[new, :, VISITS], self.P[new, :, SUCC] = self.init, 0.0, UNSET
-        self.V[new] = np.nan  # (read only for a successor, which _round adds itself)
+        self.V[new] = np.nan  # (read only for a successor, which run_round adds itself)
         self.lookup[px, pd] = new
         self.count += keys.size
         return self.lookup[xids, depth], new
@@ -313,30 +223,16 @@ def q_learn(ex: Explorer, horizon: int, rng: np.random.Generator, progress=None,
                    time.perf_counter() - t0, nodes.lookup, stopped)
 
 
-_fresh = False
-
-
-def _drop_stale() -> None:
-    """The loop compiles in the discount rule of mdl/model/ir.py: its cached code is
-    dropped when either file changed (base/compiled.py ``drop_stale``).  Once per process."""
-    global _fresh
-    if not _fresh:
-        _fresh = True
-        folder = cache_folder(_round)
-        if folder is not None:
-            drop_stale([Path(__file__), Path(ir.__file__)], [_round], Path(folder) / "mdl-qlearn.sha256")
-
-
 def _apply(nodes: _Nodes, ex: Explorer, pick, acts, N, gamma, by_time, schedule, alpha0, exactly) -> np.ndarray:
     """One round of updates in compiled code; the ids of the nodes it created."""
     R = pick.size
-    _drop_stale()
+    drop_stale_loop()
     nodes._reserve_states(ex.size)
     nodes._reserve_nodes(nodes.count + R)
     fresh = np.empty(R, dtype=np.int64)
-    nodes.count, n_fresh = _round(
+    nodes.count, n_fresh = run_round(
         pick, acts, nodes.xid, nodes.depth, nodes.V, nodes.lookup, nodes.count, nodes.Q, nodes.P, nodes.init,
-        ex.table.next, ex.table.cost, ex.table.tau, ex.terminal, ex.goal, N, gamma, by_time,
+        ex.table.next, ex.table.row, ex.table.cost, ex.table.tau, ex.terminal, ex.goal, N, gamma, by_time,
         schedule, alpha0, exactly, fresh,
     )
     return fresh[:n_fresh].copy()

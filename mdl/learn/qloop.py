@@ -1,0 +1,166 @@
+"""Q-learning's inner loop, compiled: one round of draws, in order (``run_round``).
+
+The loop is bound by memory access: each draw reads its pair's row and its successor's Q
+row, at random places in tables of millions of rows. So a pair keeps what its first draw
+looked up, and the memory of the draws ahead is asked for before their turn.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from llvmlite import ir as llvm_ir
+from numba import types
+from numba.core import cgutils
+from numba.extending import intrinsic
+
+from ..base.compiled import cache_folder, drop_stale, njit
+from ..model import ir
+from ..model.ir import discount_weight
+from .table import UNKNOWN
+
+# The one discount rule (mdl/model/ir.py), compiled into the loop.
+_weight = njit(inline="always")(discount_weight)
+
+BIG = 1e300  # the pessimistic initial value: above any finite cost
+
+
+# A pair's columns in ``_Nodes.P``: its visits, then what its first draw looked up and
+# keeps (the cost and discount weight of its transition, its successor node: UNSET before
+# the first draw, CHI_NODE for chi-infinity), so that later draws read one cache line
+# where they read five (the node's state and depth, the transition, the node lookup).
+VISITS, COST, WEIGHT, SUCC = range(4)
+UNSET, CHI_NODE = -2.0, -1.0
+# A node's columns in ``_Nodes.V``: the terminal cost of its state, and whether reaching it
+# ends the program (depth N or the goal), so that the value of a successor is V[t, 0].
+TERMINAL, ENDS = range(2)
+
+
+# Draws ahead whose memory is asked for before their turn: a draw's pair, then (half as
+# far ahead, once the pair's line has come) its successor's row. The loop waits on memory,
+# and a draw's successor is known only from its pair: fetched in turn, each draw waited for
+# three misses one after the other. The requests change no number.
+AHEAD = 16
+
+
+@intrinsic
+def _prefetch(typingctx, arr, i):
+    """Ask the CPU for the cache line of element ``i`` (a flat index) of a C-contiguous array."""
+    sig = types.void(arr, i)
+
+    def codegen(context, builder, signature, args):
+        ary = context.make_array(signature.args[0])(context, builder, args[0])
+        i8p = llvm_ir.IntType(8).as_pointer()
+        i32 = llvm_ir.IntType(32)
+        fn = cgutils.get_or_insert_function(builder.module, llvm_ir.FunctionType(llvm_ir.VoidType(), [i8p, i32, i32, i32]),
+                                            "llvm.prefetch.p0")
+        # (address, read, the highest locality, data cache)
+        builder.call(fn, [builder.bitcast(builder.gep(ary.data, [args[1]]), i8p), llvm_ir.Constant(i32, 0),
+                          llvm_ir.Constant(i32, 3), llvm_ir.Constant(i32, 1)])
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+# One function: the loop keeps its place in the draws, and the requests ahead and the
+# update of each draw share it; calls per draw would cost what the requests save.
+@njit(nogil=True)
+def run_round(pick, acts, node_xid, node_depth, V, lookup, count, Q, P, init, nxt, row, cost, tau, terminal, goal,
+              N, gamma, by_time, schedule, alpha0, exactly, fresh):
+    """One round of draws, in order: successor lookup (adding unseen (state, depth) nodes
+    with Q = init), then the update law of §2.2.  Returns (node count, eligible new nodes
+    written to ``fresh``).  The arrays must have room for every new node.  Visits are
+    counted in floats: exact to 2^53, and 1 / visits is the same number as from an int."""
+    A = Q.shape[1]
+    n_fresh = 0
+    n = pick.size
+    for i in range(n):
+        if i + AHEAD < n:
+            s2, a2 = pick[i + AHEAD], acts[i + AHEAD]
+            _prefetch(P, (s2 * A + a2) * 4)
+            _prefetch(Q, s2 * A + a2)
+        if i + AHEAD // 2 < n:
+            t2 = P[pick[i + AHEAD // 2], acts[i + AHEAD // 2], SUCC]
+            if t2 >= 0.0:
+                u2 = int(t2)
+                _prefetch(V, 2 * u2)
+                _prefetch(Q, u2 * A)
+                _prefetch(Q, u2 * A + A - 1)
+        s, a = pick[i], acts[i]
+        t = P[s, a, SUCC]
+        if t == UNSET:  # the pair's first draw: look up its successor once
+            x, k = node_xid[s], node_depth[s]
+            nx = nxt[x, a]
+            if nx == UNKNOWN:  # not integrated (q_learn integrates every draw first): not kept
+                t = CHI_NODE
+            elif nx < 0:
+                t = P[s, a, SUCC] = CHI_NODE
+            else:
+                u = lookup[nx, k + 1]
+                if u < 0:
+                    u = count
+                    count += 1
+                    node_xid[u] = nx
+                    node_depth[u] = k + 1
+                    lookup[nx, k + 1] = u
+                    for b in range(A):
+                        Q[u, b] = init
+                        P[u, b, VISITS] = 0.0
+                        P[u, b, SUCC] = UNSET
+                    ends = k + 1 >= N or goal[nx]
+                    V[u, TERMINAL] = terminal[nx]
+                    V[u, ENDS] = 1.0 if ends else 0.0
+                    if not ends:
+                        fresh[n_fresh] = u
+                        n_fresh += 1
+                rx = row[x]  # the transitions of x (expanded: its successor is known)
+                P[s, a, COST] = cost[rx, a]
+                # The duration is read only when it matters: this loop is bound by memory access.
+                P[s, a, WEIGHT] = _weight(gamma, by_time, 1, tau[rx, a] if by_time else 0.0)
+                t = P[s, a, SUCC] = float(u)
+        if t < 0:
+            target = np.inf
+        else:
+            u = int(t)
+            if V[u, ENDS] != 0.0:
+                v = V[u, TERMINAL]
+            else:
+                v = np.inf if exactly else V[u, TERMINAL]
+                for b in range(A):
+                    v = min(v, Q[u, b])
+            target = P[s, a, COST] + P[s, a, WEIGHT] * v
+        visits = P[s, a, VISITS] + 1.0
+        P[s, a, VISITS] = visits
+        if schedule == 0:
+            alpha = alpha0
+        elif schedule == 1:
+            alpha = 1.0 / visits
+        else:
+            alpha = 1.0 / np.sqrt(visits)
+        old = Q[s, a]
+        if np.isinf(target) or alpha == 1.0:
+            new = target
+        else:
+            new = old + alpha * (target - old)
+        if new > BIG:
+            new = np.inf if np.isinf(target) else BIG
+        Q[s, a] = new
+    return count, n_fresh
+
+
+_fresh = False
+
+
+def drop_stale_loop() -> None:
+    """The loop compiles in the discount rule of mdl/model/ir.py: its cached code is
+    dropped when either file changed (base/compiled.py ``drop_stale``).  Once per process."""
+    global _fresh
+    if not _fresh:
+        _fresh = True
+        folder = cache_folder(run_round)
+        if folder is not None:
+            drop_stale([Path(__file__), Path(ir.__file__)], [run_round], Path(folder) / "mdl-qloop.sha256")
+
+
+__all__ = ["BIG", "SUCC", "UNSET", "VISITS", "drop_stale_loop", "run_round"]
