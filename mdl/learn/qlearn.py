@@ -42,20 +42,21 @@ class QResult:
 class _Nodes:
     """(distinct state, depth) nodes with a dense lookup table and growing Q rows."""
 
-    PAIR_BYTES = 8 + 4 * 8  # Q, and P's visits, cost, weight and successor
-
-    def __init__(self, N: int, A: int, init: float, most: int | None = None):
+    def __init__(self, N: int, A: int, init: float, most: int | None = None, by_time: bool = False):
         self.N, self.A, self.init = N, A, init
+        # Q, and P's visits, cost, successor and its terminal cost; W's weight when per time
+        self.pair_bytes = 8 + 4 * 8 + 8 * by_time
+        self.by_time = by_time
         self.most = most  # no more nodes than this (the layered graph's), when known
         check_table(f"the node lookup of 1024 states x {N + 1} depths", 1024 * (N + 1) * 8)
         self.lookup = np.full((1024, N + 1), -1, dtype=np.int64)
         # Room for every node at once when their number is known: np.empty takes no memory
         # until a row is written, and nothing is copied as the table fills.
         cap = 1024 if most is None else max(1, most)
-        check_table(f"the Q-table of {cap} nodes x {A} modes", cap * (A * self.PAIR_BYTES + 32))
+        check_table(f"the Q-table of {cap} nodes x {A} modes", cap * (A * self.pair_bytes + 16))
         self.xid = np.empty(cap, dtype=np.int64)
         self.depth = np.empty(cap, dtype=np.int64)
-        self.V = np.empty((cap, 2))
+        self.W = np.empty((cap, A) if by_time else (1, 1))
         self.Q = np.empty((cap, A))  # a node's rows are set when it is added
         self.P = np.empty((cap, A, 4))
         self.count = 0
@@ -71,8 +72,8 @@ class _Nodes:
         if need <= cap:
             return
         new = max(need, 2 * cap) if self.most is None else max(need, min(2 * cap, self.most))
-        check_table(f"the Q-table of {need} nodes x {self.A} modes", new * (self.A * self.PAIR_BYTES + 32))
-        for name in ("xid", "depth", "V", "Q", "P"):
+        check_table(f"the Q-table of {need} nodes x {self.A} modes", new * (self.A * self.pair_bytes + 16))
+        for name in ("xid", "depth", "Q", "P") + (("W",) if self.by_time else ()):
             old = getattr(self, name)
             grown = np.empty((new,) + old.shape[1:], dtype=old.dtype)  # rows are set as nodes are added
             grown[:cap] = old
@@ -101,7 +102,6 @@ class _Nodes:
         self._reserve_nodes(self.count + keys.size)
         self.xid[new], self.depth[new] = px, pd
         self.Q[new], self.P[new, :, VISITS], self.P[new, :, SUCC] = self.init, 0.0, UNSET
-        self.V[new] = np.nan  # (read only for a successor, which run_round adds itself)
         self.lookup[px, pd] = new
         self.count += keys.size
         return self.lookup[xids, depth], new
@@ -160,9 +160,9 @@ def q_learn(ex: Explorer, horizon: int, rng: np.random.Generator, progress=None,
     t0 = time.perf_counter()
     s = ex.model.learn
     N, A = horizon, ex.A
-    nodes = _Nodes(N, A, _init_value(s.init), nodes_at_most)
-    schedule, alpha0 = _schedule(s.alpha)
     gamma, by_time = ex.model.cost.discount, ex.model.cost.discount_by == "time"
+    nodes = _Nodes(N, A, _init_value(s.init), nodes_at_most, by_time)
+    schedule, alpha0 = _schedule(s.alpha)
     root, _ = nodes.get_or_add(np.array([ex.root]), np.array([0]), ex.size)
     eligible = _Pool(root)  # node ids with depth < N that are not goal nodes, in order of arrival
     updates, rounds = 0, 0
@@ -231,7 +231,7 @@ def _apply(nodes: _Nodes, ex: Explorer, pick, acts, N, gamma, by_time, schedule,
     nodes._reserve_nodes(nodes.count + R)
     fresh = np.empty(R, dtype=np.int64)
     nodes.count, n_fresh = run_round(
-        pick, acts, nodes.xid, nodes.depth, nodes.V, nodes.lookup, nodes.count, nodes.Q, nodes.P, nodes.init,
+        pick, acts, nodes.xid, nodes.depth, nodes.W, nodes.lookup, nodes.count, nodes.Q, nodes.P, nodes.init,
         ex.table.next, ex.table.row, ex.table.cost, ex.table.tau, ex.terminal, ex.goal, N, gamma, by_time,
         schedule, alpha0, exactly, fresh,
     )

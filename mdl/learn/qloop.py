@@ -27,14 +27,15 @@ BIG = 1e300  # the pessimistic initial value: above any finite cost
 
 
 # A pair's columns in ``_Nodes.P``: its visits, then what its first draw looked up and
-# keeps (the cost and discount weight of its transition, its successor node: UNSET before
-# the first draw, CHI_NODE for chi-infinity), so that later draws read one cache line
-# where they read five (the node's state and depth, the transition, the node lookup).
-VISITS, COST, WEIGHT, SUCC = range(4)
-UNSET, CHI_NODE = -2.0, -1.0
-# A node's columns in ``_Nodes.V``: the terminal cost of its state, and whether reaching it
-# ends the program (depth N or the goal), so that the value of a successor is V[t, 0].
-TERMINAL, ENDS = range(2)
+# keeps: the cost of its transition, its successor (UNSET before the first draw, CHI_NODE
+# for chi-infinity, ENDS when reaching it ends the program, at depth N or on the goal, or
+# else the successor's node) and the successor's terminal cost. Later draws read that one
+# cache line where they read five (the node's state and depth, the transition, the node
+# lookup, the terminal cost), and a draw whose successor ends reads nothing else: at the
+# deepest layers, most of the draws. The discount weight is kept apart (``W``), and only
+# when it depends on the duration; else it is one number.
+VISITS, COST, SUCC, TERM = range(4)
+UNSET, CHI_NODE, ENDS = -2.0, -1.0, -3.0
 
 
 # Draws ahead whose memory is asked for before their turn: a draw's pair, then (half as
@@ -66,7 +67,7 @@ def _prefetch(typingctx, arr, i):
 # One function: the loop keeps its place in the draws, and the requests ahead and the
 # update of each draw share it; calls per draw would cost what the requests save.
 @njit(nogil=True)
-def run_round(pick, acts, node_xid, node_depth, V, lookup, count, Q, P, init, nxt, row, cost, tau, terminal, goal,
+def run_round(pick, acts, node_xid, node_depth, W, lookup, count, Q, P, init, nxt, row, cost, tau, terminal, goal,
               N, gamma, by_time, schedule, alpha0, exactly, fresh):
     """One round of draws, in order: successor lookup (adding unseen (state, depth) nodes
     with Q = init), then the update law of §2.2.  Returns (node count, eligible new nodes
@@ -75,6 +76,7 @@ def run_round(pick, acts, node_xid, node_depth, V, lookup, count, Q, P, init, nx
     A = Q.shape[1]
     n_fresh = 0
     n = pick.size
+    w = _weight(gamma, by_time, 1, 0.0)  # per mode: the same for every pair
     for i in range(n):
         if i + AHEAD < n:
             s2, a2 = pick[i + AHEAD], acts[i + AHEAD]
@@ -84,7 +86,6 @@ def run_round(pick, acts, node_xid, node_depth, V, lookup, count, Q, P, init, nx
             t2 = P[pick[i + AHEAD // 2], acts[i + AHEAD // 2], SUCC]
             if t2 >= 0.0:
                 u2 = int(t2)
-                _prefetch(V, 2 * u2)
                 _prefetch(Q, u2 * A)
                 _prefetch(Q, u2 * A + A - 1)
         s, a = pick[i], acts[i]
@@ -97,6 +98,7 @@ def run_round(pick, acts, node_xid, node_depth, V, lookup, count, Q, P, init, nx
             elif nx < 0:
                 t = P[s, a, SUCC] = CHI_NODE
             else:
+                ends = k + 1 >= N or goal[nx]
                 u = lookup[nx, k + 1]
                 if u < 0:
                     u = count
@@ -108,28 +110,26 @@ def run_round(pick, acts, node_xid, node_depth, V, lookup, count, Q, P, init, nx
                         Q[u, b] = init
                         P[u, b, VISITS] = 0.0
                         P[u, b, SUCC] = UNSET
-                    ends = k + 1 >= N or goal[nx]
-                    V[u, TERMINAL] = terminal[nx]
-                    V[u, ENDS] = 1.0 if ends else 0.0
                     if not ends:
                         fresh[n_fresh] = u
                         n_fresh += 1
                 rx = row[x]  # the transitions of x (expanded: its successor is known)
                 P[s, a, COST] = cost[rx, a]
-                # The duration is read only when it matters: this loop is bound by memory access.
-                P[s, a, WEIGHT] = _weight(gamma, by_time, 1, tau[rx, a] if by_time else 0.0)
-                t = P[s, a, SUCC] = float(u)
-        if t < 0:
+                P[s, a, TERM] = terminal[nx]
+                if by_time:  # (the duration is read only when it matters)
+                    W[s, a] = _weight(gamma, by_time, 1, tau[rx, a])
+                t = P[s, a, SUCC] = ENDS if ends else float(u)
+        if t == CHI_NODE:
             target = np.inf
         else:
-            u = int(t)
-            if V[u, ENDS] != 0.0:
-                v = V[u, TERMINAL]
+            if t == ENDS:
+                v = P[s, a, TERM]
             else:
-                v = np.inf if exactly else V[u, TERMINAL]
+                u = int(t)
+                v = np.inf if exactly else P[s, a, TERM]
                 for b in range(A):
                     v = min(v, Q[u, b])
-            target = P[s, a, COST] + P[s, a, WEIGHT] * v
+            target = P[s, a, COST] + (W[s, a] if by_time else w) * v
         visits = P[s, a, VISITS] + 1.0
         P[s, a, VISITS] = visits
         if schedule == 0:
