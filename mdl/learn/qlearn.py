@@ -21,7 +21,7 @@ import numpy as np
 
 from ..base.stopping import Budget, Stopped
 from .explorer import CHI, UNKNOWN, Explorer, StateLimit
-from .qloop import BIG, SUCC, UNSET, VISITS, run_round, drop_stale_loop
+from .qloop import BIG, SUCC, UNSET, VISITS, compare_q, drop_stale_loop, run_round
 from .table_limits import check_table
 
 @dataclass(frozen=True)
@@ -255,16 +255,9 @@ def _stationary(nodes: _Nodes, pool: np.ndarray, snapshot, epsilon: float):
     """The paper's stationarity test over the eligible nodes ``pool``: every pair visited
     and no Q value moved by epsilon since the last test.  Returns (stationary, every pair
     visited, the snapshot for the next test)."""
-    Qe = nodes.Q[pool]
-    visited_all = bool((nodes.visits[pool] > 0).all())
-    stationary = False
-    if snapshot is not None and snapshot[0] == pool.size and visited_all:
-        prev = snapshot[1]
-        both_inf = np.isinf(Qe) & np.isinf(prev)
-        with np.errstate(invalid="ignore"):  # inf - inf where both_inf; masked out
-            diff = np.where(both_inf, 0.0, np.abs(Qe - prev))
-        stationary = float(diff.max(initial=0.0)) < epsilon
-    return stationary, visited_all, (pool.size, Qe.copy())
+    again = snapshot is not None and snapshot[0] == pool.size
+    Qe, visited_all, moved = compare_q(nodes.Q, nodes.P, pool, snapshot[1] if again else nodes.Q[:0], again)
+    return bool(visited_all and again and moved < epsilon), bool(visited_all), (pool.size, Qe)
 
 
 def _by_rank(Q: np.ndarray, rng: np.random.Generator) -> np.ndarray:

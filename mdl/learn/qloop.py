@@ -149,6 +149,33 @@ def run_round(pick, acts, node_xid, node_depth, W, lookup, count, Q, P, init, nx
     return count, n_fresh
 
 
+@njit(nogil=True)
+def compare_q(Q, P, pool, prev, again):
+    """The Q rows of the nodes ``pool`` (a copy), whether their every pair was visited,
+    and, when ``again``, the largest change since ``prev`` (those rows at the last test;
+    two infinite values count as no change, NaN anywhere gives NaN): one pass, where numpy
+    made five temporaries of the whole pool."""
+    A = Q.shape[1]
+    rows = np.empty((pool.size, A))
+    visited = True
+    moved = 0.0
+    for i in range(pool.size):
+        s = pool[i]
+        for a in range(A):
+            q = Q[s, a]
+            rows[i, a] = q
+            if not P[s, a, VISITS] > 0.0:
+                visited = False
+            if again:
+                p = prev[i, a]
+                d = 0.0 if (np.isinf(q) and np.isinf(p)) else abs(q - p)
+                if np.isnan(d) or np.isnan(moved):
+                    moved = np.nan
+                elif d > moved:
+                    moved = d
+    return rows, visited, moved
+
+
 _fresh = False
 
 
@@ -160,7 +187,7 @@ def drop_stale_loop() -> None:
         _fresh = True
         folder = cache_folder(run_round)
         if folder is not None:
-            drop_stale([Path(__file__), Path(ir.__file__)], [run_round], Path(folder) / "mdl-qloop.sha256")
+            drop_stale([Path(__file__), Path(ir.__file__)], [run_round, compare_q], Path(folder) / "mdl-qloop.sha256")
 
 
-__all__ = ["BIG", "SUCC", "UNSET", "VISITS", "drop_stale_loop", "run_round"]
+__all__ = ["BIG", "SUCC", "UNSET", "VISITS", "compare_q", "drop_stale_loop", "run_round"]
