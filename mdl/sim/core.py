@@ -15,6 +15,8 @@ import logging
 import time
 from pathlib import Path
 
+import numpy as np
+
 from ..base import compiled
 from ..base.compiled import cache_folder, dispatchers, is_cached, repair_all
 from .constants import SERIAL_ROWS
@@ -80,17 +82,19 @@ def _done(name: str) -> None:
 def run_batch(*args) -> None:
     """driver.run_batch, or run_serial for a small batch, compiled on first use (see the
     module docstring).  The two give the same bits: rows are independent."""
-    name = "run_serial" if args[6].shape[0] < SERIAL_ROWS else "run_batch"
-    _ensure(name)
-    getattr(driver, name)(*args)
-    _done(name)
+    if args[6].shape[0] < SERIAL_ROWS:
+        run_recorded(*args, np.empty((0, args[6].shape[1])), 0)
+        return
+    _ensure("run_batch")
+    driver.run_batch(*args)
+    _done("run_batch")
 
 
 def run_recorded(*args) -> int:
-    """driver.run_recorded, compiled on first use."""
-    _ensure("run_recorded")
-    count = driver.run_recorded(*args)
-    _done("run_recorded")
+    """driver.run_serial (recording when given room for the states), compiled on first use."""
+    _ensure("run_serial")
+    count = driver.run_serial(*args)
+    _done("run_serial")
     return int(count)
 
 

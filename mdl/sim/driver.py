@@ -362,20 +362,15 @@ def run_batch(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop):
 
 
 @jit
-def run_serial(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop):
+def run_serial(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop, rec, per_step):
     """run_row for every row of Y0 on this thread: for small batches, where waking the
     threads of run_batch costs more than the rows (milliseconds on a busy machine, even
-    for a parallel function that would not use them).  The same bits as run_batch."""
-    rec = np.empty((0, Y0.shape[1]))
-    _run_rows(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop, rec, 0, new_scratch(ints[I_W], ints[I_NLOCK]),
-              0, Y0.shape[0])
-
-
-@jit
-def run_recorded(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop, rec, per_step):
-    """run_row for the one row of Y0, recording its states into rec; returns their count."""
+    for a parallel function that would not use them).  The same bits as run_batch.  With
+    a non-empty ``rec`` (one row), the states along the run are recorded (see run_row);
+    returns their count.  (One entry point for both: each entry point compiles the rows'
+    code into itself, about 20 s once per installation.)"""
     return _run_rows(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop, rec, per_step,
-                     new_scratch(ints[I_W], ints[I_NLOCK]), 0, 1)
+                     new_scratch(ints[I_W], ints[I_NLOCK]), 0, Y0.shape[0])
 
 
 @jit
