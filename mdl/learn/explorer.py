@@ -45,6 +45,17 @@ class Stats:
     pruned: int = 0
     seconds: dict[str, float] = field(default_factory=dict)
 
+    def count(self, cause: np.ndarray, merged: int) -> None:
+        """A batch of integrated transitions: their causes, and how many of their end
+        states merged with a state known before."""
+        self.integrated += int(cause.size)
+        self.noops += int((cause == NOOP).sum())
+        bad = cause[cause > NOOP]
+        self.chi += int(bad.size)
+        for c in np.unique(bad):
+            self.chi_causes[CAUSES[c]] = self.chi_causes.get(CAUSES[c], 0) + int((bad == c).sum())
+        self.merges += merged
+
 
 class Explorer:
     """The growing state machine shared by breadth-first exploration and Q-learning."""
@@ -214,23 +225,18 @@ class Explorer:
         F, A = exp.tau.shape
         ok = exp.cause <= NOOP
         nxt = np.full((F, A), CHI, dtype=np.int64)
+        added = 0
         if ok.any():
             before = self.index.size
             t0 = time.perf_counter()
             ids, added = self.index.insert(exp.x[ok])
             self.stats.seconds["merge"] = self.stats.seconds.get("merge", 0.0) + time.perf_counter() - t0
             nxt[ok] = ids
-            self.stats.merges += int(ok.sum()) - added
             if self.index.size > before:
                 self._grow()
         self.table.store(chunk, nxt, tau=exp.tau, cost=np.where(ok, exp.cost, np.inf), cause=exp.cause,
                          rate=exp.rate)
-        self.stats.integrated += F * A
-        self.stats.noops += int((exp.cause == NOOP).sum())
-        bad = exp.cause[~ok]
-        self.stats.chi += int(bad.size)
-        for c in np.unique(bad):
-            self.stats.chi_causes[CAUSES[c]] = self.stats.chi_causes.get(CAUSES[c], 0) + int((bad == c).sum())
+        self.stats.count(exp.cause, int(ok.sum()) - added)
         # Raised after the chunk is stored: the graph so far stays whole for a partial answer.
         if self.index.size > self.max_states:
             raise StateLimit(self.max_states, self.index.size)

@@ -43,15 +43,25 @@ class Found:
 
 def _graph_cost(ex: Explorer, program: tuple[int, ...]) -> float:
     """The cost of a program on the explored graph (cached transitions)."""
-    cost = ex.model.cost
-    x, total, t = ex.root, 0.0, 0.0
+    def step(x, a):
+        nxt = int(ex.table.next[x, a])  # negative: chi-infinity, or not integrated (a stopped exploration)
+        return ex.table.at("cost", x, a), ex.table.at("tau", x, a), nxt if nxt >= 0 else None
+
+    return path_cost(ex.model.cost, ex.root, step, lambda x: ex.terminal[x], program)
+
+
+def path_cost(cost, start, step, terminal, program: tuple[int, ...]) -> float:
+    """The cost of a program along stored transitions, wherever they live: ``step(x, a)``
+    the (cost, duration, successor, or None for none) of mode a from node x,
+    ``terminal(x)`` the terminal cost of x, weighted as the interpreter and the DP do."""
+    x, total, t = start, 0.0, 0.0
     for k, a in enumerate(program):
-        total += cost.weight(k, t) * ex.table.at("cost", x, a)
-        t += ex.table.at("tau", x, a)
-        x = int(ex.table.next[x, a])
-        if x < 0:  # chi-infinity, or not integrated (a stopped exploration)
+        c, tau, x = step(x, a)
+        total += cost.weight(k, t) * c
+        t += tau
+        if x is None:
             return float("inf")
-    return float(total + cost.weight(len(program), t) * ex.terminal[x])
+    return float(total + cost.weight(len(program), t) * terminal(x))
 
 
 def verdict(model, g: Found, optimal: bool, exact: float) -> tuple[str, str]:
@@ -104,4 +114,4 @@ def size_text(nbytes: int) -> str:
     return f"{nbytes / 2**10:.1f} KiB"
 
 
-__all__ = ["Found", "size_text", "verdict"]
+__all__ = ["Found", "path_cost", "size_text", "verdict"]

@@ -22,6 +22,7 @@ import numpy as np
 from ..base.stopping import Budget, Stopped
 from .explorer import CHI, UNKNOWN, Explorer, StateLimit
 from .qloop import BIG, SUCC, UNSET, VISITS, compare_q, drop_stale_loop, run_round
+from .table import grown
 from .table_limits import check_table
 
 @dataclass(frozen=True)
@@ -74,19 +75,16 @@ class _Nodes:
         new = max(need, 2 * cap) if self.most is None else max(need, min(2 * cap, self.most))
         check_table(f"the Q-table of {need} nodes x {self.A} modes", new * (self.A * self.pair_bytes + 16))
         for name in ("xid", "depth", "Q", "P") + (("W",) if self.by_time else ()):
-            old = getattr(self, name)
-            grown = np.empty((new,) + old.shape[1:], dtype=old.dtype)  # rows are set as nodes are added
-            grown[:cap] = old
-            setattr(self, name, grown)
+            setattr(self, name, grown(getattr(self, name), new, cap))  # rows are set as nodes are added
 
     def _reserve_states(self, S: int) -> None:
         if S > self.lookup.shape[0]:
             # One row per state, one column per depth: a horizon of 10^6 makes rows of 8 MB.
             check_table(f"the node lookup of {S} states x {self.N + 1} depths", max(S, 2 * self.lookup.shape[0])
                         * (self.N + 1) * 8)
-            grown = np.full((max(S, 2 * self.lookup.shape[0]), self.N + 1), -1, dtype=np.int64)
-            grown[: self.lookup.shape[0]] = self.lookup
-            self.lookup = grown
+            old = self.lookup.shape[0]
+            self.lookup = grown(self.lookup, max(S, 2 * old))
+            self.lookup[old:] = -1
 
     def get_or_add(self, xids: np.ndarray, depth: np.ndarray, S: int) -> tuple[np.ndarray, np.ndarray]:
         """Node ids for (xid, depth) pairs, adding unseen ones; returns (ids, new ids)."""

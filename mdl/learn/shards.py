@@ -37,12 +37,12 @@ import numpy as np
 
 from ..base.limits import limit
 from ..base.stopping import Budget, Stopped
-from ..sim.simulator import CAUSES, NOOP
 from . import shard_tasks
 from .cells import cells, owners
 from .cluster import RETRIES, connect, fault, shipped
 from .dp import q_values, walk
 from .explorer import UNKNOWN, Explorer, Layers, Stats, TransitionTable
+from .found import path_cost
 from .shard_tasks import TASKS, by_local, new_fresh
 from .table_limits import StateLimit
 
@@ -64,11 +64,10 @@ class Shard:
 
 @dataclass(frozen=True)
 class ShardedResult:
-    """Exact DP on the sharded graph: the optimum, its program, and the sizes."""
+    """Exact DP on the sharded graph: the optimum and its program."""
 
     value: float
     program: tuple[int, ...]
-    horizon: int  # layers finished (the horizon, unless stopped)
 
 
 class ShardedExplorer:
@@ -102,8 +101,6 @@ class ShardedExplorer:
         for p, sh in enumerate(self.shards):
             sh.fresh.append(ray.put(root if p == self.root_shard else empty))
             sh.layers.append(ray.put(np.zeros(1 if p == self.root_shard else 0, dtype=np.int64)))
-        self.root_goal = bool(root.goal[0])
-        self.root_terminal = float(root.terminal[0])
 
     def _get(self, refs):
         """ray.get, with Ray's failures (past the retries) said as a ClusterFault; while a
@@ -182,18 +179,9 @@ class ShardedExplorer:
     def _count(self, out, added: int) -> None:
         """The statistics of a layer, from what each expansion ran."""
         pending = self._get([o[0] for o in out])
-        st = self.stats
-        arrived = 0
         for pe in pending:
-            cause = pe["cause"]
-            st.integrated += int(cause.size)
-            st.noops += int((cause == NOOP).sum())
-            arrived += int(pe["ok"].sum())
-            bad = cause[cause > NOOP]
-            st.chi += int(bad.size)
-            for c in np.unique(bad):
-                st.chi_causes[CAUSES[c]] = st.chi_causes.get(CAUSES[c], 0) + int((bad == c).sum())
-        st.merges += arrived - added
+            self.stats.count(pe["cause"], 0)
+        self.stats.merges += sum(int(pe["ok"].sum()) for pe in pending) - added
 
     @property
     def horizon(self) -> int:
@@ -219,7 +207,7 @@ class ShardedExplorer:
         value = self._value(0, self.root_shard, 0)
         program = self._read(N, exactly)
         self.stats.seconds["dp"] = time.perf_counter() - t0
-        return ShardedResult(value, program, N)
+        return ShardedResult(value, program)
 
     def _value(self, k: int, shard: int, local: int) -> float:
         sh = self.shards[shard]
@@ -253,17 +241,13 @@ class ShardedExplorer:
         return walk(0, q_of, node_of, N, exactly)
 
     def path_cost(self, program: tuple[int, ...]) -> float:
-        """The cost of a program on the sharded graph (``found.graph_cost``'s rule)."""
-        cost = self.model.cost
-        shard, local, total, t = self.root_shard, 0, 0.0, 0.0
-        for k, a in enumerate(program):
-            r = self.row(shard, local)
-            total += cost.weight(k, t) * r["cost"][a]
-            t += r["tau"][a]
-            if r["owner"][a] < 0:
-                return float("inf")
-            shard, local = int(r["owner"][a]), int(r["local"][a])
-        return float(total + cost.weight(len(program), t) * self.row(shard, local)["terminal"])
+        """The cost of a program on the sharded graph (``found.path_cost``), a row at a time."""
+        def step(place, a):
+            r = self.row(*place)
+            return r["cost"][a], r["tau"][a], (int(r["owner"][a]), int(r["local"][a])) if r["owner"][a] >= 0 else None
+
+        return path_cost(self.model.cost, (self.root_shard, 0), step, lambda place: self.row(*place)["terminal"],
+                         program)
 
     def fits(self) -> bool:
         """Whether the whole graph fits this process (the transition table's limit)."""
@@ -306,9 +290,6 @@ class ShardedExplorer:
         """(node, mode) pairs that can be chosen: depth < N, not a goal node."""
         return sum(self._get([self._t["choosers"].remote(len(sh.layers) - 1, *sh.layers[:-1], *sh.fresh)
                               for sh in self.shards])) * self.A
-
-    def close(self) -> None:
-        """Nothing to stop: the shards' objects go with this process's references."""
 
 
 __all__ = ["ShardedExplorer", "ShardedResult"]

@@ -58,7 +58,6 @@ class TransitionTable:
     memory. ``column`` and ``at`` read them.
     """
 
-    NEXT_BYTES = 4 + 4 / 16  # per state and mode: next (int32: ids stay below 2^31), and row's share
     ROW_BYTES = 8 + 8 + 1 + 8  # per expanded state and mode: tau, cost, cause, rate
     STATE_BYTES = 4 + 8 + 8 + 1 + 8  # a state and mode in one row everywhere (the shards' pieces, a gathered graph)
 
