@@ -19,6 +19,10 @@ import logging
 from pathlib import Path
 
 import numba
+from llvmlite import ir as llvm_ir
+from numba import types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 from .files import write_atomic
 
@@ -75,6 +79,27 @@ def cfunc(signature, **options):
         return numba.cfunc(signature, **options)(fn)
 
     return decorate
+
+
+@intrinsic
+def prefetch(typingctx, arr, i):
+    """Ask the CPU for the cache line of element ``i`` (a flat index) of a C-contiguous
+    array: a hint, which changes no number. Loops that wait on memory at random places
+    (Q-learning's draws, the merge's hash table) ask for the rows of their next turns."""
+    sig = types.void(arr, i)
+
+    def codegen(context, builder, signature, args):
+        ary = context.make_array(signature.args[0])(context, builder, args[0])
+        i8p = llvm_ir.IntType(8).as_pointer()
+        i32 = llvm_ir.IntType(32)
+        fn = cgutils.get_or_insert_function(builder.module, llvm_ir.FunctionType(llvm_ir.VoidType(), [i8p, i32, i32, i32]),
+                                            "llvm.prefetch.p0")
+        # (address, read, the highest locality, data cache)
+        builder.call(fn, [builder.bitcast(builder.gep(ary.data, [args[1]]), i8p), llvm_ir.Constant(i32, 0),
+                          llvm_ir.Constant(i32, 3), llvm_ir.Constant(i32, 1)])
+        return context.get_dummy_value()
+
+    return sig, codegen
 
 
 def drop_cache(make_cache) -> None:
@@ -165,4 +190,4 @@ def repair(dispatcher) -> bool:
         return True
 
 
-__all__ = ["cache_folder", "cfunc", "dispatchers", "drop_cache", "drop_stale", "is_cached", "njit", "repair", "repair_all"]
+__all__ = ["cache_folder", "cfunc", "dispatchers", "drop_cache", "drop_stale", "is_cached", "njit", "prefetch", "repair", "repair_all"]

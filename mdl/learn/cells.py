@@ -6,25 +6,62 @@ are one state; the first to arrive is kept. A batch is merged in one pass over i
 order, so new states get their ids in order of first appearance in the batch, as a sort
 of the batch's cells would give them, and no step is more than O(1) per row: the sorted
 index this replaces cost a sort per batch and an O(states) insert per batch.
+
+The cells are computed in compiled code with the C library's log1p. numpy's own log1p
+depends on the CPU: on machines with AVX-512 it runs SIMD code whose last bit differs from
+the C library's for about 2% of arguments, so a state at a cell's edge could merge on one
+machine and not on another.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from ..base.compiled import njit
+from ..base.compiled import njit, prefetch
 
 EMPTY = -1
+OUTSIDE = np.iinfo(np.int64).min  # the cell component of inf and nan (numpy's cast of them on x86)
+# Rows ahead of the merge whose slot, then (half as far ahead) whose stored cell, is asked
+# for before their turn: the table is far larger than the caches, and each row's probe
+# otherwise waits for two misses, one after the other. The requests change no number.
+AHEAD = 16
+# The helpers below are inlined where they are called (``inline="always"``): a compiled
+# call that takes an array row builds the row's array structure, about 18 ns, which was
+# most of a hash and half of the merge.
 _MIX1, _MIX2 = np.uint64(0xBF58476D1CE4E5B9), np.uint64(0x94D049BB133111EB)  # splitmix64's
+
+
+@njit(nogil=True, inline="always")
+def _cell(x: np.ndarray, tol: float, key: np.ndarray) -> None:
+    """floor(sign(x) log1p(|x|) / tol) per component into ``key``: always in range, as
+    |log1p(x)| <= 710 and tol >= 1e-15 (model/settings.py MIN_MERGE_TOL)."""
+    for j in range(x.size):
+        v = x[j]
+        if math.isfinite(v):
+            phi = math.log1p(abs(v))
+            key[j] = np.int64(math.floor((-phi if v < 0 else phi) / tol))
+        else:
+            key[j] = OUTSIDE
+
+
+@njit(nogil=True)
+def _cells(X, tol, out) -> None:
+    for i in range(X.shape[0]):
+        _cell(X[i], tol, out[i])
 
 
 def cells(X: np.ndarray, tol: float) -> np.ndarray:
     """The hash-grid cells of the rows of X (B, n) as int64 (B, n)."""
-    phi = np.sign(X) * np.log1p(np.abs(X))
-    return np.ascontiguousarray(np.floor(phi / tol).astype(np.int64))
+    X = np.ascontiguousarray(X, dtype=np.float64)
+    out = np.empty(X.shape, dtype=np.int64)
+    if X.size:
+        _cells(X, tol, out)
+    return out
 
 
-@njit(nogil=True)
+@njit(nogil=True, inline="always")
 def _hash(key: np.ndarray) -> np.uint64:
     h = np.uint64(0x9E3779B97F4A7C15)
     for v in key:
@@ -35,7 +72,7 @@ def _hash(key: np.ndarray) -> np.uint64:
     return h
 
 
-@njit(nogil=True)
+@njit(nogil=True, inline="always")
 def _slot(key: np.ndarray, mask: np.uint64) -> np.int64:
     return np.int64(_hash(key) & mask)
 
@@ -56,12 +93,27 @@ def owners(keys: np.ndarray, parts: int) -> np.ndarray:
     return out
 
 
-@njit(nogil=True)
+@njit(nogil=True, inline="always")
 def _same(a: np.ndarray, b: np.ndarray) -> bool:
     for j in range(a.size):
         if a[j] != b[j]:
             return False
     return True
+
+
+@njit(nogil=True, inline="always")
+def _claim(s, key, slots, known, new, mask) -> np.int64:
+    """The id of ``key``'s cell, probing from slot ``s``; when it is not there, the cell
+    gets id ``new`` (its slot and its row of ``known``)."""
+    while True:
+        sid = slots[s]
+        if sid == EMPTY:
+            slots[s] = new
+            known[new] = key
+            return np.int64(new)
+        if _same(known[sid], key):
+            return np.int64(sid)
+        s = (s + 1) & np.int64(mask)
 
 
 @njit(nogil=True)
@@ -72,20 +124,42 @@ def _insert(keys, slots, known, size, ids, fresh) -> int:
     mask = np.uint64(slots.size - 1)
     k = 0
     for i in range(keys.shape[0]):
-        s = _slot(keys[i], mask)
-        while True:
-            sid = slots[s]
-            if sid == EMPTY:
-                slots[s] = size + k
-                known[size + k] = keys[i]
-                ids[i] = size + k
-                fresh[k] = i
-                k += 1
-                break
-            if _same(known[sid], keys[i]):
-                ids[i] = sid
-                break
-            s = (s + 1) & np.int64(mask)
+        ids[i] = _claim(_slot(keys[i], mask), keys[i], slots, known, size + k, mask)
+        if ids[i] == size + k:
+            fresh[k] = i
+            k += 1
+    return k
+
+
+# One function: the requests ahead and the probes share the loop's place in the rows.
+@njit(nogil=True)
+def _merge(X, ok, tol, slots, known, size, xs, ids, absent) -> int:
+    """``_insert`` of the cells of the rows of X (B, n) where ``ok``, from the states
+    themselves: a new state's row is written to ``xs`` at its id, the other rows' ids are
+    ``absent``. Returns the number of new states."""
+    B, n = X.shape
+    mask = np.uint64(slots.size - 1)
+    keys = np.empty((B, n), dtype=np.int64)
+    at = np.empty(B, dtype=np.int64)
+    for i in range(B):
+        if ok[i]:
+            _cell(X[i], tol, keys[i])
+            at[i] = _slot(keys[i], mask)
+    k = 0
+    for i in range(B):
+        if i + AHEAD < B and ok[i + AHEAD]:
+            prefetch(slots, at[i + AHEAD])
+        if i + AHEAD // 2 < B and ok[i + AHEAD // 2]:
+            sid = slots[at[i + AHEAD // 2]]
+            if sid != EMPTY:
+                prefetch(known, sid * n)
+        if not ok[i]:
+            ids[i] = absent
+            continue
+        ids[i] = _claim(at[i], keys[i], slots, known, size + k, mask)
+        if ids[i] == size + k:
+            xs[size + k] = X[i]
+            k += 1
     return k
 
 
@@ -112,22 +186,37 @@ class CellTable:
     def nbytes(self) -> int:
         return self.known.nbytes + self.slots.nbytes
 
-    def insert(self, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(ids of the rows of ``keys``, the rows that were new, in order)."""
-        B = keys.shape[0]
-        need = self.size + B
+    def _room(self, need: int) -> None:
+        """Rows for ``need`` cells, and a table at most half full with them: short probes."""
         if need > self.known.shape[0]:
             grown = np.empty((max(need, 2 * self.known.shape[0]), self.n), dtype=np.int64)
             grown[: self.size] = self.known[: self.size]
             self.known = grown
-        if 2 * need > self.slots.size:  # at most half full: short probes
+        if 2 * need > self.slots.size:
             self.slots = np.full(2 * _pow2(need), EMPTY, dtype=np.int32)
             _rehash(self.known, self.size, self.slots)
+
+    def insert(self, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(ids of the rows of ``keys``, the rows that were new, in order)."""
+        B = keys.shape[0]
+        self._room(self.size + B)
         ids = np.empty(B, dtype=np.int64)
         fresh = np.empty(B, dtype=np.int64)
         k = _insert(keys, self.slots, self.known, self.size, ids, fresh)
         self.size += k
         return ids, fresh[:k]
+
+    def merge(self, X: np.ndarray, ok: np.ndarray, tol: float, xs: np.ndarray, absent: int) -> tuple[np.ndarray, int]:
+        """``insert`` of the cells of the rows of X (B, n) where ``ok``, in one pass: (ids
+        as int32, ``absent`` where not ok; the number of new states, whose rows are written
+        to ``xs`` at their ids; it must have room for all of them)."""
+        B = X.shape[0]
+        self._room(self.size + int(np.count_nonzero(ok)))
+        ids = np.empty(B, dtype=np.int32)
+        k = _merge(np.ascontiguousarray(X, dtype=np.float64), ok, tol, self.slots, self.known, self.size, xs, ids,
+                   absent)
+        self.size += k
+        return ids, k
 
 
 def _pow2(n: int) -> int:

@@ -222,18 +222,12 @@ class Explorer:
             self._pool = None
 
     def _store(self, chunk: np.ndarray, exp: Expansion) -> None:
-        F, A = exp.tau.shape
         ok = exp.cause <= NOOP
-        nxt = np.full((F, A), CHI, dtype=np.int64)
-        added = 0
-        if ok.any():
-            before = self.index.size
-            t0 = time.perf_counter()
-            ids, added = self.index.insert(exp.x[ok])
-            self.stats.seconds["merge"] = self.stats.seconds.get("merge", 0.0) + time.perf_counter() - t0
-            nxt[ok] = ids
-            if self.index.size > before:
-                self._grow()
+        t0 = time.perf_counter()
+        nxt, added = self.index.merge(exp.x, ok, CHI)
+        self.stats.seconds["merge"] = self.stats.seconds.get("merge", 0.0) + time.perf_counter() - t0
+        if added:
+            self._grow()
         self.table.store(chunk, nxt, tau=exp.tau, cost=np.where(ok, exp.cost, np.inf), cause=exp.cause,
                          rate=exp.rate)
         self.stats.count(exp.cause, int(ok.sum()) - added)

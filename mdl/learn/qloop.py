@@ -10,12 +10,10 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from llvmlite import ir as llvm_ir
-from numba import types
-from numba.core import cgutils
-from numba.extending import intrinsic
 
+from ..base import compiled
 from ..base.compiled import cache_folder, drop_stale, njit
+from ..base.compiled import prefetch as _prefetch
 from ..model import ir
 from ..model.ir import discount_weight
 from .table import UNKNOWN
@@ -43,25 +41,6 @@ UNSET, CHI_NODE, ENDS = -2.0, -1.0, -3.0
 # and a draw's successor is known only from its pair: fetched in turn, each draw waited for
 # three misses one after the other. The requests change no number.
 AHEAD = 16
-
-
-@intrinsic
-def _prefetch(typingctx, arr, i):
-    """Ask the CPU for the cache line of element ``i`` (a flat index) of a C-contiguous array."""
-    sig = types.void(arr, i)
-
-    def codegen(context, builder, signature, args):
-        ary = context.make_array(signature.args[0])(context, builder, args[0])
-        i8p = llvm_ir.IntType(8).as_pointer()
-        i32 = llvm_ir.IntType(32)
-        fn = cgutils.get_or_insert_function(builder.module, llvm_ir.FunctionType(llvm_ir.VoidType(), [i8p, i32, i32, i32]),
-                                            "llvm.prefetch.p0")
-        # (address, read, the highest locality, data cache)
-        builder.call(fn, [builder.bitcast(builder.gep(ary.data, [args[1]]), i8p), llvm_ir.Constant(i32, 0),
-                          llvm_ir.Constant(i32, 3), llvm_ir.Constant(i32, 1)])
-        return context.get_dummy_value()
-
-    return sig, codegen
 
 
 # One function: the loop keeps its place in the draws, and the requests ahead and the
@@ -180,14 +159,16 @@ _fresh = False
 
 
 def drop_stale_loop() -> None:
-    """The loop compiles in the discount rule of mdl/model/ir.py: its cached code is
-    dropped when either file changed (base/compiled.py ``drop_stale``).  Once per process."""
+    """The loop compiles in the discount rule of mdl/model/ir.py and the prefetch of
+    mdl/base/compiled.py: its cached code is dropped when one of the files changed
+    (base/compiled.py ``drop_stale``).  Once per process."""
     global _fresh
     if not _fresh:
         _fresh = True
         folder = cache_folder(run_round)
         if folder is not None:
-            drop_stale([Path(__file__), Path(ir.__file__)], [run_round, compare_q], Path(folder) / "mdl-qloop.sha256")
+            drop_stale([Path(__file__), Path(ir.__file__), Path(compiled.__file__)], [run_round, compare_q],
+                       Path(folder) / "mdl-qloop.sha256")
 
 
 __all__ = ["BIG", "SUCC", "UNSET", "VISITS", "compare_q", "drop_stale_loop", "run_round"]

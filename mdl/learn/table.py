@@ -39,10 +39,22 @@ class StateIndex:
             self._append(X[fresh])
         return ids, int(fresh.size)
 
-    def _append(self, X: np.ndarray) -> None:
-        need = self.size + X.shape[0]
+    def merge(self, X: np.ndarray, ok: np.ndarray, absent: int) -> tuple[np.ndarray, int]:
+        """``insert`` of the end states X (F, A, n) where ``ok`` (F, A), in one compiled
+        pass: (their ids (F, A) as int32, ``absent`` where not ok; the number added)."""
+        F, A, n = X.shape
+        self._room(self.size + int(np.count_nonzero(ok)))
+        ids, k = self.cells.merge(X.reshape(F * A, n), ok.reshape(F * A), self.tol, self.xs, absent)
+        self.size += k
+        return ids.reshape(F, A), k
+
+    def _room(self, need: int) -> None:
         if need > self.xs.shape[0]:
             self.xs = grown(self.xs, max(need, 2 * self.xs.shape[0]), self.size)
+
+    def _append(self, X: np.ndarray) -> None:
+        need = self.size + X.shape[0]
+        self._room(need)
         self.xs[self.size:need] = X
         self.size = need
 
