@@ -103,7 +103,7 @@ def test_shipped_modes_give_the_same_bits_alone_and_in_a_batch(name):
 def test_one_compiled_driver_serves_every_model():
     model = mdl.check(CORNERS, file="m.mdl")
     run_mode(CompiledSystem(model).modes[0], np.zeros((3, 2)), model.simulate)
-    before = list(driver.run_batch.signatures)
+    before = list(driver.run_serial.signatures)
     for text in (CORNERS, PENDULUM):
         model = mdl.check(text, file="m.mdl")
         system = CompiledSystem(model)
@@ -112,7 +112,7 @@ def test_one_compiled_driver_serves_every_model():
     for name in ("planar", "unicycle", "continuous_maze"):
         model = mdl.check(path=PROGRAMS / f"{name}.mdl")
         run_mode(CompiledSystem(model).modes[0], model.system.x0[None, :], model.simulate)
-    assert list(driver.run_batch.signatures) == before  # no model needed a compile of its own
+    assert list(driver.run_serial.signatures) == before  # no model needed a compile of its own
 
 
 def _planar(M: str) -> str:
@@ -223,11 +223,11 @@ def test_continuous_maze_costs_across_walls_are_exact():
 def test_a_first_compile_of_the_core_is_announced_once(monkeypatch, caplog):
     monkeypatch.setattr(core, "_checked", set())
     monkeypatch.setattr(core, "is_cached", lambda disp: False)
-    monkeypatch.setattr(core, "driver", type("Fresh", (), {"run_batch": type("D", (), {"signatures": []})()}))
+    monkeypatch.setattr(core, "driver", type("Fresh", (), {"run_serial": type("D", (), {"signatures": []})()}))
     with caplog.at_level(logging.WARNING, logger="mdl"):
         for _ in range(2):
-            core._ensure("run_batch")
-            core._done("run_batch")
+            core._ensure("run_serial")
+            core._done("run_serial")
     messages = [r.getMessage() for r in caplog.records]
     assert len(messages) == 2
     assert messages[0].startswith("compiling mdl's simulation core (once per installation")
@@ -237,7 +237,7 @@ def test_a_first_compile_of_the_core_is_announced_once(monkeypatch, caplog):
 def test_a_cached_core_is_not_announced(monkeypatch, caplog):
     monkeypatch.setattr(core, "_checked", set())
     with caplog.at_level(logging.WARNING, logger="mdl"):
-        core._ensure("run_batch")
+        core._ensure("run_serial")
     assert not caplog.records
 
 

@@ -16,10 +16,12 @@ machine and not on another.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 
-from ..base.compiled import njit, prefetch
+from ..base import compiled
+from ..base.compiled import cache_folder, drop_stale, njit, prefetch
 
 EMPTY = -1
 OUTSIDE = np.iinfo(np.int64).min  # the cell component of inf and nan (numpy's cast of them on x86)
@@ -211,12 +213,27 @@ class CellTable:
         as int32, ``absent`` where not ok; the number of new states, whose rows are written
         to ``xs`` at their ids; it must have room for all of them)."""
         B = X.shape[0]
+        _drop_stale_merge()
         self._room(self.size + int(np.count_nonzero(ok)))
         ids = np.empty(B, dtype=np.int32)
         k = _merge(np.ascontiguousarray(X, dtype=np.float64), ok, tol, self.slots, self.known, self.size, xs, ids,
                    absent)
         self.size += k
         return ids, k
+
+
+_fresh = False
+
+
+def _drop_stale_merge() -> None:
+    """The merge compiles in the prefetch of mdl/base/compiled.py: its cached code is
+    dropped when either file changed (base/compiled.py ``drop_stale``).  Once per process."""
+    global _fresh
+    if not _fresh:
+        _fresh = True
+        folder = cache_folder(_merge)
+        if folder is not None:
+            drop_stale([Path(__file__), Path(compiled.__file__)], [_merge], Path(folder) / "mdl-cells.sha256")
 
 
 def _pow2(n: int) -> int:

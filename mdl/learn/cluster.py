@@ -54,15 +54,14 @@ class ClusterFault(StateLimit):
 
 def compiled(digest: str, model):
     """This worker's compiled form of the model with that digest, built on its first task."""
+    from ..sim import threads
     from ..sim.system import CompiledSystem
 
     system = _COMPILED.get(digest)
     if system is None:
-        import numba
-
         # One thread per worker: Ray runs a worker per CPU, and the core's threads on each
         # would oversubscribe the node (the worker processes of one machine do the same).
-        numba.set_num_threads(1)
+        threads.set_threads(1)
         system = _COMPILED[digest] = CompiledSystem(model)
     return system
 

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..model.ir import Model, SimSettings
+from ..sim import threads
 from ..sim.simulator import run_mode
 from ..sim.system import CompiledSystem
 
@@ -55,10 +56,8 @@ def _start_worker(model: Model, sim: SimSettings) -> None:
     left to the parent, which stops the work between chunks."""
     import signal
 
-    import numba
-
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    numba.set_num_threads(1)
+    threads.set_threads(1)
     _WORKER.update(system=CompiledSystem(model), modes=tuple(range(len(model.modes))), sim=sim)
 
 

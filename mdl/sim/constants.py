@@ -29,7 +29,6 @@ LOCATE_ITERATIONS = 200  # the safeguarded Newton search for the event (and the 
 TAYLOR_TERMS = 18  # e^{Ms} for ||M s|| <= 1/2: the remainder is below 0.5^18 / 18! ~ 6e-22
 AFFINE_NORM_STEP = 0.5  # affine steps keep ||M|| h <= 1/2
 TIME_LIMIT_SLACK = 1e-15  # a mode at T (1 - this) has reached its time limit
-CHUNKS = 64  # run_batch splits a batch into at most this many chunks for its threads
 SERIAL_ROWS = 64  # smaller batches run on the calling thread: no threads to wake
 # The integer and real parameters of a batch, by position (see simulator.parameters).
 I_N, I_W, I_COST, I_NLOCK, I_AFFINE, I_EDGE = range(6)

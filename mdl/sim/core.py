@@ -20,6 +20,7 @@ import numpy as np
 from ..base import compiled
 from ..base.compiled import cache_folder, dispatchers, is_cached, repair_all
 from .constants import SERIAL_ROWS
+from .threads import run_chunks
 from . import driver  # mdl/__init__.py chose the cache folder (MDL_CACHE_DIR)
 
 log = logging.getLogger("mdl")
@@ -41,7 +42,7 @@ def drop_stale() -> bool:
     if _stamped:
         return False
     _stamped = True
-    folder = cache_folder(driver.run_batch)
+    folder = cache_folder(driver.run_serial)
     if folder is None:
         return False
     ours = {f"{__package__}.{name[:-3]}" for name in SOURCES}
@@ -79,15 +80,19 @@ def _done(name: str) -> None:
         log.warning("compiled the simulation core in %.0f s", time.perf_counter() - t0)
 
 
-def run_batch(*args) -> None:
-    """driver.run_batch, or run_serial for a small batch, compiled on first use (see the
-    module docstring).  The two give the same bits: rows are independent."""
-    if args[6].shape[0] < SERIAL_ROWS:
-        run_recorded(*args, np.empty((0, args[6].shape[1])), 0)
+def run_batch(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop) -> None:
+    """driver.run_serial over the rows of Y0, in chunks on the threads of this process
+    (threads.py); a small batch on this thread alone. The same bits however it is cut:
+    rows are independent."""
+    if Y0.shape[0] < SERIAL_ROWS:
+        run_recorded(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop, np.empty((0, Y0.shape[1])), 0)
         return
-    _ensure("run_batch")
-    driver.run_batch(*args)
-    _done("run_batch")
+    _ensure("run_serial")
+    rec = np.empty((0, Y0.shape[1]))
+    # Row slices of C-contiguous arrays are C-contiguous: the one compiled signature.
+    run_chunks(lambda a, b: driver.run_serial(md, ints, reals, E, MT, eig, Y0[a:b], out_x[a:b], out_res[a:b], stop,
+                                              rec, 0), Y0.shape[0])
+    _done("run_serial")
 
 
 def run_recorded(*args) -> int:

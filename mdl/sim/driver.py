@@ -11,22 +11,21 @@ reach them as arrays.  So it is compiled once, cached by numba (core.py), and se
 model and every edit of one.
 
 Each row runs on its own (``run_row``), so a batch's results do not depend on how it is
-split; ``run_batch`` runs rows in parallel threads.  Rows are independent and the
-arithmetic is fixed, so results are the same to the last bit whatever the batch.
+split; core.run_batch runs chunks of rows on several threads (threads.py).  Rows are
+independent and the arithmetic is fixed, so results are the same to the last bit
+whatever the batch.
 """
 
 from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 
-from ..base.compiled import njit
 from ._calls import borrowed, breaks, field, inline, jit, level
 from ._tableau import RK_DENSE, RK_STAGES, RK_STAGES_EXT, dense_build, rk_error, rk_stages
 from .breaks import cut_at_breaks, set_lock
-from .constants import (BREAK_TOL, CHUNKS, DEADLINE, DIVERGED, H_FLOOR, I_AFFINE, I_COST, I_EDGE, I_N, I_NLOCK, I_W,
+from .constants import (BREAK_TOL, DEADLINE, DIVERGED, H_FLOOR, I_AFFINE, I_COST, I_EDGE, I_N, I_NLOCK, I_W,
                         INTERRUPT, MAX_FACTOR, MAX_STALLS, MAX_STEPS, MAX_TRIES, MIN_FACTOR, NAN, NOOP, R_ATOL,
                         R_DIVERGENCE, R_EVENT_TOL, R_H_AFFINE, R_MAX_STEP, R_RTOL, R_T, SAFETY, SINGULAR, STEP_LIMIT,
                         STIFF, STIFF_HLAMB, STIFF_MIN_STEPS, STIFF_RUN, TIME_LIMIT, TIME_LIMIT_SLACK)
@@ -349,26 +348,13 @@ def _run_rows(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop, rec, per_st
     return rec_n[0]
 
 
-@njit(error_model="numpy", nogil=True, parallel=True)
-def run_batch(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop):
-    """run_row for every row of Y0, in parallel chunks."""
-    rows = Y0.shape[0]
-    chunks = min(rows, CHUNKS)
-    rec = np.empty((0, Y0.shape[1]))
-    for c in numba.prange(chunks):
-        scratch = new_scratch(ints[I_W], ints[I_NLOCK])
-        _run_rows(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop, rec, 0, scratch, c * rows // chunks,
-                  (c + 1) * rows // chunks)
-
-
 @jit
 def run_serial(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop, rec, per_step):
-    """run_row for every row of Y0 on this thread: for small batches, where waking the
-    threads of run_batch costs more than the rows (milliseconds on a busy machine, even
-    for a parallel function that would not use them).  The same bits as run_batch.  With
-    a non-empty ``rec`` (one row), the states along the run are recorded (see run_row);
-    returns their count.  (One entry point for both: each entry point compiles the rows'
-    code into itself, about 20 s once per installation.)"""
+    """run_row for every row of Y0 on this thread; core.run_batch runs chunks of a large
+    batch through it on several threads (it releases the GIL).  With a non-empty ``rec``
+    (one row), the states along the run are recorded (see run_row); returns their count.
+    (The core's one entry point: each entry point compiles the rows' code into itself,
+    about 20 s once per installation.)"""
     return _run_rows(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop, rec, per_step,
                      new_scratch(ints[I_W], ints[I_NLOCK]), 0, Y0.shape[0])
 

@@ -1,0 +1,131 @@
+"""The rows of a large batch on the threads of this process.
+
+The core's one entry point (``driver.run_serial``) releases the GIL, so threads of this
+process run its chunks of rows side by side. numba's own parallel loop did the same from a
+second entry point, but each entry point compiles the whole core into itself: about 20 s
+more once per installation, and numba's threading layer loaded at start-up. A batch is cut
+into chunks of consecutive rows (a few per thread, so that slow rows, a Runge-Kutta run to
+the time limit, do not hold the others up), and the calling thread works through them with
+the pool's threads. Rows are independent, so the results are the same bits however the
+batch is cut and whichever thread runs a chunk.
+
+The number of threads is numba's (``NUMBA_NUM_THREADS``, else one per core); worker
+processes, which share the cores with each other, set one (``set_threads``).
+"""
+
+from __future__ import annotations
+
+import threading
+
+import numba
+
+CHUNKS_PER_THREAD = 4
+
+_threads = max(1, int(numba.config.NUMBA_NUM_THREADS))
+
+
+def set_threads(n: int) -> None:
+    """Run batches on ``n`` threads from now on (the caller's and n - 1 others)."""
+    global _threads
+    _threads = max(1, int(n))
+
+
+def threads() -> int:
+    return _threads
+
+
+class _Batch:
+    """The chunks of one batch: those not started, those not finished, the first error,
+    and the number of the pool's threads that may still join it."""
+
+    def __init__(self, jobs: list, seats: int):
+        self.jobs = jobs[::-1]  # popped from the end: in order
+        self.left = len(jobs)
+        self.error: BaseException | None = None
+        self.seats = seats
+
+
+class _Pool:
+    """Threads that take chunks of the current batch until none is left.
+
+    Each batch keeps its own counts, so a batch given up (Ctrl-C while the caller waits)
+    cannot be mistaken for the next one: its chunks not started are dropped, and those
+    running finish into the arrays their batch holds."""
+
+    def __init__(self):
+        self._lock = threading.Condition()
+        self._batch: _Batch | None = None
+        self._helpers = 0
+
+    def _hire(self, n: int) -> None:
+        while self._helpers < n:
+            threading.Thread(target=self._serve, name=f"mdl-rows-{self._helpers}", daemon=True).start()
+            self._helpers += 1
+
+    def _serve(self) -> None:
+        while True:
+            with self._lock:
+                while self._batch is None or not self._batch.jobs or not self._batch.seats:
+                    self._lock.wait()
+                batch = self._batch
+                batch.seats -= 1
+            self._work(batch)
+
+    def _work(self, batch: _Batch) -> None:
+        while True:
+            with self._lock:
+                if not batch.jobs:
+                    return
+                job = batch.jobs.pop()
+            try:
+                job()
+            except BaseException as err:  # noqa: BLE001 - given to the caller of run
+                batch.error = batch.error or err
+            finally:
+                with self._lock:
+                    batch.left -= 1
+                    if batch.left == 0:
+                        self._lock.notify_all()
+
+    def run(self, jobs: list, helpers: int) -> None:
+        """Every job of ``jobs`` (callables), on this thread and ``helpers`` others;
+        returns when all have finished, raising the first error of one."""
+        self._hire(helpers)
+        batch = _Batch(jobs, helpers)
+        with self._lock:
+            self._batch = batch
+            self._lock.notify_all()
+        try:
+            self._work(batch)
+            with self._lock:
+                while batch.left:
+                    self._lock.wait()
+        except BaseException:
+            with self._lock:
+                batch.jobs.clear()  # a stop: start no more of them
+            raise
+        finally:
+            with self._lock:
+                if self._batch is batch:
+                    self._batch = None
+        if batch.error is not None:
+            raise batch.error
+
+
+_POOL = _Pool()
+_RUN = threading.Lock()  # one batch at a time on the pool (another thread's waits its turn)
+
+
+def run_chunks(run, rows: int) -> None:
+    """``run(first, end)`` over consecutive chunks of ``rows`` rows, on the threads."""
+    n = min(_threads, rows)
+    if n <= 1:
+        run(0, rows)
+        return
+    chunks = min(rows, n * CHUNKS_PER_THREAD)
+    jobs = [(lambda a=c * rows // chunks, b=(c + 1) * rows // chunks: run(a, b)) for c in range(chunks)]
+    with _RUN:
+        _POOL.run(jobs, n - 1)
+
+
+__all__ = ["run_chunks", "set_threads", "threads"]

@@ -1,0 +1,92 @@
+"""The rows of a batch on several threads (mdl/sim/threads.py): every row once, the same
+bits however many threads, errors and stops given to the caller, the pool usable after."""
+
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import mdl
+from mdl.sim import threads
+from mdl.sim.simulator import run_mode
+from mdl.sim.system import CompiledSystem
+
+PROGRAMS = Path(__file__).resolve().parent.parent / "programs"
+
+
+@pytest.fixture
+def on(monkeypatch):
+    """Set the number of threads for one test."""
+    return lambda n: monkeypatch.setattr(threads, "_threads", n)
+
+
+def _calls(rows: int, seconds: float = 0.0) -> list[tuple[int, int, str]]:
+    seen, lock = [], threading.Lock()
+
+    def run(a, b):
+        time.sleep(seconds)  # as the core, without the GIL
+        with lock:
+            seen.append((a, b, threading.current_thread().name))
+
+    threads.run_chunks(run, rows)
+    return seen
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 8])
+@pytest.mark.parametrize("rows", [1, 5, 64, 1001])
+def test_every_row_is_run_once_in_chunks_of_consecutive_rows(on, n, rows):
+    on(n)
+    seen = _calls(rows)
+    spans = sorted((a, b) for a, b, _ in seen)
+    assert spans[0][0] == 0 and spans[-1][1] == rows
+    assert all(b0 == a1 for (_, b0), (a1, _) in zip(spans, spans[1:]))  # no gap, no overlap
+    assert all(a < b for a, b in spans)
+    assert len(spans) == min(rows, n * threads.CHUNKS_PER_THREAD) if n > 1 else len(spans) == 1
+
+
+def test_the_calling_thread_works_with_the_others(on):
+    on(2)
+    names = {name for _, _, name in _calls(4000, 0.01)}
+    assert threading.current_thread().name in names and len(names) == 2
+
+
+@pytest.mark.parametrize("error", [ValueError("a chunk failed"), KeyboardInterrupt()])
+def test_an_error_or_a_stop_in_a_chunk_reaches_the_caller_and_the_pool_goes_on(on, error):
+    on(3)
+
+    def run(a, b):
+        if a == 0:
+            raise error
+
+    with pytest.raises(type(error)):
+        threads.run_chunks(run, 100)
+    spans = sorted((a, b) for a, b, _ in _calls(100))  # the next batch: whole
+    assert spans[0][0] == 0 and spans[-1][1] == 100 and len(spans) == 3 * threads.CHUNKS_PER_THREAD
+
+
+@pytest.mark.parametrize("name", ["planar", "unicycle"])
+def test_a_batch_gives_the_same_bits_on_one_thread_and_on_several(on, name):
+    model = mdl.check(path=PROGRAMS / f"{name}.mdl")
+    system = CompiledSystem(model)
+    rng = np.random.default_rng(7)
+    X0 = model.system.x0 + rng.uniform(-2.0, 2.0, size=(3000 if name == "planar" else 600, model.system.n))
+    for cm in system.modes[:3]:
+        results = []
+        for n in (1, 2, 5):
+            on(n)
+            results.append(run_mode(cm, X0, model.simulate))
+        for other in results[1:]:
+            for field in ("x", "tau", "cost", "cause", "rate"):
+                np.testing.assert_array_equal(getattr(results[0], field), getattr(other, field),
+                                              err_msg=f"{cm.mode.key}: {field}")
+
+
+def test_fewer_threads_after_more_use_only_that_many(on):
+    on(6)
+    _calls(600, 0.002)
+    on(2)
+    assert len({name for _, _, name in _calls(4000, 0.01)}) == 2
