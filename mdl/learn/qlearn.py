@@ -254,8 +254,11 @@ def _stationary(nodes: _Nodes, pool: np.ndarray, snapshot, epsilon: float):
     and no Q value moved by epsilon since the last test.  Returns (stationary, every pair
     visited, the snapshot for the next test)."""
     again = snapshot is not None and snapshot[0] == pool.size
-    Qe, visited_all, moved = compare_q(nodes.Q, nodes.P, pool, snapshot[1] if again else nodes.Q[:0], again)
-    return bool(visited_all and again and moved < epsilon), bool(visited_all), (pool.size, Qe)
+    rows = None if snapshot is None else snapshot[1]
+    if rows is None or rows.shape[0] < pool.size:  # (the pool grew: nothing to compare with)
+        rows = np.empty((pool.size, nodes.A))
+    visited_all, moved = compare_q(nodes.Q, nodes.P, pool, rows, again)
+    return bool(visited_all and again and moved < epsilon), bool(visited_all), (pool.size, rows)
 
 
 def _by_rank(Q: np.ndarray, rng: np.random.Generator) -> np.ndarray:

@@ -129,30 +129,30 @@ def run_round(pick, acts, node_xid, node_depth, W, lookup, count, Q, P, init, nx
 
 
 @njit(nogil=True)
-def compare_q(Q, P, pool, prev, again):
-    """The Q rows of the nodes ``pool`` (a copy), whether their every pair was visited,
-    and, when ``again``, the largest change since ``prev`` (those rows at the last test;
-    two infinite values count as no change, NaN anywhere gives NaN): one pass, where numpy
-    made five temporaries of the whole pool."""
+def compare_q(Q, P, pool, rows, again):
+    """Whether every pair of the nodes ``pool`` was visited, and, when ``again``, the
+    largest change of their Q rows since ``rows`` (those rows at the last test; two
+    infinite values count as no change, NaN anywhere gives NaN); ``rows[:pool.size]``
+    then holds the rows now. One pass in place, where numpy made five temporaries of the
+    whole pool, and a copy of it per test kept two copies alive."""
     A = Q.shape[1]
-    rows = np.empty((pool.size, A))
     visited = True
     moved = 0.0
     for i in range(pool.size):
         s = pool[i]
         for a in range(A):
             q = Q[s, a]
-            rows[i, a] = q
             if not P[s, a, VISITS] > 0.0:
                 visited = False
             if again:
-                p = prev[i, a]
+                p = rows[i, a]
                 d = 0.0 if (np.isinf(q) and np.isinf(p)) else abs(q - p)
                 if np.isnan(d) or np.isnan(moved):
                     moved = np.nan
                 elif d > moved:
                     moved = d
-    return rows, visited, moved
+            rows[i, a] = q
+    return visited, moved
 
 
 _fresh = False
