@@ -23,7 +23,7 @@ from ..base.stopping import Budget, Stopped
 from .explorer import CHI, UNKNOWN, Explorer, StateLimit
 from .qloop import BIG, SUCC, UNSET, VISITS, compare_q, drop_stale_loop, run_round
 from .table import grown
-from .table_limits import check_table
+from .table_limits import MOST_IDS, check_ids, check_table
 
 @dataclass(frozen=True)
 class QResult:
@@ -49,14 +49,15 @@ class _Nodes:
         self.pair_bytes = 8 + 4 * 8 + 8 * by_time
         self.by_time = by_time
         self.most = most  # no more nodes than this (the layered graph's), when known
-        check_table(f"the node lookup of 1024 states x {N + 1} depths", 1024 * (N + 1) * 8)
-        self.lookup = np.full((1024, N + 1), -1, dtype=np.int64)
+        # Node ids, state ids and depths are int32 (table_limits.check_ids).
+        check_table(f"the node lookup of 1024 states x {N + 1} depths", 1024 * (N + 1) * 4)
+        self.lookup = np.full((1024, N + 1), -1, dtype=np.int32)
         # Room for every node at once when their number is known: np.empty takes no memory
         # until a row is written, and nothing is copied as the table fills.
         cap = 1024 if most is None else max(1, most)
-        check_table(f"the Q-table of {cap} nodes x {A} modes", cap * (A * self.pair_bytes + 16))
-        self.xid = np.empty(cap, dtype=np.int64)
-        self.depth = np.empty(cap, dtype=np.int64)
+        check_table(f"the Q-table of {cap} nodes x {A} modes", cap * (A * self.pair_bytes + 8))
+        self.xid = np.empty(cap, dtype=np.int32)
+        self.depth = np.empty(cap, dtype=np.int32)
         self.W = np.empty((cap, A) if by_time else (1, 1))
         self.Q = np.empty((cap, A))  # a node's rows are set when it is added
         self.P = np.empty((cap, A, 4))
@@ -72,16 +73,17 @@ class _Nodes:
             need = min(need, self.most)
         if need <= cap:
             return
-        new = max(need, 2 * cap) if self.most is None else max(need, min(2 * cap, self.most))
-        check_table(f"the Q-table of {need} nodes x {self.A} modes", new * (self.A * self.pair_bytes + 16))
+        check_ids("the Q-table's nodes", need)
+        new = min(MOST_IDS, max(need, 2 * cap) if self.most is None else max(need, min(2 * cap, self.most)))
+        check_table(f"the Q-table of {need} nodes x {self.A} modes", new * (self.A * self.pair_bytes + 8))
         for name in ("xid", "depth", "Q", "P") + (("W",) if self.by_time else ()):
             setattr(self, name, grown(getattr(self, name), new, cap))  # rows are set as nodes are added
 
     def _reserve_states(self, S: int) -> None:
         if S > self.lookup.shape[0]:
-            # One row per state, one column per depth: a horizon of 10^6 makes rows of 8 MB.
+            # One row per state, one column per depth: a horizon of 10^6 makes rows of 4 MB.
             check_table(f"the node lookup of {S} states x {self.N + 1} depths", max(S, 2 * self.lookup.shape[0])
-                        * (self.N + 1) * 8)
+                        * (self.N + 1) * 4)
             old = self.lookup.shape[0]
             self.lookup = grown(self.lookup, max(S, 2 * old))
             self.lookup[old:] = -1
@@ -94,7 +96,7 @@ class _Nodes:
         if not missing.any():
             return ids, np.empty(0, dtype=np.int64)
         # One integer key per pair: a 1-D unique is much faster than a row-wise one.
-        keys = np.unique(xids[missing] * (self.N + 1) + depth[missing])
+        keys = np.unique(xids[missing].astype(np.int64) * (self.N + 1) + depth[missing])
         px, pd = keys // (self.N + 1), keys % (self.N + 1)
         new = np.arange(self.count, self.count + keys.size)
         self._reserve_nodes(self.count + keys.size)

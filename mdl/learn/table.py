@@ -11,7 +11,7 @@ import numpy as np
 
 from ..base.limits import limit
 from .cells import CellTable, cells
-from .table_limits import check_table
+from .table_limits import check_ids, check_table
 
 CHI = -1  # the absorbing chi-infinity state
 UNKNOWN = -2  # transition not integrated yet
@@ -98,6 +98,7 @@ class TransitionTable:
         """Room for ``size`` states. The rows past the states are not filled: ``clear``
         fills a state's row when it becomes one (filling the whole capacity at each growth
         touched every page twice and cost a fifth of the exploration)."""
+        check_ids("the distinct states", size)
         self._grow(("next", "row"), size, f"the transition table of {size} states x {self.A} modes",
                    lambda n: self.nbytes(n, self.tau.shape[0]))
 

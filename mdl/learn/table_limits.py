@@ -11,6 +11,16 @@ from ..base.limits import LIMITS, limit
 from ..base.stopping import MEMORY_LIMIT, STATE_LIMIT
 
 
+MOST_IDS = 2**31 - 1  # states and (state, depth) nodes are numbered by int32 ids
+
+
+def check_ids(what: str, count: int) -> None:
+    """Refuse more states or nodes than int32 ids can number (a machine with memory for
+    them is not out of the question: 2^31 states of one mode take 8 GiB of successors)."""
+    if count > MOST_IDS:
+        raise IdLimit(what, count)
+
+
 def check_table(what: str, nbytes: int) -> None:
     """Refuse a table that would take more memory than ``MDL_MAX_TABLE_BYTES``, before it
     is allocated (a problem of 10^4 modes reached 5 GB before the state limit could act)."""
@@ -47,6 +57,17 @@ class MemoryLimit(StateLimit):
         self.what = what
 
 
+class IdLimit(MemoryLimit):
+    """More states or nodes than int32 ids can number (``check_ids``)."""
+
+    def __init__(self, what: str, count: int):
+        MdlRuntimeError.__init__(self, f"{what}: more than {MOST_IDS}, the most that 32-bit ids can number; lower "
+                                       "the horizon or the number of modes")
+        self.limit = MOST_IDS
+        self.reached = count
+        self.what = what
+
+
 class NodeLimit(StateLimit):
     """More (state, depth) nodes than twice ``max_states``: a long horizon over few states."""
 
@@ -58,4 +79,4 @@ class NodeLimit(StateLimit):
         self.reached = reached
 
 
-__all__ = ["MemoryLimit", "NodeLimit", "StateLimit", "check_table"]
+__all__ = ["IdLimit", "MemoryLimit", "NodeLimit", "StateLimit", "check_ids", "check_table"]
