@@ -63,3 +63,48 @@ def test_the_owner_of_a_cell_is_the_same_everywhere_and_spread_evenly():
         counts = np.bincount(got, minlength=parts)
         assert counts.min() > 0.9 * many.shape[0] / parts  # no shard holds much less than its share
     assert owners(np.empty((0, 2), dtype=np.int64), 3).size == 0
+
+
+@pytest.mark.parametrize("threads", [1, 2, 3])
+@pytest.mark.parametrize("n", [1, 3])
+def test_a_merge_of_end_states_numbers_cells_as_first_appearance(monkeypatch, threads, n):
+    # StateIndex.merge (cells, then a parallel look-up and an in-order add) against the
+    # dict of first appearances over the rows that are ok, batch after batch; the rows
+    # that are not ok get the absent id and add nothing.
+    from mdl.sim import threads as pool
+
+    monkeypatch.setattr(pool, "_threads", threads)
+    rng = np.random.default_rng(10 * threads + n)
+    tol = 1e-3
+    states = rng.standard_normal((2500, n)) * 10.0 ** rng.integers(-4, 6, size=(2500, 1))
+    index = StateIndex(n, tol)
+    want_ids: dict[tuple, int] = {}
+    for _ in range(12):
+        F, A = int(rng.integers(0, 400)), 3
+        X = states[rng.integers(0, 2500, size=(F, A))] * (1.0 + 1e-12 * rng.standard_normal((F, A, 1)))
+        ok = rng.random((F, A)) < 0.8
+        before = index.size
+        ids, added = index.merge(X, ok, -1)
+        keys = cells(X.reshape(-1, n), tol)
+        want = [want_ids.setdefault(tuple(k), len(want_ids)) if good else -1
+                for k, good in zip(keys.tolist(), ok.reshape(-1))]
+        assert ids.dtype == np.int32 and ids.reshape(-1).tolist() == want
+        assert added == index.size - before == len(want_ids) - before
+        for k, i in want_ids.items():  # the state kept for a cell is its first arrival
+            if i >= before:
+                first = next(j for j, (kk, good) in enumerate(zip(keys.tolist(), ok.reshape(-1))) if good and tuple(kk) == k)
+                assert (index.xs[i] == X.reshape(-1, n)[first]).all()
+
+
+def test_cells_are_those_of_the_c_library_log1p_and_non_finite_components_have_one_cell():
+    import math
+
+    rng = np.random.default_rng(3)
+    X = rng.standard_normal((4000, 2)) * 10.0 ** rng.integers(-300, 300, size=(4000, 2))
+    X[:4] = [[0.0, -0.0], [np.inf, -np.inf], [np.nan, 1.0], [5e-324, -1.7e308]]
+    got = cells(X, 1e-6)
+    for row, key in zip(X.tolist(), got.tolist()):
+        for v, k in zip(row, key):
+            want = np.iinfo(np.int64).min if not math.isfinite(v) else \
+                int(math.floor(math.copysign(math.log1p(abs(v)), v) / 1e-6))
+            assert k == want, (v, k, want)

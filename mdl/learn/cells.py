@@ -22,6 +22,7 @@ import numpy as np
 
 from ..base import compiled
 from ..base.compiled import cache_folder, drop_stale, njit, prefetch
+from ..sim.threads import run_chunks
 
 EMPTY = -1
 OUTSIDE = np.iinfo(np.int64).min  # the cell component of inf and nan (numpy's cast of them on x86)
@@ -133,30 +134,58 @@ def _insert(keys, slots, known, size, ids, fresh) -> int:
     return k
 
 
+@njit(nogil=True, inline="always")
+def _find(s, key, slots, known, mask) -> np.int64:
+    """The id of ``key``'s cell, probing from slot ``s``; EMPTY when it is not there."""
+    while True:
+        sid = slots[s]
+        if sid == EMPTY or _same(known[sid], key):
+            return np.int64(sid)
+        s = (s + 1) & np.int64(mask)
+
+
+NEW = np.int32(-(2**31))  # a row whose cell was not in the table when its batch came
+
+
 # One function: the requests ahead and the probes share the loop's place in the rows.
 @njit(nogil=True)
-def _merge(X, ok, tol, slots, known, size, xs, ids, absent) -> int:
-    """``_insert`` of the cells of the rows of X (B, n) where ``ok``, from the states
-    themselves: a new state's row is written to ``xs`` at its id, the other rows' ids are
-    ``absent``. Returns the number of new states."""
-    B, n = X.shape
+def _look(X, ok, tol, slots, known, keys, at, ids, absent, first, end) -> None:
+    """Rows first..end-1 of a merge: their cells and slots, and the ids of the cells that
+    are in the table already (``absent`` where not ``ok``, NEW where not found). It only
+    reads the table, so chunks of a batch's rows run on several threads."""
     mask = np.uint64(slots.size - 1)
-    keys = np.empty((B, n), dtype=np.int64)
-    at = np.empty(B, dtype=np.int64)
-    for i in range(B):
+    for i in range(first, end):
         if ok[i]:
             _cell(X[i], tol, keys[i])
             at[i] = _slot(keys[i], mask)
-    k = 0
-    for i in range(B):
-        if i + AHEAD < B and ok[i + AHEAD]:
+    n = keys.shape[1]
+    for i in range(first, end):
+        if i + AHEAD < end and ok[i + AHEAD]:
             prefetch(slots, at[i + AHEAD])
-        if i + AHEAD // 2 < B and ok[i + AHEAD // 2]:
+        if i + AHEAD // 2 < end and ok[i + AHEAD // 2]:
             sid = slots[at[i + AHEAD // 2]]
             if sid != EMPTY:
                 prefetch(known, sid * n)
         if not ok[i]:
             ids[i] = absent
+            continue
+        sid = _find(at[i], keys[i], slots, known, mask)
+        ids[i] = NEW if sid == EMPTY else sid
+
+
+# One function: the requests ahead and the probes share the loop's place in the rows.
+@njit(nogil=True)
+def _add(X, keys, at, slots, known, size, xs, ids) -> int:
+    """The rows of a merge that ``_look`` did not find, in order: a row whose cell came
+    earlier in the batch gets that cell's id, the others new ids in order of first
+    appearance, their states written to ``xs``. Returns the number of new states."""
+    mask = np.uint64(slots.size - 1)
+    B = ids.size
+    k = 0
+    for i in range(B):
+        if i + AHEAD < B and ids[i + AHEAD] == NEW:
+            prefetch(slots, at[i + AHEAD])
+        if ids[i] != NEW:
             continue
         ids[i] = _claim(at[i], keys[i], slots, known, size + k, mask)
         if ids[i] == size + k:
@@ -209,15 +238,24 @@ class CellTable:
         return ids, fresh[:k]
 
     def merge(self, X: np.ndarray, ok: np.ndarray, tol: float, xs: np.ndarray, absent: int) -> tuple[np.ndarray, int]:
-        """``insert`` of the cells of the rows of X (B, n) where ``ok``, in one pass: (ids
-        as int32, ``absent`` where not ok; the number of new states, whose rows are written
-        to ``xs`` at their ids; it must have room for all of them)."""
-        B = X.shape[0]
+        """``insert`` of the cells of the rows of X (B, n) where ``ok``: (ids as int32,
+        ``absent`` where not ok; the number of new states, whose rows are written to
+        ``xs`` at their ids; it must have room for all of them).
+
+        In two passes: the rows' cells and the ids of those already known (``_look``, on
+        the threads of this process, sim/threads.py), then the rest in order
+        (``_add``). A cell known before the batch keeps its id and the new ones are
+        numbered in order of first appearance: the ids of one pass in order."""
+        B, n = X.shape
         _drop_stale_merge()
         self._room(self.size + int(np.count_nonzero(ok)))
+        X = np.ascontiguousarray(X, dtype=np.float64)
+        keys = np.empty((B, n), dtype=np.int64)
+        at = np.empty(B, dtype=np.int64)
         ids = np.empty(B, dtype=np.int32)
-        k = _merge(np.ascontiguousarray(X, dtype=np.float64), ok, tol, self.slots, self.known, self.size, xs, ids,
-                   absent)
+        slots, known = self.slots, self.known
+        run_chunks(lambda a, b: _look(X, ok, tol, slots, known, keys, at, ids, absent, a, b), B)
+        k = _add(X, keys, at, slots, known, self.size, xs, ids)
         self.size += k
         return ids, k
 
@@ -231,9 +269,9 @@ def _drop_stale_merge() -> None:
     global _fresh
     if not _fresh:
         _fresh = True
-        folder = cache_folder(_merge)
+        folder = cache_folder(_look)
         if folder is not None:
-            drop_stale([Path(__file__), Path(compiled.__file__)], [_merge], Path(folder) / "mdl-cells.sha256")
+            drop_stale([Path(__file__), Path(compiled.__file__)], [_look, _add], Path(folder) / "mdl-cells.sha256")
 
 
 def _pow2(n: int) -> int:
