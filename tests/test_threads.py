@@ -90,3 +90,16 @@ def test_fewer_threads_after_more_use_only_that_many(on):
     _calls(600, 0.002)
     on(2)
     assert len({name for _, _, name in _calls(4000, 0.01)}) == 2
+
+
+def test_a_forked_child_runs_batches_on_threads_of_its_own(on):
+    import multiprocessing
+
+    on(2)
+    _calls(400, 0.001)  # the parent's pool has its helper
+    ctx = multiprocessing.get_context("fork")
+    with ctx.Pool(1) as child:
+        calls = child.apply_async(_calls, (400, 0.01)).get(timeout=60)
+    spans = sorted((a, b) for a, b, _ in calls)
+    assert spans[0][0] == 0 and spans[-1][1] == 400 and len(spans) == 2 * threads.CHUNKS_PER_THREAD
+    assert len({name for _, _, name in calls}) == 2  # not the parent's helper, which the child has not

@@ -15,6 +15,7 @@ processes, which share the cores with each other, set one (``set_threads``).
 
 from __future__ import annotations
 
+import os
 import threading
 
 import numba
@@ -114,6 +115,16 @@ class _Pool:
 
 _POOL = _Pool()
 _RUN = threading.Lock()  # one batch at a time on the pool (another thread's waits its turn)
+
+
+def _after_fork() -> None:
+    """A forked child has none of the pool's threads (only the forking one): a new pool,
+    which hires its own, instead of one that would wait for threads that are not there."""
+    global _POOL, _RUN
+    _POOL, _RUN = _Pool(), threading.Lock()
+
+
+os.register_at_fork(after_in_child=_after_fork)
 
 
 def run_chunks(run, rows: int) -> None:
