@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..base.compiled import njit
 from ..base.errors import MdlError, MdlRuntimeError
 from ..model.ir import Model
 from ..sim.simulator import CAUSES, NOOP
@@ -246,6 +247,37 @@ def _sorted_unique(ids: np.ndarray, size: int) -> np.ndarray:
     return np.flatnonzero(seen)
 
 
+@njit(nogil=True)
+def _reached_marks(nxt, frontier, seen) -> int:
+    count = 0
+    for x in frontier:
+        for a in range(nxt.shape[1]):
+            y = nxt[x, a]
+            if y >= 0 and not seen[y]:
+                seen[y] = True
+                count += 1
+    return count
+
+
+@njit(nogil=True)
+def _collect(seen, count):
+    out = np.empty(count, dtype=np.int64)
+    k = 0
+    for y in range(seen.size):
+        if seen[y]:
+            out[k] = y
+            k += 1
+    return out
+
+
+def _reached(nxt: np.ndarray, frontier: np.ndarray, size: int) -> np.ndarray:
+    """The states that the frontier's transitions reach (chi-infinity and unknown left
+    out), sorted: the next layer, in one compiled pass over the frontier's rows of the
+    table, where a gather of them and a numpy unique made two copies of every pair."""
+    seen = np.zeros(size, dtype=np.bool_)
+    return _collect(seen, _reached_marks(nxt, np.ascontiguousarray(frontier, dtype=np.int64), seen))
+
+
 @dataclass(frozen=True)
 class Layers:
     """The layered graph: distinct-state ids present at each depth 0..N."""
@@ -289,7 +321,7 @@ def explore(ex: Explorer, horizon: int, progress=None, prune=None, budget: Budge
             most = ex.table.nbytes(ex.size + frontier.size * ex.A, ex.table.rows + frontier.size)
             raise MemoryLimit(f"{err.what}, at depth {k + 1} of {horizon} (whose {frontier.size} states and "
                               f"{ex.A} modes could need up to {most / 2**30:.2f} GiB),", err.reached) from None
-        layers.append(_sorted_unique(ex.table.next[frontier].ravel(), ex.size))
+        layers.append(_reached(ex.table.next, frontier, ex.size))
         ex.frontier = None
         nodes = sum(int(d.size) for d in layers)
         if nodes > 2 * ex.max_states:
