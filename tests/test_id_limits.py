@@ -26,3 +26,22 @@ def test_more_q_nodes_than_int32_ids_are_refused(monkeypatch):
         nodes._reserve_nodes(5001)
     assert isinstance(err.value, MemoryLimit)  # a memory stop: the best program so far is kept
     assert "the Q-table's nodes: more than 5000" in str(err.value)
+
+
+def test_a_merge_that_could_pass_the_ids_is_refused_before_it_writes_one(monkeypatch):
+    import numpy as np
+
+    from mdl.learn.table import StateIndex
+
+    monkeypatch.setattr(table_limits, "MOST_IDS", 10)
+    index = StateIndex(1, 1e-3)
+    index.merge(np.arange(8.0).reshape(4, 2, 1), np.ones((4, 2), bool), -1)  # 8 states: fine
+    with pytest.raises(IdLimit):
+        index.merge(np.arange(8.0, 12.0).reshape(2, 2, 1), np.ones((2, 2), bool), -1)
+    assert index.size == 8 and index.cells.size == 8  # nothing was added
+
+
+def test_a_q_table_sized_past_the_ids_is_refused(monkeypatch):
+    monkeypatch.setattr(table_limits, "MOST_IDS", 5000)
+    with pytest.raises(IdLimit):
+        _Nodes(N=3, A=2, init=0.0, most=5001)

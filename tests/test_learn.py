@@ -767,7 +767,8 @@ def test_worker_processes_give_the_same_result(name, N):
     # learn.workers: 2 (frontiers past the pool's threshold): spawned workers, each
     # compiling the model again and running the core on one thread, give the same graph
     # and program as one process (the core's rows do not depend on their batch).  A
-    # forked pool used to die here: the core's OpenMP threads were started.
+    # forked pool used to die here, when the core ran on numba's OpenMP threads; the
+    # workers are still spawned (explorer.Explorer._workers).
     path = PROGRAMS / f"{name}.mdl"
     text = path.read_text()
     one = learn(mdl.check(text, file=str(path)), horizon=N)

@@ -128,7 +128,7 @@ def test_the_progress_display_says_when_it_waits_for_a_compile(monkeypatch):
     monkeypatch.setattr(report, "stderr", out)
     compile_notices(True)
     with report.Progress() as progress:
-        logging.getLogger("mdl").warning("compiling mdl's simulation core (once per installation, about a minute)")
+        logging.getLogger("mdl").warning("compiling mdl's simulation core (once per installation, under a minute)")
         notes = [t.fields["info"] for t in progress._bar.tasks]
         assert notes == ["waiting for the simulation core to compile (once)"]
         progress.update("explore", 0, Tick("explore", 0, 1, 1, 5, 1, 0, modes=10))

@@ -103,3 +103,48 @@ def test_a_forked_child_runs_batches_on_threads_of_its_own(on):
     spans = sorted((a, b) for a, b, _ in calls)
     assert spans[0][0] == 0 and spans[-1][1] == 400 and len(spans) == 2 * threads.CHUNKS_PER_THREAD
     assert len({name for _, _, name in calls}) == 2  # not the parent's helper, which the child has not
+
+
+def test_an_error_starts_no_more_chunks(on):
+    on(2)
+    started = []
+
+    def run(a, b):
+        started.append(a)
+        time.sleep(0.005)
+        if a == 0:
+            raise ValueError("the first chunk failed")
+
+    with pytest.raises(ValueError):
+        threads.run_chunks(run, 800)
+    assert len(started) <= 3  # the failing chunk, the helper's, perhaps one it began meanwhile
+
+
+def test_ctrl_c_stops_the_batch_and_waits_for_the_chunks_running_elsewhere(on):
+    import _thread
+
+    on(2)
+    running, most, finished = [0], [0], []
+    lock = threading.Lock()
+
+    def run(a, b):
+        with lock:
+            running[0] += 1
+            most[0] = max(most[0], running[0])
+        try:
+            time.sleep(0.05)  # (Ctrl-C interrupts the caller's own chunk here; the core's, when it returns)
+        finally:
+            with lock:
+                running[0] -= 1
+                finished.append(a)
+
+    timer = threading.Timer(0.06, _thread.interrupt_main)  # as the stop's watchdog does
+    timer.start()
+    t0 = time.perf_counter()
+    with pytest.raises(KeyboardInterrupt):
+        threads.run_chunks(run, 8000)
+    timer.join()
+    assert running[0] == 0  # no chunk still writes into the caller's arrays
+    assert len(finished) < 2 * threads.CHUNKS_PER_THREAD and time.perf_counter() - t0 < 0.3
+    spans = sorted((a, b) for a, b, _ in _calls(100))  # and the pool serves the next batch
+    assert spans[-1][1] == 100

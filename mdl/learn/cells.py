@@ -2,10 +2,11 @@
 
 A state's cell is floor(phi(x) / merge_tol) per component, with phi(x) = sign(x) log(1 + |x|)
 (an absolute tolerance near zero, a relative one for large states). Two states in one cell
-are one state; the first to arrive is kept. A batch is merged in one pass over its rows, in
-order, so new states get their ids in order of first appearance in the batch, as a sort
-of the batch's cells would give them, and no step is more than O(1) per row: the sorted
-index this replaces cost a sort per batch and an O(states) insert per batch.
+are one state; the first to arrive is kept. A batch is merged as if row by row, in order,
+so new states get their ids in order of first appearance in the batch, as a sort of the
+batch's cells would give them, and no step is more than O(1) per row: the sorted index
+this replaces cost a sort per batch and an O(states) insert per batch. (The end states of
+an exploration are merged in two passes, ``CellTable.merge``, with the same ids.)
 
 The cells are computed in compiled code with the C library's log1p. numpy's own log1p
 depends on the CPU: on machines with AVX-512 it runs SIMD code whose last bit differs from

@@ -23,7 +23,8 @@ from ..base.stopping import Budget, Stopped
 from .explorer import CHI, UNKNOWN, Explorer, StateLimit
 from .qloop import BIG, SUCC, UNSET, VISITS, compare_q, drop_stale_loop, run_round
 from .table import grown
-from .table_limits import MOST_IDS, check_ids, check_table
+from . import table_limits
+from .table_limits import check_ids, check_table
 
 @dataclass(frozen=True)
 class QResult:
@@ -55,6 +56,7 @@ class _Nodes:
         # Room for every node at once when their number is known: np.empty takes no memory
         # until a row is written, and nothing is copied as the table fills.
         cap = 1024 if most is None else max(1, most)
+        check_ids("the Q-table's nodes", cap)
         check_table(f"the Q-table of {cap} nodes x {A} modes", cap * (A * self.pair_bytes + 8))
         self.xid = np.empty(cap, dtype=np.int32)
         self.depth = np.empty(cap, dtype=np.int32)
@@ -74,7 +76,7 @@ class _Nodes:
         if need <= cap:
             return
         check_ids("the Q-table's nodes", need)
-        new = min(MOST_IDS, max(need, 2 * cap) if self.most is None else max(need, min(2 * cap, self.most)))
+        new = min(table_limits.MOST_IDS, max(need, 2 * cap) if self.most is None else max(need, min(2 * cap, self.most)))
         check_table(f"the Q-table of {need} nodes x {self.A} modes", new * (self.A * self.pair_bytes + 8))
         for name in ("xid", "depth", "Q", "P") + (("W",) if self.by_time else ()):
             setattr(self, name, grown(getattr(self, name), new, cap))  # rows are set as nodes are added

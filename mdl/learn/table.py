@@ -43,7 +43,9 @@ class StateIndex:
         """``insert`` of the end states X (F, A, n) where ``ok`` (F, A), in one compiled
         pass: (their ids (F, A) as int32, ``absent`` where not ok; the number added)."""
         F, A, n = X.shape
-        self._room(self.size + int(np.count_nonzero(ok)))
+        most = self.size + int(np.count_nonzero(ok))  # every ok row a new state
+        check_ids("the distinct states", most)  # before ids past 2^31 could be written
+        self._room(most)
         ids, k = self.cells.merge(X.reshape(F * A, n), ok.reshape(F * A), self.tol, self.xs, absent)
         self.size += k
         return ids.reshape(F, A), k

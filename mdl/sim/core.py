@@ -66,7 +66,7 @@ def _ensure(name: str) -> None:
     if is_cached(disp) is not False:
         return
     where = cache_folder(disp)
-    log.warning("compiling mdl's simulation core (once per installation, about a minute%s)",
+    log.warning("compiling mdl's simulation core (once per installation, under a minute%s)",
                 f"; cached in {where}" if where else "")
     _pending[name] = time.perf_counter()
 

@@ -36,22 +36,23 @@ def threads() -> int:
 
 
 class _Batch:
-    """The chunks of one batch: those not started, those not finished, the first error,
-    and the number of the pool's threads that may still join it."""
+    """The chunks of one batch not started, the first error of one, the number of the
+    pool's threads that may still join it, and how many of them are inside a chunk."""
 
     def __init__(self, jobs: list, seats: int):
         self.jobs = jobs[::-1]  # popped from the end: in order
-        self.left = len(jobs)
         self.error: BaseException | None = None
         self.seats = seats
+        self.running = 0
 
 
 class _Pool:
     """Threads that take chunks of the current batch until none is left.
 
-    Each batch keeps its own counts, so a batch given up (Ctrl-C while the caller waits)
-    cannot be mistaken for the next one: its chunks not started are dropped, and those
-    running finish into the arrays their batch holds."""
+    An error in a chunk (or Ctrl-C on the calling thread) starts no more of them; the
+    caller of ``run`` always waits for the chunks running on other threads, because they
+    write into arrays the caller holds, before it raises. Only the main thread sees
+    Ctrl-C, so the helpers' counts cannot be cut short."""
 
     def __init__(self):
         self._lock = threading.Condition()
@@ -70,22 +71,25 @@ class _Pool:
                     self._lock.wait()
                 batch = self._batch
                 batch.seats -= 1
-            self._work(batch)
+            self._work(batch, helper=True)
 
-    def _work(self, batch: _Batch) -> None:
+    def _work(self, batch: _Batch, helper: bool) -> None:
         while True:
             with self._lock:
                 if not batch.jobs:
                     return
                 job = batch.jobs.pop()
+                batch.running += helper
             try:
                 job()
             except BaseException as err:  # noqa: BLE001 - given to the caller of run
-                batch.error = batch.error or err
-            finally:
                 with self._lock:
-                    batch.left -= 1
-                    if batch.left == 0:
+                    batch.error = batch.error or err
+                    batch.jobs.clear()  # no chunk starts after an error
+            finally:
+                if helper:
+                    with self._lock:
+                        batch.running -= 1
                         self._lock.notify_all()
 
     def run(self, jobs: list, helpers: int) -> None:
@@ -96,19 +100,25 @@ class _Pool:
         with self._lock:
             self._batch = batch
             self._lock.notify_all()
+        stop = None
         try:
-            self._work(batch)
-            with self._lock:
-                while batch.left:
-                    self._lock.wait()
-        except BaseException:
-            with self._lock:
-                batch.jobs.clear()  # a stop: start no more of them
-            raise
-        finally:
-            with self._lock:
-                if self._batch is batch:
-                    self._batch = None
+            self._work(batch, helper=False)
+        except BaseException as err:  # Ctrl-C between chunks on this thread
+            stop = err
+        while True:  # the chunks running on the other threads finish first
+            try:
+                with self._lock:
+                    if stop is not None:
+                        batch.jobs.clear()
+                    while batch.jobs or batch.running:
+                        self._lock.wait()
+                    if self._batch is batch:
+                        self._batch = None
+                break
+            except BaseException as err:  # Ctrl-C while waiting: noted, and the wait goes on
+                stop = stop or err
+        if stop is not None:
+            raise stop
         if batch.error is not None:
             raise batch.error
 
