@@ -148,3 +148,14 @@ def test_ctrl_c_stops_the_batch_and_waits_for_the_chunks_running_elsewhere(on):
     assert len(finished) < 2 * threads.CHUNKS_PER_THREAD and time.perf_counter() - t0 < 0.3
     spans = sorted((a, b) for a, b, _ in _calls(100))  # and the pool serves the next batch
     assert spans[-1][1] == 100
+
+
+def test_learning_gives_the_same_answer_on_one_thread_and_on_several(on):
+    # End to end: the core's batches and the merge's look-up run on the threads; the graph,
+    # its values and the program are the same bits on one thread and on three.
+    problem = mdl.load(PROGRAMS / "planar.mdl")
+    answers = []
+    for n in (1, 3):
+        on(n)
+        answers.append(problem.learn(horizon=6, method="dp").to_json())  # (no timings in it)
+    assert answers[0] == answers[1] and '"distinct_states": 38900' in answers[0]
