@@ -106,18 +106,26 @@ def _same(a: np.ndarray, b: np.ndarray) -> bool:
 
 
 @njit(nogil=True, inline="always")
+def _probe(s, key, slots, known, mask) -> np.int64:
+    """The slot of ``key``'s cell, probing from slot ``s``: where it is, or the empty
+    slot where it would go."""
+    while True:
+        sid = slots[s]
+        if sid == EMPTY or _same(known[sid], key):
+            return s
+        s = (s + 1) & np.int64(mask)
+
+
+@njit(nogil=True, inline="always")
 def _claim(s, key, slots, known, new, mask) -> np.int64:
     """The id of ``key``'s cell, probing from slot ``s``; when it is not there, the cell
     gets id ``new`` (its slot and its row of ``known``)."""
-    while True:
-        sid = slots[s]
-        if sid == EMPTY:
-            slots[s] = new
-            known[new] = key
-            return np.int64(new)
-        if _same(known[sid], key):
-            return np.int64(sid)
-        s = (s + 1) & np.int64(mask)
+    s = _probe(s, key, slots, known, mask)
+    if slots[s] == EMPTY:
+        slots[s] = new
+        known[new] = key
+        return np.int64(new)
+    return np.int64(slots[s])
 
 
 @njit(nogil=True)
@@ -133,16 +141,6 @@ def _insert(keys, slots, known, size, ids, fresh) -> int:
             fresh[k] = i
             k += 1
     return k
-
-
-@njit(nogil=True, inline="always")
-def _find(s, key, slots, known, mask) -> np.int64:
-    """The id of ``key``'s cell, probing from slot ``s``; EMPTY when it is not there."""
-    while True:
-        sid = slots[s]
-        if sid == EMPTY or _same(known[sid], key):
-            return np.int64(sid)
-        s = (s + 1) & np.int64(mask)
 
 
 NEW = np.int32(-(2**31))  # a row whose cell was not in the table when its batch came
@@ -170,7 +168,7 @@ def _look(X, ok, tol, slots, known, keys, at, ids, absent, first, end) -> None:
         if not ok[i]:
             ids[i] = absent
             continue
-        sid = _find(at[i], keys[i], slots, known, mask)
+        sid = slots[_probe(at[i], keys[i], slots, known, mask)]
         ids[i] = NEW if sid == EMPTY else sid
 
 
@@ -238,10 +236,12 @@ class CellTable:
         self.size += k
         return ids, fresh[:k]
 
-    def merge(self, X: np.ndarray, ok: np.ndarray, tol: float, xs: np.ndarray, absent: int) -> tuple[np.ndarray, int]:
+    def merge(self, X: np.ndarray, ok: np.ndarray, tol: float, xs: np.ndarray, absent: int,
+              most: int) -> tuple[np.ndarray, int]:
         """``insert`` of the cells of the rows of X (B, n) where ``ok``: (ids as int32,
         ``absent`` where not ok; the number of new states, whose rows are written to
-        ``xs`` at their ids; it must have room for all of them).
+        ``xs`` at their ids). ``most`` (the cells there could be after it: size + the ok
+        rows) is what the table and ``xs`` must have room for.
 
         In two passes: the rows' cells and the ids of those already known (``_look``, on
         the threads of this process, sim/threads.py), then the rest in order
@@ -249,7 +249,7 @@ class CellTable:
         numbered in order of first appearance: the ids of one pass in order."""
         B, n = X.shape
         _drop_stale_merge()
-        self._room(self.size + int(np.count_nonzero(ok)))
+        self._room(most)
         X = np.ascontiguousarray(X, dtype=np.float64)
         keys = np.empty((B, n), dtype=np.int64)
         at = np.empty(B, dtype=np.int64)

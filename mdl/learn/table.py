@@ -40,13 +40,14 @@ class StateIndex:
         return ids, int(fresh.size)
 
     def merge(self, X: np.ndarray, ok: np.ndarray, absent: int) -> tuple[np.ndarray, int]:
-        """``insert`` of the end states X (F, A, n) where ``ok`` (F, A), in one compiled
-        pass: (their ids (F, A) as int32, ``absent`` where not ok; the number added)."""
+        """``insert`` of the end states X (F, A, n) where ``ok`` (F, A), compiled
+        (``CellTable.merge``): (their ids (F, A) as int32, ``absent`` where not ok; the
+        number added)."""
         F, A, n = X.shape
         most = self.size + int(np.count_nonzero(ok))  # every ok row a new state
         check_ids("the distinct states", most)  # before ids past 2^31 could be written
         self._room(most)
-        ids, k = self.cells.merge(X.reshape(F * A, n), ok.reshape(F * A), self.tol, self.xs, absent)
+        ids, k = self.cells.merge(X.reshape(F * A, n), ok.reshape(F * A), self.tol, self.xs, absent, most)
         self.size += k
         return ids.reshape(F, A), k
 

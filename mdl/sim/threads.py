@@ -31,10 +31,6 @@ def set_threads(n: int) -> None:
     _threads = max(1, int(n))
 
 
-def threads() -> int:
-    return _threads
-
-
 class _Batch:
     """The chunks of one batch not started, the first error of one, the number of the
     pool's threads that may still join it, and how many of them are inside a chunk."""
@@ -149,4 +145,4 @@ def run_chunks(run, rows: int) -> None:
         _POOL.run(jobs, n - 1)
 
 
-__all__ = ["run_chunks", "set_threads", "threads"]
+__all__ = ["run_chunks", "set_threads"]
