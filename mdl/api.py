@@ -25,6 +25,7 @@ if TYPE_CHECKING:
     from .analysis.refine import RefineResult
     from .analysis.robust import RobustReport
     from .learn.learner import LearnResult
+    from .learn.starts import OverStarts
     from .sim.interpreter import Trace
     from .sim.system import CompiledSystem
 
@@ -153,19 +154,67 @@ class Problem:
 
     def learn(self, *, horizon: int | None = None, method: str | None = None, seed: int | None = None,
               max_states: int | None = None, time_limit: float | None = None, budget: Budget | None = None,
-              progress=None, cluster: str | None = None) -> LearnResult:
+              progress=None, cluster: str | None = None, starts=None, objective: str | None = None) -> LearnResult:
         """Learn the optimal program of at most ``horizon`` modes (default: the file's
         ``learn { }`` settings); returns a LearnResult (``program_text()``, ``to_json()``).
 
         ``time_limit`` or a ``Budget`` stops it early with the best program so far.
         ``cluster="ray"`` (or ``"ray://HOST:PORT"``) expands the frontiers on a Ray
-        cluster (the ``ray`` extra), with the same result.
+        cluster (the ``ray`` extra), with the same result.  ``starts`` (see
+        ``start_set``) learns the one program best over a set of starts, by
+        ``objective`` ``"mean"`` (the default) or ``"max"``; the result's ``cost`` is
+        then that objective, ``over`` its cost per start, ``nominal`` the single-start
+        optimum's over the same starts.
         """
         from .learn.learner import learn
 
         budget = budget if budget is not None else (Budget(time_limit) if time_limit else None)
         return learn(self.model, horizon, method, seed, max_states, progress, budget, system=self.system,
-                     cluster=cluster)
+                     cluster=cluster, starts=self.start_set(starts), objective=objective)
+
+    def start_set(self, spec=None, *, label: str = "starts"):
+        """A start set of this problem's state: ``None`` (the file's ``learn.starts``, or
+        none), a ``StartSet``, MDL text as in the file (``"box([0.9, 0.9], [1.1, 1.1],
+        64)"``), or an array of points (K, n). UsageError when it does not fit the state."""
+        from .model.ir import StartSet
+        from .model.start_set import starts_from_text
+
+        n = self.model.system.n
+        if spec is None or isinstance(spec, StartSet):
+            return spec
+        if isinstance(spec, str):
+            return starts_from_text(spec, n, label)
+        try:
+            points = np.asarray(spec, dtype=float)
+        except (TypeError, ValueError):
+            raise UsageError(f"starts is a start set, MDL text or an array of points, got {type(spec).__name__}") from None
+        points = points.reshape(-1, 1) if n == 1 and points.ndim == 1 else points
+        if points.ndim != 2 or points.shape[1] != n or points.shape[0] == 0 or not np.isfinite(points).all():
+            raise UsageError(f"starts must be finite points of {n} components, an array (K, {n}); got shape "
+                             f"{points.shape}")
+        return StartSet(points=points.copy())
+
+    def evaluate(self, program: Program = None, *, starts=None, objective: str | None = None,
+                 seed: int | None = None) -> OverStarts:
+        """A program's costs over a start set (``mdl robust --starts``): each start run as
+        ``run(program, x0=start)`` runs it, and their objective (``"mean"`` or ``"max"``;
+        default the file's ``learn.objective``). ``starts`` as in ``start_set`` (default:
+        the file's ``learn.starts``); a box's points are drawn with ``seed`` (default
+        ``learn.seed``). Returns an OverStarts (``costs``, ``value``, ``summary()``,
+        ``to_dict()``)."""
+        from .learn.product import OBJECTIVES
+        from .learn.starts import evaluate
+
+        chosen = self.start_set(starts) or self.model.learn.starts
+        if chosen is None:
+            raise UsageError(f"{self.model.file} has no learn.starts: give a start set")
+        objective = self.model.learn.objective if objective is None else objective
+        if objective not in OBJECTIVES:
+            raise UsageError(f"the objective is 'mean' or 'max', got {objective!r}")
+        seed = self.model.learn.seed if seed is None else seed
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise UsageError(f"the seed must be a whole number of at least 0, got {seed!r}")
+        return evaluate(self.model, self.program(program), chosen.resolve(seed), objective, self.system)
 
     def program_name(self, name: str | None = None) -> str:
         """The name a learned program of this problem gets: ``name`` if the problem does not
@@ -197,12 +246,14 @@ class Problem:
         """The main file in canonical form (``mdl fmt``), comments kept."""
         return format_module(self.model.module)
 
-    def plot(self, trace: Trace, path: str | os.PathLike | None = None, *, ax=None):
+    def plot(self, trace: Trace, path: str | os.PathLike | None = None, *, ax=None, over=None):
         """Draw a run (a Trace of this problem) into ``ax`` or a new figure, and to a PNG or
-        SVG file when ``path`` is given; returns the matplotlib Figure."""
+        SVG file when ``path`` is given; returns the matplotlib Figure.  ``over`` (a
+        learn result's ``over``, or ``evaluate``'s) draws the program's runs from every
+        start of a start set under it."""
         from .plot.trace import plot_trace
 
-        return plot_trace(self.model, trace, path, ax=ax, system=self.system)
+        return plot_trace(self.model, trace, path, ax=ax, system=self.system, over=over)
 
 
 def analyse(problem: Problem | str | os.PathLike, program: Program = None, **options) -> RobustReport:

@@ -47,6 +47,8 @@ LIMITS = {
     "repeat": Limit("MDL_MAX_REPEAT", 1_000_000, 1 << 62),
     "grid_cells": Limit("MDL_MAX_GRID_CELLS", 1_000_000, 1 << 31),
     "elements": Limit("MDL_MAX_ELEMENTS", 100_000, 1 << 31),
+    # Starts of a start set (learn.starts): each mode runs on every start of every node.
+    "starts": Limit("MDL_MAX_STARTS", 10_000, 1 << 31),
 }
 
 

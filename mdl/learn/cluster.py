@@ -55,14 +55,14 @@ class ClusterFault(StateLimit):
 def compiled(digest: str, model):
     """This worker's compiled form of the model with that digest, built on its first task."""
     from ..sim import threads
-    from ..sim.system import CompiledSystem
+    from .product import build
 
     system = _COMPILED.get(digest)
     if system is None:
         # One thread per worker: Ray runs a worker per CPU, and the core's threads on each
         # would oversubscribe the node (the worker processes of one machine do the same).
         threads.set_threads(1)
-        system = _COMPILED[digest] = CompiledSystem(model)
+        system = _COMPILED[digest] = build(model)
     return system
 
 

@@ -69,6 +69,22 @@ def program_name(taken: frozenset[str], requested: str | None = None) -> str:
     return name
 
 
+def _starts_header(r) -> list[str]:
+    """The lines of a program learned over a start set: the set, the objective of this
+    program over it and of the single-start optimum, so that what robustness cost or
+    saved is read at once."""
+    if r.over is None:
+        return []
+    o = r.over
+    chi = sum(o.chi.values())
+    lines = [f"// over {o.size} start{'s' * (o.size != 1)} ({r.starts_text}), objective {o.objective}: "
+             f"{short(o.value, 12)}" + (f" ({chi} of them in chi-infinity)" if chi else "")]
+    if r.nominal is not None:
+        modes = " ".join(m.name or m.key for m in r.nominal.program) or "the empty program"
+        lines.append(f"// the single-start optimum {modes} gives {short(r.nominal.over.value, 12)} over the same starts")
+    return lines
+
+
 def program_text(result, problem_path: str, out: str | None = None, name: str | None = None) -> str:
     """The text ``mdl learn`` prints for a ``LearnResult``: runnable by ``mdl run`` as it
     is, and editable (``out`` and ``name`` as in ``include_path`` and ``program_name``)."""
@@ -83,9 +99,11 @@ def program_text(result, problem_path: str, out: str | None = None, name: str | 
         optimum = f"exact optimum {short(r.exact_cost, 12)} (DP on the explored graph): {verdict}"
     header = [
         f"// learned by mdl from {Path(problem_path).name}: method {r.method}, seed {r.seed}, horizon {r.horizon}",
+        *_starts_header(r),
         f"// states {r.states} (state, depth) nodes, {r.distinct} distinct; pairs {r.pairs}; updates {r.updates}",
-        f"// learned cost {short(r.learned_cost, 12)}, {optimum}",
-        f"// simulated cost of this program: {short(r.cost, 12)} ({r.trace.status})",
+        f"// learned {'cost' if r.over is None else 'objective'} {short(r.learned_cost, 12)}, {optimum}",
+        f"// simulated cost of this program{'' if r.over is None else ' from x0'}: {short(r.trace.cost, 12)} "
+        f"({r.trace.status})",
     ]
     if r.status != "ok":
         header.append(f"// INCOMPLETE: {r.message}")

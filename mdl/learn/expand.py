@@ -30,11 +30,15 @@ class Expansion:
     rate: np.ndarray
 
 
-def expand_chunk(system: CompiledSystem, X: np.ndarray, modes: tuple[int, ...], sim: SimSettings) -> Expansion:
+def expand_chunk(system, X: np.ndarray, modes: tuple[int, ...], sim: SimSettings) -> Expansion:
     """Run every mode in ``modes`` from every row of X (F, n): a pure function of its inputs.
 
     It touches no shared state, so chunks can be farmed out to other processes.
+    ``system`` is a ``CompiledSystem``, or a machine built on one (learn/product.py's,
+    whose ``expand`` runs its components through this function).
     """
+    if not isinstance(system, CompiledSystem):
+        return system.expand(X, modes, sim)
     F, n = X.shape
     A = len(modes)
     out_x = np.empty((F, A, n))
@@ -50,15 +54,16 @@ def expand_chunk(system: CompiledSystem, X: np.ndarray, modes: tuple[int, ...], 
 _WORKER: dict = {}
 
 
-def _start_worker(model: Model, sim: SimSettings) -> None:
+def _start_worker(model: Model, sim: SimSettings, build) -> None:
     """A worker process: the model compiled again here (milliseconds; the core comes from
-    numba's cache), one thread for the core (the processes share the cores), and Ctrl-C
-    left to the parent, which stops the work between chunks."""
+    numba's cache) by ``build`` (a function of the model, picklable by name), one thread
+    for the core (the processes share the cores), and Ctrl-C left to the parent, which
+    stops the work between chunks."""
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     threads.set_threads(1)
-    _WORKER.update(system=CompiledSystem(model), modes=tuple(range(len(model.modes))), sim=sim)
+    _WORKER.update(system=build(model), modes=tuple(range(len(model.modes))), sim=sim)
 
 
 def _expand_in_worker(X: np.ndarray) -> Expansion:
@@ -68,9 +73,9 @@ def _expand_in_worker(X: np.ndarray) -> Expansion:
 class Processes:
     """Worker processes of this machine, with the interface of ``cluster.RayFarm``."""
 
-    def __init__(self, workers: int, model: Model, sim: SimSettings):
+    def __init__(self, workers: int, model: Model, sim: SimSettings, build=CompiledSystem):
         self._pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
-                                         initializer=_start_worker, initargs=(model, sim))
+                                         initializer=_start_worker, initargs=(model, sim, build))
 
     def expand(self, parts: list[np.ndarray]):
         return self._pool.map(_expand_in_worker, parts)

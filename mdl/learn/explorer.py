@@ -24,6 +24,7 @@ from ..sim.simulator import CAUSES, NOOP
 from ..base.stopping import Budget
 from .table import CHI, UNKNOWN, StateIndex, TransitionTable, grown
 from .expand import Expansion, Processes, expand_chunk
+from .product import build, shape
 from .table_limits import MemoryLimit, NodeLimit, StateLimit
 from ..sim.system import CompiledSystem
 
@@ -70,7 +71,10 @@ class Explorer:
             # A problem without modes is bad input (exit 1), not a runtime failure.
             raise MdlError("the problem declares no modes to learn from ('modes ...' or 'mode name = ...')")
         self.sim = model.simulate
-        self.index = StateIndex(model.system.n, model.learn.merge_tol)
+        # A node's vector: the state, or the states from every start of a start set
+        # (learn/product.py), whose machine the explorer sees as a system of that width.
+        width, root = shape(model, self.system)
+        self.index = StateIndex(width, model.learn.merge_tol)
         self.table = TransitionTable(self.A)
         self.max_states = max_states or model.learn.max_states
         self.stats = Stats()
@@ -82,7 +86,7 @@ class Explorer:
         self.farm = farm  # where frontiers are expanded when not here: cluster.RayFarm
         self.layers: list[np.ndarray] = []  # explore()'s finished layers
         self.frontier: np.ndarray | None = None  # the frontier it is expanding
-        ids, _ = self.index.insert(model.system.x0[None, :])
+        ids, _ = self.index.insert(root[None, :])
         self.root = int(ids[0])
         self._grow()
 
@@ -100,7 +104,7 @@ class Explorer:
     def fill(self, xs: np.ndarray, keys: np.ndarray, terminal: np.ndarray, goal: np.ndarray) -> None:
         """The states of an ``assembled`` explorer by id, with their cells, terminal costs
         and goal flags (the root, id 0, is already there)."""
-        self.index = StateIndex(self.model.system.n, self.model.learn.merge_tol, max(1024, xs.shape[0]))
+        self.index = StateIndex(xs.shape[1], self.model.learn.merge_tol, max(1024, xs.shape[0]))
         _ids, fresh = self.index.cells.insert(np.ascontiguousarray(keys))
         if fresh.size != xs.shape[0]:
             raise MdlRuntimeError("the cluster's shards gave two states of one cell")
@@ -215,7 +219,7 @@ class Explorer:
         if self._nworkers < 2 or pairs < PARALLEL_MIN:
             return None
         if self._pool is None:
-            self._pool = Processes(self._nworkers, self.model, self.sim)
+            self._pool = Processes(self._nworkers, self.model, self.sim, build)
         return self._pool
 
     def close(self) -> None:

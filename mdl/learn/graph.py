@@ -30,6 +30,7 @@ import numpy as np
 from ..base.errors import MdlError
 from ..base.numbers import short, vec
 from ..sim.simulator import CAUSES, NOOP
+from .product import coordinate_names
 from .explorer import CHI
 
 CHI_NODE = "chi"
@@ -69,8 +70,7 @@ def machine(result, name: str | None = None) -> Machine:
     if ex is None or layers is None:
         raise MdlError("this learn result keeps no explored machine to draw")
     model = ex.model
-    coords = tuple(v.name if v.size == 1 else f"{v.name}[{i + 1}]"
-                   for v in model.system.states for i in range(v.size))
+    coords = coordinate_names(model, ex.system)
     actions = [model.modes.index(m) for m in result.program]
     edges, nodes = set(), {(0, ex.root)}
     x = ex.root

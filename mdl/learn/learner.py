@@ -20,12 +20,13 @@ from ..model.ir import Model, ModeModel
 from ..model.optable import bound_pruning_valid
 from ..sim.interpreter import Trace, simulate
 from ..sim.system import CompiledSystem
-from . import emit
+from . import emit, product
 from .dp import solve
 from .explorer import Explorer, Layers, StateLimit, Stats, TransitionTable, explore, partial_layers
 from .found import Found, size_text, verdict
 from .progress import Tick
 from .qlearn import q_learn, q_program
+from .starts import Nominal, OverStarts, evaluate
 
 
 @dataclass(frozen=True)
@@ -60,6 +61,16 @@ class LearnResult:
     layers: Layers | None = dataclasses.field(default=None, compare=False, repr=False)
     solution: object = dataclasses.field(default=None, compare=False, repr=False)  # dp.Solution, or None
     names: frozenset = dataclasses.field(default=frozenset(), compare=False, repr=False)  # the problem's, for a new name
+    # Learned over a start set (learn.starts): the program's costs from every start (``cost``
+    # is then their objective), and the single-start optimum's over the same starts.
+    over: OverStarts | None = None
+    nominal: Nominal | None = None
+    _starts: object = dataclasses.field(default=None, compare=False, repr=False)  # the StartSet
+
+    @property
+    def starts_text(self) -> str:
+        """The start set as the file or the command line gave it (``9 points``, ``box(...)``)."""
+        return "" if self.over is None else self._starts.describe()
 
     def program_text(self, problem: str, out: str | None = None, name: str | None = None) -> str:
         """The MDL text ``mdl learn`` prints: a header, an include of ``problem`` and the
@@ -82,8 +93,17 @@ class LearnResult:
             "converged": self.converged, "stopped": self.stopped, "states_per_depth": list(st.per_depth),
             "merges": st.merges, "noops": st.noops, "chi_infinity": st.chi,
             "chi_causes": dict(sorted(st.chi_causes.items())), "integrated": st.integrated, "pruned": st.pruned,
-            "final_state": self.trace.final_state,
+            "final_state": self.trace.final_state, **self._starts_dict(),
         })
+
+    def _starts_dict(self) -> dict:
+        """The keys of a result learned over a start set (none otherwise)."""
+        if self.over is None:
+            return {}
+        nominal = None if self.nominal is None else {
+            "program": [m.name or m.key for m in self.nominal.program], "cost": self.nominal.over.value}
+        return {"objective": self.over.objective, "starts": self.over.size,
+                "costs_per_start": [float(c) for c in self.over.costs], "nominal": nominal}
 
     def to_json(self) -> str:
         return dumps(self.to_dict())
@@ -156,6 +176,8 @@ def learn(
     budget: Budget | None = None,
     system: CompiledSystem | None = None,
     cluster: str | None = None,
+    starts=None,
+    objective: str | None = None,
 ) -> LearnResult:
     """Find the optimal control program of at most N modes.
 
@@ -179,6 +201,12 @@ def learn(
     cluster : str, optional
         ``"ray"`` or ``"ray://HOST:PORT"``: expand the frontiers as tasks on a Ray cluster
         (``cluster.RayFarm``); the result is the same, bit for bit.
+    starts : StartSet, optional
+        Learn the one program that is best over these starts (``learn.starts``; the
+        product machine of learn/product.py); ``objective`` ("mean" or "max") aggregates
+        the starts' costs (``learn.objective``). The result's ``cost`` is then the
+        objective, ``over`` the program's cost per start and ``nominal`` the single-start
+        optimum's over the same starts.
 
     Raises
     ------
@@ -187,30 +215,46 @@ def learn(
     MdlRuntimeError
         No modes, or ``prune: bound`` on costs that may be negative.
     """
-    s = _settings(model.learn, horizon, method, seed, max_states)
+    s = _settings(model.learn, horizon, method, seed, max_states, starts, objective)
     model = dataclasses.replace(model, learn=s)
     system = system if system is not None else CompiledSystem(model)
-    report = progress or (lambda *a: None)
+    search, machine = product.machine(model, system)
+    result = _result(model, s, system, _find(search, s, machine, cluster, progress or (lambda *a: None), budget))
+    return result if s.starts is None else _over_starts(model, s, system, result, budget, cluster)
+
+
+def _over_starts(model: Model, s, system: CompiledSystem, result: LearnResult, budget, cluster) -> LearnResult:
+    """A result learned over the start set, with its costs from every start and the
+    single-start optimum's (learned again from x0 alone, unless the budget stops it)."""
+    points = s.starts.resolve(s.seed)
+    over = evaluate(model, result.program, points, s.objective, system)
+    alone = dataclasses.replace(model, learn=dataclasses.replace(s, starts=None))
+    base = learn(alone, system=system, budget=budget, cluster=cluster)
+    nominal = None if base.stopped else Nominal(base.program, evaluate(model, base.program, points, s.objective, system))
+    return dataclasses.replace(result, cost=over.value, over=over, nominal=nominal, _starts=s.starts)
+
+
+def _find(model: Model, s, system, cluster: str | None, report, budget) -> Found:
+    """Explore and learn on the machine ``system`` (a compiled system, or a start set's
+    product): in this process, its batches on a cluster, or its states on shards."""
     if cluster is not None and s.prune == "none":
-        g = _sharded(model, s, system, cluster, report, budget)
-    else:
-        farm = None
-        if cluster is not None:  # pruning needs the whole layer in one place: batches as tasks
-            from .cluster import RayFarm, parse_cluster
+        return _sharded(model, s, system, cluster, report, budget)
+    farm = None
+    if cluster is not None:  # pruning needs the whole layer in one place: batches as tasks
+        from .cluster import RayFarm, parse_cluster
 
-            farm = RayFarm(model, model.simulate, parse_cluster(cluster))
-        ex = Explorer(model, system, s.max_states, farm=farm)
-        layers, qr, stop = _search(ex, s, report, _pruner(model, ex, s), budget)
-        t1 = time.perf_counter()
-        sol = None
-        if qr is None or not qr.stopped:
-            sol = solve(ex, layers, s.exactly)
-            ex.stats.seconds["dp"] = time.perf_counter() - t1
-        g = Found.local(ex, layers, qr, stop, sol)
-    return _result(model, s, system, g)
+        farm = RayFarm(model, model.simulate, parse_cluster(cluster))
+    ex = Explorer(model, system, s.max_states, farm=farm)
+    layers, qr, stop = _search(ex, s, report, _pruner(model, ex, s), budget)
+    t1 = time.perf_counter()
+    sol = None
+    if qr is None or not qr.stopped:
+        sol = solve(ex, layers, s.exactly)
+        ex.stats.seconds["dp"] = time.perf_counter() - t1
+    return Found.local(ex, layers, qr, stop, sol)
 
 
-def _sharded(model: Model, s, system: CompiledSystem, cluster: str, report, budget) -> Found:
+def _sharded(model: Model, s, system, cluster: str, report, budget) -> Found:
     """Explore and solve with the states owned by shards on the cluster (learn/shards.py);
     the graph is gathered here when it fits, for Q-learning and the graph's export."""
     from .cluster import parse_cluster
@@ -274,7 +318,7 @@ def _result(model: Model, s, system: CompiledSystem, g: Found) -> LearnResult:
     )
 
 
-def _settings(s, horizon, method, seed, max_states):
+def _settings(s, horizon, method, seed, max_states, starts=None, objective=None):
     """The file's learn settings with the given overrides, checked."""
     s = dataclasses.replace(
         s,
@@ -282,6 +326,8 @@ def _settings(s, horizon, method, seed, max_states):
         method=s.method if method is None else method,
         seed=s.seed if seed is None else seed,
         max_states=s.max_states if max_states is None else max_states,
+        starts=s.starts if starts is None else starts,
+        objective=s.objective if objective is None else objective,
     )
     # Bad arguments are a usage error (exit 2), not a runtime failure (exit 3).
     for name, value, low in (("horizon", s.horizon, 1), ("state limit", s.max_states, 1), ("seed", s.seed, 0)):
@@ -289,6 +335,10 @@ def _settings(s, horizon, method, seed, max_states):
             raise UsageError(f"the {name} must be a whole number of at least {low}, got {value!r}")
     if s.method not in ("q", "dp"):
         raise UsageError(f"the method is 'q' or 'dp', got {s.method!r}")
+    if s.objective not in product.OBJECTIVES:
+        raise UsageError(f"the objective is 'mean' or 'max', got {s.objective!r}")
+    if objective is not None and s.starts is None:
+        raise UsageError("an objective aggregates the costs over a start set: give the starts too")
     return s
 
 

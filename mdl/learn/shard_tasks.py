@@ -18,6 +18,7 @@ from .cluster import compiled
 from .dp import node_values, q_values
 from .expand import expand_chunk
 from .explorer import CHI, CHUNK, CHUNK_RK, UNKNOWN, TransitionTable
+from .product import shape
 
 
 @dataclass(frozen=True)
@@ -65,7 +66,7 @@ def expand_task(digest, model_and_sim, parts: int, k: int, fresh: Fresh):
     states (xs, cells, keys) per shard)."""
     model, sim = model_and_sim
     system = compiled(digest, model)
-    A, n = len(model.modes), model.system.n
+    A, n = len(model.modes), shape(model, system)[0]
     todo = np.arange(fresh.gid.size) if k == 0 else np.flatnonzero(~fresh.goal)
     affine = all(cm.affine is not None for cm in system.modes)
     step = max(1, (CHUNK if affine else CHUNK_RK) // A)

@@ -43,6 +43,7 @@ from .cluster import RETRIES, connect, fault, shipped
 from .dp import q_values, walk
 from .explorer import UNKNOWN, Explorer, Layers, Stats, TransitionTable
 from .found import path_cost
+from .product import shape
 from .shard_tasks import TASKS, by_local, new_fresh
 from .table_limits import StateLimit
 
@@ -92,7 +93,7 @@ class ShardedExplorer:
         self.stats = Stats()
         self.size = 1
         self.per_depth: list[int] = []
-        x0 = model.system.x0[None, :]
+        x0 = shape(model, system)[1][None, :]
         c0 = cells(x0, model.learn.merge_tol)
         self.root_shard = int(owners(c0, self.parts)[0])
         root = new_fresh(system, x0, c0, np.zeros(1, dtype=np.int64))
@@ -145,7 +146,7 @@ class ShardedExplorer:
     def _layer(self, k: int) -> None:
         """Build layer k + 1 (the module's five rounds); the shards' lists take its pieces
         only once it is whole, so a failure leaves the layers before it as they were."""
-        P, A, t, n = self.parts, self.A, self._t, self.model.system.n
+        P, A, t, n = self.parts, self.A, self._t, shape(self.model, self.system)[0]
         sh_ = self.shards
         # 1. expand the states first reached at the last layer; route their ends
         out = [t["expand"].options(num_returns=P + 1).remote(self._digest, self._model, P, k, sh.fresh[-1])
@@ -255,7 +256,7 @@ class ShardedExplorer:
 
     def gather(self) -> tuple[Explorer, Layers, tuple[np.ndarray, ...]]:
         """The graph as one process's ``Explorer`` holds it, its layers and the DP values."""
-        S, n, N = self.size, self.model.system.n, self.horizon
+        S, n, N = self.size, shape(self.model, self.system)[0], self.horizon
         ex = Explorer.assembled(self.model, self.system, S, self.max_states, self.stats)
         depth, V = [[] for _ in range(N + 1)], [[] for _ in range(N + 1)]
         xs, cs = np.empty((S, n)), np.empty((S, n), dtype=np.int64)

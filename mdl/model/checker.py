@@ -125,7 +125,8 @@ class Checker(Worlds, Systems, Families):
         modes, named = self.modes(laws, interrupts)
         programs = self.programs(laws, interrupts, modes, named)
         cost = self.cost()
-        learn, simulate = check_settings(self.of(ast.Settings), self.scope((), "in a setting"), system.kind)
+        learn, simulate = check_settings(self.of(ast.Settings), self.scope((), "in a setting"), system.kind,
+                                         system.n)
         if learn.prune == "bound" and not bound_pruning_valid(cost):
             item = [i for b in self.of(ast.Settings) if b.kind == "learn" for i in b.items if i.key == "prune"][-1]
             raise err("prune: bound needs costs that are provably non-negative (running, mode and terminal) and a "

@@ -220,6 +220,42 @@ class CostModel:
         return discount_weight(self.discount, self.discount_by == "time", modes, duration)
 
 
+@dataclass(frozen=True, eq=False)
+class StartSet:
+    """``learn.starts``: the starts a program is learned over (the nominal x0 stays the
+    system's ``state`` declaration).
+
+    Either explicit ``points`` (K, n), or ``count`` points drawn uniformly from the box
+    [``low``, ``high``] by the generator seeded with ``learn.seed``: the same points on
+    every run with that seed (``resolve``).
+    """
+
+    points: np.ndarray | None = None  # (K, n)
+    low: np.ndarray | None = None  # (n,)
+    high: np.ndarray | None = None
+    count: int = 0
+    span: Span = NO_SPAN
+
+    @property
+    def size(self) -> int:
+        """K, the number of starts."""
+        return self.count if self.points is None else int(self.points.shape[0])
+
+    def resolve(self, seed: int) -> np.ndarray:
+        """The starts as a (K, n) array: the points, or the box's draws under ``seed``."""
+        if self.points is not None:
+            return self.points.copy()
+        rng = np.random.default_rng(seed)
+        return rng.uniform(self.low, self.high, size=(self.count, self.low.size))
+
+    def describe(self) -> str:
+        """For people: ``9 points`` or ``box([0.9, 0.9], [1.1, 1.1], 64)``."""
+        if self.points is not None:
+            return f"{self.size} point{'s' * (self.size != 1)}"
+        low, high = (", ".join(f"{x:.12g}" for x in v) for v in (self.low, self.high))
+        return f"box([{low}], [{high}], {self.count})"
+
+
 @dataclass(frozen=True)
 class LearnSettings:
     horizon: int = 5
@@ -238,6 +274,8 @@ class LearnSettings:
     max_states: int = 20_000_000
     seed: int = 0
     workers: int = 1  # processes for large frontiers of affine modes; 0 = one per core
+    starts: StartSet | None = None  # learn over a set of starts (None: from x0 alone)
+    objective: str = "mean"  # over the starts: "mean" or "max" (worst case)
 
 
 @dataclass(frozen=True)

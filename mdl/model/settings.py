@@ -8,6 +8,7 @@ import difflib
 from ..lang import ast
 from ..base.errors import CheckError
 from .ir import NUM, Const, LearnSettings, SimSettings
+from .start_set import check_starts
 from .typecheck import Scope, lower
 
 MIN_MERGE_TOL = 1e-15
@@ -30,6 +31,8 @@ LEARN_SCHEMA = {
     "max_states": ("int", 1, 10**10),
     "workers": ("int", 0, 1024),
     "seed": ("int", 0, 2**53),  # exact in the float a number literal is read as
+    "starts": ("starts", None, None),
+    "objective": ("choice", None, ("mean", "max")),
 }
 SIM_SCHEMA = {
     "time_limit": ("pos", None, None),
@@ -63,6 +66,8 @@ MEANINGS = {
     "max_states": "stop past this many distinct states (best program so far kept)",
     "workers": "processes for large frontiers (0: one per core)",
     "seed": "the one random generator's seed",
+    "starts": "learn over a set of starts: [[1, 1], [1.05, 0.95]] or box([0.9, 0.9], [1.1, 1.1], 64)",
+    "objective": "over the starts: mean (the default) or max (worst case)",
     "time_limit": "per mode (model time, or steps); past it the mode ends in chi-infinity",
     "divergence": "a state beyond it ends in chi-infinity",
     "max_switches": "cap on the switches of repeat loops",
@@ -100,8 +105,10 @@ def _number(value, scope: Scope, key: str) -> float:
     return float(ir.value)
 
 
-def _value(key: str, spec, value, scope: Scope):
+def _value(key: str, spec, value, scope: Scope, n: int):
     kind, lo, hi = spec
+    if kind == "starts":
+        return check_starts(value, scope, n)
     if kind == "choice":
         sym = _symbol(value)
         if sym not in hi:
@@ -148,9 +155,11 @@ def _value(key: str, spec, value, scope: Scope):
     return x
 
 
-def check_settings(blocks: list[ast.Settings], scope: Scope, system_kind: str):
-    """Merge every ``learn`` and ``simulate`` block (later files override earlier ones)."""
+def check_settings(blocks: list[ast.Settings], scope: Scope, system_kind: str, n: int):
+    """Merge every ``learn`` and ``simulate`` block (later files override earlier ones);
+    ``n`` is the size of the state (a start set's points have n components)."""
     found = {"learn": {}, "simulate": {}}
+    where: dict[str, ast.Setting] = {}
     first: dict[tuple[str, str], ast.Settings] = {}
     for block in blocks:
         other = first.setdefault((block.span.file, block.kind), block)
@@ -171,7 +180,11 @@ def check_settings(blocks: list[ast.Settings], scope: Scope, system_kind: str):
             if item.key in here:
                 raise _err(f"a second '{item.key}' in this block", item)
             here.add(item.key)
-            found[block.kind][item.key] = _value(item.key, schema[item.key], item.value, scope)
+            found[block.kind][item.key] = _value(item.key, schema[item.key], item.value, scope, n)
+            where[item.key] = item
+    if "objective" in found["learn"] and found["learn"].get("starts") is None:
+        raise _err("'objective' aggregates the costs over a start set: give 'starts' too "
+                   "(e.g. starts: box([0.9, 0.9], [1.1, 1.1], 64))", where["objective"])
     learn = dataclasses.replace(LearnSettings(), **found["learn"])
     sim = SimSettings()
     if system_kind == "discrete" and "time_limit" not in found["simulate"]:

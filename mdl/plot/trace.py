@@ -20,6 +20,7 @@ from ..sim.interpreter import Trace
 from ..sim.simulator import sample_segment
 from ..sim.system import CompiledSystem
 from .sets import cost_target, goal_patch, surface_colours, surfaces
+from .starts import draw_start_runs, planes_points, start_planes
 from .style import (
     FAILED,
     GOAL,
@@ -240,15 +241,16 @@ def _draw_segments(ax, trace, plane, ended, colours, marker, families):
                 ax.plot([q[-1, 0]], [q[-1, 1]], "x", color=FAILED, ms=9, mew=2, zorder=6)
 
 
-def _frame(model: Model, plane, ended, start, grid):
+def _frame(model: Model, plane, ended, start, grid, extra=()):
     """(box, target, near, equal): the plotted box, the cost's target (or None) and
-    whether it is near enough to be drawn, and whether both axes share one scale."""
+    whether it is near enough to be drawn, and whether both axes share one scale;
+    ``extra`` points join the box (the runs from a start set)."""
     one = model.system.n == 1
     target = None if grid is not None or one else cost_target(model)
-    walls = []
+    walls = list(extra)
     if model.obstacles and model.system.n >= 2:
         # Show the world, not just the path: the walls' extent joins the box.
-        walls = [poly for ob in model.obstacles.values() for poly in ob.polygons]
+        walls += [poly for ob in model.obstacles.values() for poly in ob.polygons]
     box = _box(plane, ended, start, walls)
     near = target is not None and (_within(target, box) or _near_target(target, plane, ended, start))
     if near:
@@ -280,22 +282,26 @@ def _marks(ax, trace: Trace, plane, ended, start, target, near: bool) -> list:
     return switches
 
 
-def _axes_text(ax, model: Model, trace: Trace, title: str | None) -> None:
+def _axes_text(ax, model: Model, trace: Trace, title: str | None, over=None) -> None:
     names = component_names(model)
     one = model.system.n == 1
     ax.set_xlabel("t" if one else names[0])
     ax.set_ylabel(names[0] if one else names[1])
     cost = "inf" if not np.isfinite(trace.cost) else f"{trace.cost:.6g}"
+    if over is not None:
+        cost += f" from x0; {over.objective} {over.value:.6g} over {over.size} starts"
     ax.set_title(title or f"{model.name}: {len(trace.segments)} modes, cost {cost} ({trace.status})")
 
 
+# One function: the picture's layers in the order they stack, each a call of its own.
 def plot_trace(model: Model, trace: Trace, path: str | Path | None = None, *, title: str | None = None, ax=None,
-               system: CompiledSystem | None = None):
+               system: CompiledSystem | None = None, over=None):
     """Draw one run into ``ax`` (or a new figure), and to PNG or SVG when ``path`` is given.
 
     Returns the matplotlib Figure.  ``system`` reuses the model compiled by the caller.
     A discrete run has a marker at every step; switch points are black squares numbered
-    by the mode that ends there.
+    by the mode that ends there.  ``over`` (a ``learn.starts.OverStarts``) draws the same
+    program's runs from every start of the set under the run from x0 (plot/starts.py).
     """
     system = system if system is not None else CompiledSystem(model)
     samples = trace_samples(model, trace, system)
@@ -308,7 +314,14 @@ def plot_trace(model: Model, trace: Trace, path: str | Path | None = None, *, ti
     grid = next(iter(model.grids.values()), None) if model.system.n == 2 else None
     start = np.clip(np.array([0.0, trace.x0[0]]) if one else np.asarray(trace.x0[:2], dtype=float),
                     -PLOT_RANGE, PLOT_RANGE)
-    box, target, near, equal = _frame(model, plane, ended, start, grid)
+    def plane_of(p):
+        return np.clip(p[:, :2] if one else p[:, 1:3], -PLOT_RANGE, PLOT_RANGE)
+
+    runs, shown = [], None
+    if over is not None:
+        shown, runs = start_planes(model, trace, over, system, lambda run: trace_samples(model, run, system),
+                                   plane_of)
+    box, target, near, equal = _frame(model, plane, ended, start, grid, planes_points(runs))
     colours, families = _segment_colours(trace, ended, grid)
     rows = (len(families) if grid is not None else 2 * len(trace.segments)) + 4
     own = ax is None
@@ -318,6 +331,10 @@ def plot_trace(model: Model, trace: Trace, path: str | Path | None = None, *, ti
     if model.obstacles:
         _obstacle_axes(ax, model)
     marker = "o" if not model.system.continuous else None
+    if over is not None:
+        starts = over.starts[shown]
+        starts_plane = np.column_stack([np.zeros(len(starts)), starts[:, 0]]) if one else starts[:, :2]
+        draw_start_runs(ax, runs, np.clip(starts_plane, -PLOT_RANGE, PLOT_RANGE), colours, len(shown), over.size)
     _draw_families(ax, plane, families, colours, marker)
     _draw_segments(ax, trace, plane, ended, colours, marker, families)
     held = False  # whether the goal holds the target, and so marks it
@@ -329,7 +346,7 @@ def plot_trace(model: Model, trace: Trace, path: str | Path | None = None, *, ti
     ax.set_xlim(*box[0])
     ax.set_ylim(*box[1])
     ax.set_aspect("equal" if equal else "auto", adjustable="box")
-    _axes_text(ax, model, trace, title)
+    _axes_text(ax, model, trace, title, over)
     legend_outside(ax)
     if own:
         fig.tight_layout()  # the labels are placed on the final layout

@@ -109,14 +109,17 @@ def run_cmd(file, program_name, modes, x0, as_json, plot_file, allow_incomplete,
 @click.option("--name", metavar="NAME", help="Call the program NAME (default: best, or best_2, ... if FILE has one).")
 @click.option("--cluster", metavar="ray|ray://HOST:PORT",
               help="Expand on a Ray cluster: RAY_ADDRESS's, or a local one; or the one at HOST:PORT (the ray extra).")
+@click.option("--starts", "starts_text", metavar="SET",
+              help='Learn the program best over a start set: "[[1, 1], [1.05, 0.95]]" or "box(LOW, HIGH, K)".')
+@click.option("--objective", type=click.Choice(["mean", "max"]), help="Over the starts: mean (default) or max.")
 @click.option("--plot", "plot_file", type=click.Path(dir_okay=False), help="Draw the learned program's run.")
 @click.option("--stats", is_flag=True, help="A table of states per depth, merges, no-ops, chi-infinity, times.")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead of program text.")
 @click.option("--allow-incomplete", is_flag=True, help="Exit 0 even when learning did not converge.")
 @click.option("-q", "--quiet", is_flag=True,
               help="No progress, summary line or compile notice on stderr (errors, 'wrote' and 'incomplete' still).")
-def learn_cmd(file, horizon, method, seed, max_states, time_limit, output, name, cluster, plot_file, stats, as_json,
-              allow_incomplete, quiet):
+def learn_cmd(file, horizon, method, seed, max_states, time_limit, output, name, cluster, starts_text, objective,
+              plot_file, stats, as_json, allow_incomplete, quiet):
     """Learn the optimal control program and print it as MDL text.
 
     Explores every state reachable with at most N modes (Lebesgue sampling), learns the
@@ -127,6 +130,10 @@ def learn_cmd(file, horizon, method, seed, max_states, time_limit, output, name,
     folder of the file it is written to (-o, or stdout redirected to a file), absolute when
     that is not known (a pipe, a terminal).
 
+    With --starts (or learn.starts in FILE) it learns the one program whose mean (or,
+    with --objective max, worst) cost over the start set is least, and says what the
+    single-start optimum gives over the same starts.
+
     Stopped early by --max-states, --time-limit or Ctrl-C, it prints the best program
     found so far, marked INCOMPLETE, and exits 3 (130 for Ctrl-C, which writes no -o file).
 
@@ -134,6 +141,7 @@ def learn_cmd(file, horizon, method, seed, max_states, time_limit, output, name,
     Example:
       mdl learn programs/planar.mdl > best.mdl && mdl run best.mdl
       mdl learn programs/maze45.mdl --method dp -o maze45_best.mdl --plot maze45.png
+      mdl learn programs/planar.mdl --starts "box([0.997, 0.997], [1.003, 1.003], 64)"
     """
     from . import report
 
@@ -146,9 +154,11 @@ def learn_cmd(file, horizon, method, seed, max_states, time_limit, output, name,
         name = problem.program_name(name)
     except UsageError as err:
         raise click.BadParameter(err.message, param_hint="--name") from None
+    starts = problem.start_set(starts_text, label="--starts") if starts_text is not None else None
     progress = None if quiet else report.Progress()
     budget = Budget(time_limit, start=STARTED, label="--time-limit")
-    settings = dict(horizon=horizon, method=method, seed=seed, max_states=max_states, budget=budget, cluster=cluster)
+    settings = dict(horizon=horizon, method=method, seed=seed, max_states=max_states, budget=budget, cluster=cluster,
+                    starts=starts, objective=objective)
     try:
         with catch_sigint(budget):
             if progress is not None:
@@ -172,7 +182,7 @@ def learn_cmd(file, horizon, method, seed, max_states, time_limit, output, name,
     if not quiet:
         report.print_learn_summary(result)
     if plot_file:
-        plot_to(lambda path: problem.plot(result.trace, path), plot_file)
+        plot_to(lambda path: problem.plot(result.trace, path, over=result.over), plot_file)
     if interrupted:
         click.echo(f"incomplete: {result.message}", err=True)
         click.echo("interrupted: the program printed is the best found so far"
@@ -196,9 +206,13 @@ def learn_cmd(file, horizon, method, seed, max_states, time_limit, output, name,
 @click.option("--horizon", type=click.IntRange(min=1), help="Horizon of the re-solves (default: learn.horizon).")
 @click.option("--seed", type=SEED, help="Seed of the random generator (default: learn.seed).")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object on stdout (schema in the README).")
+@click.option("--starts", "starts_text", metavar="SET",
+              help='Instead: the cost over a start set, "[[1, 1], ...]", "box(LOW, HIGH, K)" or "file" (learn.starts).')
+@click.option("--per-start", is_flag=True, help="With --starts: a line per start (always in --json).")
 @click.option("--plot", "plot_file", type=click.Path(dir_okay=False), help="Draw final states vs. the prediction.")
 @click.option("-q", "--quiet", is_flag=True, help="No warnings or compile notice on stderr (errors and 'wrote' still).")
-def robust_cmd(file, program_name, modes, x0, radius, samples, opt_samples, horizon, seed, as_json, plot_file, quiet):
+def robust_cmd(file, program_name, modes, x0, radius, samples, opt_samples, horizon, seed, starts_text, per_start,
+               as_json, plot_file, quiet):
     """Appendix A: how the final state of a program depends on its start.
 
     Computes the sensitivity dx_f/dx0 through every switch (flow Jacobians composed with
@@ -207,9 +221,14 @@ def robust_cmd(file, program_name, modes, x0, radius, samples, opt_samples, hori
     linear prediction within --radius, and with --optimality the fraction of perturbed
     starts for which the same string is still optimal.
 
+    With --starts it instead runs the program from every start of a set and prints the
+    mean, maximum and quantiles of its cost and how many runs end in chi-infinity: how
+    to compare two programs over the starts a robot may really have.
+
     \b
     Example:
       mdl learn programs/planar.mdl -o best.mdl && mdl robust best.mdl --plot robust.png
+      mdl robust best.mdl --starts "box([0.997, 0.997], [1.003, 1.003], 64)"
     """
     from ..plot.robust import plot_robust
     from .report import robust_text
@@ -217,6 +236,14 @@ def robust_cmd(file, program_name, modes, x0, radius, samples, opt_samples, hori
     compile_notices(not quiet)
     problem, program = load_program(file, program_name, modes)
     check_outputs(problem, plot=plot_file)
+    if starts_text is not None:
+        over = problem.evaluate(program, starts=None if starts_text == "file" else problem.start_set(
+            starts_text, label="--starts"), seed=seed)
+        _print_over_starts(problem, program, over, as_json, per_start)
+        if plot_file:
+            trace = problem.run(program)
+            plot_to(lambda path: problem.plot(trace, path, over=over), plot_file)
+        sys.exit(ExitCode.OK)
     start = parse_x0(x0, problem.model.system.n)
     result = problem.analyse(program, x0=start, radius=radius, samples=samples, optimality=opt_samples,
                              horizon=horizon, seed=seed)
@@ -226,6 +253,17 @@ def robust_cmd(file, program_name, modes, x0, radius, samples, opt_samples, hori
     if plot_file:
         plot_to(lambda path: plot_robust(problem.model, result, path, system=problem.system), plot_file)
     sys.exit(ExitCode.OK)
+
+
+def _print_over_starts(problem, program, over, as_json: bool, per_start: bool) -> None:
+    from ..base.numbers import dumps
+    from .report import over_starts_text
+
+    if as_json:
+        names = [m.name or m.key for m in (program.flat() if hasattr(program, "flat") else program)]
+        click.echo(dumps({"problem": problem.model.name, "program": names, **over.to_dict()}))
+    else:
+        click.echo(over_starts_text(over, program, per_start), nl=False)
 
 
 cli.add_command(graph_cmd)  # mdl graph (mdl/ui/graph_cmd.py)

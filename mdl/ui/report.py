@@ -219,9 +219,11 @@ def print_learn_summary(result) -> None:
     verdict = "[green]optimal[/]" if r.optimal else "[red]not optimal[/]"
     if r.stopped:
         verdict = f"[red]stopped early ({r.stopped.replace('_', ' ')})[/], not verified"
+    what = "cost" if r.over is None else f"{r.over.objective} over {r.over.size} starts"
+    nominal = "" if r.nominal is None else f"; the single-start optimum gives {short(r.nominal.over.value, 10)}"
     stderr.print(
-        f"{r.method}: cost {short(r.cost, 10)} (learned {short(r.learned_cost, 10)}, exact optimum "
-        f"{short(r.exact_cost, 10)}): {verdict}; {len(r.program)} modes, {r.distinct} distinct states",
+        f"{r.method}: {what} {short(r.cost, 10)} (learned {short(r.learned_cost, 10)}, exact optimum "
+        f"{short(r.exact_cost, 10)}): {verdict}; {len(r.program)} modes, {r.distinct} distinct states{nominal}",
         soft_wrap=True,  # one line, however long: a terminal wraps it, a log keeps it whole
     )
 
@@ -235,6 +237,30 @@ def aligned(header: tuple[str, ...], rows: list[tuple[str, ...]], left: tuple[in
         return "  ".join(c.ljust(w) if j in left else c.rjust(w) for j, (c, w) in enumerate(zip(cells, widths)))
 
     return [line(header).rstrip()] + [line(r).rstrip() for r in rows]
+
+
+PER_START_SHOWN = 50  # starts listed by `mdl robust --starts` without --per-start
+
+
+def over_starts_text(over, program, per_start: bool = False) -> str:
+    """The plain lines ``mdl robust --starts`` prints on stdout."""
+    modes = program.flat() if hasattr(program, "flat") else tuple(program)
+    s = over.summary()
+    chi = sum(over.chi.values())
+    q = "  ".join(f"{float(p) * 100:g}% {short(v, 6)}" for p, v in s["quantiles"].items())
+    out = [f"program: {' '.join(m.name or m.key for m in modes) or 'the empty program'}",
+           f"starts: {over.size}",
+           f"cost over the starts: mean {short(s['mean'], 10)}, max {short(s['max'], 10)}, min {short(s['min'], 10)}",
+           f"quantiles: {q}" + ("" if s["finite"] == over.size else f" (of the {s['finite']} finite)"),
+           f"chi-infinity: {chi} of {over.size}" + ("" if not chi else " (" + ", ".join(
+               f"{c} {k}" for k, c in over.chi.items()) + ")")]
+    if per_start or over.size <= PER_START_SHOWN:
+        rows = [(str(i + 1), vec(x), short(c, 10), e) for i, (x, c, e) in
+                enumerate(zip(over.starts, over.costs, over.ends))]
+        out += aligned(("start", "x0", "cost", "end"), rows, left=(1, 3))
+    else:
+        out.append(f"per start: {over.size} lines with --per-start (or --json)")
+    return "\n".join(out) + "\n"
 
 
 def robust_text(report: RobustReport) -> str:
