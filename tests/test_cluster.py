@@ -281,3 +281,22 @@ def test_a_client_connection_the_head_fails_to_start_is_tried_once_more():
     local = Flaky(1)  # a GCS address or a local cluster: Ray's own retries, none of ours
     with pytest.raises(ConnectionAbortedError):
         _init(local, None)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("objective, prune", [("mean", "none"), ("max", "none"), ("mean", "bound")])
+def test_a_start_set_on_the_cluster_gives_the_bytes_of_one_process(cluster, tmp_path, objective, prune):
+    """The product machine of a start set (learn/product.py) on the shards, and as tasks
+    where the problem prunes: every byte of ``mdl learn --json`` as one process."""
+    gcs, _ = cluster
+    text = (PROGRAMS / "planar.mdl").read_text().replace("learn {", f"learn {{ prune: {prune} ", 1)
+    problem = tmp_path / "planar.mdl"
+    problem.write_text(text)
+    args = ("learn", str(problem), "-N", "4", "--method", "dp", "-q", "--json", "--objective", objective,
+            "--starts", "box([0.997, 0.997], [1.003, 1.003], 6)")
+    alone = _mdl(*args)
+    spread = _mdl(*args, "--cluster", "ray", env={"RAY_ADDRESS": gcs})
+    assert alone.returncode == spread.returncode == 0, spread.stderr
+    assert spread.stdout == alone.stdout
+    record = json.loads(spread.stdout)
+    assert record["starts"] == 6 and record["objective"] == objective and record["nominal"]["cost"] >= record["cost"]
