@@ -15,7 +15,7 @@ import numpy as np
 from ..base.errors import MdlRuntimeError, UsageError
 from ..base.limits import limit
 from ..base.numbers import dumps, plain
-from ..base.stopping import Budget, Stopped
+from ..base.stopping import INTERRUPTED, Budget, Stopped
 from ..model.ir import Model, ModeModel
 from ..model.optable import bound_pruning_valid
 from ..sim.interpreter import Trace, simulate
@@ -231,7 +231,9 @@ def _over_starts(model: Model, s, system: CompiledSystem, result: LearnResult, b
     alone = dataclasses.replace(model, learn=dataclasses.replace(s, starts=None))
     base = learn(alone, system=system, budget=budget, cluster=cluster)
     nominal = None if base.stopped else Nominal(base.program, evaluate(model, base.program, points, s.objective, system))
-    return dataclasses.replace(result, cost=over.value, over=over, nominal=nominal, _starts=s.starts)
+    # Ctrl-C while the single-start optimum was learned is an interruption of the command.
+    stopped = result.stopped or (base.stopped if base.stopped == INTERRUPTED else None)
+    return dataclasses.replace(result, cost=over.value, over=over, nominal=nominal, _starts=s.starts, stopped=stopped)
 
 
 def _find(model: Model, s, system, cluster: str | None, report, budget) -> Found:
