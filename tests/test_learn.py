@@ -872,3 +872,36 @@ def test_the_transition_table_grows_in_place_or_copies_a_column_referred_to(monk
     assert len(copies) == 2 and table.tau.shape[0] >= 40  # in place: nothing refers to it
     assert table.rows == 40 and np.all(table.column("tau", every[:16]) == 0.5)
     assert np.all(table.column("tau", every[16:40]) == 2.0) and table.at("tau", 20, 1) == 2.0
+
+# ---- ties: of the optimal programs, the one with the fewest modes ----------------------------
+
+@pytest.mark.parametrize("method", ["dp", "q"])
+def test_a_longer_horizon_adds_no_mode_that_changes_nothing(method):
+    """At N = 8 the planar optimum is the N = 7 one: a no-op (k1, xi1[1]) (k1, xi1[1]) tied
+    with it to the last bit and came first in mode order, so N = 8 printed 8 modes. Of the
+    programs whose costs agree, the one with the fewest modes."""
+    p = mdl.load(PROGRAMS / "planar.mdl")
+    seven = p.learn(horizon=7, method="dp")
+    eight = p.learn(horizon=8, method=method)
+    assert eight.optimal and eight.cost == seven.cost
+    assert [m.key for m in eight.program] == [m.key for m in seven.program]
+    assert not any(s.cause == "noop" for s in eight.trace.segments)
+
+
+def test_costs_within_the_tie_tolerance_take_the_fewest_modes():
+    """Two routes to the same cost up to rounding (1e-12 apart, within dp.TIE): the
+    shorter string wins, though the longer one is first in mode order and a hair cheaper."""
+    text = """
+system continuous { state x = 0  input u  flow x' = u }
+law go: u = 1
+interrupt at[j in 1..2]: t >= j * 0.5
+interrupt far: t >= 1 - 1e-12
+modes (go, at[1]), (go, far)
+cost { terminal: (x - 1)^2 }
+learn { horizon: 2 }
+"""
+    p = mdl.load(text)
+    r = p.learn(method="dp")
+    two = p.run("(go, at[1]) (go, at[1])")
+    assert two.cost < r.cost  # (the two-mode string is the exact optimum by 1e-24)
+    assert [m.key for m in r.program] == ["(go, far)"] and r.optimal

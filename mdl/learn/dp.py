@@ -2,8 +2,9 @@
 
 V_N(x) = terminal(x); for k < N, V_k(x) = min(terminal(x), min_s [c(x, s) + w(x, s)
 V_{k+1}(x')]) where w is gamma (per mode) or gamma^tau (per time); a goal node (k >= 1)
-ends the program: V = terminal.  Without ``exactly``, stopping early is allowed and is
-preferred on ties, which gives the shortest optimal string.
+ends the program: V = terminal.  Without ``exactly``, stopping early is allowed.  The
+program read off the values is, of the optimal ones, the one with the fewest modes
+(``walk``).
 """
 
 from __future__ import annotations
@@ -83,29 +84,50 @@ def solve(ex: Explorer, layers: Layers, exactly: bool = False) -> Solution:
 
 
 def read_program(ex: Explorer, q_of, N: int, exactly: bool) -> tuple[int, ...]:
-    """Greedy program from the root: the lowest Q (first on ties), stopping when stopping
-    is at least as good (or at a goal, or at depth N)."""
+    """The optimal program from the root with the fewest modes (``walk``)."""
     return walk(ex.root, q_of, lambda x: (ex.terminal[x], ex.goal[x], ex.table.next[x]), N, exactly)
 
 
+# Costs that agree within this (relative to the node's value) are one cost to the reading:
+# the rounding of two paths to one state must not decide between them.
+TIE = 1e-9
+
+
 def walk(root: int, q_of, node_of, N: int, exactly: bool) -> tuple[int, ...]:
-    """``read_program`` over any store of the nodes: ``q_of(k, x)`` the Q row of state x
-    at depth k, ``node_of(x)`` its (terminal cost, goal flag, successor per mode); a
-    negative successor is chi-infinity, or not integrated (a stopped exploration)."""
-    out: list[int] = []
-    x = root
-    for k in range(N):
-        terminal, goal, nxt = node_of(x)
-        if k > 0 and goal:
-            break
-        q = np.asarray(q_of(k, x))
-        a = int(np.argmin(q))
-        if not np.isfinite(q[a]):
-            break
-        if not exactly and terminal <= q[a]:
-            break
-        out.append(a)
-        x = int(nxt[a])
-        if x < 0:
-            break
-    return tuple(out)
+    """The program read off values, over any store of the nodes: ``q_of(k, x)`` the Q row
+    of state x at depth k, ``node_of(x)`` its (terminal cost, goal flag, successor per
+    mode); a negative successor is chi-infinity, or not integrated (a stopped exploration).
+
+    Of the programs that are optimal at every node they pass (within ``TIE``), the one with
+    the fewest modes, and of those the first in mode order: breadth-first over the choices
+    within ``TIE`` of each node's best, stopping at the first node where stopping is (or
+    the goal, or depth N). So a mode that changes nothing (a no-op whose Q ties with the
+    next real mode's, the N + 1 optimum that is the N optimum and one more mode) is never
+    part of a learned program.
+    """
+    frontier: list[tuple[int, tuple[int, ...]]] = [(root, ())]
+    for k in range(N + 1):
+        later, seen = [], set()
+        for x, path in frontier:
+            terminal, goal, nxt = node_of(x)
+            if (k > 0 and goal) or k == N:
+                return path
+            q = np.asarray(q_of(k, x), dtype=float)
+            best = float(q.min()) if q.size else np.inf
+            value = best if exactly else min(best, float(terminal))
+            if not np.isfinite(value):
+                if exactly or not np.isfinite(terminal):
+                    return path  # nothing finite from here: stop (the program's cost says so)
+                continue
+            tie = value + TIE * (1 + abs(value))
+            if not exactly and terminal <= tie:
+                return path
+            for a in np.flatnonzero(q <= tie):
+                y = int(nxt[a])
+                if y >= 0 and y not in seen:
+                    seen.add(y)
+                    later.append((y, path + (int(a),)))
+        if not later:
+            return frontier[0][1]
+        frontier = later
+    return frontier[0][1]
