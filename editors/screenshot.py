@@ -3,7 +3,7 @@
 The colours are the scopes the TextMate grammar gives each token (editors/textmate.py
 tokenizes as TextMate does), painted with the colours of VS Code's Dark+ theme; the
 squiggles, gutter marks and messages are the language server's own diagnostics for the
-text (mdl.lsp.features: what ``mdl lsp`` publishes), at the ranges it sends.  Nothing is
+text (mdl.lsp.analysis: what ``mdl lsp`` publishes), at the ranges it sends.  Nothing is
 drawn by hand::
 
     python editors/screenshot.py            # writes docs/editor.png
@@ -26,7 +26,7 @@ sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(ROOT))
 
 import textmate  # noqa: E402
-from mdl.lsp import features  # noqa: E402
+from mdl.lsp import analysis  # noqa: E402
 
 # Dark+ colours by scope prefix, the longest prefix winning.
 THEME = {
@@ -78,8 +78,8 @@ def colour(scope: str | None) -> str:
 
 def draw(text: str, out: Path, file: str = "planar.mdl") -> None:
     lines = text.rstrip("\n").split("\n")
-    analysis = features.analyse(text, str(ROOT / "programs" / file))
-    found = features.diagnostics(analysis)
+    analysed = analysis.analyse(text, str(ROOT / "programs" / file))
+    found = analysis.diagnostics(analysed)
     gutter = 5
     width = gutter + max(len(line) for line in lines) + 2
     messages = [(d, f"{'error' if d.severity == 1 else 'warning'}: {d.message}") for d in found]

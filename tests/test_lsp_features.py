@@ -1,4 +1,4 @@
-"""The language server's answers on text alone (mdl/lsp/features.py, hover.py, symbols.py),
+"""The language server's answers on text alone (mdl/lsp/analysis.py, navigate.py, complete.py, ...),
 and its tables against the tables they describe."""
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ pytest.importorskip("lsprotocol")
 
 from lsprotocol import types  # noqa: E402
 
-from mdl.lsp import features  # noqa: E402
+from mdl.lsp import analysis, complete, edits, lenses, navigate  # noqa: E402
 from mdl.lsp.convert import to_column, to_range  # noqa: E402
 from mdl.lsp.hover import FUNCTION_DOCS, setting_doc  # noqa: E402
 from mdl.base.errors import Span  # noqa: E402
@@ -39,7 +39,7 @@ def test_every_function_has_a_signature_and_every_setting_a_meaning():
     ("system continuous {\n  flow x' = ", "expression system"), ("const A = ", "expression const"),
 ])
 def test_what_the_grammar_expects_where(before, context):
-    assert features.completion_context(before) == context
+    assert complete.completion_context(before) == context
 
 
 def test_utf16_columns():
@@ -51,17 +51,17 @@ def test_utf16_columns():
 
 def test_every_shipped_program_analyses_without_a_diagnostic():
     for path in sorted(PROGRAMS.glob("*.mdl")):
-        a = features.analyse(path.read_text(), str(path))
+        a = analysis.analyse(path.read_text(), str(path))
         assert a.diagnosis.diagnostics == (), path.name
-        assert features.document_symbols(a), path.name
-        assert not features.formatting(a.text, str(path)), f"{path.name} is not canonical"
+        assert edits.document_symbols(a), path.name
+        assert not edits.formatting(a.text, str(path)), f"{path.name} is not canonical"
 
 
 def test_run_errors_are_records_not_exceptions():
     text = (PROGRAMS / "planar.mdl").read_text()
-    result = features.run_program(text, str(PROGRAMS / "planar.mdl"), "nothing")
+    result = lenses.run_program(text, str(PROGRAMS / "planar.mdl"), "nothing")
     assert result["status"] == "error" and "no program 'nothing'" in result["message"]
-    assert features.lens_title(result).startswith("error: ")
+    assert lenses.lens_title(result).startswith("error: ")
 
 
 def test_mutated_programs_never_break_an_answer():
@@ -79,29 +79,29 @@ def test_mutated_programs_never_break_an_answer():
     for _ in range(150):
         data = mutate(valid[int(rng.integers(0, len(valid)))], valid + broken, rng)
         text = data.decode("utf-8", "replace")
-        a = features.analyse(text, "/nonexistent/fuzz.mdl")
+        a = analysis.analyse(text, "/nonexistent/fuzz.mdl")
         lines = a.text.split("\n")
         for line in (0, len(lines) // 2, len(lines) - 1):
             p = types.Position(line=line, character=int(rng.integers(0, len(lines[line]) + 1)))
-            features.hover(a, p)
-            features.completion(a, p)
-            features.definition(a, p)
-            features.references(a, p, True)
-        features.diagnostics(a)
-        features.document_symbols(a)
-        features.lenses(a, "file:///nonexistent/fuzz.mdl", {})
-        features.formatting(a.text, a.file)
+            navigate.hover(a, p)
+            complete.completion(a, p)
+            navigate.definition(a, p)
+            navigate.references(a, p, True)
+        analysis.diagnostics(a)
+        edits.document_symbols(a)
+        lenses.lenses(a, {})
+        edits.formatting(a.text, a.file)
 
 
 def test_quick_fixes_take_the_suggestion():
     text = (PROGRAMS / "planar.mdl").read_text().replace("(k2, xi2[1..5])", "(k2, xj2[1..5])").replace(
         "x[2]^2 < M", "x[2]^2 < time + M")
-    a = features.analyse(text, str(PROGRAMS / "planar.mdl"))
-    found = features.diagnostics(a)
-    fixes = features.code_actions(a, "file:///p.mdl", found)
-    edits = sorted((f.title, f.edit.changes["file:///p.mdl"][0]) for f in fixes)
-    assert [(t, e.new_text) for t, e in edits] == [("Change 'time' to 't'", "t"), ("Change 'xj2' to 'xi2'", "xi2")]
-    xj2 = next(e for t, e in edits if "xj2" in t)
+    a = analysis.analyse(text, str(PROGRAMS / "planar.mdl"))
+    found = analysis.diagnostics(a)
+    fixes = edits.code_actions(a, found)
+    found_edits = sorted((f.title, f.edit.changes[a.uri][0]) for f in fixes)
+    assert [(t, e.new_text) for t, e in found_edits] == [("Change 'time' to 't'", "t"), ("Change 'xj2' to 'xi2'", "xi2")]
+    xj2 = next(e for t, e in found_edits if "xj2" in t)
     line = text.split("\n")[xj2.range.start.line]
     assert line[xj2.range.start.character:xj2.range.end.character] == "xj2"  # the name, not its index
 
@@ -109,7 +109,7 @@ def test_quick_fixes_take_the_suggestion():
 def test_a_run_in_chi_infinity_is_a_json_record_without_infinity():
     import json
 
-    from mdl.lsp.features import lens_title, run_program
+    from mdl.lsp.lenses import lens_title, run_program
 
     case = Path(__file__).resolve().parent / "cases" / "faults" / "explosive_linear.mdl"
     record = run_program(case.read_text(), str(case), "p")

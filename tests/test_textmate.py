@@ -166,9 +166,9 @@ def test_the_readme_picture_is_drawn_from_the_grammar_and_the_server(tmp_path):
     out = tmp_path / "editor.png"
     screenshot.draw(screenshot.SAMPLE, out)
     assert out.stat().st_size > 10_000
-    from mdl.lsp import features
+    from mdl.lsp import analysis
 
-    shown = features.diagnostics(features.analyse(screenshot.SAMPLE, str(ROOT / "programs" / "planar.mdl")))
+    shown = analysis.diagnostics(analysis.analyse(screenshot.SAMPLE, str(ROOT / "programs" / "planar.mdl")))
     assert [d.message.split(":")[0] for d in shown] == ["'**' is not an operator",
                                                         "undefined interrupt 'xi3'; did you mean 'xi2'?"]
     assert (ROOT / "docs" / "editor.png").is_file()

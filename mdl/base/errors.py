@@ -108,12 +108,14 @@ class Diagnostic:
     # The whole diagnostic where it really is, when it is shown elsewhere (an included
     # file's error at the include line): what the command line prints.
     detail: str | None = None
+    code: str = ""  # what kind of problem it is, for an editor (mdl/model/diagnose.py)
 
     def render(self) -> str:
         """``file:line:col: error: message`` (or ``warning:``), the source line and a caret."""
         text = MdlError(self.message, self.span, self.source).render()
         if self.severity == "warning":
-            text = text.replace(": error: ", ": warning: ", 1) if self.span.line > 0 else "warning:" + text[6:]
+            # "file:line:col: error: ...", "file: error: ..." (no line) or "error: ..." (no file)
+            text = "warning: " + text[7:] if text.startswith("error: ") else text.replace(": error: ", ": warning: ", 1)
         return text
 
 

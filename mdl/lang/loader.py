@@ -124,23 +124,27 @@ def _expand(module: ast.Module, base: Path, stack: list[Path], sources: dict[str
 
 
 def _resolve(item: ast.Include, base: Path, module: ast.Module) -> Path:
-    """The file an include names, checked: an existing regular file whose real name (links
-    followed) ends in .mdl, so that no file of another kind is ever read."""
-    if not item.path.endswith(".mdl"):
-        raise CheckError(f"can only include .mdl files, not '{item.path}'", item.span, module.source)
+    return resolve_include(item.path, base, item.span, module.source)
+
+
+def resolve_include(name: str, base: Path, span=None, source: str | None = None) -> Path:
+    """The file an include of ``name`` in folder ``base`` reads, checked: an existing regular
+    file whose real name (links followed) ends in .mdl, so that no file of another kind is
+    ever read (the language server shows files by this rule too); else ``CheckError``."""
+    if not name.endswith(".mdl"):
+        raise CheckError(f"can only include .mdl files, not '{name}'", span, source)
     try:
-        target = (base / item.path).resolve()
+        target = (base / name).resolve()
         exists = target.exists()
         regular = target.is_file()
     except (OSError, ValueError, RuntimeError) as err:  # RuntimeError: a symlink loop (Python < 3.13)
-        raise CheckError(f"cannot include '{item.path[:80]}': {getattr(err, 'strerror', None) or err}",
-                         item.span, module.source) from None
+        raise CheckError(f"cannot include '{name[:80]}': {getattr(err, 'strerror', None) or err}",
+                         span, source) from None
     if not exists:
-        raise CheckError(f"included file '{item.path}' not found (looked for {target})", item.span, module.source)
+        raise CheckError(f"included file '{name}' not found (looked for {target})", span, source)
     if not regular:
-        raise CheckError(f"cannot include '{item.path}': not a regular file", item.span, module.source)
+        raise CheckError(f"cannot include '{name}': not a regular file", span, source)
     if target.suffix != ".mdl":
         # A link named x.mdl to another kind of file: refused by what it is, not its name.
-        raise CheckError(f"can only include .mdl files: '{item.path}' is a link to '{target.name}'",
-                         item.span, module.source)
+        raise CheckError(f"can only include .mdl files: '{name}' is a link to '{target.name}'", span, source)
     return target

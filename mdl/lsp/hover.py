@@ -1,5 +1,9 @@
 """What a name is, in words for a hover: its declaration, value, shape, range or meaning.
 
+A declaration is shown as its source text (as written, never a recovery stand-in of a
+statement with an error) and where it is: its line, in another file that file's name
+relative to the document's folder.
+
 Built-in functions and clocks have their signature and meaning here (a test keeps this
 table and the operation table naming the same functions); settings their default (the
 settings dataclasses) and meaning (mdl/model/settings.py, the schema's own table).
@@ -7,11 +11,15 @@ settings dataclasses) and meaning (mdl/model/settings.py, the schema's own table
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
 import numpy as np
 
 from ..base.numbers import exact, vec
 from ..lang import ast
-from ..lang.printer import expr_text, statement_text
+from ..base.errors import Span
+from ..lang.printer import expr_text
 from ..model.ir import LearnSettings, SimSettings
 from ..model.settings import LEARN_SCHEMA, MEANINGS, SIM_SCHEMA
 from .symbols import Index, Occurrence
@@ -97,7 +105,36 @@ def _value(value) -> str:
     return "[" + ", ".join(vec(row) for row in arr) + "]"
 
 
-def describe(occ: Occurrence, index: Index, model) -> str | None:
+SHOWN_LINES = 12  # of a declaration's text in a hover
+
+
+def source_text(span: Span, source: str) -> str:
+    """The text of a statement as written, its first ``SHOWN_LINES`` lines."""
+    lines = source.split("\n")[span.line - 1:span.end_line]
+    if not lines:
+        return ""
+    if span.end_line == span.line:
+        lines[0] = lines[0][:span.end_column - 1]
+    else:
+        lines[-1] = lines[-1][:span.end_column - 1]
+    lines[0] = lines[0][span.column - 1:]
+    cut = len(lines) > SHOWN_LINES
+    return "\n".join(lines[:SHOWN_LINES] + (["..."] if cut else [])).rstrip()
+
+
+def place(span: Span, document: str) -> str:
+    """Where a declaration is, for a reader of ``document``: ``line 3``, or ``base.mdl:3``
+    (relative to the document's folder; the name alone when that climbs out of it)."""
+    if span.file == document:
+        return f"line {span.line}"
+    name = Path(span.file).name
+    if Path(span.file).is_absolute() and Path(document).is_absolute():
+        rel = os.path.relpath(span.file, Path(document).parent)
+        name = name if rel.startswith("..") else rel
+    return f"{name}:{span.line}"
+
+
+def describe(occ: Occurrence, index: Index, model, sources: dict[str, str], document: str) -> str | None:
     """The hover text (markdown) of the name under the cursor, or None."""
     if occ.role == "setting":
         return setting_doc(occ.name)
@@ -110,8 +147,8 @@ def describe(occ: Occurrence, index: Index, model) -> str | None:
     node = decl.node
     if isinstance(node, ast.FamilyIndex):
         return f"family index `{node.name}` in {expr_text(node.lo)}..{expr_text(node.hi)}"
-    head = _code(statement_text(node))
-    where = f"\n\ndeclared at {decl.span}"
+    head = _code(source_text(node.span, sources.get(node.span.file, "")))
+    where = f"\n\ndeclared at {place(decl.span, document)}"
     return head + _details(node, model) + _family(node) + where
 
 
@@ -146,4 +183,5 @@ def schema_keys(kind: str) -> list[str]:
     return list(LEARN_SCHEMA if kind == "learn" else SIM_SCHEMA)
 
 
-__all__ = ["CLOCK_DOCS", "COST_DOCS", "FUNCTION_DOCS", "builtin_doc", "describe", "setting_doc", "schema_keys"]
+__all__ = ["CLOCK_DOCS", "COST_DOCS", "FUNCTION_DOCS", "SHAPE_DOCS", "builtin_doc", "describe", "place", "schema_keys",
+           "setting_doc", "source_text"]

@@ -1,9 +1,11 @@
 """The names of a file and its includes: where each is declared, where it is used.
 
-Built from the statements that parsed (``Diagnosis.loaded``), so lookups work in a file
-that has errors too.  A name is a key: the name itself for what a file declares, the
-statement and the name for a family index (``j`` of ``law push[j in 1..3]``), which is
-visible only in its own statement.
+Built from every statement that parsed (``Diagnosis.parsed``: a statement the checker set
+aside for an error keeps its names), so lookups work in a file that has errors too; an
+occurrence is kept only where the source says that name (a recovery stand-in's body is
+not the text).  A name is a key: the name itself for what a file declares, the statement
+and the name for a family index (``j`` of ``law push[j in 1..3]``), which is visible only
+in its own statement.
 """
 
 from __future__ import annotations
@@ -40,17 +42,22 @@ class Index:
 
     occurrences: tuple[Occurrence, ...]
     declarations: dict
+    by_line: dict = dataclasses.field(default_factory=dict)  # (file, line) -> its occurrences
 
     def at(self, file: str, line: int, column: int) -> Occurrence | None:
         """The occurrence under a 1-based (line, column) of ``file`` (its end counts too)."""
-        for occ in self.occurrences:
-            s = occ.span
-            if s.file == file and s.line == line and s.column <= column <= s.end_column:
+        for occ in self.by_line.get((file, line), ()):
+            if occ.span.column <= column <= occ.span.end_column:
                 return occ
         return None
 
     def uses(self, key) -> list[Occurrence]:
         return [o for o in self.occurrences if o.key == key]
+
+    def kinds(self) -> dict[str, str]:
+        """What each name the files declare is (law, interrupt, ...: ``DECLARATIONS``)."""
+        return {k: DECLARATIONS[type(o.node)] for k, o in self.declarations.items()
+                if isinstance(k, str) and type(o.node) in DECLARATIONS}
 
 
 def name_at(source: str, span: Span, name: str, skip: int = 0) -> Span:
@@ -94,7 +101,21 @@ def build(items, sources: dict[str, str]) -> Index:
                 found.append(occ)
                 declared[key] = occ
             _walk(node, source, local, found)
-    return Index(tuple(found), declared)
+    lines = {file: text.split("\n") for file, text in sources.items()}
+    kept = tuple(o for o in found if _written(lines.get(o.span.file), o))
+    by_line: dict = {}
+    for o in kept:
+        by_line.setdefault((o.span.file, o.span.line), []).append(o)
+    ids = {id(o) for o in kept}
+    return Index(kept, {k: o for k, o in declared.items() if id(o) in ids}, by_line)
+
+
+def _written(lines: list[str] | None, occ: Occurrence) -> bool:
+    """Whether the source says ``occ.name`` at ``occ.span`` (a stand-in's body does not)."""
+    s = occ.span
+    if lines is None or not 1 <= s.line <= len(lines):
+        return False
+    return lines[s.line - 1][s.column - 1:s.column - 1 + len(occ.name)] == occ.name
 
 
 def _walk(root, source: str, local: dict, found: list) -> None:

@@ -19,7 +19,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..base.errors import Diagnostic, MdlError, MdlSyntaxError, Span
+from ..base.errors import Diagnostic, LimitError, MdlError, MdlSyntaxError, Span
 from ..lang import ast
 from ..lang.loader import Loaded, load_each
 from ..lang.parser import parse, parse_file
@@ -37,8 +37,11 @@ class Diagnosis:
     """What ``diagnose`` found: diagnostics in file order, and what parsed.
 
     ``model`` is the checked model when there is no error; ``loaded`` the statements that
-    parsed (the main file's and its includes'), for an outline and lookups of names;
-    ``source`` the text as read (line ends made "\\n").
+    parsed (the main file's and its includes') less those the checker set aside, and
+    ``parsed`` all that parsed, as written (for an outline and lookups of names: a name in
+    a statement with an error is still a name); ``source`` the text as read (line ends
+    made "\\n").  Each diagnostic has a ``code``: syntax, limit, include, undefined,
+    missing, check, stopped, or the warning's kind (no-cost, unused-law, unused-interrupt).
     """
 
     file: str
@@ -46,6 +49,7 @@ class Diagnosis:
     loaded: Loaded | None
     model: Model | None
     source: str
+    parsed: Loaded | None = None
 
     @property
     def errors(self) -> tuple[Diagnostic, ...]:
@@ -112,8 +116,9 @@ def diagnose(text: str | bytes | None = None, file: str = "<string>", path: str 
     if model is not None and not found:
         found.extend(lint(model, loaded))
     found.sort(key=lambda d: (d.span.line, d.span.column, d.severity))
+    found = [d if d.code else dataclasses.replace(d, code=_code(d)) for d in found]
     return Diagnosis(file, tuple(found), checked, model if not any(d.severity == "error" for d in found) else None,
-                     text)
+                     text, loaded)
 
 
 def _check_all(loaded: Loaded, file: str, text: str, lost: set[str], unknown: bool, partial: bool, found: list,
@@ -128,8 +133,15 @@ def _check_all(loaded: Loaded, file: str, text: str, lost: set[str], unknown: bo
     inputs = tuple(i.name for s in items if isinstance(s, ast.System) for i in s.items if isinstance(i, ast.InputDecl))
     stand_ins: set[int] = set()
     deadline = math.inf if seconds is None else time.monotonic() + seconds
-    for _ in range(MAX_ROUNDS):
-        if time.monotonic() > deadline and found:
+    for rounds in range(MAX_ROUNDS + 1):
+        late = time.monotonic() > deadline and found
+        if late or rounds == MAX_ROUNDS:
+            # Each round finds one error: how many are left is not known without more rounds.
+            errors = sum(d.severity == "error" for d in found)
+            why = f"within {seconds:g} s" if late else f"(at most {MAX_ROUNDS} per file)"
+            found.append(Diagnostic("warning", f"checking stopped after {errors} error{'s' * (errors != 1)} {why}: "
+                                    "more may follow; fix these and check again", Span(file, 0, 0, 0, 0), text,
+                                    code="stopped"))
             break
         current = Loaded(loaded.module, tuple(items), loaded.sources, tuple(origins))
         try:
@@ -174,7 +186,11 @@ def _with_stand_ins(recovered, file: str):
             (item,) = parse(pad + m.group() + " " + body, file).items
         except (MdlError, ValueError):  # the head has an error of its own
             continue
-        added.append(item)
+        # It stands for the whole statement as written (its end: the text's, not the stand-in's).
+        end = lo + len(text.rstrip())
+        line = recovered.text.count("\n", 0, end) + 1
+        column = end - recovered.text.rfind("\n", 0, end)
+        added.append(dataclasses.replace(item, span=dataclasses.replace(item.span, end_line=line, end_column=column)))
         lost.discard(m.group(2))
     if not added:
         return module, frozenset(lost)
@@ -223,21 +239,37 @@ def _declared(item) -> set[str]:
 
 def _diagnostic(err: MdlError, source: str | None) -> Diagnostic:
     span = err.span or Span("<string>", 0, 0, 0, 0)
+    kind = "limit" if isinstance(err, LimitError) else "syntax" if isinstance(err, MdlSyntaxError) else ""
     return Diagnostic("error", err.message, span, err.source if err.source is not None else source,
-                      err.related)
+                      err.related, code=kind)
+
+
+# The kind of a check error or a warning, by the words that say it (model/lint.py's, the checker's).
+_CODES = (("undefined", "undefined"), ("missing required part", "missing"), ("no 'cost' block", "no-cost"),
+          ("law '", "unused-law"), ("interrupt '", "unused-interrupt"))
+
+
+def _code(d: Diagnostic) -> str:
+    """A diagnostic's code, from its words (one that says its own kind keeps it)."""
+    for start, code in _CODES:
+        if d.message.startswith(start) and (d.severity == "warning") == (code in ("no-cost", "unused-law",
+                                                                                 "unused-interrupt")):
+            return code
+    return "check" if d.severity == "error" else "lint"
 
 
 def _at_include(err: MdlError, include: ast.Include, text: str, file: str, sources=None) -> Diagnostic:
     """An included file's error, shown at the include line (where the editor can show it)."""
     span = err.span
     if span is None or span.file == file or span.line <= 0:
-        return Diagnostic("error", err.message, include.span if span is None or span.file != file else span, text)
+        return Diagnostic("error", err.message, include.span if span is None or span.file != file else span, text,
+                          code="include")
     name = Path(span.file).name
     related = ((err.message, span),)
     if err.source is None and sources is not None:
         err.source = sources.get(span.file)
     return Diagnostic("error", f"in {name}:{span.line}:{span.column}: {err.message}", include.span, text, related,
-                      f"{err.render()}\n    (included at {include.span})")
+                      f"{err.render()}\n    (included at {include.span})", code="include")
 
 
 def _failed(file: str, err: MdlError, source: str) -> Diagnosis:
