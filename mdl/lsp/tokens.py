@@ -40,10 +40,24 @@ def _mods(*names: str) -> int:
     return sum(1 << TOKEN_MODIFIERS.index(n) for n in names)
 
 
-def _name(a: Analysis, same: bool, kinds: dict, line: int, col: int, word: str, before: str, after: str):
-    """(type, modifiers) of a name at 1-based (line, col), or None (unclassified)."""
-    if same:
-        occ = a.index.at(a.file, line, col)
+def line_map(old: list[str], new: list[str]) -> dict[int, int]:
+    """0-based line of ``new`` -> the same line of ``old``, for the lines before and after the
+    part that changed (an analysis a version behind still knows them)."""
+    head = 0
+    while head < min(len(old), len(new)) and old[head] == new[head]:
+        head += 1
+    tail = 0
+    while tail < min(len(old), len(new)) - head and old[-1 - tail] == new[-1 - tail]:
+        tail += 1
+    shift = len(new) - len(old)
+    return {**{k: k for k in range(head)}, **{k: k - shift for k in range(len(new) - tail, len(new))}}
+
+
+def _name(a: Analysis, mapped: int | None, kinds: dict, line: int, col: int, word: str, before: str, after: str):
+    """(type, modifiers) of a name at 1-based (line, col), or None (unclassified);
+    ``mapped``: the 0-based line of the analysed text that ``line`` is, if known."""
+    if mapped is not None:
+        occ = a.index.at(a.file, mapped + 1, col)
         if occ is not None and occ.span.column == col:
             if occ.role in ("setting", "cost"):
                 return "property", 0
@@ -71,11 +85,12 @@ def tokens(a: Analysis, text: str | None = None) -> list[int]:
     """The protocol's token data (five integers per token) of ``text`` (default: the
     analysed text), in the analysis's position encoding."""
     text = a.text if text is None else text.replace("\r\n", "\n")
-    same = text == a.text
+    lines = text.split("\n")
+    mapping = line_map(a.lines, lines) if text != a.text else None
     kinds = a.index.kinds()
     data: list[int] = []
     last_line = last_start = 0
-    for lineno, line in enumerate(text.split("\n")):
+    for lineno, line in enumerate(lines):
         ascii_ = line.isascii()
         for m in _LEX.finditer(line):
             group = m.lastgroup
@@ -84,7 +99,8 @@ def tokens(a: Analysis, text: str | None = None) -> list[int]:
                 if word in KEYWORDS and not line[m.end():].lstrip().startswith(":"):
                     found = ("keyword", 0)
                 else:
-                    found = _name(a, same, kinds, lineno + 1, m.start() + 1, word, line[:m.start()], line[m.end():])
+                    mapped = lineno if mapping is None else mapping.get(lineno)
+                    found = _name(a, mapped, kinds, lineno + 1, m.start() + 1, word, line[:m.start()], line[m.end():])
                 if found is None:
                     continue
                 kind, mods = found
@@ -113,4 +129,4 @@ def delta(old: list[int], new: list[int]) -> list[types.SemanticTokensEdit]:
                                      data=new[head:len(new) - tail])]
 
 
-__all__ = ["KIND_TOKENS", "LEGEND", "TOKEN_MODIFIERS", "TOKEN_TYPES", "delta", "tokens"]
+__all__ = ["KIND_TOKENS", "LEGEND", "TOKEN_MODIFIERS", "TOKEN_TYPES", "delta", "line_map", "tokens"]
