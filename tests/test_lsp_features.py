@@ -116,3 +116,68 @@ def test_a_run_in_chi_infinity_is_a_json_record_without_infinity():
     json.dumps(record, allow_nan=False)  # what goes on the wire: NaN and Infinity are not JSON
     assert record["status"] == "incomplete" and record["cost"] is None
     assert lens_title(record).startswith("incomplete: cost nan, final state [1.48676e+40]")
+
+
+def test_a_newer_version_cancels_the_analysis_of_an_older_one(monkeypatch):
+    """The analysis thread (mdl/lsp/worker.py): a version submitted while an older one of the
+    same document is analysed stops that analysis (it never finishes), and whoever waited
+    for the old version gets the new one; only the newest is published."""
+    import threading
+    import time
+
+    from mdl.lsp import worker
+
+    started, finished = threading.Event(), []
+
+    def slow(text, file, uri=None, encoding=None, version=None, seconds=None):
+        if version == 1:
+            started.set()
+            for _ in range(10**9):  # Python code, as the parser's: a cancel lands between bytecodes
+                if len(finished) > 10**9:
+                    break
+            finished.append(version)
+        return analysis.analyse(text, file, uri, version=version)
+
+    published = []
+    monkeypatch.setattr(worker, "analyse", slow)
+    a = worker.Analyser(published.append)
+    first = a.submit("file:///d.mdl", "/d.mdl", "const A = 1\n", 1, "utf-16")
+    assert started.wait(60)
+    second = a.submit("file:///d.mdl", "/d.mdl", "const B = 2\n", 2, "utf-16")
+    assert first.result(60).version == 2 and second.result(60).version == 2
+    time.sleep(0.2)
+    assert finished == [] and [p.version for p in published] == [2]
+    burst = [a.submit("file:///e.mdl", "/e.mdl", f"const A = {k}\n", k, "utf-16") for k in range(3, 40)]
+    assert {f.result(60).version for f in burst} <= {3, 39} and burst[-1].result().version == 39
+    time.sleep(0.2)
+    assert [p.version for p in published][-1] == 39 and len(published) <= 3
+
+
+def test_codes_and_the_note_when_checking_stops():
+    from mdl import diagnose
+    from mdl.model.diagnose import MAX_ROUNDS
+
+    system = "system continuous {\n  state x = [1, 1]\n  input u[2]\n  flow x' = u\n}\nlaw k: u = x\n"
+    text = system + "interrupt i: x[1] < 0\nmodes (k, i)\n" + "".join(f"law b{j}: u = zz{j}\n" for j in range(70))
+    found = diagnose(text, file="/nonexistent/many.mdl")
+    assert sum(d.severity == "error" for d in found.diagnostics) == MAX_ROUNDS
+    note = found.warnings[-1]
+    assert note.code == "stopped" and note.render() == (
+        f"/nonexistent/many.mdl: warning: checking stopped after {MAX_ROUNDS} errors (at most {MAX_ROUNDS} per "
+        "file): more may follow; fix these and check again")
+    assert {d.code for d in found.errors} == {"undefined"}
+    assert diagnose("const A = \n").diagnostics[0].code == "syntax"
+    assert [d.code for d in diagnose(system + "interrupt i: x[1] < 0\nmodes (k, i)\n").diagnostics] == ["no-cost"]
+
+
+def test_semantic_tokens_of_a_version_behind_keep_the_unchanged_lines():
+    from mdl.lsp import tokens
+
+    text = (PROGRAMS / "planar.mdl").read_text()
+    a = analysis.analyse(text, str(PROGRAMS / "planar.mdl"))
+    now = tokens.tokens(a)
+    assert tokens.tokens(a, text.replace("horizon: 5", "horizon: 4")) == now
+    inserted = tokens.tokens(a, "const Z = 1\n" + text)
+    assert inserted[:20] == [0, 0, 5, 0, 0, 0, 6, 1, 5, 3, 0, 2, 1, 12, 0, 0, 2, 1, 9, 0]  # const Z = 1
+    assert inserted[20:] == [now[0] + 1] + now[1:]  # the rest as it was, a line down
+    assert tokens.line_map(["a", "b", "c"], ["a", "x", "y", "c"]) == {0: 0, 3: 2}
