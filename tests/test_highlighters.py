@@ -149,7 +149,7 @@ def test_emacs_highlights_a_shipped_program_with_the_mode(tmp_path):
             "(font-lock-ensure) (princ (format \"%s %s %s %s\" major-mode"
             " (progn (goto-char (point-min)) (search-forward \"law k1\") (get-text-property (- (point) 1) 'face))"
             " (progn (search-backward \"law\") (get-text-property (point) 'face))"
-            " (progn (goto-char (point-min)) (get-text-property (point) 'face)))))")
+            " (progn (goto-char (+ (point-min) 5)) (get-text-property (point) 'face)))))")
     got = subprocess.run([emacs, "--batch", "-Q", "--eval", code], check=True, timeout=60, capture_output=True,
                          text=True, stdin=subprocess.DEVNULL).stdout.split()
     assert got == ["mdl-mode", "font-lock-function-name-face", "font-lock-keyword-face", "font-lock-comment-face"]
