@@ -146,6 +146,9 @@ def test_lifecycle_every_request_answered(wire):
             params = {"textDocument": {"uri": uri}, "position": position, "context": {"includeDeclaration": True}}
             got = wire.answer(wire.request(method, params))
             assert "result" in got or got["error"]["code"] == -32602, got
+    spaced = "file:///nonexistent/with%20space/p.mdl"  # pygls keeps documents by the unquoted URI
+    wire.open(spaced, PLANAR)
+    assert "law k1" in hover(wire, spaced, 13, 4)["result"]["contents"]["value"]
     big = {"line": 2**31 - 1, "character": 2**31 - 1}  # in range of the protocol's integers, past the text
     assert hover(wire, uri, **big)["result"] is None
     for bad in ("file:///tmp/a%00b.mdl", "file:///" + "a" * 5000 + ".mdl", "file:///tmp/" + "b/" * 3000 + "c.mdl"):

@@ -50,8 +50,8 @@ def did_change(ls: MdlServer, params: types.DidChangeTextDocumentParams) -> None
 
 @server.feature(types.TEXT_DOCUMENT_DID_SAVE)
 def did_save(ls: MdlServer, params: types.DidSaveTextDocumentParams) -> None:
-    for uri in list(ls.workspace.text_documents):  # the saved file may be included by the others
-        ls.submit(uri)
+    for doc in list(ls.workspace.text_documents.values()):  # the saved file may be included by the others
+        ls.submit(doc.uri)
 
 
 @server.feature(types.TEXT_DOCUMENT_DID_CLOSE)

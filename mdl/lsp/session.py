@@ -11,6 +11,7 @@ import asyncio
 import itertools
 import os
 import threading
+from urllib.parse import unquote
 
 from lsprotocol import types
 from pygls.lsp.server import LanguageServer
@@ -70,7 +71,7 @@ class MdlServer(LanguageServer):
             self.loop.call_soon_threadsafe(func, *args)
 
     def text_of(self, uri: str) -> tuple[str, int | None]:
-        doc = self.workspace.text_documents.get(uri)
+        doc = self.workspace.text_documents.get(unquote(uri))  # pygls keys them unquoted
         return (doc.source, doc.version) if doc is not None else (read_unopened(uri), None)
 
     def submit(self, uri: str):
@@ -83,7 +84,8 @@ class MdlServer(LanguageServer):
         a = self.analyser.good.get(uri) if not fresh else self.analyser.latest.get(uri)
         if a is not None and (a.text == text.replace("\r\n", "\n") or not fresh and version is not None):
             return a
-        return await asyncio.wrap_future(self.submit(uri))
+        made = self.analyser.making(uri, version) if version is not None else None
+        return await asyncio.wrap_future(made or self.submit(uri))
 
     def published(self, a) -> None:
         """The analysis thread finished the newest version of a document: its diagnostics."""

@@ -74,6 +74,16 @@ class Analyser:
             self.lock.notify()
         return future
 
+    def making(self, uri: str, version: int) -> Future | None:
+        """A future of the analysis of this version if it is pending or under way."""
+        with self.lock:
+            for job in (self.pending.get(uri), self.current):
+                if job is not None and job.uri == uri and job.version == version and not job.cancelled:
+                    future: Future = Future()
+                    job.futures.append(future)
+                    return future
+        return None
+
     def forget(self, uri: str) -> None:
         with self.lock:
             self.latest.pop(uri, None)
