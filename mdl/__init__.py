@@ -12,9 +12,14 @@ and, stage by stage: ``mdl.parse(text)`` (text -> syntax tree), ``mdl.check(...)
 checked model), ``mdl.format(module)`` (-> canonical MDL text), ``mdl.diagnose(text)`` (every error and warning
 of a file, as ``mdl check`` and the editor show them).  Errors are ``MdlError``s
 with a position; ``err.render()`` is the ``file:line:col: error:`` diagnostic.
+
+In a notebook: results show as tables with their pictures, ``%load_ext mdl`` gives
+``%%mdl`` cells, and ``mdl.interact(problem, M=(0.5, 2.0))`` sliders over the constants
+(mdl/display.py, mdl/magics.py, mdl/widgets.py; the ``notebook`` extra).
 """
 
 import os as _os
+import sys as _sys
 
 # mdl's compiled code (numba's cache) follows MDL_CACHE_DIR when it is set and numba's own
 # NUMBA_CACHE_DIR is not; numba reads the variable when it is first imported.
@@ -30,8 +35,37 @@ from .model.diagnose import Diagnosis, Diagnostic, diagnose  # noqa: E402
 
 __version__ = "0.1.0"
 
+
+def interact(problem, **options):
+    """Sliders over a problem's constants that re-learn or re-run at each change: see
+    ``mdl.widgets.interact`` (needs ipywidgets, the ``notebook`` extra)."""
+    from .widgets import interact as sliders
+
+    return sliders(problem, **options)
+
+
+def load_ipython_extension(shell) -> None:
+    """``%load_ext mdl``: the ``%%mdl`` cell magic, and results shown with their pictures."""
+    from .magics import load_extension
+
+    load_extension(shell)
+
+
+def _in_ipython() -> None:
+    # In a running IPython (a notebook's kernel), results show with their pictures from the
+    # first ``import mdl`` on; IPython itself is never imported here.
+    ipython = _sys.modules.get("IPython")
+    shell = ipython.get_ipython() if ipython is not None and hasattr(ipython, "get_ipython") else None
+    if shell is not None and hasattr(shell, "display_formatter"):
+        from .display import register
+
+        register(shell)
+
+
+_in_ipython()
+
 __all__ = [
-    "load", "analyse", "refine", "Problem",
+    "load", "analyse", "refine", "Problem", "interact",
     "parse", "parse_file", "check", "diagnose", "Diagnosis", "Diagnostic", "format",
     "MdlError", "MdlSyntaxError", "CheckError", "MdlRuntimeError", "UsageError", "ExitCode", "Span",
     "__version__",

@@ -16,6 +16,7 @@ import numpy as np
 
 from .base.errors import MdlError, Span, UsageError
 from .base.stopping import Budget
+from .display import noted
 from .lang import ast
 from .lang.printer import format_module
 from .model.checker import check
@@ -76,6 +77,11 @@ class Problem:
         s = self.model.system
         return (f"<Problem {self.model.name or self.path or '<string>'}: {s.kind}, {s.n} states, "
                 f"{len(self.model.modes)} modes, programs {list(self.model.programs)}>")
+
+    def _repr_html_(self) -> str:
+        from .display import problem_html
+
+        return problem_html(self)
 
     @property
     def system(self) -> CompiledSystem:
@@ -149,7 +155,7 @@ class Problem:
 
         budget = budget if budget is not None else (Budget(time_limit) if time_limit else None)
         start = None if x0 is None else np.asarray(x0, dtype=float)
-        return simulate(self.model, self.program(program), start, system=self.system, budget=budget)
+        return noted(simulate(self.model, self.program(program), start, system=self.system, budget=budget), self)
 
     def learn(self, *, horizon: int | None = None, method: str | None = None, seed: int | None = None,
               max_states: int | None = None, time_limit: float | None = None, budget: Budget | None = None,
@@ -164,8 +170,8 @@ class Problem:
         from .learn.learner import learn
 
         budget = budget if budget is not None else (Budget(time_limit) if time_limit else None)
-        return learn(self.model, horizon, method, seed, max_states, progress, budget, system=self.system,
-                     cluster=cluster)
+        return noted(learn(self.model, horizon, method, seed, max_states, progress, budget, system=self.system,
+                           cluster=cluster), self)
 
     def program_name(self, name: str | None = None) -> str:
         """The name a learned program of this problem gets: ``name`` if the problem does not
@@ -181,8 +187,8 @@ class Problem:
 
         rng = np.random.default_rng(self.model.learn.seed if seed is None else seed)
         start = None if x0 is None else np.asarray(x0, dtype=float)
-        return analyse(self.model, self.program(program), radius, samples, rng, start,
-                       optimality_samples=optimality, horizon=horizon, system=self.system)
+        return noted(analyse(self.model, self.program(program), radius, samples, rng, start,
+                             optimality_samples=optimality, horizon=horizon, system=self.system), self)
 
     def refine(self, program: Program = None, *, starts: int = 1, free: bool = False, seed: int | None = None,
                iterations: int | None = None) -> RefineResult:
@@ -190,8 +196,9 @@ class Problem:
         from .analysis.refine import MAX_ITERATIONS, refine
 
         rng = np.random.default_rng(self.model.learn.seed if seed is None else seed)
-        return refine(self.model, self.program(program), rng, starts=starts, free=free,
-                      max_iterations=MAX_ITERATIONS if iterations is None else iterations, system=self.system)
+        return noted(refine(self.model, self.program(program), rng, starts=starts, free=free,
+                            max_iterations=MAX_ITERATIONS if iterations is None else iterations, system=self.system),
+                     self)
 
     def format(self) -> str:
         """The main file in canonical form (``mdl fmt``), comments kept."""

@@ -28,7 +28,7 @@ import numpy as np
 import scipy.optimize
 
 from ..base.errors import MdlRuntimeError, UsageError
-from ..base.numbers import dumps, plain
+from ..base.numbers import dumps, plain, short
 from ..model.ir import Model, ModeModel, ProgramModel
 from ..sim.interpreter import Trace
 from ..sim.system import CompiledSystem
@@ -104,6 +104,13 @@ class RefineResult:
 
     def to_json(self) -> str:
         return dumps(self.to_dict())
+
+    def __repr__(self) -> str:
+        return f"<RefineResult {self.status}: cost {short(self.cost_before, 10)} -> {short(self.cost, 10)}>"
+
+    def _repr_html_(self) -> str:  # the costs, the thresholds, the text that changed
+        from .refine_text import html
+        return html(self)
 
 
 # ---- the structure ---------------------------------------------------------------------------

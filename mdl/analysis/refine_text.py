@@ -129,4 +129,27 @@ def rerun(model: Model, result, source: str):
     return simulate(checked, next(iter(checked.programs.values()))), checked
 
 
-__all__ = ["header", "program_text", "refined_items", "rerun"]
+def html(result) -> str:
+    """A ``RefineResult`` in a notebook: the costs, each threshold before and after, and the
+    text that changed (the refined interrupts and the program)."""
+    from ..base import html as h
+    from ..lang.lexer import highlight_html
+
+    r = result
+    rows = [(str(t.position), t.mode, t.interrupt, short(b, 12), short(a, 12), f"[{short(t.lower)}, {short(t.upper)}]")
+            for t, b, a in zip(r.thresholds, r.values_before, r.values)]
+    how = "L-BFGS-B on the exact gradient" if r.method == "lbfgsb" else "a search of the neighbouring integers"
+    facts = [("search", f"{how}: {_count(r.iterations, 'iteration')}, {_count(r.evaluations, 'run')}, "
+                        f"{_count(len(r.starts), 'start')}"), ("gradient norm", short(r.gradient_norm, 3))]
+    if r.boundary:
+        facts.append(("held by", r.boundary))
+    new, items = refined_items(r.model, r)
+    text = format_module(ast.Module(tuple(new) + (ast.Program("refined", tuple(items), blank_before=bool(new)),)))
+    kind = "ok" if r.status in ("ok", "boundary") else "warning"
+    return h.box(f"refined: cost {short(r.cost_before, 10)} &rarr; {short(r.cost, 10)}, {h.tone(r.status, kind)} "
+                 f"({h.esc(r.message)})", h.code(highlight_html(text)), h.facts(facts),
+                 h.table(("mode #", "mode", "interrupt", "before", "after", "range"), rows, text=(1, 2)),
+                 h.notes("warning", r.warnings))
+
+
+__all__ = ["header", "html", "program_text", "refined_items", "rerun"]

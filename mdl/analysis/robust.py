@@ -19,13 +19,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..base.numbers import dumps, plain
+from ..base.numbers import dumps, plain, short, vec
 from ..model.ir import Model, ModeModel, ProgramModel
 from ..sim.system import CompiledSystem
 from .arguments import check_radius, with_x0
 from .optimality import Optimality, check_optimality
 from .perturb import MonteCarlo, perturb
-from .sensitivity import Sensitivity, Switch, differentiate
+from .sensitivity import SWITCH_COLUMNS, Sensitivity, Switch, differentiate
 
 __all__ = ["MonteCarlo", "Optimality", "RobustReport", "Sensitivity", "Switch", "analyse", "check_optimality",
            "differentiate", "perturb"]
@@ -95,6 +95,33 @@ class RobustReport:
 
     def to_json(self) -> str:
         return dumps(self.to_dict())
+
+    def __repr__(self) -> str:
+        return (f"<RobustReport {self.status}: {len(self.program)} modes, radius {short(self.radius)}, "
+                f"singular values {vec(self.sensitivity.singular_values)}>")
+
+    def _repr_html_(self) -> str:
+        """The report in a notebook: the sensitivity, the switches, the perturbed runs."""
+        from ..base import html
+
+        s, mc, op = self.sensitivity, self.monte_carlo, self.optimality
+        facts = [("program", " ".join(self.program)), ("final state", vec(s.final_state)),
+                 ("singular values", vec(s.singular_values)), ("flip radius", short(s.flip_radius, 3))]
+        if mc is not None:
+            facts += [("monte carlo", f"{mc.samples} starts, {mc.distribution} of radius {short(mc.radius)}: spread "
+                                      f"mean {short(mc.spread_mean)}, max {short(mc.spread_max)} (linear model max "
+                                      f"{short(mc.linear_max)}); relative error {short(mc.relative_error, 3)}"),
+                      ("perturbed runs", f"chi-infinity {mc.chi}; other no-op pattern {mc.changed}")]
+        if op is not None:
+            facts.append(("optimality", f"{op.message}; radius estimate {'at least ' * op.censored}"
+                                        f"{short(op.radius_estimate, 3)} ({op.solves} exact solves)"))
+        n = s.matrix.shape[0]
+        matrix = html.table(("dx_f/dx0",) + tuple(f"x0[{j}]" for j in range(1, n + 1)),
+                            [(f"x_f[{i}]",) + tuple(short(v) for v in row) for i, row in enumerate(s.matrix, 1)], text=(0,))
+        kind = "ok" if self.status == "ok" else "warning"
+        return html.box(f"robustness: {html.tone(self.status, kind)} ({html.esc(self.message)})", html.facts(facts),
+                        matrix, html.table(SWITCH_COLUMNS, [w.cells() for w in s.switches], text=(1,)),
+                        html.notes("warning", self.warnings))
 
 
 def analyse(

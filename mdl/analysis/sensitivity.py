@@ -38,6 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..base.errors import MdlRuntimeError
+from ..base.numbers import short
 from ..model.ir import Model, ModeModel, ProgramModel
 from ..sim.interpreter import Trace, simulate
 from ..sim.system import CompiledMode, CompiledSystem
@@ -99,6 +100,14 @@ class Switch:
     rate: float
     transversality: float
     flip_radius: float
+
+    def cells(self) -> tuple[str, ...]:
+        """The switch as a row of SWITCH_COLUMNS (``mdl robust``'s table, a notebook's)."""
+        return (str(self.index), self.mode, short(self.tau), short(self.rate, 3), short(self.transversality, 3),
+                short(self.flip_radius, 3) + ("  (no-op)" if self.cause == "noop" else ""))
+
+
+SWITCH_COLUMNS = ("switch", "mode", "tau", "L_f g", "margin", "flip radius")
 
 
 @dataclass(frozen=True, eq=False)

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from ..base.errors import UsageError
 from ..base.files import is_regular_or_new
-from ..base.numbers import short
+from ..base.numbers import short, vec
 from ..lang import ast
 from ..lang.printer import format_module
 from ..model.typecheck import BUILTINS, KEYWORDS
@@ -94,4 +94,31 @@ def program_text(result, problem_path: str, out: str | None = None, name: str | 
     return format_module(ast.Module((inc, prog)))
 
 
-__all__ = ["DEFAULT_NAME", "include_path", "mode_ref", "program_name", "program_text"]
+def program_statement(result, name: str | None = None) -> str:
+    """The learned program alone, ``program best = (k2, xi2[3]) ...``: the text that does
+    not depend on where the problem's file is."""
+    return format_module(ast.Module((ast.Program(program_name(result.names, name), program_items(result)),)))
+
+
+def html(result) -> str:
+    """A ``LearnResult`` in a notebook: cost and verdict, the program as MDL, the search."""
+    from ..base import html as h
+    from ..lang.lexer import highlight_html
+
+    r = result
+    if r.stopped:
+        verdict = h.tone(f"stopped early ({r.stopped.replace('_', ' ')})", "warning")
+    else:
+        verdict = h.tone("optimal", "ok") if r.optimal else h.tone("not optimal", "bad")
+    facts = [
+        ("learned cost", short(r.learned_cost, 12)),
+        ("exact optimum", f"{short(r.exact_cost, 12)} (DP on the explored graph)"),
+        ("learning", f"method {r.method}, horizon {r.horizon}, seed {r.seed}; {r.message}"),
+        ("states", f"{r.states} (state, depth) nodes, {r.distinct} distinct; {r.pairs} pairs; {r.updates} updates"),
+        ("final state", vec(r.trace.final_state)),
+    ]
+    return h.box(f"learned: cost {short(r.cost, 10)}, {verdict}", h.code(highlight_html(program_statement(r))),
+                 h.facts(facts), h.notes("warning", [r.message] if r.status != "ok" else []))
+
+
+__all__ = ["DEFAULT_NAME", "html", "include_path", "mode_ref", "program_name", "program_statement", "program_text"]

@@ -14,7 +14,7 @@ import numpy as np
 
 from ..base.errors import MdlRuntimeError, UsageError
 from ..base.limits import limit
-from ..base.numbers import dumps, plain
+from ..base.numbers import dumps, plain, short
 from ..base.stopping import Budget, Stopped
 from ..model.ir import Model, ModeModel
 from ..model.optable import bound_pruning_valid
@@ -93,6 +93,15 @@ class LearnResult:
         from .graph import to_networkx
 
         return to_networkx(self)
+
+    def __repr__(self) -> str:
+        verdict = f"stopped ({self.stopped})" if self.stopped else "optimal" if self.optimal else "not optimal"
+        return (f"<LearnResult {self.status}: cost {short(self.cost, 10)}, {verdict}, {len(self.program)} modes, "
+                f"{self.distinct} distinct states>")
+
+    def _repr_html_(self) -> str:
+        """Cost, verdict, the program as MDL text and the search, for a notebook (emit.html)."""
+        return emit.html(self)
 
 
 class BoundPruner:

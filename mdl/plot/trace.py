@@ -51,10 +51,16 @@ def finish(fig, path: str | Path | None):
     The picture is drawn in memory and then written atomically: a failed drawing leaves
     no file, and an old picture of the same name stays until the new one is complete."""
     if path is not None:
-        fig.tight_layout()
         fmt = Path(path).suffix[1:].lower() or "png"
-        write_atomic(path, lambda fh: fig.savefig(fh, format=fmt, bbox_inches="tight", pad_inches=0.15))
+        write_atomic(path, lambda fh: render(fig, fh, fmt))
     return fig
+
+
+def render(fig, fh, fmt: str = "png") -> None:
+    """Draw ``fig`` into the open binary file ``fh`` as ``fmt``: the ``--plot`` file's
+    layout (a notebook's picture is the same)."""
+    fig.tight_layout()
+    fig.savefig(fh, format=fmt, bbox_inches="tight", pad_inches=0.15)
 
 
 def trace_paths(model: Model, trace: Trace, system: CompiledSystem) -> list[np.ndarray]:

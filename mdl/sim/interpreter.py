@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..base.errors import MdlRuntimeError
-from ..base.numbers import dumps, plain
+from ..base.numbers import dumps, plain, short, vec
 from ..model.ir import Model, ModeModel, ProgramModel, SimSettings
 from .simulator import CAUSES, INTERRUPT, MAX_STEPS, NOOP, run_mode
 from ..base.stopping import Budget
@@ -36,6 +36,16 @@ class Segment:
     # switch time then depends on the state like a square root (Appendix A's transversality
     # fails), so the run is flagged, though it goes on.
     grazing: bool = False
+
+    def cells(self, index: int) -> tuple[str, ...]:
+        """The segment as a row of SEGMENT_COLUMNS (``mdl run``'s table, a notebook's)."""
+        rate = "-" if math.isnan(self.rate) else short(abs(self.rate), 3)
+        cause = f"{self.cause}, grazing" if self.grazing else self.cause
+        return (str(index), self.mode, short(self.start_time), short(self.duration), vec(self.state), cause, rate,
+                short(self.cost))
+
+
+SEGMENT_COLUMNS = ("#", "mode", "start", "duration", "state at switch", "cause", "|L_f g|", "cost")
 
 
 @dataclass(frozen=True)
@@ -77,6 +87,23 @@ class Trace:
 
     def to_json(self) -> str:
         return dumps(self.to_dict())
+
+    def __repr__(self) -> str:
+        return (f"<Trace {self.status}: {len(self.segments)} modes, cost {short(self.cost, 10)}, "
+                f"final state {vec(self.final_state)}>")
+
+    def _repr_html_(self) -> str:
+        """The run in a notebook: status, cost, final state, the segments (its picture, which
+        needs the problem, is added by mdl/display.py)."""
+        from ..base import html
+
+        rows = [s.cells(i) for i, s in enumerate(self.segments, start=1)]
+        return html.box(f"run: {html.tone(self.status, 'bad' if self.status == 'incomplete' else 'ok')} "
+                        f"({html.esc(self.message)})",
+                        html.facts([("cost", short(self.cost, 10)), ("final state", vec(self.final_state)),
+                                    ("start", vec(self.x0))]),
+                        html.table(SEGMENT_COLUMNS, rows, text=(1, 4, 5)) if rows else "",
+                        html.notes("warning", self.warnings))
 
 
 def simulate(

@@ -16,8 +16,9 @@ from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
+from ..analysis.sensitivity import SWITCH_COLUMNS
 from ..base.numbers import short, vec
-from ..sim.interpreter import Trace
+from ..sim.interpreter import SEGMENT_COLUMNS, Trace
 
 if TYPE_CHECKING:
     from ..analysis.robust import RobustReport
@@ -26,28 +27,21 @@ if TYPE_CHECKING:
 stderr = Console(stderr=True, highlight=False, width=None if sys.stderr.isatty() else 140)
 
 
-_SEGMENT_COLUMNS = ("#", "mode", "start", "duration", "state at switch", "cause", "|L_f g|", "cost")
 _SHRINK = ("state at switch", "mode", "cause")  # wrapped at their spaces, in this order
 _GAP = 2  # spaces between columns (no borders: 80 columns hold a 3-state system's table)
-
-
-def _segment_cells(i: int, s) -> tuple[str, ...]:
-    rate = "-" if math.isnan(s.rate) else short(abs(s.rate), 3)
-    cause = f"{s.cause}, grazing" if s.grazing else s.cause
-    return (str(i), s.mode, short(s.start_time), short(s.duration), vec(s.state), cause, rate, short(s.cost))
 
 
 def segment_widths(rows: list[tuple[str, ...]], width: int) -> list[int] | None:
     """Column widths that fit ``width``: numbers whole, and the state, then the mode, then
     the cause narrowed (they wrap at spaces) as far as their longest word; None when even
     that does not fit."""
-    cells = [[r[j] for r in rows] + [col] for j, col in enumerate(_SEGMENT_COLUMNS)]
+    cells = [[r[j] for r in rows] + [col] for j, col in enumerate(SEGMENT_COLUMNS)]
     widths = [max(map(len, c)) for c in cells]
     over = sum(widths) + _GAP * (len(widths) - 1) - width
     for col in _SHRINK:
         if over <= 0:
             break
-        j = _SEGMENT_COLUMNS.index(col)
+        j = SEGMENT_COLUMNS.index(col)
         word = max(len(w) for c in cells[j] for w in c.split())
         cut = min(over, widths[j] - word)
         widths[j] -= cut
@@ -59,13 +53,13 @@ def trace_table(trace: Trace, width: int = 80) -> Table | None:
     """The segments of a run, one row each, in ``width`` columns; numbers are never cut
     (rich would end them in an ellipsis) and text wraps at its spaces. None when the
     table cannot fit: see ``trace_records``."""
-    rows = [_segment_cells(i, s) for i, s in enumerate(trace.segments, start=1)]
+    rows = [s.cells(i) for i, s in enumerate(trace.segments, start=1)]
     widths = segment_widths(rows, width)
     if widths is None:
         return None
     table = Table(title="segments", title_justify="left", box=box.SIMPLE_HEAD, show_edge=False, pad_edge=False,
                   padding=(0, _GAP // 2), collapse_padding=True)
-    for col, w in zip(_SEGMENT_COLUMNS, widths):
+    for col, w in zip(SEGMENT_COLUMNS, widths):
         text = col in _SHRINK
         table.add_column(col, justify="left" if text else "right", width=w, no_wrap=not text, overflow="fold")
     for r in rows:
@@ -78,9 +72,9 @@ def trace_records(trace: Trace) -> str:
     table (every number still whole)."""
     out = []
     for i, s in enumerate(trace.segments, start=1):
-        cells = dict(zip(_SEGMENT_COLUMNS, _segment_cells(i, s)))
+        cells = dict(zip(SEGMENT_COLUMNS, s.cells(i)))
         out.append(f"segment {i}: {cells['mode']}")
-        out += [f"  {col}: {cells[col]}" for col in _SEGMENT_COLUMNS[2:]]
+        out += [f"  {col}: {cells[col]}" for col in SEGMENT_COLUMNS[2:]]
     return "\n".join(out)
 
 
@@ -245,9 +239,7 @@ def robust_text(report: RobustReport) -> str:
            f"final state: {vec(s.final_state)}", "sensitivity dx_f/dx0:"]
     out += [f"  {vec(row)}" for row in s.matrix]
     out.append(f"singular values: {vec(s.singular_values)}")
-    rows = [(str(w.index), w.mode, short(w.tau), short(w.rate, 3), short(w.transversality, 3),
-             short(w.flip_radius, 3) + ("  (no-op)" if w.cause == "noop" else "")) for w in s.switches]
-    out += aligned(("switch", "mode", "tau", "L_f g", "margin", "flip radius"), rows, left=(1,))
+    out += aligned(SWITCH_COLUMNS, [w.cells() for w in s.switches], left=(1,))
     mc = report.monte_carlo
     if mc is not None:
         out += [f"monte carlo: {mc.samples} starts, {mc.distribution} of radius {short(mc.radius)}",
