@@ -54,6 +54,12 @@ def test_run_a_mode_string(shell):
     assert round(out.result.cost, 9) == 2.694303005  # mdl run's "cost: 2.694303005"
 
 
+def test_a_cell_includes_from_the_working_folder(shell, monkeypatch):
+    monkeypatch.chdir(ROOT / "docs")  # the README's example cell, as the tutorial runs
+    out = cell(shell, "learn --method dp --as p", 'include "../programs/planar.mdl"')
+    assert out.result.cost == 0.49498959636580664 and shell.user_ns["p"].model.name == "planar"
+
+
 def test_check_is_the_default_and_shows_the_problem(shell):
     out = cell(shell, "", PLANAR)
     assert isinstance(out.result, mdl.Problem)
