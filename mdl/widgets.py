@@ -95,7 +95,8 @@ def _slider(name: str, spec, value: float):
     if not isinstance(spec, (tuple, list)) or len(spec) not in (2, 3) or not spec[0] < spec[1]:
         raise UsageError(f"the range of '{name}' is (low, high) or (low, high, step) with low < high, got {spec!r}")
     low, high = spec[0], spec[1]
-    whole = all(isinstance(v, (int, np.integer)) and not isinstance(v, bool) for v in spec) and float(value).is_integer()
+    whole = float(value).is_integer() and all(isinstance(v, (int, np.integer)) and not isinstance(v, bool)
+                                              for v in spec)
     step = spec[2] if len(spec) == 3 else (1 if whole else (high - low) / STEPS)
     kind = widgets.IntSlider if whole else widgets.FloatSlider
     options = {} if whole else {"readout_format": ".4g"}

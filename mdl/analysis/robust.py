@@ -116,8 +116,8 @@ class RobustReport:
             facts.append(("optimality", f"{op.message}; radius estimate {'at least ' * op.censored}"
                                         f"{short(op.radius_estimate, 3)} ({op.solves} exact solves)"))
         n = s.matrix.shape[0]
-        matrix = html.table(("dx_f/dx0",) + tuple(f"x0[{j}]" for j in range(1, n + 1)),
-                            [(f"x_f[{i}]",) + tuple(short(v) for v in row) for i, row in enumerate(s.matrix, 1)], text=(0,))
+        rows = [(f"x_f[{i}]",) + tuple(short(v) for v in row) for i, row in enumerate(s.matrix, 1)]
+        matrix = html.table(("dx_f/dx0",) + tuple(f"x0[{j}]" for j in range(1, n + 1)), rows, text=(0,))
         kind = "ok" if self.status == "ok" else "warning"
         return html.box(f"robustness: {html.tone(self.status, kind)} ({html.esc(self.message)})", html.facts(facts),
                         matrix, html.table(SWITCH_COLUMNS, [w.cells() for w in s.switches], text=(1,)),

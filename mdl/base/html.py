@@ -21,7 +21,7 @@ _NUMERIC = "padding: 1px 12px 1px 0; vertical-align: top; text-align: right; whi
 _HEAD = "; border-bottom: 1px solid rgba(127, 127, 127, 0.5); font-weight: 600"
 _CODE = ("font-family: ui-monospace, SFMono-Regular, Menlo, Consolas, monospace; font-size: 12px; "
          "margin: 4px 0; padding: 4px 8px; background: rgba(127, 127, 127, 0.08); white-space: pre-wrap")
-TONES = {"ok": "#2e7d32", "goal": "#2e7d32", "optimal": "#2e7d32", "warning": "#b26a00", "bad": "#c62828"}
+TONES = {"ok": "#2e7d32", "warning": "#b26a00", "bad": "#c62828"}
 
 
 def esc(text: object) -> str:
@@ -47,24 +47,21 @@ def facts(pairs: Iterable[tuple[str, str]]) -> str:
     return f'<table style="border-collapse: collapse; margin: 2px 0; font-size: inherit">{rows}</table>'
 
 
-def table(header: tuple[str, ...], rows: Iterable[tuple[str, ...]], text: tuple[int, ...] = (),
-          caption: str | None = None) -> str:
-    """A table of plain-text cells: numbers right-aligned, the columns in ``text`` left."""
+def table(header: tuple[str, ...], rows: Iterable[tuple[str, ...]], text: tuple[int, ...] = ()) -> str:
+    """A table of plain-text cells under ``header``: numbers right-aligned, the columns in
+    ``text`` left."""
     def cells(tag, values, extra=""):
         return "".join(f'<{tag} style="{_CELL if j in text else _NUMERIC}{extra}">{esc(v)}</{tag}>'
                        for j, v in enumerate(values))
 
-    head = f"<tr>{cells('th', header, _HEAD)}</tr>"
     body = "".join(f"<tr>{cells('td', r)}</tr>" for r in rows)
-    cap = f'<caption style="text-align: left; opacity: 0.75">{esc(caption)}</caption>' if caption else ""
-    return f'<table style="border-collapse: collapse; margin: 4px 0; font-size: inherit">{cap}{head}{body}</table>'
+    return (f'<table style="border-collapse: collapse; margin: 4px 0; font-size: inherit">'
+            f"<tr>{cells('th', header, _HEAD)}</tr>{body}</table>")
 
 
-def code(text_html: str, summary: str | None = None) -> str:
-    """A block of code, already HTML (MDL highlighted by mdl/lang/lexer.py); folded under
-    ``summary`` when given (a long text a reader opens when wanted)."""
-    block = f'<pre style="{_CODE}">{text_html}</pre>'
-    return f"<details><summary>{esc(summary)}</summary>{block}</details>" if summary else block
+def code(text_html: str) -> str:
+    """A block of code, already HTML (MDL highlighted by mdl/lang/lexer.py)."""
+    return f'<pre style="{_CODE}">{text_html}</pre>'
 
 
 def notes(kind: str, lines: Iterable[str]) -> str:

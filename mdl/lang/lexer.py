@@ -1,8 +1,8 @@
 """MDL for Pygments: the lexer behind MDL code in notebooks, docs and rendered results.
 
 Registered as the ``pygments.lexers`` entry point ``mdl`` (pyproject.toml), so that
-``pygmentize -l mdl``, Sphinx and MkDocs code blocks tagged ``mdl`` and nbconvert find it
-by name once mdl is installed; mdl's own notebook results highlight their MDL text with
+``pygmentize -l mdl`` and Sphinx's and MkDocs' code blocks tagged ``mdl`` find it by name
+once mdl is installed; mdl's own notebook results highlight their MDL text with
 ``highlight_html``.  The classes are those of the editor grammar
 (editors/vscode/syntaxes/mdl.tmLanguage.json): statement words are declarations, the
 word operators operators, ``true``/``false`` constants, a declared name after its keyword
