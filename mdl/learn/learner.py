@@ -12,12 +12,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..base.errors import MdlRuntimeError, UsageError
+from ..base.errors import UsageError
 from ..base.limits import limit
-from ..base.numbers import dumps, plain
+from ..base.numbers import dumps, plain, short
 from ..base.stopping import INTERRUPTED, Budget, Stopped
 from ..model.ir import Model, ModeModel
-from ..model.optable import bound_pruning_valid
 from ..sim.interpreter import Trace, simulate
 from ..sim.system import CompiledSystem
 from . import emit, product
@@ -25,6 +24,7 @@ from .dp import solve
 from .explorer import Explorer, Layers, StateLimit, Stats, TransitionTable, explore, partial_layers
 from .found import Found, size_text, verdict
 from .progress import Tick
+from .prune import pruner
 from .qlearn import q_learn, q_program
 from .starts import Nominal, OverStarts, evaluate
 
@@ -114,56 +114,14 @@ class LearnResult:
 
         return to_networkx(self)
 
+    def __repr__(self) -> str:
+        verdict = f"stopped ({self.stopped})" if self.stopped else "optimal" if self.optimal else "not optimal"
+        return (f"<LearnResult {self.status}: cost {short(self.cost, 10)}, {verdict}, {len(self.program)} modes, "
+                f"{self.distinct} distinct states>")
 
-class BoundPruner:
-    """Drop frontier nodes whose cost so far already exceeds a complete program's cost.
-
-    Valid only when every cost is provably non-negative (then the cost so far is a lower
-    bound on any completion) and the discount does not depend on the path's duration.
-    The upper bound is the best cost of a program seen so far: stopping at a node (not
-    allowed when ``exactly``), or a goal node, where the program ends.
-    ``beam`` > 0 adds heuristic pruning: keep only the ``beam`` most promising nodes of
-    each depth by cost so far plus terminal cost (may lose the optimum; only when asked).
-    """
-
-    def __init__(self, ex: Explorer, beam: int = 0, exactly: bool = False):
-        self.ex = ex
-        self.beam = beam
-        self.exactly = exactly
-        self.g = np.zeros(1)
-        self.frontier = None
-        self.ub = np.inf
-
-    def __call__(self, k: int, layer: np.ndarray, ends: np.ndarray | None = None) -> np.ndarray:
-        ex = self.ex
-        S = ex.size
-        ends = np.zeros(layer.size, dtype=bool) if ends is None else ends
-        g = np.full(S, np.inf)
-        if k == 0:
-            g[ex.root] = 0.0
-        else:
-            prev = self.frontier
-            nxt = ex.table.next[prev]
-            # The mode taken at depth k - 1 is weighted gamma^(k-1), as in the interpreter
-            # and the DP.  It was gamma^k: every cost so far shrank by gamma against the
-            # terminal term, still a valid bound but a weaker one than the costs allow.
-            w = ex.model.cost.weight(k - 1, 0.0)  # per mode: pruning needs it
-            step = self.g[prev][:, None] + w * ex.table.column("cost", prev)
-            ok = nxt >= 0
-            np.minimum.at(g, nxt[ok], step[ok])
-        weight_k = ex.model.cost.weight(k, 0.0)
-        stop = g[layer] + weight_k * ex.terminal[layer]
-        # With ``exactly``, stopping before N is no program: only goal nodes bound it.
-        complete = ends if self.exactly else np.ones(layer.size, dtype=bool)
-        self.ub = min(self.ub, float(np.min(stop[complete], initial=np.inf)))
-        keep = (g[layer] <= self.ub * (1 + 1e-12) + 1e-12) & ~ends
-        if self.beam and keep.sum() > self.beam:
-            order = np.argsort(np.where(keep, stop, np.inf), kind="stable")
-            keep = np.zeros_like(keep)
-            keep[order[: self.beam]] = True
-        self.g = g
-        self.frontier = layer[keep]
-        return keep
+    def _repr_html_(self) -> str:
+        """Cost, verdict, the program as MDL text and the search, for a notebook (emit.html)."""
+        return emit.html(self)
 
 
 def learn(
@@ -247,7 +205,7 @@ def _find(model: Model, s, system, cluster: str | None, report, budget) -> Found
 
         farm = RayFarm(model, model.simulate, parse_cluster(cluster))
     ex = Explorer(model, system, s.max_states, farm=farm)
-    layers, qr, stop = _search(ex, s, report, _pruner(model, ex, s), budget)
+    layers, qr, stop = _search(ex, s, report, pruner(model, ex, s), budget)
     t1 = time.perf_counter()
     sol = None
     if qr is None or not qr.stopped:
@@ -342,17 +300,6 @@ def _settings(s, horizon, method, seed, max_states, starts=None, objective=None)
     if objective is not None and s.starts is None:
         raise UsageError("an objective aggregates the costs over a start set: give the starts too")
     return s
-
-
-def _pruner(model: Model, ex: Explorer, s) -> BoundPruner | None:
-    if s.prune == "none":
-        return None
-    # The checker refuses this with a position (a file's prune: bound); a model made in
-    # code can still ask for it.
-    if s.prune == "bound" and not bound_pruning_valid(model.cost):
-        raise MdlRuntimeError("prune: bound needs costs that are provably non-negative and a per-mode "
-                              "discount; use prune: heuristic to prune anyway")
-    return BoundPruner(ex, beam=s.beam if s.prune == "heuristic" else 0, exactly=s.exactly)
 
 
 def _search(ex: Explorer, s, report, prune, budget):
