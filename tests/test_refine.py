@@ -423,3 +423,36 @@ def test_an_empty_program_has_nothing_to_tune_and_is_written_as_it_is(tmp_path, 
     err = capsys.readouterr().err
     assert "nothing to tune: the program is empty; 0 iterations, 1 run)" in err
     assert main(["run", str(out), "-q"]) == 0 and "cost: 1.414213562" in capsys.readouterr().out
+
+
+def test_a_problem_that_declares_a_program_of_its_own_refines(capsys, tmp_path, monkeypatch):
+    """The language reference's own example declares a program: the learned file then
+    includes a problem with a program, and the check run took that one (the first of the
+    model) where `mdl run` runs the one the file declares itself."""
+    monkeypatch.chdir(tmp_path)
+    problem = tmp_path / "copy.mdl"
+    problem.write_text((ROOT / "programs" / "planar.mdl").read_text()
+                       + "program mine = (k2, xi2[3]) (k1, xi1[3])\n")
+    assert main(["learn", str(problem), "-o", "best.mdl", "-q"]) == 0
+    for extra in ([], ["--program", "best"]):
+        assert main(["refine", "best.mdl", "-o", "refined.mdl", *extra]) == 0, capsys.readouterr().err
+        capsys.readouterr()
+        assert main(["run", "refined.mdl", "-q"]) == 0
+        assert "cost: 0.4871392896" in capsys.readouterr().out
+
+
+def test_why_the_optimiser_stopped_is_said_in_words():
+    """scipy 1.15+ says 'ABNORMAL: ' and nothing more for a failed line search: mdl says
+    what it means, with scipy's words beside it; convergence says nothing."""
+    from types import SimpleNamespace
+
+    from mdl.analysis.optimiser import why_stopped
+
+    assert why_stopped(SimpleNamespace(success=True, message="CONVERGENCE: ...")) is None
+    for raw in ("ABNORMAL: ", "ABNORMAL_TERMINATION_IN_LNSRCH"):
+        words = why_stopped(SimpleNamespace(success=False, message=raw))
+        assert words.startswith("the line search found no lower point") and repr(raw.strip()) in words
+    assert "iteration limit" in why_stopped(SimpleNamespace(success=False, message="STOP: TOTAL NO. OF ITERATIONS "
+                                                                                   "REACHED LIMIT"))
+    odd = why_stopped(SimpleNamespace(success=False, message="something new"))
+    assert odd.startswith("L-BFGS-B stopped") and "'something new'" in odd

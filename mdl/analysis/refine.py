@@ -34,6 +34,7 @@ from ..sim.interpreter import Trace
 from ..sim.system import CompiledSystem
 from .arguments import mode_string
 from .gradient import Evaluation, Objective
+from .optimiser import why_stopped
 from .thresholds import Threshold, find
 
 MAX_ITERATIONS = 200
@@ -77,12 +78,12 @@ class RefineResult:
 
         return program_text(self.model, self, source or self.model.file, out, name)
 
-    def rerun(self, source: str | None = None) -> tuple[Trace, Model]:
+    def rerun(self, source: str | None = None, name: str | None = None) -> tuple[Trace, Model]:
         """The refined text checked and run anew, as ``mdl run`` would run it: (its Trace,
         its Model). Its cost must be ``cost`` (the command refuses to write it otherwise)."""
         from .refine_text import rerun
 
-        return rerun(self.model, self, source or self.model.file)
+        return rerun(self.model, self, source or self.model.file, name)
 
     def to_dict(self) -> dict:
         """The record of ``mdl refine --json`` (schema in the README): plain, JSON-ready."""
@@ -224,8 +225,7 @@ def _descend(search: _Search, start: Evaluation, free: list[int], bounds, max_it
     res = scipy.optimize.minimize(fun, start.values[free], jac=True, method="L-BFGS-B", bounds=bounds,
                                   callback=count, options={"maxiter": max_iterations, "ftol": 1e-15, "gtol": 1e-11})
     best, crossed, n = state["best"], state["crossed"], state["iterations"]
-    # scipy's own words: why it stopped, and whether that is convergence
-    unfinished = None if res.success else str(res.message)
+    unfinished = why_stopped(res)  # what scipy's words mean, and whether that is convergence
     if crossed is None or crossed[2] < n - 1:
         return best, n, None, unfinished
     edge, why = search.edge(best, crossed[0])

@@ -107,7 +107,7 @@ def program_text(model: Model, result, source: str, out: str | None = None, name
     """
     module = model.module
     programs = [i for i in module.items if isinstance(i, ast.Program)]
-    name = name or (programs[0].name if len(programs) == 1 else "refined")
+    name = refined_name(model, name)
     new, items = refined_items(model, result)
     head = header(result, source)
     if programs:
@@ -120,13 +120,29 @@ def program_text(model: Model, result, source: str, out: str | None = None, name
     return format_module(ast.Module(tuple(stmts), module.footer))
 
 
-def rerun(model: Model, result, source: str):
+def refined_name(model: Model, name: str | None = None) -> str:
+    """The refined program's name: ``name``; else the one program the main file declares
+    (the refined text replaces it); else ``refined`` (``refined_2``, ... when an included
+    file declares that name)."""
+    if name:
+        return name
+    own = [i.name for i in model.module.items if isinstance(i, ast.Program)]
+    if len(own) == 1:
+        return own[0]
+    name, k = "refined", 2
+    while name in model.names:
+        name, k = f"refined_{k}", k + 1
+    return name
+
+
+def rerun(model: Model, result, source: str, name: str | None = None):
     """The text checked and run anew, as ``mdl run`` would: (its Trace, its Model).
 
-    The text is made for the working directory here; written elsewhere, only its include
-    path differs."""
-    checked = check(program_text(model, result, source, None), file="<refined>")
-    return simulate(checked, next(iter(checked.programs.values()))), checked
+    The program run is the one the text declares itself, as ``mdl run`` of the file runs
+    it (its includes may declare programs of their own). The text is made for the working
+    directory here; written elsewhere, only its include path differs."""
+    checked = check(program_text(model, result, source, None, name), file="<refined>")
+    return simulate(checked, checked.programs[refined_name(model, name)]), checked
 
 
 def html(result) -> str:

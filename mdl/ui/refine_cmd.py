@@ -57,7 +57,7 @@ def refine_cmd(file, program_name, modes, starts, free, seed, iterations, output
     if output or not as_json:
         check_includable(file)
     result = problem.refine(program, starts=starts, free=free, seed=seed, iterations=iterations)
-    trace, checked = result.rerun(file)
+    trace, checked = result.rerun(file, program_name)
     if not abs(trace.cost - result.cost) <= AGREE * (1.0 + abs(result.cost)):
         # The text must run to the cost it reports: a disagreement is a fault, and no file.
         click.echo(f"error: the refined text runs to cost {trace.cost!r}, the optimiser found {result.cost!r}; "
