@@ -356,3 +356,37 @@ def test_a_name_that_cannot_be_the_programs_is_a_usage_error_before_any_work(cap
 def test_the_name_option_names_the_program(capsys, in_tmp):
     code, out, _ = mdl(capsys, "learn", PLANAR, "-q", "--name", "short_run")
     assert code == 0 and "\nprogram short_run = " in out
+
+
+STOCK = """
+system discrete {
+  state s = 20
+  input order
+  next s = max(s + order - 4, 0)
+}
+law none: order = 0
+law buy: order = 8
+interrupt week: steps >= 7
+interrupt never: s < -1
+modes (none, week), (buy, week)%s
+cost { running: 0.1 * s  terminal: 0.5 * s }
+simulate { time_limit: 3000 }
+learn { horizon: 2 }
+"""
+
+
+def test_a_time_limit_that_takes_most_of_the_work_is_said(capsys, tmp_path):
+    """Modes whose interrupt never fires each run to the time limit: most of what learning
+    integrates is waste, and the summary says so, whether or not stderr is a terminal."""
+    path = tmp_path / "stock.mdl"
+    path.write_text(STOCK % ", (buy, never)")
+    code, out, err = mdl(capsys, "learn", str(path), "--method", "dp")
+    assert code == 0
+    assert "notice: " in err and "ran to the time limit" in err and "simulate.time_limit = 3000 steps" in err
+    code, out, _ = mdl(capsys, "learn", str(path), "--method", "dp", "--json")
+    r = json.loads(out)
+    assert r["chi_causes"] == {"time_limit": 3} and r["time_limited"] == 3 * 3000
+    assert r["time_limited"] / r["time_integrated"] > 0.5 and len(r["notices"]) == 1
+    path.write_text(STOCK % "")
+    code, out, err = mdl(capsys, "learn", str(path), "--method", "dp", "--json")
+    assert json.loads(out)["notices"] == [] and "notice:" not in err

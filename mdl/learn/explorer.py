@@ -20,7 +20,7 @@ import numpy as np
 from ..base.compiled import njit
 from ..base.errors import MdlError, MdlRuntimeError
 from ..model.ir import Model
-from ..sim.simulator import CAUSES, NOOP
+from ..sim.simulator import CAUSES, NOOP, TIME_LIMIT
 from ..base.stopping import Budget
 from .table import CHI, UNKNOWN, StateIndex, TransitionTable, grown
 from .expand import Expansion, Processes, expand_chunk
@@ -46,10 +46,17 @@ class Stats:
     integrated: int = 0  # transitions integrated
     pruned: int = 0
     seconds: dict[str, float] = field(default_factory=dict)
+    # Model time (steps, in a discrete system) of the integrated transitions, and of those
+    # that ended in chi-infinity by the time limit: what a time limit costs learning.
+    time_integrated: float = 0.0
+    time_limited: float = 0.0
 
-    def count(self, cause: np.ndarray, merged: int) -> None:
-        """A batch of integrated transitions: their causes, and how many of their end
-        states merged with a state known before."""
+    def count(self, cause: np.ndarray, merged: int, tau: np.ndarray) -> None:
+        """A batch of integrated transitions: their causes and durations, and how many of
+        their end states merged with a state known before."""
+        spent = np.where(np.isfinite(tau), tau, 0.0)
+        self.time_integrated += float(spent.sum())
+        self.time_limited += float(spent[cause == TIME_LIMIT].sum())
         self.integrated += int(cause.size)
         self.noops += int((cause == NOOP).sum())
         bad = cause[cause > NOOP]
@@ -236,7 +243,7 @@ class Explorer:
             self._grow()
         self.table.store(chunk, nxt, tau=exp.tau, cost=np.where(ok, exp.cost, np.inf), cause=exp.cause,
                          rate=exp.rate)
-        self.stats.count(exp.cause, int(ok.sum()) - added)
+        self.stats.count(exp.cause, int(ok.sum()) - added, exp.tau)
         # Raised after the chunk is stored: the graph so far stays whole for a partial answer.
         if self.index.size > self.max_states:
             raise StateLimit(self.max_states, self.index.size)

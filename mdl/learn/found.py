@@ -101,6 +101,24 @@ def _verdict_of(model, g: Found, optimal: bool, exact: float) -> tuple[str, str]
     return status, message
 
 
+# Past this share of the model time integrated, the time limit is said to drive the cost.
+LIMITED_SHARE = 0.5
+
+
+def notices(model, stats: Stats) -> tuple[str, ...]:
+    """What learning says the user may want to change: a time limit per mode that most of
+    the work ran into (modes whose interrupt never fires each run to it)."""
+    out = []
+    share = stats.time_limited / stats.time_integrated if stats.time_integrated > 0 else 0.0
+    if share > LIMITED_SHARE:
+        n = stats.chi_causes.get("time_limit", 0)
+        unit = "steps" if not model.system.continuous else "time units"
+        out.append(f"{share:.0%} of the model time integrated went to {n} mode{'s' * (n != 1)} that ran to the time "
+                   f"limit and ended in chi-infinity (simulate.time_limit = {model.simulate.time_limit:g} {unit}): a "
+                   "limit just above the longest mode a program needs learns faster")
+    return tuple(out)
+
+
 def _pairs(ex: Explorer, layers: Layers) -> int:
     """(node, mode) pairs that can be chosen: depth < N, not a goal node."""
     return sum(int((~ex.goal[d] if k else np.ones(d.size, bool)).sum()) for k, d in enumerate(layers.depth[:-1])) * ex.A
@@ -114,4 +132,4 @@ def size_text(nbytes: int) -> str:
     return f"{nbytes / 2**10:.1f} KiB"
 
 
-__all__ = ["Found", "path_cost", "size_text", "verdict"]
+__all__ = ["Found", "notices", "path_cost", "size_text", "verdict"]

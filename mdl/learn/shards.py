@@ -181,7 +181,7 @@ class ShardedExplorer:
         """The statistics of a layer, from what each expansion ran."""
         pending = self._get([o[0] for o in out])
         for pe in pending:
-            self.stats.count(pe["cause"], 0)
+            self.stats.count(pe["cause"], 0, pe["tau"])
         self.stats.merges += sum(int(pe["ok"].sum()) for pe in pending) - added
 
     @property

@@ -181,6 +181,8 @@ def learn_cmd(file, horizon, method, seed, max_states, time_limit, output, name,
         report.print_learn_stats(result)
     if not quiet:
         report.print_learn_summary(result)
+        for notice in result.notices:
+            click.echo(f"notice: {notice}", err=True)
     if plot_file:
         plot_to(lambda path: problem.plot(result.trace, path, over=result.over), plot_file)
     if interrupted:
