@@ -382,11 +382,32 @@ def test_a_time_limit_that_takes_most_of_the_work_is_said(capsys, tmp_path):
     path.write_text(STOCK % ", (buy, never)")
     code, out, err = mdl(capsys, "learn", str(path), "--method", "dp")
     assert code == 0
-    assert "notice: " in err and "ran to the time limit" in err and "simulate.time_limit = 3000 steps" in err
+    assert "warning: " in err and "ran to the time limit" in err and "simulate.time_limit = 3000 steps" in err
     code, out, _ = mdl(capsys, "learn", str(path), "--method", "dp", "--json")
     r = json.loads(out)
     assert r["chi_causes"] == {"time_limit": 3} and r["time_limited"] == 3 * 3000
-    assert r["time_limited"] / r["time_integrated"] > 0.5 and len(r["notices"]) == 1
+    assert r["time_limited"] / r["time_integrated"] > 0.5 and len(r["warnings"]) == 1
     path.write_text(STOCK % "")
     code, out, err = mdl(capsys, "learn", str(path), "--method", "dp", "--json")
-    assert json.loads(out)["notices"] == [] and "notice:" not in err
+    assert json.loads(out)["warnings"] == [] and "warning:" not in err
+
+
+@pytest.mark.parametrize("cost", ["", "cost { }", "cost { goal: x > 1 }"])
+def test_learning_a_problem_without_costs_says_so(capsys, tmp_path, cost):
+    """Every program costs 0: `mdl learn` prints the empty program, and says why (as
+    `mdl check` does), in the summary and in --json."""
+    path = tmp_path / "free.mdl"
+    path.write_text("system continuous { state x = 0  input u  flow x' = u }\nlaw k1: u = 1\n"
+                    f"interrupt lo: x > 1\nmodes (k1, lo)\n{cost}\n")
+    code, out, err = mdl(capsys, "learn", str(path), "-N", "2")
+    assert code == 0 and "program best =\n" in out
+    assert "warning: " in err and "every program costs 0" in err
+    code, out, _ = mdl(capsys, "learn", str(path), "-N", "2", "--json")
+    assert any("every program costs 0" in w for w in json.loads(out)["warnings"])
+    code, _, err = mdl(capsys, "check", str(path))
+    assert "every program costs 0" in err
+
+
+def test_a_short_option_in_the_wrong_case_is_suggested(capsys):
+    code, out, err = mdl(capsys, "learn", PLANAR, "-n", "3")
+    assert code == 2 and "No such option '-n'. Did you mean '-N (--horizon)'?" in err

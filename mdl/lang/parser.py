@@ -150,6 +150,10 @@ def _newcomer_hint(err: UnexpectedToken, text: str, file: str) -> MdlSyntaxError
         span = Span(file, tok.line, tok.column - 1, tok.line, tok.column + 1)
         return MdlSyntaxError("'**' is not an operator: power is written `^`, as in x^2", span, text)
     if str(tok) == "=" and tok.type != "$END":
+        words = text[:pos].split()
+        if len(words) >= 2 and words[-2] == "flow":  # `flow x = u`: the derivative's ' forgotten
+            return MdlSyntaxError(f"a flow gives a derivative: write `flow {words[-1]}' = ...` (in a discrete "
+                                  f"system, `next {words[-1]} = ...`)", tok_span(tok, file), text)
         return MdlSyntaxError("unexpected '=': to compare, use `==` (`=` only gives a value, as in const, law "
                               "and state)", tok_span(tok, file), text)
     if tok.type == "NAME" and pos > 0:

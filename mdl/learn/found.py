@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..model.lint import no_costs
 from .explorer import Explorer, Layers, StateLimit, Stats
 
 
@@ -105,10 +106,12 @@ def _verdict_of(model, g: Found, optimal: bool, exact: float) -> tuple[str, str]
 LIMITED_SHARE = 0.5
 
 
-def notices(model, stats: Stats) -> tuple[str, ...]:
-    """What learning says the user may want to change: a time limit per mode that most of
-    the work ran into (modes whose interrupt never fires each run to it)."""
-    out = []
+def warnings(model, stats: Stats) -> tuple[str, ...]:
+    """What learning says the user may want to change: a problem without costs, and a time
+    limit per mode that most of the work ran into (modes whose interrupt never fires each
+    run to it)."""
+    free = no_costs(model)
+    out = [] if free is None else [free]
     share = stats.time_limited / stats.time_integrated if stats.time_integrated > 0 else 0.0
     if share > LIMITED_SHARE:
         n = stats.chi_causes.get("time_limit", 0)
@@ -132,4 +135,4 @@ def size_text(nbytes: int) -> str:
     return f"{nbytes / 2**10:.1f} KiB"
 
 
-__all__ = ["Found", "notices", "path_cost", "size_text", "verdict"]
+__all__ = ["Found", "path_cost", "size_text", "verdict", "warnings"]

@@ -22,7 +22,7 @@ from ..sim.system import CompiledSystem
 from . import emit, product
 from .dp import solve
 from .explorer import Explorer, Layers, StateLimit, Stats, TransitionTable, explore, partial_layers
-from .found import Found, notices, size_text, verdict
+from .found import Found, size_text, verdict, warnings
 from .progress import Tick
 from .prune import pruner
 from .qlearn import q_learn, q_program
@@ -56,7 +56,7 @@ class LearnResult:
     stats: Stats
     trace: Trace
     stopped: str | None = None  # "interrupted", "time_limit" or "state_limit" when cut short
-    notices: tuple[str, ...] = ()  # what the user may want to change (found.notices)
+    warnings: tuple[str, ...] = ()  # what the user may want to change (found.warnings)
     # The explored machine (for to_networkx and analyses of the graph): not compared.
     explorer: Explorer | None = dataclasses.field(default=None, compare=False, repr=False)
     layers: Layers | None = dataclasses.field(default=None, compare=False, repr=False)
@@ -94,7 +94,7 @@ class LearnResult:
             "converged": self.converged, "stopped": self.stopped, "states_per_depth": list(st.per_depth),
             "merges": st.merges, "noops": st.noops, "chi_infinity": st.chi,
             "chi_causes": dict(sorted(st.chi_causes.items())), "integrated": st.integrated, "pruned": st.pruned,
-            "time_integrated": st.time_integrated, "time_limited": st.time_limited, "notices": list(self.notices),
+            "time_integrated": st.time_integrated, "time_limited": st.time_limited, "warnings": list(self.warnings),
             "final_state": self.trace.final_state, **self._starts_dict(),
         })
 
@@ -276,7 +276,7 @@ def _result(model: Model, s, system: CompiledSystem, g: Found) -> LearnResult:
         pairs=g.pairs, updates=qr.updates if qr else 0,
         converged=(qr.converged if qr else True) and stop is None, stats=g.stats, trace=trace,
         stopped=stop.reason if stop is not None else None, explorer=g.ex, layers=g.layers, solution=sol,
-        names=model.names, notices=notices(model, g.stats),
+        names=model.names, warnings=warnings(model, g.stats),
     )
 
 

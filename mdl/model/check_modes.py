@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import difflib
 import itertools
 
 import numpy as np
@@ -13,7 +12,7 @@ from .ir import (
     BOOL, InterruptModel, LawModel, ModeModel,
     ProgramModel, RepeatModel, Type,
 )
-from .typecheck import BUILTINS, Entry, lower, static_int
+from .typecheck import BUILTINS, Entry, lower, static_int, suggest
 from .check_common import article, err, family_key, fit_shape
 
 
@@ -87,8 +86,8 @@ class Families:
     def _resolve(self, ref: ast.Ref, kind: str, table: dict, allow_range: bool) -> list[str]:
         entry = self.names.get(ref.name)
         if entry is None:
-            hint = difflib.get_close_matches(ref.name, [n for n, e in self.names.items() if e.kind == kind], n=1)
-            extra = f"; did you mean '{hint[0]}'?" if hint else ""
+            hint = suggest(ref.name, [n for n, e in self.names.items() if e.kind == kind])
+            extra = f"; did you mean '{hint}'?" if hint else ""
             raise err(f"undefined {kind} '{ref.name}'{extra}", ref)
         if entry.kind != kind:
             raise err(f"'{ref.name}' is {article(entry.kind)}, not {article(kind)}", ref)

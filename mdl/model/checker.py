@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import difflib
 import re
 from pathlib import Path
 
@@ -17,7 +16,7 @@ from .check_worlds import Worlds
 from .ir import BOOL, NUM, Const, CostModel, Model
 from .optable import bound_pruning_valid
 from .settings import check_settings
-from .typecheck import BUILTINS, KEYWORDS, Entry, Scope, const, lower
+from .typecheck import BUILTINS, KEYWORDS, Entry, Scope, const, lower, suggest
 
 COST_KEYS = ("running", "mode", "terminal", "goal", "discount")
 
@@ -115,8 +114,13 @@ class Checker(Worlds, Systems, Families):
                                      self.name_span(stmt, stmt.name))
                 self.declare(stmt.name, Entry("pending"), stmt)
         consts = {}
+        # The system is checked after the constants: its states and inputs are not names
+        # yet, but a constant that reads one is told what it is.
+        later = {i.name: "state" if isinstance(i, ast.StateDecl) else "input" for sys in self.of(ast.System)
+                 for i in sys.items if isinstance(i, (ast.StateDecl, ast.InputDecl))}
+        const_scope = Scope(self.names, frozenset(), "in a constant", self.kind, later)
         for stmt in self.of(ast.Const):
-            ir = lower(stmt.expr, self.scope((), "in a constant"))
+            ir = lower(stmt.expr, const_scope)
             consts[stmt.name] = ir.value
             self.names[stmt.name] = Entry("const", ir.value)
         obstacles = {o.name: self.obstacle(o) for o in self.of(ast.Obstacle)}
@@ -148,8 +152,8 @@ class Checker(Worlds, Systems, Families):
         values = {}
         for item in blocks[0].items:
             if item.key not in COST_KEYS:
-                hint = difflib.get_close_matches(item.key, COST_KEYS, n=1)
-                extra = f"; did you mean '{hint[0]}'?" if hint else f" (use {', '.join(COST_KEYS)})"
+                hint = suggest(item.key, COST_KEYS)
+                extra = f"; did you mean '{hint}'?" if hint else f" (use {', '.join(COST_KEYS)})"
                 raise err(f"unknown cost entry '{item.key}'{extra}", item)
             if item.key in seen:
                 raise err(f"a second '{item.key}' entry in the cost block", item)
@@ -173,7 +177,8 @@ class Checker(Worlds, Systems, Families):
             by = item.per or "mode"
             if by not in ("mode", "time"):
                 raise err(f"discount is 'per mode' or 'per time', not 'per {by}'", item)
-        return CostModel(values.get("running"), values.get("mode"), values.get("terminal"), values.get("goal"), discount, by)
+        return CostModel(values.get("running"), values.get("mode"), values.get("terminal"), values.get("goal"), discount, by,
+                         declared=True)
 
 
 __all__ = ["check", "const"]

@@ -246,7 +246,7 @@ def _diagnostic(err: MdlError, source: str | None) -> Diagnostic:
 
 # The kind of a check error or a warning, by the words that say it (model/lint.py's, the checker's).
 _CODES = (("undefined", "undefined"), ("missing required part", "missing"), ("no 'cost' block", "no-cost"),
-          ("law '", "unused-law"), ("interrupt '", "unused-interrupt"))
+          ("the 'cost' block has no", "no-cost"), ("law '", "unused-law"), ("interrupt '", "unused-interrupt"))
 
 
 def _code(d: Diagnostic) -> str:

@@ -214,6 +214,7 @@ class CostModel:
     goal: Ir | None = None  # a condition: a mode ending on it ends the program
     discount: float = 1.0
     discount_by: str = "mode"  # "mode" | "time"
+    declared: bool = False  # whether the problem has a cost block (one with no entries costs 0 too)
 
     def weight(self, modes, duration):
         """discount_weight of this cost (see there)."""

@@ -28,11 +28,12 @@ def lint(model: Model, loaded: Loaded) -> list:
     found = []
     if not model.modes and not model.named_modes:
         return [_no_modes(model, loaded, source)]  # the rest would be the same news
-    if not any(isinstance(i, ast.Cost) for i in loaded.items):
-        at = next((i for i in loaded.module.items if isinstance(i, (ast.ModesDecl, ast.ModeDecl))), None)
-        span = _keyword(at) if at is not None else Span(main, 1, 1, 1, 2)
-        found.append(Diagnostic("warning", "no 'cost' block: every program costs 0, so learning gives the empty "
-                                "program; add cost { terminal: ... } or cost { running: ... }", span, source))
+    why = no_costs(model)
+    if why is not None:
+        block = next((i for i in loaded.items if isinstance(i, ast.Cost)), None)
+        at = block or next((i for i in loaded.module.items if isinstance(i, (ast.ModesDecl, ast.ModeDecl))), None)
+        span = _keyword(at) if at is not None and at.span.file == main else Span(main, 1, 1, 1, 2)
+        found.append(Diagnostic("warning", why, span, source))
     used_laws = {m.law.key.split("[")[0] for m in _all_modes(model)}
     used_xis = {m.interrupt.key.split("[")[0] for m in _all_modes(model)}
     for item in loaded.module.items:
@@ -43,6 +44,17 @@ def lint(model: Model, loaded: Loaded) -> list:
             found.append(Diagnostic("warning", f"interrupt '{item.name}' is in no mode and no program",
                                     name_span(item, item.name, loaded.sources), source))
     return found
+
+
+def no_costs(model: Model) -> str | None:
+    """The warning of a problem in which every program costs 0 (no cost block, or one with
+    no running, per-mode or terminal cost), or None: `mdl check` and `mdl learn` say it."""
+    c = model.cost
+    if c.running is not None or c.per_mode is not None or c.terminal is not None:
+        return None
+    what = "the 'cost' block has no running, mode or terminal cost" if c.declared else "no 'cost' block"
+    return (f"{what}: every program costs 0, so learning gives the empty program; add cost {{ terminal: ... }} "
+            "or cost { running: ... }")
 
 
 def _no_modes(model: Model, loaded: Loaded, source: str):

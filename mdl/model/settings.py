@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import dataclasses
-import difflib
 
 from ..lang import ast
 from ..base.errors import CheckError
 from .ir import NUM, Const, LearnSettings, SimSettings
 from .start_set import check_starts
-from .typecheck import Scope, lower
+from .typecheck import Scope, lower, suggest
 
 MIN_MERGE_TOL = 1e-15
 # key -> (kind, lower bound, upper bound or choices)
@@ -174,8 +173,8 @@ def check_settings(blocks: list[ast.Settings], scope: Scope, system_kind: str, n
                 if item.key in other:
                     where = "simulate" if block.kind == "learn" else "learn"
                     raise _err(f"'{item.key}' belongs in the '{where}' block", item)
-                hint = difflib.get_close_matches(item.key, list(schema), n=1)
-                extra = f"; did you mean '{hint[0]}'?" if hint else ""
+                hint = suggest(item.key, schema)
+                extra = f"; did you mean '{hint}'?" if hint else ""
                 raise _err(f"unknown {block.kind} setting '{item.key}'{extra}", item)
             if item.key in here:
                 raise _err(f"a second '{item.key}' in this block", item)

@@ -37,14 +37,32 @@ class Entry:
 class Scope:
     """The names visible in one expression and which kinds of them may appear there."""
 
-    def __init__(self, names: dict[str, Entry], allow: frozenset[str], where: str, system_kind: str | None):
+    def __init__(self, names: dict[str, Entry], allow: frozenset[str], where: str, system_kind: str | None,
+                 later: dict[str, str] | None = None):
         self.names = names
         self.allow = allow
         self.where = where
         self.system_kind = system_kind
+        # Names declared further on (a state, read by a constant checked before the
+        # system): said as what they are, not as undefined.
+        self.later = later or {}
 
     def with_names(self, extra: dict[str, Entry]) -> "Scope":
-        return Scope({**self.names, **extra}, self.allow, self.where, self.system_kind)
+        return Scope({**self.names, **extra}, self.allow, self.where, self.system_kind, self.later)
+
+
+NOUNS = {"state": "the state", "input": "the input", "clock": "a clock"}
+
+
+def suggest(name: str, known) -> str | None:
+    """The known name a misspelt one most likely means: difflib's closest, or for short
+    names (``k3`` for ``k1``, where difflib's ratio is too low) one edit away."""
+    hint = difflib.get_close_matches(name, list(known), n=1)
+    if hint:
+        return hint[0]
+    near = sorted(k for k in known if len(k) == len(name) and len(name) <= 4
+                  and sum(a != b for a, b in zip(k, name)) == 1)
+    return near[0] if near else None
 
 
 def _err(message: str, node) -> CheckError:
@@ -147,8 +165,12 @@ def _name(e: ast.Name, scope: Scope) -> Ir:
             clock = "steps" if scope.system_kind == "discrete" else "t"
             meaning = "the steps taken in the mode" if clock == "steps" else "the time in the mode"
             raise _err(f"undefined name '{e.id}'; did you mean the clock '{clock}' ({meaning}, in interrupts)?", e)
-        hint = difflib.get_close_matches(e.id, list(scope.names), n=1)
-        extra = f"; did you mean '{hint[0]}'?" if hint else ""
+        if e.id in scope.later:
+            raise _err(f"'{e.id}' is {NOUNS[scope.later[e.id]]} and cannot be used {scope.where}" + (
+                ": a constant is a number fixed before anything runs; to name an expression of the state, "
+                "write `let NAME = ...` (usable in laws, interrupts and costs)" if "constant" in scope.where else ""), e)
+        hint = suggest(e.id, scope.names)
+        extra = f"; did you mean '{hint}'?" if hint else ""
         raise _err(f"undefined name '{e.id}'{extra}", e)
     kind = entry.kind
     if kind == "pending":
@@ -157,8 +179,7 @@ def _name(e: ast.Name, scope: Scope) -> Ir:
         # Keep the kind: `const flag = true` is a condition, and const() would make it 1.0.
         return const(entry.value, "bool" if np.asarray(entry.value).dtype == bool else "num")
     if kind in ("state", "input", "clock") and kind not in scope.allow:
-        noun = {"state": "the state", "input": "the input", "clock": "a clock"}[kind]
-        raise _err(f"'{e.id}' is {noun} and cannot be used {scope.where}", e)
+        raise _err(f"'{e.id}' is {NOUNS[kind]} and cannot be used {scope.where}", e)
     if kind == "state":
         var = entry.value
         return StateRef(var.start, Type("num", var.shape))

@@ -181,8 +181,8 @@ def learn_cmd(file, horizon, method, seed, max_states, time_limit, output, name,
         report.print_learn_stats(result)
     if not quiet:
         report.print_learn_summary(result)
-        for notice in result.notices:
-            click.echo(f"notice: {notice}", err=True)
+        for w in result.warnings:
+            click.echo(f"warning: {w}", err=True)
     if plot_file:
         plot_to(lambda path: problem.plot(result.trace, path, over=result.over), plot_file)
     if interrupted:
@@ -308,6 +308,8 @@ def _dispatch(argv: list[str] | None) -> int:
         click.echo("interrupted", err=True)
         return ExitCode.INTERRUPTED
     except click.ClickException as exc:
+        if isinstance(exc, click.exceptions.NoSuchOption):
+            _short_option_hint(exc)
         exc.show()
         return ExitCode.USAGE if isinstance(exc, click.UsageError) else ExitCode.BAD_INPUT
     except MdlError as err:
@@ -317,6 +319,19 @@ def _dispatch(argv: list[str] | None) -> int:
         click.echo("interrupted", err=True)
         return ExitCode.INTERRUPTED
     return ExitCode.OK
+
+
+def _short_option_hint(exc: click.exceptions.NoSuchOption) -> None:
+    """`-n` for `-N`: click suggests long options only; a short one in the other case is
+    what a user meant, named with its long form."""
+    name = exc.option_name
+    if exc.possibilities or exc.ctx is None or len(name) != 2 or not name[1].isalpha():
+        return
+    for param in exc.ctx.command.params:
+        opts = getattr(param, "opts", [])
+        if name.swapcase() in opts:
+            exc.possibilities = [f"{name.swapcase()} ({', '.join(o for o in opts if o.startswith('--'))})"]
+            return
 
 
 def entry() -> None:  # the console script
