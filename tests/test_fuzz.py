@@ -54,12 +54,8 @@ def fuzz_settings(default: int):
 
 # ---- (a) random syntax trees ---------------------------------------------------------------
 
-# The quoted words of grammars/mdl.lark.
-KEYWORDS = frozenset("""
-    problem include const system continuous discrete state input flow next clock law interrupt
-    edge mode modes program repeat cost per learn simulate grid obstacle if then else or and not
-    true false in
-""".split())
+# The quoted words of grammars/mdl.lark (test_keyword_list_matches_the_grammar).
+from mdl.lang.words import KEYWORDS  # noqa: E402
 
 _FIRST = "abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ_"
 _REST = _FIRST + "0123456789"
@@ -144,6 +140,7 @@ statements = st.one_of(
     stmt(ast.Problem, names),
     stmt(ast.Include, string_text),
     stmt(ast.Const, names, exprs),
+    stmt(ast.Let, names, exprs),
     stmt(ast.System, st.sampled_from(["continuous", "discrete"]), tup(sys_item, 0, 4)),
     stmt(ast.Law, names, family, tup(st.builds(ast.Assign, names, exprs), 1, 3)),
     stmt(ast.Interrupt, names, family, st.booleans(), exprs),

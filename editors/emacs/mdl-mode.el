@@ -17,7 +17,7 @@
 ;;; Code:
 
 (defconst mdl-keywords
-  '("problem" "include" "const" "system" "state" "input" "flow" "next" "clock" "law" "interrupt"
+  '("problem" "include" "const" "let" "system" "state" "input" "flow" "next" "clock" "law" "interrupt"
     "mode" "modes" "program" "cost" "learn" "simulate" "grid" "obstacle" "repeat" "in" "per" "edge"
     "if" "then" "else" "and" "or" "not")
   "The keywords of MDL.")
@@ -38,7 +38,7 @@
     (,(regexp-opt mdl-builtins 'symbols) . font-lock-builtin-face)
     (,(concat "\\_<\\(?:law\\|interrupt\\)\\s-+\\(" mdl--name "\\)") 1 font-lock-function-name-face)
     (,(concat "\\_<\\(?:mode\\|program\\|problem\\)\\s-+\\(" mdl--name "\\)") 1 font-lock-type-face)
-    (,(concat "\\_<\\(?:const\\|state\\|input\\|clock\\|grid\\|obstacle\\)\\s-+\\(" mdl--name "\\)")
+    (,(concat "\\_<\\(?:const\\|let\\|state\\|input\\|clock\\|grid\\|obstacle\\)\\s-+\\(" mdl--name "\\)")
      1 font-lock-variable-name-face)
     ("\\_<[0-9]+\\(?:\\.[0-9]+\\)?\\(?:[eE][+-]?[0-9]+\\)?\\_>" . font-lock-constant-face))
   "What `mdl-mode' highlights.")

@@ -17,12 +17,13 @@ module.exports = grammar({
   rules: {
     source_file: ($) => repeat($._item),
 
-    _item: ($) => choice($.problem, $.include, $.const_decl, $.system, $.law, $.interrupt, $.mode_decl,
+    _item: ($) => choice($.problem, $.include, $.const_decl, $.let_decl, $.system, $.law, $.interrupt, $.mode_decl,
       $.modes_decl, $.program, $.cost, $.settings, $.grid, $.obstacle),
 
     problem: ($) => seq("problem", field("name", $.identifier)),
     include: ($) => seq("include", field("path", $.string)),
     const_decl: ($) => seq("const", field("name", $.identifier), "=", $._expr),
+    let_decl: ($) => seq("let", field("name", $.identifier), "=", $._expr),
 
     // ---- the dynamical system
     system: ($) => seq("system", field("kind", choice("continuous", "discrete")), "{", repeat($._sys_item), "}"),

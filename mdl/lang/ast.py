@@ -295,8 +295,17 @@ class Const(Stmt):
     expr: Expr
 
 
+@dataclass(frozen=True)
+class Let(Stmt):
+    """A named expression of the state (``let E = 0.5 * om^2``), usable wherever its
+    parts are: laws, interrupts, costs and other lets."""
+
+    name: str
+    expr: Expr
+
+
 Item = Union[
-    Problem, Include, Const, System, Law, Interrupt, ModeDecl, ModesDecl, Program, Cost,
+    Problem, Include, Const, Let, System, Law, Interrupt, ModeDecl, ModesDecl, Program, Cost,
     Settings, Grid, Obstacle,
 ]
 

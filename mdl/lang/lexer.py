@@ -16,7 +16,7 @@ from __future__ import annotations
 from pygments.lexer import RegexLexer, bygroups, words
 from pygments.token import Comment, Keyword, Name, Number, Operator, Punctuation, String, Text, Whitespace
 
-DECLARATIONS = ("problem", "include", "const", "system", "state", "input", "flow", "next", "clock", "law",
+DECLARATIONS = ("problem", "include", "const", "let", "system", "state", "input", "flow", "next", "clock", "law",
                 "interrupt", "mode", "modes", "program", "cost", "learn", "simulate", "grid", "obstacle")
 MODIFIERS = ("continuous", "discrete", "edge")
 CONTROL = ("if", "then", "else", "repeat")
@@ -46,7 +46,7 @@ class MdlLexer(RegexLexer):
             # A declared name right after its keyword.
             (rf"\b(law|interrupt)(\s+)({_NAME})", bygroups(Keyword.Declaration, Whitespace, Name.Function)),
             (rf"\b(mode|program)(\s+)({_NAME})(?=\s*=)", bygroups(Keyword.Declaration, Whitespace, Name.Class)),
-            (rf"\b(const|state|input|clock|flow|next|grid|obstacle|problem)(\s+)({_NAME})",
+            (rf"\b(const|let|state|input|clock|flow|next|grid|obstacle|problem)(\s+)({_NAME})",
              bygroups(Keyword.Declaration, Whitespace, Name.Variable)),
             (words(CONSTANTS, suffix=r"\b"), Keyword.Constant),
             (words(WORD_OPERATORS, suffix=r"\b"), Operator.Word),

@@ -19,6 +19,7 @@ from lark.exceptions import UnexpectedCharacters, UnexpectedEOF, UnexpectedInput
 
 from . import ast
 from .transform import ToAst, tok_span
+from .words import STATEMENTS
 from ..base.errors import LimitError, MdlError, MdlSyntaxError, Span
 from ..base.limits import limit, limit_hint
 
@@ -134,8 +135,7 @@ def _syntax_error(err: UnexpectedInput, file: str, text: str) -> MdlSyntaxError:
 # `law coast:` with nothing after the colon, at the end of the text or before the next
 # statement (whose keyword the lexer then reads as the name of an input).
 _EMPTY_LAW = re.compile(r"\blaw\s+([A-Za-z_]\w*)\s*(\[[^\]]*\])?\s*:\s*$")
-_STATEMENT_WORDS = ("problem include const system law interrupt mode modes program cost learn simulate grid "
-                    "obstacle").split()
+_STATEMENT_WORDS = STATEMENTS
 
 
 def _empty_law(m: re.Match) -> str:

@@ -133,6 +133,8 @@ def _stmt_lines(stmt) -> list[str]:
         return [f'include "{stmt.path}"']
     if isinstance(stmt, ast.Const):
         return [f"const {stmt.name} = {expr_text(stmt.expr)}"]
+    if isinstance(stmt, ast.Let):
+        return [f"let {stmt.name} = {expr_text(stmt.expr)}"]
     if isinstance(stmt, ast.StateDecl):
         size = f"[{expr_text(stmt.size)}]" if stmt.size is not None else ""
         return [f"state {stmt.name}{size} = {expr_text(stmt.init)}"]

@@ -14,13 +14,13 @@ from dataclasses import dataclass
 
 from . import ast
 from .parser import parse
+from .words import STATEMENTS
 from ..base.errors import LimitError, MdlSyntaxError, Span
 
 # Words that start a statement (the `item` rule of grammars/mdl.lark).
-STATEMENT_KEYWORDS = frozenset(
-    "problem include const system law interrupt mode modes program cost learn simulate grid obstacle".split())
+STATEMENT_KEYWORDS = frozenset(STATEMENTS)
 # What a blanked statement declared: its name disappears, and errors about it would be echoes.
-DECLARES = re.compile(r"\b(?:law|interrupt|mode|program|const|grid|obstacle|state|input|clock)\s+([A-Za-z_]\w*)")
+DECLARES = re.compile(r"\b(?:law|interrupt|mode|program|const|let|grid|obstacle|state|input|clock)\s+([A-Za-z_]\w*)")
 _WORD = re.compile(r'//[^\n]*|"[^"\n]*"|[A-Za-z_]\w*|[(\[{]|[)\]}]')
 MAX_ERRORS = 100  # a file of garbage stops being read here
 

@@ -106,6 +106,9 @@ class ToAst(Transformer):
     def const_decl(self, meta, c):
         return ast.Const(str(c[0]), c[1], span=self._s(meta))
 
+    def let_decl(self, meta, c):
+        return ast.Let(str(c[0]), c[1], span=self._s(meta))
+
     def system(self, meta, c):
         return ast.System(str(c[0]), tuple(c[1:]), span=self._s(meta))
 

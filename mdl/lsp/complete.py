@@ -27,14 +27,16 @@ _INCLUDE = re.compile(r'\binclude\s+"([^"]*)$')
 _KINDS = {
     "law": types.CompletionItemKind.Function, "interrupt": types.CompletionItemKind.Event,
     "mode": types.CompletionItemKind.EnumMember, "program": types.CompletionItemKind.Module,
-    "const": types.CompletionItemKind.Constant, "state": types.CompletionItemKind.Variable,
+    "const": types.CompletionItemKind.Constant, "let": types.CompletionItemKind.Variable,
+    "state": types.CompletionItemKind.Variable,
     "input": types.CompletionItemKind.Variable, "clock": types.CompletionItemKind.Variable,
     "grid": types.CompletionItemKind.Struct, "obstacle": types.CompletionItemKind.Struct,
 }
 # What an expression may name, by the statement it is in (the checker's scopes).
 _SCOPES = {
-    "law": ("const", "state"), "interrupt": ("const", "state", "input", "clock"), "system": ("const", "state", "input"),
-    "cost": ("const", "state", "input"),
+    "law": ("const", "let", "state"), "interrupt": ("const", "let", "state", "input", "clock"),
+    "system": ("const", "state", "input"), "cost": ("const", "let", "state", "input"),
+    "let": ("const", "let", "state", "input"),
 }
 
 

@@ -63,7 +63,7 @@ _SYMBOL_KINDS = {
     ast.System: types.SymbolKind.Class, ast.Law: types.SymbolKind.Function, ast.Interrupt: types.SymbolKind.Event,
     ast.ModeDecl: types.SymbolKind.EnumMember, ast.ModesDecl: types.SymbolKind.Enum,
     ast.Program: types.SymbolKind.Module, ast.Cost: types.SymbolKind.Object, ast.Settings: types.SymbolKind.Namespace,
-    ast.Const: types.SymbolKind.Constant, ast.Grid: types.SymbolKind.Struct, ast.Obstacle: types.SymbolKind.Struct,
+    ast.Const: types.SymbolKind.Constant, ast.Let: types.SymbolKind.Variable, ast.Grid: types.SymbolKind.Struct, ast.Obstacle: types.SymbolKind.Struct,
     ast.StateDecl: types.SymbolKind.Variable, ast.InputDecl: types.SymbolKind.Variable,
     ast.ClockDecl: types.SymbolKind.Variable, ast.Flow: types.SymbolKind.Property,
     ast.Problem: types.SymbolKind.File, ast.Include: types.SymbolKind.File,

@@ -158,6 +158,8 @@ def _details(node, model) -> str:
         if model is not None and node.name in model.consts:
             return f"\n\nconstant = {_value(model.consts[node.name])}"
         return "\n\nconstant"
+    if isinstance(node, ast.Let):
+        return "\n\na named expression of the state: written wherever it is used"
     if isinstance(node, ast.StateDecl):
         var = next((v for v in model.system.states if v.name == node.name), None) if model is not None else None
         if var is None:

@@ -19,7 +19,7 @@ from .hover import describe, place
 from .symbols import DECLARATIONS, builtin
 
 NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
-_RENAMED = (ast.Const, ast.StateDecl, ast.InputDecl, ast.ClockDecl, ast.Law, ast.Interrupt, ast.ModeDecl,
+_RENAMED = (ast.Const, ast.Let, ast.StateDecl, ast.InputDecl, ast.ClockDecl, ast.Law, ast.Interrupt, ast.ModeDecl,
             ast.Program, ast.Grid, ast.Obstacle, ast.FamilyIndex)
 
 

@@ -19,7 +19,7 @@ from ..lang import ast
 from ..model.typecheck import BUILTINS, CLOCKS
 
 DECLARATIONS = {
-    ast.Const: "const", ast.StateDecl: "state", ast.InputDecl: "input", ast.ClockDecl: "clock",
+    ast.Const: "const", ast.Let: "let", ast.StateDecl: "state", ast.InputDecl: "input", ast.ClockDecl: "clock",
     ast.Law: "law", ast.Interrupt: "interrupt", ast.ModeDecl: "mode", ast.Program: "program",
     ast.Grid: "grid", ast.Obstacle: "obstacle",
 }

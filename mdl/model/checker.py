@@ -16,7 +16,7 @@ from .check_worlds import Worlds
 from .ir import BOOL, NUM, Const, CostModel, Model
 from .optable import bound_pruning_valid
 from .settings import check_settings
-from .typecheck import BUILTINS, KEYWORDS, Entry, Scope, const, lower, suggest
+from .typecheck import BUILTINS, KEYWORDS, Entry, LetSlot, Scope, const, lower, lower_let, suggest
 
 COST_KEYS = ("running", "mode", "terminal", "goal", "discount")
 
@@ -125,6 +125,7 @@ class Checker(Worlds, Systems, Families):
             self.names[stmt.name] = Entry("const", ir.value)
         obstacles = {o.name: self.obstacle(o) for o in self.of(ast.Obstacle)}
         system = self.system()
+        self.lets()
         laws, interrupts = self.families()
         modes, named = self.modes(laws, interrupts)
         programs = self.programs(laws, interrupts, modes, named)
@@ -141,6 +142,18 @@ class Checker(Worlds, Systems, Families):
             learn, simulate, grids, obstacles, main, dict(self.loaded.sources), includes,
             frozenset(n for n, e in self.names.items() if e.kind != "pending"),
         )
+
+    def lets(self) -> list[LetSlot]:
+        """Every ``let``, declared (lowered where first used, so lets may use each other in
+        any order); each is lowered here too, so an error in one no one uses still shows."""
+        slots = []
+        for stmt in self.of(ast.Let):
+            slot = LetSlot(stmt, self.names, self.kind)
+            self.declare(stmt.name, Entry("let", slot), stmt)
+            slots.append(slot)
+        for slot in slots:
+            lower_let(slot)
+        return slots
 
     def cost(self) -> CostModel:
         blocks = self.of(ast.Cost)

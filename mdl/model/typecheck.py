@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..lang import ast
+from ..lang.words import KEYWORDS  # noqa: F401 (the checker and the editor read it here)
 from . import ops
 from ..base.errors import CheckError
 from ..base.limits import limit, limit_hint
@@ -18,11 +19,6 @@ CLOCKS = {"t": "continuous", "steps": "discrete", "dist": None}
 # The functions of the language and their arity, from the operation table.
 ARITY = {name: op.arity for name, op in FUNCTIONS.items()}
 BUILTINS = frozenset(ARITY) | frozenset(CLOCKS) | {"true", "false", "distance", "rect", "polygon", "circle"}
-# The grammar's keywords: the contextual lexer lets some through as names, but a name
-# spelled like a keyword could never be used everywhere, so it is refused.
-KEYWORDS = frozenset("""problem include const system continuous discrete state input flow next clock law
-interrupt edge mode modes program repeat cost per learn simulate grid obstacle if then else or and
-not true false in""".split())
 
 
 @dataclass(frozen=True)
@@ -151,6 +147,56 @@ def lower(e, scope: Scope) -> Ir:
     raise _err(f"unsupported expression {type(e).__name__}", e)
 
 
+@dataclass(eq=False)
+class LetSlot:
+    """A ``let``: its statement, the names it sees (the file's, never a family index of
+    where it is used), and its expression lowered on first use (``busy`` meanwhile: a
+    let that reaches itself is a cycle), with the kinds of value it reads."""
+
+    stmt: ast.Let
+    names: dict
+    system_kind: str | None
+    ir: Ir | None = None
+    busy: bool = False
+    reads: frozenset = frozenset()
+    used: bool = False
+
+
+LET_READS = frozenset(("state", "input", "clock"))
+
+
+def lower_let(slot: LetSlot) -> Ir:
+    """A let's expression, lowered once (where it is written: its errors point there)."""
+    if slot.ir is None:
+        if slot.busy:
+            raise _err(f"let '{slot.stmt.name}' is defined in terms of itself: a cycle of lets", slot.stmt)
+        slot.busy = True
+        try:
+            ir = lower(slot.stmt.expr, Scope(slot.names, LET_READS, f"in let '{slot.stmt.name}'", slot.system_kind))
+        finally:
+            slot.busy = False
+        slot.ir = ir
+        slot.reads = frozenset(k for node, k in ((n, _reads(n)) for n in walk(ir)) if k is not None)
+    return slot.ir
+
+
+def _reads(node) -> str | None:
+    return "state" if isinstance(node, StateRef) else "input" if isinstance(node, InputRef) else (
+        "clock" if isinstance(node, ClockRef) else None)
+
+
+def _let(e: ast.Name, slot: LetSlot, scope: Scope) -> Ir:
+    if slot.busy:
+        raise _err(f"'{e.id}' is defined in terms of itself: a cycle of lets", e)
+    ir = lower_let(slot)
+    slot.used = True
+    for kind in sorted(slot.reads - scope.allow):
+        at = slot.stmt.span
+        raise _err(f"'{e.id}' reads {NOUNS[kind]} (its let is at {at if at.file != e.span.file else f'line {at.line}'}) "
+                   f"and cannot be used {scope.where}", e)
+    return ir
+
+
 def _name(e: ast.Name, scope: Scope) -> Ir:
     entry = scope.names.get(e.id)
     if entry is None:
@@ -175,6 +221,8 @@ def _name(e: ast.Name, scope: Scope) -> Ir:
     kind = entry.kind
     if kind == "pending":
         raise _err(f"'{e.id}' is used before it is defined", e)
+    if kind == "let":
+        return _let(e, entry.value, scope)
     if kind in ("const", "index"):
         # Keep the kind: `const flag = true` is a condition, and const() would make it 1.0.
         return const(entry.value, "bool" if np.asarray(entry.value).dtype == bool else "num")

@@ -3,7 +3,7 @@
 ; grammars/mdl.lark is captured here.
 
 [
-  "problem" "include" "const" "system" "state" "input" "flow" "next" "clock" "law" "interrupt"
+  "problem" "include" "const" "let" "system" "state" "input" "flow" "next" "clock" "law" "interrupt"
   "mode" "modes" "program" "cost" "learn" "simulate" "grid" "obstacle" "repeat" "in" "per" "edge"
 ] @keyword
 
@@ -24,6 +24,7 @@
 (program name: (identifier) @module)
 (problem name: (identifier) @module)
 (const_decl name: (identifier) @constant)
+(let_decl name: (identifier) @variable)
 (state_decl name: (identifier) @variable)
 (input_decl name: (identifier) @variable.parameter)
 (family_index name: (identifier) @variable.parameter)

@@ -6,7 +6,7 @@ if exists("b:current_syntax")
   finish
 endif
 
-syn keyword mdlStatement problem include const system law interrupt mode modes program cost learn simulate grid obstacle
+syn keyword mdlStatement problem include const let system law interrupt mode modes program cost learn simulate grid obstacle
 syn keyword mdlDeclare state input flow next clock
 syn keyword mdlKeyword in per edge repeat
 syn keyword mdlConditional if then else
@@ -16,7 +16,7 @@ syn keyword mdlBoolean true false
 syn keyword mdlBuiltin sin cos tan exp log sqrt tanh abs sign floor ceil atan2 min max norm dot clamp sum inside clearance
 syn keyword mdlBuiltin rect polygon circle distance t steps dist
 
-syn match mdlDeclared "\%(\<\%(law\|interrupt\|mode\|program\|const\|grid\|obstacle\)\s\+\)\@<=\<[A-Za-z_][A-Za-z0-9_]*\>"
+syn match mdlDeclared "\%(\<\%(law\|interrupt\|mode\|program\|const\|let\|grid\|obstacle\)\s\+\)\@<=\<[A-Za-z_][A-Za-z0-9_]*\>"
 syn match mdlNumber "\<\d\+\%(\.\d\+\)\=\%([eE][+-]\=\d\+\)\=\>"
 syn match mdlOperator "[-+*/^<>=!']\|\.\."
 syn region mdlString start=+"+ end=+"+ oneline
