@@ -16,7 +16,8 @@ from .check_worlds import Worlds
 from .ir import BOOL, NUM, Const, CostModel, Model
 from .optable import bound_pruning_valid
 from .settings import check_settings
-from .typecheck import BUILTINS, KEYWORDS, Entry, LetSlot, Scope, const, lower, lower_let, suggest
+from .lets import LET_READS, LetSlot, lower_let
+from .typecheck import BUILTINS, KEYWORDS, Entry, Scope, const, lower, suggest
 
 COST_KEYS = ("running", "mode", "terminal", "goal", "discount")
 
@@ -148,11 +149,11 @@ class Checker(Worlds, Systems, Families):
         any order); each is lowered here too, so an error in one no one uses still shows."""
         slots = []
         for stmt in self.of(ast.Let):
-            slot = LetSlot(stmt, self.names, self.kind)
+            slot = LetSlot(stmt, Scope(self.names, LET_READS, f"in let '{stmt.name}'", self.kind))
             self.declare(stmt.name, Entry("let", slot), stmt)
             slots.append(slot)
         for slot in slots:
-            lower_let(slot)
+            lower_let(slot, lower)
         return slots
 
     def cost(self) -> CostModel:

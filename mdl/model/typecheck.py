@@ -13,6 +13,7 @@ from . import ops
 from ..base.errors import CheckError
 from ..base.limits import limit, limit_hint
 from .ir import BOOL, NUM, Apply, ClockRef, Const, InputRef, Ir, StateRef, Type, walk
+from .lets import LetSlot, lower_let
 from .optable import FUNCTIONS
 
 CLOCKS = {"t": "continuous", "steps": "discrete", "dist": None}
@@ -147,48 +148,10 @@ def lower(e, scope: Scope) -> Ir:
     raise _err(f"unsupported expression {type(e).__name__}", e)
 
 
-@dataclass(eq=False)
-class LetSlot:
-    """A ``let``: its statement, the names it sees (the file's, never a family index of
-    where it is used), and its expression lowered on first use (``busy`` meanwhile: a
-    let that reaches itself is a cycle), with the kinds of value it reads."""
-
-    stmt: ast.Let
-    names: dict
-    system_kind: str | None
-    ir: Ir | None = None
-    busy: bool = False
-    reads: frozenset = frozenset()
-    used: bool = False
-
-
-LET_READS = frozenset(("state", "input", "clock"))
-
-
-def lower_let(slot: LetSlot) -> Ir:
-    """A let's expression, lowered once (where it is written: its errors point there)."""
-    if slot.ir is None:
-        if slot.busy:
-            raise _err(f"let '{slot.stmt.name}' is defined in terms of itself: a cycle of lets", slot.stmt)
-        slot.busy = True
-        try:
-            ir = lower(slot.stmt.expr, Scope(slot.names, LET_READS, f"in let '{slot.stmt.name}'", slot.system_kind))
-        finally:
-            slot.busy = False
-        slot.ir = ir
-        slot.reads = frozenset(k for node, k in ((n, _reads(n)) for n in walk(ir)) if k is not None)
-    return slot.ir
-
-
-def _reads(node) -> str | None:
-    return "state" if isinstance(node, StateRef) else "input" if isinstance(node, InputRef) else (
-        "clock" if isinstance(node, ClockRef) else None)
-
-
 def _let(e: ast.Name, slot: LetSlot, scope: Scope) -> Ir:
     if slot.busy:
         raise _err(f"'{e.id}' is defined in terms of itself: a cycle of lets", e)
-    ir = lower_let(slot)
+    ir = lower_let(slot, lower)
     slot.used = True
     for kind in sorted(slot.reads - scope.allow):
         at = slot.stmt.span
