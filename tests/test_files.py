@@ -137,7 +137,7 @@ def test_an_output_over_the_problem_is_refused_before_learning(planar, capsys, h
         (tmp / "outer.mdl").write_text('include "planar.mdl"\n')
         problem = tmp / "outer.mdl"
     code, out_text, err = cli(capsys, "learn", problem, "-o", out, "-q")
-    assert code == 2 and "which the problem is read from" in err
+    assert code == 2 and "writing there would replace it" in err
     assert planar.read_text() == PLANAR and out_text == ""
 
 

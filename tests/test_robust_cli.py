@@ -80,3 +80,15 @@ def test_the_readme_documents_every_key_of_the_robust_record(capsys):
         assert set(record[part]) == documented, part
     documented = set(re.findall(r"`(\w+)`", rows["margins"])) - {"interrupt", "noop", "null"}
     assert set(record["margins"][0]) == documented
+
+
+def test_a_no_op_has_no_rate_and_no_margin_to_print(capsys):
+    """A no-op is no switch: its L_f g and margin are '-', not 'nan'."""
+    from mdl.ui.cli import main
+
+    code = main(["robust", str(Path(__file__).resolve().parent.parent / "programs" / "planar.mdl"),
+                 "--modes", "(k1, xi1[3]) (k1, xi1[1])", "--samples", "0"])
+    out = capsys.readouterr().out
+    assert code == 0 and "nan" not in out
+    row = next(line for line in out.splitlines() if line.strip().startswith("2 "))
+    assert row.split()[4:6] == ["-", "-"] and row.endswith("(no-op)")  # switch, mode (2 words), tau, ..., margin

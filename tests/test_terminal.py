@@ -108,16 +108,19 @@ def test_a_summary_is_one_line_whatever_the_width(monkeypatch):
 def test_the_progress_display_says_depth_states_rate_and_time_left(monkeypatch):
     out = console(80, terminal=True)
     monkeypatch.setattr(report, "stderr", out)
-    times = iter([0.0, 0.5, 1.0, 1.5])
+    times = iter([0.0, 0.3, 1.25, 2.5, 3.0])
     monkeypatch.setattr(report.time, "perf_counter", lambda: next(times))
     with report.Progress() as progress:
         progress.update("explore", 0, Tick("explore", 0, 400, 3, 5, 1200, 10_000, modes=10))
+        # A quarter second is no rate (the core's first load, one chunk): no time left yet.
+        progress.update("explore", 10, Tick("explore", 10, 400, 3, 5, 1210, 10_100, modes=10))
+        assert progress._bar.tasks[0].fields["info"] == "depth 3 of 5 · 1.21k states · - pairs/s"
         progress.update("explore", 100, Tick("explore", 100, 400, 3, 5, 1500, 20_000, modes=10))
         line = progress._bar.tasks[0].fields["info"]
-        # 10,000 pairs in 0.5 s; 300 states x 10 modes left: 3000 pairs, 0.15 s.
-        assert line == "depth 3 of 5 · 1.5k states · 20k pairs/s · ~<1 s left"
+        # 10,000 pairs in 1.25 s; 300 states x 10 modes left: 3000 pairs, 0.4 s.
+        assert line == "depth 3 of 5 · 1.5k states · 8k pairs/s · ~<1 s left"
         progress.update("explore", 300, Tick("explore", 300, 400, 3, 5, 2000, 40_000, modes=10))
-        assert progress._bar.tasks[0].fields["info"].endswith("· 40k pairs/s · ~<1 s left")
+        assert progress._bar.tasks[0].fields["info"].endswith("· 16k pairs/s · ~<1 s left")
         progress.update("learn", 250_000, Tick("learn", 250_000, nodes=9748, horizon=5))
         assert progress._bar.tasks[-1].fields["info"] == "Q-learning · 250k updates over 9.75k nodes"
     assert report.active is None

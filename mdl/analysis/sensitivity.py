@@ -103,8 +103,10 @@ class Switch:
 
     def cells(self) -> tuple[str, ...]:
         """The switch as a row of SWITCH_COLUMNS (``mdl robust``'s table, a notebook's)."""
+        if self.cause == "noop":  # no switch: no rate, no margin (NaN would say nothing)
+            return (str(self.index), self.mode, short(self.tau), "-", "-", short(self.flip_radius, 3) + "  (no-op)")
         return (str(self.index), self.mode, short(self.tau), short(self.rate, 3), short(self.transversality, 3),
-                short(self.flip_radius, 3) + ("  (no-op)" if self.cause == "noop" else ""))
+                short(self.flip_radius, 3))
 
 
 SWITCH_COLUMNS = ("switch", "mode", "tau", "L_f g", "margin", "flip radius")

@@ -188,27 +188,56 @@ def _stmt_lines(stmt) -> list[str]:
 
 def statement_text(stmt) -> str:
     """One statement in canonical form, without its comments (the editor's hover)."""
-    return "\n".join(_stmt_lines(stmt))
+    return "\n".join(_render(_stmt_lines(stmt)))
 
 
-def _with_comments(stmt: ast.Stmt) -> list[str]:
+# A line that ends in a comment is a (code, comment) pair until ``_render`` aligns it.
+def _with_comments(stmt: ast.Stmt) -> list:
     lines = list(stmt.comments) + _stmt_lines(stmt)
     if stmt.trailing:
-        lines[-1] = f"{lines[-1]}  {stmt.trailing}"
+        lines[-1] = (lines[-1], stmt.trailing)
     return lines
 
 
-def _block(head: str, items, footer=()) -> list[str]:
+def _indent(line):
+    if isinstance(line, tuple):
+        return (INDENT + line[0], line[1])
+    return INDENT + line if line else line
+
+
+def _block(head: str, items, footer=()) -> list:
     if not items and not footer:
         return [head + " {", "}"]
     lines = [head + " {"]
     for k, item in enumerate(items):
         if k and item.blank_before:
             lines.append("")
-        lines.extend(INDENT + line if line else line for line in _with_comments(item))
+        lines.extend(_indent(line) for line in _with_comments(item))
     lines.extend(INDENT + c for c in footer)
     lines.append("}")
     return lines
+
+
+def _render(lines: list) -> list[str]:
+    """Plain lines: the comments at the ends of consecutive lines aligned in one column,
+    two spaces past the longest of their code (as gofmt does: a column of comments the
+    author lined up stays lined up, and the result is the same however it was spaced)."""
+    out, run = [], []
+
+    def flush():
+        if run:
+            width = max(len(code) for code, _ in run) + 2
+            out.extend(f"{code.ljust(width)}{comment}" for code, comment in run)
+            run.clear()
+
+    for line in lines:
+        if isinstance(line, tuple):
+            run.append(line)
+        else:
+            flush()
+            out.append(line)
+    flush()
+    return out
 
 
 def format_module(module: ast.Module) -> str:
@@ -222,4 +251,4 @@ def format_module(module: ast.Module) -> str:
         if lines:
             lines.append("")
         lines.extend(module.footer)
-    return "\n".join(lines) + "\n" if lines else ""
+    return "\n".join(_render(lines)) + "\n" if lines else ""

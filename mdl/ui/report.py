@@ -102,6 +102,7 @@ def trace_summary(trace: Trace) -> str:
 
 
 active = None  # the Progress on screen, which shows the compile notice while it lasts
+RATE_WINDOW = 1.0  # seconds of work a rate (and the time left) is measured over
 
 
 class Progress:
@@ -155,7 +156,9 @@ class Progress:
         now = time.perf_counter()
         if self._since is None:
             self._since = (now, tick.pairs)
-        elif now - self._since[0] > 0.25:  # a rate over a quarter second at least
+        elif now - self._since[0] > RATE_WINDOW:
+            # A rate over a second at least: over the first quarter second (the core's
+            # first load from the cache, one chunk) it said "~154 min left" of a 4 s job.
             self._rate = (tick.pairs - self._since[1]) / (now - self._since[0])
             self._since = (now, tick.pairs)
         if phase == "explore":
@@ -215,9 +218,13 @@ def print_learn_summary(result) -> None:
         verdict = f"[red]stopped early ({r.stopped.replace('_', ' ')})[/], not verified"
     what = "cost" if r.over is None else f"{r.over.objective} over {r.over.size} starts"
     nominal = "" if r.nominal is None else f"; the single-start optimum gives {short(r.nominal.over.value, 10)}"
+    # Stopped early, there is no exact optimum to name: the DP ran over the part explored, or not at all.
+    optimum = ("no exact DP (stopped early)" if r.stopped and not math.isfinite(r.exact_cost) else
+               f"best over the part explored {short(r.exact_cost, 10)}" if r.stopped else
+               f"exact optimum {short(r.exact_cost, 10)}")
     stderr.print(
-        f"{r.method}: {what} {short(r.cost, 10)} (learned {short(r.learned_cost, 10)}, exact optimum "
-        f"{short(r.exact_cost, 10)}): {verdict}; {len(r.program)} modes, {r.distinct} distinct states{nominal}",
+        f"{r.method}: {what} {short(r.cost, 10)} (learned {short(r.learned_cost, 10)}, {optimum}): {verdict}; "
+        f"{len(r.program)} modes, {r.distinct} distinct states{nominal}",
         soft_wrap=True,  # one line, however long: a terminal wraps it, a log keeps it whole
     )
 

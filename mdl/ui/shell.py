@@ -121,7 +121,10 @@ def check_outputs(problem, output: str | None = None, plot: str | None = None) -
             raise click.BadParameter(f"'{path}': cannot write: {reason}", param_hint=option)
         for source in problem.model.sources:
             if same_file(path, source):
-                raise click.BadParameter(f"'{path}' is {source}, which the problem is read from", param_hint=option)
+                what = "the problem file" if source == problem.model.file else f"{source}, a file the problem includes"
+                alias = "" if os.path.abspath(path) == os.path.abspath(source) else f" (the same file as {source})"
+                raise click.BadParameter(f"'{path}'{alias} is {what}: writing there would replace it; choose "
+                                         "another file", param_hint=option)
 
 
 def emit_program(text: str, output: str | None, record: str | None = None) -> None:
