@@ -329,3 +329,26 @@ def test_a_flat_cloud_that_is_not_a_line_gets_its_axes_scaled_apart():
     for values, (lo, hi) in zip(pts.T, (az.get_xlim(), az.get_ylim())):
         assert lo <= values.min() and values.max() <= hi and hi - lo <= 2 * np.ptp(values)
     assert any("scaled apart" in t.get_text() for t in az.texts)
+
+
+def test_a_discrete_stock_and_day_is_drawn_against_time():
+    """(stock, day) are two quantities: the stock over the steps says more than its plane."""
+    problem = mdl.load("""
+system discrete {
+  state stock = 20
+  state day = 0
+  input order
+  next stock = max(stock + order - 4, 0)
+  next day = day + 1
+}
+law none: order = 0
+law buy: order = 8
+interrupt week: steps >= 7
+modes (none, week), (buy, week)
+cost { terminal: stock }
+""")
+    trace = problem.run("(buy, week) (none, week)")
+    ax = problem.plot(trace).axes[0]
+    assert (ax.get_xlabel(), ax.get_ylabel()) == ("steps", "stock")
+    xs = np.concatenate([line.get_xdata() for line in ax.get_lines() if len(line.get_xdata()) > 2])
+    assert xs.min() == 0 and xs.max() == 14  # two weeks of steps along the axis

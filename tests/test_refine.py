@@ -456,3 +456,24 @@ def test_why_the_optimiser_stopped_is_said_in_words():
                                                                                    "REACHED LIMIT"))
     odd = why_stopped(SimpleNamespace(success=False, message="something new"))
     assert odd.startswith("L-BFGS-B stopped") and "'something new'" in odd
+
+
+def test_the_picture_tells_before_from_after():
+    """Refining planar moves the end by 0.088 in a picture 8 wide: an inset round the two
+    ends shows it, the legend (beside the axes, off the data) gives both ends and costs."""
+    from mdl.plot.refine import plot_refine
+
+    problem = mdl.load(PLANAR)
+    result = problem.refine(LEARNED)
+    trace, checked = result.rerun(PLANAR)
+    fig = plot_refine(problem.model, result.trace_before, checked, trace, system=problem.system)
+    ax = fig.axes[0]
+    insets = ax.child_axes
+    assert len(insets) == 1
+    (x0, x1), (y0, y1) = insets[0].get_xlim(), insets[0].get_ylim()
+    end = trace.final_state
+    assert x0 < end[0] < x1 and y0 < end[1] < y1 and x1 - x0 < 0.1 * (ax.get_xlim()[1] - ax.get_xlim()[0])
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert any(t.startswith("end before (0.4871, -0.08781)") for t in labels)
+    assert any(t.startswith("end refined") and "0.487139" in t for t in labels)
+    assert ax.get_legend().get_bbox_to_anchor().x0 >= ax.get_window_extent().x1 - 1  # beside the axes

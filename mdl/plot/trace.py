@@ -133,6 +133,14 @@ def same_quantity(model: Model) -> bool:
     return first is not None and len(first.shape) == 1 and first.size >= 2
 
 
+def against_time(model: Model) -> bool:
+    """Whether a run is drawn against time (steps) rather than in the plane of its first
+    two components: a one-state system, and a discrete one whose first two components are
+    not one quantity (a stock and a day: its plane says less than the stock over time)."""
+    n = model.system.n
+    return n == 1 or (not model.system.continuous and not same_quantity(model))
+
+
 def component_names(model: Model) -> list[str]:
     """The state's components as MDL names them: x[1], x[2] for a vector, the name alone
     for a scalar state."""
@@ -251,7 +259,7 @@ def _frame(model: Model, plane, ended, start, grid, extra=()):
     """(box, target, near, equal): the plotted box, the cost's target (or None) and
     whether it is near enough to be drawn, and whether both axes share one scale;
     ``extra`` points join the box (the runs from a start set)."""
-    one = model.system.n == 1
+    one = against_time(model)
     target = None if grid is not None or one else cost_target(model)
     walls = list(extra)
     if model.obstacles and model.system.n >= 2:
@@ -290,8 +298,8 @@ def _marks(ax, trace: Trace, plane, ended, start, target, near: bool) -> list:
 
 def _axes_text(ax, model: Model, trace: Trace, title: str | None, over=None) -> None:
     names = component_names(model)
-    one = model.system.n == 1
-    ax.set_xlabel("t" if one else names[0])
+    one = against_time(model)
+    ax.set_xlabel(("t" if model.system.continuous else "steps") if one else names[0])
     ax.set_ylabel(names[0] if one else names[1])
     cost = "inf" if not np.isfinite(trace.cost) else f"{trace.cost:.6g}"
     if over is not None:
@@ -313,7 +321,7 @@ def plot_trace(model: Model, trace: Trace, path: str | Path | None = None, *, ti
     samples = trace_samples(model, trace, system)
     ended = [seg.cause in ("interrupt", "noop") for seg in trace.segments[:len(samples)]]
     # The plane of the picture: the first two state components, or (t, x) for one state.
-    one = model.system.n == 1
+    one = against_time(model)
     # Clipped where matplotlib's transforms and tick arithmetic still hold (a start at 1e308
     # has an extent that overflows): the picture of such a run is its shape, not its digits.
     plane = [np.clip(p[:, :2] if one else p[:, 1:3], -PLOT_RANGE, PLOT_RANGE) for p in samples]
