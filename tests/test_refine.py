@@ -477,3 +477,24 @@ def test_the_picture_tells_before_from_after():
     assert any(t.startswith("end before (0.4871, -0.08781)") for t in labels)
     assert any(t.startswith("end refined") and "0.487139" in t for t in labels)
     assert ax.get_legend().get_bbox_to_anchor().x0 >= ax.get_window_extent().x1 - 1  # beside the axes
+
+
+def test_a_no_op_that_changes_nothing_is_left_out_of_the_refined_text(capsys, tmp_path):
+    """(k1, xi1[2]) after (k1, xi1[3]) is a no-op: the refined text leaves it out, and runs
+    to the same cost; where a no-op pays a per-mode cost it stays."""
+    with_noop = "(k2, xi2[3]) (k1, xi1[3]) (k1, xi1[2]) (k2, xi2[1]) (k1, xi1[4]) (k2, xi2[5])"
+    out = tmp_path / "refined.mdl"
+    code, _, err = run_cli(capsys, "refine", PLANAR, "--modes", with_noop, "-o", str(out), "-q")
+    assert code == 0, err
+    text = out.read_text()
+    assert "1 no-op mode left out" in text
+    program = next(line for line in text.splitlines() if line.startswith("program "))
+    assert program.count("(") == 5 and "(k1, xi1[2])" not in program
+    code, stdout, _ = run_cli(capsys, "run", str(out), "--json")
+    run = json.loads(stdout)
+    assert code == 0 and not any(s["cause"] == "noop" for s in run["segments"])
+    assert run["cost"] == pytest.approx(0.4871392896278393, rel=1e-9)
+    paid = tmp_path / "paid.mdl"
+    paid.write_text(Path(PLANAR).read_text().replace("cost {", "cost {\n  mode: 0.01", 1))
+    code, stdout, _ = run_cli(capsys, "refine", str(paid), "--modes", with_noop, "-q")
+    assert code == 0 and "no-op mode left out" not in stdout and "(k1, xi1[2])" in stdout

@@ -40,9 +40,10 @@ def _new_name(base: str, position: int, taken: set[str]) -> str:
     return name
 
 
-def refined_items(model: Model, result) -> tuple[list[ast.Interrupt], list]:
+def refined_items(model: Model, result, drop: frozenset = frozenset()) -> tuple[list[ast.Interrupt], list]:
     """(new interrupt declarations, program items): one declaration per mode whose
-    thresholds moved, named ``<family>_<position>r`` and holding the exact floats."""
+    thresholds moved, named ``<family>_<position>r`` and holding the exact floats; the
+    modes at positions ``drop`` (1-based) left out."""
     decls = declarations(model)
     taken = _names(model)
     by_pos: dict[int, list[int]] = {}
@@ -50,6 +51,8 @@ def refined_items(model: Model, result) -> tuple[list[ast.Interrupt], list]:
         by_pos.setdefault(th.position, []).append(j)
     new, items = [], []
     for pos, mode in enumerate(result.modes, start=1):
+        if pos in drop:
+            continue
         moved = [j for j in by_pos.get(pos, []) if result.values[j] != result.values_before[j]]
         if not moved:
             items.append(ast.NamedMode(mode.name) if mode.name is not None else
@@ -82,7 +85,7 @@ def _count(k: int, noun: str) -> str:
     return f"{k} {noun}{'s' * (k != 1)}"
 
 
-def header(result, source: str) -> tuple[str, ...]:
+def header(result, source: str, dropped: int = 0) -> tuple[str, ...]:
     r = result
     free = sum(not t.fixed for t in r.thresholds)
     if r.method == "lbfgsb":
@@ -96,6 +99,9 @@ def header(result, source: str) -> tuple[str, ...]:
     ]
     if r.boundary:
         lines.append(f"// stopped at a structure boundary: {r.boundary}")
+    if dropped:
+        lines.append(f"// {_count(dropped, 'no-op mode')} left out: {'they change' if dropped > 1 else 'it changes'} "
+                     "nothing, and the cost is the same without")
     return tuple(lines)
 
 
@@ -105,11 +111,28 @@ def program_text(model: Model, result, source: str, out: str | None = None, name
     ``source`` is the program's file (the main file of ``model``); ``out`` where the text
     is written (None: stdout, includes relative to the working directory).
     """
+    return _text(model, result, source, out, name, wasted(model, result, source, name))
+
+
+def wasted(model: Model, result, source: str, name: str | None = None) -> frozenset:
+    """The positions of the refined run's no-ops, when the program without them costs the
+    same (within 1e-9): a program holds no mode that changes nothing. A no-op that pays a
+    per-mode cost, or shifts a per-mode discount, changes the cost and stays."""
+    noops = frozenset(i for i, seg in enumerate(result.trace.segments, start=1) if seg.cause == "noop")
+    if not noops:
+        return noops
+    checked = check(_text(model, result, source, None, name, noops), file="<refined>")
+    trace = simulate(checked, checked.programs[refined_name(model, name)])
+    same = abs(trace.cost - result.cost) <= 1e-9 * (1.0 + abs(result.cost))
+    return noops if same and trace.status == result.trace.status else frozenset()
+
+
+def _text(model: Model, result, source: str, out: str | None, name: str | None, drop: frozenset) -> str:
     module = model.module
     programs = [i for i in module.items if isinstance(i, ast.Program)]
     name = refined_name(model, name)
-    new, items = refined_items(model, result)
-    head = header(result, source)
+    new, items = refined_items(model, result, drop)
+    head = header(result, source, len(drop))
     if programs:
         base = Path(source).resolve().parent
         kept = [_rebased(i, base, out) for i in module.items if not isinstance(i, ast.Program)]
