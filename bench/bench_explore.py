@@ -30,14 +30,14 @@ CHILD = r"""
 import json, sys, time
 t0 = time.perf_counter()
 import mdl
-from mdl.sim import core
+from mdl.sim.core import batches
 t1 = time.perf_counter()
 problem = mdl.load(sys.argv[1])
 problem.system
 t2 = time.perf_counter()
 # The compiled core's first call loads it from numba's cache (once per process): timed
 # apart, one mode from x0 (a pure function: the learning after it is the same).
-from mdl.sim.simulator import run_mode
+from mdl.sim.run_mode import run_mode
 run_mode(problem.system.modes[0], problem.model.system.x0[None, :], problem.model.simulate)
 t2b = time.perf_counter()
 r = problem.learn(horizon=int(sys.argv[2]), method=sys.argv[3], max_states=int(sys.argv[4]))

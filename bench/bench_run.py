@@ -35,8 +35,8 @@ import scipy.integrate as si
 
 import mdl
 from mdl.learn.explorer import Explorer, explore
-from mdl.sim.simulator import run_mode
-from mdl.sim.system import CompiledSystem
+from mdl.sim.run_mode import run_mode
+from mdl.sim.compile.compiled_system import CompiledSystem
 
 ROOT = Path(__file__).resolve().parent.parent
 RTOL = 1e-9  # set by --rtol

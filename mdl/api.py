@@ -25,8 +25,8 @@ if TYPE_CHECKING:
     from .analysis.refine import RefineResult
     from .analysis.robust import RobustReport
     from .learn.learner import LearnResult
-    from .sim.interpreter import Trace
-    from .sim.system import CompiledSystem
+    from .sim.run_program import Trace
+    from .sim.compile.compiled_system import CompiledSystem
 
 MODES_PREFIX = "program __modes__ = "
 Program = ProgramModel | Sequence[ModeModel] | str | None
@@ -81,7 +81,7 @@ class Problem:
     def system(self) -> CompiledSystem:
         """The compiled model (machine code of its modes, numpy closures), built once."""
         if self._system is None:
-            from .sim.system import CompiledSystem
+            from .sim.compile.compiled_system import CompiledSystem
 
             self._system = CompiledSystem(self.model)
         return self._system
@@ -145,7 +145,7 @@ class Problem:
         ``time_limit`` (wall-clock seconds) or a ``Budget`` ends a run that takes longer with
         cause ``deadline``.  A run ending in chi-infinity is a Trace with status "incomplete".
         """
-        from .sim.interpreter import simulate
+        from .sim.run_program import simulate
 
         budget = budget if budget is not None else (Budget(time_limit) if time_limit else None)
         start = None if x0 is None else np.asarray(x0, dtype=float)

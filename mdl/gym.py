@@ -42,7 +42,7 @@ except ImportError as err:  # the optional extra
 from .api import Problem, load
 from .base.errors import MdlError, UsageError
 from .base.numbers import short, vec
-from .sim.simulator import CAUSES, INTERRUPT, NOOP, run_mode
+from .sim.run_mode import CAUSES, INTERRUPT, NOOP, run_mode
 
 ENV_ID = "mdl/ModeEnv-v0"
 # Model time (steps for a discrete system) of the probe that tells a no-op from a mode

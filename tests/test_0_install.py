@@ -20,10 +20,10 @@ PROGRAMS = Path(__file__).resolve().parent.parent / "programs"
 
 def _core_is_cached() -> bool:
     from mdl.base.compiled import is_cached
-    from mdl.sim import core
+    from mdl.sim.core import batches, integrator
 
-    core.drop_stale()  # code compiled from other sources does not count
-    return bool(is_cached(core.driver.run_serial))
+    batches.drop_stale()  # code compiled from other sources does not count
+    return bool(is_cached(integrator.run_serial))
 
 
 @pytest.mark.slow

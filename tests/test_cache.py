@@ -135,7 +135,7 @@ def _run_caller(folder: Path, use_stamp: bool) -> str:
 def test_an_edit_of_a_callees_file_alone_recompiles_its_callers(tmp_path, use_stamp):
     # numba keeps a caller's machine code while the caller's file is unchanged, with its
     # callees compiled in: an edit of the callee's file alone would run the old code.  The
-    # core's files are stamped with their digest (mdl/sim/core.py, drop_stale) for this.
+    # core's files are stamped with their digest (mdl/sim/core/batches.py, drop_stale) for this.
     (tmp_path / "calleemod.py").write_text(CALLEE)
     (tmp_path / "callermod.py").write_text(CALLER)
     assert _run_caller(tmp_path, use_stamp) == "15.0"

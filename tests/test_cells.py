@@ -71,7 +71,7 @@ def test_a_merge_of_end_states_numbers_cells_as_first_appearance(monkeypatch, th
     # StateIndex.merge (cells, then a parallel look-up and an in-order add) against the
     # dict of first appearances over the rows that are ok, batch after batch; the rows
     # that are not ok get the absent id and add nothing.
-    from mdl.sim import threads as pool
+    from mdl.sim.core import threads as pool
 
     monkeypatch.setattr(pool, "_threads", threads)
     rng = np.random.default_rng(10 * threads + n)

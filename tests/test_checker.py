@@ -14,7 +14,7 @@ from numpy.random import default_rng  # imported here: a lazy import inside the 
 import pytest
 
 import mdl
-from mdl.sim.compiler import compile_expr, compile_margin, jvp
+from mdl.sim.compile.closures import compile_expr, compile_margin, jvp
 from mdl.model.ir import Const, LearnSettings, RepeatModel, SimSettings
 
 PROGRAMS = Path(__file__).resolve().parent.parent / "programs"

@@ -1,4 +1,4 @@
-"""Tests of mdl/sim/compiler.py: compiled expressions against values worked out by hand.
+"""Tests of mdl/sim/compile/closures.py: compiled expressions against values worked out by hand.
 
 Every expression is taken from a model that ``mdl.check`` built from a small MDL text, then
 compiled and evaluated on a batch of states ``X`` (B, n), inputs ``U`` (B, m) and clocks
@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import mdl
-from mdl.sim.compiler import affine_degree, compile_expr, compile_margin, jvp
+from mdl.sim.compile.closures import affine_degree, compile_expr, compile_margin, jvp
 from mdl.model.ir import ClockRef, Const
 
 E = math.e
@@ -664,7 +664,7 @@ def test_affine_degree_of_a_flow():
 
 def test_affine_degree_of_a_flow_under_an_affine_law():
     # input_degree is ((start offset of an input var, degree of its law), ...), as
-    # mdl/sim/system.py passes it: planar's x' = u under k1 (degree 1) is affine as a whole,
+    # mdl/sim/compile/compiled_system.py passes it: planar's x' = u under k1 (degree 1) is affine as a whole,
     # under a nonlinear law it is not, and an input left out counts as unknown.
     m = mdl.check(path="programs/planar.mdl")
     flow = m.system.flow[0]

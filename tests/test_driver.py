@@ -1,4 +1,4 @@
-"""Tests of the compiled simulation core (mdl/sim/driver.py, native.py, tape.py) as a whole.
+"""Tests of the compiled simulation core (mdl/sim/core/integrator.py, native.py, tape.py) as a whole.
 
 The event semantics live in one place, the driver, compiled once per installation; a
 model's expressions reach it as machine code compiled from tapes whose numbers are data.
@@ -25,9 +25,10 @@ import pytest
 import scipy.integrate
 
 import mdl
-from mdl.sim import core, driver, flows, native, tableau
-from mdl.sim.simulator import CAUSES, run_mode
-from mdl.sim.system import CompiledSystem
+from mdl.sim.compile import native
+from mdl.sim.core import batches, dop853_writer, integrator, within_step
+from mdl.sim.run_mode import CAUSES, run_mode
+from mdl.sim.compile.compiled_system import CompiledSystem
 
 PROGRAMS = Path(__file__).resolve().parent.parent / "programs"
 BATCH = 300
@@ -103,7 +104,7 @@ def test_shipped_modes_give_the_same_bits_alone_and_in_a_batch(name):
 def test_one_compiled_driver_serves_every_model():
     model = mdl.check(CORNERS, file="m.mdl")
     run_mode(CompiledSystem(model).modes[0], np.zeros((3, 2)), model.simulate)
-    before = list(driver.run_serial.signatures)
+    before = list(integrator.run_serial.signatures)
     for text in (CORNERS, PENDULUM):
         model = mdl.check(text, file="m.mdl")
         system = CompiledSystem(model)
@@ -112,7 +113,7 @@ def test_one_compiled_driver_serves_every_model():
     for name in ("planar", "unicycle", "continuous_maze"):
         model = mdl.check(path=PROGRAMS / f"{name}.mdl")
         run_mode(CompiledSystem(model).modes[0], model.system.x0[None, :], model.simulate)
-    assert list(driver.run_serial.signatures) == before  # no model needed a compile of its own
+    assert list(integrator.run_serial.signatures) == before  # no model needed a compile of its own
 
 
 def _planar(M: str) -> str:
@@ -158,7 +159,7 @@ def test_a_new_structure_compiles_only_its_own_functions():
 
 
 def test_the_tableau_module_is_what_its_generator_writes():
-    assert tableau.PATH.read_text(encoding="utf-8") == tableau.source(), "run: python -m mdl.sim.tableau"
+    assert dop853_writer.PATH.read_text(encoding="utf-8") == dop853_writer.source(), "run: python -m mdl.sim.core.dop853_writer"
 
 
 PENDULUM = """
@@ -202,8 +203,8 @@ def test_continuous_maze_costs_across_walls_are_exact():
     # Obstacles compile to the driver's signed-distance helpers, and the running cost that
     # jumps at every wall is integrated with locked branches: a start on the cell lattice
     # moving one way crosses walls at known times, so costs are checked exactly.  (run_mode
-    # takes these modes in closed form, mdl/sim/straight.py; here the core runs them.)
-    from mdl.sim.simulator import _run_continuous
+    # takes these modes in closed form, mdl/sim/run_straight.py; here the core runs them.)
+    from mdl.sim.run_mode import _run_continuous
 
     model = mdl.check(path=PROGRAMS / "continuous_maze.mdl")
     system = CompiledSystem(model)
@@ -221,13 +222,13 @@ def test_continuous_maze_costs_across_walls_are_exact():
 
 
 def test_a_first_compile_of_the_core_is_announced_once(monkeypatch, caplog):
-    monkeypatch.setattr(core, "_checked", set())
-    monkeypatch.setattr(core, "is_cached", lambda disp: False)
-    monkeypatch.setattr(core, "driver", type("Fresh", (), {"run_serial": type("D", (), {"signatures": []})()}))
+    monkeypatch.setattr(batches, "_checked", set())
+    monkeypatch.setattr(batches, "is_cached", lambda disp: False)
+    monkeypatch.setattr(batches, "integrator", type("Fresh", (), {"run_serial": type("D", (), {"signatures": []})()}))
     with caplog.at_level(logging.WARNING, logger="mdl"):
         for _ in range(2):
-            core._ensure("run_serial")
-            core._done("run_serial")
+            batches._ensure("run_serial")
+            batches._done("run_serial")
     messages = [r.getMessage() for r in caplog.records]
     assert len(messages) == 2
     assert messages[0].startswith("compiling mdl's simulation core (once per installation")
@@ -235,9 +236,9 @@ def test_a_first_compile_of_the_core_is_announced_once(monkeypatch, caplog):
 
 
 def test_a_cached_core_is_not_announced(monkeypatch, caplog):
-    monkeypatch.setattr(core, "_checked", set())
+    monkeypatch.setattr(batches, "_checked", set())
     with caplog.at_level(logging.WARNING, logger="mdl"):
-        core._ensure("run_serial")
+        batches._ensure("run_serial")
     assert not caplog.records
 
 
@@ -273,8 +274,8 @@ def _eigen_both(Y, S, lam, VT, VinvT, P, fast, slow):
     # The real path of the affine flow and the complex one, at every (row of Y, s).
     n = lam.size
     for r in range(Y.shape[0]):
-        flows.eigen_advance_real(Y[r], S[r], lam, VT, VinvT, P, n, fast[r])
-        flows.eigen_advance(Y[r], S[r], lam, VT, VinvT, P[:, 0], n, slow[r])
+        within_step.eigen_advance_real(Y[r], S[r], lam, VT, VinvT, P, n, fast[r])
+        within_step.eigen_advance(Y[r], S[r], lam, VT, VinvT, P[:, 0], n, slow[r])
 
 
 @pytest.mark.parametrize("n", [1, 2, 3, 4])
@@ -290,7 +291,7 @@ def test_the_real_path_of_the_affine_flow_gives_the_bits_of_the_complex_one(n):
         V = rng.normal(size=(n, n))
         xstar = np.where(rng.random(n) < 0.3, 0.0, rng.normal(size=n))
         lam_c, VT, VinvT = (np.ascontiguousarray(a, dtype=complex) for a in (lam, V.T, np.linalg.inv(V).T))
-        P = flows.eigen_pack(lam_c, VT, VinvT, xstar)
+        P = within_step.eigen_pack(lam_c, VT, VinvT, xstar)
         assert P.shape == (n, 2 + 2 * n)
         Y = rng.normal(size=(rows, n + 1)) * 10.0 ** rng.integers(-320, 300, size=(rows, n + 1))
         Y[rng.random(Y.shape) < 0.1] = -0.0
@@ -303,4 +304,4 @@ def test_the_real_path_of_the_affine_flow_gives_the_bits_of_the_complex_one(n):
         _eigen_both(Y, S, lam_c, VT, VinvT, P, fast, slow)
         assert np.array_equal(fast.view(np.int64), slow.view(np.int64)), trial
     rot = np.array([1.0 + 1.0j, 1.0 - 1.0j])  # a complex decomposition has no real path
-    assert flows.eigen_pack(rot, np.eye(2, dtype=complex), np.eye(2, dtype=complex), np.zeros(2)).shape == (2, 1)
+    assert within_step.eigen_pack(rot, np.eye(2, dtype=complex), np.eye(2, dtype=complex), np.zeros(2)).shape == (2, 1)

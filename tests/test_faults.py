@@ -20,8 +20,8 @@ import pytest
 
 import mdl
 from mdl.ui.cli import main
-from mdl.sim.simulator import CAUSES, run_mode
-from mdl.sim.system import CompiledSystem
+from mdl.sim.run_mode import CAUSES, run_mode
+from mdl.sim.compile.compiled_system import CompiledSystem
 
 CASES = sorted((Path(__file__).resolve().parent / "cases" / "faults").glob("*.mdl"))
 EXPECT = re.compile(r"// expect: (\w+) at t = (\S+) \+- (\S+)")

@@ -66,7 +66,7 @@ def test_the_agreement_check_finds_a_planted_difference(monkeypatch):
     import numpy as np
 
     import mdl
-    import mdl.sim.simulator as simulator
+    import mdl.sim.run_mode as simulator
 
     text = ("system continuous {\n  state x = [0.5, -0.25]\n  input u[2]\n  flow x' = u\n}\n"
             "law k: u = [x[1] * x[2], 1]\ninterrupt i: x[1] > 1\nmodes (k, i)\n")

@@ -148,7 +148,7 @@ program run = (stay, never)
 
 
 def test_a_discrete_mode_that_never_fires_ends_at_the_step_cap(monkeypatch):
-    from mdl.sim import simulator
+    from mdl.sim import run_mode as simulator
 
     monkeypatch.setattr(simulator, "MAX_STEPS", 3000)  # 200000 in use: the same rule, sooner
     trace = mdl.load(DISCRETE + "simulate { time_limit: 1e12 }\n", file="d.mdl").run()
@@ -167,7 +167,7 @@ def test_a_discrete_mode_obeys_the_time_limit_of_the_command(capsys, tmp_path):
 
 
 def test_learning_with_a_discrete_mode_that_never_fires_ends(monkeypatch):
-    from mdl.sim import simulator
+    from mdl.sim import run_mode as simulator
 
     monkeypatch.setattr(simulator, "MAX_STEPS", 3000)
     model = mdl.check(DISCRETE + "simulate { time_limit: 1e12 }\n", file="d.mdl")

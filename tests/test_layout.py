@@ -22,11 +22,11 @@ PACKAGE = ROOT / "mdl"
 LAYERS = ("base", "lang", "model", "sim", "learn", "analysis", "plot", "", "lsp", "ui")
 MAX_MODULE_LINES = 400
 MAX_FUNCTION_LINES = 80
-GENERATED = {"mdl/sim/_tableau.py"}  # written by mdl/sim/tableau.py
+GENERATED = {"mdl/sim/core/dop853.py"}  # written by mdl/sim/core/dop853_writer.py
 
 
 def modules() -> dict[str, Path]:
-    """'mdl.sim.driver' -> its path, for every module of the package."""
+    """'mdl.sim.core.integrator' -> its path, for every module of the package."""
     out = {}
     for p in sorted(PACKAGE.rglob("*.py")):
         rel = p.relative_to(ROOT).with_suffix("")

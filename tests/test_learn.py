@@ -2,12 +2,12 @@
 
 The oracle of optimality is an exhaustive enumeration of every mode string of at most N
 modes, written here and not through the explorer: the strings of one length run together
-as one batch per mode on ``mdl.sim.simulator.run_mode``, from the exact end states of their
+as one batch per mode on ``mdl.sim.run_mode.run_mode``, from the exact end states of their
 prefixes (no merging), under the interpreter's rules -- a program may stop after any
 number of modes and pays the terminal cost where it stops; a mode ending on the goal set
 ends the program; chi-infinity costs inf; the k-th mode is weighted gamma^k (per mode) or
 gamma^t at its start time (per time).  A sample of strings is re-run one by one through
-``mdl.sim.interpreter.simulate`` to show that the enumeration follows the interpreter.
+``mdl.sim.run_program.simulate`` to show that the enumeration follows the interpreter.
 
 The mazes of Section 2.3 are checked against a Dijkstra search on the grid (primitive
 moves) and over mode strings (the 45 modes), both written here, and the state count of
@@ -28,12 +28,12 @@ import numpy as np
 import pytest
 
 import mdl
-from mdl.sim.interpreter import simulate
+from mdl.sim.run_program import simulate
 from mdl.learn.explorer import TransitionTable
 from mdl.learn.learner import learn
 from mdl.model.ir import Model
-from mdl.sim.simulator import NOOP, run_mode
-from mdl.sim.system import CompiledSystem
+from mdl.sim.run_mode import NOOP, run_mode
+from mdl.sim.compile.compiled_system import CompiledSystem
 
 PROGRAMS = Path(__file__).resolve().parent.parent / "programs"
 REL = 1e-9  # relative agreement of costs computed along different paths

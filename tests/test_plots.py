@@ -148,7 +148,7 @@ def test_a_run_that_stays_at_its_start_shows_the_goal_it_should_have_reached(nam
 
 
 def test_the_failed_mode_and_its_surface_are_red(planar):
-    from mdl.sim.interpreter import simulate
+    from mdl.sim.run_program import simulate
 
     trace = simulate(planar.model, planar.program("(k2, xi2[3]) (k1, xi2[5])"))  # xi2[5] never fires
     assert trace.segments[-1].cause not in ("interrupt", "noop")

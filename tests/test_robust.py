@@ -23,14 +23,14 @@ import scipy.linalg
 
 import mdl
 from mdl.base.errors import MdlRuntimeError
-from mdl.sim.interpreter import simulate
+from mdl.sim.run_program import simulate
 from mdl.learn.learner import learn
 from mdl.analysis.robust import (
     Optimality, RobustReport, analyse, check_optimality, differentiate, perturb,
 )
 from mdl.plot import plot_robust
 from mdl.ui.report import robust_text
-from mdl.sim.system import CompiledSystem
+from mdl.sim.compile.compiled_system import CompiledSystem
 
 PROGRAMS = Path(__file__).resolve().parent.parent / "programs"
 FIXED = "(k2, xi2[3]) (k1, xi1[3]) (k2, xi2[1])"

@@ -219,9 +219,9 @@ def test_plot_draws_sets_of_the_plane_only_where_they_do_not_depend_on_other_sta
     import matplotlib.pyplot as plt
 
     import mdl
-    from mdl.sim.interpreter import simulate
+    from mdl.sim.run_program import simulate
     from mdl.plot.sets import goal_patch, surfaces
-    from mdl.sim.system import CompiledSystem
+    from mdl.sim.compile.compiled_system import CompiledSystem
 
     model = mdl.check(path=PROGRAMS / "unicycle.mdl")
     system = CompiledSystem(model)

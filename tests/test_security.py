@@ -20,12 +20,12 @@ from pathlib import Path
 import pytest
 
 import mdl
-import mdl.sim.simulator
+import mdl.sim.run_mode
 from mdl.base.errors import MdlError
-from mdl.sim.interpreter import simulate
-from mdl.sim import native
+from mdl.sim.run_program import simulate
+from mdl.sim.compile import native
 from mdl.model.ir import SimSettings
-from mdl.sim.system import CompiledSystem
+from mdl.sim.compile.compiled_system import CompiledSystem
 
 REPO = Path(__file__).resolve().parents[1]
 # mdl's own read-only resources: the grammar.
@@ -157,7 +157,7 @@ def warm_up():
 def test_a_file_reads_only_itself_and_its_includes(path, monkeypatch):
     # Files are read before any step is taken; 5000 steps keep the stiff cases (200000
     # numpy steps: a minute) short.
-    monkeypatch.setattr(mdl.sim.simulator, "MAX_STEPS", 5000)
+    monkeypatch.setattr(mdl.sim.run_mode, "MAX_STEPS", 5000)
     events = audited(handle, path)
     assert violations(events, includes_of(path)) == []
     opened = {Path(a[0]).resolve() for e, a in events if e == "open" and not isinstance(a[0], int)}

@@ -1,4 +1,4 @@
-"""Tests of mdl/sim/simulator.py and the compiled core: one mode from a batch of states.
+"""Tests of mdl/sim/run_mode.py and the compiled core: one mode from a batch of states.
 
 Accuracy is checked against truth computed independently of the simulator: closed forms
 worked out by hand, ``scipy.linalg.expm``, complete elliptic integrals, ``scipy.integrate``
@@ -6,7 +6,7 @@ worked out by hand, ``scipy.linalg.expm``, complete elliptic integrals, ``scipy.
 tolerance for nonlinear flows).  Semantics (design §3) get one test each: no-ops at entry,
 the right-limit rule on the interrupt surface, crossings inside one integrator step,
 chi-infinity causes, edge semantics and discrete stepping.  Continuous modes run on the
-compiled core (mdl/sim/driver.py), the one implementation of these rules; discrete ones on
+compiled core (mdl/sim/core/integrator.py), the one implementation of these rules; discrete ones on
 the numpy closures.
 """
 
@@ -24,12 +24,12 @@ import scipy.optimize
 import scipy.special
 
 import mdl
-from mdl.sim import _tableau, flows
-from mdl.sim.affine import AffineFlow
-from mdl.sim.interpreter import simulate
+from mdl.sim.core import dop853, within_step
+from mdl.sim.compile.affine_flow import AffineFlow
+from mdl.sim.run_program import simulate
 from mdl.model.ir import ModeModel
-from mdl.sim.simulator import CAUSES, NOOP, Outcome, run_mode
-from mdl.sim.system import CompiledSystem
+from mdl.sim.run_mode import CAUSES, NOOP, Outcome, run_mode
+from mdl.sim.compile.compiled_system import CompiledSystem
 
 PROGRAMS = Path(__file__).resolve().parent.parent / "programs"
 
@@ -198,10 +198,10 @@ def test_dense_output_is_scipys_dop853_interpolant():
     cm = compiled_mode(build(text))
     md, w = cm.native, cm.layout.width
     y0, h = np.array([2.0, 0.3, 0.0]), 0.4
-    K, Fd = np.zeros((_tableau.RK_STAGES_EXT, w)), np.zeros((_tableau.RK_DENSE, w))
+    K, Fd = np.zeros((dop853.RK_STAGES_EXT, w)), np.zeros((dop853.RK_DENSE, w))
     y1, tmp, out = np.zeros(w), np.zeros(w), np.zeros(w)
-    _tableau.rk_stages(md, y0, h, K, w, y1, tmp, False)
-    _tableau.dense_build(md, y0, y1, h, K, w, Fd, tmp)
+    dop853.rk_stages(md, y0, h, K, w, y1, tmp, False)
+    dop853.dense_build(md, y0, y1, h, K, w, Fd, tmp)
     ref = scipy.integrate.DOP853(lambda t, y: [y[1], -math.sin(y[0]), 1.0], 0.0, y0, 10.0, rtol=1e-3, atol=1e-3,
                                  first_step=h)
     ref.step()
@@ -209,7 +209,7 @@ def test_dense_output_is_scipys_dop853_interpolant():
     close(y1, ref.y, 1e-15)
     dense = ref.dense_output()
     for s in np.linspace(0.0, h, 9):
-        flows.dense_eval(y0, s, h, Fd, w, 2, out)
+        within_step.dense_eval(y0, s, h, Fd, w, 2, out)
         close(out, dense(s), 1e-14)
 
 

@@ -24,7 +24,7 @@ from mdl.ui import report
 from mdl.ui.cli import main
 from mdl.learn.dp import solve
 from mdl.learn.explorer import Explorer, explore
-from mdl.sim.interpreter import simulate
+from mdl.sim.run_program import simulate
 from mdl.learn.learner import learn
 from mdl.base.stopping import Budget, Stopped, catch_sigint
 

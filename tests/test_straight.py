@@ -1,6 +1,7 @@
-"""mdl/sim/straight.py: modes at constant velocity through walls, in closed form, against the
-compiled core (which cuts its steps where the running cost jumps), and the continuous maze
-of the paper's Fig. 5 that they make cheap to learn."""
+"""mdl/sim/run_straight.py (planned by mdl/sim/compile/straight_plan.py): modes at constant
+velocity through walls, in closed form, against the compiled core (which cuts its steps
+where the running cost jumps), and the continuous maze of the paper's Fig. 5 that they make
+cheap to learn."""
 
 from __future__ import annotations
 
@@ -10,8 +11,8 @@ import numpy as np
 import pytest
 
 import mdl
-from mdl.sim import simulator, straight
-from mdl.sim.constants import DIVERGED, INTERRUPT, TIME_LIMIT
+from mdl.sim import run_mode, run_straight
+from mdl.sim.core.constants import DIVERGED, INTERRUPT, TIME_LIMIT
 
 ROOT = Path(__file__).resolve().parent.parent
 MAZE = ROOT / "programs" / "continuous_maze.mdl"
@@ -46,9 +47,9 @@ def outcomes(problem, X):
     model = problem.model
     for cm in problem.system.modes:
         assert cm.straight is not None, cm.mode.key
-        fast = straight.run(cm.straight, X, model.simulate.time_limit, model.simulate.divergence)
+        fast = run_straight.run(cm.straight, X, model.simulate.time_limit, model.simulate.divergence)
         with np.errstate(all="ignore"):
-            core = simulator._run_continuous(cm, X, model.simulate)
+            core = run_mode._run_continuous(cm, X, model.simulate)
         yield cm, fast, core
 
 
@@ -72,7 +73,7 @@ def test_closed_form_agrees_with_the_compiled_core(source, rows):
 def test_costs_by_hand():
     problem = mdl.load(WORLD, file="<world>")
     cm = next(c for c in problem.system.modes if c.mode.key == "(w, wait)")
-    out = straight.run(cm.straight, np.array([[0.0, 0.0, 0.0], [3.0, 0.75, 0.0]]), 100.0, 1e40)
+    out = run_straight.run(cm.straight, np.array([[0.0, 0.0, 0.0], [3.0, 0.75, 0.0]]), 100.0, 1e40)
     # From the origin west at speed 2 for 2.5: 5 units, 1 of them (x in [-3, -2]) in a box.
     assert out["cost"][0] == pytest.approx(2.5 + 19 * 0.5, abs=1e-12)
     # From (3, 0.75): inside the second box from x = 3 down to 1.5 (0.75 s), then the first
@@ -85,7 +86,7 @@ def test_a_mode_that_never_moves_ends_at_the_time_limit():
     text = MAZE.read_text(encoding="utf-8").replace("(still, wait)", "(still, go[1])")
     problem = mdl.load(text, file=str(MAZE))
     cm = next(c for c in problem.system.modes if c.mode.key == "(still, go[1])")
-    out = straight.run(cm.straight, np.array([[0.5, 0.5]]), 100.0, 1e40)
+    out = run_straight.run(cm.straight, np.array([[0.5, 0.5]]), 100.0, 1e40)
     assert out["cause"][0] == TIME_LIMIT and out["tau"][0] == 100 and np.isinf(out["cost"][0])
 
 
@@ -125,9 +126,9 @@ def test_a_row_that_ends_in_chi_infinity_ends_as_the_compiled_core_ends_it(limit
     X = np.random.default_rng(5).uniform(-2.5, 2.5, size=(40, 3))
     ended = 0
     for cm in problem.system.modes:
-        got = simulator.run_mode(cm, X, sim)
+        got = run_mode.run_mode(cm, X, sim)
         with np.errstate(all="ignore"):
-            core = simulator._run_continuous(cm, X, sim)
+            core = run_mode._run_continuous(cm, X, sim)
         assert np.array_equal(got.cause, core["cause"]), cm.mode.key
         gone = got.cause != INTERRUPT
         ended += int((got.cause == cause).sum())

@@ -1,8 +1,8 @@
 """The two forms of a model's expressions agree, operation by operation.
 
 A model's expressions are compiled twice, for genuinely different work: to machine code
-from tapes (mdl/sim/tape.py), which the compiled core runs, and to batched numpy closures
-(mdl/sim/compiler.py), which evaluate costs at sampled states, step discrete systems and
+from tapes (mdl/sim/compile/tape.py), which the compiled core runs, and to batched numpy closures
+(mdl/sim/compile/closures.py), which evaluate costs at sampled states, step discrete systems and
 give the complex-step derivatives of the sensitivity analysis.  Here generated
 expressions, covering every operation of the language's table (``ops.OPS``, every
 function of ``ops.FUNCTIONS``), are compiled both ways into a mode, and at random states
@@ -24,8 +24,8 @@ import mdl
 from mdl.base.errors import MdlError
 from mdl.model import ops
 from mdl.model.ir import Apply
-from mdl.sim.simulator import evaluate
-from mdl.sim.system import CompiledSystem
+from mdl.sim.run_mode import evaluate
+from mdl.sim.compile.compiled_system import CompiledSystem
 
 PRELUDE = """
 grid maze = ["..#.", "#...", "..#.", "...."]
@@ -247,7 +247,7 @@ def test_equality_of_conditions_is_transversal_not_grazing():
     text = ("system continuous {\n  state x = [0, 2]\n  input u[2]\n  flow x' = u\n}\n"
             "law k: u = [1, 0]\ninterrupt same: (x[1] > 1) == (x[2] > 1)\nmodes (k, same)\n")
     model = mdl.check(text, file="same.mdl")
-    from mdl.sim.simulator import run_mode
+    from mdl.sim.run_mode import run_mode
 
     cm = CompiledSystem(model).modes[0]
     out = run_mode(cm, np.array([[0.0, 2.0]]), model.simulate)
@@ -260,7 +260,7 @@ def test_equality_of_conditions_is_transversal_not_grazing():
 def test_the_operation_tables_name_the_same_operations():
     # One row per operation in optable, one numpy implementation, one compiled form.
     from mdl.model import optable
-    from mdl.sim.tape import Emitter
+    from mdl.sim.compile.tape import Emitter
 
     assert set(optable.OPERATIONS) == set(ops.OPS)
     assert set(optable.FUNCTIONS) == set(ops.FUNCTIONS) | {"inside", "clearance"}

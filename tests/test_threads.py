@@ -1,4 +1,4 @@
-"""The rows of a batch on several threads (mdl/sim/threads.py): every row once, the same
+"""The rows of a batch on several threads (mdl/sim/core/threads.py): every row once, the same
 bits however many threads, errors and stops given to the caller, the pool usable after."""
 
 from __future__ import annotations
@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 import mdl
-from mdl.sim import threads
-from mdl.sim.simulator import run_mode
-from mdl.sim.system import CompiledSystem
+from mdl.sim.core import threads
+from mdl.sim.run_mode import run_mode
+from mdl.sim.compile.compiled_system import CompiledSystem
 
 PROGRAMS = Path(__file__).resolve().parent.parent / "programs"
 

@@ -1,6 +1,6 @@
 """Derivatives of a mode for the analysis of Appendix A: flow Jacobians, gradients, kinks.
 
-By the complex step on the numpy closures of the mode (mdl/sim/compiler.py): exact first
+By the complex step on the numpy closures of the mode (mdl/sim/compile/closures.py): exact first
 derivatives without cancellation; the variational equation is integrated by solve_ivp at
 tight tolerance (an analysis, not the hot path).  Also the static checks of a guard and a
 closed loop that would make the first-order analysis meaningless.
@@ -17,7 +17,7 @@ import scipy.linalg
 from ..base.errors import MdlRuntimeError
 from ..model.ir import Apply, ClockRef, InputRef, Model, ModeModel, StateRef, walk
 from ..model.optable import row
-from ..sim.system import CompiledMode
+from ..sim.compile.compiled_system import CompiledMode
 
 H_CS = 1e-30  # complex step: exact first derivatives, no cancellation
 VAR_RTOL, VAR_ATOL = 1e-12, 1e-13  # the variational equation: an analysis, not the hot path

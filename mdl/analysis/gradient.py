@@ -32,9 +32,9 @@ import scipy.optimize
 from ..base.errors import MdlRuntimeError
 from ..model.ir import InputRef, Model, ModeModel, StateRef
 from ..model.typecheck import uses
-from ..sim.compiler import affine_degree, compile_margin
-from ..sim.interpreter import Trace, simulate
-from ..sim.system import CompiledMode, CompiledSystem
+from ..sim.compile.closures import affine_degree, compile_margin
+from ..sim.run_program import Trace, simulate
+from ..sim.compile.compiled_system import CompiledMode, CompiledSystem
 from .derivatives import H_CS, VAR_ATOL, VAR_RTOL, evolving, gradient, static_checks
 from .thresholds import Threshold, substitute, with_values
 

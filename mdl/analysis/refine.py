@@ -30,8 +30,8 @@ import scipy.optimize
 from ..base.errors import MdlRuntimeError, UsageError
 from ..base.numbers import dumps, plain
 from ..model.ir import Model, ModeModel, ProgramModel
-from ..sim.interpreter import Trace
-from ..sim.system import CompiledSystem
+from ..sim.run_program import Trace
+from ..sim.compile.compiled_system import CompiledSystem
 from .arguments import mode_string
 from .gradient import Evaluation, Objective
 from .thresholds import Threshold, find

@@ -14,7 +14,7 @@ from ..lang.printer import format_module
 from ..learn.emit import include_path, mode_ref
 from ..model.checker import check
 from ..model.ir import Model
-from ..sim.interpreter import simulate
+from ..sim.run_program import simulate
 from .thresholds import condition_text, declarations
 
 

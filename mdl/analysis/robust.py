@@ -21,7 +21,7 @@ import numpy as np
 
 from ..base.numbers import dumps, plain
 from ..model.ir import Model, ModeModel, ProgramModel
-from ..sim.system import CompiledSystem
+from ..sim.compile.compiled_system import CompiledSystem
 from .arguments import check_radius, with_x0
 from .optimality import Optimality, check_optimality
 from .perturb import MonteCarlo, perturb

@@ -39,8 +39,8 @@ import numpy as np
 
 from ..base.errors import MdlRuntimeError
 from ..model.ir import Model, ModeModel, ProgramModel
-from ..sim.interpreter import Trace, simulate
-from ..sim.system import CompiledMode, CompiledSystem
+from ..sim.run_program import Trace, simulate
+from ..sim.compile.compiled_system import CompiledMode, CompiledSystem
 from .arguments import mode_string
 from .derivatives import (coord_names, evolving, flip_radius, flow_jacobian, gradient, kink, kink_uses,
                           seen_columns, static_checks)

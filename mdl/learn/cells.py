@@ -23,7 +23,7 @@ import numpy as np
 
 from ..base import compiled
 from ..base.compiled import cache_folder, drop_stale, njit, prefetch
-from ..sim.threads import run_chunks
+from ..sim.core.threads import run_chunks
 
 EMPTY = -1
 OUTSIDE = np.iinfo(np.int64).min  # the cell component of inf and nan (numpy's cast of them on x86)

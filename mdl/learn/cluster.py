@@ -54,8 +54,8 @@ class ClusterFault(StateLimit):
 
 def compiled(digest: str, model):
     """This worker's compiled form of the model with that digest, built on its first task."""
-    from ..sim import threads
-    from ..sim.system import CompiledSystem
+    from ..sim.core import threads
+    from ..sim.compile.compiled_system import CompiledSystem
 
     system = _COMPILED.get(digest)
     if system is None:

@@ -14,9 +14,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..model.ir import Model, SimSettings
-from ..sim import threads
-from ..sim.simulator import run_mode
-from ..sim.system import CompiledSystem
+from ..sim.core import threads
+from ..sim.run_mode import run_mode
+from ..sim.compile.compiled_system import CompiledSystem
 
 
 @dataclass(frozen=True)

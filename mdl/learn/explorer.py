@@ -20,12 +20,12 @@ import numpy as np
 from ..base.compiled import njit
 from ..base.errors import MdlError, MdlRuntimeError
 from ..model.ir import Model
-from ..sim.simulator import CAUSES, NOOP
+from ..sim.run_mode import CAUSES, NOOP
 from ..base.stopping import Budget
 from .table import CHI, UNKNOWN, StateIndex, TransitionTable, grown
 from .expand import Expansion, Processes, expand_chunk
 from .table_limits import MemoryLimit, NodeLimit, StateLimit
-from ..sim.system import CompiledSystem
+from ..sim.compile.compiled_system import CompiledSystem
 
 log = logging.getLogger("mdl")
 CHUNK = 1 << 16  # (state, mode) pairs per batched call of exact affine modes

@@ -29,7 +29,7 @@ import numpy as np
 
 from ..base.errors import MdlError
 from ..base.numbers import short, vec
-from ..sim.simulator import CAUSES, NOOP
+from ..sim.run_mode import CAUSES, NOOP
 from .explorer import CHI
 
 CHI_NODE = "chi"

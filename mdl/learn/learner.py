@@ -18,8 +18,8 @@ from ..base.numbers import dumps, plain
 from ..base.stopping import Budget, Stopped
 from ..model.ir import Model, ModeModel
 from ..model.optable import bound_pruning_valid
-from ..sim.interpreter import Trace, simulate
-from ..sim.system import CompiledSystem
+from ..sim.run_program import Trace, simulate
+from ..sim.compile.compiled_system import CompiledSystem
 from . import emit
 from .dp import solve
 from .explorer import Explorer, Layers, StateLimit, Stats, TransitionTable, explore, partial_layers

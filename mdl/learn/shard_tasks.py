@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..sim.simulator import NOOP
+from ..sim.run_mode import NOOP
 from .cells import CellTable, cells, owners
 from .cluster import compiled
 from .dp import node_values, q_values

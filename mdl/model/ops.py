@@ -62,7 +62,7 @@ def neg(a):
 
 def _real(a):
     # Comparisons and branch choices look at the real part, so the complex-step
-    # derivative (mdl/sim/compiler.py) flows through conditionals unchanged.
+    # derivative (mdl/sim/compile/closures.py) flows through conditionals unchanged.
     return a.real if np.iscomplexobj(a) else a
 
 
@@ -246,7 +246,7 @@ def signed_distance(polygons, p):
     """Signed distance to the union of polygons: negative inside any of them.
 
     All edges of all polygons are handled at once as (B, E) arrays.  For a complex ``p``
-    (the complex step of mdl/sim/compiler.py ``jvp``) the imaginary part carries the exact
+    (the complex step of mdl/sim/compile/closures.py ``jvp``) the imaginary part carries the exact
     directional derivative, the gradient of the distance to the nearest boundary point.
     """
     x1, y1, x2, y2, dx, dy, seg, dy_safe, starts, owner = _edges(polygons)
@@ -289,7 +289,7 @@ def apply(op: str, values: list, data=None):
 # Every operation of the expression language (``Apply.op``), with the static operand
 # ``data`` of its node: the comparison, the positions of an index, the function of a
 # call (one of FUNCTIONS), the cells of a grid, the polygons of an obstacle.  The
-# compiled form of each is in mdl/sim/tape.py, and tests/test_tape.py checks the two
+# compiled form of each is in mdl/sim/compile/tape.py, and tests/test_tape.py checks the two
 # agree for every entry of this table.
 OPS = {
     "add": lambda v, d: add(v[0], v[1]),

@@ -16,7 +16,7 @@ sign, smoothness.  One row per operation, read by every analysis of expressions.
   an equality), for the robustness analysis of Appendix A.
 
 The numpy implementation of each is ``mdl.model.ops.OPS`` / ``FUNCTIONS`` and the compiled
-one ``mdl.sim.tape``; tests/test_tape.py checks that all three tables name the same set.
+one ``mdl.sim.compile.tape``; tests/test_tape.py checks that all three tables name the same set.
 """
 
 from __future__ import annotations

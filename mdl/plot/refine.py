@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 
 from ..model.ir import Model
-from ..sim.interpreter import Trace
-from ..sim.system import CompiledSystem
+from ..sim.run_program import Trace
+from ..sim.compile.compiled_system import CompiledSystem
 from .trace import PLOT_RANGE, finish, plot_trace, trace_paths
 
 

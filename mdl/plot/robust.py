@@ -15,7 +15,7 @@ import numpy as np
 
 from ..base.numbers import short
 from ..model.ir import Model
-from ..sim.system import CompiledSystem
+from ..sim.compile.compiled_system import CompiledSystem
 from .style import FAILED, MARK, PALETTE, distinct, equal_box, place_labels
 from .trace import component_names, finish, same_quantity, trace_paths
 

@@ -8,9 +8,9 @@ import numpy as np
 
 from ..model.ir import ClockRef, Model
 from ..model.typecheck import uses
-from ..sim.compiler import compile_margin
-from ..sim.interpreter import Trace
-from ..sim.system import CompiledSystem
+from ..sim.compile.closures import compile_margin
+from ..sim.run_program import Trace
+from ..sim.compile.compiled_system import CompiledSystem
 from .style import GOAL, MARK, distinct, point_text
 
 

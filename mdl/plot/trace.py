@@ -16,9 +16,9 @@ import numpy as np
 
 from ..base.files import write_atomic
 from ..model.ir import Model
-from ..sim.interpreter import Trace
-from ..sim.simulator import sample_segment
-from ..sim.system import CompiledSystem
+from ..sim.run_program import Trace
+from ..sim.run_mode import sample_segment
+from ..sim.compile.compiled_system import CompiledSystem
 from .sets import cost_target, goal_patch, surface_colours, surfaces
 from .style import (
     FAILED,

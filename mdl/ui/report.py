@@ -17,7 +17,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from ..base.numbers import short, vec
-from ..sim.interpreter import Trace
+from ..sim.run_program import Trace
 
 if TYPE_CHECKING:
     from ..analysis.robust import RobustReport

@@ -17,7 +17,7 @@ from numba import types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
-from ..base.compiled import njit
+from ...base.compiled import njit
 
 FIELD, LEVEL, BREAKS, FIELD_LEVEL = 0, 1, 2, 3
 CONSTANTS = 4  # md[CONSTANTS + i]: the constants of function i

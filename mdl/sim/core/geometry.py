@@ -13,8 +13,8 @@ import numba
 import numpy as np
 from numba import types
 
-from ..base.compiled import cfunc
-from ._calls import jit
+from ...base.compiled import cfunc
+from .model_calls import jit
 
 
 @jit

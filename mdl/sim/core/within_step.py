@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from ._calls import inline, jit
+from .model_calls import inline, jit
 from .constants import TAYLOR_TERMS
 
 

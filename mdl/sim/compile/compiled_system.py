@@ -17,11 +17,11 @@ from functools import cached_property
 
 import numpy as np
 
-from ..model.ir import BOOL, NUM, Apply, ClockRef, Const, InputRef, Model, ModeModel, walk
-from ..model.typecheck import uses
+from ...model.ir import BOOL, NUM, Apply, ClockRef, Const, InputRef, Model, ModeModel, walk
+from ...model.typecheck import uses
 from . import native
-from .affine import AffineFlow
-from .compiler import Fn, affine_degree, compile_expr, compile_margin
+from .affine_flow import AffineFlow
+from .closures import Fn, affine_degree, compile_expr, compile_margin
 from .tape import Code, breaks_code, field_code, field_level_code, level_code
 
 
@@ -117,7 +117,7 @@ class CompiledMode:
     def straight(self):
         """The plan of mdl/sim/straight.py when the mode moves at constant velocity through
         walls and stops by a clock (the continuous maze), else None."""
-        from .straight import plan
+        from .straight_plan import plan
 
         return plan(self)
 

@@ -17,11 +17,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..base import compiled
-from ..base.compiled import cache_folder, dispatchers, is_cached, repair_all
+from ...base import compiled
+from ...base.compiled import cache_folder, dispatchers, is_cached, repair_all
 from .constants import SERIAL_ROWS
 from .threads import run_chunks
-from . import driver  # mdl/__init__.py chose the cache folder (MDL_CACHE_DIR)
+from . import integrator  # mdl/__init__.py chose the cache folder (MDL_CACHE_DIR)
 
 log = logging.getLogger("mdl")
 _checked: set[str] = set()
@@ -30,8 +30,8 @@ _checked: set[str] = set()
 # The files of the core's code.  numba keeps a function's machine code valid while the
 # file of that function is unchanged, and an entry point compiles in everything it calls
 # from the other files: an edit of breaks.py alone would leave the cached driver as it was.
-SOURCES = ("driver.py", "breaks.py", "events.py", "flows.py", "geometry.py", "constants.py", "_calls.py",
-           "_tableau.py")
+SOURCES = ("integrator.py", "breaks.py", "events.py", "within_step.py", "geometry.py", "constants.py",
+           "model_calls.py", "dop853.py")
 STAMP = "mdl-core.sha256"
 
 
@@ -42,7 +42,7 @@ def drop_stale() -> bool:
     if _stamped:
         return False
     _stamped = True
-    folder = cache_folder(driver.run_serial)
+    folder = cache_folder(integrator.run_serial)
     if folder is None:
         return False
     ours = {f"{__package__}.{name[:-3]}" for name in SOURCES}
@@ -58,7 +58,7 @@ def _ensure(name: str) -> None:
     if name in _checked:
         return
     _checked.add(name)
-    disp = getattr(driver, name)
+    disp = getattr(integrator, name)
     if disp.signatures:
         return
     drop_stale()
@@ -81,7 +81,7 @@ def _done(name: str) -> None:
 
 
 def run_batch(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop) -> None:
-    """driver.run_serial over the rows of Y0, in chunks on the threads of this process
+    """integrator.run_serial over the rows of Y0, in chunks on the threads of this process
     (threads.py); a small batch on this thread alone. The same bits however it is cut:
     rows are independent."""
     if Y0.shape[0] < SERIAL_ROWS:
@@ -90,23 +90,23 @@ def run_batch(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop) -> None:
     _ensure("run_serial")
     rec = np.empty((0, Y0.shape[1]))
     # Row slices of C-contiguous arrays are C-contiguous: the one compiled signature.
-    run_chunks(lambda a, b: driver.run_serial(md, ints, reals, E, MT, eig, Y0[a:b], out_x[a:b], out_res[a:b], stop,
+    run_chunks(lambda a, b: integrator.run_serial(md, ints, reals, E, MT, eig, Y0[a:b], out_x[a:b], out_res[a:b], stop,
                                               rec, 0), Y0.shape[0])
     _done("run_serial")
 
 
 def run_recorded(*args) -> int:
-    """driver.run_serial (recording when given room for the states), compiled on first use."""
+    """integrator.run_serial (recording when given room for the states), compiled on first use."""
     _ensure("run_serial")
-    count = driver.run_serial(*args)
+    count = integrator.run_serial(*args)
     _done("run_serial")
     return int(count)
 
 
 def evaluate(*args) -> None:
-    """driver.evaluate, compiled on first use."""
+    """integrator.evaluate, compiled on first use."""
     _ensure("evaluate")
-    driver.evaluate(*args)
+    integrator.evaluate(*args)
     _done("evaluate")
 
 

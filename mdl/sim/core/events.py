@@ -13,10 +13,10 @@ import math
 
 import numpy as np
 
-from ._calls import field_level, inline, jit, level
-from ._tableau import RK_STAGES, rk_stages
+from .model_calls import field_level, inline, jit, level
+from .dop853 import RK_STAGES, rk_stages
 from .constants import LOCATE_ITERATIONS, PEAK_ITERATIONS, POLISH_TAYLOR, SURFACE_TOL
-from .flows import seg_at
+from .within_step import seg_at
 
 
 @inline

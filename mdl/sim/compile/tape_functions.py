@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from ..model.ops import NORM_TINY
+from ...model.ops import NORM_TINY
 from .tape_base import Pair, Unsupported
 
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..model.ir import Apply, ClockRef, Const, InputRef, Ir, StateRef
+from ...model.ir import Apply, ClockRef, Const, InputRef, Ir, StateRef
 from .tape_base import Code, Pair, Tape, Unsupported
 from .tape_functions import Functions
 from .tape_margins import Margins

@@ -17,9 +17,9 @@ import numpy as np
 from ..base.errors import MdlRuntimeError
 from ..base.numbers import dumps, plain
 from ..model.ir import Model, ModeModel, ProgramModel, SimSettings
-from .simulator import CAUSES, INTERRUPT, MAX_STEPS, NOOP, run_mode
+from .run_mode import CAUSES, INTERRUPT, MAX_STEPS, NOOP, run_mode
 from ..base.stopping import Budget
-from .system import CompiledSystem
+from .compile.compiled_system import CompiledSystem
 
 
 @dataclass(frozen=True)

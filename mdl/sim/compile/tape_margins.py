@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from ..model.ir import Apply, Const, Ir
+from ...model.ir import Apply, Const, Ir
 from .tape_base import Pair
 
 

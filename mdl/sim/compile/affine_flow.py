@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg
 
-from .constants import AFFINE_NORM_STEP
+from ..core.constants import AFFINE_NORM_STEP
 
 
 class AffineFlow:

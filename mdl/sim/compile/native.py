@@ -156,7 +156,7 @@ class Helpers(dict):
     second of every command's start, and most problems have no walls or grids."""
 
     def __missing__(self, name: str) -> int:
-        from .geometry import helper_addresses
+        from ..core.geometry import helper_addresses
 
         self.update(helper_addresses())
         return self[name]

@@ -8,10 +8,10 @@ conditions are looked at inside it; where one changed, the step is cut there.
 
 from __future__ import annotations
 
-from ._calls import breaks, jit
-from ._tableau import RK_STAGES, dense_build
+from .model_calls import breaks, jit
+from .dop853 import RK_STAGES, dense_build
 from .constants import BREAK_SAMPLES, BREAK_TOL, LOCATE_ITERATIONS
-from .flows import dense_eval
+from .within_step import dense_eval
 
 
 @jit

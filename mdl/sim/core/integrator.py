@@ -22,15 +22,15 @@ import math
 
 import numpy as np
 
-from ._calls import borrowed, breaks, field, inline, jit, level
-from ._tableau import RK_DENSE, RK_STAGES, RK_STAGES_EXT, dense_build, rk_error, rk_stages
+from .model_calls import borrowed, breaks, field, inline, jit, level
+from .dop853 import RK_DENSE, RK_STAGES, RK_STAGES_EXT, dense_build, rk_error, rk_stages
 from .breaks import cut_at_breaks, set_lock
 from .constants import (BREAK_TOL, DEADLINE, DIVERGED, H_FLOOR, I_AFFINE, I_COST, I_EDGE, I_N, I_NLOCK, I_W,
                         INTERRUPT, MAX_FACTOR, MAX_STALLS, MAX_STEPS, MAX_TRIES, MIN_FACTOR, NAN, NOOP, R_ATOL,
                         R_DIVERGENCE, R_EVENT_TOL, R_H_AFFINE, R_MAX_STEP, R_RTOL, R_T, SAFETY, SINGULAR, STEP_LIMIT,
                         STIFF, STIFF_HLAMB, STIFF_MIN_STEPS, STIFF_RUN, TIME_LIMIT, TIME_LIMIT_SLACK)
 from .events import entry_inside, hermite_peak, level_at, locate, peak_search, polish
-from .flows import affine_advance, affine_step, eigen_pack, seg_at
+from .within_step import affine_advance, affine_step, eigen_pack, seg_at
 
 
 @jit

@@ -13,9 +13,9 @@ from typing import Callable
 
 import numpy as np
 
-from ..model import ops
-from ..model.ir import Apply, ClockRef, Const, InputRef, Ir, StateRef
-from ..model.optable import row
+from ...model import ops
+from ...model.ir import Apply, ClockRef, Const, InputRef, Ir, StateRef
+from ...model.optable import row
 
 Fn = Callable[..., np.ndarray]
 _ELEMENTWISE_BINARY = {"add": np.add, "sub": np.subtract, "div": np.divide, "pow": np.power, "scale": np.multiply}

@@ -19,11 +19,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..model.ir import SimSettings
-from . import core, straight
-from .constants import (DEADLINE, DIVERGED, I_AFFINE, I_COST, I_EDGE, I_N, I_NLOCK, I_W, INTERRUPT, MAX_STEPS, NAN,
+from . import run_straight
+from .core import batches
+from .core.constants import (DEADLINE, DIVERGED, I_AFFINE, I_COST, I_EDGE, I_N, I_NLOCK, I_W, INTERRUPT, MAX_STEPS, NAN,
                      NOOP, R_ATOL, R_DIVERGENCE, R_EVENT_TOL, R_H_AFFINE, R_MAX_STEP, R_RTOL, R_T, SINGULAR,
                      STEP_LIMIT, STIFF, TIME_LIMIT)
-from .system import CompiledMode
+from .compile.compiled_system import CompiledMode
 
 # The causes by their driver codes.
 CAUSES = ("interrupt", "noop", "time_limit", "diverged", "nan", "step_limit", "singular", "stiff", "deadline")
@@ -82,7 +83,7 @@ def run_mode(cm: CompiledMode, X0: np.ndarray, sim: SimSettings, budget=None) ->
         raise ValueError("X0 must have shape (B, n)")
     with np.errstate(all="ignore"):
         if cm.system.model.system.continuous and cm.straight is not None:
-            out = straight.run(cm.straight, X0, sim.time_limit, sim.divergence)
+            out = run_straight.run(cm.straight, X0, sim.time_limit, sim.divergence)
             rest = out["cause"] != INTERRUPT
             if rest.any():
                 # The closed form ends the rows its interrupt ends; how a row ends in
@@ -137,7 +138,7 @@ def _run_continuous(cm: CompiledMode, X0: np.ndarray, sim: SimSettings, budget=N
     res = np.zeros((B, 4))
     res[:, 3] = np.nan
     with _watch(budget) as stop:
-        core.run_batch(*args, _augmented(cm, X0), out_x, res, stop)
+        batches.run_batch(*args, _augmented(cm, X0), out_x, res, stop)
     return {"x": out_x, "tau": res[:, 0], "cost": res[:, 1], "cause": res[:, 2].astype(np.int8), "rate": res[:, 3]}
 
 
@@ -251,7 +252,7 @@ def evaluate(cm: CompiledMode, Y: np.ndarray) -> tuple[np.ndarray, np.ndarray, n
     F, L = np.empty((B, w)), np.empty((B, 3))
     bits = np.empty((B, max(1, len(cm.layout.lock_cols))))
     with np.errstate(all="ignore"):
-        core.evaluate(cm.native, Y, F, L, bits)
+        batches.evaluate(cm.native, Y, F, L, bits)
     return F, L[:, 0], L[:, 1], L[:, 2] != 0.0, bits[:, : len(cm.layout.lock_cols)]
 
 
@@ -283,7 +284,7 @@ def sample_segment(cm: CompiledMode, x: np.ndarray, tau: float, sim: SimSettings
         while True:
             rec = np.empty((size, cm.layout.width))
             out_x, res = np.empty((1, n)), np.zeros((1, 4))
-            count = core.run_recorded(*args, Y0, out_x, res, np.zeros(1, dtype=np.int64), rec, per_step)
+            count = batches.run_recorded(*args, Y0, out_x, res, np.zeros(1, dtype=np.int64), rec, per_step)
             if count <= size:
                 # Column n is the mode's own clock: the time since it began.
                 return np.column_stack([rec[:count, n], rec[:count, :n]]) if times else rec[:count, :n].copy()
