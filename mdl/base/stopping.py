@@ -6,7 +6,7 @@ time is up or the user pressed Ctrl-C it raises ``Stopped``, which the learner t
 a result marked incomplete with the best program found so far.  The explorer's chunks
 have fixed sizes (so that runs stay reproducible), small enough to end within a second;
 inside one mode, ``mdl run`` is stopped by the compiled core itself, which a watcher
-thread tells when the budget runs out (simulator._watch).
+thread tells when the budget runs out (run_mode._watch).
 """
 
 from __future__ import annotations

@@ -244,7 +244,7 @@ class CellTable:
         rows) is what the table and ``xs`` must have room for.
 
         In two passes: the rows' cells and the ids of those already known (``_look``, on
-        the threads of this process, sim/threads.py), then the rest in order
+        the threads of this process, sim/core/threads.py), then the rest in order
         (``_add``). A cell known before the batch keeps its id and the new ones are
         numbered in order of first appearance: the ids of one pass in order."""
         B, n = X.shape

@@ -204,7 +204,7 @@ class Explorer:
         of worker processes for large frontiers (``learn.workers``), or None (here).
 
         Processes are started by ``spawn``: a process that has run the compiled core has
-        threads (sim/threads.py, numba's and LLVM's state), and forking a process with
+        threads (sim/core/threads.py, numba's and LLVM's state), and forking a process with
         threads is not safe.  Each worker compiles the model again from its pickled
         checked form and runs the core on one thread.
         """

@@ -2,7 +2,7 @@
 
 This is the hot path of ``run``, ``learn`` and ``robust``: one call advances a whole
 batch of (state, mode) pairs.  Continuous modes run on the compiled core
-(mdl/sim/driver.py), the one implementation of the event semantics (docs/semantics.md): the
+(mdl/sim/core/integrator.py), the one implementation of the event semantics (docs/semantics.md): the
 interrupt is looked for from t = 0; one already true at entry ends the mode at once (a
 no-op) unless the state lies on the interrupt surface with the flow leaving the set (the
 right limit t -> 0+); the event is the first time the interrupt holds, found to
@@ -26,7 +26,7 @@ from .core.constants import (DEADLINE, DIVERGED, I_AFFINE, I_COST, I_EDGE, I_N, 
                      STEP_LIMIT, STIFF, TIME_LIMIT)
 from .compile.compiled_system import CompiledMode
 
-# The causes by their driver codes.
+# The causes by their codes in the compiled core (core/constants.py).
 CAUSES = ("interrupt", "noop", "time_limit", "diverged", "nan", "step_limit", "singular", "stiff", "deadline")
 assert [CAUSES.index(c) for c in CAUSES] == [INTERRUPT, NOOP, TIME_LIMIT, DIVERGED, NAN, STEP_LIMIT, SINGULAR,
                                              STIFF, DEADLINE]
@@ -105,7 +105,7 @@ def run_mode(cm: CompiledMode, X0: np.ndarray, sim: SimSettings, budget=None) ->
 
 
 def parameters(cm: CompiledMode, sim: SimSettings) -> tuple:
-    """What the driver takes besides the states: (md, ints, reals, E, MT, eig)."""
+    """What the compiled core takes besides the states: (md, ints, reals, E, MT, eig)."""
     lay = cm.layout
     affine = cm.affine is not None
     if affine:
@@ -143,7 +143,7 @@ def _run_continuous(cm: CompiledMode, X0: np.ndarray, sim: SimSettings, budget=N
 
 
 class _watch:
-    """The driver's stop flag, set from another thread when ``budget`` says stop."""
+    """The compiled core's stop flag, set from another thread when ``budget`` says stop."""
 
     def __init__(self, budget):
         self.budget = budget
@@ -260,7 +260,7 @@ def sample_segment(cm: CompiledMode, x: np.ndarray, tau: float, sim: SimSettings
                    times: bool = False) -> np.ndarray:
     """States along one mode from x, for plots: (K, n), x first.
 
-    A continuous mode is run again by the driver from x, recording its state at every
+    A continuous mode is run again by the compiled core from x, recording its state at every
     integrator step and ``per_step`` points inside it, up to where it ended (``tau`` is
     not needed: the run is the same run); a discrete mode is sampled at every step.
     ``times``: a first column of the time since the mode began (steps, when discrete).

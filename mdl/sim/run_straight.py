@@ -84,7 +84,7 @@ def run(p: Plan, X0: np.ndarray, time_limit: float, divergence: float) -> dict:
     B, n = X0.shape
     rate = 1.0 if p.coords is None else float(np.linalg.norm(p.v[list(p.coords)]))
     tau = p.threshold / rate if rate > 0 else math.inf
-    fired = tau < time_limit  # a tie with the limit is the core's to decide (simulator.run_mode)
+    fired = tau < time_limit  # a tie with the limit is the core's to decide (run_mode.run_mode)
     t_end = tau if fired else time_limit
     taus = np.full(B, t_end)
     X = X0 + t_end * p.v[None, :]

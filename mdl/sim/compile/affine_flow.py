@@ -1,6 +1,6 @@
-"""The exact flow of an affine mode, Y' = M [Y; 1], as data for the compiled driver.
+"""The exact flow of an affine mode, Y' = M [Y; 1], as data for the compiled core.
 
-The driver steps an affine mode with a fixed step h that keeps ||M|| h <= 1/2, by the
+The core steps an affine mode with a fixed step h that keeps ||M|| h <= 1/2, by the
 matrix E = e^{Mh}, and evaluates the flow inside a step by the eigen-decomposition of the
 state block (when it is well conditioned) or by the 18-term Taylor series of e^{Ms},
 0 <= s <= h, exact to rounding.  This module computes those matrices once per mode and
@@ -29,7 +29,7 @@ class AffineFlow:
     @staticmethod
     def _diagonalise(M: np.ndarray):
         """(lam, V^T, V^-T, x*) with x(s) = V e^{lam s} V^-1 (x - x*) + x*, when A is
-        invertible and well diagonalisable; None sends the driver to the Taylor series."""
+        invertible and well diagonalisable; None sends the core to the Taylor series."""
         n = M.shape[0] - 2
         A, b = M[:n, :n], M[:n, n + 1]
         if n == 0 or np.linalg.cond(A) > 1e10:
@@ -42,7 +42,7 @@ class AffineFlow:
         return lam, np.ascontiguousarray(V.T), np.ascontiguousarray(Vinv.T), xstar
 
     def driver_eigen(self) -> tuple:
-        """The eigen-decomposition as the driver takes it (empty arrays: none)."""
+        """The eigen-decomposition as the core takes it (empty arrays: none)."""
         if self.eigen is None:
             return (np.zeros(0, complex), np.zeros((0, 0), complex), np.zeros((0, 0), complex), np.zeros(0))
         lam, VT, VinvT, xstar = self.eigen

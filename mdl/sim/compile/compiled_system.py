@@ -3,9 +3,9 @@
 For each mode the simulator needs the augmented state ``Y = [x, t, clocks..., cost,
 locks...]`` and its vector field, the interrupt as a condition and as a level function
 (margin), and, when the closed loop is affine, the matrix of its flow.  Two forms of each
-are built here, once per model: machine code for the compiled driver (the tapes of
-mdl/sim/tape.py, compiled by mdl/sim/native.py), which runs every continuous mode, and the
-batched numpy closures of mdl/sim/compiler.py, which evaluate costs and goals at sampled
+are built here, once per model: machine code for the compiled core (the tapes of
+mdl/sim/compile/tape.py, compiled by mdl/sim/compile/native.py), which runs every continuous mode, and the
+batched numpy closures of mdl/sim/compile/closures.py, which evaluate costs and goals at sampled
 states, step discrete systems, and give the complex-step derivatives of the sensitivity
 analysis and the contours of plots.
 """
@@ -92,7 +92,7 @@ class CompiledMode:
 
     def codes(self) -> tuple[Code, Code, Code, Code]:
         """The tapes and constants of the mode's field, level function, breaks, and field
-        and level function together (the order of _calls)."""
+        and level function together (the order of core/model_calls.py)."""
         model = self.system.model
         sysm = model.system
         lay = self.layout
@@ -108,14 +108,14 @@ class CompiledMode:
 
     @property
     def native(self) -> tuple:
-        """``md`` of the driver: eight addresses, of the functions and of their constants (_calls)."""
+        """``md`` of the core: eight addresses, of the functions and of their constants (core/model_calls.py)."""
         if self._native is None:
             self.system.compile_native([self])
         return self._native
 
     @cached_property
     def straight(self):
-        """The plan of mdl/sim/straight.py when the mode moves at constant velocity through
+        """The plan of mdl/sim/compile/straight_plan.py when the mode moves at constant velocity through
         walls and stops by a clock (the continuous maze), else None."""
         from .straight_plan import plan
 
@@ -282,7 +282,7 @@ class CompiledSystem:
         for i, cm in enumerate(todo):
             k = len(codes) // len(todo)
             consts = [np.ascontiguousarray(c.consts, dtype=float) for c in codes[k * i:k * i + k]]
-            cm._consts = consts  # alive as long as the mode: the driver holds only their addresses
+            cm._consts = consts  # alive as long as the mode: the core holds only their addresses
             cm._native = tuple(int(addresses[index[k * i + j]]) for j in range(k)) + tuple(
                 int(c.ctypes.data) for c in consts)
 

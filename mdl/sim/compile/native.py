@@ -1,8 +1,8 @@
 """Tapes to machine code with LLVM: the only part of the simulation compiled per model.
 
 Each distinct tape (mdl/sim/tape.py) becomes one function with the C signature
-``void f(double *y, double *dy, double *c, double *out)``, which the compiled driver
-(mdl/sim/driver.py) calls through its address.  The functions of a model are lowered into
+``void f(double *y, double *dy, double *c, double *out)``, which the compiled core
+(mdl/sim/core/integrator.py) calls through its address.  The functions of a model are lowered into
 one LLVM module and compiled together by llvmlite's MCJIT: a few milliseconds for a
 shipped problem, against the 15-35 s numba needed to compile a whole generated driver per
 model.  Compiled code is shared by the text of its module while a model holds it, so a
@@ -12,7 +12,7 @@ compiled for its structure; nothing is written to disk.
 The lowering adds nothing to the arithmetic of the tape: no fast-math flags (no
 reassociation, no fused multiply-add), so a tape computes exactly what its instructions
 say, in IEEE double precision.  The signed distance to polygons and the grid lookup are
-helpers of the driver module (numba ``cfunc``), called by address.
+helpers of the core (core/geometry.py, numba ``cfunc``), called by address.
 """
 
 from __future__ import annotations
@@ -165,7 +165,7 @@ class Helpers(dict):
 def compile_tapes(tapes: list[tuple[tuple, ...]], helpers: dict[str, int]) -> Machine:
     """Machine code for each tape: a ``Machine`` with the function addresses, in order.
 
-    ``helpers`` maps 'sdist', 'sdist_rate' and 'grid' to the addresses of the driver's
+    ``helpers`` maps 'sdist', 'sdist_rate' and 'grid' to the addresses of the core's
     helper functions.  Machines are shared by the text of their module while they live.
     """
     module = ir.Module(name="mdl_model")

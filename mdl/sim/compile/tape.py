@@ -5,7 +5,7 @@ its numbers are a constant vector.  The Emitter walks a model expression and wri
 values and forward-mode derivatives onto a tape, the arithmetic of each operation fixed
 here once (tape_functions.py for calls, obstacles and grids; tape_margins.py for the level
 functions of conditions).  tests/test_tape.py checks it against the numpy closures of
-mdl/sim/compiler.py op by op.  Nothing of an MDL file's text reaches a tape: only numbers.
+mdl/sim/compile/closures.py op by op.  Nothing of an MDL file's text reaches a tape: only numbers.
 """
 
 from __future__ import annotations

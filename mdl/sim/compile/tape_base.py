@@ -30,7 +30,7 @@ Instructions (``r`` a register, ``k`` a slot of the constant vector ``c``)::
     ("outdy", i, r)                     dy[i] = r (the field of a field-and-level function)
 
 The arithmetic of each operation (the order of sums, the derivative formulas) is fixed
-here once; tests/test_tape.py checks it against the numpy closures of mdl/sim/compiler.py
+here once; tests/test_tape.py checks it against the numpy closures of mdl/sim/compile/closures.py
 op by op.  Nothing of an MDL file's text reaches a tape: only numbers, as data.
 """
 

@@ -12,7 +12,7 @@ class Margins:
     # -- level functions --------------------------------------------------------------------------
     def margin(self, ir: Ir) -> Pair:
         """(value, derivative) of the level function of a condition: positive where it
-        holds, negative where it fails; the same rules as compiler.compile_margin."""
+        holds, negative where it fails; the same rules as closures.compile_margin."""
         t = self.t
         if isinstance(ir, Const):
             return t.const(1.0 if bool(ir.value) else -1.0), self.zero

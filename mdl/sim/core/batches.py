@@ -1,8 +1,8 @@
 """The compiled simulation core as the rest of mdl calls it: compiled once, announced.
 
-The driver (mdl/sim/driver.py) is numba code that serves every model; numba compiles it
+The integrator (mdl/sim/core/integrator.py) is numba code that serves every model; numba compiles it
 on its first call after an installation (or an upgrade of numba or Python) and caches the
-machine code on disk (next to the driver, or under ``NUMBA_CACHE_DIR``, which mdl sets to
+machine code on disk (next to its files, or under ``NUMBA_CACHE_DIR``, which mdl sets to
 ``$MDL_CACHE_DIR/numba`` when only ``MDL_CACHE_DIR`` is given).  That compile takes tens
 of seconds once, so it is announced on the ``mdl`` logger, which the command line prints
 on stderr whether or not it is a terminal.  A damaged cache entry is dropped first
@@ -29,7 +29,7 @@ _checked: set[str] = set()
 
 # The files of the core's code.  numba keeps a function's machine code valid while the
 # file of that function is unchanged, and an entry point compiles in everything it calls
-# from the other files: an edit of breaks.py alone would leave the cached driver as it was.
+# from the other files: an edit of breaks.py alone would leave the cached integrator as it was.
 SOURCES = ("integrator.py", "breaks.py", "events.py", "within_step.py", "geometry.py", "constants.py",
            "model_calls.py", "dop853.py")
 STAMP = "mdl-core.sha256"

@@ -1,12 +1,12 @@
 """Every number of the simulation core, defined once.
 
-The compiled core (driver.py and its modules) and the Python side (simulator.py, the
-interpreter's messages) read these; numba takes module globals as compile-time constants,
+The compiled core (integrator.py and its modules) and the Python side (run_mode.py, the
+messages of run_program.py) read these; numba takes module globals as compile-time constants,
 so naming them costs nothing in the compiled code.
 """
 
 # Termination causes of one mode, as small integers in batched results; their names are
-# simulator.CAUSES, in this order.
+# run_mode.CAUSES, in this order.
 INTERRUPT, NOOP, TIME_LIMIT, DIVERGED, NAN, STEP_LIMIT, SINGULAR, STIFF, DEADLINE = range(9)
 MAX_STEPS = 200_000
 # Why a trial step cannot be taken: the step fell below the rounding level of t,
@@ -30,6 +30,6 @@ TAYLOR_TERMS = 18  # e^{Ms} for ||M s|| <= 1/2: the remainder is below 0.5^18 / 
 AFFINE_NORM_STEP = 0.5  # affine steps keep ||M|| h <= 1/2
 TIME_LIMIT_SLACK = 1e-15  # a mode at T (1 - this) has reached its time limit
 SERIAL_ROWS = 64  # smaller batches run on the calling thread: no threads to wake
-# The integer and real parameters of a batch, by position (see simulator.parameters).
+# The integer and real parameters of a batch, by position (see run_mode.parameters).
 I_N, I_W, I_COST, I_NLOCK, I_AFFINE, I_EDGE = range(6)
 R_MAX_STEP, R_T, R_RTOL, R_ATOL, R_EVENT_TOL, R_DIVERGENCE, R_H_AFFINE = range(7)

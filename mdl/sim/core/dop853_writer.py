@@ -6,7 +6,7 @@ The Dormand-Prince 8(5,3) coefficients as scipy ships them (``scipy.integrate.DO
 unrolled with their zeros skipped: a third of the products of the generic loops are by
 zero, and constants in the code beat loads from arrays (about 10% of a step).  The sums
 run over the stages in order, as loops would, so results are the same to the last bit.
-The generated file is committed (it is the driver's code, compiled once per installation
+The generated file is committed (it is the core's code, compiled once per installation
 with the rest of it); tests/test_driver.py checks that it is what this module writes.
 """
 

@@ -6,12 +6,12 @@ trial steps and their faults (here), cuts at jumps of the running cost (breaks.p
 interior-peak search, event location and the polish of the event state (events.py), and
 every chi-infinity cause (here), with every constant in constants.py.  It is numba code
 with no model in it: a model's field, level and break functions are machine code compiled
-from its tapes (native.py) and called through their addresses (_calls.py), and its numbers
-reach them as arrays.  So it is compiled once, cached by numba (core.py), and serves every
+from its tapes (native.py) and called through their addresses (model_calls.py), and its numbers
+reach them as arrays.  So it is compiled once, cached by numba (batches.py), and serves every
 model and every edit of one.
 
 Each row runs on its own (``run_row``), so a batch's results do not depend on how it is
-split; core.run_batch runs chunks of rows on several threads (threads.py).  Rows are
+split; batches.run_batch runs chunks of rows on several threads (threads.py).  Rows are
 independent and the arithmetic is fixed, so results are the same to the last bit
 whatever the batch.
 """
@@ -331,7 +331,7 @@ def new_scratch(w, nlock):
 
 @jit
 def _run_rows(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop, rec, per_step, scratch, first, end):
-    # run_row for rows first..end-1 with borrowed arrays (_calls.borrowed): the caller
+    # run_row for rows first..end-1 with borrowed arrays (model_calls.borrowed): the caller
     # holds every array until this call returns, so no row needs their reference counts.
     lam, VT, VinvT, xstar = eig
     Fd, Ks, work, vec, bits, res = scratch
@@ -350,7 +350,7 @@ def _run_rows(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop, rec, per_st
 
 @jit
 def run_serial(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop, rec, per_step):
-    """run_row for every row of Y0 on this thread; core.run_batch runs chunks of a large
+    """run_row for every row of Y0 on this thread; batches.run_batch runs chunks of a large
     batch through it on several threads (it releases the GIL).  With a non-empty ``rec``
     (one row), the states along the run are recorded (see run_row); returns their count.
     (The core's one entry point: each entry point compiles the rows' code into itself,

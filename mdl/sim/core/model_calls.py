@@ -1,9 +1,9 @@
-"""Calls from the compiled driver into a model's compiled functions, by address.
+"""Calls from the compiled core into a model's compiled functions, by address.
 
 A model's functions (mdl/sim/native.py) share one C signature,
-``void f(double *y, double *dy, double *c, double *out)``; the driver holds their
+``void f(double *y, double *dy, double *c, double *out)``; the core holds their
 addresses as integers, so it is compiled once for every model.  ``call`` is the one
-place where an address becomes a call.  A model as the driver sees it is the tuple of eight
+place where an address becomes a call.  A model as the core sees it is the tuple of eight
 integers ``md``: the addresses of its field, level, break and field-and-level functions,
 then the addresses of the constant vector each of them reads (the arrays are kept alive by
 the compiled mode).  Integers, not arrays: a tuple of arrays passed from function to

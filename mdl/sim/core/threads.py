@@ -1,6 +1,6 @@
 """The rows of a large batch on the threads of this process.
 
-The core's one entry point (``driver.run_serial``) releases the GIL, so threads of this
+The core's one entry point (``integrator.run_serial``) releases the GIL, so threads of this
 process run its chunks of rows side by side. numba's own parallel loop did the same from a
 second entry point, but each entry point compiles the whole core into itself: about 20 s
 more once per installation, and numba's threading layer loaded at start-up. A batch is cut

@@ -51,7 +51,7 @@ def eigen_advance(y, s, lam, VT, VinvT, xstar, n, out):
 
 @jit
 def eigen_pack(lam, VT, VinvT, xstar):
-    # x* as the driver's flows take it, (n, 1), or with the real parts of the decomposition
+    # x* as the flows of this module take it, (n, 1), or with the real parts of the decomposition
     # when every imaginary part is 0, (n, 2 + 2n): x*, lam, V^-T, V^T by columns (the real
     # path of eigen_advance_real).  One array, not four: a call passes every array as
     # seven arguments, and these calls are the hot path.
