@@ -9,6 +9,9 @@ can be written; every later run must give the right answer and say what happened
 
 from __future__ import annotations
 
+import ast
+import importlib
+import importlib.util
 import os
 import subprocess
 import sys
@@ -107,8 +110,7 @@ def helper(x):
     return 2.0 * x + 1.0
 '''
 CALLER = '''
-from pathlib import Path
-from mdl.base.compiled import cache_folder, drop_stale, njit
+from mdl.base.compiled import Stamp, njit
 import calleemod
 
 @njit(nogil=True)
@@ -117,7 +119,7 @@ def entry(x):
 
 def fresh(use_stamp):
     if use_stamp:
-        drop_stale([calleemod.__file__, __file__], [entry, calleemod.helper], Path(cache_folder(entry)) / "stamp")
+        Stamp("stamp", [__name__], imports=[calleemod]).drop_stale()
     return entry(2.0)
 '''
 
@@ -135,7 +137,7 @@ def _run_caller(folder: Path, use_stamp: bool) -> str:
 def test_an_edit_of_a_callees_file_alone_recompiles_its_callers(tmp_path, use_stamp):
     # numba keeps a caller's machine code while the caller's file is unchanged, with its
     # callees compiled in: an edit of the callee's file alone would run the old code.  The
-    # core's files are stamped with their digest (mdl/sim/core/batches.py, drop_stale) for this.
+    # core's files are stamped with their digest (base/compiled.py, Stamp) for this.
     (tmp_path / "calleemod.py").write_text(CALLEE)
     (tmp_path / "callermod.py").write_text(CALLER)
     assert _run_caller(tmp_path, use_stamp) == "15.0"
@@ -144,6 +146,56 @@ def test_an_edit_of_a_callees_file_alone_recompiles_its_callers(tmp_path, use_st
     os.utime(tmp_path / "calleemod.py", ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))
     # With the stamp, the new code; without it, numba's cache gives the old (the hazard).
     assert _run_caller(tmp_path, use_stamp) == ("18.0" if use_stamp else "15.0")
+
+
+def _mdl_imports(path: Path, module: str) -> set[str]:
+    """The mdl modules that the module at ``path`` imports (anywhere in its text)."""
+    package = module if path.name == "__init__.py" else module.rpartition(".")[0]
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.ImportFrom):
+            base = package.split(".")[: len(package.split(".")) - node.level + 1] if node.level else []
+            target = ".".join(base + ([node.module] if node.module else []))
+            if not (target == "mdl" or target.startswith("mdl.")):
+                continue
+            for alias in node.names:
+                sub = f"{target}.{alias.name}"
+                found.add(sub if hasattr(importlib.import_module(target), "__path__")
+                          and importlib.util.find_spec(sub) is not None else target)
+        elif isinstance(node, ast.Import):
+            found.update(alias.name for alias in node.names)
+    return {m for m in found if m == "mdl" or m.startswith("mdl.")}
+
+
+@pytest.mark.parametrize("where", ["mdl.sim.core.batches", "mdl.learn.qloop", "mdl.learn.cells"])
+def test_a_stamp_covers_every_file_of_its_code_and_of_the_modules_it_imports(where):
+    # Stale machine code runs when a file compiled into the cached code is not stamped: a
+    # helper imported by the integrator, a constant of learn/table.py read by Q-learning's
+    # loop.  The stamp's files must be its modules' own and those of every mdl module they
+    # import (base/compiled.py, Stamp).
+    stamp = importlib.import_module(where).STAMP
+    sources = set(stamp.sources())
+    group = {}
+    for name in stamp.modules:
+        spec = importlib.util.find_spec(name)
+        if spec.submodule_search_locations:  # a package: every module of its folder
+            for f in Path(spec.origin).parent.glob("*.py"):
+                group[f.resolve()] = name if f.stem == "__init__" else f"{name}.{f.stem}"
+        else:
+            group[Path(spec.origin).resolve()] = name
+    assert set(group) <= sources, f"{where}: files of the group not stamped: {sorted(set(group) - sources)}"
+    missing = {}
+    for path, module in group.items():
+        for imported in _mdl_imports(path, module):
+            origin = Path(importlib.util.find_spec(imported).origin).resolve()
+            if origin not in sources:
+                missing[module] = missing.get(module, []) + [imported]
+    assert not missing, f"{where}: imported modules not in the stamp: {missing}"
+    assert stamp.functions(), "the group has compiled functions"
+    if where == "mdl.sim.core.batches":
+        from mdl.sim.core import integrator
+
+        assert integrator.run_serial in stamp.functions() and integrator.evaluate in stamp.functions()
 
 
 def test_the_grammars_parse_tables_are_kept_and_a_damaged_copy_is_rebuilt(tmp_path, monkeypatch):

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import hashlib
 import logging
+import sys
 from pathlib import Path
 
 import numba
@@ -144,6 +145,52 @@ def drop_stale(sources, functions, stamp) -> bool:
     return stale
 
 
+class Stamp:
+    """The sources of a group of compiled functions, stamped beside their cached code.
+
+    The rule, for every group mdl compiles (the simulation core, Q-learning's loop, the
+    merge's hash table): the stamp covers the files of the group's modules and of every mdl
+    module they import, since numba compiles into a function what it calls and the
+    numbers it reads from other files.  ``modules`` are the group's modules by name (a
+    package: every .py file of its folder); their functions compiled through ``njit`` are
+    the ones dropped when a source changed.  ``imports`` are the modules they import from
+    outside the group; tests/test_cache.py checks each group's list against its imports.
+    """
+
+    def __init__(self, name: str, modules, imports=()):
+        self.name = name
+        self.modules = tuple(modules)
+        self.imports = tuple(imports)
+        self._done = False
+
+    def sources(self) -> list[Path]:
+        """Every file the group's code is compiled from, in order."""
+        files = [Path(m.__file__) for m in self.imports]
+        for name in self.modules:
+            module = sys.modules[name]
+            files += Path(module.__file__).parent.glob("*.py") if hasattr(module, "__path__") else [module.__file__]
+        return sorted({Path(f).resolve() for f in files})
+
+    def functions(self) -> list:
+        """The group's functions compiled through ``njit`` so far."""
+        def ours(module) -> bool:
+            return isinstance(module, str) and any(module == m or module.startswith(m + ".") for m in self.modules)
+
+        return [d for d in _DISPATCHERS if ours(getattr(getattr(d, "py_func", None), "__module__", None))]
+
+    def drop_stale(self) -> bool:
+        """Drop the group's cached code when its sources differ from those it was compiled
+        from (``drop_stale``); True when it did.  Once per process."""
+        if self._done:
+            return False
+        self._done = True
+        functions = self.functions()
+        folder = cache_folder(functions[0]) if functions else None
+        if folder is None:
+            return False
+        return drop_stale(self.sources(), functions, Path(folder) / self.name)
+
+
 def cache_folder(dispatcher) -> str | None:
     """Where numba keeps a dispatcher's machine code (None: it keeps none)."""
     path = getattr(getattr(dispatcher, "_cache", None), "_cache_path", None)
@@ -190,4 +237,5 @@ def repair(dispatcher) -> bool:
         return True
 
 
-__all__ = ["cache_folder", "cfunc", "dispatchers", "drop_cache", "drop_stale", "is_cached", "njit", "prefetch", "repair", "repair_all"]
+__all__ = ["Stamp", "cache_folder", "cfunc", "dispatchers", "drop_cache", "drop_stale", "is_cached", "njit", "prefetch",
+           "repair", "repair_all"]

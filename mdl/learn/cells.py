@@ -17,12 +17,12 @@ machine and not on another.
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 
 from ..base import compiled
-from ..base.compiled import cache_folder, drop_stale, njit, prefetch
+from ..base.compiled import njit, prefetch
+from ..sim.core import threads
 from ..sim.core.threads import run_chunks
 
 EMPTY = -1
@@ -248,7 +248,7 @@ class CellTable:
         (``_add``). A cell known before the batch keeps its id and the new ones are
         numbered in order of first appearance: the ids of one pass in order."""
         B, n = X.shape
-        _drop_stale_merge()
+        STAMP.drop_stale()
         self._room(most)
         X = np.ascontiguousarray(X, dtype=np.float64)
         keys = np.empty((B, n), dtype=np.int64)
@@ -261,18 +261,9 @@ class CellTable:
         return ids, k
 
 
-_fresh = False
-
-
-def _drop_stale_merge() -> None:
-    """The merge compiles in the prefetch of mdl/base/compiled.py: its cached code is
-    dropped when either file changed (base/compiled.py ``drop_stale``).  Once per process."""
-    global _fresh
-    if not _fresh:
-        _fresh = True
-        folder = cache_folder(_look)
-        if folder is not None:
-            drop_stale([Path(__file__), Path(compiled.__file__)], [_look, _add], Path(folder) / "mdl-cells.sha256")
+# The merge compiles in the prefetch of mdl/base/compiled.py: its stamp covers that file and
+# the others this module imports (the rule of base/compiled.py, Stamp).
+STAMP = compiled.Stamp("mdl-cells.sha256", [__name__], imports=[compiled, threads])
 
 
 def _pow2(n: int) -> int:

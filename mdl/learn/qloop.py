@@ -7,15 +7,14 @@ looked up, and the memory of the draws ahead is asked for before their turn.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 
 from ..base import compiled
-from ..base.compiled import cache_folder, drop_stale, njit
+from ..base.compiled import njit
 from ..base.compiled import prefetch as _prefetch
 from ..model import ir
 from ..model.ir import discount_weight
+from . import table
 from .table import UNKNOWN
 
 # The one discount rule (mdl/model/ir.py), compiled into the loop.
@@ -155,20 +154,10 @@ def compare_q(Q, P, pool, rows, again):
     return visited, moved
 
 
-_fresh = False
-
-
-def drop_stale_loop() -> None:
-    """The loop compiles in the discount rule of mdl/model/ir.py and the prefetch of
-    mdl/base/compiled.py: its cached code is dropped when one of the files changed
-    (base/compiled.py ``drop_stale``).  Once per process."""
-    global _fresh
-    if not _fresh:
-        _fresh = True
-        folder = cache_folder(run_round)
-        if folder is not None:
-            drop_stale([Path(__file__), Path(ir.__file__), Path(compiled.__file__)], [run_round, compare_q],
-                       Path(folder) / "mdl-qloop.sha256")
+# The loop compiles in the discount rule of mdl/model/ir.py, the prefetch of
+# mdl/base/compiled.py and UNKNOWN of table.py: its stamp covers them (base/compiled.py, Stamp).
+STAMP = compiled.Stamp("mdl-qloop.sha256", [__name__], imports=[compiled, ir, table])
+drop_stale_loop = STAMP.drop_stale
 
 
 __all__ = ["BIG", "SUCC", "UNSET", "VISITS", "compare_q", "drop_stale_loop", "run_round"]

@@ -13,12 +13,11 @@ from __future__ import annotations
 
 import logging
 import time
-from pathlib import Path
 
 import numpy as np
 
 from ...base import compiled
-from ...base.compiled import cache_folder, dispatchers, is_cached, repair_all
+from ...base.compiled import cache_folder, is_cached, repair_all
 from .constants import SERIAL_ROWS
 from .threads import run_chunks
 from . import integrator  # mdl/__init__.py chose the cache folder (MDL_CACHE_DIR)
@@ -27,30 +26,12 @@ log = logging.getLogger("mdl")
 _checked: set[str] = set()
 
 
-# The files of the core's code.  numba keeps a function's machine code valid while the
-# file of that function is unchanged, and an entry point compiles in everything it calls
-# from the other files: an edit of breaks.py alone would leave the cached integrator as it was.
-SOURCES = ("integrator.py", "breaks.py", "events.py", "within_step.py", "geometry.py", "constants.py",
-           "model_calls.py", "dop853.py")
-STAMP = "mdl-core.sha256"
-
-
-def drop_stale() -> bool:
-    """Drop the core's cached code when its sources differ from those it was compiled
-    from (a stamp beside it, base/compiled.py); True when it did.  Once per process."""
-    global _stamped
-    if _stamped:
-        return False
-    _stamped = True
-    folder = cache_folder(integrator.run_serial)
-    if folder is None:
-        return False
-    ours = {f"{__package__}.{name[:-3]}" for name in SOURCES}
-    funcs = [d for d in dispatchers() if getattr(d, "py_func", None) is not None and d.py_func.__module__ in ours]
-    return compiled.drop_stale([Path(__file__).parent / name for name in SOURCES], funcs, Path(folder) / STAMP)
-
-
-_stamped = False
+# The core's stamp: numba keeps a function's machine code valid while the file of that
+# function is unchanged, and an entry point compiles in everything it calls from the other
+# files (an edit of breaks.py alone would leave the cached integrator as it was).  So every
+# file of this folder is stamped, and the mdl modules they import (base/compiled.py).
+STAMP = compiled.Stamp("mdl-core.sha256", [__package__], imports=[compiled])
+drop_stale = STAMP.drop_stale
 
 
 def _ensure(name: str) -> None:
