@@ -42,7 +42,8 @@ except ImportError as err:  # the optional extra
 from .api import Problem, load
 from .base.errors import MdlError, UsageError
 from .base.numbers import short, vec
-from .sim.run_mode import CAUSES, INTERRUPT, NOOP, run_mode
+from .sim.run_mode import CAUSES, NOOP, run_mode
+from .sim.run_program import ProgramRun
 
 ENV_ID = "mdl/ModeEnv-v0"
 # Model time (steps for a discrete system) of the probe that tells a no-op from a mode
@@ -117,8 +118,7 @@ class ModeEnv(gymnasium.Env):
         self._transitions: dict[tuple[int, bytes], tuple] = {}
         self._goals: dict[bytes, bool] = {}
         self._masks: dict[bytes, np.ndarray] = {}
-        self._x = np.array(model.system.x0, dtype=float)
-        self._k, self._t, self._total, self._zero_run = 0, 0.0, 0.0, 0
+        self._run = self._new_run(np.array(model.system.x0, dtype=float))
         self._done = True
 
     # -- Gymnasium's API --------------------------------------------------------------
@@ -137,8 +137,7 @@ class ModeEnv(gymnasium.Env):
             x = self.np_random.uniform(box[0], box[1])
         else:
             x = np.array(self.model.system.x0, dtype=float)
-        self._x = x
-        self._k, self._t, self._total, self._zero_run = 0, 0.0, 0.0, 0
+        self._run = self._new_run(x)
         self._done = False
         return self._observe(x), {"modes": 0, "time": 0.0, "weight": float(self.model.cost.weight(0, 0.0)),
                                   "action_mask": self._mask(x)}
@@ -155,37 +154,28 @@ class ModeEnv(gymnasium.Env):
         a = int(action)
         if a == len(self.mode_names):
             return self._stop_here()
-        x_next, tau, cost, cause, rate = self._transition(a, self._x)
+        run = self._run
+        x_next, tau, cost, cause, rate = row = self._transition(a, run.x)
         cost_model = self.model.cost
-        weight = float(cost_model.weight(self._k, self._t))
+        weight = float(cost_model.weight(run.k, run.t))
         discount = float(cost_model.weight(1, tau))
-        self._k += 1
-        self._t += tau
-        self._x = x_next
-        self._zero_run = self._zero_run + 1 if cause == NOOP else 0
+        run.step(self.model.modes[a], row)  # the program's rules: chi-infinity, zeno, the goal
         info = {"mode": self.mode_names[a], "duration": tau, "cause": CAUSES[cause],
                 "rate": abs(rate) if math.isfinite(rate) else None,
                 "cost": cost, "weight": weight, "discount": discount, "terminal_cost": 0.0, "goal": False,
-                "modes": self._k, "time": self._t}
-        if cause not in (INTERRUPT, NOOP) or not math.isfinite(cost):
-            if cause in (INTERRUPT, NOOP):  # a NaN or infinite cost: incomplete, as in mdl run
-                info["cause"] = "nan" if math.isnan(cost) else "infinite_cost"
+                "modes": run.k, "time": run.t}
+        if run.status == "incomplete":
             return self._chi(x_next, info)
-        if self._zero_run > self.sim.max_zero_length:
-            info["cause"] = "zeno"
-            return self._chi(x_next, info)
-        goal = self._goal(x_next)
+        goal = run.status == "goal"
         info["goal"] = goal
-        truncated = not goal and self._k >= self.horizon
+        truncated = not goal and run.k >= self.horizon
         reward = 0.0 - cost  # not -0.0 for a mode that costs nothing
         if goal or truncated:
-            terminal = self._terminal(x_next)  # paid only where the program ends
-            if not math.isfinite(terminal):
-                info["cause"] = "nan" if math.isnan(terminal) else "infinite_cost"
+            terminal = run.finish()  # paid only where the program ends
+            if run.status == "incomplete":
                 return self._chi(x_next, info)
             info["terminal_cost"] = terminal
             reward -= discount * terminal
-        self._total += weight * -reward
         self._done = goal or truncated
         info["action_mask"] = self._mask(x_next) if not self._done else self._ended()
         return self._observe(x_next), float(reward), bool(goal), bool(truncated), info
@@ -193,8 +183,9 @@ class ModeEnv(gymnasium.Env):
     def render(self):
         if self.render_mode != "ansi":
             return None
-        return (f"modes {self._k}/{self.horizon}, t = {short(self._t)}, x = {vec(self._x)}, "
-                f"cost so far {short(self._total, 10)}")
+        run = self._run
+        return (f"modes {run.k}/{self.horizon}, t = {short(run.t)}, x = {vec(run.x)}, "
+                f"cost so far {short(run.total, 10)}")
 
     @property
     def spec(self):
@@ -213,24 +204,27 @@ class ModeEnv(gymnasium.Env):
 
     # -- the parts of a step ----------------------------------------------------------
 
+    def _new_run(self, x: np.ndarray) -> ProgramRun:
+        return ProgramRun(self.model, self.system, self.sim, x0=x, at_goal=self._goal)
+
     def _stop_here(self):
         """The stop action: the program ends at the current state and pays its terminal cost."""
-        terminal, goal = self._terminal(self._x), self._goal(self._x)
-        weight = float(self.model.cost.weight(self._k, self._t))
+        run = self._run
+        goal = self._goal(run.x)
+        weight = float(self.model.cost.weight(run.k, run.t))
+        terminal = run.finish()
         info = {"mode": _STOP, "duration": 0.0, "cause": _STOP, "rate": None, "cost": 0.0, "weight": weight,
-                "discount": 1.0, "terminal_cost": terminal, "goal": goal, "modes": self._k, "time": self._t}
-        if not math.isfinite(terminal):
-            info["cause"] = "nan" if math.isnan(terminal) else "infinite_cost"
-            return self._chi(self._x, info)
+                "discount": 1.0, "terminal_cost": terminal, "goal": goal, "modes": run.k, "time": run.t}
+        if run.status == "incomplete":
+            return self._chi(run.x, info)
         self._done = True
-        self._total += weight * terminal
         info["action_mask"] = self._ended()
-        return self._observe(self._x), float(-terminal), True, False, info
+        return self._observe(run.x), float(-terminal), True, False, info
 
     def _chi(self, x: np.ndarray, info: dict):
-        """The mode ended in chi-infinity (or with a cost that is no number): the episode ends."""
+        """The program ended in chi-infinity (its cause from the run's rules): the episode ends."""
         self._done = True
-        self._total = math.inf
+        info["cause"] = self._run.cause
         info["action_mask"] = self._ended()
         return self._observe(x), -self.chi_penalty, True, False, info
 
@@ -240,8 +234,7 @@ class ModeEnv(gymnasium.Env):
         hit = self._transitions.get(key)
         if hit is not None:
             return hit
-        out = run_mode(self.system.modes[a], x[None, :], self.sim)
-        result = (out.x[0].copy(), float(out.tau[0]), float(out.cost[0]), int(out.cause[0]), float(out.rate[0]))
+        result = run_mode(self.system.modes[a], x[None, :], self.sim).row(0)
         self._remember(self._transitions, key, result)
         return result
 
@@ -253,9 +246,6 @@ class ModeEnv(gymnasium.Env):
             hit = bool(self.system.at_goal(x[None, :])[0])
             self._remember(self._goals, key, hit)
         return hit
-
-    def _terminal(self, x: np.ndarray) -> float:
-        return float(self.system.terminal_cost(x[None, :])[0])
 
     def _ended(self) -> np.ndarray | None:
         """The mask after an episode's last step: no action is left (not probed)."""

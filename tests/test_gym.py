@@ -152,6 +152,30 @@ def test_weights_follow_the_one_discount_rule(discount):
         assert all(i["discount"] < 1 or i["duration"] == 0 for i in infos[1:])
 
 
+def test_an_episode_ends_where_and_as_mdl_run_ends_the_program():
+    # One stepper of programs (sim/run_program.ProgramRun) for both: zeno (two no-ops in a
+    # row here), chi-infinity and the horizon end an episode at the mode and with the cause
+    # and the cost of mdl run.
+    text = Path(PLANAR).read_text() + "\nsimulate {\n  max_zero_length: 1\n}\n"
+    problem = mdl.load(text.replace("terminal: norm(x)", "terminal: norm(x)\n  running: 1\n  discount: 0.8 per time"))
+    env = ModeEnv(problem, action_mask=False)
+    rng = np.random.default_rng(11)
+    causes = set()
+    for _ in range(40):
+        acts = [int(a) for a in rng.integers(0, 10, size=5)]
+        trace = problem.run([problem.model.modes[a] for a in acts])
+        _total, weighted, _seen, infos, flags = play(env, acts)
+        assert len(infos) - 1 == len(trace.segments)
+        assert [i["duration"] for i in infos[1:]] == [seg.duration for seg in trace.segments]
+        if trace.status == "incomplete":
+            assert flags == (True, False) and infos[-1]["cause"] == trace.cause and weighted == -math.inf
+        else:
+            assert flags == (False, True) and trace.cause == "end"
+            assert abs(weighted + trace.cost) < 1e-12 * (1 + trace.cost)
+        causes.add(trace.cause)
+    assert {"zeno", "end"} <= causes
+
+
 def test_the_action_mask_marks_the_noops_mdl_run_finds(planar, maze45):
     for problem, env in ((planar, ModeEnv(planar)), (maze45, ModeEnv(maze45))):
         rng = np.random.default_rng(0)

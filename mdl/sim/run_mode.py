@@ -61,6 +61,10 @@ class Outcome:
     def finite(self) -> np.ndarray:
         return self.cause <= NOOP
 
+    def row(self, i: int) -> tuple:
+        """Row i as plain values: (end state, a copy; duration; cost; cause; rate)."""
+        return self.x[i].copy(), float(self.tau[i]), float(self.cost[i]), int(self.cause[i]), float(self.rate[i])
+
 
 def _new_outcome(B: int, n: int) -> dict:
     return {

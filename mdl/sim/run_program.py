@@ -98,62 +98,91 @@ def simulate(
         Segments, final state, cost and status; never raises for chi-infinity (the status
         says it), only for an invalid start state.
     """
-    sim = sim or model.simulate
-    system = system or CompiledSystem(model)
-    x = np.array(model.system.x0 if x0 is None else x0, dtype=float)
-    if x.shape != (model.system.n,):
-        raise MdlRuntimeError(f"the start state has {x.size} components, the system has {model.system.n}")
-    run = _Run(model, system, sim, budget, x)
+    run = ProgramRun(model, system or CompiledSystem(model), sim, budget, x0)
     # Lazily: a program may repeat 10^9 times; the switch cap or the clock ends it first.
-    for k, mode in enumerate(program.modes() if isinstance(program, ProgramModel) else iter(tuple(program))):
-        if not run.mode(k, mode):
+    for mode in program.modes() if isinstance(program, ProgramModel) else iter(tuple(program)):
+        if not run.run(mode):
             break
     return run.trace()
 
 
-class _Run:
-    """A program run between its modes: the state, the time, the cost so far."""
+class ProgramRun:
+    """A program run mode by mode: the state, the time, the cost so far, and the rules
+    that end it, written once for ``simulate`` and the Gymnasium env (mdl/gym.py).
 
-    def __init__(self, model: Model, system: CompiledSystem, sim: SimSettings, budget, x: np.ndarray):
-        self.model, self.system, self.sim, self.budget = model, system, sim, budget
+    A mode that ends in chi-infinity (any cause but interrupt and no-op) ends the program
+    in chi-infinity, and so does a NaN or infinite cost of a mode, more than
+    ``simulate.max_zero_length`` no-ops in a row (zeno), or more than
+    ``simulate.max_switches`` modes; a mode that ends on the goal set ends the program
+    there.  The terminal cost is paid where the program ends (``finish``), weighted as a
+    next mode's cost would be; a NaN or infinite one is chi-infinity too.
+
+    ``run(mode)`` runs the next mode from the current state; ``step(mode, row)`` takes a
+    mode's outcome already computed (``Outcome.row``: end state, duration, cost, cause,
+    rate), for a caller that keeps them; both return whether the program goes on.
+    ``finish()`` ends the program where it stands and returns the terminal cost;
+    ``trace()`` is the record.  ``at_goal`` (optional) tells whether a state is on the goal
+    set, for a caller that caches it (default: the system's goal).
+    """
+
+    def __init__(self, model: Model, system: CompiledSystem, sim: SimSettings | None = None,
+                 budget: Budget | None = None, x0: np.ndarray | None = None, at_goal=None):
+        self.model, self.system, self.sim, self.budget = model, system, sim or model.simulate, budget
+        x = np.array(model.system.x0 if x0 is None else x0, dtype=float)
+        if x.shape != (model.system.n,):
+            raise MdlRuntimeError(f"the start state has {x.size} components, the system has {model.system.n}")
         self.x = x
         self.x_start = tuple(float(v) for v in x)
+        self._at_goal = at_goal or (lambda y: bool(system.at_goal(y[None, :])[0]))
         self.ran: list[ModeModel] = []
         self.segments: list[Segment] = []
         self.total, self.t, self.zero_run, self.noops = 0.0, 0.0, 0, 0
         self.status, self.cause, self.message = "ok", "end", "the program ran to its end"
+        self.ended = False  # no mode runs after chi-infinity, the goal or finish()
+        self.terminal_cost: float | None = None  # paid by finish() (inf in chi-infinity)
+        self._terminal_value = math.nan  # the terminal cost as computed, by finish()
+
+    @property
+    def k(self) -> int:
+        """The number of modes run so far."""
+        return len(self.segments)
 
     def _stop(self, cause: str, message: str) -> bool:
         self.status, self.cause, self.message, self.total = "incomplete", cause, message, float("inf")
+        self.ended = True
         return False
 
-    def mode(self, k: int, mode: ModeModel) -> bool:
-        """Run the k-th mode; False when the program ends here."""
-        sim, budget = self.sim, self.budget
+    def run(self, mode: ModeModel) -> bool:
+        """Run the next mode from the current state; False when the program ends here."""
+        k, sim, budget = self.k, self.sim, self.budget
         if k >= sim.max_switches:
             return self._stop("too_many_switches", f"more than {sim.max_switches} modes (simulate.max_switches); stopped")
         if budget is not None and budget.reason() is not None:
             return self._stop("deadline", f"stopped before mode {k + 1}: {budget.why()}")
-        out = run_mode(self.system.mode(mode), self.x[None, :], sim, budget)
-        self.ran.append(mode)
-        c = int(out.cause[0])
-        seg_cost = float(out.cost[0])
-        rate = float(out.rate[0])
+        return self.step(mode, run_mode(self.system.mode(mode), self.x[None, :], sim, budget).row(0))
+
+    def step(self, mode: ModeModel, row: tuple) -> bool:
+        """Apply the outcome of the next mode from the current state (``Outcome.row``);
+        False when the program ends here."""
+        assert not self.ended, "the program has ended"
+        x_end, tau, seg_cost, c, rate = row
+        k, sim = self.k, self.sim
         seg = Segment(
-            self.model.mode_name(mode), self.t, float(out.tau[0]), tuple(map(float, self.x)),
-            tuple(map(float, out.x[0])), CAUSES[c], rate, seg_cost,
-            c == INTERRUPT and math.isfinite(rate) and abs(rate) < sim.graze_tol,
+            self.model.mode_name(mode), self.t, tau, tuple(map(float, self.x)), tuple(map(float, x_end)), CAUSES[c],
+            rate, seg_cost, c == INTERRUPT and math.isfinite(rate) and abs(rate) < sim.graze_tol,
         )
+        self.ran.append(mode)
         self.segments.append(seg)
-        self.x = out.x[0]
+        weight = self.model.cost.weight(k, self.t)
+        self.x = x_end
+        self.t += tau
         if c not in (INTERRUPT, NOOP):
-            return self._stop(CAUSES[c], _chi_message(c, seg, k, budget))
-        if not np.isfinite(seg_cost):
-            return self._stop("nan" if np.isnan(seg_cost) else "infinite_cost",
+            return self._stop(CAUSES[c], _chi_message(c, seg, k, self.budget))
+        if not math.isfinite(seg_cost):
+            return self._stop("nan" if math.isnan(seg_cost) else "infinite_cost",
                               f"mode {k + 1} {seg.mode} has cost {seg_cost} (a domain error or division by zero in "
                               f"cost.running or cost.mode), at t = {seg.start_time + seg.duration:.6g}")
-        self.total += self.model.cost.weight(k, self.t) * seg_cost
-        self.t += seg.duration
+        self.total += weight * seg_cost
         if c == NOOP:
             self.noops += 1
             self.zero_run += 1
@@ -162,10 +191,32 @@ class _Run:
                                           "(simulate.max_zero_length)")
         else:
             self.zero_run = 0
-        if bool(self.system.at_goal(self.x[None, :])[0]):
+        if self._at_goal(self.x):
             self.status, self.cause, self.message = "goal", "goal", f"reached the goal after {k + 1} mode{'s' * (k > 0)}"
+            self.ended = True
             return False
         return True
+
+    def finish(self) -> float:
+        """End the program where it stands and pay its terminal cost (none after
+        chi-infinity: inf); returns the terminal cost, as computed (NaN or inf: the program
+        ends in chi-infinity).  Once: later calls return the same."""
+        if self.terminal_cost is not None:
+            return self._terminal_value
+        self.ended = True
+        x = self.x
+        term = float(self.system.terminal_cost(x[None, :])[0]) if self.status != "incomplete" else float("inf")
+        self._terminal_value = term
+        if self.status != "incomplete" and not math.isfinite(term):
+            # A NaN or infinite terminal cost is no number to optimise: chi-infinity, said so.
+            self._stop("nan" if math.isnan(term) else "infinite_cost",
+                       f"the terminal cost is {term} at the final state {tuple(map(float, x))} "
+                       "(a domain error or division by zero in cost.terminal)")
+            term = float("inf")
+        if self.status != "incomplete":
+            self.total += self.model.cost.weight(self.k, self.t) * term
+        self.terminal_cost = term
+        return self._terminal_value
 
     def _warnings(self) -> list[str]:
         warnings = []
@@ -180,18 +231,10 @@ class _Run:
         return warnings
 
     def trace(self) -> Trace:
-        x = self.x
-        term = float(self.system.terminal_cost(x[None, :])[0]) if self.status != "incomplete" else float("inf")
-        if self.status != "incomplete" and not np.isfinite(term):
-            # A NaN or infinite terminal cost is no number to optimise: chi-infinity, said so.
-            self._stop("nan" if np.isnan(term) else "infinite_cost",
-                       f"the terminal cost is {term} at the final state {tuple(map(float, x))} "
-                       "(a domain error or division by zero in cost.terminal)")
-            term = float("inf")
-        if self.status != "incomplete":
-            self.total += self.model.cost.weight(len(self.segments), self.t) * term
+        """The record of the run, finished where it stands."""
+        self.finish()
         return Trace(self.status, self.message, self.cause, tuple(self.segments), self.x_start,
-                     tuple(map(float, x)), self.total, term, tuple(self._warnings()), tuple(self.ran))
+                     tuple(map(float, self.x)), self.total, self.terminal_cost, tuple(self._warnings()), tuple(self.ran))
 
 
 def _chi_message(cause: int, seg: Segment, k: int, budget: Budget | None = None) -> str:
