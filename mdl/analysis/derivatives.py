@@ -93,13 +93,41 @@ def seen_columns(cm: CompiledMode) -> list[int]:
     found = list(refs(cm.mode.interrupt.cond))
     cols = list(range(lay.n)) if any(isinstance(r, (StateRef, InputRef)) for r in found) else []
     cols += sorted({lay.clock_cols[r.index] for r in found if isinstance(r, ClockRef)})
-    return cols or list(range(lay.n + 1 + len(lay.integral_clocks)))
+    return cols or lay.of("state", "time", "distance")
 
 
 def evolving(cm: CompiledMode) -> list[int]:
     """Columns of Y that depend on the start state: x and the integral clocks (not t, cost)."""
+    return cm.layout.of("state", "distance")
+
+
+def variational(cm: CompiledMode, rates, x: np.ndarray, tau: float, rows: int, **options):
+    """The mode from x over [0, tau] with its variational equation (solve_ivp's solution).
+
+    ``rates`` gives the rates of ``rows`` evolving columns of Y (Layout.columns: x, then
+    the integral clocks, then any others) at a batch of states, complex-safe; the
+    solution's vector is z = [x, the integral clocks, Psi], with Psi (rows, n) the
+    derivative of those columns with respect to the start state (the identity on x at 0).
+    The rates depend on x alone (the field is autonomous), so Psi' = (d rates / dx) Psi_x,
+    with the Jacobian by the complex step.  ``options`` go to solve_ivp.
+    """
     lay = cm.layout
-    return list(range(lay.n)) + list(range(lay.n + 1, lay.n + 1 + len(lay.integral_clocks)))
+    n, k = lay.n, len(lay.integral_clocks)
+    probe = 1j * H_CS * np.vstack([np.zeros(n), np.eye(n)])
+
+    def rhs(s, z):
+        X = z[None, :n] + probe
+        with np.errstate(all="ignore"):
+            R = rates(X)
+        J = (R[1:].imag / H_CS).T  # (rows, n)
+        return np.concatenate([R[0, :n + k].real, (J @ z[n + k:n + k + n * n].reshape(n, n)).ravel()])
+
+    z0 = np.concatenate([x, np.zeros(k), np.eye(n).ravel(), np.zeros((rows - n) * n)])
+    sol = scipy.integrate.solve_ivp(rhs, (0.0, tau), z0, method="DOP853", rtol=VAR_RTOL, atol=VAR_ATOL, **options)
+    if sol.status != 0 or not np.all(np.isfinite(sol.y[:, -1])):
+        raise MdlRuntimeError(f"mode {cm.mode.key}: the variational equation could not be integrated "
+                              f"over its {tau:.6g} time units ({sol.message})")
+    return sol
 
 
 def flow_jacobian(cm: CompiledMode, x: np.ndarray, tau: float) -> tuple[np.ndarray, np.ndarray]:
@@ -111,27 +139,8 @@ def flow_jacobian(cm: CompiledMode, x: np.ndarray, tau: float) -> tuple[np.ndarr
     m = n + k
     if tau <= 0:
         return np.vstack([np.eye(n), np.zeros((k, n))]), np.zeros(k)
-    rows = evolving(cm)
-    probe = np.zeros((n + 1, lay.width), dtype=complex)
-    probe[1:, :n] += 1j * H_CS * np.eye(n)
-
-    def rhs(s, z):
-        Y = probe.copy()
-        Y[:, :n] += z[:n]
-        Y[:, n] = s
-        Y[:, n + 1:n + 1 + k] += z[n:m]
-        with np.errstate(all="ignore"):
-            F = cm.field(Y)[:, rows]
-        J = (F[1:].imag / H_CS).T  # (m, n): the evolving rows of dF/dx
-        Psi = z[m:].reshape(m, n)
-        return np.concatenate([F[0].real, (J @ Psi[:n]).ravel()])
-
-    z0 = np.concatenate([x, np.zeros(k), np.vstack([np.eye(n), np.zeros((k, n))]).ravel()])
-    sol = scipy.integrate.solve_ivp(rhs, (0.0, tau), z0, method="DOP853", rtol=VAR_RTOL, atol=VAR_ATOL)
-    if sol.status != 0 or not np.all(np.isfinite(sol.y[:, -1])):
-        raise MdlRuntimeError(f"mode {cm.mode.key}: the variational equation could not be integrated "
-                              f"over its {tau:.6g} time units ({sol.message})")
-    z = sol.y[:, -1]
+    columns = [lay.columns[j] for j in evolving(cm)]
+    z = variational(cm, lambda X: cm.rates(X, cm.law(X), columns), x, tau, m).y[:, -1]
     return z[m:].reshape(m, n), z[n:m]
 
 

@@ -25,17 +25,15 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.integrate
 import scipy.linalg
 import scipy.optimize
 
-from ..base.errors import MdlRuntimeError
 from ..model.ir import InputRef, Model, ModeModel, StateRef
 from ..model.typecheck import uses
 from ..sim.compile.closures import affine_degree, compile_margin
 from ..sim.run_program import Trace, simulate
 from ..sim.compile.compiled_system import CompiledMode, CompiledSystem
-from .derivatives import H_CS, VAR_ATOL, VAR_RTOL, evolving, gradient, static_checks
+from .derivatives import H_CS, evolving, gradient, static_checks, variational
 from .thresholds import Threshold, substitute, with_values
 
 SAMPLES = 32  # points per step of the variational integration where a running cost's jump is looked for
@@ -59,30 +57,19 @@ class Evaluation:
 
 
 def _closures(system: CompiledSystem, cm: CompiledMode, slopes: bool = False):
-    """The rows of the variational equation: (F, clock rates, running cost) at a batch of x.
+    """The rows of the variational equation: the rates of x, the integral clocks and the
+    running cost (Layout.columns) at a batch of x.
 
     ``slopes``: for the derivatives only; a running cost whose branches do not read the
     state (the maze's ``if inside(p, walls) then 100 else 1``) is then the constant 0, and
     its walls are not measured at every stage of every step (its jumps are the crossings)."""
-    sysm = system.model.system
     lay = cm.layout
-    coords = [list(sysm.clocks[k].coords) for k in lay.integral_clocks]
-    running = lay.cost_col is not None
-    if running and slopes:
+    columns = [lay.columns[j] for j in lay.of("state", "distance", "cost")]
+    running = "plain"
+    if lay.cost_col is not None and slopes:
         locked = system.running_locked_ir if system.running_locked_ir is not None else system.model.cost.running
-        running = uses(locked, (StateRef, InputRef))
-
-    def rates(X):
-        U = cm.law(X)
-        F = system.flow(X, U, None)
-        cols = [F] + [np.sqrt(np.sum(F[:, c] * F[:, c], axis=1))[:, None] for c in coords]
-        if running:
-            cols.append(np.asarray(system.running(X, U, None)).reshape(X.shape[0], 1) * np.ones((1, 1)))
-        elif lay.cost_col is not None:
-            cols.append(np.zeros((X.shape[0], 1), dtype=X.dtype))
-        return np.concatenate(cols, axis=1)
-
-    return rates
+        running = "plain" if uses(locked, (StateRef, InputRef)) else "zero"
+    return lambda X: cm.rates(X, cm.law(X), columns, running)
 
 
 def _tests(system: CompiledSystem):
@@ -116,21 +103,7 @@ def mode_jacobian(system: CompiledSystem, cm: CompiledMode, x: np.ndarray, tau: 
         sol = _Line(x, np.real(rates(x[None, :]))[0, :n + k], tau, system.model.simulate.max_step)
         Psi = np.vstack([np.eye(n), np.zeros((m - n, n))])
         return _with_jumps(cm, rates, tests, sol, tau, Psi, sol.sol(tau)[n:n + k])
-    probe = 1j * H_CS * np.vstack([np.zeros(n), np.eye(n)])
-
-    def rhs(s, z):
-        X = z[None, :n] + probe
-        with np.errstate(all="ignore"):
-            R = slopes(X)
-        J = (R[1:].imag / H_CS).T  # (m, n)
-        return np.concatenate([R[0, :n + k].real, (J @ z[n + k:n + k + n * n].reshape(n, n)).ravel()])
-
-    z0 = np.concatenate([x, np.zeros(k), np.eye(n).ravel(), np.zeros(((m - n) * n))])
-    sol = scipy.integrate.solve_ivp(rhs, (0.0, tau), z0, method="DOP853", rtol=VAR_RTOL, atol=VAR_ATOL,
-                                    dense_output=bool(tests), max_step=system.model.simulate.max_step)
-    if sol.status != 0 or not np.all(np.isfinite(sol.y[:, -1])):
-        raise MdlRuntimeError(f"mode {cm.mode.key}: the variational equation could not be integrated "
-                              f"over its {tau:.6g} time units ({sol.message})")
+    sol = variational(cm, slopes, x, tau, m, dense_output=bool(tests), max_step=system.model.simulate.max_step)
     z = sol.y[:, -1]
     return _with_jumps(cm, rates, tests, sol, tau, z[n + k:].reshape(m, n), z[n:n + k])
 

@@ -48,7 +48,15 @@ def _concat(fns: list[Fn], sizes: list[int]) -> Fn:
 
 @dataclass(frozen=True)
 class Layout:
-    """Where things live in the augmented state Y of one mode."""
+    """Where things live in the augmented state Y of one mode.
+
+    ``columns`` says what each column of Y is, in order, as (kind, index): ("state", i)
+    component i of the state, ("time", 0) the time in the mode, ("distance", k) model clock
+    k integrated along the flow (the speed of its coordinates), ("cost", 0) the running
+    cost's integral, ("lock", i) the branch condition i of the running cost is locked to.
+    Every form of the field (the tapes, the numpy closures, the variational equation of
+    mdl/analysis) is written column by column from it.
+    """
 
     n: int  # state dimension
     clock_cols: tuple[int, ...]  # column of each model clock in Y (t at n, then integrals)
@@ -56,6 +64,22 @@ class Layout:
     cost_col: int | None  # running cost integral, when the problem has one
     width: int
     lock_cols: tuple[int, ...] = ()  # the branch each condition of the running cost is locked to
+    columns: tuple[tuple[str, int], ...] = ()
+
+    @classmethod
+    def plan(cls, n: int, clocks: int, integral: tuple[int, ...], running: bool, tests: int) -> Layout:
+        """The layout of a mode: the state, the time, the ``integral`` clocks (of
+        ``clocks``), then with a running cost its integral and one lock per test."""
+        columns = [("state", i) for i in range(n)] + [("time", 0)] + [("distance", k) for k in integral]
+        if running:
+            columns += [("cost", 0)] + [("lock", i) for i in range(tests)]
+        at = {c: j for j, c in enumerate(columns)}
+        return cls(n, tuple(at.get(("distance", k), n) for k in range(clocks)), integral, at.get(("cost", 0)),
+                   len(columns), tuple(at[("lock", i)] for i in range(tests if running else 0)), tuple(columns))
+
+    def of(self, *kinds: str) -> list[int]:
+        """The columns of the given kinds (of ``columns``), in order."""
+        return [j for j, (kind, _) in enumerate(self.columns) if kind in kinds]
 
 
 class CompiledMode:
@@ -72,20 +96,9 @@ class CompiledMode:
         clocks_used = {c.index for c in _clock_refs(ir)}
         model = system.model
         self.uses_input = uses(ir, (InputRef,))
-        n = model.system.n
         integral = tuple(k for k in sorted(clocks_used) if model.system.clocks[k].kind == "distance")
-        cost_col = None
-        width = n + 1 + len(integral)
-        locks: tuple[int, ...] = ()
-        if system.running is not None:
-            cost_col = width
-            width += 1
-            locks = tuple(range(width, width + len(system.running_test_irs)))
-            width += len(locks)
-        clock_cols = [n] * len(model.system.clocks)
-        for j, k in enumerate(integral):
-            clock_cols[k] = n + 1 + j
-        self.layout = Layout(n, tuple(clock_cols), integral, cost_col, width, locks)
+        self.layout = Layout.plan(model.system.n, len(model.system.clocks), integral, system.running is not None,
+                                  len(system.running_test_irs))
         self.affine = self._affine_matrix()
         self._affine_flows: dict[float, AffineFlow] = {}  # by time limit (the step's cap)
         self._native = None
@@ -94,17 +107,15 @@ class CompiledMode:
         """The tapes and constants of the mode's field, level function, breaks, and field
         and level function together (the order of core/model_calls.py)."""
         model = self.system.model
-        sysm = model.system
         lay = self.layout
         running = None
         if lay.cost_col is not None:
             running = self.system.running_locked_ir if lay.lock_cols else model.cost.running
-        coords = [sysm.clocks[k].coords for k in lay.integral_clocks]
         tests = self.system.running_test_irs if lay.lock_cols else ()
-        return (field_code(model, self.mode.law, lay, running, coords),
+        return (field_code(model, self.mode.law, lay, running),
                 level_code(model, self.mode.law, self.mode.interrupt.cond, lay),
                 breaks_code(model, self.mode.law, tests, lay),
-                field_level_code(model, self.mode.law, self.mode.interrupt.cond, lay, running, coords))
+                field_level_code(model, self.mode.law, self.mode.interrupt.cond, lay, running))
 
     @property
     def native(self) -> tuple:
@@ -158,22 +169,32 @@ class CompiledMode:
         """The augmented vector field dY/dt (B, width)."""
         lay = self.layout
         X = Y[:, : lay.n]
-        U = self.law(X)
+        # Conditions read their locked branch, so the integrand is smooth in a step.
+        locks = Y[:, list(lay.lock_cols)] if lay.lock_cols else None
+        return self.rates(X, self.law(X), lay.columns, "locked" if locks is not None else "plain", locks)
+
+    def rates(self, X: np.ndarray, U: np.ndarray, columns, running: str = "plain", locks=None) -> np.ndarray:
+        """d/dt of the ``columns`` (of ``Layout.columns``) at states X with inputs U: (B, len).
+
+        ``running`` is the running cost's rate: "plain" (the cost as written), "locked"
+        (its conditions read from ``locks``, (B, tests)) or "zero".
+        """
+        B = X.shape[0]
         F = self.system.flow(X, U, None)
-        cols = [F, np.ones((Y.shape[0], 1), dtype=Y.dtype)]
-        for k in lay.integral_clocks:
-            coords = self.system.model.system.clocks[k].coords
-            Fc = F[:, list(coords)]
-            cols.append(np.sqrt(np.sum(Fc * Fc, axis=1))[:, None])
-        if lay.cost_col is not None:
-            if lay.lock_cols:
-                # Conditions read their locked branch, so the integrand is smooth in a step.
-                run = self.system.running_locked(X, U, Y[:, list(lay.lock_cols)])
-            else:
-                run = self.system.running(X, U, None)
-            cols.append(np.asarray(run).reshape(Y.shape[0], 1))
-            if lay.lock_cols:
-                cols.append(np.zeros((Y.shape[0], len(lay.lock_cols)), dtype=Y.dtype))
+        cols = []
+        for kind, i in columns:
+            if kind == "state":
+                cols.append(F[:, i:i + 1])
+            elif kind == "time":
+                cols.append(np.ones((B, 1), dtype=X.dtype))
+            elif kind == "distance":
+                Fc = F[:, list(self.system.model.system.clocks[i].coords)]
+                cols.append(np.sqrt(np.sum(Fc * Fc, axis=1))[:, None])
+            elif kind == "cost" and running != "zero":
+                run = self.system.running_locked(X, U, locks) if running == "locked" else self.system.running(X, U, None)
+                cols.append(np.asarray(run).reshape(B, 1))
+            else:  # a lock column, or the cost's when its rate is zero
+                cols.append(np.zeros((B, 1), dtype=X.dtype))
         return np.concatenate(cols, axis=1)
 
     def clocks(self, Y: np.ndarray) -> np.ndarray:

@@ -247,49 +247,53 @@ class Emitter(Functions, Margins):
         return [(t.op("select", test, x[0], y[0]), self._d("select", test, x[1], y[1])) for x, y in zip(a, b)]
 
 # ---- the three functions of a mode ---------------------------------------------------------------
-def _field(tape: Tape, model, law, layout, running_ir, integral_coords) -> list[tuple[int, int]]:
-    """The augmented field dY/dt of a law on ``tape``: (column, register) for every column."""
+def _field(tape: Tape, model, law, layout, running_ir) -> list[tuple[int, int]]:
+    """The augmented field dY/dt of a law on ``tape``: (column, register) for every column
+    of ``layout.columns``."""
     sysm = model.system
     em = Emitter(tape, clock_cols=layout.clock_cols, derivs=False).with_law(sysm.inputs, law)
     flows: list[Pair] = []
     for var, ir in zip(sysm.states, sysm.flow):
         vals = em.emit(ir)
         flows.extend(vals * var.size if len(vals) == 1 and var.size > 1 else vals)
-    n = layout.n
-    outs = [(i, v[0]) for i, v in enumerate(flows)]
-    outs.append((n, tape.lit(1.0)))
-    for j, coords in enumerate(integral_coords):
-        sq = em._sum([tape.op("fmul", flows[i][0], flows[i][0]) for i in coords])
-        outs.append((n + 1 + j, tape.op("fn", "sqrt", sq)))
-    if layout.cost_col is not None:
-        if layout.lock_cols:
-            em.clock_cols = layout.lock_cols  # the locked cost's ClockRef i is lock column i
-        (run,) = em.emit(running_ir)[:1]
-        em.clock_cols = layout.clock_cols
-        outs.append((layout.cost_col, run[0]))
-        outs.extend((c, tape.lit(0.0)) for c in layout.lock_cols)
+    outs = []
+    for col, (kind, i) in enumerate(layout.columns):
+        if kind == "state":
+            outs.append((col, flows[i][0]))
+        elif kind == "time":
+            outs.append((col, tape.lit(1.0)))
+        elif kind == "distance":
+            sq = em._sum([tape.op("fmul", flows[c][0], flows[c][0]) for c in sysm.clocks[i].coords])
+            outs.append((col, tape.op("fn", "sqrt", sq)))
+        elif kind == "cost":
+            if layout.lock_cols:
+                em.clock_cols = layout.lock_cols  # the locked cost's ClockRef i is lock column i
+            (run,) = em.emit(running_ir)[:1]
+            em.clock_cols = layout.clock_cols
+            outs.append((col, run[0]))
+        else:  # a lock column: constant inside a step
+            outs.append((col, tape.lit(0.0)))
     return outs
 
 
-def field_code(model, law, layout, running_ir, integral_coords) -> Code:
+def field_code(model, law, layout, running_ir) -> Code:
     """The augmented field dY/dt of a law: out[0:w] (values only).
 
     ``running_ir`` is the running cost (locked to its branches when it has conditions,
-    their ClockRefs reading the lock columns); ``integral_coords`` the coordinates of each
-    distance clock the mode integrates.
+    their ClockRefs reading the lock columns).
     """
     tape = Tape()
-    for i, r in _field(tape, model, law, layout, running_ir, integral_coords):
+    for i, r in _field(tape, model, law, layout, running_ir):
         tape.op("out", i, r)
     return tape.finish()
 
 
-def field_level_code(model, law, cond, layout, running_ir, integral_coords) -> Code:
+def field_level_code(model, law, cond, layout, running_ir) -> Code:
     """The field and the level function along it, in one function: the field into dy[0:w],
     then (g, L_f g, holds) into out[0:3].  The core needs the two together at every probe
     of an event; one call instead of two, and the law computed once."""
     tape = Tape()
-    outs = _field(tape, model, law, layout, running_ir, integral_coords)
+    outs = _field(tape, model, law, layout, running_ir)
     for i, r in outs:
         tape.op("outdy", i, r)
     _level(tape, model, law, cond, layout, dict(outs))
