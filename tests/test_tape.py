@@ -24,6 +24,7 @@ import mdl
 from mdl.base.errors import MdlError
 from mdl.model import ops
 from mdl.model.ir import Apply
+from mdl.model.margins import margin
 from mdl.sim.run_mode import evaluate
 from mdl.sim.compile.compiled_system import CompiledSystem
 
@@ -218,6 +219,7 @@ def _ops_of(text: str) -> set[str]:
             walk(a)
     for i in model.interrupts.values():
         walk(i.cond)
+        walk(margin(i.cond))  # its level function, compiled both ways too
     return found
 
 

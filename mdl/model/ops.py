@@ -311,4 +311,5 @@ OPS = {
     "grid": lambda v, d: grid_lookup(d, v[0]),
     "inside": lambda v, d: inside(d, v[0]),
     "clearance": lambda v, d: clearance(d, v[0]),
+    "signed_distance": lambda v, d: signed_distance(d, v[0]),  # the margin of inside (model/margins.py)
 }

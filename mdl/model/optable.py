@@ -55,6 +55,7 @@ OPERATIONS = {
     "grid": Op((1, 1), smooth="step"),
     "inside": Op((1, 1), smooth="switch"),
     "clearance": Op((1, 1), sign="always", smooth="kink"),
+    "signed_distance": Op((1, 1), smooth="kink"),  # no function of the language: the margin of inside
 }
 
 # The functions of the language (``Apply("call", ..., data=name)``, and the two obstacle

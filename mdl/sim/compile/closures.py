@@ -15,6 +15,7 @@ import numpy as np
 
 from ...model import ops
 from ...model.ir import Apply, ClockRef, Const, InputRef, Ir, StateRef
+from ...model.margins import margin
 from ...model.optable import row
 
 Fn = Callable[..., np.ndarray]
@@ -105,63 +106,13 @@ def _lifted(f: Fn, rank: int, target: int) -> Fn:
 
 
 def compile_margin(ir: Ir) -> Fn:
-    """A level function of a condition: positive where it holds, negative where it fails.
+    """The level function of a condition (mdl/model/margins.py): positive where it holds,
+    negative where it fails.
 
     Its zero set is the interrupt surface; the simulator refines event times on it and
     reads the transversality |L_f g| off its derivative along the flow.
     """
-    inner = _margin(ir)
-
-    def fn(X, U=None, C=None):
-        return inner(X, U, C)
-
-    return fn
-
-
-def _margin(ir: Ir) -> Fn:
-    if isinstance(ir, Const):
-        sign = 1.0 if bool(ir.value) else -1.0
-        return lambda X, U, C: np.full(X.shape[0], sign)
-    assert isinstance(ir, Apply), ir
-    if ir.op == "cmp":
-        a, b = (_compile(x) for x in ir.args)
-        op = ir.data
-        if op in ("<", "<="):
-            return lambda X, U, C: ops.sub(b(X, U, C), a(X, U, C))
-        if op in (">", ">="):
-            return lambda X, U, C: ops.sub(a(X, U, C), b(X, U, C))
-        if ir.args[0].type.kind == "bool":
-            # Two conditions compared: the distance of the nearer one to flipping, signed by
-            # whether they agree.  Complex-safe abs and min keep the derivative (np.abs of a
-            # complex value is its modulus: it dropped L_f g, and every switch was grazing).
-            m1, m2 = (_margin(x) for x in ir.args)
-
-            def same(X, U, C):
-                a, b = m1(X, U, C), m2(X, U, C)
-                agree = (np.real(a) > 0) == (np.real(b) > 0)
-                dist = ops.FUNCTIONS["min"](ops.FUNCTIONS["abs"](a), ops.FUNCTIONS["abs"](b))
-                return np.where(agree if op == "==" else ~agree, dist, -dist)
-
-            return same
-        diff = lambda X, U, C: ops.FUNCTIONS["norm"](ops.sub(a(X, U, C), b(X, U, C)))  # noqa: E731
-        return (lambda X, U, C: -diff(X, U, C)) if op == "==" else diff
-    if ir.op in ("and", "or"):
-        m1, m2 = (_margin(x) for x in ir.args)
-        pick = ops.FUNCTIONS["min" if ir.op == "and" else "max"]
-        return lambda X, U, C: pick(m1(X, U, C), m2(X, U, C))
-    if ir.op == "not":
-        m = _margin(ir.args[0])
-        return lambda X, U, C: -m(X, U, C)
-    if ir.op == "cond":
-        t = _compile(ir.args[0])
-        m1, m2 = (_margin(x) for x in ir.args[1:])
-        return lambda X, U, C: np.where(t(X, U, C), m1(X, U, C), m2(X, U, C))
-    if ir.op == "inside":
-        p, polys = _compile(ir.args[0]), ir.data
-        return lambda X, U, C: -ops.signed_distance(polys, p(X, U, C))
-    # A grid lookup or other step function: only its sign is known.
-    f = _compile(ir)
-    return lambda X, U, C: np.where(f(X, U, C), 1.0, -1.0)
+    return compile_expr(margin(ir))
 
 
 def affine_degree(ir: Ir, input_degree: tuple[tuple[int, int], ...] = ()) -> int:

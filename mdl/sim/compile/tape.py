@@ -3,8 +3,8 @@
 The structure of a mode's compiled functions is a tape (tape_base.py: the instruction set);
 its numbers are a constant vector.  The Emitter walks a model expression and writes its
 values and forward-mode derivatives onto a tape, the arithmetic of each operation fixed
-here once (tape_functions.py for calls, obstacles and grids; tape_margins.py for the level
-functions of conditions).  tests/test_tape.py checks it against the numpy closures of
+here once (tape_functions.py for calls, obstacles and grids; the level functions of
+conditions are expressions too, mdl/model/margins.py).  tests/test_tape.py checks it against the numpy closures of
 mdl/sim/compile/closures.py op by op.  Nothing of an MDL file's text reaches a tape: only numbers.
 """
 
@@ -13,12 +13,12 @@ from __future__ import annotations
 import numpy as np
 
 from ...model.ir import Apply, ClockRef, Const, InputRef, Ir, StateRef
+from ...model.margins import margin
 from .tape_base import Code, Pair, Tape, Unsupported
 from .tape_functions import Functions
-from .tape_margins import Margins
 
 
-class Emitter(Functions, Margins):
+class Emitter(Functions):
     """Emit one function body onto a tape.
 
     ``derivs`` False leaves the derivatives out (a field needs values only): every
@@ -213,6 +213,10 @@ class Emitter(Functions, Margins):
         return out
 
     # -- conditions -------------------------------------------------------------------------------
+    def margin(self, ir: Ir) -> Pair:
+        """(value, derivative) of the level function of a condition (mdl/model/margins.py)."""
+        return self.emit(margin(ir))[0]
+
     def _cmp(self, ir):
         t = self.t
         a, b = self._bcast(*self._args(ir))

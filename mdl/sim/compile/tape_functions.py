@@ -144,6 +144,9 @@ class Functions:
         val = self.t.op("sdist", p[0][0], p[1][0], k)
         return val, self._d("sdist_rate", p[0][0], p[1][0], p[0][1], p[1][1], k)
 
+    def _signed_distance(self, ir):
+        return [self._sdist(ir)]
+
     def _inside(self, ir):
         v, _ = self._sdist(ir)
         return [(self.t.op("fcmp", "<", v, self.zero), self.zero)]
