@@ -156,13 +156,11 @@ class ModeEnv(gymnasium.Env):
             return self._stop_here()
         run = self._run
         x_next, tau, cost, cause, rate = row = self._transition(a, run.x)
-        cost_model = self.model.cost
-        weight = float(cost_model.weight(run.k, run.t))
-        discount = float(cost_model.weight(1, tau))
+        discount = float(self.model.cost.weight(1, tau))
         run.step(self.model.modes[a], row)  # the program's rules: chi-infinity, zeno, the goal
         info = {"mode": self.mode_names[a], "duration": tau, "cause": CAUSES[cause],
                 "rate": abs(rate) if math.isfinite(rate) else None,
-                "cost": cost, "weight": weight, "discount": discount, "terminal_cost": 0.0, "goal": False,
+                "cost": cost, "weight": float(run.weight), "discount": discount, "terminal_cost": 0.0, "goal": False,
                 "modes": run.k, "time": run.t}
         if run.status == "incomplete":
             return self._chi(x_next, info)
@@ -205,7 +203,7 @@ class ModeEnv(gymnasium.Env):
     # -- the parts of a step ----------------------------------------------------------
 
     def _new_run(self, x: np.ndarray) -> ProgramRun:
-        return ProgramRun(self.model, self.system, self.sim, x0=x, at_goal=self._goal)
+        return ProgramRun(self.model, self.system, self.sim, x0=x, at_goal=self._goal, record=False)
 
     def _stop_here(self):
         """The stop action: the program ends at the current state and pays its terminal cost."""

@@ -122,30 +122,29 @@ class ProgramRun:
     rate), for a caller that keeps them; both return whether the program goes on.
     ``finish()`` ends the program where it stands and returns the terminal cost;
     ``trace()`` is the record.  ``at_goal`` (optional) tells whether a state is on the goal
-    set, for a caller that caches it (default: the system's goal).
+    set, for a caller that caches it (default: the system's goal); ``record`` False keeps
+    no segments (the trace then has none), for a caller that keeps its own.
     """
 
     def __init__(self, model: Model, system: CompiledSystem, sim: SimSettings | None = None,
-                 budget: Budget | None = None, x0: np.ndarray | None = None, at_goal=None):
+                 budget: Budget | None = None, x0: np.ndarray | None = None, at_goal=None, record: bool = True):
         self.model, self.system, self.sim, self.budget = model, system, sim or model.simulate, budget
         x = np.array(model.system.x0 if x0 is None else x0, dtype=float)
         if x.shape != (model.system.n,):
             raise MdlRuntimeError(f"the start state has {x.size} components, the system has {model.system.n}")
         self.x = x
-        self.x_start = tuple(float(v) for v in x)
+        self.x_start = tuple(x.tolist())
         self._at_goal = at_goal or (lambda y: bool(system.at_goal(y[None, :])[0]))
+        self.record = record
         self.ran: list[ModeModel] = []
         self.segments: list[Segment] = []
+        self.k = 0  # modes run so far
+        self.weight = 1.0  # the weight of the last mode's cost (CostModel.weight)
         self.total, self.t, self.zero_run, self.noops = 0.0, 0.0, 0, 0
         self.status, self.cause, self.message = "ok", "end", "the program ran to its end"
         self.ended = False  # no mode runs after chi-infinity, the goal or finish()
         self.terminal_cost: float | None = None  # paid by finish() (inf in chi-infinity)
         self._terminal_value = math.nan  # the terminal cost as computed, by finish()
-
-    @property
-    def k(self) -> int:
-        """The number of modes run so far."""
-        return len(self.segments)
 
     def _stop(self, cause: str, message: str) -> bool:
         self.status, self.cause, self.message, self.total = "incomplete", cause, message, float("inf")
@@ -166,22 +165,22 @@ class ProgramRun:
         False when the program ends here."""
         assert not self.ended, "the program has ended"
         x_end, tau, seg_cost, c, rate = row
-        k, sim = self.k, self.sim
-        seg = Segment(
-            self.model.mode_name(mode), self.t, tau, tuple(map(float, self.x)), tuple(map(float, x_end)), CAUSES[c],
-            rate, seg_cost, c == INTERRUPT and math.isfinite(rate) and abs(rate) < sim.graze_tol,
-        )
-        self.ran.append(mode)
-        self.segments.append(seg)
-        weight = self.model.cost.weight(k, self.t)
+        k, sim, t0 = self.k, self.sim, self.t
+        self.k = k + 1
+        if self.record:
+            self.ran.append(mode)
+            self.segments.append(Segment(
+                self.model.mode_name(mode), t0, tau, tuple(self.x.tolist()), tuple(x_end.tolist()), CAUSES[c], rate,
+                seg_cost, c == INTERRUPT and math.isfinite(rate) and abs(rate) < sim.graze_tol))
+        self.weight = weight = self.model.cost.weight(k, t0)
         self.x = x_end
-        self.t += tau
+        self.t = t0 + tau
         if c not in (INTERRUPT, NOOP):
-            return self._stop(CAUSES[c], _chi_message(c, seg, k, self.budget))
+            return self._stop(CAUSES[c], _chi_message(c, self.model.mode_name(mode), k, self.t, self.budget))
         if not math.isfinite(seg_cost):
             return self._stop("nan" if math.isnan(seg_cost) else "infinite_cost",
-                              f"mode {k + 1} {seg.mode} has cost {seg_cost} (a domain error or division by zero in "
-                              f"cost.running or cost.mode), at t = {seg.start_time + seg.duration:.6g}")
+                              f"mode {k + 1} {self.model.mode_name(mode)} has cost {seg_cost} (a domain error or "
+                              f"division by zero in cost.running or cost.mode), at t = {self.t:.6g}")
         self.total += weight * seg_cost
         if c == NOOP:
             self.noops += 1
@@ -237,9 +236,10 @@ class ProgramRun:
                      tuple(map(float, self.x)), self.total, self.terminal_cost, tuple(self._warnings()), tuple(self.ran))
 
 
-def _chi_message(cause: int, seg: Segment, k: int, budget: Budget | None = None) -> str:
+def _chi_message(cause: int, name: str, k: int, t: float, budget: Budget | None = None) -> str:
+    """Why mode k (0-based) ``name`` ended the program in chi-infinity at time t."""
     if CAUSES[cause] == "deadline":
-        return f"mode {k + 1} {seg.mode} was stopped at t = {seg.start_time + seg.duration:.6g}: {budget.why()}"
+        return f"mode {k + 1} {name} was stopped at t = {t:.6g}: {budget.why()}"
     what = {
         "time_limit": "its interrupt never fired within the time limit per mode (simulate.time_limit)",
         "diverged": "the state left the divergence bound (simulate.divergence)",
@@ -251,4 +251,4 @@ def _chi_message(cause: int, seg: Segment, k: int, budget: Budget | None = None)
         "stiff": "the system is stiff (DOP853 held at its stability limit, Hairer's test, for thousands of "
                  "steps); an explicit integrator cannot cross it in reasonable time",
     }[CAUSES[cause]]
-    return f"mode {k + 1} {seg.mode} ended in chi-infinity: {what}, at t = {seg.start_time + seg.duration:.6g}"
+    return f"mode {k + 1} {name} ended in chi-infinity: {what}, at t = {t:.6g}"
