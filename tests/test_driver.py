@@ -158,6 +158,19 @@ def test_a_new_structure_compiles_only_its_own_functions():
     assert abs(out.tau[0] - (math.acos(math.sqrt(0.375)) - math.pi / 4)) < 1e-10
 
 
+def test_no_function_of_the_core_takes_more_than_12_parameters():
+    # Runs of arguments travel as tuples (the mode, the step, the Runge-Kutta stages, a
+    # probe): a call with 25 positional arrays was unreadable and no faster.
+    import ast
+
+    long = []
+    for path in sorted((Path(integrator.__file__).parent).glob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.FunctionDef) and node.decorator_list and len(node.args.args) > 12:
+                long.append(f"{path.name}:{node.lineno} {node.name} ({len(node.args.args)})")
+    assert not long, long
+
+
 def test_the_tableau_module_is_what_its_generator_writes():
     assert dop853_writer.PATH.read_text(encoding="utf-8") == dop853_writer.source(), "run: python -m mdl.sim.core.dop853_writer"
 

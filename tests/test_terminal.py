@@ -111,14 +111,16 @@ def test_the_progress_display_says_depth_states_rate_and_time_left(monkeypatch):
     times = iter([0.0, 0.5, 1.0, 1.5])
     monkeypatch.setattr(report.time, "perf_counter", lambda: next(times))
     with report.Progress() as progress:
-        progress.update("explore", 0, Tick("explore", 0, 400, 3, 5, 1200, 10_000, modes=10))
-        progress.update("explore", 100, Tick("explore", 100, 400, 3, 5, 1500, 20_000, modes=10))
+        progress.update("explore", 0, Tick(phase="explore", done=0, total=400, depth=3, horizon=5, states=1200, pairs=10_000, modes=10))
+        progress.update("explore", 100, Tick(phase="explore", done=100, total=400, depth=3, horizon=5, states=1500, pairs=20_000,
+                                             modes=10))
         line = progress._bar.tasks[0].fields["info"]
         # 10,000 pairs in 0.5 s; 300 states x 10 modes left: 3000 pairs, 0.15 s.
         assert line == "depth 3 of 5 · 1.5k states · 20k pairs/s · ~<1 s left"
-        progress.update("explore", 300, Tick("explore", 300, 400, 3, 5, 2000, 40_000, modes=10))
+        progress.update("explore", 300, Tick(phase="explore", done=300, total=400, depth=3, horizon=5, states=2000, pairs=40_000,
+                                             modes=10))
         assert progress._bar.tasks[0].fields["info"].endswith("· 40k pairs/s · ~<1 s left")
-        progress.update("learn", 250_000, Tick("learn", 250_000, nodes=9748, horizon=5))
+        progress.update("learn", 250_000, Tick(phase="learn", done=250_000, nodes=9748, horizon=5))
         assert progress._bar.tasks[-1].fields["info"] == "Q-learning · 250k updates over 9.75k nodes"
     assert report.active is None
 
@@ -131,7 +133,7 @@ def test_the_progress_display_says_when_it_waits_for_a_compile(monkeypatch):
         logging.getLogger("mdl").warning("compiling mdl's simulation core (once per installation, under a minute)")
         notes = [t.fields["info"] for t in progress._bar.tasks]
         assert notes == ["waiting for the simulation core to compile (once)"]
-        progress.update("explore", 0, Tick("explore", 0, 1, 1, 5, 1, 0, modes=10))
+        progress.update("explore", 0, Tick(phase="explore", done=0, total=1, depth=1, horizon=5, states=1, pairs=0, modes=10))
         assert all("compile" not in t.fields["info"] for t in progress._bar.tasks)  # work goes on: gone
 
 

@@ -14,7 +14,7 @@ import numpy as np
 from .explorer import Explorer, Layers, StateLimit, Stats
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Found:
     """What learning found, wherever the graph lives: the explorer and layers of this
     process (None when a cluster's graph did not fit here), the Q and DP results, why it
@@ -37,8 +37,9 @@ class Found:
     @classmethod
     def local(cls, ex, layers, qr, stop, sol, note: str = "") -> "Found":
         reached = any(bool(ex.goal[d].any()) for d in layers.depth[1:])
-        return cls(ex, layers, qr, stop, sol, ex.size, ex.max_states, ex.stats, layers.nodes, _pairs(ex, layers),
-                   reached, lambda program: _graph_cost(ex, program), note)
+        return cls(ex=ex, layers=layers, qr=qr, stop=stop, sol=sol, size=ex.size, max_states=ex.max_states,
+                   stats=ex.stats, nodes=layers.nodes, pairs=_pairs(ex, layers), goal_reached=reached,
+                   graph_cost=lambda program: _graph_cost(ex, program), note=note)
 
 
 def _graph_cost(ex: Explorer, program: tuple[int, ...]) -> float:

@@ -220,7 +220,8 @@ def _sharded(model: Model, s, system: CompiledSystem, cluster: str, report, budg
     sx = ShardedExplorer(model, system, parse_cluster(cluster), s.max_states)
 
     def explored(depth, size, integrated):
-        report("explore", 0, Tick("explore", 0, 0, depth, s.horizon, size, integrated, 0, sx.A))
+        report("explore", 0, Tick(phase="explore", done=0, depth=depth, horizon=s.horizon, states=size,
+                                       pairs=integrated, modes=sx.A))
 
     stop = sx.explore(s.horizon, explored, budget)
     best = sx.solve(s.exactly)
@@ -232,7 +233,8 @@ def _sharded(model: Model, s, system: CompiledSystem, cluster: str, report, budg
             t0 = time.perf_counter()
             try:
                 qr = q_learn(ex, s.horizon, np.random.default_rng(s.seed), lambda done, nodes: report(
-                    "learn", done, Tick("learn", done, 0, 0, s.horizon, ex.size, ex.stats.integrated, nodes, ex.A)),
+                    "learn", done, Tick(phase="learn", done=done, horizon=s.horizon, states=ex.size,
+                                        pairs=ex.stats.integrated, nodes=nodes, modes=ex.A)),
                     budget, layers.nodes)
             finally:
                 ex.stats.seconds["learn"] = time.perf_counter() - t0
@@ -244,8 +246,9 @@ def _sharded(model: Model, s, system: CompiledSystem, cluster: str, report, budg
         need = sx.size * sx.A * TransitionTable.STATE_BYTES
         note = (f"the graph of {sx.size} states does not fit this machine for Q-learning ({size_text(need)} of "
                 f"transitions, above {size_text(limit('table_bytes'))}); exact DP on the cluster answered")
-    return Found(None, None, None, stop, Solution(best.value, best.program, ()), sx.size, sx.max_states, sx.stats,
-                  sum(sx.per_depth), sx.pairs(), sx.goal_reached(), sx.path_cost, note)
+    return Found(ex=None, layers=None, qr=None, stop=stop, sol=Solution(best.value, best.program, ()), size=sx.size,
+                 max_states=sx.max_states, stats=sx.stats, nodes=sum(sx.per_depth), pairs=sx.pairs(),
+                 goal_reached=sx.goal_reached(), graph_cost=sx.path_cost, note=note)
 
 
 def _result(model: Model, s, system: CompiledSystem, g: Found) -> LearnResult:
@@ -315,10 +318,12 @@ def _search(ex: Explorer, s, report, prune, budget):
     t0 = time.perf_counter()
     try:
         def explored(done, total, depth):
-            report("explore", done, Tick("explore", done, total, depth, s.horizon, ex.size, ex.stats.integrated, 0, ex.A))
+            report("explore", done, Tick(phase="explore", done=done, total=total, depth=depth, horizon=s.horizon,
+                                         states=ex.size, pairs=ex.stats.integrated, modes=ex.A))
 
         def learned(done, nodes):
-            report("learn", done, Tick("learn", done, 0, 0, s.horizon, ex.size, ex.stats.integrated, nodes, ex.A))
+            report("learn", done, Tick(phase="learn", done=done, horizon=s.horizon, states=ex.size,
+                                       pairs=ex.stats.integrated, nodes=nodes, modes=ex.A))
 
         layers: Layers = explore(ex, s.horizon, explored, prune, budget)
         if s.method == "q":

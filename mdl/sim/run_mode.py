@@ -32,7 +32,7 @@ assert [CAUSES.index(c) for c in CAUSES] == [INTERRUPT, NOOP, TIME_LIMIT, DIVERG
                                              STIFF, DEADLINE]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Outcome:
     """Results of running one mode from B states.
 

@@ -22,7 +22,7 @@ from ..base.stopping import Budget
 from .compile.compiled_system import CompiledSystem
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Segment:
     mode: str
     start_time: float
@@ -38,7 +38,7 @@ class Segment:
     grazing: bool = False
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Trace:
     """The record of one program run; ``status`` is ok, goal or incomplete."""
 
@@ -170,8 +170,9 @@ class ProgramRun:
         if self.record:
             self.ran.append(mode)
             self.segments.append(Segment(
-                self.model.mode_name(mode), t0, tau, tuple(self.x.tolist()), tuple(x_end.tolist()), CAUSES[c], rate,
-                seg_cost, c == INTERRUPT and math.isfinite(rate) and abs(rate) < sim.graze_tol))
+                mode=self.model.mode_name(mode), start_time=t0, duration=tau, start_state=tuple(self.x.tolist()),
+                state=tuple(x_end.tolist()), cause=CAUSES[c], rate=rate, cost=seg_cost,
+                grazing=c == INTERRUPT and math.isfinite(rate) and abs(rate) < sim.graze_tol))
         self.weight = weight = self.model.cost.weight(k, t0)
         self.x = x_end
         self.t = t0 + tau
@@ -232,8 +233,9 @@ class ProgramRun:
     def trace(self) -> Trace:
         """The record of the run, finished where it stands."""
         self.finish()
-        return Trace(self.status, self.message, self.cause, tuple(self.segments), self.x_start,
-                     tuple(map(float, self.x)), self.total, self.terminal_cost, tuple(self._warnings()), tuple(self.ran))
+        return Trace(status=self.status, message=self.message, cause=self.cause, segments=tuple(self.segments),
+                     x0=self.x_start, final_state=tuple(map(float, self.x)), cost=self.total,
+                     terminal_cost=self.terminal_cost, warnings=tuple(self._warnings()), modes=tuple(self.ran))
 
 
 def _chi_message(cause: int, name: str, k: int, t: float, budget: Budget | None = None) -> str:

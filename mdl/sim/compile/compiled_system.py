@@ -46,7 +46,7 @@ def _concat(fns: list[Fn], sizes: list[int]) -> Fn:
     return joined
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Layout:
     """Where things live in the augmented state Y of one mode.
 
@@ -74,8 +74,9 @@ class Layout:
         if running:
             columns += [("cost", 0)] + [("lock", i) for i in range(tests)]
         at = {c: j for j, c in enumerate(columns)}
-        return cls(n, tuple(at.get(("distance", k), n) for k in range(clocks)), integral, at.get(("cost", 0)),
-                   len(columns), tuple(at[("lock", i)] for i in range(tests if running else 0)), tuple(columns))
+        return cls(n=n, clock_cols=tuple(at.get(("distance", k), n) for k in range(clocks)), integral_clocks=integral,
+                   cost_col=at.get(("cost", 0)), width=len(columns),
+                   lock_cols=tuple(at[("lock", i)] for i in range(tests if running else 0)), columns=tuple(columns))
 
     def of(self, *kinds: str) -> list[int]:
         """The columns of the given kinds (of ``columns``), in order."""

@@ -97,57 +97,64 @@ class _Lowering:
         return self.b.call(ptr, args)
 
     def lower(self, tape: tuple[tuple, ...]) -> None:
-        b = self.b
-        y, dy, c, out = self.fn.args
+        """The body of the function: each instruction by its lowering (``LOWER``)."""
         regs: list = []
         for ins in tape:
-            op = ins[0]
-            r = lambda k: regs[ins[k]]  # noqa: E731
-            if op == "y":
-                v = self._load(y, ins[1])
-            elif op == "dy":
-                v = self._load(dy, ins[1])
-            elif op == "c":
-                v = self._load(c, ins[1])
-            elif op == "lit":
-                v = ir.Constant(F64, ins[1])
-            elif op == "true":
-                v = ir.Constant(I1, 1)
-            elif op == "false":
-                v = ir.Constant(I1, 0)
-            elif op in BINARY:
-                v = getattr(b, BINARY[op])(r(1), r(2))
-            elif op == "fneg":
-                v = b.fneg(r(1))
-            elif op == "not":
-                v = b.not_(r(1))
-            elif op == "fn":
-                v = self._math(ins[1], [regs[a] for a in ins[2:]])
-            elif op == "fcmp":
-                v = b.fcmp_unordered("!=", r(2), r(3)) if ins[1] == "!=" else b.fcmp_ordered(FCMP[ins[1]], r(2), r(3))
-            elif op in ("beq", "bne"):
-                v = b.icmp_unsigned("==" if op == "beq" else "!=", r(1), r(2))
-            elif op == "select":
-                v = b.select(r(1), r(2), r(3))
-            elif op == "b2f":
-                v = b.select(r(1), ir.Constant(F64, 1.0), ir.Constant(F64, 0.0))
-            elif op == "f2b":
-                v = b.fcmp_unordered("!=", r(1), ir.Constant(F64, 0.0))
-            elif op in ("sdist", "grid"):
-                table = b.gep(c, [ir.Constant(I64, ins[3])], inbounds=True)
-                v = self._helper(op, F64, [F64, F64, PTR], [r(1), r(2), table])
-                if op == "grid":
-                    v = b.fcmp_ordered("!=", v, ir.Constant(F64, 0.0))
-            elif op == "sdist_rate":
-                table = b.gep(c, [ir.Constant(I64, ins[5])], inbounds=True)
-                v = self._helper(op, F64, [F64, F64, F64, F64, PTR], [r(1), r(2), r(3), r(4), table])
-            elif op in ("out", "outdy"):
-                b.store(r(2), b.gep(out if op == "out" else dy, [ir.Constant(I64, ins[1])], inbounds=True))
-                v = None
-            else:
-                raise ValueError(f"unknown tape instruction {op!r}")
-            regs.append(v)
-        b.ret_void()
+            lowering = LOWER.get(ins[0])
+            if lowering is None:
+                raise ValueError(f"unknown tape instruction {ins[0]!r}")
+            regs.append(lowering(self, ins, lambda k, ins=ins: regs[ins[k]]))
+        self.b.ret_void()
+
+    # -- the lowerings: (self, the instruction, r(k) = the register its operand k names) -> a value
+    def _arg(self, which: int, ins, r):
+        return self._load(self.fn.args[which], ins[1])
+
+    def _binary(self, ins, r):
+        return getattr(self.b, BINARY[ins[0]])(r(1), r(2))
+
+    def _fcmp(self, ins, r):
+        if ins[1] == "!=":  # unordered: NaN != anything holds
+            return self.b.fcmp_unordered("!=", r(2), r(3))
+        return self.b.fcmp_ordered(FCMP[ins[1]], r(2), r(3))
+
+    def _table_call(self, ins, r):
+        """sdist, sdist_rate and grid: a helper of the core called with the table's address."""
+        op, nargs = ins[0], len(ins) - 2
+        table = self.b.gep(self.fn.args[2], [ir.Constant(I64, ins[-1])], inbounds=True)
+        v = self._helper(op, F64, [F64] * nargs + [PTR], [r(k) for k in range(1, nargs + 1)] + [table])
+        return self.b.fcmp_ordered("!=", v, ir.Constant(F64, 0.0)) if op == "grid" else v
+
+    def _store(self, ins, r):
+        where = self.fn.args[3] if ins[0] == "out" else self.fn.args[1]  # out, or dy
+        self.b.store(r(2), self.b.gep(where, [ir.Constant(I64, ins[1])], inbounds=True))
+
+
+# Every instruction of tape_base.py's set and how it becomes LLVM IR; the function's
+# arguments are (y, dy, c, out).
+LOWER = {
+    "y": lambda lo, ins, r: lo._arg(0, ins, r),
+    "dy": lambda lo, ins, r: lo._arg(1, ins, r),
+    "c": lambda lo, ins, r: lo._arg(2, ins, r),
+    "lit": lambda lo, ins, r: ir.Constant(F64, ins[1]),
+    "true": lambda lo, ins, r: ir.Constant(I1, 1),
+    "false": lambda lo, ins, r: ir.Constant(I1, 0),
+    **{op: _Lowering._binary for op in BINARY},
+    "fneg": lambda lo, ins, r: lo.b.fneg(r(1)),
+    "not": lambda lo, ins, r: lo.b.not_(r(1)),
+    "fn": lambda lo, ins, r: lo._math(ins[1], [r(k) for k in range(2, len(ins))]),
+    "fcmp": _Lowering._fcmp,
+    "beq": lambda lo, ins, r: lo.b.icmp_unsigned("==", r(1), r(2)),
+    "bne": lambda lo, ins, r: lo.b.icmp_unsigned("!=", r(1), r(2)),
+    "select": lambda lo, ins, r: lo.b.select(r(1), r(2), r(3)),
+    "b2f": lambda lo, ins, r: lo.b.select(r(1), ir.Constant(F64, 1.0), ir.Constant(F64, 0.0)),
+    "f2b": lambda lo, ins, r: lo.b.fcmp_unordered("!=", r(1), ir.Constant(F64, 0.0)),
+    "sdist": _Lowering._table_call,
+    "sdist_rate": _Lowering._table_call,
+    "grid": _Lowering._table_call,
+    "out": _Lowering._store,
+    "outdy": _Lowering._store,
+}
 
 
 class Helpers(dict):

@@ -33,7 +33,7 @@ from ...model.typecheck import uses
 from .closures import affine_degree, compile_expr
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, kw_only=True)
 class Plan:
     """What a straight mode needs: its velocity, when it stops, and its walls."""
 
@@ -113,8 +113,8 @@ def plan(cm) -> Plan | None:
     if not np.all(np.isfinite(v)):
         return None
     coords = tuple(clock.coords) if clock.kind == "distance" else None
-    return Plan(v, stop[1], coords, tuple(points), tuple(walls), tuple(polygons), tuple(rects),
-                system.running_locked)
+    return Plan(v=v, threshold=stop[1], coords=coords, points=tuple(points), walls=tuple(walls),
+                polygons=tuple(polygons), rects=tuple(rects), locked=system.running_locked)
 
 
 __all__ = ["Plan", "plan"]

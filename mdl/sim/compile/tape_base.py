@@ -45,7 +45,7 @@ class Unsupported(Exception):
     """An operation of the expression language that has no tape form."""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Code:
     """One compiled function: its tape (the structure) and its constants (the data)."""
 
@@ -83,7 +83,7 @@ class Tape:
         return base
 
     def finish(self) -> Code:
-        return Code(tuple(self.code), np.asarray(self.consts, dtype=float))
+        return Code(tape=tuple(self.code), consts=np.asarray(self.consts, dtype=float))
 
 
 # A value of the emitter is one (value, derivative) register pair per scalar component,

@@ -30,7 +30,7 @@ def set_lock(y, first, nlock, bits):
 
 
 @jit
-def cut_at_breaks(md, y, y1, h, n, w, first, nlock, event_tol, Ks, Fd, ys, tmp, bits, stalled):
+def cut_at_breaks(md, y, rk, h, n, w, locks, event_tol, Fd, ys, stalled):
     # End a step where a condition of the running cost changes, and relock it.  After
     # the step the conditions are evaluated at its end
     # and at BREAK_SAMPLES interior points of its cubic Hermite interpolant; where one
@@ -39,8 +39,12 @@ def cut_at_breaks(md, y, y1, h, n, w, first, nlock, event_tol, Ks, Fd, ys, tmp, 
     # Features thinner than 1/BREAK_SAMPLES of a step can be missed (simulate.max_step);
     # ``stalled``: the cuts before made no progress (a change within the cut tolerance of
     # the step's start is then not cut, see below).
+    # ``rk`` is the Runge-Kutta step (its stages Ks, its end y1, scratch), ``locks`` the
+    # lock columns (the first, their number, scratch bits for the conditions).
     # Returns (the step, whether the dense output is built in Fd); y1 is left at the
     # step's end with the lock columns set for the next step.
+    Ks, y1, tmp = rk
+    first, nlock, bits = locks
     hi = h
     breaks(md, y1, bits)
     changed = lock_differs(bits, y, first, nlock)

@@ -34,7 +34,7 @@ def finite(v, w):
 
 
 @jit
-def polish(md, y, hi, h, tol_t, Ks, w, y1, yr, tmp, ys, f, res):
+def polish(md, y, hi, h, tol_t, w, rk, yr, probe):
     # The event state from a fresh step of DOP853 from y (Ks[0] is field(y)), not the
     # dense output ys at hi: the dense output is accurate to about rtol, a step of the
     # method far better.  A fresh step to hi; if the interrupt holds there and Newton on
@@ -43,7 +43,11 @@ def polish(md, y, hi, h, tol_t, Ks, w, y1, yr, tmp, ys, f, res):
     # first order when the move is below POLISH_TAYLOR of the step (the remainder is then
     # below rounding), else by another fresh step; it ends the mode if the interrupt holds
     # there.  Else the fresh state at hi if it holds; else the dense state, where it does.
-    # Returns the state (one of y1, yr, ys) and L_f g there.
+    # ``rk``: the step's stages Ks (Ks[0] is field(y)), y1 and tmp as room; ``probe``: ys
+    # the dense state at hi, f and res as room.  Returns the state (one of y1, yr, ys) and
+    # L_f g there.
+    Ks, y1, tmp = rk
+    ys, f, res = probe
     ns = RK_STAGES
     rk_stages(md, y, hi, Ks, w, y1, tmp, True)
     fin1 = finite(y1, w)
@@ -105,13 +109,17 @@ def hermite_peak(m0, m1, d0, d1, h):
 
 
 @jit
-def peak_search(md, affine, y, h, h_step, n, m0, m1, d0, d1, tol_t, MT, w, ys, work, eig, Fd, f, res):
+def peak_search(md, step, h, ends, tol_t, probe):
     # A kinked margin, such as min(x - 0.999, 1.001 - x) of the narrow band
     # ``x > 0.999 and x < 1.001``, fits no cubic: its Hermite peak lands outside the band.
     # Where the margin rises at the start and falls at the end, bracket its peak by the
     # sign of its rate, probing where the end tangents meet (the kink itself for a
     # piecewise-linear margin), until the tangents bound it below 0 (exact for a concave
-    # margin).  Returns a time inside the step where the interrupt holds, or -1.
+    # margin).  ``ends``: (m0, m1, d0, d1), the margin and its rate at both ends of the
+    # step (``step``, as seg_at takes it); ``probe``: (ys, f, res), room for a state
+    # looked at.  Returns a time inside the step where the interrupt holds, or -1.
+    m0, m1, d0, d1 = ends
+    ys, f, res = probe
     lo = 0.0
     hi = h
     mlo = m0
@@ -125,7 +133,7 @@ def peak_search(md, affine, y, h, h_step, n, m0, m1, d0, d1, tol_t, MT, w, ys, w
         width = hi - lo
         s = meet if math.isfinite(meet) else lo + 0.5 * width
         s = min(max(s, lo + 0.25 * width), hi - 0.25 * width)
-        seg_at(affine, y, s, h_step, n, MT, w, ys, work, eig, Fd)
+        seg_at(step, s, ys)
         ms, ds, ins = level_at(md, ys, f, res)
         if ins:
             return s
@@ -143,21 +151,23 @@ def peak_search(md, affine, y, h, h_step, n, m0, m1, d0, d1, tol_t, MT, w, ys, w
 
 
 @inline
-def locate(md, affine, y, right, h, h_step, n, m0, m1, tol_t, MT, w, ys, work, eig, Fd, f, res):
+def locate(md, step, right, h, m0, m1, tol_t, probe):
     # Shrink [0, right] (interrupt false at 0, true at right) to the event time: Newton on
     # the margin with its exact rate, kept inside the bracket; regula falsi when Newton
     # leaves it, and bisection whenever the bracket failed to halve twice, so step-function
     # guards (grid cells) converge too.  The interrupt itself, not the margin's sign,
     # decides which end moves, so the result always satisfies it.  Returns (the time,
     # L_f g there, whether ys holds the state there): the last state looked at is often
-    # the end, which then need not be computed again.
+    # the end, which then need not be computed again.  ``step`` as seg_at takes it,
+    # ``probe`` (ys, f, res) the room for a state looked at.
+    ys, f, res = probe
     lo = 0.0
     hi = right
     m_lo = m0
     d_hi = np.nan
     fresh = right < h
     if fresh:
-        seg_at(affine, y, hi, h_step, n, MT, w, ys, work, eig, Fd)
+        seg_at(step, hi, ys)
         m_hi, d_hi, _hh = level_at(md, ys, f, res)
     else:
         m_hi = m1
@@ -178,7 +188,7 @@ def locate(md, affine, y, right, h, h_step, n, m0, m1, tol_t, MT, w, ys, work, e
         elif stale >= 2:
             s = lo + 0.5 * width
         s = min(max(s, lo + 0.25 * tol_t), hi - 0.25 * tol_t)
-        seg_at(affine, y, s, h_step, n, MT, w, ys, work, eig, Fd)
+        seg_at(step, s, ys)
         ms, ds, ins = level_at(md, ys, f, res)
         newton = s - ms / ds if ds != 0.0 else np.nan
         new_w = (s - lo) if ins else (hi - s)

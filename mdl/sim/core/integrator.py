@@ -80,96 +80,161 @@ def _record(rec, count, y, w):
 
 
 @jit
-def _record_inside(rec, count, per_step, affine, y, upto, h_step, n, MT, w, ys, work, eig, Fd):
-    # per_step states evenly inside [0, upto] of the step just taken from y (for plots).
+def _record_inside(recording, step, upto, out):
+    # per_step states evenly inside [0, upto] of the step just taken (for plots).
+    rec, count, per_step = recording
+    w = step[4]
     for q in range(1, per_step + 1):
-        seg_at(affine, y, upto * q / (per_step + 1.0), h_step, n, MT, w, ys, work, eig, Fd)
-        _record(rec, count, ys, w)
+        seg_at(step, upto * q / (per_step + 1.0), out)
+        _record(rec, count, out, w)
 
 
 @jit
-def _inside_step(md, affine, y, y1, spk, h, h_step, n, m0, m1, d0, d1, tol_t, MT, w, ys, work, eig, Fd, Ks, tmp, f,
-                 res, dense_ok):
+def _inside_step(md, step, rk, spk, h, ends, tol_t, probe, dense_ok):
     # A crossing that enters and leaves within the step: the interior peak of the margin
     # (``spk``, the Hermite peak, > 0 when there is one), then for a kinked margin the
     # bracketed search.  Returns (a time inside the step where the interrupt holds or -1,
     # whether the dense output is built).  Called only when either may find one: a call
     # with this many arrays costs their reference counts, and most steps need neither.
+    affine, y, h_step, _n, w, _MT, _work, _eig, Fd = step
+    Ks, y1, tmp = rk
+    ys, f, res = probe
     if spk > 0.0:
         if not (affine or dense_ok):
             dense_build(md, y, y1, h_step, Ks, w, Fd, tmp)
             dense_ok = True
-        seg_at(affine, y, spk, h_step, n, MT, w, ys, work, eig, Fd)
+        seg_at(step, spk, ys)
         _mp, _dp, hp = level_at(md, ys, f, res)
         if hp:
             return spk, dense_ok
-    if d0 > 0.0 and d1 < 0.0:
+    if ends[2] > 0.0 and ends[3] < 0.0:
         if not (affine or dense_ok):
             dense_build(md, y, y1, h_step, Ks, w, Fd, tmp)
             dense_ok = True
-        return peak_search(md, affine, y, h, h_step, n, m0, m1, d0, d1, tol_t, MT, w, ys, work, eig, Fd, f,
-                           res), dense_ok
+        return peak_search(md, step, h, ends, tol_t, probe), dense_ok
     return -1.0, dense_ok
 
 
 @inline
-def _event(md, affine, y, y1, right, h, h_step, n, m0, m1, tol_t, cost_col, MT, w, E_scratch, eig, Fd, Ks, f, res,
-           res_x, out, rec, rec_n, per_step):
-    # The interrupt holds at ``right`` inside the step from y: locate the crossing, take
-    # the state there (polished for Runge-Kutta), and end the row.
-    work, ys, yr, tmp = E_scratch
-    hi, rate, fresh = locate(md, affine, y, right, h, h_step, n, m0, m1, tol_t, MT, w, ys, work, eig, Fd, f, res)
-    if rec.shape[0] > 0:
-        _record_inside(rec, rec_n, per_step, affine, y, hi, h_step, n, MT, w, yr, work, eig, Fd)
+def _event(md, step, rk, right, h, ends, tol_t, cost_col, probe, yr, outs, recording):
+    # The interrupt holds at ``right`` inside the step: locate the crossing, take the
+    # state there (polished for Runge-Kutta), and end the row: its end state into
+    # outs[0], [tau, running cost, INTERRUPT, L_f g] into outs[1].
+    affine, y, _h_step, n, w, _MT, _work, _eig, _Fd = step
+    ys, f, res = probe
+    res_x, out = outs
+    hi, rate, fresh = locate(md, step, right, h, ends[0], ends[1], tol_t, probe)
+    if recording[0].shape[0] > 0:
+        _record_inside(recording, step, hi, yr)
     if not fresh:  # else ys is the state at hi already, and rate L_f g there
-        seg_at(affine, y, hi, h_step, n, MT, w, ys, work, eig, Fd)
+        seg_at(step, hi, ys)
     ye = ys
     if affine:
         if not fresh:
             _me, rate, _he = level_at(md, ys, f, res)
     else:
-        ye, rate = polish(md, y, hi, h, tol_t, Ks, w, y1, yr, tmp, ys, f, res)
+        ye, rate = polish(md, y, hi, h, tol_t, w, rk, yr, probe)
     for i in range(n):
         res_x[i] = ye[i]
     out[0] = ye[n]
     out[1] = ye[cost_col] if cost_col >= 0 else 0.0
     out[2] = INTERRUPT
     out[3] = rate
-    if rec.shape[0] > 0:
-        _record(rec, rec_n, ye, w)
+    if recording[0].shape[0] > 0:
+        _record(recording[0], recording[1], ye, w)
+
+
+@inline
+def _trial_step(md, y, h, floor, rtol, atol, rk, w, k0_valid):
+    # One accepted DOP853 step from y, tried first with h.  A trial that is not finite is
+    # rejected like an inaccurate one and the step shrinks, so the solution is followed to
+    # the edge of the field's domain (NAN); a step below ``floor`` (the rounding level of
+    # t) with finite values is a singularity (SINGULAR).  ``k0_valid``: Ks[0] holds
+    # field(y) already.  Returns (the step taken, the next step's first try, -1), or with
+    # no step accepted (the last step tried, it again, NAN or SINGULAR).
+    Ks, y1, tmp = rk
+    fault = SINGULAR
+    saw_nan = False
+    for _try in range(MAX_TRIES):
+        rk_stages(md, y, h, Ks, w, y1, tmp, k0_valid)
+        k0_valid = True  # a retry starts from the same y
+        field_ok = True
+        for j in range(w):
+            if not math.isfinite(Ks[0, j]):
+                field_ok = False
+        if not field_ok:  # the field is not finite at y: no step helps
+            fault = NAN
+            break
+        err = rk_error(y, y1, Ks, h, rtol, atol, w)
+        trial_ok = math.isfinite(err)
+        for j in range(w):
+            if not math.isfinite(y1[j]):
+                trial_ok = False
+        if trial_ok and err <= 1.0:
+            fac = MAX_FACTOR if err == 0.0 else min(MAX_FACTOR, max(MIN_FACTOR, SAFETY * err ** (-1.0 / 8.0)))
+            return h, h * fac, -1
+        if not trial_ok:
+            saw_nan = True
+        h = h * (min(1.0, max(MIN_FACTOR, SAFETY * err ** (-1.0 / 8.0))) if trial_ok else MIN_FACTOR)
+        if h < floor:
+            break
+    return h, h, NAN if fault == NAN or saw_nan else SINGULAR
+
+
+@inline
+def _stiff(rk, h, w):
+    # Hairer's stiffness estimate of the step just accepted: |h lambda| from its last
+    # stage (tmp, at t + h) against its end y1, above STIFF_HLAMB.
+    Ks, y1, tmp = rk
+    num = 0.0
+    den = 0.0
+    for j in range(w):
+        num += (Ks[RK_STAGES, j] - Ks[RK_STAGES - 1, j]) ** 2
+        den += (y1[j] - tmp[j]) ** 2
+    return den > 0.0 and h * math.sqrt(num / den) > STIFF_HLAMB
 
 
 # Inlined into its one caller, as are the parts that run once a row (the entry rule, the
-# event and its location): a call passes each array as seven arguments and counts its
-# references, which cost more than the arithmetic of a short affine row (0.70 -> 0.40 us).
+# event and its location) and the trial step: a call passes each array as seven arguments
+# and counts its references, which cost more than the arithmetic of a short affine row
+# (0.70 -> 0.40 us).  The arrays travel in tuples, which cost nothing inlined: ``mode``
+# (md, ints, reals, E, MT, eig) as run_mode.parameters gives it, ``step`` (the step just
+# taken, as within_step.seg_at reads it), ``rk`` (the Runge-Kutta step: stages, end,
+# scratch), ``probe`` (a state looked at inside the step, its field, its level).
 # One function: the integration loop of one mode, step by step; its parts (trial steps,
 # breaks, interior peaks, the event) are functions, the loop keeps the state between them.
 @inline
-def run_row(md, ints, reals, E, MT, eig, Y0, r, out_x, out_res, stop, rec, rec_n, per_step, scratch):
+def run_row(mode, Y0, r, out_x, out_res, stop, recording, scratch):
     """Run the mode from row r of Y0 (the augmented start state) until its interrupt.
 
     Writes the end state to out_x[r] and [tau, running cost, cause, L_f g] to out_res[r].
     ``stop[0]`` set by another thread ends the row in DEADLINE at its next step.  With a
-    non-empty ``rec`` (K, w), the states along the run are recorded (the start, then
-    ``per_step`` points inside each step and its end, then the event), their count in
-    rec_n[0] (which may exceed K: then only the first K are kept).  ``scratch`` holds the
-    buffers of the calling chunk: allocating per row costs more than a short run.
+    non-empty ``rec`` (K, w) of ``recording`` (rec, rec_n, per_step), the states along the
+    run are recorded (the start, then ``per_step`` points inside each step and its end,
+    then the event), their count in rec_n[0] (which may exceed K: then only the first K
+    are kept).  ``scratch`` holds the buffers of the calling chunk: allocating per row
+    costs more than a short run.
     """
+    md, ints, reals, E, MT, eig = mode
+    rec, rec_n, _per_step = recording
     n, w, cost_col, nlock = ints[I_N], ints[I_W], ints[I_COST], ints[I_NLOCK]
     affine, edge = ints[I_AFFINE] != 0, ints[I_EDGE] != 0
     max_step, T, rtol, atol = reals[R_MAX_STEP], reals[R_T], reals[R_RTOL], reals[R_ATOL]
     event_tol, divergence, h_aff = reals[R_EVENT_TOL], reals[R_DIVERGENCE], reals[R_H_AFFINE]
     Fd, Ks, work, vec, bits, res = scratch
-    recording = rec.shape[0] > 0
+    recording_on = rec.shape[0] > 0
     res_x = out_x[r]
     out = out_res[r]
     f, tmp, y, y1, ys, yr = vec[0], vec[1], vec[2], vec[3], vec[4], vec[5]
+    rk = (Ks, y1, tmp)
+    probe = (ys, f, res)
+    locks = (w - nlock, nlock, bits)
     for j in range(w):
         y[j] = Y0[r, j]
     if nlock > 0:  # each condition of the running cost locked to its branch at the start
         breaks(md, y, bits)
         set_lock(y, w - nlock, nlock, bits)
-    if recording:
+    if recording_on:
         _record(rec, rec_n, y, w)
     # -- entry: level semantics with the right-limit rule on the surface
     for j in range(n):
@@ -209,55 +274,15 @@ def run_row(md, ints, reals, E, MT, eig, Y0, r, out_x, out_res, stop, rec, rec_n
             else:
                 affine_advance(y, h, MT, w, y1, work)
         else:
-            # One accepted DOP853 step from y.  A trial that is not finite is rejected like an
-            # inaccurate one and the step shrinks, so the solution is followed to the edge of
-            # the field's domain (NAN); a step below the rounding level of t with finite
-            # values is a singularity (SINGULAR).  (Inline: a call passing these arrays
-            # costs their reference counts at every step.)
-            h = min(h_try, T - t, max_step)
-            floor = H_FLOOR * max(1.0, abs(t))
-            fault = SINGULAR
-            saw_nan = False
-            accepted = False
-            for _try in range(MAX_TRIES):
-                rk_stages(md, y, h, Ks, w, y1, tmp, k0_valid)
-                k0_valid = True  # a retry starts from the same y
-                field_ok = True
-                for j in range(w):
-                    if not math.isfinite(Ks[0, j]):
-                        field_ok = False
-                if not field_ok:  # the field is not finite at y: no step helps
-                    fault = NAN
-                    break
-                err = rk_error(y, y1, Ks, h, rtol, atol, w)
-                trial_ok = math.isfinite(err)
-                for j in range(w):
-                    if not math.isfinite(y1[j]):
-                        trial_ok = False
-                if trial_ok and err <= 1.0:
-                    fac = MAX_FACTOR if err == 0.0 else min(MAX_FACTOR, max(MIN_FACTOR, SAFETY * err ** (-1.0 / 8.0)))
-                    h_try = h * fac
-                    accepted = True
-                    break
-                if not trial_ok:
-                    saw_nan = True
-                h = h * (min(1.0, max(MIN_FACTOR, SAFETY * err ** (-1.0 / 8.0))) if trial_ok else MIN_FACTOR)
-                if h < floor:
-                    break
-            if not accepted:
-                _abandon(res_x, out, y, n, NAN if fault == NAN or saw_nan else SINGULAR)
+            h, h_try, fault = _trial_step(md, y, min(h_try, T - t, max_step), H_FLOOR * max(1.0, abs(t)), rtol, atol,
+                                          rk, w, k0_valid)
+            if fault >= 0:
+                _abandon(res_x, out, y, n, fault)
                 return
             h_step = h  # the step the dense output interpolates, even when cut below
-            # Hairer's stiffness estimate |h lambda|: the last stage (tmp, at t + h) against y1.
-            num = 0.0
-            den = 0.0
-            for j in range(w):
-                num += (Ks[RK_STAGES, j] - Ks[RK_STAGES - 1, j]) ** 2
-                den += (y1[j] - tmp[j]) ** 2
-            stiff_run = stiff_run + 1 if den > 0.0 and h * math.sqrt(num / den) > STIFF_HLAMB else 0
+            stiff_run = stiff_run + 1 if _stiff(rk, h, w) else 0
             if nlock > 0:
-                h, dense_ok = cut_at_breaks(md, y, y1, h, n, w, w - nlock, nlock, event_tol, Ks, Fd, ys, tmp, bits,
-                                            stalls >= MAX_STALLS)
+                h, dense_ok = cut_at_breaks(md, y, rk, h, n, w, locks, event_tol, Fd, ys, stalls >= MAX_STALLS)
                 cut = h != h_step
                 stalls = stalls + 1 if cut and h <= max(event_tol, BREAK_TOL) * (1.0 + t) else 0
             # field(y1), the last stage, is the next step's first unless the step was cut
@@ -271,13 +296,13 @@ def run_row(md, ints, reals, E, MT, eig, Y0, r, out_x, out_res, stop, rec, rec_n
             m1, d1v, hold1 = level_at(md, y1, f, res)
         else:
             m1, d1v, hold1 = level(md, y1, Ks[RK_STAGES], res)  # field(y1) is at hand
+        step = (affine, y, h_step, n, w, MT, work, eig, Fd)
         hit = armed and hold1
         right = h
         if armed and not hold1:
             spk = hermite_peak(m0, m1, d0v, d1v, h)
             if spk > 0.0 or (d0v > 0.0 and d1v < 0.0):
-                spk, dense_ok = _inside_step(md, affine, y, y1, spk, h, h_step, n, m0, m1, d0v, d1v,
-                                             event_tol * (1.0 + t), MT, w, ys, work, eig, Fd, Ks, tmp, f, res,
+                spk, dense_ok = _inside_step(md, step, rk, spk, h, (m0, m1, d0v, d1v), event_tol * (1.0 + t), probe,
                                              dense_ok)
                 if spk > 0.0:
                     hit = True
@@ -285,13 +310,13 @@ def run_row(md, ints, reals, E, MT, eig, Y0, r, out_x, out_res, stop, rec, rec_n
         if hit:
             if not (affine or dense_ok):
                 dense_build(md, y, y1, h_step, Ks, w, Fd, tmp)
-            _event(md, affine, y, y1, right, h, h_step, n, m0, m1, event_tol * (1.0 + t), cost_col, MT, w,
-                   (work, ys, yr, tmp), eig, Fd, Ks, f, res, res_x, out, rec, rec_n, per_step)
+            _event(md, step, rk, right, h, (m0, m1), event_tol * (1.0 + t), cost_col, probe, yr, (res_x, out),
+                   recording)
             return
-        if recording:
+        if recording_on:
             if not (affine or dense_ok):
                 dense_build(md, y, y1, h_step, Ks, w, Fd, tmp)
-            _record_inside(rec, rec_n, per_step, affine, y, h, h_step, n, MT, w, yr, work, eig, Fd)
+            _record_inside(recording, step, h, yr)
             _record(rec, rec_n, y1, w)
         big = 0.0
         for i in range(n):
@@ -330,21 +355,21 @@ def new_scratch(w, nlock):
 
 
 @jit
-def _run_rows(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop, rec, per_step, scratch, first, end):
+def _run_rows(mode, Y0, out_x, out_res, stop, rec, per_step, scratch, first, end):
     # run_row for rows first..end-1 with borrowed arrays (model_calls.borrowed): the caller
     # holds every array until this call returns, so no row needs their reference counts.
+    md, ints, reals, E, MT, eig = mode
     lam, VT, VinvT, xstar = eig
     Fd, Ks, work, vec, bits, res = scratch
     P = eigen_pack(lam, VT, VinvT, xstar)
     eig_b = (borrowed(lam), borrowed(VT), borrowed(VinvT), borrowed(P))
     scratch_b = (borrowed(Fd), borrowed(Ks), borrowed(work), borrowed(vec), borrowed(bits), borrowed(res))
-    ints_b, reals_b, E_b, MT_b, Y0_b = borrowed(ints), borrowed(reals), borrowed(E), borrowed(MT), borrowed(Y0)
-    out_x_b, out_res_b, stop_b, rec_b = borrowed(out_x), borrowed(out_res), borrowed(stop), borrowed(rec)
+    mode_b = (md, borrowed(ints), borrowed(reals), borrowed(E), borrowed(MT), eig_b)
+    Y0_b, out_x_b, out_res_b, stop_b = borrowed(Y0), borrowed(out_x), borrowed(out_res), borrowed(stop)
     rec_n = np.zeros(1, dtype=np.int64)
-    rec_n_b = borrowed(rec_n)
+    recording_b = (borrowed(rec), borrowed(rec_n), per_step)
     for r in range(first, end):
-        run_row(md, ints_b, reals_b, E_b, MT_b, eig_b, Y0_b, r, out_x_b, out_res_b, stop_b, rec_b, rec_n_b, per_step,
-                scratch_b)
+        run_row(mode_b, Y0_b, r, out_x_b, out_res_b, stop_b, recording_b, scratch_b)
     return rec_n[0]
 
 
@@ -355,7 +380,7 @@ def run_serial(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop, rec, per_s
     (one row), the states along the run are recorded (see run_row); returns their count.
     (The core's one entry point: each entry point compiles the rows' code into itself,
     about 20 s once per installation.)"""
-    return _run_rows(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop, rec, per_step,
+    return _run_rows((md, ints, reals, E, MT, eig), Y0, out_x, out_res, stop, rec, per_step,
                      new_scratch(ints[I_W], ints[I_NLOCK]), 0, Y0.shape[0])
 
 

@@ -127,9 +127,12 @@ def dense_eval(y, s, h, Fd, w, n, out):
 
 
 @inline
-def seg_at(affine, y, s, h_step, n, MT, w, out, work, eig, Fd):
-    # The state at s inside the step just taken from y: the exact affine flow, or the
-    # dense output of the Runge-Kutta step (built by dense_build).
+def seg_at(step, s, out):
+    # The state at s inside the step just taken: the exact affine flow, or the dense
+    # output of the Runge-Kutta step (built by dense_build).  ``step`` is the step as the
+    # core keeps it (integrator.run_row): (affine, y its start, h_step its length, n, w,
+    # MT, work, eig, Fd).
+    affine, y, h_step, n, w, MT, work, eig, Fd = step
     if affine:
         lam, VT, VinvT, P = eig
         if P.shape[1] > 1:
