@@ -130,7 +130,7 @@ def test_the_progress_display_says_when_it_waits_for_a_compile(monkeypatch):
     monkeypatch.setattr(report, "stderr", out)
     compile_notices(True)
     with report.Progress() as progress:
-        logging.getLogger("mdl").warning("compiling mdl's simulation core (once per installation, under a minute)")
+        logging.getLogger("mdl").warning("compiling mdl's simulation core (once per installation, 20-90 s)")
         notes = [t.fields["info"] for t in progress._bar.tasks]
         assert notes == ["waiting for the simulation core to compile (once)"]
         progress.update("explore", 0, Tick(phase="explore", done=0, total=1, depth=1, horizon=5, states=1, pairs=0, modes=10))

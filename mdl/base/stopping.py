@@ -33,7 +33,9 @@ GRACE = 0.8
 
 
 class Stopped(Exception):
-    """Raised by ``Budget.check`` (and the state limit) to end learning early."""
+    """Raised by ``Budget.check`` to end work early: ``reason`` is INTERRUPTED or
+    TIME_LIMIT (the learner also records Q-learning's own stops as one).  The state limit
+    is another class, ``StateLimit`` (mdl/learn/table_limits.py)."""
 
     def __init__(self, reason: str, message: str):
         super().__init__(message)

@@ -247,7 +247,7 @@ def _run_discrete(cm: CompiledMode, X0: np.ndarray, sim: SimSettings, budget=Non
     return out
 
 
-def evaluate(cm: CompiledMode, Y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def evaluate(cm: CompiledMode, Y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The compiled functions of a mode at augmented states Y (B, w): the field (B, w),
     the level function g and its rate L_f g (B,) each, whether the interrupt holds (B,),
     and the running cost's conditions (B, locks) as 0/1."""

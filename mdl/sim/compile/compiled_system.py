@@ -290,7 +290,8 @@ class CompiledSystem:
         """Machine code for every mode of the model (and ``extra`` ones), in one module.
 
         The distinct tapes are compiled once (per process, by native.compile_tapes); each
-        mode gets the addresses of its three functions and its constant vectors.
+        mode gets the addresses of its four functions (field, level function, breaks, field and
+        level function together: ``codes``) and of their constant vectors.
         """
         todo = [cm for cm in list(self.modes) + list(extra) if cm._native is None]
         todo = list({id(cm): cm for cm in todo}.values())

@@ -1,11 +1,11 @@
 """Tapes to machine code with LLVM: the only part of the simulation compiled per model.
 
-Each distinct tape (mdl/sim/tape.py) becomes one function with the C signature
+Each distinct tape (mdl/sim/compile/tape.py) becomes one function with the C signature
 ``void f(double *y, double *dy, double *c, double *out)``, which the compiled core
-(mdl/sim/core/integrator.py) calls through its address.  The functions of a model are lowered into
-one LLVM module and compiled together by llvmlite's MCJIT: a few milliseconds for a
-shipped problem, against the 15-35 s numba needed to compile a whole generated driver per
-model.  Compiled code is shared by the text of its module while a model holds it, so a
+(mdl/sim/core/integrator.py) calls through its address.  The functions of a model are
+lowered into one LLVM module and compiled together by llvmlite's MCJIT: a few milliseconds
+for a shipped problem (numba takes tens of seconds for a function of that size, which is
+why the core is compiled once and a model's code is not numba's).  Compiled code is shared by the text of its module while a model holds it, so a
 model whose numbers change (an edited constant, another family member) reuses the code
 compiled for its structure; nothing is written to disk.
 

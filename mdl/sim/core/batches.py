@@ -1,8 +1,8 @@
 """The compiled simulation core as the rest of mdl calls it: compiled once, announced.
 
-The integrator (mdl/sim/core/integrator.py) is numba code that serves every model; numba compiles it
-on its first call after an installation (or an upgrade of numba or Python) and caches the
-machine code on disk (next to its files, or under ``NUMBA_CACHE_DIR``, which mdl sets to
+The integrator (mdl/sim/core/integrator.py) is numba code that serves every model; numba
+compiles it on its first call after an installation (or an upgrade of numba or Python) and
+caches the machine code on disk (next to its files, or under ``NUMBA_CACHE_DIR``, which mdl sets to
 ``$MDL_CACHE_DIR/numba`` when only ``MDL_CACHE_DIR`` is given).  That compile takes tens
 of seconds once, so it is announced on the ``mdl`` logger, which the command line prints
 on stderr whether or not it is a terminal.  A damaged cache entry is dropped first
@@ -47,7 +47,7 @@ def _ensure(name: str) -> None:
     if is_cached(disp) is not False:
         return
     where = cache_folder(disp)
-    log.warning("compiling mdl's simulation core (once per installation, under a minute%s)",
+    log.warning("compiling mdl's simulation core (once per installation, 20-90 s%s)",
                 f"; cached in {where}" if where else "")
     _pending[name] = time.perf_counter()
 

@@ -1,14 +1,14 @@
-"""The simulation core: one mode from a batch of states, compiled once per installation.
+"""The integrator: one mode from each row of a batch of states, compiled once per installation.
 
-This package's compiled modules are the one implementation of the event semantics (design
-§3, docs/semantics.md): the entry rule with its right limit on the surface (events.py),
+This package's compiled modules are the one implementation of the event semantics
+(docs/semantics.md): the entry rule with its right limit on the surface (events.py),
 trial steps and their faults (here), cuts at jumps of the running cost (breaks.py), the
 interior-peak search, event location and the polish of the event state (events.py), and
 every chi-infinity cause (here), with every constant in constants.py.  It is numba code
 with no model in it: a model's field, level and break functions are machine code compiled
-from its tapes (native.py) and called through their addresses (model_calls.py), and its numbers
-reach them as arrays.  So it is compiled once, cached by numba (batches.py), and serves every
-model and every edit of one.
+from its tapes (compile/native.py) and called through their addresses (model_calls.py), and
+its numbers reach them as arrays.  So it is compiled once, cached by numba (batches.py), and
+serves every model and every edit of one.
 
 Each row runs on its own (``run_row``), so a batch's results do not depend on how it is
 split; batches.run_batch runs chunks of rows on several threads (threads.py).  Rows are

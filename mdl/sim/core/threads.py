@@ -1,9 +1,9 @@
 """The rows of a large batch on the threads of this process.
 
 The core's one entry point (``integrator.run_serial``) releases the GIL, so threads of this
-process run its chunks of rows side by side. numba's own parallel loop did the same from a
-second entry point, but each entry point compiles the whole core into itself: about 20 s
-more once per installation, and numba's threading layer loaded at start-up. A batch is cut
+process run its chunks of rows side by side (numba's parallel loop would need a second entry
+point, and each entry point compiles the whole core into itself: about 20 s more once per
+installation, and numba's threading layer loaded at start-up). A batch is cut
 into chunks of consecutive rows (a few per thread, so that slow rows, a Runge-Kutta run to
 the time limit, do not hold the others up), and the calling thread works through them with
 the pool's threads. Rows are independent, so the results are the same bits however the
