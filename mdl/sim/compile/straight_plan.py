@@ -1,4 +1,4 @@
-"""Which modes move at constant velocity through walls, and the plan of their closed form.
+"""Modes that move at constant velocity through walls: switching time and cost in closed form.
 
 The continuous maze (the paper's Fig. 5) moves a point at constant velocity, stops it by a
 clock (``dist >= j``, ``t >= 1``) and charges a running cost that jumps at every wall
@@ -8,7 +8,7 @@ such a mode the run is a straight segment x0 + v t: its switching time is the cl
 threshold over the clock's rate, and the running cost is constant between the times the
 segment crosses a polygon's edge, which are solved exactly (a line against a segment, by
 Cramer's rule); the cost is the sum of the branch values of the pieces, each read at the
-piece's midpoint (mdl/sim/run_straight.py runs the plan).  A mode qualifies (``plan``) when
+piece's midpoint.  A mode qualifies (``plan``) when
 
 * its closed loop's field is a constant (every flow of degree 0 once the law is put in),
 * its interrupt is one comparison ``clock > c`` or ``clock >= c`` (or ``c < clock``,
@@ -18,7 +18,7 @@ piece's midpoint (mdl/sim/run_straight.py runs the plan).  A mode qualifies (``p
   the state, and with the tests locked the running cost reads no state (its branches are
   numbers).
 
-Anything else runs on the compiled core.
+The plan is run by mdl/sim/run_straight.py; anything else runs on the compiled core.
 """
 
 from __future__ import annotations
