@@ -14,12 +14,11 @@ of a file, as ``mdl check`` and the editor show them).  Errors are ``MdlError``s
 with a position; ``err.render()`` is the ``file:line:col: error:`` diagnostic.
 """
 
-import os as _os
+from .base import numba_env as _numba_env
 
-# mdl's compiled code (numba's cache) follows MDL_CACHE_DIR when it is set and numba's own
-# NUMBA_CACHE_DIR is not; numba reads the variable when it is first imported.
-if _os.environ.get("MDL_CACHE_DIR") and not _os.environ.get("NUMBA_CACHE_DIR"):
-    _os.environ["NUMBA_CACHE_DIR"] = _os.path.join(_os.environ["MDL_CACHE_DIR"], "numba")
+# numba reads its variables when it is first imported: mdl's compiled code follows
+# MDL_CACHE_DIR, and a value numba would fail on is dropped (base/numba_env.py).
+_numba_env.prepare()
 
 from .api import Problem, analyse, load, refine  # noqa: E402
 from .base.errors import CheckError, ExitCode, MdlError, MdlRuntimeError, MdlSyntaxError, Span, UsageError  # noqa: E402

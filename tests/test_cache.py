@@ -201,9 +201,9 @@ def test_a_stamp_covers_every_file_of_its_code_and_of_the_modules_it_imports(whe
 def test_the_grammars_parse_tables_are_kept_and_a_damaged_copy_is_rebuilt(tmp_path, monkeypatch):
     from mdl.lang import parser
 
-    monkeypatch.setenv("MDL_CACHE_DIR", str(tmp_path))
+    monkeypatch.setattr(parser, "_tables_folder", lambda: tmp_path / "tables")  # not the package's own
     tables = Path(parser._tables_file())
-    assert tables.parent == tmp_path / "lark"
+    assert tables.parent == tmp_path / "tables"
     parser._parser.cache_clear()
     try:
         assert parser.parse("problem p\n", "a.mdl") is not None and tables.stat().st_size > 1000

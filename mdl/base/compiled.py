@@ -1,12 +1,18 @@
 """numba as mdl uses it: compiled once and kept on disk, and never a traceback because of it.
 
 numba keeps compiled code in a cache folder (``NUMBA_CACHE_DIR``, next to the package, or
-the user's cache).  Two things about that cache must not break a run:
+the user's cache).  Three things about that cache must not break a run:
 
 * no folder can be written (a read-only installation, a cache path that is a file): the
   code is compiled and used, just not kept; this is said once on the ``mdl`` logger;
 * a cache entry is damaged (truncated, garbage, a disk that filled up): it is found before
-  it is loaded, dropped, and the code compiled again and kept anew.
+  it is loaded, dropped, and the code compiled again and kept anew;
+* a cache folder that others can write (base/caches.py, the trust rule): numba's index is a
+  pickle, so it is neither read nor written; the code is compiled and used uncached.
+
+numba's own variables are made safe before numba is imported (base/numba_env.py); what was
+dropped there is said here, once, and NUMBA_DISABLE_JIT does not reach mdl's code, which
+runs only compiled (it calls machine code by address).
 
 numba's cache API is private (``Dispatcher._cache``), so everything here that reads it is
 guarded: a numba whose internals differ loses the repair, not the run.
@@ -25,7 +31,7 @@ from numba import types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
-from .files import write_atomic
+from . import caches, numba_env
 
 log = logging.getLogger("mdl")
 _said: set[str] = set()
@@ -39,20 +45,56 @@ def _once(key: str, message: str, *args) -> None:
         log.warning(message, *args)
 
 
+for _notice in numba_env.NOTICES:
+    _once(_notice, "%s", _notice)
+
+
 def _no_cache(err: Exception) -> None:
     _once("no-cache", "no folder for compiled code can be written (%s); mdl's compiled code is not kept, so "
                       "every run compiles it again (set MDL_CACHE_DIR to a writable folder)", err)
 
 
+_UNTRUSTED: dict[str, str | None] = {}  # cache folder -> why it is not used (None: it is)
+
+
+def _untrusted(folder: str | None) -> bool:
+    """Whether numba's cache ``folder`` may not be used (base/caches.py), said once."""
+    if folder is None:
+        return False
+    if folder not in _UNTRUSTED:
+        _UNTRUSTED[folder] = caches.folder_problem(folder)
+    why = _UNTRUSTED[folder]
+    if why:
+        _once(f"untrusted:{folder}", "the cache folder %s %s, so mdl's compiled code is neither read from it nor kept "
+                                     "there: every run compiles it again (set MDL_CACHE_DIR to a folder only you can "
+                                     "write)", folder, why)
+    return bool(why)
+
+
+def _compiled(make):
+    """``make()`` with numba's compiler on even under NUMBA_DISABLE_JIT (said once)."""
+    if not numba.config.DISABLE_JIT:
+        return make()
+    _once("disable-jit", "NUMBA_DISABLE_JIT is set: mdl's code is compiled all the same (it calls machine code by "
+                         "address, which plain Python cannot)")
+    numba.config.DISABLE_JIT = False
+    try:
+        return make()
+    finally:
+        numba.config.DISABLE_JIT = True
+
+
 def njit(**options):
-    """``numba.njit(**options)`` with the disk cache when one can be written."""
+    """``numba.njit(**options)`` with the disk cache when one can be written and trusted."""
 
     def decorate(fn):
-        disp = numba.njit(**options)(fn)
+        disp = _compiled(lambda: numba.njit(**options)(fn))
         try:
             disp.enable_caching()
         except RuntimeError as err:  # numba: "cannot cache function ...: no locator available"
             _no_cache(err)
+        if _untrusted(cache_folder(disp)):
+            disp._cache = numba.core.caching.NullCache()  # what a dispatcher has before enable_caching
         _DISPATCHERS.append(disp)
         return disp
 
@@ -66,6 +108,8 @@ def cfunc(signature, **options):
     def decorate(fn):
         repair_all()  # a cfunc is compiled now, with the functions it calls
         try:
+            if _untrusted(numba.core.caching.FunctionCache(fn)._cache_path):  # the folder a cfunc caches in
+                return numba.cfunc(signature, **options)(fn)
             return numba.cfunc(signature, cache=True, **options)(fn)
         except RuntimeError as err:
             _no_cache(err)
@@ -130,16 +174,15 @@ def drop_stale(sources, functions, stamp) -> bool:
         h.update(path.name.encode() + b"\0" + path.read_bytes())
     digest = h.hexdigest()
     stamp = Path(stamp)
-    try:
-        if stamp.read_text().strip() == digest:
-            return False
-    except OSError:
-        pass  # no stamp: cached code (if any) of unknown sources
+    # A regular file of the cache, a few bytes (base/caches.py); else no stamp: cached code
+    # (if any) of unknown sources.
+    if (caches.read_file(stamp, 4096) or b"").strip() == digest.encode():
+        return False
     stale = any(is_cached(d) for d in functions)
     for d in functions:
         drop_cache(lambda: d._cache)
     try:
-        write_atomic(stamp, digest + "\n")
+        caches.write_file(stamp, (digest + "\n").encode())
     except OSError:
         pass  # an unwritable cache keeps nothing anyway
     return stale

@@ -19,6 +19,7 @@ from lark.exceptions import UnexpectedCharacters, UnexpectedEOF, UnexpectedInput
 
 from . import ast
 from .transform import ToAst, tok_span
+from ..base import caches
 from ..base.errors import LimitError, MdlError, MdlSyntaxError, Span
 from ..base.limits import limit, limit_hint
 
@@ -33,18 +34,22 @@ def grammar_path() -> Path:
     raise FileNotFoundError("grammars/mdl.lark is missing from the installation")
 
 
+def _tables_folder() -> Path:
+    return Path(__file__).resolve().parent / "__pycache__"
+
+
 def _tables_file() -> str | bool:
     """Where lark keeps the parse tables it builds from the grammar (a fifth of a second
-    at every start otherwise): beside the package's bytecode, as Python and numba keep
-    theirs, or in ``$MDL_CACHE_DIR/lark``; False (no cache) where neither can be written.
+    at every start otherwise): beside the package's bytecode, as Python keeps its own, and
+    nowhere else (the tables are a pickle: a folder others can write would run their code,
+    base/caches.py); False (no cache) where that folder cannot be written or trusted.
     lark stores the grammar's hash with the tables and builds them again if it changed."""
-    base = os.environ.get("MDL_CACHE_DIR")
-    folder = Path(base) / "lark" if base else Path(__file__).resolve().parent / "__pycache__"
+    folder = _tables_folder()
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError:
         return False
-    if not os.access(folder, os.W_OK):
+    if not os.access(folder, os.W_OK) or caches.folder_problem(folder):
         return False
     return str(folder / f"mdl-grammar.lark-{lark.__version__}.tables")
 

@@ -1,0 +1,127 @@
+"""mdl's caches on disk, trusted as ssh trusts its files: the rule, and reads and writes.
+
+numba's cache of mdl's compiled code and lark's parse tables are pickles: loading one runs
+whatever code it names.  So a cache is used only where no one but the user running mdl
+(or root, for an installation's own folders) can have written it:
+
+* a cache folder is used only if it is owned by the user or root and is not writable by
+  group or others (a group that is the user's own private group, named as the user and
+  with no other member, may write, as Debian's ssh allows for umask 002); nor is it used
+  when a file in it breaks the same rule, or is not a regular file (a link, a FIFO, a
+  device), or is larger than ``MAX_FILE``;
+* a cache file mdl reads itself (the stamps of compiled code) is opened as a regular file
+  of the cache: no link is followed, a FIFO or a device is refused, at most ``cap`` bytes
+  are read; and it is written atomically, by a new private file renamed over it, so a link
+  there is replaced, never written through.
+
+What is not used is said once (base/compiled.py): mdl then runs without that cache.
+"""
+
+from __future__ import annotations
+
+import os
+import stat
+import tempfile
+from pathlib import Path
+
+MAX_FILE = 1 << 28  # 256 MiB: numba's largest entry for mdl's core is about 1 MiB
+
+
+def _group_is_private(gid: int, uid: int) -> bool:
+    """Whether group ``gid`` is user ``uid``'s own private group (its name, no other member)."""
+    try:
+        import grp
+        import pwd
+
+        user, group = pwd.getpwuid(uid).pw_name, grp.getgrgid(gid)
+    except (ImportError, KeyError):
+        return False
+    return group.gr_name == user and set(group.gr_mem) <= {user}
+
+
+def problem_of(st: os.stat_result) -> str | None:
+    """Why a folder or file with this status may not be trusted, or None."""
+    if hasattr(os, "getuid") and st.st_uid not in (os.getuid(), 0):
+        return f"is owned by another user (uid {st.st_uid})"
+    if st.st_mode & stat.S_IWOTH or (st.st_mode & stat.S_IWGRP and not _group_is_private(st.st_gid, st.st_uid)):
+        return "is writable by group or others"
+    return None
+
+
+def folder_problem(folder: str | os.PathLike) -> str | None:
+    """Why the cache folder may not be used (see the module's rule), or None; a folder
+    that does not exist yet has none (its creator makes it)."""
+    try:
+        st = os.stat(folder)
+    except FileNotFoundError:
+        return None
+    except OSError as err:
+        return f"cannot be read ({err.strerror})"
+    if not stat.S_ISDIR(st.st_mode):
+        return "is not a folder"
+    problem = problem_of(st)
+    if problem:
+        return problem
+    try:
+        entries = list(os.scandir(folder))
+    except OSError as err:
+        return f"cannot be listed ({err.strerror})"
+    for entry in entries:
+        try:
+            est = entry.stat(follow_symlinks=False)
+        except OSError:
+            continue  # gone since it was listed
+        if stat.S_ISDIR(est.st_mode):
+            continue  # not read as a cache file
+        if not stat.S_ISREG(est.st_mode):
+            return f"holds {entry.name}, which is not a regular file"
+        problem = problem_of(est) or (f"is larger than {MAX_FILE} bytes" if est.st_size > MAX_FILE else None)
+        if problem:
+            return f"holds {entry.name}, which {problem}"
+    return None
+
+
+def read_file(path: str | os.PathLike, cap: int) -> bytes | None:
+    """The content of cache file ``path``, or None when there is none or it may not be
+    read: not a regular file (a link is not followed), not trusted, or over ``cap`` bytes."""
+    flags = os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_BINARY", 0)
+    try:
+        fd = os.open(path, flags)  # a FIFO opens at once with O_NONBLOCK, and is refused below
+    except OSError:
+        return None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode) or problem_of(st) or st.st_size > cap:
+            return None
+        chunks, size = [], 0
+        while size <= cap:
+            chunk = os.read(fd, cap + 1 - size)
+            if not chunk:
+                break
+            chunks.append(chunk)
+            size += len(chunk)
+        return None if size > cap else b"".join(chunks)
+    except OSError:
+        return None
+    finally:
+        os.close(fd)
+
+
+def write_file(path: str | os.PathLike, data: bytes) -> None:
+    """``data`` into cache file ``path`` atomically: a new file only the user can write,
+    renamed over ``path`` (a link there is replaced, not followed).  Raises OSError."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+
+
+__all__ = ["MAX_FILE", "folder_problem", "problem_of", "read_file", "write_file"]
