@@ -176,15 +176,21 @@ def test_numba_num_threads_is_kept_only_when_numba_takes_it(value, kept, monkeyp
         assert "\n" not in numba_env.NOTICES[0] and "NUMBA_NUM_THREADS" in numba_env.NOTICES[0]
 
 
+RUN = [sys.executable, "-m", "mdl", "run", str(ROOT / "programs" / "planar.mdl"), "--modes", "(k2, xi2[3])"]
+
+
+@pytest.fixture(scope="module")
+def plain_run():
+    return subprocess.run(RUN, capture_output=True, text=True, timeout=300)
+
+
 @pytest.mark.slow  # fresh processes
 @pytest.mark.parametrize("var, value", [("NUMBA_NUM_THREADS", "0"), ("NUMBA_NUM_THREADS", "-1"),
                                         ("NUMBA_NUM_THREADS", "abc"), ("NUMBA_DISABLE_JIT", "1"),
                                         ("NUMBA_DISABLE_JIT", "yes")])
-def test_numbas_variables_give_a_notice_never_a_traceback(var, value):
-    cmd = [sys.executable, "-m", "mdl", "run", str(ROOT / "programs" / "planar.mdl"), "--modes", "(k2, xi2[3])"]
-    plain = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
-    out = subprocess.run(cmd, env=dict(os.environ, **{var: value}), capture_output=True, text=True, timeout=300)
-    assert out.returncode == 0 and out.stdout == plain.stdout, out.stderr
+def test_numbas_variables_give_a_notice_never_a_traceback(var, value, plain_run):
+    out = subprocess.run(RUN, env=dict(os.environ, **{var: value}), capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0 and out.stdout == plain_run.stdout, out.stderr
     assert "Traceback" not in out.stderr
     notices = [line for line in out.stderr.splitlines() if var in line]
     assert len(notices) == 1, out.stderr
