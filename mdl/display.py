@@ -45,7 +45,7 @@ def _result_types() -> tuple[type, ...]:
     from .analysis.refine import RefineResult
     from .analysis.robust import RobustReport
     from .learn.learner import LearnResult
-    from .sim.interpreter import Trace
+    from .sim.run_program import Trace
 
     return Trace, LearnResult, RobustReport, RefineResult
 

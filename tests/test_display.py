@@ -21,7 +21,7 @@ import pytest
 
 import mdl
 from mdl import display
-from mdl.sim.interpreter import simulate
+from mdl.sim.run_program import simulate
 
 ROOT = Path(__file__).resolve().parent.parent
 PLANAR = ROOT / "programs" / "planar.mdl"
@@ -174,7 +174,7 @@ def test_formatters_in_a_shell(planar):
 def test_import_mdl_does_not_import_ipython_and_registers_in_a_running_shell():
     code = ("import sys, mdl; assert 'IPython' not in sys.modules and 'ipywidgets' not in sys.modules\n"
             "from IPython.core.interactiveshell import InteractiveShell\n"
-            "from mdl.sim.interpreter import Trace\n"
+            "from mdl.sim.run_program import Trace\n"
             "shell = InteractiveShell.instance(); fmt = shell.display_formatter.formatters['text/html']\n"
             "assert Trace not in fmt.type_printers\n"
             "mdl._in_ipython(); assert Trace in fmt.type_printers; print('ok')")

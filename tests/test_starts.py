@@ -17,7 +17,7 @@ import pytest
 
 import mdl
 from mdl.model.start_set import starts_from_text
-from mdl.sim.simulator import NOOP, run_mode
+from mdl.sim.run_mode import NOOP, run_mode
 
 PLANAR = "programs/planar.mdl"
 

@@ -14,7 +14,7 @@ import pytest
 
 import mdl
 from mdl.base.errors import UsageError
-from mdl.sim import native
+from mdl.sim.compile import native
 from mdl.widgets import with_constants
 
 ROOT = Path(__file__).resolve().parent.parent

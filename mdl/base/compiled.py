@@ -1,12 +1,18 @@
 """numba as mdl uses it: compiled once and kept on disk, and never a traceback because of it.
 
 numba keeps compiled code in a cache folder (``NUMBA_CACHE_DIR``, next to the package, or
-the user's cache).  Two things about that cache must not break a run:
+the user's cache).  Three things about that cache must not break a run:
 
 * no folder can be written (a read-only installation, a cache path that is a file): the
   code is compiled and used, just not kept; this is said once on the ``mdl`` logger;
 * a cache entry is damaged (truncated, garbage, a disk that filled up): it is found before
-  it is loaded, dropped, and the code compiled again and kept anew.
+  it is loaded, dropped, and the code compiled again and kept anew;
+* a cache folder that others can write (base/caches.py, the trust rule): numba's index is a
+  pickle, so it is neither read nor written; the code is compiled and used uncached.
+
+numba's own variables are made safe before numba is imported (base/numba_env.py); what was
+dropped there is said here, once, and NUMBA_DISABLE_JIT does not reach mdl's code, which
+runs only compiled (it calls machine code by address).
 
 numba's cache API is private (``Dispatcher._cache``), so everything here that reads it is
 guarded: a numba whose internals differ loses the repair, not the run.
@@ -16,6 +22,7 @@ from __future__ import annotations
 
 import hashlib
 import logging
+import sys
 from pathlib import Path
 
 import numba
@@ -24,7 +31,7 @@ from numba import types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
-from .files import write_atomic
+from . import caches, numba_env
 
 log = logging.getLogger("mdl")
 _said: set[str] = set()
@@ -38,20 +45,56 @@ def _once(key: str, message: str, *args) -> None:
         log.warning(message, *args)
 
 
+for _notice in numba_env.NOTICES:
+    _once(_notice, "%s", _notice)
+
+
 def _no_cache(err: Exception) -> None:
     _once("no-cache", "no folder for compiled code can be written (%s); mdl's compiled code is not kept, so "
                       "every run compiles it again (set MDL_CACHE_DIR to a writable folder)", err)
 
 
+_UNTRUSTED: dict[str, str | None] = {}  # cache folder -> why it is not used (None: it is)
+
+
+def _untrusted(folder: str | None) -> bool:
+    """Whether numba's cache ``folder`` may not be used (base/caches.py), said once."""
+    if folder is None:
+        return False
+    if folder not in _UNTRUSTED:
+        _UNTRUSTED[folder] = caches.folder_problem(folder)
+    why = _UNTRUSTED[folder]
+    if why:
+        _once(f"untrusted:{folder}", "the cache folder %s %s, so mdl's compiled code is neither read from it nor kept "
+                                     "there: every run compiles it again (set MDL_CACHE_DIR to a folder only you can "
+                                     "write)", folder, why)
+    return bool(why)
+
+
+def _compiled(make):
+    """``make()`` with numba's compiler on even under NUMBA_DISABLE_JIT (said once)."""
+    if not numba.config.DISABLE_JIT:
+        return make()
+    _once("disable-jit", "NUMBA_DISABLE_JIT is set: mdl's code is compiled all the same (it calls machine code by "
+                         "address, which plain Python cannot)")
+    numba.config.DISABLE_JIT = False
+    try:
+        return make()
+    finally:
+        numba.config.DISABLE_JIT = True
+
+
 def njit(**options):
-    """``numba.njit(**options)`` with the disk cache when one can be written."""
+    """``numba.njit(**options)`` with the disk cache when one can be written and trusted."""
 
     def decorate(fn):
-        disp = numba.njit(**options)(fn)
+        disp = _compiled(lambda: numba.njit(**options)(fn))
         try:
             disp.enable_caching()
         except RuntimeError as err:  # numba: "cannot cache function ...: no locator available"
             _no_cache(err)
+        if _untrusted(cache_folder(disp)):
+            disp._cache = numba.core.caching.NullCache()  # what a dispatcher has before enable_caching
         _DISPATCHERS.append(disp)
         return disp
 
@@ -65,6 +108,8 @@ def cfunc(signature, **options):
     def decorate(fn):
         repair_all()  # a cfunc is compiled now, with the functions it calls
         try:
+            if _untrusted(numba.core.caching.FunctionCache(fn)._cache_path):  # the folder a cfunc caches in
+                return numba.cfunc(signature, **options)(fn)
             return numba.cfunc(signature, cache=True, **options)(fn)
         except RuntimeError as err:
             _no_cache(err)
@@ -129,19 +174,64 @@ def drop_stale(sources, functions, stamp) -> bool:
         h.update(path.name.encode() + b"\0" + path.read_bytes())
     digest = h.hexdigest()
     stamp = Path(stamp)
-    try:
-        if stamp.read_text().strip() == digest:
-            return False
-    except OSError:
-        pass  # no stamp: cached code (if any) of unknown sources
+    # A regular file of the cache, a few bytes (base/caches.py); else no stamp: cached code
+    # (if any) of unknown sources.
+    if (caches.read_file(stamp, 4096) or b"").strip() == digest.encode():
+        return False
     stale = any(is_cached(d) for d in functions)
     for d in functions:
         drop_cache(lambda: d._cache)
     try:
-        write_atomic(stamp, digest + "\n")
+        caches.write_file(stamp, (digest + "\n").encode())
     except OSError:
         pass  # an unwritable cache keeps nothing anyway
     return stale
+
+
+class Stamp:
+    """The sources of a group of compiled functions, stamped beside their cached code.
+
+    The rule, for every group mdl compiles (the simulation core, Q-learning's loop, the
+    merge's hash table): the stamp covers the files of the group's modules and of every mdl
+    module they import, since numba compiles into a function what it calls and the
+    numbers it reads from other files.  ``modules`` are the group's modules by name (a
+    package: every .py file of its folder); their functions compiled through ``njit`` are
+    the ones dropped when a source changed.  ``imports`` are the modules they import from
+    outside the group; tests/test_cache.py checks each group's list against its imports.
+    """
+
+    def __init__(self, name: str, modules, imports=()):
+        self.name = name
+        self.modules = tuple(modules)
+        self.imports = tuple(imports)
+        self._done = False
+
+    def sources(self) -> list[Path]:
+        """Every file the group's code is compiled from, in order."""
+        files = [Path(m.__file__) for m in self.imports]
+        for name in self.modules:
+            module = sys.modules[name]
+            files += Path(module.__file__).parent.glob("*.py") if hasattr(module, "__path__") else [module.__file__]
+        return sorted({Path(f).resolve() for f in files})
+
+    def functions(self) -> list:
+        """The group's functions compiled through ``njit`` so far."""
+        def ours(module) -> bool:
+            return isinstance(module, str) and any(module == m or module.startswith(m + ".") for m in self.modules)
+
+        return [d for d in _DISPATCHERS if ours(getattr(getattr(d, "py_func", None), "__module__", None))]
+
+    def drop_stale(self) -> bool:
+        """Drop the group's cached code when its sources differ from those it was compiled
+        from (``drop_stale``); True when it did.  Once per process."""
+        if self._done:
+            return False
+        self._done = True
+        functions = self.functions()
+        folder = cache_folder(functions[0]) if functions else None
+        if folder is None:
+            return False
+        return drop_stale(self.sources(), functions, Path(folder) / self.name)
 
 
 def cache_folder(dispatcher) -> str | None:
@@ -190,4 +280,5 @@ def repair(dispatcher) -> bool:
         return True
 
 
-__all__ = ["cache_folder", "cfunc", "dispatchers", "drop_cache", "drop_stale", "is_cached", "njit", "prefetch", "repair", "repair_all"]
+__all__ = ["Stamp", "cache_folder", "cfunc", "dispatchers", "drop_cache", "drop_stale", "is_cached", "njit", "prefetch",
+           "repair", "repair_all"]

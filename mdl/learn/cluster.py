@@ -54,7 +54,7 @@ class ClusterFault(StateLimit):
 
 def compiled(digest: str, model):
     """This worker's compiled form of the model with that digest, built on its first task."""
-    from ..sim import threads
+    from ..sim.core import threads
     from .product import build
 
     system = _COMPILED.get(digest)

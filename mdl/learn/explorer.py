@@ -20,13 +20,13 @@ import numpy as np
 from ..base.compiled import njit
 from ..base.errors import MdlError, MdlRuntimeError
 from ..model.ir import Model
-from ..sim.simulator import CAUSES, NOOP, TIME_LIMIT
+from ..sim.run_mode import CAUSES, NOOP, TIME_LIMIT
 from ..base.stopping import Budget
 from .table import CHI, UNKNOWN, StateIndex, TransitionTable, grown
 from .expand import Expansion, Processes, expand_chunk
 from .product import build, shape
 from .table_limits import MemoryLimit, NodeLimit, StateLimit
-from ..sim.system import CompiledSystem
+from ..sim.compile.compiled_system import CompiledSystem
 
 log = logging.getLogger("mdl")
 CHUNK = 1 << 16  # (state, mode) pairs per batched call of exact affine modes
@@ -215,7 +215,7 @@ class Explorer:
         of worker processes for large frontiers (``learn.workers``), or None (here).
 
         Processes are started by ``spawn``: a process that has run the compiled core has
-        threads (sim/threads.py, numba's and LLVM's state), and forking a process with
+        threads (sim/core/threads.py, numba's and LLVM's state), and forking a process with
         threads is not safe.  Each worker compiles the model again from its pickled
         checked form and runs the core on one thread.
         """

@@ -39,8 +39,8 @@ import dataclasses
 import numpy as np
 
 from ..model.ir import Model
-from ..sim.simulator import INTERRUPT, NOOP
-from ..sim.system import CompiledSystem
+from ..sim.run_mode import INTERRUPT, NOOP
+from ..sim.compile.compiled_system import CompiledSystem
 from .expand import Expansion, expand_chunk
 
 OBJECTIVES = ("mean", "max")

@@ -16,7 +16,7 @@ sign, smoothness.  One row per operation, read by every analysis of expressions.
   an equality), for the robustness analysis of Appendix A.
 
 The numpy implementation of each is ``mdl.model.ops.OPS`` / ``FUNCTIONS`` and the compiled
-one ``mdl.sim.tape``; tests/test_tape.py checks that all three tables name the same set.
+one ``mdl.sim.compile.tape``; tests/test_tape.py checks that all three tables name the same set.
 """
 
 from __future__ import annotations
@@ -55,6 +55,7 @@ OPERATIONS = {
     "grid": Op((1, 1), smooth="step"),
     "inside": Op((1, 1), smooth="switch"),
     "clearance": Op((1, 1), sign="always", smooth="kink"),
+    "signed_distance": Op((1, 1), smooth="kink"),  # no function of the language: the margin of inside
 }
 
 # The functions of the language (``Apply("call", ..., data=name)``, and the two obstacle

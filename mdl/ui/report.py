@@ -18,7 +18,7 @@ from rich.table import Table
 
 from ..analysis.sensitivity import SWITCH_COLUMNS
 from ..base.numbers import short, vec
-from ..sim.interpreter import SEGMENT_COLUMNS, Trace
+from ..sim.run_program import SEGMENT_COLUMNS, Trace
 
 if TYPE_CHECKING:
     from ..analysis.robust import RobustReport

@@ -2,7 +2,7 @@
 
 This is the hot path of ``run``, ``learn`` and ``robust``: one call advances a whole
 batch of (state, mode) pairs.  Continuous modes run on the compiled core
-(mdl/sim/driver.py), the one implementation of the event semantics (docs/semantics.md): the
+(mdl/sim/core/integrator.py), the one implementation of the event semantics (docs/semantics.md): the
 interrupt is looked for from t = 0; one already true at entry ends the mode at once (a
 no-op) unless the state lies on the interrupt surface with the flow leaving the set (the
 right limit t -> 0+); the event is the first time the interrupt holds, found to
@@ -19,19 +19,20 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..model.ir import SimSettings
-from . import core, straight
-from .constants import (DEADLINE, DIVERGED, I_AFFINE, I_COST, I_EDGE, I_N, I_NLOCK, I_W, INTERRUPT, MAX_STEPS, NAN,
+from . import run_straight
+from .core import batches
+from .core.constants import (DEADLINE, DIVERGED, I_AFFINE, I_COST, I_EDGE, I_N, I_NLOCK, I_W, INTERRUPT, MAX_STEPS, NAN,
                      NOOP, R_ATOL, R_DIVERGENCE, R_EVENT_TOL, R_H_AFFINE, R_MAX_STEP, R_RTOL, R_T, SINGULAR,
                      STEP_LIMIT, STIFF, TIME_LIMIT)
-from .system import CompiledMode
+from .compile.compiled_system import CompiledMode
 
-# The causes by their driver codes.
+# The causes by their codes in the compiled core (core/constants.py).
 CAUSES = ("interrupt", "noop", "time_limit", "diverged", "nan", "step_limit", "singular", "stiff", "deadline")
 assert [CAUSES.index(c) for c in CAUSES] == [INTERRUPT, NOOP, TIME_LIMIT, DIVERGED, NAN, STEP_LIMIT, SINGULAR,
                                              STIFF, DEADLINE]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Outcome:
     """Results of running one mode from B states.
 
@@ -60,6 +61,10 @@ class Outcome:
     def finite(self) -> np.ndarray:
         return self.cause <= NOOP
 
+    def row(self, i: int) -> tuple:
+        """Row i as plain values: (end state, a copy; duration; cost; cause; rate)."""
+        return self.x[i].copy(), float(self.tau[i]), float(self.cost[i]), int(self.cause[i]), float(self.rate[i])
+
 
 def _new_outcome(B: int, n: int) -> dict:
     return {
@@ -82,7 +87,7 @@ def run_mode(cm: CompiledMode, X0: np.ndarray, sim: SimSettings, budget=None) ->
         raise ValueError("X0 must have shape (B, n)")
     with np.errstate(all="ignore"):
         if cm.system.model.system.continuous and cm.straight is not None:
-            out = straight.run(cm.straight, X0, sim.time_limit, sim.divergence)
+            out = run_straight.run(cm.straight, X0, sim.time_limit, sim.divergence)
             rest = out["cause"] != INTERRUPT
             if rest.any():
                 # The closed form ends the rows its interrupt ends; how a row ends in
@@ -104,7 +109,7 @@ def run_mode(cm: CompiledMode, X0: np.ndarray, sim: SimSettings, budget=None) ->
 
 
 def parameters(cm: CompiledMode, sim: SimSettings) -> tuple:
-    """What the driver takes besides the states: (md, ints, reals, E, MT, eig)."""
+    """What the compiled core takes besides the states: (md, ints, reals, E, MT, eig)."""
     lay = cm.layout
     affine = cm.affine is not None
     if affine:
@@ -137,12 +142,12 @@ def _run_continuous(cm: CompiledMode, X0: np.ndarray, sim: SimSettings, budget=N
     res = np.zeros((B, 4))
     res[:, 3] = np.nan
     with _watch(budget) as stop:
-        core.run_batch(*args, _augmented(cm, X0), out_x, res, stop)
+        batches.run_batch(*args, _augmented(cm, X0), out_x, res, stop)
     return {"x": out_x, "tau": res[:, 0], "cost": res[:, 1], "cause": res[:, 2].astype(np.int8), "rate": res[:, 3]}
 
 
 class _watch:
-    """The driver's stop flag, set from another thread when ``budget`` says stop."""
+    """The compiled core's stop flag, set from another thread when ``budget`` says stop."""
 
     def __init__(self, budget):
         self.budget = budget
@@ -242,7 +247,7 @@ def _run_discrete(cm: CompiledMode, X0: np.ndarray, sim: SimSettings, budget=Non
     return out
 
 
-def evaluate(cm: CompiledMode, Y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def evaluate(cm: CompiledMode, Y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The compiled functions of a mode at augmented states Y (B, w): the field (B, w),
     the level function g and its rate L_f g (B,) each, whether the interrupt holds (B,),
     and the running cost's conditions (B, locks) as 0/1."""
@@ -251,7 +256,7 @@ def evaluate(cm: CompiledMode, Y: np.ndarray) -> tuple[np.ndarray, np.ndarray, n
     F, L = np.empty((B, w)), np.empty((B, 3))
     bits = np.empty((B, max(1, len(cm.layout.lock_cols))))
     with np.errstate(all="ignore"):
-        core.evaluate(cm.native, Y, F, L, bits)
+        batches.evaluate(cm.native, Y, F, L, bits)
     return F, L[:, 0], L[:, 1], L[:, 2] != 0.0, bits[:, : len(cm.layout.lock_cols)]
 
 
@@ -259,7 +264,7 @@ def sample_segment(cm: CompiledMode, x: np.ndarray, tau: float, sim: SimSettings
                    times: bool = False) -> np.ndarray:
     """States along one mode from x, for plots: (K, n), x first.
 
-    A continuous mode is run again by the driver from x, recording its state at every
+    A continuous mode is run again by the compiled core from x, recording its state at every
     integrator step and ``per_step`` points inside it, up to where it ended (``tau`` is
     not needed: the run is the same run); a discrete mode is sampled at every step.
     ``times``: a first column of the time since the mode began (steps, when discrete).
@@ -283,7 +288,7 @@ def sample_segment(cm: CompiledMode, x: np.ndarray, tau: float, sim: SimSettings
         while True:
             rec = np.empty((size, cm.layout.width))
             out_x, res = np.empty((1, n)), np.zeros((1, 4))
-            count = core.run_recorded(*args, Y0, out_x, res, np.zeros(1, dtype=np.int64), rec, per_step)
+            count = batches.run_recorded(*args, Y0, out_x, res, np.zeros(1, dtype=np.int64), rec, per_step)
             if count <= size:
                 # Column n is the mode's own clock: the time since it began.
                 return np.column_stack([rec[:count, n], rec[:count, :n]]) if times else rec[:count, :n].copy()

@@ -3,9 +3,9 @@
 For each mode the simulator needs the augmented state ``Y = [x, t, clocks..., cost,
 locks...]`` and its vector field, the interrupt as a condition and as a level function
 (margin), and, when the closed loop is affine, the matrix of its flow.  Two forms of each
-are built here, once per model: machine code for the compiled driver (the tapes of
-mdl/sim/tape.py, compiled by mdl/sim/native.py), which runs every continuous mode, and the
-batched numpy closures of mdl/sim/compiler.py, which evaluate costs and goals at sampled
+are built here, once per model: machine code for the compiled core (the tapes of
+mdl/sim/compile/tape.py, compiled by mdl/sim/compile/native.py), which runs every continuous mode, and the
+batched numpy closures of mdl/sim/compile/closures.py, which evaluate costs and goals at sampled
 states, step discrete systems, and give the complex-step derivatives of the sensitivity
 analysis and the contours of plots.
 """
@@ -17,11 +17,11 @@ from functools import cached_property
 
 import numpy as np
 
-from ..model.ir import BOOL, NUM, Apply, ClockRef, Const, InputRef, Model, ModeModel, walk
-from ..model.typecheck import uses
+from ...model.ir import BOOL, NUM, Apply, ClockRef, Const, InputRef, Model, ModeModel, walk
+from ...model.typecheck import uses
 from . import native
-from .affine import AffineFlow
-from .compiler import Fn, affine_degree, compile_expr, compile_margin
+from .affine_flow import AffineFlow
+from .closures import Fn, affine_degree, compile_expr, compile_margin
 from .tape import Code, breaks_code, field_code, field_level_code, level_code
 
 
@@ -46,9 +46,17 @@ def _concat(fns: list[Fn], sizes: list[int]) -> Fn:
     return joined
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Layout:
-    """Where things live in the augmented state Y of one mode."""
+    """Where things live in the augmented state Y of one mode.
+
+    ``columns`` says what each column of Y is, in order, as (kind, index): ("state", i)
+    component i of the state, ("time", 0) the time in the mode, ("distance", k) model clock
+    k integrated along the flow (the speed of its coordinates), ("cost", 0) the running
+    cost's integral, ("lock", i) the branch condition i of the running cost is locked to.
+    Every form of the field (the tapes, the numpy closures, the variational equation of
+    mdl/analysis) is written column by column from it.
+    """
 
     n: int  # state dimension
     clock_cols: tuple[int, ...]  # column of each model clock in Y (t at n, then integrals)
@@ -56,6 +64,23 @@ class Layout:
     cost_col: int | None  # running cost integral, when the problem has one
     width: int
     lock_cols: tuple[int, ...] = ()  # the branch each condition of the running cost is locked to
+    columns: tuple[tuple[str, int], ...] = ()
+
+    @classmethod
+    def plan(cls, n: int, clocks: int, integral: tuple[int, ...], running: bool, tests: int) -> Layout:
+        """The layout of a mode: the state, the time, the ``integral`` clocks (of
+        ``clocks``), then with a running cost its integral and one lock per test."""
+        columns = [("state", i) for i in range(n)] + [("time", 0)] + [("distance", k) for k in integral]
+        if running:
+            columns += [("cost", 0)] + [("lock", i) for i in range(tests)]
+        at = {c: j for j, c in enumerate(columns)}
+        return cls(n=n, clock_cols=tuple(at.get(("distance", k), n) for k in range(clocks)), integral_clocks=integral,
+                   cost_col=at.get(("cost", 0)), width=len(columns),
+                   lock_cols=tuple(at[("lock", i)] for i in range(tests if running else 0)), columns=tuple(columns))
+
+    def of(self, *kinds: str) -> list[int]:
+        """The columns of the given kinds (of ``columns``), in order."""
+        return [j for j, (kind, _) in enumerate(self.columns) if kind in kinds]
 
 
 class CompiledMode:
@@ -72,52 +97,39 @@ class CompiledMode:
         clocks_used = {c.index for c in _clock_refs(ir)}
         model = system.model
         self.uses_input = uses(ir, (InputRef,))
-        n = model.system.n
         integral = tuple(k for k in sorted(clocks_used) if model.system.clocks[k].kind == "distance")
-        cost_col = None
-        width = n + 1 + len(integral)
-        locks: tuple[int, ...] = ()
-        if system.running is not None:
-            cost_col = width
-            width += 1
-            locks = tuple(range(width, width + len(system.running_test_irs)))
-            width += len(locks)
-        clock_cols = [n] * len(model.system.clocks)
-        for j, k in enumerate(integral):
-            clock_cols[k] = n + 1 + j
-        self.layout = Layout(n, tuple(clock_cols), integral, cost_col, width, locks)
+        self.layout = Layout.plan(model.system.n, len(model.system.clocks), integral, system.running is not None,
+                                  len(system.running_test_irs))
         self.affine = self._affine_matrix()
         self._affine_flows: dict[float, AffineFlow] = {}  # by time limit (the step's cap)
         self._native = None
 
     def codes(self) -> tuple[Code, Code, Code, Code]:
         """The tapes and constants of the mode's field, level function, breaks, and field
-        and level function together (the order of _calls)."""
+        and level function together (the order of core/model_calls.py)."""
         model = self.system.model
-        sysm = model.system
         lay = self.layout
         running = None
         if lay.cost_col is not None:
             running = self.system.running_locked_ir if lay.lock_cols else model.cost.running
-        coords = [sysm.clocks[k].coords for k in lay.integral_clocks]
         tests = self.system.running_test_irs if lay.lock_cols else ()
-        return (field_code(model, self.mode.law, lay, running, coords),
+        return (field_code(model, self.mode.law, lay, running),
                 level_code(model, self.mode.law, self.mode.interrupt.cond, lay),
                 breaks_code(model, self.mode.law, tests, lay),
-                field_level_code(model, self.mode.law, self.mode.interrupt.cond, lay, running, coords))
+                field_level_code(model, self.mode.law, self.mode.interrupt.cond, lay, running))
 
     @property
     def native(self) -> tuple:
-        """``md`` of the driver: eight addresses, of the functions and of their constants (_calls)."""
+        """``md`` of the core: eight addresses, of the functions and of their constants (core/model_calls.py)."""
         if self._native is None:
             self.system.compile_native([self])
         return self._native
 
     @cached_property
     def straight(self):
-        """The plan of mdl/sim/straight.py when the mode moves at constant velocity through
+        """The plan of mdl/sim/compile/straight_plan.py when the mode moves at constant velocity through
         walls and stops by a clock (the continuous maze), else None."""
-        from .straight import plan
+        from .straight_plan import plan
 
         return plan(self)
 
@@ -158,22 +170,32 @@ class CompiledMode:
         """The augmented vector field dY/dt (B, width)."""
         lay = self.layout
         X = Y[:, : lay.n]
-        U = self.law(X)
+        # Conditions read their locked branch, so the integrand is smooth in a step.
+        locks = Y[:, list(lay.lock_cols)] if lay.lock_cols else None
+        return self.rates(X, self.law(X), lay.columns, "locked" if locks is not None else "plain", locks)
+
+    def rates(self, X: np.ndarray, U: np.ndarray, columns, running: str = "plain", locks=None) -> np.ndarray:
+        """d/dt of the ``columns`` (of ``Layout.columns``) at states X with inputs U: (B, len).
+
+        ``running`` is the running cost's rate: "plain" (the cost as written), "locked"
+        (its conditions read from ``locks``, (B, tests)) or "zero".
+        """
+        B = X.shape[0]
         F = self.system.flow(X, U, None)
-        cols = [F, np.ones((Y.shape[0], 1), dtype=Y.dtype)]
-        for k in lay.integral_clocks:
-            coords = self.system.model.system.clocks[k].coords
-            Fc = F[:, list(coords)]
-            cols.append(np.sqrt(np.sum(Fc * Fc, axis=1))[:, None])
-        if lay.cost_col is not None:
-            if lay.lock_cols:
-                # Conditions read their locked branch, so the integrand is smooth in a step.
-                run = self.system.running_locked(X, U, Y[:, list(lay.lock_cols)])
-            else:
-                run = self.system.running(X, U, None)
-            cols.append(np.asarray(run).reshape(Y.shape[0], 1))
-            if lay.lock_cols:
-                cols.append(np.zeros((Y.shape[0], len(lay.lock_cols)), dtype=Y.dtype))
+        cols = []
+        for kind, i in columns:
+            if kind == "state":
+                cols.append(F[:, i:i + 1])
+            elif kind == "time":
+                cols.append(np.ones((B, 1), dtype=X.dtype))
+            elif kind == "distance":
+                Fc = F[:, list(self.system.model.system.clocks[i].coords)]
+                cols.append(np.sqrt(np.sum(Fc * Fc, axis=1))[:, None])
+            elif kind == "cost" and running != "zero":
+                run = self.system.running_locked(X, U, locks) if running == "locked" else self.system.running(X, U, None)
+                cols.append(np.asarray(run).reshape(B, 1))
+            else:  # a lock column, or the cost's when its rate is zero
+                cols.append(np.zeros((B, 1), dtype=X.dtype))
         return np.concatenate(cols, axis=1)
 
     def clocks(self, Y: np.ndarray) -> np.ndarray:
@@ -268,7 +290,8 @@ class CompiledSystem:
         """Machine code for every mode of the model (and ``extra`` ones), in one module.
 
         The distinct tapes are compiled once (per process, by native.compile_tapes); each
-        mode gets the addresses of its three functions and its constant vectors.
+        mode gets the addresses of its four functions (field, level function, breaks, field and
+        level function together: ``codes``) and of their constant vectors.
         """
         todo = [cm for cm in list(self.modes) + list(extra) if cm._native is None]
         todo = list({id(cm): cm for cm in todo}.values())
@@ -282,7 +305,7 @@ class CompiledSystem:
         for i, cm in enumerate(todo):
             k = len(codes) // len(todo)
             consts = [np.ascontiguousarray(c.consts, dtype=float) for c in codes[k * i:k * i + k]]
-            cm._consts = consts  # alive as long as the mode: the driver holds only their addresses
+            cm._consts = consts  # alive as long as the mode: the core holds only their addresses
             cm._native = tuple(int(addresses[index[k * i + j]]) for j in range(k)) + tuple(
                 int(c.ctypes.data) for c in consts)
 

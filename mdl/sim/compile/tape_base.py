@@ -30,7 +30,7 @@ Instructions (``r`` a register, ``k`` a slot of the constant vector ``c``)::
     ("outdy", i, r)                     dy[i] = r (the field of a field-and-level function)
 
 The arithmetic of each operation (the order of sums, the derivative formulas) is fixed
-here once; tests/test_tape.py checks it against the numpy closures of mdl/sim/compiler.py
+here once; tests/test_tape.py checks it against the numpy closures of mdl/sim/compile/closures.py
 op by op.  Nothing of an MDL file's text reaches a tape: only numbers, as data.
 """
 
@@ -45,7 +45,7 @@ class Unsupported(Exception):
     """An operation of the expression language that has no tape form."""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Code:
     """One compiled function: its tape (the structure) and its constants (the data)."""
 
@@ -83,7 +83,7 @@ class Tape:
         return base
 
     def finish(self) -> Code:
-        return Code(tuple(self.code), np.asarray(self.consts, dtype=float))
+        return Code(tape=tuple(self.code), consts=np.asarray(self.consts, dtype=float))
 
 
 # A value of the emitter is one (value, derivative) register pair per scalar component,

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from ..model.ops import NORM_TINY
+from ...model.ops import NORM_TINY
 from .tape_base import Pair, Unsupported
 
 
@@ -143,6 +143,9 @@ class Functions:
         k = self._polygons(ir.data)
         val = self.t.op("sdist", p[0][0], p[1][0], k)
         return val, self._d("sdist_rate", p[0][0], p[1][0], p[0][1], p[1][1], k)
+
+    def _signed_distance(self, ir):
+        return [self._sdist(ir)]
 
     def _inside(self, ir):
         v, _ = self._sdist(ir)

@@ -1,8 +1,8 @@
 """The compiled simulation core as the rest of mdl calls it: compiled once, announced.
 
-The driver (mdl/sim/driver.py) is numba code that serves every model; numba compiles it
-on its first call after an installation (or an upgrade of numba or Python) and caches the
-machine code on disk (next to the driver, or under ``NUMBA_CACHE_DIR``, which mdl sets to
+The integrator (mdl/sim/core/integrator.py) is numba code that serves every model; numba
+compiles it on its first call after an installation (or an upgrade of numba or Python) and
+caches the machine code on disk (next to its files, or under ``NUMBA_CACHE_DIR``, which mdl sets to
 ``$MDL_CACHE_DIR/numba`` when only ``MDL_CACHE_DIR`` is given).  That compile takes tens
 of seconds once, so it is announced on the ``mdl`` logger, which the command line prints
 on stderr whether or not it is a terminal.  A damaged cache entry is dropped first
@@ -13,44 +13,25 @@ from __future__ import annotations
 
 import logging
 import time
-from pathlib import Path
 
 import numpy as np
 
-from ..base import compiled
-from ..base.compiled import cache_folder, dispatchers, is_cached, repair_all
+from ...base import compiled
+from ...base.compiled import cache_folder, is_cached, repair_all
 from .constants import SERIAL_ROWS
 from .threads import run_chunks
-from . import driver  # mdl/__init__.py chose the cache folder (MDL_CACHE_DIR)
+from . import integrator  # mdl/__init__.py chose the cache folder (MDL_CACHE_DIR)
 
 log = logging.getLogger("mdl")
 _checked: set[str] = set()
 
 
-# The files of the core's code.  numba keeps a function's machine code valid while the
-# file of that function is unchanged, and an entry point compiles in everything it calls
-# from the other files: an edit of breaks.py alone would leave the cached driver as it was.
-SOURCES = ("driver.py", "breaks.py", "events.py", "flows.py", "geometry.py", "constants.py", "_calls.py",
-           "_tableau.py")
-STAMP = "mdl-core.sha256"
-
-
-def drop_stale() -> bool:
-    """Drop the core's cached code when its sources differ from those it was compiled
-    from (a stamp beside it, base/compiled.py); True when it did.  Once per process."""
-    global _stamped
-    if _stamped:
-        return False
-    _stamped = True
-    folder = cache_folder(driver.run_serial)
-    if folder is None:
-        return False
-    ours = {f"{__package__}.{name[:-3]}" for name in SOURCES}
-    funcs = [d for d in dispatchers() if getattr(d, "py_func", None) is not None and d.py_func.__module__ in ours]
-    return compiled.drop_stale([Path(__file__).parent / name for name in SOURCES], funcs, Path(folder) / STAMP)
-
-
-_stamped = False
+# The core's stamp: numba keeps a function's machine code valid while the file of that
+# function is unchanged, and an entry point compiles in everything it calls from the other
+# files (an edit of breaks.py alone would leave the cached integrator as it was).  So every
+# file of this folder is stamped, and the mdl modules they import (base/compiled.py).
+STAMP = compiled.Stamp("mdl-core.sha256", [__package__], imports=[compiled])
+drop_stale = STAMP.drop_stale
 
 
 def _ensure(name: str) -> None:
@@ -58,7 +39,7 @@ def _ensure(name: str) -> None:
     if name in _checked:
         return
     _checked.add(name)
-    disp = getattr(driver, name)
+    disp = getattr(integrator, name)
     if disp.signatures:
         return
     drop_stale()
@@ -66,7 +47,7 @@ def _ensure(name: str) -> None:
     if is_cached(disp) is not False:
         return
     where = cache_folder(disp)
-    log.warning("compiling mdl's simulation core (once per installation, under a minute%s)",
+    log.warning("compiling mdl's simulation core (once per installation, 20-90 s%s)",
                 f"; cached in {where}" if where else "")
     _pending[name] = time.perf_counter()
 
@@ -81,7 +62,7 @@ def _done(name: str) -> None:
 
 
 def run_batch(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop) -> None:
-    """driver.run_serial over the rows of Y0, in chunks on the threads of this process
+    """integrator.run_serial over the rows of Y0, in chunks on the threads of this process
     (threads.py); a small batch on this thread alone. The same bits however it is cut:
     rows are independent."""
     if Y0.shape[0] < SERIAL_ROWS:
@@ -90,23 +71,23 @@ def run_batch(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop) -> None:
     _ensure("run_serial")
     rec = np.empty((0, Y0.shape[1]))
     # Row slices of C-contiguous arrays are C-contiguous: the one compiled signature.
-    run_chunks(lambda a, b: driver.run_serial(md, ints, reals, E, MT, eig, Y0[a:b], out_x[a:b], out_res[a:b], stop,
+    run_chunks(lambda a, b: integrator.run_serial(md, ints, reals, E, MT, eig, Y0[a:b], out_x[a:b], out_res[a:b], stop,
                                               rec, 0), Y0.shape[0])
     _done("run_serial")
 
 
 def run_recorded(*args) -> int:
-    """driver.run_serial (recording when given room for the states), compiled on first use."""
+    """integrator.run_serial (recording when given room for the states), compiled on first use."""
     _ensure("run_serial")
-    count = driver.run_serial(*args)
+    count = integrator.run_serial(*args)
     _done("run_serial")
     return int(count)
 
 
 def evaluate(*args) -> None:
-    """driver.evaluate, compiled on first use."""
+    """integrator.evaluate, compiled on first use."""
     _ensure("evaluate")
-    driver.evaluate(*args)
+    integrator.evaluate(*args)
     _done("evaluate")
 
 

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from ._calls import inline, jit
+from .model_calls import inline, jit
 from .constants import TAYLOR_TERMS
 
 
@@ -51,7 +51,7 @@ def eigen_advance(y, s, lam, VT, VinvT, xstar, n, out):
 
 @jit
 def eigen_pack(lam, VT, VinvT, xstar):
-    # x* as the driver's flows take it, (n, 1), or with the real parts of the decomposition
+    # x* as the flows of this module take it, (n, 1), or with the real parts of the decomposition
     # when every imaginary part is 0, (n, 2 + 2n): x*, lam, V^-T, V^T by columns (the real
     # path of eigen_advance_real).  One array, not four: a call passes every array as
     # seven arguments, and these calls are the hot path.
@@ -127,9 +127,12 @@ def dense_eval(y, s, h, Fd, w, n, out):
 
 
 @inline
-def seg_at(affine, y, s, h_step, n, MT, w, out, work, eig, Fd):
-    # The state at s inside the step just taken from y: the exact affine flow, or the
-    # dense output of the Runge-Kutta step (built by dense_build).
+def seg_at(step, s, out):
+    # The state at s inside the step just taken: the exact affine flow, or the dense
+    # output of the Runge-Kutta step (built by dense_build).  ``step`` is the step as the
+    # core keeps it (integrator.run_row): (affine, y its start, h_step its length, n, w,
+    # MT, work, eig, Fd).
+    affine, y, h_step, n, w, MT, work, eig, Fd = step
     if affine:
         lam, VT, VinvT, P = eig
         if P.shape[1] > 1:
