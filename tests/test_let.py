@@ -105,3 +105,13 @@ def test_the_editor_knows_a_let():
     assert len(changes) == 3  # the let, its use in gap, the interrupt
     with pytest.raises(mdl.UsageError):
         navigate.rename(a, types.Position(row, len(lines[row]) - 1), "let")
+
+
+def test_names_being_defined_are_not_suggested():
+    """`const gain = gainn` does not mean gain itself, nor `let E2 = E3` E2; a constant
+    that reads a let is told what the let is."""
+    for stmt, bad in (("const gain = gainn", "gain"), ("let E2 = E3", "E2")):
+        d = mdl.diagnose(PENDULUM % (stmt, "th", "th", "th"), file="lets.mdl")
+        assert d.errors and f"did you mean '{bad}'" not in d.errors[0].message
+    d = mdl.diagnose(PENDULUM % ("let E = th\nconst F = E", "th", "th", "th"), file="lets.mdl")
+    assert "'E' is a named expression (let) and cannot be used in a constant" in d.errors[0].message

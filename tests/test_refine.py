@@ -439,6 +439,11 @@ def test_a_problem_that_declares_a_program_of_its_own_refines(capsys, tmp_path, 
         capsys.readouterr()
         assert main(["run", "refined.mdl", "-q"]) == 0
         assert "cost: 0.4871392896" in capsys.readouterr().out
+    # The included problem's own program, refined: a name of its own beside it.
+    assert main(["refine", "best.mdl", "--program", "mine", "-o", "mine.mdl"]) == 0, capsys.readouterr().err
+    capsys.readouterr()
+    assert "program mine_refined = " in (tmp_path / "mine.mdl").read_text()
+    assert main(["run", "mine.mdl", "-q"]) == 0
 
 
 def test_why_the_optimiser_stopped_is_said_in_words():
@@ -490,6 +495,9 @@ def test_a_no_op_that_changes_nothing_is_left_out_of_the_refined_text(capsys, tm
     assert "1 no-op mode left out" in text
     program = next(line for line in text.splitlines() if line.startswith("program "))
     assert program.count("(") == 5 and "(k1, xi1[2])" not in program
+    # A refined interrupt is named by its mode's position in the refined string: the
+    # fifth mode given is the fourth written.
+    assert "(k1, xi1_4r)" in program and "_5r" not in program
     code, stdout, _ = run_cli(capsys, "run", str(out), "--json")
     run = json.loads(stdout)
     assert code == 0 and not any(s["cause"] == "noop" for s in run["segments"])

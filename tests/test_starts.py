@@ -296,3 +296,8 @@ def test_every_string_is_enumerated():
     for s in itertools.islice(values, 20):
         run = [p.run(tuple(p.model.modes[a] for a in s), x0=x).cost for x in starts]
         assert values[s] == pytest.approx(np.mean(run), rel=1e-12)
+
+
+def test_a_box_past_the_float_range_is_a_positioned_error():
+    with pytest.raises(mdl.UsageError, match="too wide to draw from"):
+        starts_from_text("box([-1e308, -1e308], [1e308, 1e308], 3)", 2)

@@ -42,8 +42,8 @@ def _new_name(base: str, position: int, taken: set[str]) -> str:
 
 def refined_items(model: Model, result, drop: frozenset = frozenset()) -> tuple[list[ast.Interrupt], list]:
     """(new interrupt declarations, program items): one declaration per mode whose
-    thresholds moved, named ``<family>_<position>r`` and holding the exact floats; the
-    modes at positions ``drop`` (1-based) left out."""
+    thresholds moved, named ``<family>_<position>r`` (its position in the refined string)
+    and holding the exact floats; the modes at positions ``drop`` (1-based) left out."""
     decls = declarations(model)
     taken = _names(model)
     by_pos: dict[int, list[int]] = {}
@@ -53,6 +53,7 @@ def refined_items(model: Model, result, drop: frozenset = frozenset()) -> tuple[
     for pos, mode in enumerate(result.modes, start=1):
         if pos in drop:
             continue
+        at = len(items) + 1  # its position in the refined string (after the modes left out)
         moved = [j for j in by_pos.get(pos, []) if result.values[j] != result.values_before[j]]
         if not moved:
             items.append(ast.NamedMode(mode.name) if mode.name is not None else
@@ -67,7 +68,7 @@ def refined_items(model: Model, result, drop: frozenset = frozenset()) -> tuple[
         if cond is None:
             raise MdlRuntimeError(f"cannot write the refined interrupt of mode {pos} ({key}): its text does not "
                                   "match its comparisons")
-        name = _new_name(base, pos, taken)
+        name = _new_name(base, at, taken)
         new.append(ast.Interrupt(name, (), decl.edge, cond, blank_before=not new))
         items.append(ast.Pair(mode_ref(mode.law.key), ast.Ref(name)))
     return new, items
@@ -147,14 +148,16 @@ def refined_name(model: Model, name: str | None = None) -> str:
     """The refined program's name: ``name``; else the one program the main file declares
     (the refined text replaces it); else ``refined`` (``refined_2``, ... when an included
     file declares that name)."""
-    if name:
-        return name
     own = [i.name for i in model.module.items if isinstance(i, ast.Program)]
-    if len(own) == 1:
+    if name and (name in own or name not in model.names):
+        return name  # (the text replaces the main file's own programs)
+    if not name and len(own) == 1:
         return own[0]
-    name, k = "refined", 2
+    # An included file's program (--program mine), or none chosen: a name of its own.
+    base = f"{name}_refined" if name else "refined"
+    name, k = base, 2
     while name in model.names:
-        name, k = f"refined_{k}", k + 1
+        name, k = f"{base}_{k}", k + 1
     return name
 
 

@@ -119,6 +119,7 @@ class Checker(Worlds, Systems, Families):
         # yet, but a constant that reads one is told what it is.
         later = {i.name: "state" if isinstance(i, ast.StateDecl) else "input" for sys in self.of(ast.System)
                  for i in sys.items if isinstance(i, (ast.StateDecl, ast.InputDecl))}
+        later.update({i.name: "let" for i in self.of(ast.Let)})
         const_scope = Scope(self.names, frozenset(), "in a constant", self.kind, later)
         for stmt in self.of(ast.Const):
             ir = lower(stmt.expr, const_scope)

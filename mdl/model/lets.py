@@ -5,7 +5,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ..base.errors import CheckError
 from ..lang import ast
 from .ir import ClockRef, InputRef, Ir, StateRef, walk
 
@@ -30,9 +29,7 @@ class LetSlot:
 def lower_let(slot: LetSlot, lower) -> Ir:
     """A let's expression, lowered once by ``lower`` (typecheck's), where it is written:
     its errors point there."""
-    if slot.ir is None:
-        if slot.busy:
-            raise CheckError(f"let '{slot.stmt.name}' is defined in terms of itself: a cycle of lets", slot.stmt.span)
+    if slot.ir is None:  # (a cycle is found at the use that closes it: typecheck._let)
         slot.busy = True
         try:
             ir = lower(slot.stmt.expr, slot.scope)

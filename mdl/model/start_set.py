@@ -57,6 +57,12 @@ def _box(e: ast.Call, scope: Scope, n: int) -> StartSet:
         raise _err(f"box takes three arguments, box(low, high, count), got {len(e.args)}", e)
     low = _point(e.args[0], scope, n, "the box's low corner")
     high = _point(e.args[1], scope, n, "the box's high corner")
+    with np.errstate(over="ignore"):
+        wide = np.flatnonzero(~np.isfinite(high - low))
+    if wide.size:
+        i = int(wide[0])
+        raise _err(f"the box is too wide to draw from: its width in component {i + 1} "
+                   f"({high[i]:.12g} - {low[i]:.12g}) is past the float range", e)
     empty = np.flatnonzero(low > high)
     if empty.size:
         i = int(empty[0])

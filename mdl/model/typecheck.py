@@ -48,7 +48,7 @@ class Scope:
         return Scope({**self.names, **extra}, self.allow, self.where, self.system_kind, self.later)
 
 
-NOUNS = {"state": "the state", "input": "the input", "clock": "a clock"}
+NOUNS = {"state": "the state", "input": "the input", "clock": "a clock", "let": "a named expression (let)"}
 
 
 def suggest(name: str, known) -> str | None:
@@ -152,7 +152,6 @@ def _let(e: ast.Name, slot: LetSlot, scope: Scope) -> Ir:
     if slot.busy:
         raise _err(f"'{e.id}' is defined in terms of itself: a cycle of lets", e)
     ir = lower_let(slot, lower)
-    slot.used = True
     for kind in sorted(slot.reads - scope.allow):
         at = slot.stmt.span
         raise _err(f"'{e.id}' reads {NOUNS[kind]} (its let is at {at if at.file != e.span.file else f'line {at.line}'}) "
@@ -175,10 +174,16 @@ def _name(e: ast.Name, scope: Scope) -> Ir:
             meaning = "the steps taken in the mode" if clock == "steps" else "the time in the mode"
             raise _err(f"undefined name '{e.id}'; did you mean the clock '{clock}' ({meaning}, in interrupts)?", e)
         if e.id in scope.later:
-            raise _err(f"'{e.id}' is {NOUNS[scope.later[e.id]]} and cannot be used {scope.where}" + (
-                ": a constant is a number fixed before anything runs; to name an expression of the state, "
-                "write `let NAME = ...` (usable in laws, interrupts and costs)" if "constant" in scope.where else ""), e)
-        hint = suggest(e.id, scope.names)
+            kind = scope.later[e.id]
+            why = ""
+            if "constant" in scope.where:
+                why = ": a constant is a number fixed before anything runs" + (
+                    "; to name an expression of the state, write `let NAME = ...` (usable in laws, interrupts and "
+                    "costs)" if kind != "let" else "")
+            raise _err(f"'{e.id}' is {NOUNS[kind]} and cannot be used {scope.where}{why}", e)
+        # Not a name still being defined: `const gain = gainn` does not mean gain itself.
+        hint = suggest(e.id, [k for k, v in scope.names.items() if v.kind != "pending"
+                              and not (v.kind == "let" and v.value.busy)])
         extra = f"; did you mean '{hint}'?" if hint else ""
         raise _err(f"undefined name '{e.id}'{extra}", e)
     kind = entry.kind

@@ -11,7 +11,7 @@ from ..model.ir import Model
 from ..sim.run_program import Trace
 from ..sim.compile.compiled_system import CompiledSystem
 from .style import MARK, legend_outside, point_text
-from .trace import PLOT_RANGE, against_time, finish, plot_trace, trace_paths
+from .trace import PLOT_RANGE, against_time, finish, plot_trace, trace_paths, trace_samples
 
 ZOOM_BELOW = 0.05  # ends closer than this share of the picture get an inset
 
@@ -27,9 +27,7 @@ def plot_refine(model: Model, before: Trace, refined_model: Model, after: Trace,
     refined_system = CompiledSystem(refined_model)  # (milliseconds: the core is shared)
     fig = plot_trace(refined_model, after, None, title=title, ax=ax, system=refined_system)
     ax = fig.axes[0] if ax is None else ax
-    if against_time(model):
-        return finish(fig, path)  # a run drawn against t: one run per picture
-    paths = [q[:, :2] for q in trace_paths(model, before, system) if len(q)]
+    paths = _plane(model, before, system)
     for i, q in enumerate(paths):
         ax.plot(q[:, 0], q[:, 1], "--", color="0.45", lw=1.2, zorder=4, label="before refining" if i == 0 else None)
         ax.plot([q[-1, 0]], [q[-1, 1]], "s", mfc="none", mec="0.3", ms=6, zorder=5)
@@ -41,12 +39,20 @@ def plot_refine(model: Model, before: Trace, refined_model: Model, after: Trace,
         pad = 0.05 * np.maximum(hi - lo, 1e-9)
         ax.set_xlim(min(x0, lo[0] - pad[0]), max(x1, hi[0] + pad[0]))
         ax.set_ylim(min(y0, lo[1] - pad[1]), max(y1, hi[1] + pad[1]))
-    after_paths = [q[:, :2] for q in trace_paths(refined_model, after, refined_system) if len(q)] if paths else []
+    after_paths = _plane(refined_model, after, refined_system) if paths else []
     if paths and after_paths:
         _ends(ax, paths[-1][-1], after_paths[-1][-1], before.cost, after.cost)
         _zoom(ax, paths, after_paths)
     legend_outside(ax)  # beside the axes: the runs fill them
     return finish(fig, path)
+
+
+def _plane(model: Model, trace: Trace, system) -> list[np.ndarray]:
+    """A run's completed modes in the picture's plane, as plot_trace draws them: (t, x)
+    when the run is drawn against time, else its first two components."""
+    if against_time(model):
+        return [p[:, :2] for p in trace_samples(model, trace, system, failed=False) if len(p)]
+    return [q[:, :2] for q in trace_paths(model, trace, system) if len(q)]
 
 
 def _ends(ax, before, after, cost_before: float, cost_after: float) -> None:
