@@ -40,12 +40,15 @@ def test_every_limit_has_a_variable_and_a_default():
         assert limit(name) == spec.default
 
 
-def test_a_limit_is_raised_by_its_variable_and_bad_values_are_ignored(monkeypatch):
+def test_a_limit_is_raised_by_its_variable_and_bad_values_are_usage_errors(monkeypatch):
     monkeypatch.setenv("MDL_MAX_FAMILY", "20_000")
     assert limit("family") == 20_000
-    for bad in ("-5", "0", "lots", ""):
+    monkeypatch.setenv("MDL_MAX_FAMILY", " ")
+    assert limit("family") == 10_000  # empty: the default
+    for bad in ("-5", "0", "lots"):
         monkeypatch.setenv("MDL_MAX_FAMILY", bad)
-        assert limit("family") == 10_000
+        with pytest.raises(mdl.UsageError, match=f"MDL_MAX_FAMILY='{bad}' is not a whole number of at least 1"):
+            limit("family")
     monkeypatch.setenv("MDL_MAX_NESTING", "100000")
     assert limit("nesting") == 200  # past the hard cap: stays at the cap
     assert "cannot be raised" in limit_hint("nesting")

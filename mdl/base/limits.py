@@ -2,13 +2,16 @@
 
 Each limit has a default that no sensible problem comes near, and an environment variable
 that raises it; every refusal says the limit and the variable (``limit_hint``).  The limits
-are read when used, so a test or a session can set the variable without re-importing.
+are read when used, so a test or a session can set the variable without re-importing; a
+value that is not a whole number of at least 1 is a usage error (base/environment.py).
 """
 
 from __future__ import annotations
 
 import os
 from dataclasses import dataclass
+
+from .environment import positive_whole, read
 
 
 def _half_memory() -> int:
@@ -50,13 +53,27 @@ LIMITS = {
 }
 
 
+TAKES = "a whole number of at least 1, such as 1000000 (or unset, for the default)"
+
+
 def limit(name: str) -> int:
-    """The current value of a limit: the environment's, when it is a whole number > 0."""
+    """The current value of a limit: the environment's (at most the hard cap), else the
+    default.
+
+    Raises
+    ------
+    UsageError
+        The variable is set to something that is not a whole number of at least 1.
+    """
     spec = LIMITS[name]
-    raw = os.environ.get(spec.env, "").strip().replace("_", "")
-    if raw.isdigit() and int(raw) > 0:
-        return min(int(raw), spec.hard)
-    return spec.default
+    value = read(spec.env, positive_whole, TAKES)
+    return spec.default if value is None else min(value, spec.hard)
+
+
+def check_limits() -> None:
+    """Read every limit's variable once, so that a bad one is refused before any work."""
+    for name in LIMITS:
+        limit(name)
 
 
 def limit_hint(name: str) -> str:
@@ -68,4 +85,4 @@ def limit_hint(name: str) -> str:
     return f"the limit is {value}; set {spec.env} to raise it"
 
 
-__all__ = ["LIMITS", "limit", "limit_hint"]
+__all__ = ["LIMITS", "check_limits", "limit", "limit_hint"]

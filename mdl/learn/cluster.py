@@ -21,21 +21,25 @@ names one by its client address.
 from __future__ import annotations
 
 import hashlib
-import os
 import pickle
 import re
 import socket
+import threading
 import time
+import warnings
 from urllib.parse import urlsplit
 
 import numpy as np
 
-from ..base.errors import MdlRuntimeError, UsageError
-from ..base.stopping import CLUSTER_FAULT
+from ..base.environment import read
+from ..base.errors import MdlError, MdlRuntimeError, UsageError
+from ..base.shown import printable
+from ..base.stopping import CLUSTER_FAULT, INTERRUPTED, Budget
 from .table_limits import StateLimit
 
 RETRIES = 3  # runs of a task whose worker was lost, before the cluster is said to fail
 REACH_SECONDS = 5.0  # to open a connection to a named cluster before saying it is unreachable
+POLL_SECONDS = 0.1  # how often a wait for the cluster looks at the budget (Ctrl-C, --time-limit)
 
 # Each worker process: compiled models by digest (a model's tasks reuse its compiled form).
 _COMPILED: dict[str, object] = {}
@@ -74,26 +78,50 @@ def _expand(digest: str, model_and_sim, X: np.ndarray):
     return expand_chunk(compiled(digest, model), X, tuple(range(len(model.modes))), sim)
 
 
+ADDRESS = "a Ray address: HOST:PORT or ray://HOST:PORT (a port from 1 to 65535), auto or local"
+
+
+def host_port(address: str) -> tuple[str, int]:
+    """(host, port) of ``HOST:PORT`` or ``ray://HOST:PORT``; ValueError for anything else
+    (a port that is not a number from 1 to 65535, a path, a user)."""
+    parts = urlsplit(address if "://" in address else f"gcs://{address}")
+    port = parts.port  # ValueError itself for a port past 65535 or not a number
+    if parts.scheme not in ("ray", "gcs") or not re.fullmatch(r"[\w.:-]+", parts.hostname or "", re.ASCII) \
+            or not port or parts.username is not None or parts.path or parts.query or parts.fragment:
+        raise ValueError(address)
+    return parts.hostname, port
+
+
+def ray_address(text: str) -> str:
+    """``text`` when it is an address ``ray.init`` takes (``ADDRESS``); ValueError else."""
+    if text not in ("auto", "local"):
+        host_port(text)
+    return text
+
+
 def parse_cluster(spec: str) -> str | None:
     """The address ``ray.init`` is given: None for ``ray`` (RAY_ADDRESS, else a local
     cluster), ``ray://HOST:PORT`` as it is; anything else is a usage error."""
     if spec == "ray":
         return None
-    parts = urlsplit(spec)
-    if parts.scheme == "ray" and parts.hostname and parts.port:
-        return spec
-    raise UsageError(f"'{spec}' is not a cluster: use ray (RAY_ADDRESS, or a local cluster) or ray://HOST:PORT")
+    try:
+        if isinstance(spec, str) and spec.startswith("ray://") and host_port(spec):
+            return spec
+    except ValueError:
+        pass
+    raise UsageError(f"'{printable(str(spec))}' is not a cluster: use ray (RAY_ADDRESS, or a local cluster) or "
+                     "ray://HOST:PORT (a port from 1 to 65535)")
 
 
-def _check_reachable(address: str) -> None:
+def _check_reachable(address: str, budget: Budget | None) -> None:
     """A named cluster that does not answer is one line at once, not minutes of retries."""
     if address in ("auto", "local"):
         return
-    parts = urlsplit(address if "://" in address else f"gcs://{address}")
-    if not (parts.hostname and parts.port):
-        return
+    seconds = REACH_SECONDS
+    if budget is not None and budget.deadline is not None:
+        seconds = max(0.1, min(seconds, budget.deadline - time.monotonic()))
     try:
-        with socket.create_connection((parts.hostname, parts.port), timeout=REACH_SECONDS):
+        with socket.create_connection(host_port(address), timeout=seconds):
             pass
     except OSError as err:
         raise MdlRuntimeError(f"cannot reach the Ray cluster at {address}: {err.strerror or err}") from None
@@ -114,20 +142,52 @@ def _init(ray, address: str | None) -> None:
         ray.init(**options)
 
 
-def connect(address: str | None):
+def _waited(start, target: str | None, budget: Budget | None) -> None:
+    """``start()`` (the connection) in a thread of its own, waited for while the budget
+    is looked at every ``POLL_SECONDS``: a cluster that accepts the connection and never
+    answers holds Ray's client for a minute, past any --time-limit and Ctrl-C."""
+    done, failed = threading.Event(), []
+
+    def run() -> None:
+        try:
+            # Ray warns of its own timeout before it raises it: the error says it, once.
+            warnings.filterwarnings("ignore", message="Ray Client connection timed out")
+            start()
+        except BaseException as err:  # noqa: BLE001 - handed to the waiting thread, which raises it
+            failed.append(err)
+        finally:
+            done.set()
+
+    threading.Thread(target=run, name="mdl-ray-connect", daemon=True).start()
+    while not done.wait(POLL_SECONDS):
+        why = None if budget is None else budget.reason()
+        if why == INTERRUPTED:
+            raise KeyboardInterrupt
+        if why is not None:
+            raise MdlRuntimeError(f"cannot reach the Ray cluster{f' at {target}' if target else ''}: no answer "
+                                  f"before {budget.why()}")
+    if failed:
+        raise failed[0]
+
+
+def connect(address: str | None, budget: Budget | None = None):
     """The ``ray`` module, connected to the cluster (``parse_cluster``'s address), or a
-    one-line error: Ray missing, a cluster that cannot be reached or started."""
+    one-line error: Ray missing, a cluster that cannot be reached or started, or that
+    does not answer before the budget runs out; a RAY_ADDRESS that is not an address is
+    a usage error."""
+    target = address or read("RAY_ADDRESS", ray_address, ADDRESS)
     try:
         import ray
     except ImportError:
         raise MdlRuntimeError("--cluster ray needs the ray extra: pip install 'mdl[ray]'") from None
-    target = address or os.environ.get("RAY_ADDRESS")
     if target:
-        _check_reachable(target)
+        _check_reachable(target, budget)
     try:
         if not ray.is_initialized():
-            _init(ray, address)
+            _waited(lambda: _init(ray, address), target, budget)
     except Exception as err:  # noqa: BLE001 - ray's own errors: connection, version, client
+        if isinstance(err, MdlError):
+            raise
         raise MdlRuntimeError(f"cannot start or reach the Ray cluster{f' at {target}' if target else ''}: "
                               f"{str(err).splitlines()[0] if str(err) else type(err).__name__}") from None
     return ray
@@ -155,8 +215,8 @@ def fault(ray, err) -> "ClusterFault":
 class RayFarm:
     """Expansion batches as Ray tasks (the interface of ``Explorer``'s worker pools)."""
 
-    def __init__(self, model, sim, address: str | None = None, task=None):
-        ray = self._ray = connect(address)
+    def __init__(self, model, sim, address: str | None = None, task=None, budget: Budget | None = None):
+        ray = self._ray = connect(address, budget)
         self.workers = max(1, int(ray.cluster_resources().get("CPU", 1)))
         self._digest, self._model = shipped(ray, model, sim)
         self._task = ray.remote(max_retries=RETRIES, retry_exceptions=False)(task or _expand)

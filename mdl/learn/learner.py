@@ -198,7 +198,7 @@ def learn(
         if cluster is not None:  # pruning needs the whole layer in one place: batches as tasks
             from .cluster import RayFarm, parse_cluster
 
-            farm = RayFarm(model, model.simulate, parse_cluster(cluster))
+            farm = RayFarm(model, model.simulate, parse_cluster(cluster), budget=budget)
         ex = Explorer(model, system, s.max_states, farm=farm)
         layers, qr, stop = _search(ex, s, report, _pruner(model, ex, s), budget)
         t1 = time.perf_counter()
@@ -217,7 +217,7 @@ def _sharded(model: Model, s, system: CompiledSystem, cluster: str, report, budg
     from .dp import Solution
     from .shards import ShardedExplorer
 
-    sx = ShardedExplorer(model, system, parse_cluster(cluster), s.max_states)
+    sx = ShardedExplorer(model, system, parse_cluster(cluster), s.max_states, budget=budget)
 
     def explored(depth, size, integrated):
         report("explore", 0, Tick("explore", 0, 0, depth, s.horizon, size, integrated, 0, sx.A))

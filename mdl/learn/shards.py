@@ -39,14 +39,13 @@ from ..base.limits import limit
 from ..base.stopping import Budget, Stopped
 from . import shard_tasks
 from .cells import cells, owners
-from .cluster import RETRIES, connect, fault, shipped
+from .cluster import POLL_SECONDS, RETRIES, connect, fault, shipped
 from .dp import q_values, walk
 from .explorer import UNKNOWN, Explorer, Layers, Stats, TransitionTable
 from .found import path_cost
 from .shard_tasks import TASKS, by_local, new_fresh
 from .table_limits import StateLimit
 
-POLL_SECONDS = 0.1  # how often a wait for the cluster looks at the budget (Ctrl-C, --time-limit)
 
 
 # -- the driver -----------------------------------------------------------------------
@@ -77,11 +76,11 @@ class ShardedExplorer:
     """
 
     def __init__(self, model, system, address: str | None = None, max_states: int | None = None,
-                 tasks: dict | None = None):
+                 tasks: dict | None = None, budget: Budget | None = None):
         self.model = model
         self.system = system
         self.A = len(model.modes)
-        ray = self._ray = connect(address)
+        ray = self._ray = connect(address, budget)
         self.parts = max(1, int(ray.cluster_resources().get("CPU", 1)))
         self.max_states = max_states or model.learn.max_states
         self._digest, self._model = shipped(ray, model, model.simulate)

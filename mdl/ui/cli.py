@@ -18,6 +18,7 @@ STARTED = time.monotonic()
 
 from .. import ExitCode, MdlError, UsageError, __version__, load
 from ..base.files import stream_file
+from ..base.limits import check_limits
 from ..base.stopping import INTERRUPTED, Budget, catch_sigint
 from . import streams
 from .graph_cmd import graph_cmd
@@ -49,6 +50,7 @@ def cli() -> None:
 
     Exit codes: 0 ok, 1 bad input, 2 usage error, 3 runtime failure, 130 interrupted.
     """
+    check_limits()  # a bad MDL_MAX_* is refused before any command starts its work
 
 
 @cli.command("run", context_settings=CONTEXT)

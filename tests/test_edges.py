@@ -1,0 +1,115 @@
+"""Hostile and mistaken input, third round: the edges of the command line and the API.
+
+Each class of break gets a case (issue 30): environment variables read by one parser,
+outputs that cannot both be written, ``--modes`` that is more than modes, arguments of the
+API checked at its edge, names escaped for every output, bounds that bound.  Every case
+ends in the contract: exit 0, 1, 2, 3 or 130, one line, never a traceback.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+import mdl
+from mdl.ui.cli import main
+
+ROOT = Path(__file__).resolve().parent.parent
+PLANAR = str(ROOT / "programs" / "planar.mdl")
+ONE = ["--modes", "(k2, xi2[3])"]
+
+
+def cli(capsys, *args):
+    code = main(list(args))
+    out, err = capsys.readouterr()
+    assert "Traceback" not in err
+    return code, out, err
+
+
+def _mdl(*args, env=None, timeout=120):
+    return subprocess.run([sys.executable, "-m", "mdl", *args], capture_output=True, text=True, cwd=ROOT,
+                          env={**os.environ, **(env or {})}, timeout=timeout)
+
+
+# ---- environment variables: one parser, one line, exit 2 -----------------------------------
+@pytest.mark.parametrize("value", ["²", "٣", "1e9", "-1", "0", "12abc", "9" * 5000 + "x"])
+def test_a_limit_variable_that_is_not_a_whole_number_is_one_usage_line(capsys, monkeypatch, value):
+    # '²'.isdigit() is true and int('²') fails; 5000 digits pass Python's 4300-digit limit.
+    from mdl.base.limits import LIMITS
+
+    for spec in LIMITS.values():
+        monkeypatch.setenv(spec.env, value)
+        code, out, err = cli(capsys, "check", PLANAR)
+        assert code == 2 and out == ""
+        assert err.count("\n") == 1 and f"{spec.env}='" in err and "is not a whole number of at least 1" in err
+        assert len(err) < 300  # the 5000 digits are not echoed
+        monkeypatch.delenv(spec.env)
+
+
+def test_a_limit_past_every_cap_is_the_cap_and_the_api_says_the_same(monkeypatch):
+    from mdl.base.limits import LIMITS, limit
+
+    monkeypatch.setenv("MDL_MAX_TOKENS", "9" * 5000)
+    assert limit("tokens") == LIMITS["tokens"].hard
+    monkeypatch.setenv("MDL_MAX_TOKENS", "²")
+    with pytest.raises(mdl.UsageError, match="MDL_MAX_TOKENS='²' is not a whole number"):
+        mdl.load(PLANAR)
+
+
+@pytest.mark.parametrize("address", ["127.0.0.1:99999", "ray://127.0.0.1:abc", "127.0.0.1:0", "host", "x y:1"])
+def test_a_ray_address_that_is_not_one_is_one_usage_line(capsys, monkeypatch, address):
+    monkeypatch.setenv("RAY_ADDRESS", address)
+    code, out, err = cli(capsys, "learn", PLANAR, "-N", "2", "--cluster", "ray")
+    assert code == 2 and err.count("\n") == 1
+    assert f"RAY_ADDRESS='{address}' is not a Ray address: HOST:PORT or ray://HOST:PORT" in err
+
+
+@pytest.mark.parametrize("spec", ["ray://127.0.0.1:99999", "ray://127.0.0.1:abc", "ray://:1", "ray://h:1/path"])
+def test_a_cluster_address_that_is_not_one_is_a_usage_error_in_the_api_too(capsys, spec):
+    code, _, err = cli(capsys, "learn", PLANAR, "-N", "2", "--cluster", spec)
+    assert code == 2 and f"'{spec}' is not a cluster" in err
+    with pytest.raises(mdl.UsageError, match="is not a cluster"):
+        mdl.load(PLANAR).learn(horizon=2, cluster=spec)
+
+
+@pytest.fixture
+def silent_server():
+    """A port that accepts connections and never answers: (port, stop)."""
+    server = socket.socket()
+    server.bind(("127.0.0.1", 0))
+    server.listen(16)
+    held = []
+
+    def accept():
+        while True:
+            try:
+                held.append(server.accept()[0])
+            except OSError:
+                return
+
+    threading.Thread(target=accept, daemon=True).start()
+    yield server.getsockname()[1]
+    server.close()
+    for c in held:
+        c.close()
+
+
+@pytest.mark.slow
+def test_a_cluster_that_accepts_and_never_answers_ends_at_the_time_limit(silent_server):
+    pytest.importorskip("ray")
+    t0 = time.monotonic()
+    done = _mdl("learn", PLANAR, "-N", "2", "--cluster", f"ray://127.0.0.1:{silent_server}", "--time-limit", "5",
+                env={"RAY_AUTH_MODE": "disabled"})
+    assert time.monotonic() - t0 < 12  # Ray's own client waits a minute
+    assert done.returncode == 3 and "Traceback" not in done.stderr
+    assert done.stderr.strip().splitlines() == [
+        f"error: cannot reach the Ray cluster at ray://127.0.0.1:{silent_server}: no answer before the time limit "
+        "of 5 s ran out (--time-limit)"]
