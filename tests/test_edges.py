@@ -113,3 +113,44 @@ def test_a_cluster_that_accepts_and_never_answers_ends_at_the_time_limit(silent_
     assert done.stderr.strip().splitlines() == [
         f"error: cannot reach the Ray cluster at ray://127.0.0.1:{silent_server}: no answer before the time limit "
         "of 5 s ran out (--time-limit)"]
+
+
+# ---- two outputs, one file; a folder that is not one: refused before any work -------------
+@pytest.fixture
+def no_work(monkeypatch):
+    """Fail a test whose command starts learning, refining or running."""
+    def refuse(*args, **kwargs):
+        pytest.fail("the work started before the outputs were checked")
+
+    for name in ("learn", "refine", "run", "analyse"):
+        monkeypatch.setattr(mdl.Problem, name, refuse)
+
+
+@pytest.mark.parametrize("command", [["learn", PLANAR, "-N", "2"], ["refine", PLANAR, *ONE],
+                                     ["learn", PLANAR, "-N", "2", "--json"]])
+def test_two_outputs_that_are_one_file_are_refused_before_any_work(capsys, tmp_path, no_work, command):
+    same = tmp_path / "both.png"
+    for other in (same, tmp_path / "link.png"):
+        if other != same:
+            other.symlink_to(same)
+        code, out, err = cli(capsys, *command, "-o", str(same), "--plot", str(other))
+        assert code == 2 and out == "" and "-o and --plot are one file" in err
+        assert not same.exists()
+
+
+def test_an_output_on_the_file_stdout_goes_to_is_refused_before_any_work(tmp_path):
+    out = tmp_path / "best.mdl"
+    with open(out, "w") as stdout:
+        done = subprocess.run([sys.executable, "-m", "mdl", "learn", PLANAR, "--json", "-o", str(out)],
+                              stdout=stdout, stderr=subprocess.PIPE, text=True, timeout=120)
+    assert done.returncode == 2 and "-o and stdout are one file" in done.stderr and out.read_text() == ""
+
+
+@pytest.mark.parametrize("kind", ["fifo", "file"])
+@pytest.mark.parametrize("option", ["-o", "--plot"])
+def test_an_output_under_a_folder_that_is_not_one_is_refused_before_any_work(capsys, tmp_path, no_work, kind,
+                                                                            option):
+    folder = tmp_path / "folder"
+    os.mkfifo(folder) if kind == "fifo" else folder.write_text("")
+    code, out, err = cli(capsys, "learn", PLANAR, "-N", "2", option, str(folder / "x.png"))
+    assert code == 2 and f"{folder} is not a folder" in err

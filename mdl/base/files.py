@@ -40,8 +40,39 @@ def is_regular_or_new(path: str | os.PathLike) -> bool:
     """True when ``path`` (a link followed) is a regular file or does not exist yet."""
     try:
         return stat.S_ISREG(os.stat(path).st_mode)
-    except FileNotFoundError:
+    except (FileNotFoundError, NotADirectoryError):
         return True
+
+
+def why_unwritable(path: str | os.PathLike) -> str | None:
+    """Why mdl could not write ``path``, or None when it can be tried.
+
+    mdl writes a temporary file in the folder of the target (a link followed) and renames
+    it, so the target must be a regular file or new, and its folder must be a folder that
+    exists and takes new files; asked before any work, so that a long run does not end in
+    a file it cannot write.  A path whose "folder" is a file or a pipe, a loop of links or
+    a name too long is said as such, not found out at the end."""
+    try:
+        st = os.stat(path)
+    except (FileNotFoundError, NotADirectoryError):
+        st = None  # new, or a "folder" on its way that is not one: said below
+    except OSError as err:  # a loop of links, a name too long, no permission to look
+        return err.strerror or str(err)
+    if st is not None and stat.S_ISDIR(st.st_mode):
+        return "it is a folder"
+    if st is not None and not stat.S_ISREG(st.st_mode):
+        return "it is not a regular file (a device or a pipe); mdl writes regular files only"
+    folder = Path(os.path.realpath(path)).parent
+    try:
+        if not stat.S_ISDIR(os.stat(folder).st_mode):
+            return f"{folder} is not a folder"
+    except (FileNotFoundError, NotADirectoryError):
+        return f"the folder {folder} does not exist"
+    except OSError as err:
+        return f"the folder {folder}: {err.strerror or err}"
+    if not os.access(folder, os.W_OK | os.X_OK):
+        return f"the folder {folder} is not writable"
+    return None
 
 
 def render(content: Content) -> bytes:
@@ -165,4 +196,4 @@ def stream_file(stream) -> str | None:
 
 
 __all__ = ["NotRegular", "atomic_open", "is_regular_or_new", "render", "replacing", "same_file", "stream_file",
-           "write_atomic"]
+           "why_unwritable", "write_atomic"]

@@ -83,7 +83,7 @@ def run_cmd(file, program_name, modes, x0, as_json, plot_file, allow_incomplete,
 
     compile_notices(not quiet)
     problem, program = load_program(file, program_name, modes)
-    check_outputs(problem, plot=plot_file)
+    check_outputs(problem, plot=plot_file, stdout=True)
     start = parse_x0(x0, problem.model.system.n)
     budget = Budget(time_limit, start=STARTED, label="--time-limit") if time_limit else None
     trace = problem.run(program, start, budget=budget)
@@ -141,7 +141,7 @@ def learn_cmd(file, horizon, method, seed, max_states, time_limit, output, name,
 
     compile_notices(not quiet)
     problem = load(Path(file))
-    check_outputs(problem, output, plot_file)
+    check_outputs(problem, output, plot_file, stdout=as_json or not output)
     if not as_json:
         check_includable(file)
     try:
@@ -218,7 +218,7 @@ def robust_cmd(file, program_name, modes, x0, radius, samples, opt_samples, hori
 
     compile_notices(not quiet)
     problem, program = load_program(file, program_name, modes)
-    check_outputs(problem, plot=plot_file)
+    check_outputs(problem, plot=plot_file, stdout=True)
     start = parse_x0(x0, problem.model.system.n)
     result = problem.analyse(program, x0=start, radius=radius, samples=samples, optimality=opt_samples,
                              horizon=horizon, seed=seed)

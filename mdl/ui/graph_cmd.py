@@ -84,7 +84,7 @@ def graph_cmd(file, horizon, method, seed, max_states, fmt, output, quiet) -> No
 
     fmt = output_format(fmt, output)
     problem = load(Path(file))
-    check_outputs(problem, output)
+    check_outputs(problem, output, stdout=not output)
     result = problem.learn(horizon=horizon, method=method, seed=seed, max_states=max_states)
     machine = graph.machine(result, problem.model.name or Path(file).stem)
     picture = bool(output) and Path(output).suffix.lower() in PICTURES

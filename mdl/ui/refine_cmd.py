@@ -53,7 +53,7 @@ def refine_cmd(file, program_name, modes, starts, free, seed, iterations, output
     """
     compile_notices(not quiet)
     problem, program = load_program(file, program_name, modes)
-    check_outputs(problem, output, plot_file)
+    check_outputs(problem, output, plot_file, stdout=as_json or not output)
     if output or not as_json:
         check_includable(file)
     result = problem.refine(program, starts=starts, free=free, seed=seed, iterations=iterations)

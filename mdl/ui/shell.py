@@ -8,14 +8,14 @@ from __future__ import annotations
 
 import logging
 import math
-import os
 import sys
 from pathlib import Path
 
 import click
 
 from .. import ExitCode, UsageError, load
-from ..base.files import is_regular_or_new, same_file, write_atomic
+from ..base.files import same_file, stream_file, why_unwritable, write_atomic
+from ..base.shown import printable
 
 CONTEXT = {"help_option_names": ["-h", "--help"], "max_content_width": 100}
 
@@ -89,39 +89,32 @@ def plot_to(draw, path: str) -> None:
     click.echo(f"wrote {path}", err=True)
 
 
-def why_unwritable(path: str) -> str | None:
-    """Why mdl could not write ``path``, or None when it can be tried.
-
-    mdl writes a temporary file in the folder of the target (a link followed) and renames
-    it (mdl/base/files.py), so that folder must exist and take new files; asked before
-    any work, so that a long run does not end in a picture or program it cannot write.
-    """
-    folder = Path(os.path.realpath(path)).parent
-    if not folder.is_dir():
-        return f"the folder {folder} does not exist"
-    if not os.access(folder, os.W_OK | os.X_OK):
-        return f"the folder {folder} is not writable"
-    return None
-
-
-def check_outputs(problem, output: str | None = None, plot: str | None = None) -> None:
-    """Refuse, before any work, a picture that is not .png/.svg, an output that is not a
-    regular file, one in a folder that is missing or not writable, and one that would
-    overwrite the problem or a file it includes (the program would include itself)."""
+def check_outputs(problem, output: str | None = None, plot: str | None = None, stdout: bool = False) -> None:
+    """Refuse, before any work, a picture that is not .png/.svg, an output that mdl could
+    not write (``files.why_unwritable``: not a regular file, a folder that is missing, is
+    not one or is not writable), one that would overwrite the problem or a file it
+    includes (the program would include itself), and two outputs of the command that are
+    one file (``-o X --plot X``: the picture would replace the program). ``stdout``: the
+    command writes to stdout too, which counts when it is redirected to a file."""
     if plot is not None and Path(plot).suffix.lower() not in (".png", ".svg"):
-        raise click.BadParameter(f"'{plot}': the picture is a .png or .svg file", param_hint="--plot")
-    for path, option in ((output, "-o"), (plot, "--plot")):
-        if path is None:
-            continue
-        if not is_regular_or_new(path):
-            raise click.BadParameter(f"'{path}' is not a regular file (a device or a pipe); mdl writes regular files "
-                                     "only (without -o the program goes to stdout)", param_hint=option)
+        raise click.BadParameter(f"'{printable(plot)}': the picture is a .png or .svg file", param_hint="--plot")
+    named = [(option, path) for option, path in (("-o", output), ("--plot", plot)) if path is not None]
+    for option, path in named:
         reason = why_unwritable(path)
         if reason is not None:
-            raise click.BadParameter(f"'{path}': cannot write: {reason}", param_hint=option)
+            hint = " (without -o the program goes to stdout)" if option == "-o" and "regular" in reason else ""
+            raise click.BadParameter(f"'{printable(path)}': cannot write: {reason}{hint}", param_hint=option)
         for source in problem.model.sources:
             if same_file(path, source):
-                raise click.BadParameter(f"'{path}' is {source}, which the problem is read from", param_hint=option)
+                raise click.BadParameter(f"'{printable(path)}' is {printable(source)}, which the problem is read from",
+                                         param_hint=option)
+    redirected = stream_file(sys.stdout) if stdout else None
+    named += [("stdout", redirected)] if redirected else []
+    for i, (first, a) in enumerate(named):
+        for second, b in named[i + 1:]:
+            if same_file(a, b):
+                raise click.BadParameter(f"{first} and {second} are one file, '{printable(b)}': each output needs a "
+                                         "file of its own (the second would replace the first)", param_hint=second)
 
 
 def emit_program(text: str, output: str | None, record: str | None = None) -> None:
