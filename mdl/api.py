@@ -17,6 +17,7 @@ import numpy as np
 from .base.errors import MdlError, Span, UsageError
 from .base.stopping import Budget
 from .lang import ast
+from .lang.parser import parse
 from .lang.printer import format_module
 from .model.checker import check
 from .model.ir import Model, ModeModel, ProgramModel
@@ -54,6 +55,15 @@ def load(source: str | os.PathLike, *, file: str | None = None) -> Problem:
         path = str(source)
         return Problem(check(path=path), path)
     return Problem(check(source, file=file or "<string>"), None)
+
+
+def _modes_only(module: ast.Module, label: str) -> None:
+    """A mode string is one program's modes: a statement after them (an ``include``, a
+    ``simulate { }``, a second program) would be read and applied as part of the file."""
+    if len(module.items) > 1:  # (the first is the program the prefix opens)
+        extra = module.items[1]
+        raise UsageError(f"{label} takes modes only, such as \"(k1, xi1[3]) (k2, xi2[5])\", not a statement "
+                         f"({type(extra).__name__.lower()})", extra.span)
 
 
 class Problem:
@@ -123,6 +133,7 @@ class Problem:
 
     def _mode_string(self, text: str, label: str) -> ProgramModel:
         try:
+            _modes_only(parse(MODES_PREFIX + text, file=label), label)
             if self.path is not None:
                 model = check(path=self.path, extra=(MODES_PREFIX + text, label))
             else:

@@ -154,3 +154,20 @@ def test_an_output_under_a_folder_that_is_not_one_is_refused_before_any_work(cap
     os.mkfifo(folder) if kind == "fifo" else folder.write_text("")
     code, out, err = cli(capsys, "learn", PLANAR, "-N", "2", option, str(folder / "x.png"))
     assert code == 2 and f"{folder} is not a folder" in err
+
+
+# ---- --modes takes modes only ----------------------------------------------------------------
+@pytest.mark.parametrize("text", ['include "../tests/cases/drift.mdl"', "simulate { time_limit: 1e-9 }",
+                                  "(k2, xi2[3]) learn { horizon: 1 }", "(k2, xi2[3]) program p = (k1, xi1[1])",
+                                  "(k2, xi2[3]) const z = 1"])
+@pytest.mark.parametrize("command", ["run", "refine", "robust"])
+def test_modes_take_modes_only(capsys, tmp_path, command, text):
+    code, out, err = cli(capsys, command, PLANAR, "--modes", text, "-q")
+    assert code == 2 and out == "" and "--modes takes modes only" in err
+    with pytest.raises(mdl.UsageError, match="takes modes only"):
+        mdl.load(PLANAR).run(text)
+
+
+def test_a_mode_string_with_a_comment_is_still_modes(capsys):
+    code, out, _ = cli(capsys, "run", PLANAR, "--modes", "(k2, xi2[3]) // one mode", "-q")
+    assert code == 0 and "cost: 2.347300185" in out
