@@ -11,7 +11,9 @@ The public API, small enough to read here::
 and, stage by stage: ``mdl.parse(text)`` (text -> syntax tree), ``mdl.check(...)`` (-> the
 checked model), ``mdl.format(module)`` (-> canonical MDL text), ``mdl.diagnose(text)`` (every error and warning
 of a file, as ``mdl check`` and the editor show them).  Errors are ``MdlError``s
-with a position; ``err.render()`` is the ``file:line:col: error:`` diagnostic.
+with a position; ``err.render()`` is the ``file:line:col: error:`` diagnostic.  Every
+argument is checked where it comes in: a wrong type is a TypeError naming the parameter,
+a value out of range (a NaN start, a negative seed) an ``mdl.UsageError``.
 """
 
 import os as _os
@@ -23,10 +25,8 @@ if _os.environ.get("MDL_CACHE_DIR") and not _os.environ.get("NUMBA_CACHE_DIR"):
 
 from .api import Problem, analyse, load, refine  # noqa: E402
 from .base.errors import CheckError, ExitCode, MdlError, MdlRuntimeError, MdlSyntaxError, Span, UsageError  # noqa: E402
-from .lang.parser import parse, parse_file  # noqa: E402
-from .lang.printer import format_module as format  # noqa: E402
-from .model.checker import check  # noqa: E402
-from .model.diagnose import Diagnosis, Diagnostic, diagnose  # noqa: E402
+from .model.diagnose import Diagnosis, Diagnostic  # noqa: E402
+from .stages import check, diagnose, format, parse, parse_file  # noqa: E402
 
 __version__ = "0.1.0"
 

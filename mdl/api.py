@@ -14,7 +14,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .base.arguments import expect, kind, path_like, state, whole
 from .base.errors import MdlError, Span, UsageError
+from .base.files import why_no_picture
+from .base.shown import printable
 from .base.stopping import Budget
 from .lang import ast
 from .lang.parser import parse
@@ -49,7 +52,12 @@ def load(source: str | os.PathLike, *, file: str | None = None) -> Problem:
     MdlError
         The file cannot be read, or does not parse or check (``err.render()`` gives the
         ``file:line:col: error:`` diagnostic with its caret).
+    TypeError
+        ``source`` is not a str or a path, ``file`` not a str.
     """
+    expect(source, "source", (str, os.PathLike), "a path or MDL text (str)")
+    if file is not None:
+        expect(file, "file", str, "a name for the text (str)")
     if isinstance(source, os.PathLike) or (isinstance(source, str) and "\n" not in source
                                            and source.strip().endswith(".mdl")):
         path = str(source)
@@ -123,7 +131,10 @@ class Problem:
         if isinstance(spec, ProgramModel):
             return spec
         if not isinstance(spec, str):
-            return tuple(spec)
+            if isinstance(spec, Sequence) and all(isinstance(mode, ModeModel) for mode in spec):
+                return tuple(spec)
+            raise TypeError(f"program must be a program's name, a mode string, a ProgramModel or a sequence of "
+                            f"modes (ModeModel), got {kind(spec)}")
         if spec in m.programs:
             return m.programs[spec]
         if "(" not in spec and spec.isidentifier():
@@ -158,8 +169,8 @@ class Problem:
         """
         from .sim.interpreter import simulate
 
-        budget = budget if budget is not None else (Budget(time_limit) if time_limit else None)
-        start = None if x0 is None else np.asarray(x0, dtype=float)
+        budget = _budget(budget, time_limit)
+        start = None if x0 is None else state(x0, self.model.system.n)
         return simulate(self.model, self.program(program), start, system=self.system, budget=budget)
 
     def learn(self, *, horizon: int | None = None, method: str | None = None, seed: int | None = None,
@@ -174,7 +185,9 @@ class Problem:
         """
         from .learn.learner import learn
 
-        budget = budget if budget is not None else (Budget(time_limit) if time_limit else None)
+        budget = _budget(budget, time_limit)
+        if progress is not None and not callable(progress):
+            raise TypeError(f"progress must be a function (phase, done, tick), got {kind(progress)}")
         return learn(self.model, horizon, method, seed, max_states, progress, budget, system=self.system,
                      cluster=cluster)
 
@@ -183,15 +196,16 @@ class Problem:
         declare it (UsageError otherwise), else ``best``, or ``best_2``, ... when taken."""
         from .learn.emit import program_name
 
-        return program_name(self.model.names, name)
+        return program_name(self.model.names, None if name is None else expect(name, "name", str, "a name (str)"))
 
     def analyse(self, program: Program = None, *, x0=None, radius: float = 1e-3, samples: int = 200,
                 optimality: int = 0, horizon: int | None = None, seed: int | None = None) -> RobustReport:
         """Appendix A for one program: see ``mdl.analyse``."""
         from .analysis.robust import analyse
 
-        rng = np.random.default_rng(self.model.learn.seed if seed is None else seed)
-        start = None if x0 is None else np.asarray(x0, dtype=float)
+        rng = _rng(self.model, seed)
+        start = None if x0 is None else state(x0, self.model.system.n)
+        horizon = None if horizon is None else whole(horizon, "horizon", 1)
         return analyse(self.model, self.program(program), radius, samples, rng, start,
                        optimality_samples=optimality, horizon=horizon, system=self.system)
 
@@ -200,7 +214,7 @@ class Problem:
         """Tune the thresholds of a program's interrupts, its structure kept: see ``mdl.refine``."""
         from .analysis.refine import MAX_ITERATIONS, refine
 
-        rng = np.random.default_rng(self.model.learn.seed if seed is None else seed)
+        rng = _rng(self.model, seed)
         return refine(self.model, self.program(program), rng, starts=starts, free=free,
                       max_iterations=MAX_ITERATIONS if iterations is None else iterations, system=self.system)
 
@@ -212,8 +226,28 @@ class Problem:
         """Draw a run (a Trace of this problem) into ``ax`` or a new figure, and to a PNG or
         SVG file when ``path`` is given; returns the matplotlib Figure."""
         from .plot.trace import plot_trace
+        from .sim.interpreter import Trace
 
+        expect(trace, "trace", Trace, "a Trace (what Problem.run gives)")
+        if path is not None:
+            why = why_no_picture(path_like(path, "path"))
+            if why is not None:
+                raise UsageError(f"cannot draw to '{printable(str(path))}': {why}")
         return plot_trace(self.model, trace, path, ax=ax, system=self.system)
+
+
+def _budget(budget: Budget | None, time_limit: float | None) -> Budget | None:
+    """The budget of a run or a learning: the one given, or one of ``time_limit`` seconds
+    (0, NaN or a negative limit a usage error, not no limit)."""
+    if budget is not None:
+        return expect(budget, "budget", Budget, "a Budget (mdl.base.stopping)")
+    return Budget(time_limit) if time_limit is not None else None
+
+
+def _rng(model: Model, seed: int | None) -> np.random.Generator:
+    """The one generator of an analysis, from ``seed`` (a whole number from 0) or the
+    file's ``learn.seed``: a negative seed is a usage error, not numpy's ValueError."""
+    return np.random.default_rng(model.learn.seed if seed is None else whole(seed, "seed", 0))
 
 
 def analyse(problem: Problem | str | os.PathLike, program: Program = None, **options) -> RobustReport:

@@ -171,3 +171,81 @@ def test_modes_take_modes_only(capsys, tmp_path, command, text):
 def test_a_mode_string_with_a_comment_is_still_modes(capsys):
     code, out, _ = cli(capsys, "run", PLANAR, "--modes", "(k2, xi2[3]) // one mode", "-q")
     assert code == 0 and "cost: 2.347300185" in out
+
+
+# ---- the API checks its arguments at its edge -----------------------------------------------
+@pytest.fixture(scope="module")
+def planar():
+    return mdl.load(PLANAR)
+
+
+def _api_cases(p, tmp):
+    trace = p.run("(k2, xi2[3])")
+    return [
+        (lambda: p.run("(k2, xi2[3])", x0=[math.nan, 1]), mdl.UsageError, "start state must be finite"),
+        (lambda: p.run("(k2, xi2[3])", x0=[1, math.inf]), mdl.UsageError, "start state must be finite"),
+        (lambda: p.run("(k2, xi2[3])", x0=[1, 1, 1]), mdl.UsageError, "has 3 components, the system has 2"),
+        (lambda: p.run("(k2, xi2[3])", x0="1,1"), TypeError, "x0 must be a list of 2 numbers, got str"),
+        (lambda: p.run("(k2, xi2[3])", time_limit=0), mdl.UsageError, "time limit must be a positive"),
+        (lambda: p.run(["(k1, xi1[1])"]), TypeError, "program must be .* got list of str"),
+        (lambda: p.run(5), TypeError, "program must be"),
+        (lambda: p.analyse("(k2, xi2[3])", seed=-1), mdl.UsageError, "seed must be a whole number of at least 0"),
+        (lambda: p.analyse("(k2, xi2[3])", seed="0"), TypeError, "seed must be a whole number, got str"),
+        (lambda: p.analyse("(k2, xi2[3])", radius="big"), TypeError, "radius must be a number, got str"),
+        (lambda: p.analyse("(k2, xi2[3])", samples=[3]), TypeError, "samples must be a whole number"),
+        (lambda: p.analyse("(k2, xi2[3])", x0=[math.nan, 0]), mdl.UsageError, "finite"),
+        (lambda: p.refine("(k2, xi2[3])", seed=-1), mdl.UsageError, "seed must be a whole number of at least 0"),
+        (lambda: mdl.refine(p, "(k2, xi2[3])", starts=10**20), mdl.UsageError, "number of starts must be at most"),
+        (lambda: p.learn(horizon=2, seed=-1), mdl.UsageError, "seed must be a whole number of at least 0"),
+        (lambda: p.learn(horizon="2"), TypeError, "horizon must be a whole number, got str"),
+        (lambda: p.learn(horizon=2, progress=3), TypeError, "progress must be a function"),
+        (lambda: p.program_name(7), TypeError, "name must be a name"),
+        (lambda: p.plot(trace, tmp), mdl.UsageError, "cannot draw to .*it is a folder"),
+        (lambda: p.plot(trace, tmp / "run.txt"), mdl.UsageError, "a .png or .svg file"),
+        (lambda: p.plot("trace"), TypeError, "trace must be a Trace"),
+        (lambda: mdl.load(["a"]), TypeError, "source must be a path or MDL text"),
+        (lambda: mdl.load("x.mdl", file=3), TypeError, "file must be"),
+        (lambda: mdl.analyse(5), TypeError, "source must be"),
+        (lambda: mdl.diagnose(5), TypeError, "text must be MDL text"),
+        (lambda: mdl.check(5), TypeError, "text must be MDL text"),
+        (lambda: mdl.check(path=5), TypeError, "path must be a path"),
+        (lambda: mdl.parse(None), TypeError, "text must be MDL text"),
+        (lambda: mdl.parse_file(3.5), TypeError, "path must be a path"),
+        (lambda: mdl.format("text"), TypeError, "module must be a syntax tree"),
+    ]
+
+
+def test_the_api_refuses_wrong_arguments_by_name(planar, tmp_path):
+    for i, (call, error, match) in enumerate(_api_cases(planar, tmp_path)):
+        with pytest.raises(error, match=match):
+            call()
+    assert not list(tmp_path.iterdir())  # nothing drawn anywhere
+
+
+# ---- bounds that bound -----------------------------------------------------------------------
+def test_refine_starts_past_the_bound_are_refused_before_any_work(capsys, monkeypatch):
+    from mdl.analysis import refine
+
+    monkeypatch.setattr(refine, "find", lambda *a, **k: pytest.fail("refine started its work"))
+    t0 = time.monotonic()
+    for starts in ("99999999999999999999", "1001"):
+        code, out, err = cli(capsys, "refine", PLANAR, *ONE, "--starts", starts)
+        assert code == 2 and out == "" and "the number of starts must be at most 1_000" in err
+    code, _, err = cli(capsys, "refine", PLANAR, *ONE, "--iterations", "99999999999999999999")
+    assert code == 2 and "the number of iterations must be at most" in err
+    assert time.monotonic() - t0 < 10
+
+
+def test_robust_samples_are_counted_in_bytes_of_the_state(capsys, tmp_path):
+    # 10^7 starts of a 300-state system are 24 GB a copy: refused, before the nominal run.
+    states = ", ".join(["0"] * 300)
+    f = tmp_path / "wide.mdl"
+    f.write_text(f"system continuous {{\n  state x = [{states}]\n  input u\n  flow x' = 0 * x + u\n}}\n"
+                 "law k: u = 1\ninterrupt i: t >= 1\nmodes (k, i)\nprogram p = (k, i)\n")
+    t0 = time.monotonic()
+    code, out, err = cli(capsys, "robust", str(f), "--samples", "10000000")
+    assert code == 2 and out == ""
+    assert "the number of samples must be at most 66_666 for a system of 300 states, got 10_000_000" in err
+    assert time.monotonic() - t0 < 20
+    with pytest.raises(mdl.UsageError, match="optimality samples must be at most 66_666"):
+        mdl.load(f).analyse(optimality=100_000)

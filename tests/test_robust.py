@@ -409,7 +409,7 @@ def test_bad_radius(planar, radius):
 
 def test_bad_sample_count(planar):
     model, program = planar
-    with pytest.raises(mdl.UsageError, match="number of samples must be a positive whole number"):
+    with pytest.raises(mdl.UsageError, match="number of samples must be a whole number of at least 1"):
         perturb(model, program, 1e-3, 0, np.random.default_rng(0))
 
 

@@ -100,7 +100,7 @@ def check_optimality(
         The string is optimal when its cost is within tol (1 + |optimum|) of the optimum.
     """
     radius = check_radius(radius)
-    samples = check_samples(samples)
+    samples = check_samples(samples, "optimality samples", model.system.n)
     model = with_x0(model, x0)
     modes, N = _string_and_horizon(model, modes, horizon)
     system = system or CompiledSystem(model)

@@ -96,7 +96,7 @@ def perturb(
         Spread and prediction-error statistics; chi-infinity runs are counted apart.
     """
     radius = check_radius(radius)
-    samples = check_samples(samples)
+    samples = check_samples(samples, n=model.system.n)
     system = system or CompiledSystem(model)
     sens = sens or differentiate(model, modes, x0, system)
     n = model.system.n

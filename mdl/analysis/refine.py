@@ -27,7 +27,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.optimize
 
-from ..base.errors import MdlRuntimeError, UsageError
+from ..base.arguments import whole
+from ..base.errors import MdlRuntimeError
 from ..base.numbers import dumps, plain
 from ..model.ir import Model, ModeModel, ProgramModel
 from ..sim.interpreter import Trace
@@ -37,6 +38,11 @@ from .gradient import Evaluation, Objective
 from .thresholds import Threshold, find
 
 MAX_ITERATIONS = 200
+# Each start is a descent of up to MAX_ITERATIONS runs of the program (seconds): a thousand
+# starts are an hour, and a count past these is refused before any run (scipy's iteration
+# count is a C long).
+MAX_STARTS = 1000
+MOST_ITERATIONS = 1_000_000
 BISECTIONS = 40  # to a boundary: 2^-40 of the step
 HALVINGS = 6  # of a step whose switching times do not look continuous
 FULL_NEIGHBOURHOOD = 729  # 3^6 combinations of +-1: searched whole below this
@@ -329,10 +335,10 @@ def refine(model: Model, program: ProgramModel | tuple[ModeModel, ...], rng: np.
         A run that does not complete, a grazing switch, a guard that is
         a step function of the state.
     UsageError
-        ``starts`` or ``max_iterations`` below 1.
+        ``starts`` or ``max_iterations`` below 1, or past ``MAX_STARTS`` and ``MOST_ITERATIONS``.
     """
-    if int(starts) != starts or starts < 1 or int(max_iterations) != max_iterations or max_iterations < 1:
-        raise UsageError(f"starts and iterations are whole numbers >= 1, got {starts} and {max_iterations}")
+    starts = whole(starts, "number of starts", 1, MAX_STARTS)
+    max_iterations = whole(max_iterations, "number of iterations", 1, MOST_ITERATIONS)
     modes = mode_string(program, model.simulate.max_switches + 1)
     system = system if system is not None else CompiledSystem(model)
     found = find(model, modes, free)

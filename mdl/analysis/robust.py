@@ -22,7 +22,7 @@ import numpy as np
 from ..base.numbers import dumps, plain
 from ..model.ir import Model, ModeModel, ProgramModel
 from ..sim.system import CompiledSystem
-from .arguments import check_radius, with_x0
+from .arguments import check_radius, check_samples, with_x0
 from .optimality import Optimality, check_optimality
 from .perturb import MonteCarlo, perturb
 from .sensitivity import Sensitivity, Switch, differentiate
@@ -119,6 +119,10 @@ def analyse(
     """
     radius = check_radius(radius)
     model = with_x0(model, x0)
+    # The counts before any run: a count the memory cannot hold is refused, not found out.
+    samples = check_samples(samples, n=model.system.n) if samples else 0
+    if optimality_samples:
+        optimality_samples = check_samples(optimality_samples, "optimality samples", model.system.n)
     system = system if system is not None else CompiledSystem(model)
     sens = differentiate(model, modes, None, system, graze_tol)
     mc = perturb(model, modes, radius, samples, rng, distribution=distribution, system=system, sens=sens) \

@@ -75,6 +75,17 @@ def why_unwritable(path: str | os.PathLike) -> str | None:
     return None
 
 
+PICTURES = (".png", ".svg")  # what a picture of mdl is written as
+
+
+def why_no_picture(path: str | os.PathLike) -> str | None:
+    """Why a picture could not be drawn to ``path`` (its suffix, ``why_unwritable``), or None."""
+    why = why_unwritable(path)
+    if why is None and Path(path).suffix.lower() not in PICTURES:
+        return "the picture is a .png or .svg file"
+    return why
+
+
 def render(content: Content) -> bytes:
     """The bytes of ``content``: UTF-8 text as it is (no newline translation), bytes, or
     what a function writes into a binary buffer (``lambda fh: fig.savefig(fh, ...)``)."""
@@ -196,4 +207,4 @@ def stream_file(stream) -> str | None:
 
 
 __all__ = ["NotRegular", "atomic_open", "is_regular_or_new", "render", "replacing", "same_file", "stream_file",
-           "why_unwritable", "write_atomic"]
+           "why_no_picture", "why_unwritable", "write_atomic"]

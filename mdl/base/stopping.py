@@ -13,12 +13,11 @@ from __future__ import annotations
 
 import _thread
 import contextlib
-import math
 import signal
 import threading
 import time
 
-from .errors import UsageError
+from .arguments import positive
 
 # Why a run stopped, as LearnResult.stopped and the JSON "stopped" field say it.
 INTERRUPTED = "interrupted"
@@ -45,8 +44,8 @@ class Budget:
     """A wall-clock limit in seconds (None: none) and a Ctrl-C flag."""
 
     def __init__(self, seconds: float | None = None, start: float | None = None, label: str = "time_limit"):
-        if seconds is not None and not (math.isfinite(seconds) and seconds > 0):
-            raise UsageError(f"the time limit must be a positive finite number of seconds, got {seconds!r}")
+        if seconds is not None:
+            seconds = positive(seconds, "time limit", "a positive finite number of seconds")
         self.seconds = seconds
         # From ``start`` (time.monotonic) when given: the command line counts from its own
         # start, imports included, as a user timing the command does.

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..base.arguments import whole
 from ..base.errors import MdlRuntimeError, UsageError
 from ..base.limits import limit
 from ..base.numbers import dumps, plain
@@ -285,8 +286,7 @@ def _settings(s, horizon, method, seed, max_states):
     )
     # Bad arguments are a usage error (exit 2), not a runtime failure (exit 3).
     for name, value, low in (("horizon", s.horizon, 1), ("state limit", s.max_states, 1), ("seed", s.seed, 0)):
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
-            raise UsageError(f"the {name} must be a whole number of at least {low}, got {value!r}")
+        whole(value, name, low)
     if s.method not in ("q", "dp"):
         raise UsageError(f"the method is 'q' or 'dp', got {s.method!r}")
     return s

@@ -14,7 +14,7 @@ from pathlib import Path
 import click
 
 from .. import ExitCode, UsageError, load
-from ..base.files import same_file, stream_file, why_unwritable, write_atomic
+from ..base.files import same_file, stream_file, why_no_picture, why_unwritable, write_atomic
 from ..base.shown import printable
 
 CONTEXT = {"help_option_names": ["-h", "--help"], "max_content_width": 100}
@@ -96,11 +96,9 @@ def check_outputs(problem, output: str | None = None, plot: str | None = None, s
     includes (the program would include itself), and two outputs of the command that are
     one file (``-o X --plot X``: the picture would replace the program). ``stdout``: the
     command writes to stdout too, which counts when it is redirected to a file."""
-    if plot is not None and Path(plot).suffix.lower() not in (".png", ".svg"):
-        raise click.BadParameter(f"'{printable(plot)}': the picture is a .png or .svg file", param_hint="--plot")
     named = [(option, path) for option, path in (("-o", output), ("--plot", plot)) if path is not None]
     for option, path in named:
-        reason = why_unwritable(path)
+        reason = why_unwritable(path) if option == "-o" else why_no_picture(path)
         if reason is not None:
             hint = " (without -o the program goes to stdout)" if option == "-o" and "regular" in reason else ""
             raise click.BadParameter(f"'{printable(path)}': cannot write: {reason}{hint}", param_hint=option)
