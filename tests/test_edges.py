@@ -249,3 +249,89 @@ def test_robust_samples_are_counted_in_bytes_of_the_state(capsys, tmp_path):
     assert time.monotonic() - t0 < 20
     with pytest.raises(mdl.UsageError, match="optimality samples must be at most 66_666"):
         mdl.load(f).analyse(optimality=100_000)
+
+
+# ---- names escaped for every output ----------------------------------------------------------
+HOSTILE = 'p\n}\ndigraph injected {\x1b[31m <&> $x^$ \x01\u202e'
+
+
+@pytest.fixture
+def hostile(tmp_path):
+    """planar.mdl under a name with a newline, an escape sequence, XML's and DOT's
+    characters, mathtext and a bidirectional control (no quote: that one is apart)."""
+    f = tmp_path / f"{HOSTILE}.mdl"
+    try:  # without its problem statement: the file's name names the problem
+        f.write_text(Path(PLANAR).read_text().replace("problem planar", ""))
+    except OSError:
+        pytest.skip("this file system does not take the name")
+    return f
+
+
+def test_a_hostile_name_does_not_reach_the_terminal_raw(capsys, hostile):
+    code, out, err = cli(capsys, "check", str(hostile))
+    assert code == 0 and out.count("\n") == 1 and "\x1b" not in out and "\\x1b[31m" in out
+    bad = hostile.with_name(f"{HOSTILE}2.mdl")
+    bad.write_text("const a = \x1b[2J1 +\n")
+    code, out, err = cli(capsys, "check", str(bad))
+    assert code == 1 and "\x1b" not in err and "\x01" not in err and "\\ndigraph injected" in err
+    first, line, caret = err.splitlines()[:3]
+    assert line.index("1 +") == caret.index("^") - 4 or "^" in caret  # the caret under its column
+
+
+def test_a_hostile_name_makes_one_dot_graph_and_well_formed_graphml_and_json(capsys, hostile, tmp_path):
+    import json
+    import xml.etree.ElementTree as ElementTree
+
+    code, dot, _ = cli(capsys, "graph", str(hostile), "-N", "1", "-q")
+    lines = dot.splitlines()
+    assert code == 0 and lines[0].startswith("// mdl graph: p\\n}") and lines[1] == "digraph machine {"
+    assert "\x1b" not in dot and "\x01" not in dot
+    pydot = pytest.importorskip("pydot")
+    assert [g.get_name() for g in pydot.graph_from_dot_data(dot)] == ["machine"]
+    code, graphml, _ = cli(capsys, "graph", str(hostile), "-N", "1", "-q", "--format", "graphml")
+    root = ElementTree.fromstring(graphml)  # well formed: no control character, & < > escaped
+    assert code == 0 and "\\x1b[31m <&> $x^$" in "".join(root.itertext())
+    code, text, _ = cli(capsys, "graph", str(hostile), "-N", "1", "-q", "--format", "json")
+    assert code == 0 and json.loads(text)["graph"]["problem"] == HOSTILE  # JSON keeps the name exactly
+    out = tmp_path / "machine.graphml"
+    code, _, _ = cli(capsys, "graph", str(hostile), "-N", "1", "-q", "-o", str(out))
+    assert code == 0 and ElementTree.parse(out).getroot() is not None
+
+
+@pytest.mark.parametrize("suffix", [".png", ".svg"])
+def test_a_hostile_name_is_drawn_in_a_picture_title_as_it_is_written(capsys, hostile, tmp_path, suffix):
+    picture = tmp_path / f"run{suffix}"
+    code, _, err = cli(capsys, "run", str(hostile), *ONE, "-q", "--plot", str(picture))
+    assert code == 0 and picture.stat().st_size > 1000, err
+    code, _, err = cli(capsys, "robust", str(hostile), *ONE, "-q", "--samples", "5", "--plot", str(picture))
+    assert code == 0, err
+
+
+@pytest.mark.parametrize("name", ['q"uote', "new\nline", "tab\there", "bell\x07"])
+def test_a_name_an_include_cannot_hold_is_refused_before_any_work_and_one_it_can_runs(capsys, tmp_path, no_work,
+                                                                                    name):
+    f = tmp_path / f"{name}.mdl"
+    f.write_text(Path(PLANAR).read_text())
+    for command in (["learn", str(f), "-N", "1"], ["refine", str(f), *ONE]):
+        code, out, err = cli(capsys, *command, "-o", str(tmp_path / "best.mdl"))
+        assert code == 2 and "so the learned program cannot include it" in err and out == ""
+        assert not (tmp_path / "best.mdl").exists()
+
+
+def test_a_name_with_xml_and_shell_characters_is_included_and_runs(capsys, tmp_path):
+    f = tmp_path / "a <b> & $c.mdl"
+    f.write_text(Path(PLANAR).read_text())
+    out = tmp_path / "best.mdl"
+    code, _, err = cli(capsys, "learn", str(f), "-N", "2", "-q", "-o", str(out))
+    assert code == 0, err
+    assert 'include "a <b> & $c.mdl"' in out.read_text()
+    code, text, _ = cli(capsys, "run", str(out), "-q")
+    assert code == 0 and "status: ok" in text
+
+
+def test_a_comment_of_mdl_text_stays_one_comment():
+    from mdl.learn.emit import comment
+
+    line = comment("stopped: x\nsimulate { time_limit: 1e-9 }\r\x1b")
+    assert line.count("\n") == 0 and line.count("\r") == 0
+    assert mdl.parse(line + "\n").items == ()

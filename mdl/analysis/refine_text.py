@@ -11,7 +11,7 @@ from ..base.numbers import short
 from ..lang import ast
 from ..lang.parser import parse
 from ..lang.printer import format_module
-from ..learn.emit import include_path, mode_ref
+from ..learn.emit import comment, include_path, mode_ref
 from ..model.checker import check
 from ..model.ir import Model
 from ..sim.interpreter import simulate
@@ -90,13 +90,13 @@ def header(result, source: str) -> tuple[str, ...]:
     else:
         how = f"an exact search of the neighbouring integers, {_count(r.iterations, 'round')}"
     lines = [
-        f"// refined by mdl from {Path(source).name}: {_count(len(r.thresholds), 'threshold')} ({free} free), "
+        f"refined by mdl from {Path(source).name}: {_count(len(r.thresholds), 'threshold')} ({free} free), "
         f"{how}, {_count(r.evaluations, 'run')}",
-        f"// cost before {short(r.cost_before, 12)}, refined cost {short(r.cost, 12)} ({r.status})",
+        f"cost before {short(r.cost_before, 12)}, refined cost {short(r.cost, 12)} ({r.status})",
     ]
     if r.boundary:
-        lines.append(f"// stopped at a structure boundary: {r.boundary}")
-    return tuple(lines)
+        lines.append(f"stopped at a structure boundary: {r.boundary}")
+    return tuple(comment(line) for line in lines)
 
 
 def program_text(model: Model, result, source: str, out: str | None = None, name: str | None = None) -> str:

@@ -5,6 +5,8 @@ from __future__ import annotations
 import enum
 from dataclasses import dataclass
 
+from .shown import printable
+
 
 class ExitCode(enum.IntEnum):
     """Exit codes of the ``mdl`` command (documented in the README)."""
@@ -65,12 +67,15 @@ class MdlError(Exception):
         return self
 
     def render(self) -> str:
-        """``file:line:col: error: message``, then the source line and a caret."""
+        """``file:line:col: error: message``, then the source line and a caret: a file's
+        name and the message as a terminal can show them (``shown.printable``: a newline
+        or an escape sequence in a name is written, not obeyed)."""
         span = self.span
+        message = printable(self.message)
         if span is None or span.line <= 0:
-            where = f"{span.file}: " if span is not None and span.file != NO_SPAN.file else ""
-            return f"{where}error: {self.message}"
-        head = f"{span}: error: {self.message}"
+            where = f"{printable(span.file)}: " if span is not None and span.file != NO_SPAN.file else ""
+            return f"{where}error: {message}"
+        head = f"{printable(span.file)}:{span.line}:{span.column}: error: {message}"
         if self.source is None:
             return head
         lines = self.source.split("\n")  # as the lexer counts lines
@@ -90,6 +95,8 @@ class MdlError(Exception):
             col = col - start + len(left)
             width = min(width, SHOWN_WIDTH)
         caret = " " * (col - 1) + "^" * max(1, min(width, len(text) - col + 1))
+        if not text.isprintable():  # each such character shown as one, so the caret stays under its place
+            text = "".join(c if c.isprintable() else "\ufffd" for c in text)
         return f"{head}\n    {text}\n    {caret}"
 
     def __str__(self) -> str:

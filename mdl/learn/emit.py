@@ -13,8 +13,10 @@ import os
 import re
 from pathlib import Path
 
+from ..base.arguments import path_like
 from ..base.errors import UsageError
 from ..base.files import is_regular_or_new
+from ..base.shown import printable
 from ..base.numbers import short
 from ..lang import ast
 from ..lang.printer import format_module
@@ -44,11 +46,32 @@ def program_items(result) -> tuple:
 
 def include_path(problem: str, out: str | None) -> str:
     """The problem's path as the file ``out`` will see it: relative to its folder, or
-    absolute when ``out`` is None or not a regular file (``/dev/stdout``)."""
-    target = Path(problem).resolve()
-    if out is None or not is_regular_or_new(out):
-        return target.as_posix()
-    return Path(os.path.relpath(target, Path(out).resolve().parent)).as_posix()
+    absolute when ``out`` is None or not a regular file (``/dev/stdout``).
+
+    Raises
+    ------
+    UsageError
+        The path cannot be written in an MDL include: a string holds no quote, no line
+        end, no control character (the grammar has no escapes), and the text is UTF-8."""
+    target = Path(path_like(problem, "problem")).resolve()
+    if out is None or not is_regular_or_new(path_like(out, "out")):
+        path = target.as_posix()
+    else:
+        path = Path(os.path.relpath(target, Path(out).resolve().parent)).as_posix()
+    if printable(path, surrogates=False) != path or '"' in path:
+        shown = printable(path, surrogates=False)
+        why = "is not UTF-8" if any(0xDC80 <= ord(c) <= 0xDCFF for c in path) else \
+            "holds a quote or a character that is not printable"
+        raise UsageError(f"the name '{shown}' {why}, so the learned program cannot include it (an MDL string "
+                         "holds printable UTF-8 without quotes); rename the file (or use --json)")
+    return path
+
+
+def comment(text: str) -> str:
+    """A line of MDL comment: ``// text``, its line ends and control characters written
+    as escapes (a file's name with a newline must not end the comment and start a
+    statement)."""
+    return f"// {printable(text, surrogates=False)}"
 
 
 def program_name(taken: frozenset[str], requested: str | None = None) -> str:
@@ -81,17 +104,18 @@ def program_text(result, problem_path: str, out: str | None = None, name: str | 
         optimum = f"best over the part explored {short(r.exact_cost, 12)} (stopped early)"
     else:
         optimum = f"exact optimum {short(r.exact_cost, 12)} (DP on the explored graph): {verdict}"
-    header = [
-        f"// learned by mdl from {Path(problem_path).name}: method {r.method}, seed {r.seed}, horizon {r.horizon}",
-        f"// states {r.states} (state, depth) nodes, {r.distinct} distinct; pairs {r.pairs}; updates {r.updates}",
-        f"// learned cost {short(r.learned_cost, 12)}, {optimum}",
-        f"// simulated cost of this program: {short(r.cost, 12)} ({r.trace.status})",
-    ]
+    include = include_path(problem_path, out)
+    header = [comment(line) for line in (
+        f"learned by mdl from {Path(problem_path).name}: method {r.method}, seed {r.seed}, horizon {r.horizon}",
+        f"states {r.states} (state, depth) nodes, {r.distinct} distinct; pairs {r.pairs}; updates {r.updates}",
+        f"learned cost {short(r.learned_cost, 12)}, {optimum}",
+        f"simulated cost of this program: {short(r.cost, 12)} ({r.trace.status})",
+    )]
     if r.status != "ok":
-        header.append(f"// INCOMPLETE: {r.message}")
-    inc = ast.Include(include_path(problem_path, out), comments=tuple(header))
+        header.append(comment(f"INCOMPLETE: {r.message}"))
+    inc = ast.Include(include, comments=tuple(header))
     prog = ast.Program(name, program_items(r), blank_before=True)
     return format_module(ast.Module((inc, prog)))
 
 
-__all__ = ["DEFAULT_NAME", "include_path", "mode_ref", "program_name", "program_text"]
+__all__ = ["DEFAULT_NAME", "comment", "include_path", "mode_ref", "program_name", "program_text"]

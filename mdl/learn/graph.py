@@ -23,19 +23,18 @@ import json
 import math
 from collections.abc import Iterator
 from dataclasses import dataclass
-from xml.sax.saxutils import escape, quoteattr
-
 import numpy as np
 
 from ..base.errors import MdlError
 from ..base.numbers import short, vec
+from ..base.shown import printable, xml
 from ..sim.simulator import CAUSES, NOOP
 from .explorer import CHI
 
 CHI_NODE = "chi"
-DOT_MAX_NODES = 2000
+DOT_MAX_NODES = 2000  # past this Graphviz takes minutes and the picture is unreadable
 # Edge colours in DOT, one per law (red is the learned program's).
-PALETTE = ("#1f77b4", "#ff7f0e", "#2ca02c", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#7f7f7f")  # past this Graphviz takes minutes and the picture is unreadable
+PALETTE = ("#1f77b4", "#ff7f0e", "#2ca02c", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#7f7f7f")
 BLOCK = 1 << 14  # nodes, or node rows of edges, formatted at a time
 
 NODE_KEYS = (("state_id", "long"), ("depth", "long"), ("terminal", "double"), ("goal", "boolean"),
@@ -215,7 +214,7 @@ def _graphml_value(v) -> str:
         return "true" if v else "false"
     if isinstance(v, float):
         return repr(v)  # inf, nan: GraphML readers take them
-    return escape(str(v))
+    return xml(str(v))
 
 
 def write_graphml(source, out) -> tuple[int, int]:
@@ -233,7 +232,8 @@ def write_graphml(source, out) -> tuple[int, int]:
     for prefix, where, keys in (("g", "graph", graph_keys), ("d", "node", node_keys), ("e", "edge", EDGE_KEYS)):
         for i, (name, kind) in enumerate(keys):
             ids[where, name] = f"{prefix}{i}"
-            out.write(f'  <key id="{prefix}{i}" for="{where}" attr.name={quoteattr(name)} attr.type="{kind}" />\n')
+            out.write(f'  <key id="{prefix}{i}" for="{where}" attr.name={xml(name, attribute=True)} '
+                      f'attr.type="{kind}" />\n')
     out.write('  <graph edgedefault="directed">\n')
     for name, v in graph_attributes(m).items():
         out.write(f'    <data key="{ids["graph", name]}">{_graphml_value(v)}</data>\n')
@@ -260,10 +260,8 @@ def write_graphml(source, out) -> tuple[int, int]:
 
 def _json_value(v) -> str:
     # By type, without json.dumps for numbers: a million edges are formatted here.
-    if v is True:
-        return "true"
-    if v is False:
-        return "false"
+    if isinstance(v, bool):
+        return "true" if v else "false"
     if isinstance(v, float):
         return repr(v) if math.isfinite(v) else "null"  # JSON has no inf or NaN: null, as mdl writes them
     if isinstance(v, int):
@@ -317,7 +315,9 @@ def write_json(source, out) -> tuple[int, int]:
 
 
 def _dot_string(text: str) -> str:
-    return '"' + text.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
+    """A DOT string: quotes and backslashes escaped, line ends Graphviz's, the rest ``printable``."""
+    lines = (printable(line, surrogates=False) for line in text.split("\n"))
+    return '"' + "\\n".join(line.replace("\\", "\\\\").replace('"', '\\"') for line in lines) + '"'
 
 
 def too_large(nodes: int, limit: int = DOT_MAX_NODES) -> MdlError:
@@ -342,8 +342,9 @@ def to_dot(source, max_nodes: int = DOT_MAX_NODES) -> str:
     legend = "V: optimal cost-to-go; edges coloured by law; dashed: no-op" + ("; dotted: to χ∞" if chi else "")
     if any(bool(m.ex.goal[d].any()) for d in m.depth[1:]):
         legend += "; green: goal"
-    title = f"{m.name}, N = {m.horizon}: {nodes} nodes, {edges} edges\nred: the learned program, {program}\n{legend}"
-    lines = [f"// mdl graph: {m.name}, N = {m.horizon}, {nodes} nodes, {edges} edges", "digraph machine {",
+    name = printable(m.name, surrogates=False)  # one line: a newline in it would start a second graph
+    title = f"{name}, N = {m.horizon}: {nodes} nodes, {edges} edges\nred: the learned program, {program}\n{legend}"
+    lines = [f"// mdl graph: {name}, N = {m.horizon}, {nodes} nodes, {edges} edges", "digraph machine {",
              ("  graph [rankdir=LR, ranksep=2.2, nodesep=0.06, forcelabels=true, fontname=Helvetica, fontsize=14, "
               f"labelloc=t, label={_dot_string(title)}];"),
              ('  node [shape=box, style="rounded,filled", fillcolor=white, fontname=Helvetica, fontsize=10, '

@@ -16,7 +16,7 @@ import numpy as np
 from ..base.numbers import short
 from ..model.ir import Model
 from ..sim.system import CompiledSystem
-from .style import FAILED, MARK, PALETTE, distinct, equal_box, place_labels
+from .style import FAILED, MARK, PALETTE, distinct, equal_box, place_labels, set_title
 from .trace import component_names, finish, same_quantity, trace_paths
 
 
@@ -103,7 +103,7 @@ def _nominal(ax, model: Model, sens, system: CompiledSystem) -> np.ndarray:
     if any(_grazes(sw, sens) for sw in sens.switches):
         ax.plot([], [], "X", color=FAILED, ms=8, label="grazing switch")
     k = len(sens.switches)
-    ax.set_title(f"{model.name}: nominal run ({k} mode{'s' * (k != 1)})")
+    set_title(ax, f"{model.name}: nominal run ({k} mode{'s' * (k != 1)})")
     if same_quantity(model) and sens.matrix.shape[0] > 1:
         xs, ys = equal_box((ax.get_xlim(), ax.get_ylim()))
         ax.set_xlim(*xs)
@@ -167,7 +167,7 @@ def _zoom(az, sens, report) -> None:
                   f"relative error {short(mc.relative_error, 3)}")
         if mc.chi:
             title += f", {mc.chi} chi-infinity"
-    az.set_title(title, fontsize=10)
+    set_title(az, title, fontsize=10)
     az.ticklabel_format(useOffset=True, style="sci", scilimits=(-3, 3))
 
 

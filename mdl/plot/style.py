@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..base.numbers import short
+from ..base.shown import printable
 
 PALETTE = ("tab:blue", "tab:orange", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan")
 # The same hues, light (tab20's pairs): the second seven modes of a long run.
@@ -21,6 +22,13 @@ MARK = "black"  # start, switch points, the target of the cost
 
 LABEL_SIZE = 8  # points: the numbers of switch points
 LEGEND_SIZE = 8
+
+
+def set_title(ax, text: str, **options) -> None:
+    """A title as it is written: a ``$`` in a file's name is not mathtext (an error there
+    ends the drawing), and control characters and a name's bytes that are not UTF-8
+    (which an SVG cannot hold) are written as escapes (``shown.printable``)."""
+    ax.set_title(printable(text, surrogates=False), parse_math=False, **options)
 
 
 def point_text(v) -> str:

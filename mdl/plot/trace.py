@@ -29,6 +29,7 @@ from .style import (
     legend_outside,
     place_labels,
     point_text,
+    set_title,
 )
 
 PLOT_RANGE = 1e150  # states beyond it are drawn at it
@@ -286,7 +287,7 @@ def _axes_text(ax, model: Model, trace: Trace, title: str | None) -> None:
     ax.set_xlabel("t" if one else names[0])
     ax.set_ylabel(names[0] if one else names[1])
     cost = "inf" if not np.isfinite(trace.cost) else f"{trace.cost:.6g}"
-    ax.set_title(title or f"{model.name}: {len(trace.segments)} modes, cost {cost} ({trace.status})")
+    set_title(ax, title or f"{model.name}: {len(trace.segments)} modes, cost {cost} ({trace.status})")
 
 
 def plot_trace(model: Model, trace: Trace, path: str | Path | None = None, *, title: str | None = None, ax=None,

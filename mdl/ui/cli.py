@@ -19,6 +19,7 @@ STARTED = time.monotonic()
 from .. import ExitCode, MdlError, UsageError, __version__, load
 from ..base.files import stream_file
 from ..base.limits import check_limits
+from ..base.shown import printable
 from ..base.stopping import INTERRUPTED, Budget, catch_sigint
 from . import streams
 from .graph_cmd import graph_cmd
@@ -97,7 +98,7 @@ def run_cmd(file, program_name, modes, x0, as_json, plot_file, allow_incomplete,
         plot_to(lambda path: problem.plot(trace, path), plot_file)
     if trace.status == "incomplete" and not allow_incomplete:
         if quiet or as_json:
-            click.echo(f"incomplete: {trace.message}", err=True)
+            click.echo(f"incomplete: {printable(trace.message)}", err=True)
         sys.exit(ExitCode.RUNTIME)
     sys.exit(ExitCode.OK)
 
@@ -143,7 +144,7 @@ def learn_cmd(file, horizon, method, seed, max_states, time_limit, output, name,
     problem = load(Path(file))
     check_outputs(problem, output, plot_file, stdout=as_json or not output)
     if not as_json:
-        check_includable(file)
+        check_includable(file, output)
     try:
         name = problem.program_name(name)
     except UsageError as err:
@@ -167,7 +168,9 @@ def learn_cmd(file, horizon, method, seed, max_states, time_limit, output, name,
         # The best program so far goes to stdout only: an -o file is a finished result,
         # and an interrupted run must not leave one behind (nor a partial one).
         output = None
-    text = result.program_text(file, output or stream_file(sys.stdout), name)
+    # The text only where it goes (--json alone prints the record): a name that an include
+    # cannot hold was refused with -o, and is no error for the record.
+    text = result.program_text(file, output or stream_file(sys.stdout), name) if output or not as_json else ""
     emit_program(text, output, result.to_json() if as_json else None)
     if stats:
         report.print_learn_stats(result)
@@ -176,12 +179,12 @@ def learn_cmd(file, horizon, method, seed, max_states, time_limit, output, name,
     if plot_file:
         plot_to(lambda path: problem.plot(result.trace, path), plot_file)
     if interrupted:
-        click.echo(f"incomplete: {result.message}", err=True)
+        click.echo(f"incomplete: {printable(result.message)}", err=True)
         click.echo("interrupted: the program printed is the best found so far"
                    + (f"; {unwritten} was not written" if unwritten else ""), err=True)
         sys.exit(ExitCode.INTERRUPTED)
     if result.status != "ok" and not allow_incomplete:
-        click.echo(f"incomplete: {result.message}", err=True)
+        click.echo(f"incomplete: {printable(result.message)}", err=True)
         sys.exit(ExitCode.RUNTIME)
     sys.exit(ExitCode.OK)
 
@@ -224,7 +227,7 @@ def robust_cmd(file, program_name, modes, x0, radius, samples, opt_samples, hori
                              horizon=horizon, seed=seed)
     click.echo(result.to_json() if as_json else robust_text(result), nl=as_json)
     for w in () if quiet else result.warnings:
-        click.echo(f"warning: {w}", err=True)
+        click.echo(f"warning: {printable(w)}", err=True)
     if plot_file:
         plot_to(lambda path: plot_robust(problem.model, result, path, system=problem.system), plot_file)
     sys.exit(ExitCode.OK)
@@ -252,7 +255,7 @@ def main(argv: list[str] | None = None, started: float | None = None) -> int:
         return ExitCode.OK
     except OSError as err:  # stdout on a full disk or a failing device
         drop_stdout()
-        where = f"{err.filename}: " if err.filename else "stdout: "
+        where = f"{printable(str(err.filename))}: " if err.filename else "stdout: "
         click.echo(f"{where}error: cannot write: {err.strerror or err}", err=True)
         return ExitCode.RUNTIME
 

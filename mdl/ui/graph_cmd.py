@@ -12,6 +12,7 @@ import click
 
 from .. import ExitCode, MdlRuntimeError, load
 from ..base.files import atomic_open, replacing
+from ..base.shown import printable
 from .shell import CONTEXT, check_outputs, learning_options
 
 FORMATS = {".dot": "dot", ".gv": "dot", ".graphml": "graphml", ".xml": "graphml", ".json": "json"}
@@ -50,7 +51,7 @@ def output_format(fmt: str | None, output: str | None) -> str:
     suffix = Path(output).suffix.lower() if output else ""
     if suffix in PICTURES:
         if fmt not in (None, "dot"):
-            raise click.UsageError(f"{output} is a picture, drawn from DOT: --format {fmt} cannot be drawn")
+            raise click.UsageError(f"{printable(output)} is a picture, drawn from DOT: --format {fmt} cannot be drawn")
         return "dot"
     return fmt or FORMATS.get(suffix, "dot")
 
@@ -110,13 +111,13 @@ def graph_cmd(file, horizon, method, seed, max_states, fmt, output, quiet) -> No
         # The reader of stdout stopped (| head): no more to write; the code is the work's.
         sys.exit(ExitCode.RUNTIME if result.stopped is not None else ExitCode.OK)
     except OSError as err:
-        raise click.FileError(output or "<stdout>", hint=err.strerror or str(err)) from None
+        raise click.FileError(printable(output or "<stdout>"), hint=err.strerror or str(err)) from None
     if not quiet:
-        where = f"wrote {output}" if output else f"{fmt} on stdout"
-        click.echo(f"{where}: {nodes} nodes, {edges} edges ({machine.name}, N = {machine.horizon}; "
+        where = f"wrote {printable(output)}" if output else f"{fmt} on stdout"
+        click.echo(f"{where}: {nodes} nodes, {edges} edges ({printable(machine.name)}, N = {machine.horizon}; "
                    f"program {machine.program_text or '(empty)'})", err=True)
     if result.stopped is not None:
-        click.echo(f"incomplete: {result.message}; the graph is the part explored", err=True)
+        click.echo(f"incomplete: {printable(result.message)}; the graph is the part explored", err=True)
         sys.exit(ExitCode.RUNTIME)
     sys.exit(ExitCode.OK)
 

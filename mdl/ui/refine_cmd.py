@@ -9,6 +9,7 @@ import click
 from .. import ExitCode
 from ..base.files import stream_file
 from ..base.numbers import short
+from ..base.shown import printable
 from .shell import (CONTEXT, SEED, check_includable, check_outputs, compile_notices, emit_program, load_program,
                     plot_to)
 
@@ -55,7 +56,7 @@ def refine_cmd(file, program_name, modes, starts, free, seed, iterations, output
     problem, program = load_program(file, program_name, modes)
     check_outputs(problem, output, plot_file, stdout=as_json or not output)
     if output or not as_json:
-        check_includable(file)
+        check_includable(file, output)
     result = problem.refine(program, starts=starts, free=free, seed=seed, iterations=iterations)
     trace, checked = result.rerun(file)
     if not abs(trace.cost - result.cost) <= AGREE * (1.0 + abs(result.cost)):
@@ -63,12 +64,12 @@ def refine_cmd(file, program_name, modes, starts, free, seed, iterations, output
         click.echo(f"error: the refined text runs to cost {trace.cost!r}, the optimiser found {result.cost!r}; "
                    "nothing was written", err=True)
         sys.exit(ExitCode.RUNTIME)
-    text = result.program_text(file, output or stream_file(sys.stdout), program_name)
+    text = result.program_text(file, output or stream_file(sys.stdout), program_name) if output or not as_json else ""
     emit_program(text, output, result.to_json() if as_json else None)
     if not quiet:
         for w in result.warnings:
-            click.echo(f"warning: {w}", err=True)
-        click.echo(f"refined: cost {short(result.cost_before, 12)} -> {short(result.cost, 12)} ({result.message}; "
+            click.echo(f"warning: {printable(w)}", err=True)
+        click.echo(f"refined: cost {short(result.cost_before, 12)} -> {short(result.cost, 12)} ({printable(result.message)}; "
                    f"{result.iterations} iteration{'s' * (result.iterations != 1)}, {result.evaluations} "
                    f"run{'s' * (result.evaluations != 1)})",
                    err=True)

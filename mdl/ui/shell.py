@@ -84,9 +84,9 @@ def plot_to(draw, path: str) -> None:
     try:
         draw(path)
     except OSError as err:
-        click.echo(f"{path}: error: cannot write: {err.strerror or err}", err=True)
+        click.echo(f"{printable(path)}: error: cannot write: {err.strerror or err}", err=True)
         sys.exit(ExitCode.RUNTIME)
-    click.echo(f"wrote {path}", err=True)
+    click.echo(f"wrote {printable(path)}", err=True)
 
 
 def check_outputs(problem, output: str | None = None, plot: str | None = None, stdout: bool = False) -> None:
@@ -122,23 +122,24 @@ def emit_program(text: str, output: str | None, record: str | None = None) -> No
         try:
             write_atomic(output, text)
         except OSError as err:
-            raise click.FileError(output, hint=err.strerror or str(err)) from None
-        click.echo(f"wrote {output}", err=True)
+            raise click.FileError(printable(output), hint=err.strerror or str(err)) from None
+        click.echo(f"wrote {printable(output)}", err=True)
     if record is not None:
         click.echo(record)
     elif not output:
         click.echo(text, nl=False)
 
 
-def check_includable(file: str) -> None:
-    """A learned program includes its problem by name, in a UTF-8 file: a name that is not
-    UTF-8 (bytes kept as surrogates by Python) cannot be written there."""
+def check_includable(file: str, output: str | None) -> None:
+    """A learned program includes its problem by name, in an MDL string of a UTF-8 file:
+    a name that one cannot hold (not UTF-8, a quote, a newline) is refused before any
+    work, by the rule that writes the include (``emit.include_path``)."""
+    from ..learn.emit import include_path
+
     try:
-        str(Path(file).resolve()).encode("utf-8")  # the include is a path along this one
-    except UnicodeEncodeError:
-        shown = file.encode("utf-8", "surrogateescape").decode("utf-8", "replace")
-        raise click.BadParameter(f"the name '{shown}' is not UTF-8, so the learned program cannot include it; "
-                                 "rename the file (or use --json)", param_hint="FILE") from None
+        include_path(file, output or stream_file(sys.stdout))
+    except UsageError as err:
+        raise click.BadParameter(err.message, param_hint="FILE") from None
 
 
 def load_program(file: str, name: str | None, modes: str | None):
@@ -150,12 +151,13 @@ def load_program(file: str, name: str | None, modes: str | None):
     model = problem.model
     if modes is None and name is None and problem.default_program() is None:
         if not model.programs:
-            raise click.UsageError(f"{model.file} has no program: give --modes \"(law, interrupt) ...\" or add one")
-        raise click.UsageError(f"{model.file} has {len(model.programs)} programs; choose one with --program "
+            raise click.UsageError(f"{printable(model.file)} has no program: give --modes \"(law, interrupt) ...\" or "
+                                   "add one")
+        raise click.UsageError(f"{printable(model.file)} has {len(model.programs)} programs; choose one with --program "
                                f"({', '.join(model.programs)})")
     if name is not None and name not in model.programs:
         have = ", ".join(model.programs) or "none"
-        raise click.UsageError(f"no program '{name}' in {model.file} (programs: {have})")
+        raise click.UsageError(f"no program '{printable(name)}' in {printable(model.file)} (programs: {have})")
     try:
         return problem, problem.program(modes if modes is not None else name, label="--modes")
     except UsageError as err:
@@ -169,11 +171,11 @@ def parse_x0(text: str | None, n: int):
     try:
         values = [float(v) for v in text.replace("[", "").replace("]", "").split(",") if v.strip()]
     except ValueError:
-        raise click.BadParameter(f"'{text}' is not a list of numbers such as 1,1", param_hint="--x0") from None
+        raise click.BadParameter(f"'{printable(text)}' is not a list of numbers such as 1,1", param_hint="--x0") from None
     if len(values) != n:
         raise click.BadParameter(f"the system has {n} state components, got {len(values)}", param_hint="--x0")
     if not all(math.isfinite(v) for v in values):
-        raise click.BadParameter(f"'{text}': every component must be a finite number", param_hint="--x0")
+        raise click.BadParameter(f"'{printable(text)}': every component must be a finite number", param_hint="--x0")
     return values
 
 

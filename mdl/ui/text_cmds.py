@@ -10,6 +10,7 @@ import click
 from .. import ExitCode, MdlError, diagnose, parse, parse_file
 from .. import format as format_module
 from ..base.files import write_atomic
+from ..base.shown import printable
 from .shell import CONTEXT
 
 STDIN = "-"
@@ -51,7 +52,7 @@ def check_cmd(files: tuple[str, ...], quiet: bool) -> None:
         if not quiet and model is not None:
             s = model.system
             click.echo(
-                f"{STDIN_NAME if f == STDIN else f}: ok: {s.kind} system, {s.n} state{'s' * (s.n != 1)}, "
+                f"{STDIN_NAME if f == STDIN else printable(f)}: ok: {s.kind} system, {s.n} state{'s' * (s.n != 1)}, "
                 f"{len(model.modes)} mode{'s' * (len(model.modes) != 1)}, "
                 f"{len(model.programs)} program{'s' * (len(model.programs) != 1)}"
             )
@@ -92,18 +93,18 @@ def fmt_cmd(files: tuple[str, ...], check_only: bool, diff: bool, to_stdout: boo
             continue
         if diff:
             click.echo("".join(difflib.unified_diff(
-                module.source.splitlines(True), new.splitlines(True), f, f + " (formatted)")), nl=False)
+                module.source.splitlines(True), new.splitlines(True), printable(f), printable(f) + " (formatted)")), nl=False)
         if check_only or diff:
-            click.echo(f"would reformat {STDIN_NAME if f == STDIN else f}", err=True)
+            click.echo(f"would reformat {STDIN_NAME if f == STDIN else printable(f)}", err=True)
             status = ExitCode.BAD_INPUT
         else:
             try:
                 write_atomic(f, new)
             except OSError as err:
-                click.echo(f"{f}: error: cannot write: {err.strerror or err}", err=True)
+                click.echo(f"{printable(f)}: error: cannot write: {err.strerror or err}", err=True)
                 status = ExitCode.RUNTIME
                 continue
-            click.echo(f"reformatted {f}", err=True)
+            click.echo(f"reformatted {printable(f)}", err=True)
     sys.exit(status)
 
 
