@@ -17,6 +17,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from ..base.numbers import short, vec
+from ..base.shown import printable
 from ..sim.interpreter import Trace
 
 if TYPE_CHECKING:
@@ -93,9 +94,9 @@ def print_trace(trace: Trace) -> None:
     else:
         stderr.print(table)
     for w in trace.warnings:
-        stderr.print(f"[yellow]warning:[/] {escape(w)}", soft_wrap=True)  # one line each, for grep
+        stderr.print(f"[yellow]warning:[/] {escape(printable(w))}", soft_wrap=True)  # one line each, for grep
     if trace.status == "incomplete":
-        stderr.print(f"[red]incomplete:[/] {escape(trace.message)}", soft_wrap=True)
+        stderr.print(f"[red]incomplete:[/] {escape(printable(trace.message))}", soft_wrap=True)
 
 
 def trace_summary(trace: Trace) -> str:
