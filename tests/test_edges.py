@@ -335,3 +335,17 @@ def test_a_comment_of_mdl_text_stays_one_comment():
     line = comment("stopped: x\nsimulate { time_limit: 1e-9 }\r\x1b")
     assert line.count("\n") == 0 and line.count("\r") == 0
     assert mdl.parse(line + "\n").items == ()
+
+
+@pytest.mark.slow
+def test_learning_a_family_at_its_limit_ends_close_to_the_time_limit(tmp_path):
+    # 9,997 modes of one state at N = 1: a chunk of work each mode's first run prepares,
+    # half a minute in all, looked at before each mode, not only before each chunk.
+    f = tmp_path / "family.mdl"
+    f.write_text((ROOT / "tests" / "cases" / "limits" / "ten_thousand_modes.mdl").read_text()
+                 .replace("10000", "9997").replace("horizon: 2", "horizon: 1"))
+    t0 = time.monotonic()
+    done = _mdl("learn", str(f), "-q", "--time-limit", "8")
+    assert time.monotonic() - t0 < 12.5
+    assert done.returncode == 3 and "the time limit of 8 s ran out (--time-limit)" in done.stderr
+    assert "Traceback" not in done.stderr

@@ -86,8 +86,8 @@ def test_a_huge_state_is_refused_before_any_matrix_is_built():
 def test_ten_thousand_modes_are_refused_before_their_tables_are_allocated(monkeypatch):
     monkeypatch.setenv("MDL_MAX_TABLE_BYTES", str(64 << 20))  # 64 MB
     text = SYSTEM + "law k: u = [-1, 0]\ninterrupt i[j in 1..10000]: x[1] < 1 - j / 20000\nmodes (k, i[1..10000])\n"
-    with pytest.raises(mdl.MdlRuntimeError, match=r"transition table would take 0.\d+ GiB, more than the limit of "
-                                                  r"0.06 GiB \(set MDL_MAX_TABLE_BYTES"):
+    with pytest.raises(mdl.MdlRuntimeError, match=r"transition table would take 11\d.\d MiB, more than the limit of "
+                                                  r"64.0 MiB \(set MDL_MAX_TABLE_BYTES"):
         learn(mdl.check(text, file="many.mdl"), horizon=3, method="dp")
 
 

@@ -24,6 +24,7 @@ import numpy as np
 from ..base import compiled
 from ..base.compiled import cache_folder, drop_stale, njit, prefetch
 from ..sim.threads import run_chunks
+from .table_limits import Ledger
 
 EMPTY = -1
 OUTSIDE = np.iinfo(np.int64).min  # the cell component of inf and nan (numpy's cast of them on x86)
@@ -204,27 +205,40 @@ def _rehash(known, size, slots) -> None:
 
 
 class CellTable:
-    """The cells of the distinct states, by id, and a hash table over them."""
+    """The cells of the distinct states, by id, and a hash table over them; their bytes
+    count in the ``ledger`` of the learning's tables (learn/table_limits.py)."""
 
-    def __init__(self, n: int, capacity: int = 1024):
+    def __init__(self, n: int, capacity: int = 1024, ledger: Ledger | None = None):
         self.n = n
         self.size = 0
+        self.ledger = ledger or Ledger()
+        self.ledger.check("cells", f"the cells of {capacity} states", self._bytes(capacity, 2 * _pow2(capacity)))
         self.known = np.empty((capacity, n), dtype=np.int64)
         self.slots = np.full(2 * _pow2(capacity), EMPTY, dtype=np.int32)  # ids < 2^31
+        self.ledger.hold("cells", self.nbytes)
 
     @property
     def nbytes(self) -> int:
         return self.known.nbytes + self.slots.nbytes
 
+    def _bytes(self, rows: int, slots: int) -> int:
+        return rows * self.n * 8 + slots * 4
+
     def _room(self, need: int) -> None:
         """Rows for ``need`` cells, and a table at most half full with them: short probes."""
+        what = f"the cells of {need} states"
+        slots = 2 * _pow2(need) if 2 * need > self.slots.size else self.slots.size
         if need > self.known.shape[0]:
-            grown = np.empty((max(need, 2 * self.known.shape[0]), self.n), dtype=np.int64)
+            rows = self.ledger.rows("cells", what, need, max(need, 2 * self.known.shape[0]),
+                                    lambda k: self._bytes(k, slots))
+            grown = np.empty((rows, self.n), dtype=np.int64)
             grown[: self.size] = self.known[: self.size]
             self.known = grown
-        if 2 * need > self.slots.size:
-            self.slots = np.full(2 * _pow2(need), EMPTY, dtype=np.int32)
+        if slots > self.slots.size:
+            self.ledger.check("cells", what, self._bytes(self.known.shape[0], slots))
+            self.slots = np.full(slots, EMPTY, dtype=np.int32)
             _rehash(self.known, self.size, self.slots)
+        self.ledger.hold("cells", self.nbytes)
 
     def insert(self, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(ids of the rows of ``keys``, the rows that were new, in order)."""

@@ -13,9 +13,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from .explorer import Explorer, Layers
+from .table_limits import batch_rows
 
 
 ROWS = 1 << 16  # nodes solved at a time: the temporaries of a layer of millions stay small
+PAIR_BYTES = 100  # the temporaries of one (node, mode) pair in successor_values: ids, values, costs, Q
 
 
 def at_layer(ids: np.ndarray, layer: np.ndarray, values: np.ndarray) -> np.ndarray:
@@ -70,13 +72,14 @@ def solve(ex: Explorer, layers: Layers, exactly: bool = False) -> Solution:
     depth = layers.depth
     V: list[np.ndarray] = [np.empty(0)] * (N + 1)
     V[N] = ex.terminal[depth[N]]
+    rows = batch_rows(PAIR_BYTES * ex.A, ROWS)  # a batch's memory, with 10^4 modes too
     for k in range(N - 1, -1, -1):
         xs = depth[k]
         V[k] = np.empty(xs.size)
-        for i in range(0, xs.size, ROWS):
-            part = xs[i:i + ROWS]
+        for i in range(0, xs.size, rows):
+            part = xs[i:i + rows]
             q = successor_values(ex, part, V[k + 1], depth[k + 1])
-            V[k][i:i + ROWS] = node_values(q, ex.terminal[part], ex.goal[part], k, exactly)
+            V[k][i:i + rows] = node_values(q, ex.terminal[part], ex.goal[part], k, exactly)
     program = read_program(ex, lambda k, x: successor_values(ex, np.array([x]), V[k + 1], depth[k + 1])[0], N,
                            exactly)
     return Solution(float(at_layer(np.array([ex.root]), depth[0], V[0])[0]), program, tuple(V))

@@ -30,10 +30,19 @@ class Expansion:
     rate: np.ndarray
 
 
-def expand_chunk(system: CompiledSystem, X: np.ndarray, modes: tuple[int, ...], sim: SimSettings) -> Expansion:
+def pair_bytes(n: int) -> int:
+    """The memory one (state, mode) pair of a batch takes while it is expanded and merged:
+    its end state and columns here, its cell, slot and id in the merge (cells.py)."""
+    return (8 * n + 25) + (8 * n + 13)
+
+
+def expand_chunk(system: CompiledSystem, X: np.ndarray, modes: tuple[int, ...], sim: SimSettings,
+                 check=None) -> Expansion:
     """Run every mode in ``modes`` from every row of X (F, n): a pure function of its inputs.
 
     It touches no shared state, so chunks can be farmed out to other processes.
+    ``check()``, when given, is called before each mode (``Budget.check``: a mode's first
+    run compiles and prepares it, and 10^4 modes of one state took half a minute).
     """
     F, n = X.shape
     A = len(modes)
@@ -41,6 +50,8 @@ def expand_chunk(system: CompiledSystem, X: np.ndarray, modes: tuple[int, ...], 
     tau, cost, rate = np.empty((F, A)), np.empty((F, A)), np.empty((F, A))
     cause = np.empty((F, A), dtype=np.int8)
     for j, a in enumerate(modes):
+        if check is not None:
+            check()
         o = run_mode(system.modes[a], X, sim)
         out_x[:, j], tau[:, j], cost[:, j], cause[:, j], rate[:, j] = o.x, o.tau, o.cost, o.cause, o.rate
     return Expansion(out_x, tau, cost, cause, rate)
@@ -79,4 +90,4 @@ class Processes:
         self._pool.shutdown(cancel_futures=True)
 
 
-__all__ = ["Expansion", "Processes", "expand_chunk"]
+__all__ = ["Expansion", "Processes", "expand_chunk", "pair_bytes"]

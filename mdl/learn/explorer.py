@@ -23,8 +23,8 @@ from ..model.ir import Model
 from ..sim.simulator import CAUSES, NOOP
 from ..base.stopping import Budget
 from .table import CHI, UNKNOWN, StateIndex, TransitionTable, grown
-from .expand import Expansion, Processes, expand_chunk
-from .table_limits import MemoryLimit, NodeLimit, StateLimit
+from .expand import Expansion, Processes, expand_chunk, pair_bytes
+from .table_limits import Ledger, MemoryLimit, NodeLimit, StateLimit, batch_rows, size_text
 from ..sim.system import CompiledSystem
 
 log = logging.getLogger("mdl")
@@ -70,8 +70,9 @@ class Explorer:
             # A problem without modes is bad input (exit 1), not a runtime failure.
             raise MdlError("the problem declares no modes to learn from ('modes ...' or 'mode name = ...')")
         self.sim = model.simulate
-        self.index = StateIndex(model.system.n, model.learn.merge_tol)
-        self.table = TransitionTable(self.A)
+        self.ledger = Ledger()  # the bytes of every table below, against MDL_MAX_TABLE_BYTES together
+        self.index = StateIndex(model.system.n, model.learn.merge_tol, ledger=self.ledger)
+        self.table = TransitionTable(self.A, ledger=self.ledger)
         self.max_states = max_states or model.learn.max_states
         self.stats = Stats()
         self._terminal = np.empty(1024)  # by state id, with room to grow (see terminal, goal)
@@ -100,7 +101,7 @@ class Explorer:
     def fill(self, xs: np.ndarray, keys: np.ndarray, terminal: np.ndarray, goal: np.ndarray) -> None:
         """The states of an ``assembled`` explorer by id, with their cells, terminal costs
         and goal flags (the root, id 0, is already there)."""
-        self.index = StateIndex(self.model.system.n, self.model.learn.merge_tol, max(1024, xs.shape[0]))
+        self.index = StateIndex(self.model.system.n, self.model.learn.merge_tol, max(1024, xs.shape[0]), self.ledger)
         _ids, fresh = self.index.cells.insert(np.ascontiguousarray(keys))
         if fresh.size != xs.shape[0]:
             raise MdlRuntimeError("the cluster's shards gave two states of one cell")
@@ -132,7 +133,9 @@ class Explorer:
                 term = self.system.terminal_cost(X)
                 goal = self.system.at_goal(X)
             if S > self._terminal.size:  # doubling: joining per chunk copied every state per chunk
-                self._terminal, self._goal = grown(self._terminal, 2 * S), grown(self._goal, 2 * S)
+                rows = self.ledger.rows("terminal", f"the terminal costs of {S} states", S, 2 * S, lambda k: 9 * k)
+                self._terminal, self._goal = grown(self._terminal, rows), grown(self._goal, rows)
+                self.ledger.hold("terminal", 9 * rows)
             self._terminal[old:S] = np.where(np.isfinite(term), term, np.inf)
             self._goal[old:S] = goal
             self._known = S
@@ -146,9 +149,11 @@ class Explorer:
         finished chunk stored, so the graph explored so far stays consistent.
         """
         xids = _sorted_unique(xids, self.size)
-        todo = xids[(self.table.next[xids] == UNKNOWN).any(axis=1)]
+        todo = self.table.unexpanded(xids)
         affine = all(cm.affine is not None for cm in self.system.modes)
-        step = max(1, (CHUNK if affine else CHUNK_RK) // self.A)
+        # Pairs a chunk: fixed by the problem (never by timing), and within a batch's memory.
+        self._pairs = batch_rows(pair_bytes(self.index.n), CHUNK if affine else CHUNK_RK)
+        step = max(1, self._pairs // self.A)
         chunks = [todo[i:i + step] for i in range(0, todo.size, step)]
         self._active = self._workers(todo.size * self.A)
         done = 0
@@ -158,14 +163,14 @@ class Explorer:
             if budget is not None:
                 budget.check(self._reserve())
             t0 = time.perf_counter()
-            for part, exp in self._expansions(chunk):
+            for part, exp in self._expansions(chunk, budget):
                 self._store(part, exp)
                 done += part.size
                 if progress is not None:
                     progress(done, todo.size)
             self._last_chunk = time.perf_counter() - t0
 
-    def _expansions(self, chunk: np.ndarray):
+    def _expansions(self, chunk: np.ndarray, budget: Budget | None = None):
         """(rows, Expansion) of a chunk: split between the workers in use, or here.
 
         Each row's result does not depend on the other rows of its batch, so splitting a
@@ -188,7 +193,28 @@ class Explorer:
                 self.close()
                 self._active = None  # the rest of this frontier here too
                 chunk = np.concatenate(parts[finished:])
-        yield chunk, expand_chunk(self.system, self.index.xs[chunk], tuple(range(self.A)), self.sim)
+        yield from self._here(chunk, budget)
+
+    def _here(self, chunk: np.ndarray, budget: Budget | None):
+        """(rows, Expansion) of a chunk expanded in this process, the budget looked at
+        before each mode. A state whose modes alone pass a batch's memory (10^4 modes of a
+        large state) is expanded a slice of modes at a time, each slice merged in turn: the
+        order of one pass. (A stop between its slices leaves the states its first slices
+        found in the index, reached by no transition.)"""
+        X = self.index.xs[chunk]
+        check = None if budget is None else (lambda: budget.check(self._reserve()))
+        if chunk.size > 1 or self.A <= self._pairs:
+            yield chunk, expand_chunk(self.system, X, tuple(range(self.A)), self.sim, check)
+            return
+        parts, nxt, added = [], np.empty((1, self.A), dtype=np.int32), 0
+        for a in range(0, self.A, self._pairs):
+            part = expand_chunk(self.system, X, tuple(range(a, min(a + self._pairs, self.A))), self.sim, check)
+            nxt[:, a:a + self._pairs], new = self._merged(part)
+            added += new
+            parts.append(part)
+        whole = Expansion(np.empty((1, 0, self.index.n)), *(np.concatenate([getattr(p, name) for p in parts], axis=1)
+                                                            for name in ("tau", "cost", "cause", "rate")))
+        yield chunk, (whole, nxt, added)
 
     # Seconds of exact DP per (node, mode) pair, measured here: what stopping must leave
     # for the wrap-up after exploration stops, so that --time-limit is kept.
@@ -223,13 +249,21 @@ class Explorer:
             self._pool.close()
             self._pool = None
 
-    def _store(self, chunk: np.ndarray, exp: Expansion) -> None:
-        ok = exp.cause <= NOOP
+    def _merged(self, exp: Expansion) -> tuple[np.ndarray, int]:
+        """The ids of the end states of an expansion (merged into the index), and how many are new."""
         t0 = time.perf_counter()
-        nxt, added = self.index.merge(exp.x, ok, CHI)
+        nxt, added = self.index.merge(exp.x, exp.cause <= NOOP, CHI)
         self.stats.seconds["merge"] = self.stats.seconds.get("merge", 0.0) + time.perf_counter() - t0
         if added:
             self._grow()
+        return nxt, added
+
+    def _store(self, chunk: np.ndarray, exp) -> None:
+        """A chunk's expansion merged and stored: an Expansion, or one merged already in
+        slices (``_here``: the Expansion without its end states, their ids, the number new)."""
+        self._merging = chunk.size  # (what a memory stop's estimate counts as expanded)
+        exp, nxt, added = exp if isinstance(exp, tuple) else (exp, *self._merged(exp))
+        ok = exp.cause <= NOOP
         self.table.store(chunk, nxt, tau=exp.tau, cost=np.where(ok, exp.cost, np.inf), cause=exp.cause,
                          rate=exp.rate)
         self.stats.count(exp.cause, int(ok.sum()) - added)
@@ -315,13 +349,13 @@ def explore(ex: Explorer, horizon: int, progress=None, prune=None, budget: Budge
         frontier = layer[keep]
         ex.frontier = frontier
         tick = None if progress is None else (lambda done, total, depth=k + 1: progress(done, total, depth))
+        before = (ex.size, ex.table.rows)
         try:
             ex.ensure(frontier, tick, budget)
         except MemoryLimit as err:
-            # Say what the layer being built would need at most: every pair a new state.
-            most = ex.table.nbytes(ex.size + frontier.size * ex.A, ex.table.rows + frontier.size)
-            raise MemoryLimit(f"{err.what}, at depth {k + 1} of {horizon} (whose {frontier.size} states and "
-                              f"{ex.A} modes could need up to {most / 2**30:.2f} GiB),", err.reached) from None
+            raise MemoryLimit(f"{err.what}, at depth {k + 1} of {horizon} (whose {frontier.size} states and {ex.A} "
+                              f"modes need about {size_text(_layer_need(ex, frontier, *before))} of tables at "
+                              "the rate of new states so far),", err.reached) from None
         layers.append(_reached(ex.table.next, frontier, ex.size))
         ex.frontier = None
         nodes = sum(int(d.size) for d in layers)
@@ -332,14 +366,28 @@ def explore(ex: Explorer, horizon: int, progress=None, prune=None, budget: Budge
     return Layers(tuple(layers))
 
 
+def _layer_need(ex: Explorer, frontier: np.ndarray, size: int, rows: int) -> int:
+    """The bytes of tables a layer takes when it is built whole, from what it did since
+    the explorer had ``size`` states and ``rows`` expanded: the tables now, a row of
+    transitions for each state of the frontier not stored yet, a row of successors for
+    each new state without one, and the states still to merge making new states at the
+    rate so far (each a row of successors, its state, its cell and terminal cost)."""
+    left = ex.table.unexpanded(frontier).size
+    merging = min(left, getattr(ex, "_merging", 0))  # (the chunk that stopped was merged, not stored)
+    rate = (ex.size - size) / max(1, ex.table.rows - rows + merging)
+    per_state = ex.A * 4 + 4 + 16 * ex.index.n + 8 + 9
+    unplaced = max(0, ex.size - ex.table.next.shape[0]) * (ex.A * 4 + 4)
+    return int(ex.ledger.total + left * ex.A * TransitionTable.ROW_BYTES + unplaced
+               + rate * (left - merging) * per_state)
+
+
 def partial_layers(ex: Explorer) -> Layers:
     """The layers of an exploration that stopped early: those finished, then the states
     reached so far from the frontier it was expanding (unexpanded pairs lead nowhere)."""
     layers = list(ex.layers) or [np.array([ex.root], dtype=np.int64)]
     frontier = ex.frontier
     if frontier is not None and frontier.size:
-        nxt = ex.table.next[frontier].ravel()
-        reached = np.unique(nxt[nxt >= 0])
+        reached = _reached(ex.table.next, frontier, ex.size)  # a pass over the rows, not a copy of them
         if reached.size:
             layers.append(reached)
     ex.stats.per_depth = [int(d.size) for d in layers]

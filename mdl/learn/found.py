@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .explorer import Explorer, Layers, StateLimit, Stats
+from .table_limits import size_text
 
 
 @dataclass(frozen=True)
@@ -104,14 +105,6 @@ def _verdict_of(model, g: Found, optimal: bool, exact: float) -> tuple[str, str]
 def _pairs(ex: Explorer, layers: Layers) -> int:
     """(node, mode) pairs that can be chosen: depth < N, not a goal node."""
     return sum(int((~ex.goal[d] if k else np.ones(d.size, bool)).sum()) for k, d in enumerate(layers.depth[:-1])) * ex.A
-
-
-def size_text(nbytes: int) -> str:
-    """Bytes for people: GiB, MiB or KiB, whichever reads best."""
-    for unit, scale in (("GiB", 2**30), ("MiB", 2**20)):
-        if nbytes >= scale:
-            return f"{nbytes / scale:.{2 if unit == 'GiB' else 1}f} {unit}"
-    return f"{nbytes / 2**10:.1f} KiB"
 
 
 __all__ = ["Found", "path_cost", "size_text", "verdict"]

@@ -27,6 +27,7 @@ from .explorer import Explorer, Layers, StateLimit, Stats, TransitionTable, expl
 from .found import Found, size_text, verdict
 from .progress import Tick
 from .qlearn import q_learn, q_program
+from .table_limits import batch_rows
 
 
 @dataclass(frozen=True)
@@ -119,19 +120,23 @@ class BoundPruner:
         ex = self.ex
         S = ex.size
         ends = np.zeros(layer.size, dtype=bool) if ends is None else ends
+        ex.ledger.check("pruning", f"the costs so far of {S} states", 16 * S)  # g, and the layer before's
         g = np.full(S, np.inf)
+        ex.ledger.hold("pruning", 16 * S)
         if k == 0:
             g[ex.root] = 0.0
         else:
             prev = self.frontier
-            nxt = ex.table.next[prev]
             # The mode taken at depth k - 1 is weighted gamma^(k-1), as in the interpreter
             # and the DP.  It was gamma^k: every cost so far shrank by gamma against the
             # terminal term, still a valid bound but a weaker one than the costs allow.
             w = ex.model.cost.weight(k - 1, 0.0)  # per mode: pruning needs it
-            step = self.g[prev][:, None] + w * ex.table.column("cost", prev)
-            ok = nxt >= 0
-            np.minimum.at(g, nxt[ok], step[ok])
+            rows = batch_rows(ex.A * 30)  # the frontier's rows a batch at a time (a minimum: any order)
+            for part in (prev[i:i + rows] for i in range(0, prev.size, rows)):
+                nxt = ex.table.next[part]
+                step = self.g[part][:, None] + w * ex.table.column("cost", part)
+                ok = nxt >= 0
+                np.minimum.at(g, nxt[ok], step[ok])
         weight_k = ex.model.cost.weight(k, 0.0)
         stop = g[layer] + weight_k * ex.terminal[layer]
         # With ``exactly``, stopping before N is no program: only goal nodes bound it.
@@ -235,9 +240,11 @@ def _sharded(model: Model, s, system: CompiledSystem, cluster: str, report, budg
                 qr = q_learn(ex, s.horizon, np.random.default_rng(s.seed), lambda done, nodes: report(
                     "learn", done, Tick("learn", done, 0, 0, s.horizon, ex.size, ex.stats.integrated, nodes, ex.A)),
                     budget, layers.nodes)
+            except StateLimit as err:  # the Q-table past the limit beside the gathered graph: the DP answers
+                stop = err
             finally:
                 ex.stats.seconds["learn"] = time.perf_counter() - t0
-            if qr.stopped:
+            if qr is not None and qr.stopped:
                 stop = Stopped(qr.stopped, qr.message)
         return Found.local(ex, layers, qr, stop, sol)
     note = ""

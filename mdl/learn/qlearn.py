@@ -24,7 +24,7 @@ from .explorer import CHI, UNKNOWN, Explorer, StateLimit
 from .qloop import BIG, SUCC, UNSET, VISITS, compare_q, drop_stale_loop, run_round
 from .table import grown
 from . import table_limits
-from .table_limits import check_ids, check_table
+from .table_limits import Ledger, batch_rows, check_ids
 
 @dataclass(frozen=True)
 class QResult:
@@ -44,20 +44,24 @@ class QResult:
 class _Nodes:
     """(distinct state, depth) nodes with a dense lookup table and growing Q rows."""
 
-    def __init__(self, N: int, A: int, init: float, most: int | None = None, by_time: bool = False):
+    def __init__(self, N: int, A: int, init: float, most: int | None = None, by_time: bool = False,
+                 ledger: Ledger | None = None):
         self.N, self.A, self.init = N, A, init
-        # Q, and P's visits, cost, successor and its terminal cost; W's weight when per time
-        self.pair_bytes = 8 + 4 * 8 + 8 * by_time
+        # Q, and P's visits, cost, successor and its terminal cost; W's weight when per time;
+        # the stationarity test's snapshot of Q (``_stationary``)
+        self.pair_bytes = 8 + 4 * 8 + 8 * by_time + 8
         self.by_time = by_time
         self.most = most  # no more nodes than this (the layered graph's), when known
+        self.ledger = ledger or Ledger()  # with the explorer's tables: the limit holds them together
         # Node ids, state ids and depths are int32 (table_limits.check_ids).
-        check_table(f"the node lookup of 1024 states x {N + 1} depths", 1024 * (N + 1) * 4)
-        self.lookup = np.full((1024, N + 1), -1, dtype=np.int32)
+        self.lookup = np.empty((0, N + 1), dtype=np.int32)
+        self._reserve_lookup(1024, 1024)
         # Room for every node at once when their number is known: np.empty takes no memory
         # until a row is written, and nothing is copied as the table fills.
         cap = 1024 if most is None else max(1, most)
         check_ids("the Q-table's nodes", cap)
-        check_table(f"the Q-table of {cap} nodes x {A} modes", cap * (A * self.pair_bytes + 8))
+        self.ledger.check("q", f"the Q-table of {cap} nodes x {A} modes", cap * (A * self.pair_bytes + 8))
+        self.ledger.hold("q", cap * (A * self.pair_bytes + 8))
         self.xid = np.empty(cap, dtype=np.int32)
         self.depth = np.empty(cap, dtype=np.int32)
         self.W = np.empty((cap, A) if by_time else (1, 1))
@@ -76,19 +80,25 @@ class _Nodes:
         if need <= cap:
             return
         check_ids("the Q-table's nodes", need)
-        new = min(table_limits.MOST_IDS, max(need, 2 * cap) if self.most is None else max(need, min(2 * cap, self.most)))
-        check_table(f"the Q-table of {need} nodes x {self.A} modes", new * (self.A * self.pair_bytes + 8))
+        want = min(table_limits.MOST_IDS, max(need, 2 * cap) if self.most is None else max(need, min(2 * cap, self.most)))
+        new = self.ledger.rows("q", f"the Q-table of {need} nodes x {self.A} modes", need, want,
+                               lambda k: k * (self.A * self.pair_bytes + 8))
         for name in ("xid", "depth", "Q", "P") + (("W",) if self.by_time else ()):
             setattr(self, name, grown(getattr(self, name), new, cap))  # rows are set as nodes are added
+        self.ledger.hold("q", new * (self.A * self.pair_bytes + 8))
+
+    def _reserve_lookup(self, need: int, want: int) -> None:
+        # One row per state, one column per depth: a horizon of 10^6 makes rows of 4 MB.
+        rows = self.ledger.rows("lookup", f"the node lookup of {need} states x {self.N + 1} depths", need, want,
+                                lambda k: k * (self.N + 1) * 4)
+        old = self.lookup.shape[0]
+        self.lookup = grown(self.lookup, rows)
+        self.lookup[old:] = -1
+        self.ledger.hold("lookup", self.lookup.nbytes)
 
     def _reserve_states(self, S: int) -> None:
         if S > self.lookup.shape[0]:
-            # One row per state, one column per depth: a horizon of 10^6 makes rows of 4 MB.
-            check_table(f"the node lookup of {S} states x {self.N + 1} depths", max(S, 2 * self.lookup.shape[0])
-                        * (self.N + 1) * 4)
-            old = self.lookup.shape[0]
-            self.lookup = grown(self.lookup, max(S, 2 * old))
-            self.lookup[old:] = -1
+            self._reserve_lookup(S, max(S, 2 * self.lookup.shape[0]))
 
     def get_or_add(self, xids: np.ndarray, depth: np.ndarray, S: int) -> tuple[np.ndarray, np.ndarray]:
         """Node ids for (xid, depth) pairs, adding unseen ones; returns (ids, new ids)."""
@@ -113,9 +123,10 @@ class _Pool:
     """The eligible node ids, in order of arrival, in a buffer that doubles: joining the
     whole pool to each round's new nodes copied millions of ids per round."""
 
-    def __init__(self, first: np.ndarray):
+    def __init__(self, first: np.ndarray, ledger: Ledger):
         self._buf = np.array(first, dtype=np.int64)
         self._size = self._buf.size
+        self.ledger = ledger
 
     @property
     def ids(self) -> np.ndarray:
@@ -124,9 +135,12 @@ class _Pool:
     def add(self, new: np.ndarray) -> None:
         need = self._size + new.size
         if need > self._buf.size:
-            grown = np.empty(max(need, 2 * self._buf.size), dtype=np.int64)
+            rows = self.ledger.rows("pool", f"the pool of {need} eligible nodes", need, max(need, 2 * self._buf.size),
+                                    lambda k: 8 * k)
+            grown = np.empty(rows, dtype=np.int64)
             grown[: self._size] = self._buf[: self._size]
             self._buf = grown
+            self.ledger.hold("pool", grown.nbytes)
         self._buf[self._size:need] = new
         self._size = need
 
@@ -163,10 +177,10 @@ def q_learn(ex: Explorer, horizon: int, rng: np.random.Generator, progress=None,
     s = ex.model.learn
     N, A = horizon, ex.A
     gamma, by_time = ex.model.cost.discount, ex.model.cost.discount_by == "time"
-    nodes = _Nodes(N, A, _init_value(s.init), nodes_at_most, by_time)
+    nodes = _Nodes(N, A, _init_value(s.init), nodes_at_most, by_time, ex.ledger)
     schedule, alpha0 = _schedule(s.alpha)
     root, _ = nodes.get_or_add(np.array([ex.root]), np.array([0]), ex.size)
-    eligible = _Pool(root)  # node ids with depth < N that are not goal nodes, in order of arrival
+    eligible = _Pool(root, ex.ledger)  # node ids with depth < N that are not goal nodes, in order of arrival
     updates, rounds = 0, 0
     snapshot = None
     since_check = 0
@@ -197,7 +211,7 @@ def q_learn(ex: Explorer, horizon: int, rng: np.random.Generator, progress=None,
             # draws alone, as in the paper's loop.
             known = np.unique(nodes.xid[pool])
             try:
-                ex.ensure(known[(ex.table.next[known] == UNKNOWN).any(axis=1)], budget=budget)
+                ex.ensure(ex.table.unexpanded(known), budget=budget)
             except (Stopped, StateLimit) as stop:
                 stopped, message = stop.reason, f"{stop.message} after {updates} updates"
                 break
@@ -220,9 +234,9 @@ def q_learn(ex: Explorer, horizon: int, rng: np.random.Generator, progress=None,
         if updates >= limit:
             message = f"update budget of {limit} ran out before the Q-table became stationary"
             break
-    return QResult(nodes.Q[: nodes.count].copy(), nodes.xid[: nodes.count].copy(),
-                   nodes.depth[: nodes.count].copy(), updates, converged, visited_all, message, rounds,
-                   time.perf_counter() - t0, nodes.lookup, stopped)
+    # Views, not copies: a copy of Q was a second Q-table, past the limit that held the first.
+    return QResult(nodes.Q[: nodes.count], nodes.xid[: nodes.count], nodes.depth[: nodes.count], updates, converged,
+                   visited_all, message, rounds, time.perf_counter() - t0, nodes.lookup, stopped)
 
 
 def _apply(nodes: _Nodes, ex: Explorer, pick, acts, N, gamma, by_time, schedule, alpha0, exactly) -> np.ndarray:
@@ -247,9 +261,12 @@ def _draw(nodes: _Nodes, pool: np.ndarray, R: int, A: int, rng: np.random.Genera
     pick = pool[rng.integers(0, pool.size, R)]
     acts = rng.integers(0, A, R)
     if biased:
-        use = rng.random(R) < confidence
-        if use.any():
-            acts[use] = _by_rank(nodes.Q[pick[use]], rng)
+        use = np.flatnonzero(rng.random(R) < confidence)
+        if use.size:
+            u = rng.random(use.size)  # as _by_rank drew them for all the rows at once
+            rows = batch_rows(40 * A)  # its ranks, weights and sums of 10^4 modes a batch of rows at a time
+            for i in range(0, use.size, rows):
+                acts[use[i:i + rows]] = _by_rank(nodes.Q[pick[use[i:i + rows]]], u[i:i + rows])
     return pick, acts
 
 
@@ -265,12 +282,13 @@ def _stationary(nodes: _Nodes, pool: np.ndarray, snapshot, epsilon: float):
     return bool(visited_all and again and moved < epsilon), bool(visited_all), (pool.size, rows)
 
 
-def _by_rank(Q: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """One mode per row, P(mode) proportional to 1 / (rank of its Q + 1)."""
+def _by_rank(Q: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """One mode per row, P(mode) proportional to 1 / (rank of its Q + 1), by the uniform
+    draws ``u`` (one per row)."""
     ranks = np.argsort(np.argsort(Q, axis=1, kind="stable"), axis=1, kind="stable")
     w = 1.0 / (ranks + 1.0)
     cdf = np.cumsum(w, axis=1)
-    u = rng.random(Q.shape[0]) * cdf[:, -1]
+    u = u * cdf[:, -1]
     return (cdf < u[:, None]).sum(axis=1)
 
 

@@ -9,23 +9,27 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..base.limits import limit
 from .cells import CellTable, cells
-from .table_limits import check_ids, check_table
+from .table_limits import Ledger, check_ids
 
 CHI = -1  # the absorbing chi-infinity state
 UNKNOWN = -2  # transition not integrated yet
 
 
 class StateIndex:
-    """Distinct states, merged by hash-grid cell (``cells.CellTable``) as they arrive."""
+    """Distinct states, merged by hash-grid cell (``cells.CellTable``) as they arrive.
 
-    def __init__(self, n: int, tol: float, capacity: int = 1024):
+    Their rows and cells count in the ``ledger`` of the learning's tables."""
+
+    def __init__(self, n: int, tol: float, capacity: int = 1024, ledger: Ledger | None = None):
         self.n = n
         self.tol = tol
+        self.ledger = ledger or Ledger()
+        self.ledger.check("states", f"the rows of {capacity} states", capacity * n * 8)
         self.xs = np.empty((capacity, n))
+        self.ledger.hold("states", self.xs.nbytes)
         self.size = 0
-        self.cells = CellTable(n, capacity)
+        self.cells = CellTable(n, capacity, self.ledger)
 
     def insert(self, X: np.ndarray) -> tuple[np.ndarray, int]:
         """Ids of the rows of X (B, n), adding the new ones; returns (ids, number added).
@@ -53,7 +57,10 @@ class StateIndex:
 
     def _room(self, need: int) -> None:
         if need > self.xs.shape[0]:
-            self.xs = grown(self.xs, max(need, 2 * self.xs.shape[0]), self.size)
+            rows = self.ledger.rows("states", f"the rows of {need} states", need, max(need, 2 * self.xs.shape[0]),
+                                    lambda k: k * self.n * 8)
+            self.xs = grown(self.xs, rows, self.size)
+            self.ledger.hold("states", self.xs.nbytes)
 
     def _append(self, X: np.ndarray) -> None:
         need = self.size + X.shape[0]
@@ -82,20 +89,27 @@ class TransitionTable:
     ROWS = FILL[1:]  # the columns of expanded states
     GROWTH = 8  # the columns grow by at least 1/GROWTH of their rows
 
-    def __init__(self, modes: int, capacity: int = 1024):
+    def __init__(self, modes: int, capacity: int = 1024, ledger: Ledger | None = None):
         self.A = modes
+        self.ledger = ledger or Ledger()
         # Small at first when there are many modes: 1024 states x 10^4 modes is 340 MB.
         capacity = max(16, min(capacity, (1 << 22) // max(modes, 1)))
-        check_table("the transition table", capacity * modes * (4 + self.ROW_BYTES))
+        self.ledger.check("transitions", "the transition table", self.nbytes(capacity, capacity))
         self.next = np.full((capacity, modes), UNKNOWN, dtype=np.int32)
         self.row = np.full(capacity, -1, dtype=np.int32)
         self.rows = 0  # expanded states
         for name, dtype, fill in self.ROWS:
             setattr(self, name, np.full((capacity, modes), fill, dtype=dtype))
+        self.ledger.hold("transitions", self.nbytes(capacity, capacity))
 
     def nbytes(self, states: int, expanded: int) -> int:
         """The bytes of a table of that many states and expanded states."""
         return int(states * (self.A * 4 + 4) + expanded * self.A * self.ROW_BYTES)
+
+    def unexpanded(self, xids: np.ndarray) -> np.ndarray:
+        """The states of ``xids`` not expanded yet (no row): one look per state, where a
+        look at their successors took a copy of every pair."""
+        return xids[self.row[xids] < 0]
 
     def reserve(self, size: int) -> None:
         """Room for ``size`` states. The rows past the states are not filled: ``clear``
@@ -118,27 +132,19 @@ class TransitionTable:
         cap = getattr(self, names[0]).shape[0]
         if size <= cap:
             return
-        new = self._capacity(size, cap + cap // self.GROWTH, what, nbytes)
+        new = self.ledger.rows("transitions", what, size, max(size, cap + cap // self.GROWTH), nbytes)
         for name in names:
             try:  # (no name may hold the column here: resize counts its references)
                 getattr(self, name).resize((new,) + getattr(self, name).shape[1:], refcheck=True)
             except ValueError:
                 break
         else:
+            self.ledger.hold("transitions", nbytes(new))
             return
-        new = self._capacity(size, 2 * cap, what, nbytes)
+        new = self.ledger.rows("transitions", what, size, max(size, 2 * cap), nbytes)
         for name in names:
             setattr(self, name, grown(getattr(self, name), new, cap))
-
-    @staticmethod
-    def _capacity(size: int, want: int, what: str, nbytes) -> int:
-        """``want`` rows, or ``size`` when ``want`` would pass the memory limit (refused
-        beyond it)."""
-        new = max(size, want)
-        if nbytes(new) > limit("table_bytes"):
-            new = size  # exactly what is needed, before refusing
-        check_table(what, nbytes(new))
-        return new
+        self.ledger.hold("transitions", nbytes(new))
 
     def clear(self, rows: slice) -> None:
         """The rows of new states: not expanded yet."""
@@ -147,13 +153,14 @@ class TransitionTable:
 
     def store(self, xids: np.ndarray, nxt: np.ndarray, **columns: np.ndarray) -> None:
         """The transitions of newly expanded states ``xids``: their successors and the
-        ``ROWS`` columns (each (len(xids), A))."""
-        self.next[xids] = nxt
+        ``ROWS`` columns (each (len(xids), A)). Room first: a state is expanded with all
+        of its row or not at all (a successor without its cost read as a free move)."""
         fresh = self.row[xids] < 0
         need = self.rows + int(fresh.sum())
         self._grow(tuple(name for name, _, _ in self.ROWS), need,
                    f"the transitions of {need} expanded states x {self.A} modes",
                    lambda n: self.nbytes(self.next.shape[0], n))
+        self.next[xids] = nxt
         self.row[xids[fresh]] = np.arange(self.rows, need, dtype=np.int32)
         self.rows = need
         r = self.row[xids]
