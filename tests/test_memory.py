@@ -5,6 +5,7 @@ and the message's estimate of what the layer needs is what it takes.
 
 from __future__ import annotations
 
+import dataclasses
 import re
 import tracemalloc
 from pathlib import Path
@@ -93,3 +94,20 @@ def test_the_batches_beside_the_tables_are_bounded(monkeypatch, five_hundred, me
         tracemalloc.stop()
     assert result.status == "ok" and result.states == 1001
     assert peak < result.explorer.ledger.total + 4 * (1 << 20) + (1 << 20)
+
+
+def test_a_state_whose_modes_pass_a_batch_is_expanded_in_slices_with_the_ids_of_one_pass(planar, monkeypatch):
+    # With room for 4 pairs a batch, each of planar's states is expanded 4 modes at a
+    # time (4, 4, 2), each slice merged in turn: the same states, ids and table.
+    whole = learn(planar.model, 5, "dp", system=planar.system)
+    from mdl.learn.expand import pair_bytes
+
+    monkeypatch.setattr(table_limits, "BATCH_BYTES", 4 * pair_bytes(2))
+    sliced = learn(planar.model, 5, "dp", system=planar.system)
+    a, b = whole.explorer, sliced.explorer
+    assert b._pairs == 4 and (sliced.distinct, sliced.states, sliced.pairs) == (whole.distinct, whole.states, whole.pairs)
+    assert np.array_equal(a.index.xs[: a.size], b.index.xs[: b.size])
+    assert np.array_equal(a.table.next[: a.size], b.table.next[: b.size])
+    assert np.array_equal(a.table.column("cost", np.arange(a.size)), b.table.column("cost", np.arange(b.size)))
+    assert sliced.program == whole.program and len(whole.program) == 5 and sliced.cost == whole.cost
+    assert dataclasses.replace(sliced.stats, seconds={}) == dataclasses.replace(whole.stats, seconds={})
