@@ -80,12 +80,6 @@ class Ledger:
         return need
 
 
-def check_table(what: str, nbytes: int, ledger: Ledger | None = None, table: str = "") -> None:
-    """Refuse a table that would take more memory than ``MDL_MAX_TABLE_BYTES`` (with the
-    other tables of its ``ledger``), before it is allocated."""
-    (ledger or Ledger()).check(table, what, nbytes)
-
-
 class StateLimit(MdlRuntimeError):
     """More distinct states than ``learn.max_states``."""
 
@@ -141,4 +135,4 @@ class NodeLimit(StateLimit):
 
 
 __all__ = ["BATCH_BYTES", "IdLimit", "Ledger", "MemoryLimit", "NodeLimit", "StateLimit", "batch_rows", "check_ids",
-           "check_table", "size_text"]
+           "size_text"]
