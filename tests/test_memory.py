@@ -105,7 +105,8 @@ def test_a_state_whose_modes_pass_a_batch_is_expanded_in_slices_with_the_ids_of_
     monkeypatch.setattr(table_limits, "BATCH_BYTES", 4 * pair_bytes(2))
     sliced = learn(planar.model, 5, "dp", system=planar.system)
     a, b = whole.explorer, sliced.explorer
-    assert b._pairs == 4 and (sliced.distinct, sliced.states, sliced.pairs) == (whole.distinct, whole.states, whole.pairs)
+    assert b._pairs == 4
+    assert (sliced.distinct, sliced.states, sliced.pairs) == (whole.distinct, whole.states, whole.pairs)
     assert np.array_equal(a.index.xs[: a.size], b.index.xs[: b.size])
     assert np.array_equal(a.table.next[: a.size], b.table.next[: b.size])
     assert np.array_equal(a.table.column("cost", np.arange(a.size)), b.table.column("cost", np.arange(b.size)))

@@ -22,7 +22,8 @@ AGREE = 1e-9
 @click.option("--program", "program_name", metavar="NAME", help="Which program of FILE to refine.")
 @click.option("--modes", metavar="STRING", help='An ad-hoc mode string, e.g. "(k1, xi1[3]) (k2, xi2[5])".')
 @click.option("--starts", type=click.IntRange(min=1), default=1, show_default=True,
-              help="Starts of the optimiser (at most 1000): the program's thresholds, then random ones within the bounds.")
+              help="Starts of the optimiser (at most 1000): the program's thresholds, then random ones within "
+                   "the bounds.")
 @click.option("--free", is_flag=True, help="Let thresholds leave the range their family spans (a clock's stays >= 0).")
 @click.option("--seed", type=SEED, help="Seed of the random starts (default: learn.seed).")
 @click.option("--iterations", type=click.IntRange(min=1), help="Iterations per start (default 200).")
@@ -69,7 +70,8 @@ def refine_cmd(file, program_name, modes, starts, free, seed, iterations, output
     if not quiet:
         for w in result.warnings:
             click.echo(f"warning: {printable(w)}", err=True)
-        click.echo(f"refined: cost {short(result.cost_before, 12)} -> {short(result.cost, 12)} ({printable(result.message)}; "
+        click.echo(f"refined: cost {short(result.cost_before, 12)} -> {short(result.cost, 12)} "
+                   f"({printable(result.message)}; "
                    f"{result.iterations} iteration{'s' * (result.iterations != 1)}, {result.evaluations} "
                    f"run{'s' * (result.evaluations != 1)})",
                    err=True)

@@ -171,7 +171,8 @@ def parse_x0(text: str | None, n: int):
     try:
         values = [float(v) for v in text.replace("[", "").replace("]", "").split(",") if v.strip()]
     except ValueError:
-        raise click.BadParameter(f"'{printable(text)}' is not a list of numbers such as 1,1", param_hint="--x0") from None
+        raise click.BadParameter(f"'{printable(text)}' is not a list of numbers such as 1,1",
+                                 param_hint="--x0") from None
     if len(values) != n:
         raise click.BadParameter(f"the system has {n} state components, got {len(values)}", param_hint="--x0")
     if not all(math.isfinite(v) for v in values):

@@ -93,7 +93,8 @@ def fmt_cmd(files: tuple[str, ...], check_only: bool, diff: bool, to_stdout: boo
             continue
         if diff:
             click.echo("".join(difflib.unified_diff(
-                module.source.splitlines(True), new.splitlines(True), printable(f), printable(f) + " (formatted)")), nl=False)
+                module.source.splitlines(True), new.splitlines(True), printable(f), printable(f) + " (formatted)")),
+                nl=False)
         if check_only or diff:
             click.echo(f"would reformat {STDIN_NAME if f == STDIN else printable(f)}", err=True)
             status = ExitCode.BAD_INPUT
