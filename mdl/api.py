@@ -14,10 +14,14 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .base.arguments import expect, kind, path_like, state, whole
 from .base.errors import MdlError, Span, UsageError
+from .base.files import why_no_picture
+from .base.shown import printable
 from .base.stopping import Budget
 from .display import noted
 from .lang import ast
+from .lang.parser import parse
 from .lang.printer import format_module
 from .model.checker import check
 from .model.ir import Model, ModeModel, ProgramModel
@@ -50,12 +54,26 @@ def load(source: str | os.PathLike, *, file: str | None = None) -> Problem:
     MdlError
         The file cannot be read, or does not parse or check (``err.render()`` gives the
         ``file:line:col: error:`` diagnostic with its caret).
+    TypeError
+        ``source`` is not a str or a path, ``file`` not a str.
     """
+    expect(source, "source", (str, os.PathLike), "a path or MDL text (str)")
+    if file is not None:
+        expect(file, "file", str, "a name for the text (str)")
     if isinstance(source, os.PathLike) or (isinstance(source, str) and "\n" not in source
                                            and source.strip().endswith(".mdl")):
         path = str(source)
         return Problem(check(path=path), path)
     return Problem(check(source, file=file or "<string>"), None)
+
+
+def _modes_only(module: ast.Module, label: str) -> None:
+    """A mode string is one program's modes: a statement after them (an ``include``, a
+    ``simulate { }``, a second program) would be read and applied as part of the file."""
+    if len(module.items) > 1:  # (the first is the program the prefix opens)
+        extra = module.items[1]
+        raise UsageError(f"{label} takes modes only, such as \"(k1, xi1[3]) (k2, xi2[5])\", not a statement "
+                         f"({type(extra).__name__.lower()})", extra.span)
 
 
 class Problem:
@@ -120,7 +138,10 @@ class Problem:
         if isinstance(spec, ProgramModel):
             return spec
         if not isinstance(spec, str):
-            return tuple(spec)
+            if isinstance(spec, Sequence) and all(isinstance(mode, ModeModel) for mode in spec):
+                return tuple(spec)
+            raise TypeError(f"program must be a program's name, a mode string, a ProgramModel or a sequence of "
+                            f"modes (ModeModel), got {kind(spec)}")
         if spec in m.programs:
             return m.programs[spec]
         if "(" not in spec and spec.isidentifier():
@@ -130,6 +151,7 @@ class Problem:
 
     def _mode_string(self, text: str, label: str) -> ProgramModel:
         try:
+            _modes_only(parse(MODES_PREFIX + text, file=label), label)
             if self.path is not None:
                 model = check(path=self.path, extra=(MODES_PREFIX + text, label))
             else:
@@ -154,8 +176,8 @@ class Problem:
         """
         from .sim.run_program import simulate
 
-        budget = budget if budget is not None else (Budget(time_limit) if time_limit else None)
-        start = None if x0 is None else np.asarray(x0, dtype=float)
+        budget = _budget(budget, time_limit)
+        start = None if x0 is None else state(x0, self.model.system.n)
         return noted(simulate(self.model, self.program(program), start, system=self.system, budget=budget), self)
 
     def learn(self, *, horizon: int | None = None, method: str | None = None, seed: int | None = None,
@@ -174,7 +196,9 @@ class Problem:
         """
         from .learn.learner import learn
 
-        budget = budget if budget is not None else (Budget(time_limit) if time_limit else None)
+        budget = _budget(budget, time_limit)
+        if progress is not None and not callable(progress):
+            raise TypeError(f"progress must be a function (phase, done, tick), got {kind(progress)}")
         return noted(learn(self.model, horizon, method, seed, max_states, progress, budget, system=self.system,
                            cluster=cluster, starts=self.start_set(starts), objective=objective), self)
 
@@ -183,22 +207,20 @@ class Problem:
         none), a ``StartSet``, MDL text as in the file (``"box([0.9, 0.9], [1.1, 1.1],
         64)"``), or an array of points (K, n). UsageError when it does not fit the state."""
         from .model.ir import StartSet
-        from .model.start_set import starts_from_text
+        from .model.start_set import checked, starts_from_text
 
         n = self.model.system.n
-        if spec is None or isinstance(spec, StartSet):
-            return spec
+        if spec is None:
+            return None
         if isinstance(spec, str):
             return starts_from_text(spec, n, label)
-        try:
-            points = np.asarray(spec, dtype=float)
-        except (TypeError, ValueError):
-            raise UsageError(f"starts is a start set, MDL text or an array of points, got {type(spec).__name__}") from None
-        points = points.reshape(-1, 1) if n == 1 and points.ndim == 1 else points
-        if points.ndim != 2 or points.shape[1] != n or points.shape[0] == 0 or not np.isfinite(points).all():
-            raise UsageError(f"starts must be finite points of {n} components, an array (K, {n}); got shape "
-                             f"{points.shape}")
-        return StartSet(points=points.copy())
+        if not isinstance(spec, StartSet):
+            try:
+                points = np.asarray(spec, dtype=float)
+            except (TypeError, ValueError):
+                raise TypeError(f"starts is a StartSet, MDL text or an array of points, got {kind(spec)}") from None
+            spec = StartSet(points=points.reshape(-1, 1) if n == 1 and points.ndim == 1 else points.copy())
+        return checked(spec, n)
 
     def evaluate(self, program: Program = None, *, starts=None, objective: str | None = None,
                  seed: int | None = None) -> OverStarts:
@@ -217,9 +239,7 @@ class Problem:
         objective = self.model.learn.objective if objective is None else objective
         if objective not in OBJECTIVES:
             raise UsageError(f"the objective is 'mean' or 'max', got {objective!r}")
-        seed = self.model.learn.seed if seed is None else seed
-        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-            raise UsageError(f"the seed must be a whole number of at least 0, got {seed!r}")
+        seed = self.model.learn.seed if seed is None else whole(seed, "seed", 0)
         return evaluate(self.model, self.program(program), chosen.resolve(seed), objective, self.system)
 
     def program_name(self, name: str | None = None) -> str:
@@ -227,15 +247,16 @@ class Problem:
         declare it (UsageError otherwise), else ``best``, or ``best_2``, ... when taken."""
         from .learn.emit import program_name
 
-        return program_name(self.model.names, name)
+        return program_name(self.model.names, None if name is None else expect(name, "name", str, "a name (str)"))
 
     def analyse(self, program: Program = None, *, x0=None, radius: float = 1e-3, samples: int = 200,
                 optimality: int = 0, horizon: int | None = None, seed: int | None = None) -> RobustReport:
         """Appendix A for one program: see ``mdl.analyse``."""
         from .analysis.robust import analyse
 
-        rng = np.random.default_rng(self.model.learn.seed if seed is None else seed)
-        start = None if x0 is None else np.asarray(x0, dtype=float)
+        rng = _rng(self.model, seed)
+        start = None if x0 is None else state(x0, self.model.system.n)
+        horizon = None if horizon is None else whole(horizon, "horizon", 1)
         return noted(analyse(self.model, self.program(program), radius, samples, rng, start,
                              optimality_samples=optimality, horizon=horizon, system=self.system), self)
 
@@ -244,7 +265,7 @@ class Problem:
         """Tune the thresholds of a program's interrupts, its structure kept: see ``mdl.refine``."""
         from .analysis.refine import MAX_ITERATIONS, refine
 
-        rng = np.random.default_rng(self.model.learn.seed if seed is None else seed)
+        rng = _rng(self.model, seed)
         return noted(refine(self.model, self.program(program), rng, starts=starts, free=free,
                             max_iterations=MAX_ITERATIONS if iterations is None else iterations, system=self.system),
                      self)
@@ -259,8 +280,28 @@ class Problem:
         learn result's ``over``, or ``evaluate``'s) draws the program's runs from every
         start of a start set under it."""
         from .plot.trace import plot_trace
+        from .sim.run_program import Trace
 
+        expect(trace, "trace", Trace, "a Trace (what Problem.run gives)")
+        if path is not None:
+            why = why_no_picture(path_like(path, "path"))
+            if why is not None:
+                raise UsageError(f"cannot draw to '{printable(str(path))}': {why}")
         return plot_trace(self.model, trace, path, ax=ax, system=self.system, over=over)
+
+
+def _budget(budget: Budget | None, time_limit: float | None) -> Budget | None:
+    """The budget of a run or a learning: the one given, or one of ``time_limit`` seconds
+    (0, NaN or a negative limit a usage error, not no limit)."""
+    if budget is not None:
+        return expect(budget, "budget", Budget, "a Budget (mdl.base.stopping)")
+    return Budget(time_limit) if time_limit is not None else None
+
+
+def _rng(model: Model, seed: int | None) -> np.random.Generator:
+    """The one generator of an analysis, from ``seed`` (a whole number from 0) or the
+    file's ``learn.seed``: a negative seed is a usage error, not numpy's ValueError."""
+    return np.random.default_rng(model.learn.seed if seed is None else whole(seed, "seed", 0))
 
 
 def analyse(problem: Problem | str | os.PathLike, program: Program = None, **options) -> RobustReport:

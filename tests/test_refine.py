@@ -15,7 +15,7 @@ import scipy.optimize
 
 import mdl
 from mdl.analysis.gradient import Objective
-from mdl.analysis.refine import _Search, difference
+from mdl.analysis.structure import Search, difference
 from mdl.analysis.thresholds import find
 from mdl.ui.cli import main
 
@@ -260,7 +260,7 @@ def test_a_switch_at_another_crossing_is_a_boundary():
     problem = mdl.load(HUMP, file="<toy>")
     obj, a = objective(problem)
     names = [problem.model.mode_name(m) for m in problem.program().flat()]
-    search = _Search(problem.model, obj, obj(a), names)
+    search = Search(problem.model, obj, obj(a), names)
     far = obj(np.array([1.0]))  # fires on the first hump: the same causes, another crossing
     assert difference(names, search.nominal, far) is None
     assert "different crossing" in search.reason(search.nominal, far)

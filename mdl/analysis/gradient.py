@@ -29,7 +29,7 @@ import scipy.linalg
 import scipy.optimize
 
 from ..model.ir import InputRef, Model, ModeModel, StateRef
-from ..model.typecheck import uses
+from ..model.ir import uses
 from ..sim.compile.closures import affine_degree, compile_margin
 from ..sim.run_program import Trace, simulate
 from ..sim.compile.compiled_system import CompiledMode, CompiledSystem

@@ -27,7 +27,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.optimize
 
-from ..base.errors import MdlRuntimeError, UsageError
+from ..base.arguments import whole
+from ..base.errors import MdlRuntimeError
 from ..base.numbers import dumps, plain, short
 from ..model.ir import Model, ModeModel, ProgramModel
 from ..sim.run_program import Trace
@@ -35,11 +36,15 @@ from ..sim.compile.compiled_system import CompiledSystem
 from .arguments import mode_string
 from .gradient import Evaluation, Objective
 from .optimiser import why_stopped
+from .structure import Search, difference
 from .thresholds import Threshold, find
 
 MAX_ITERATIONS = 200
-BISECTIONS = 40  # to a boundary: 2^-40 of the step
-HALVINGS = 6  # of a step whose switching times do not look continuous
+# Each start is a descent of up to MAX_ITERATIONS runs of the program (seconds): a thousand
+# starts are an hour, and a count past these is refused before any run (scipy's iteration
+# count is a C long).
+MAX_STARTS = 1000
+MOST_ITERATIONS = 1_000_000
 FULL_NEIGHBOURHOOD = 729  # 3^6 combinations of +-1: searched whole below this
 
 
@@ -114,82 +119,8 @@ class RefineResult:
         return html(self)
 
 
-# ---- the structure ---------------------------------------------------------------------------
-def difference(names: list[str], ref: Evaluation, new: Evaluation) -> str | None:
-    """Why ``new`` has another switching structure than ``ref`` (None if it has the same);
-    ``names`` are the modes of the string as the program names them."""
-    if new.signature == ref.signature:
-        return None
-    a, b = ref.signature, new.signature
-    for k, (ca, cb) in enumerate(zip(a[2], b[2])):
-        where = f"switch {k + 1} ({names[k]})"
-        if ca != cb:
-            if cb == "noop":
-                return f"{where} would vanish: its interrupt would hold at entry"
-            if ca == "noop":
-                return f"{where}, a no-op, would become a mode that runs"
-            return f"{where} would end in chi-infinity ({cb})"
-        if a[3][k] != b[3][k]:
-            return f"{where} would graze its surface (|L_f g| < simulate.graze_tol)"
-        if a[4] and b[4] and a[4][k] != b[4][k]:
-            return f"mode {k + 1} ({names[k]}) would cross a jump of the running cost {b[4][k]} times, not {a[4][k]}"
-    if len(a[2]) != len(b[2]) or a[0] != b[0]:
-        if a[0] == "goal":
-            return f"the goal would no longer be reached after mode {len(a[2])}"
-        return f"the program would end after {len(b[2])} modes ({b[1]}), not {len(a[2])} ({a[1]})"
-    return "the switching structure would change"
-
-
-def _jumped(e0: Evaluation, e1: Evaluation) -> bool:
-    """Whether the switching times between two points of one structure fail the trapezoid
-    test: a smooth tau(a) changes by (dtau0 + dtau1)/2 . d to third order, a jump does not."""
-    d = e1.values - e0.values
-    pred = 0.5 * (e0.dtau + e1.dtau) @ d
-    err = np.abs(e1.tau - e0.tau - pred)
-    scale = 0.5 * (np.abs(e0.dtau @ d) + np.abs(e1.dtau @ d))
-    return bool(np.any(err > 0.25 * scale + 1e-7 * (1.0 + np.abs(e0.tau))))
-
-
-class _Search:
-    """The feasible region of one structure, as seen from evaluated points."""
-
-    def __init__(self, model: Model, objective: Objective, nominal: Evaluation, names: list[str]):
-        self.model, self.objective, self.nominal, self.names = model, objective, nominal, names
-
-    def reason(self, e0: Evaluation, e1: Evaluation, depth: int = 0) -> str | None:
-        """Why the segment e0 -> e1 leaves the structure (None if it does not)."""
-        why = difference(self.names, self.nominal, e1)
-        if why is not None or not self.model.system.continuous:
-            return why
-        if not np.all(np.isfinite(e1.gradient)):
-            return "the run would meet a jump of the running cost (a wall) tangentially: no derivative there"
-        if not _jumped(e0, e1):
-            return None
-        if depth >= HALVINGS:
-            k = int(np.argmax(np.abs(e1.tau - e0.tau - 0.5 * (e0.dtau + e1.dtau) @ (e1.values - e0.values))))
-            return f"switch {k + 1} ({self.names[k]}) would fire at a different crossing of its surface"
-        mid = self.objective(0.5 * (e0.values + e1.values))
-        return self.reason(e0, mid, depth + 1) or self.reason(mid, e1, depth + 1)
-
-    def edge(self, good: Evaluation, bad_values: np.ndarray) -> tuple[Evaluation, str]:
-        """The last point of the structure on the segment good -> bad, and what ends it."""
-        bad = self.objective(bad_values)
-        why = self.reason(good, bad) or "the switching structure would change"
-        for _ in range(BISECTIONS):
-            mid = self.objective(0.5 * (good.values + bad.values))
-            if np.array_equal(mid.values, good.values) or np.array_equal(mid.values, bad.values):
-                break
-            # Short segments need few halvings to tell a jump from a curve.
-            r = self.reason(good, mid, HALVINGS - 2)
-            if r is None:
-                good = mid
-            else:
-                bad, why = mid, r
-        return good, why
-
-
 # ---- continuous: L-BFGS-B ----------------------------------------------------------------------
-def _descend(search: _Search, start: Evaluation, free: list[int], bounds, max_iterations: int):
+def _descend(search: Search, start: Evaluation, free: list[int], bounds, max_iterations: int):
     """L-BFGS-B from ``start`` over the ``free`` thresholds: (best, iterations, boundary).
 
     A trial point outside the structure is answered with a rise: a value above the line
@@ -249,7 +180,7 @@ def _draw(rng: np.random.Generator, a0: np.ndarray, found, free: list[int]) -> n
     return a
 
 
-def _continuous(search: _Search, found, rng, starts: int, max_iterations: int):
+def _continuous(search: Search, found, rng, starts: int, max_iterations: int):
     nominal = search.nominal
     free = [j for j, th in enumerate(found) if not th.fixed]
     bounds = [(None if math.isinf(found[j].lower) else found[j].lower,
@@ -272,7 +203,7 @@ def _continuous(search: _Search, found, rng, starts: int, max_iterations: int):
 
 
 # ---- discrete: the neighbouring integers -------------------------------------------------------
-def _integer(search: _Search, found, max_iterations: int):
+def _integer(search: Search, found, max_iterations: int):
     obj, current = search.objective, search.nominal
     free = [j for j, th in enumerate(found) if th.integer and not th.fixed]
     rounds = 0
@@ -336,10 +267,10 @@ def refine(model: Model, program: ProgramModel | tuple[ModeModel, ...], rng: np.
         A run that does not complete, a grazing switch, a guard that is
         a step function of the state.
     UsageError
-        ``starts`` or ``max_iterations`` below 1.
+        ``starts`` or ``max_iterations`` below 1, or past ``MAX_STARTS`` and ``MOST_ITERATIONS``.
     """
-    if int(starts) != starts or starts < 1 or int(max_iterations) != max_iterations or max_iterations < 1:
-        raise UsageError(f"starts and iterations are whole numbers >= 1, got {starts} and {max_iterations}")
+    starts = whole(starts, "number of starts", 1, MAX_STARTS)
+    max_iterations = whole(max_iterations, "number of iterations", 1, MOST_ITERATIONS)
     modes = mode_string(program, model.simulate.max_switches + 1)
     system = system if system is not None else CompiledSystem(model)
     found = find(model, modes, free)
@@ -352,7 +283,7 @@ def refine(model: Model, program: ProgramModel | tuple[ModeModel, ...], rng: np.
     if graze:
         raise MdlRuntimeError(f"switch {graze[0]} ({trace.segments[graze[0] - 1].mode}) grazes its interrupt surface "
                               "(|L_f g| < simulate.graze_tol): its switching time has no derivative there")
-    search = _Search(model, objective, nominal, [model.mode_name(m) for m in modes])
+    search = Search(model, objective, nominal, [model.mode_name(m) for m in modes])
     if model.system.continuous:
         (best, iterations, boundary, unfinished), records, free_idx = _continuous(search, found, rng, int(starts),
                                                                                 max_iterations)

@@ -11,7 +11,7 @@ from ..base.numbers import short
 from ..lang import ast
 from ..lang.parser import parse
 from ..lang.printer import format_module
-from ..learn.emit import include_path, mode_ref
+from ..learn.emit import comment, include_path, mode_ref
 from ..model.checker import check
 from ..model.ir import Model
 from ..sim.run_program import simulate
@@ -94,16 +94,16 @@ def header(result, source: str, dropped: int = 0) -> tuple[str, ...]:
     else:
         how = f"an exact search of the neighbouring integers, {_count(r.iterations, 'round')}"
     lines = [
-        f"// refined by mdl from {Path(source).name}: {_count(len(r.thresholds), 'threshold')} ({free} free), "
+        f"refined by mdl from {Path(source).name}: {_count(len(r.thresholds), 'threshold')} ({free} free), "
         f"{how}, {_count(r.evaluations, 'run')}",
-        f"// cost before {short(r.cost_before, 12)}, refined cost {short(r.cost, 12)} ({r.status})",
+        f"cost before {short(r.cost_before, 12)}, refined cost {short(r.cost, 12)} ({r.status})",
     ]
     if r.boundary:
-        lines.append(f"// stopped at a structure boundary: {r.boundary}")
+        lines.append(f"stopped at a structure boundary: {r.boundary}")
     if dropped:
-        lines.append(f"// {_count(dropped, 'no-op mode')} left out: {'they change' if dropped > 1 else 'it changes'} "
+        lines.append(f"{_count(dropped, 'no-op mode')} left out: {'they change' if dropped > 1 else 'it changes'} "
                      "nothing, and the cost is the same without")
-    return tuple(lines)
+    return tuple(comment(line) for line in lines)
 
 
 def program_text(model: Model, result, source: str, out: str | None = None, name: str | None = None) -> str:

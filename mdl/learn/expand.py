@@ -30,21 +30,31 @@ class Expansion:
     rate: np.ndarray
 
 
-def expand_chunk(system, X: np.ndarray, modes: tuple[int, ...], sim: SimSettings) -> Expansion:
+def pair_bytes(n: int) -> int:
+    """The memory one (state, mode) pair of a batch takes while it is expanded and merged:
+    its end state and columns here, its cell, slot and id in the merge (cells.py)."""
+    return (8 * n + 25) + (8 * n + 13)
+
+
+def expand_chunk(system, X: np.ndarray, modes: tuple[int, ...], sim: SimSettings, check=None) -> Expansion:
     """Run every mode in ``modes`` from every row of X (F, n): a pure function of its inputs.
 
     It touches no shared state, so chunks can be farmed out to other processes.
     ``system`` is a ``CompiledSystem``, or a machine built on one (learn/product.py's,
     whose ``expand`` runs its components through this function).
+    ``check()``, when given, is called before each mode (``Budget.check``: a mode's first
+    run compiles and prepares it, and 10^4 modes of one state took half a minute).
     """
     if not isinstance(system, CompiledSystem):
-        return system.expand(X, modes, sim)
+        return system.expand(X, modes, sim, check)
     F, n = X.shape
     A = len(modes)
     out_x = np.empty((F, A, n))
     tau, cost, rate = np.empty((F, A)), np.empty((F, A)), np.empty((F, A))
     cause = np.empty((F, A), dtype=np.int8)
     for j, a in enumerate(modes):
+        if check is not None:
+            check()
         o = run_mode(system.modes[a], X, sim)
         out_x[:, j], tau[:, j], cost[:, j], cause[:, j], rate[:, j] = o.x, o.tau, o.cost, o.cause, o.rate
     return Expansion(out_x, tau, cost, cause, rate)
@@ -84,4 +94,4 @@ class Processes:
         self._pool.shutdown(cancel_futures=True)
 
 
-__all__ = ["Expansion", "Processes", "expand_chunk"]
+__all__ = ["Expansion", "Processes", "expand_chunk", "pair_bytes"]

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..base.arguments import whole
 from ..base.errors import UsageError
 from ..base.limits import limit
 from ..base.numbers import dumps, plain, short
@@ -205,7 +206,7 @@ def _find(model: Model, s, system, cluster: str | None, report, budget) -> Found
     if cluster is not None:  # pruning needs the whole layer in one place: batches as tasks
         from .cluster import RayFarm, parse_cluster
 
-        farm = RayFarm(model, model.simulate, parse_cluster(cluster))
+        farm = RayFarm(model, model.simulate, parse_cluster(cluster), budget=budget)
     ex = Explorer(model, system, s.max_states, farm=farm)
     layers, qr, stop = _search(ex, s, report, pruner(model, ex, s), budget)
     t1 = time.perf_counter()
@@ -223,7 +224,7 @@ def _sharded(model: Model, s, system, cluster: str, report, budget) -> Found:
     from .dp import Solution
     from .shards import ShardedExplorer
 
-    sx = ShardedExplorer(model, system, parse_cluster(cluster), s.max_states)
+    sx = ShardedExplorer(model, system, parse_cluster(cluster), s.max_states, budget=budget)
 
     def explored(depth, size, integrated):
         report("explore", 0, Tick(phase="explore", done=0, depth=depth, horizon=s.horizon, states=size,
@@ -242,9 +243,11 @@ def _sharded(model: Model, s, system, cluster: str, report, budget) -> Found:
                     "learn", done, Tick(phase="learn", done=done, horizon=s.horizon, states=ex.size,
                                         pairs=ex.stats.integrated, nodes=nodes, modes=ex.A)),
                     budget, layers.nodes)
+            except StateLimit as err:  # the Q-table past the limit beside the gathered graph: the DP answers
+                stop = err
             finally:
                 ex.stats.seconds["learn"] = time.perf_counter() - t0
-            if qr.stopped:
+            if qr is not None and qr.stopped:
                 stop = Stopped(qr.stopped, qr.message)
         return Found.local(ex, layers, qr, stop, sol)
     note = ""
@@ -296,8 +299,7 @@ def _settings(s, horizon, method, seed, max_states, starts=None, objective=None)
     )
     # Bad arguments are a usage error (exit 2), not a runtime failure (exit 3).
     for name, value, low in (("horizon", s.horizon, 1), ("state limit", s.max_states, 1), ("seed", s.seed, 0)):
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
-            raise UsageError(f"the {name} must be a whole number of at least {low}, got {value!r}")
+        whole(value, name, low)
     if s.method not in ("q", "dp"):
         raise UsageError(f"the method is 'q' or 'dp', got {s.method!r}")
     if s.objective not in product.OBJECTIVES:

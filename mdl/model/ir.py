@@ -87,6 +87,11 @@ def walk(ir: Ir) -> Iterator[Ir]:
             stack.extend(reversed(node.args))
 
 
+def uses(ir: Ir, kinds: tuple[type, ...]) -> bool:
+    """Whether a model expression refers to any node of the given classes."""
+    return any(isinstance(node, kinds) for node in walk(ir))
+
+
 @dataclass(frozen=True)
 class Var:
     name: str

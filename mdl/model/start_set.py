@@ -96,6 +96,33 @@ def check_starts(value, scope: Scope, n: int) -> StartSet:
     return StartSet(points=np.array(points, dtype=float).reshape(len(points), n), span=value.span)
 
 
+def checked(starts: StartSet, n: int) -> StartSet:
+    """A start set made in code (an array of points, or a StartSet) checked by the rules
+    the file's is: points of n finite components, a box that is not empty or too wide, K
+    within MDL_MAX_STARTS. UsageError (no position: there is no text)."""
+    if starts.points is not None:
+        p = np.asarray(starts.points, dtype=float)
+        if p.ndim != 2 or p.shape[1] != n or p.shape[0] == 0:
+            raise UsageError(f"starts must be points of {n} component{'s' * (n != 1)}, an array (K, {n}); got "
+                             f"shape {p.shape}")
+        if not np.isfinite(p).all():
+            raise UsageError("starts must be finite (a start is NaN or infinite)")
+        values = (p,)
+    else:
+        low, high = (np.asarray(v, dtype=float).reshape(-1) for v in (starts.low, starts.high))
+        if low.shape != (n,) or high.shape != (n,) or not (np.isfinite(low).all() and np.isfinite(high).all()):
+            raise UsageError(f"a box's corners are finite states of {n} component{'s' * (n != 1)}")
+        with np.errstate(over="ignore"):
+            if not np.isfinite(high - low).all() or (low > high).any():
+                raise UsageError("the box is empty or too wide to draw from")
+        if isinstance(starts.count, bool) or not isinstance(starts.count, (int, np.integer)) or starts.count < 1:
+            raise UsageError(f"the box's count is a whole number of at least 1, got {starts.count!r}")
+        values = ()
+    if starts.size > limit("starts"):
+        raise UsageError(f"a start set of {starts.size} starts is past the limit ({limit_hint('starts')})")
+    return StartSet(points=values[0].copy(), span=starts.span) if values else starts
+
+
 def starts_from_text(text: str, n: int, label: str = "--starts") -> StartSet:
     """A start set written on the command line (numbers only, no names of the file).
 
@@ -124,4 +151,4 @@ def starts_from_text(text: str, n: int, label: str = "--starts") -> StartSet:
         raise UsageError(err.message, sp, text) from None
 
 
-__all__ = ["check_starts", "starts_from_text"]
+__all__ = ["check_starts", "checked", "starts_from_text"]

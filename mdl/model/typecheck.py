@@ -12,7 +12,7 @@ from ..lang.words import KEYWORDS  # noqa: F401 (the checker and the editor read
 from . import ops
 from ..base.errors import CheckError
 from ..base.limits import limit, limit_hint
-from .ir import BOOL, NUM, Apply, ClockRef, Const, InputRef, Ir, StateRef, Type, walk
+from .ir import BOOL, NUM, Apply, ClockRef, Const, InputRef, Ir, StateRef, Type
 from .lets import LetSlot, lower_let
 from .optable import FUNCTIONS
 
@@ -395,7 +395,3 @@ def _obstacle_call(e: ast.Call, scope: Scope) -> Ir:
     kind = BOOL if e.func == "inside" else NUM
     return _fold(Apply(e.func, (p,), kind, entry.value.polygons), e)
 
-
-def uses(ir: Ir, kinds: tuple[type, ...]) -> bool:
-    """Whether a model expression refers to any node of the given classes."""
-    return any(isinstance(node, kinds) for node in walk(ir))

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..model.ir import ClockRef, Model
-from ..model.typecheck import uses
+from ..model.ir import uses
 from ..sim.compile.closures import compile_margin
 from ..sim.run_program import Trace
 from ..sim.compile.compiled_system import CompiledSystem

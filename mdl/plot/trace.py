@@ -30,6 +30,7 @@ from .style import (
     legend_outside,
     place_labels,
     point_text,
+    set_title,
 )
 
 PLOT_RANGE = 1e150  # states beyond it are drawn at it
@@ -304,7 +305,7 @@ def _axes_text(ax, model: Model, trace: Trace, title: str | None, over=None) -> 
     cost = "inf" if not np.isfinite(trace.cost) else f"{trace.cost:.6g}"
     if over is not None:
         cost += f" from x0; {over.objective} {over.value:.6g} over {over.size} starts"
-    ax.set_title(title or f"{model.name}: {len(trace.segments)} modes, cost {cost} ({trace.status})")
+    set_title(ax, title or f"{model.name}: {len(trace.segments)} modes, cost {cost} ({trace.status})")
 
 
 # One function: the picture's layers in the order they stack, each a call of its own.

@@ -18,6 +18,8 @@ STARTED = time.monotonic()
 
 from .. import ExitCode, MdlError, UsageError, __version__, load
 from ..base.files import stream_file
+from ..base.limits import check_limits
+from ..base.shown import printable
 from ..base.stopping import INTERRUPTED, Budget, catch_sigint
 from . import streams
 from .graph_cmd import graph_cmd
@@ -49,6 +51,7 @@ def cli() -> None:
 
     Exit codes: 0 ok, 1 bad input, 2 usage error, 3 runtime failure, 130 interrupted.
     """
+    check_limits()  # a bad MDL_MAX_* is refused before any command starts its work
 
 
 @cli.command("run", context_settings=CONTEXT)
@@ -81,7 +84,7 @@ def run_cmd(file, program_name, modes, x0, as_json, plot_file, allow_incomplete,
 
     compile_notices(not quiet)
     problem, program = load_program(file, program_name, modes)
-    check_outputs(problem, plot=plot_file)
+    check_outputs(problem, plot=plot_file, stdout=True)
     start = parse_x0(x0, problem.model.system.n)
     budget = Budget(time_limit, start=STARTED, label="--time-limit") if time_limit else None
     trace = problem.run(program, start, budget=budget)
@@ -95,7 +98,7 @@ def run_cmd(file, program_name, modes, x0, as_json, plot_file, allow_incomplete,
         plot_to(lambda path: problem.plot(trace, path), plot_file)
     if trace.status == "incomplete" and not allow_incomplete:
         if quiet or as_json:
-            click.echo(f"incomplete: {trace.message}", err=True)
+            click.echo(f"incomplete: {printable(trace.message)}", err=True)
         sys.exit(ExitCode.RUNTIME)
     sys.exit(ExitCode.OK)
 
@@ -147,9 +150,9 @@ def learn_cmd(file, horizon, method, seed, max_states, time_limit, output, name,
 
     compile_notices(not quiet)
     problem = load(Path(file))
-    check_outputs(problem, output, plot_file)
+    check_outputs(problem, output, plot_file, stdout=as_json or not output)
     if not as_json:
-        check_includable(file)
+        check_includable(file, output)
     try:
         name = problem.program_name(name)
     except UsageError as err:
@@ -175,7 +178,9 @@ def learn_cmd(file, horizon, method, seed, max_states, time_limit, output, name,
         # The best program so far goes to stdout only: an -o file is a finished result,
         # and an interrupted run must not leave one behind (nor a partial one).
         output = None
-    text = result.program_text(file, output or stream_file(sys.stdout), name)
+    # The text only where it goes (--json alone prints the record): a name that an include
+    # cannot hold was refused with -o, and is no error for the record.
+    text = result.program_text(file, output or stream_file(sys.stdout), name) if output or not as_json else ""
     emit_program(text, output, result.to_json() if as_json else None)
     if stats:
         report.print_learn_stats(result)
@@ -186,12 +191,12 @@ def learn_cmd(file, horizon, method, seed, max_states, time_limit, output, name,
     if plot_file:
         plot_to(lambda path: problem.plot(result.trace, path, over=result.over), plot_file)
     if interrupted:
-        click.echo(f"incomplete: {result.message}", err=True)
+        click.echo(f"incomplete: {printable(result.message)}", err=True)
         click.echo("interrupted: the program printed is the best found so far"
                    + (f"; {unwritten} was not written" if unwritten else ""), err=True)
         sys.exit(ExitCode.INTERRUPTED)
     if result.status != "ok" and not allow_incomplete:
-        click.echo(f"incomplete: {result.message}", err=True)
+        click.echo(f"incomplete: {printable(result.message)}", err=True)
         sys.exit(ExitCode.RUNTIME)
     sys.exit(ExitCode.OK)
 
@@ -237,7 +242,7 @@ def robust_cmd(file, program_name, modes, x0, radius, samples, opt_samples, hori
 
     compile_notices(not quiet)
     problem, program = load_program(file, program_name, modes)
-    check_outputs(problem, plot=plot_file)
+    check_outputs(problem, plot=plot_file, stdout=True)
     if starts_text is not None:
         over = problem.evaluate(program, starts=None if starts_text == "file" else problem.start_set(
             starts_text, label="--starts"), seed=seed)
@@ -251,7 +256,7 @@ def robust_cmd(file, program_name, modes, x0, radius, samples, opt_samples, hori
                              horizon=horizon, seed=seed)
     click.echo(result.to_json() if as_json else robust_text(result), nl=as_json)
     for w in () if quiet else result.warnings:
-        click.echo(f"warning: {w}", err=True)
+        click.echo(f"warning: {printable(w)}", err=True)
     if plot_file:
         plot_to(lambda path: plot_robust(problem.model, result, path, system=problem.system), plot_file)
     sys.exit(ExitCode.OK)
@@ -290,7 +295,7 @@ def main(argv: list[str] | None = None, started: float | None = None) -> int:
         return ExitCode.OK
     except OSError as err:  # stdout on a full disk or a failing device
         drop_stdout()
-        where = f"{err.filename}: " if err.filename else "stdout: "
+        where = f"{printable(str(err.filename))}: " if err.filename else "stdout: "
         click.echo(f"{where}error: cannot write: {err.strerror or err}", err=True)
         return ExitCode.RUNTIME
 

@@ -18,6 +18,7 @@ from rich.table import Table
 
 from ..analysis.sensitivity import SWITCH_COLUMNS
 from ..base.numbers import short, vec
+from ..base.shown import printable
 from ..sim.run_program import SEGMENT_COLUMNS, Trace
 
 if TYPE_CHECKING:
@@ -87,9 +88,9 @@ def print_trace(trace: Trace) -> None:
     else:
         stderr.print(table)
     for w in trace.warnings:
-        stderr.print(f"[yellow]warning:[/] {escape(w)}", soft_wrap=True)  # one line each, for grep
+        stderr.print(f"[yellow]warning:[/] {escape(printable(w))}", soft_wrap=True)  # one line each, for grep
     if trace.status == "incomplete":
-        stderr.print(f"[red]incomplete:[/] {escape(trace.message)}", soft_wrap=True)
+        stderr.print(f"[red]incomplete:[/] {escape(printable(trace.message))}", soft_wrap=True)
 
 
 def trace_summary(trace: Trace) -> str:

@@ -15,7 +15,8 @@ from pathlib import Path
 import click
 
 from .. import ExitCode, UsageError, load
-from ..base.files import is_regular_or_new, same_file, write_atomic
+from ..base.files import same_file, stream_file, why_no_picture, why_unwritable, write_atomic
+from ..base.shown import printable
 
 CONTEXT = {"help_option_names": ["-h", "--help"], "max_content_width": 100}
 
@@ -84,47 +85,39 @@ def plot_to(draw, path: str) -> None:
     try:
         draw(path)
     except OSError as err:
-        click.echo(f"{path}: error: cannot write: {err.strerror or err}", err=True)
+        click.echo(f"{printable(path)}: error: cannot write: {err.strerror or err}", err=True)
         sys.exit(ExitCode.RUNTIME)
-    click.echo(f"wrote {path}", err=True)
+    click.echo(f"wrote {printable(path)}", err=True)
 
 
-def why_unwritable(path: str) -> str | None:
-    """Why mdl could not write ``path``, or None when it can be tried.
-
-    mdl writes a temporary file in the folder of the target (a link followed) and renames
-    it (mdl/base/files.py), so that folder must exist and take new files; asked before
-    any work, so that a long run does not end in a picture or program it cannot write.
-    """
-    folder = Path(os.path.realpath(path)).parent
-    if not folder.is_dir():
-        return f"the folder {folder} does not exist"
-    if not os.access(folder, os.W_OK | os.X_OK):
-        return f"the folder {folder} is not writable"
-    return None
-
-
-def check_outputs(problem, output: str | None = None, plot: str | None = None) -> None:
-    """Refuse, before any work, a picture that is not .png/.svg, an output that is not a
-    regular file, one in a folder that is missing or not writable, and one that would
-    overwrite the problem or a file it includes (the program would include itself)."""
-    if plot is not None and Path(plot).suffix.lower() not in (".png", ".svg"):
-        raise click.BadParameter(f"'{plot}': the picture is a .png or .svg file", param_hint="--plot")
-    for path, option in ((output, "-o"), (plot, "--plot")):
-        if path is None:
-            continue
-        if not is_regular_or_new(path):
-            raise click.BadParameter(f"'{path}' is not a regular file (a device or a pipe); mdl writes regular files "
-                                     "only (without -o the program goes to stdout)", param_hint=option)
-        reason = why_unwritable(path)
+def check_outputs(problem, output: str | None = None, plot: str | None = None, stdout: bool = False) -> None:
+    """Refuse, before any work, a picture that is not .png/.svg, an output that mdl could
+    not write (``files.why_unwritable``: not a regular file, a folder that is missing, is
+    not one or is not writable), one that would overwrite the problem or a file it
+    includes (the program would include itself), and two outputs of the command that are
+    one file (``-o X --plot X``: the picture would replace the program). ``stdout``: the
+    command writes to stdout too, which counts when it is redirected to a file."""
+    named = [(option, path) for option, path in (("-o", output), ("--plot", plot)) if path is not None]
+    for option, path in named:
+        reason = why_unwritable(path) if option == "-o" else why_no_picture(path)
         if reason is not None:
-            raise click.BadParameter(f"'{path}': cannot write: {reason}", param_hint=option)
+            hint = " (without -o the program goes to stdout)" if option == "-o" and "regular" in reason else ""
+            raise click.BadParameter(f"'{printable(path)}': cannot write: {reason}{hint}", param_hint=option)
         for source in problem.model.sources:
             if same_file(path, source):
-                what = "the problem file" if source == problem.model.file else f"{source}, a file the problem includes"
-                alias = "" if os.path.abspath(path) == os.path.abspath(source) else f" (the same file as {source})"
-                raise click.BadParameter(f"'{path}'{alias} is {what}: writing there would replace it; choose "
-                                         "another file", param_hint=option)
+                what = ("the problem file" if source == problem.model.file else
+                        f"{printable(source)}, a file the problem includes")
+                alias = "" if os.path.abspath(path) == os.path.abspath(source) else \
+                    f" (the same file as {printable(source)})"
+                raise click.BadParameter(f"'{printable(path)}'{alias} is {what}: writing there would replace it; "
+                                         "choose another file", param_hint=option)
+    redirected = stream_file(sys.stdout) if stdout else None
+    named += [("stdout", redirected)] if redirected else []
+    for i, (first, a) in enumerate(named):
+        for second, b in named[i + 1:]:
+            if same_file(a, b):
+                raise click.BadParameter(f"{first} and {second} are one file, '{printable(b)}': each output needs a "
+                                         "file of its own (the second would replace the first)", param_hint=second)
 
 
 def emit_program(text: str, output: str | None, record: str | None = None) -> None:
@@ -134,23 +127,24 @@ def emit_program(text: str, output: str | None, record: str | None = None) -> No
         try:
             write_atomic(output, text)
         except OSError as err:
-            raise click.FileError(output, hint=err.strerror or str(err)) from None
-        click.echo(f"wrote {output}", err=True)
+            raise click.FileError(printable(output), hint=err.strerror or str(err)) from None
+        click.echo(f"wrote {printable(output)}", err=True)
     if record is not None:
         click.echo(record)
     elif not output:
         click.echo(text, nl=False)
 
 
-def check_includable(file: str) -> None:
-    """A learned program includes its problem by name, in a UTF-8 file: a name that is not
-    UTF-8 (bytes kept as surrogates by Python) cannot be written there."""
+def check_includable(file: str, output: str | None) -> None:
+    """A learned program includes its problem by name, in an MDL string of a UTF-8 file:
+    a name that one cannot hold (not UTF-8, a quote, a newline) is refused before any
+    work, by the rule that writes the include (``emit.include_path``)."""
+    from ..learn.emit import include_path
+
     try:
-        str(Path(file).resolve()).encode("utf-8")  # the include is a path along this one
-    except UnicodeEncodeError:
-        shown = file.encode("utf-8", "surrogateescape").decode("utf-8", "replace")
-        raise click.BadParameter(f"the name '{shown}' is not UTF-8, so the learned program cannot include it; "
-                                 "rename the file (or use --json)", param_hint="FILE") from None
+        include_path(file, output or stream_file(sys.stdout))
+    except UsageError as err:
+        raise click.BadParameter(err.message, param_hint="FILE") from None
 
 
 def load_program(file: str, name: str | None, modes: str | None):
@@ -162,12 +156,13 @@ def load_program(file: str, name: str | None, modes: str | None):
     model = problem.model
     if modes is None and name is None and problem.default_program() is None:
         if not model.programs:
-            raise click.UsageError(f"{model.file} has no program: give --modes \"(law, interrupt) ...\" or add one")
-        raise click.UsageError(f"{model.file} has {len(model.programs)} programs; choose one with --program "
+            raise click.UsageError(f"{printable(model.file)} has no program: give --modes \"(law, interrupt) ...\" or "
+                                   "add one")
+        raise click.UsageError(f"{printable(model.file)} has {len(model.programs)} programs; choose one with --program "
                                f"({', '.join(model.programs)})")
     if name is not None and name not in model.programs:
         have = ", ".join(model.programs) or "none"
-        raise click.UsageError(f"no program '{name}' in {model.file} (programs: {have})")
+        raise click.UsageError(f"no program '{printable(name)}' in {printable(model.file)} (programs: {have})")
     try:
         return problem, problem.program(modes if modes is not None else name, label="--modes")
     except UsageError as err:
@@ -181,11 +176,12 @@ def parse_x0(text: str | None, n: int):
     try:
         values = [float(v) for v in text.replace("[", "").replace("]", "").split(",") if v.strip()]
     except ValueError:
-        raise click.BadParameter(f"'{text}' is not a list of numbers such as 1,1", param_hint="--x0") from None
+        raise click.BadParameter(f"'{printable(text)}' is not a list of numbers such as 1,1",
+                                 param_hint="--x0") from None
     if len(values) != n:
         raise click.BadParameter(f"the system has {n} state components, got {len(values)}", param_hint="--x0")
     if not all(math.isfinite(v) for v in values):
-        raise click.BadParameter(f"'{text}': every component must be a finite number", param_hint="--x0")
+        raise click.BadParameter(f"'{printable(text)}': every component must be a finite number", param_hint="--x0")
     return values
 
 

@@ -18,7 +18,7 @@ from functools import cached_property
 import numpy as np
 
 from ...model.ir import BOOL, NUM, Apply, ClockRef, Const, InputRef, Model, ModeModel, walk
-from ...model.typecheck import uses
+from ...model.ir import uses
 from . import native
 from .affine_flow import AffineFlow
 from .closures import Fn, affine_degree, compile_expr, compile_margin

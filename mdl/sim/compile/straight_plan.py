@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...model.ir import Apply, ClockRef, Const, InputRef, StateRef, walk
-from ...model.typecheck import uses
+from ...model.ir import uses
 from .closures import affine_degree, compile_expr
 
 
