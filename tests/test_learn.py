@@ -905,3 +905,20 @@ learn { horizon: 2 }
     two = p.run("(go, at[1]) (go, at[1])")
     assert two.cost < r.cost  # (the two-mode string is the exact optimum by 1e-24)
     assert [m.key for m in r.program] == ["(go, far)"] and r.optimal
+
+
+@pytest.mark.parametrize("method", ["dp", "q"])
+def test_ties_do_not_add_up_to_a_worse_program(method):
+    """Each mode of (a) costs 1.9e-9 more than (b)'s, within the tie of one node's value,
+    but three of them pass the tie of the program's: the program read is the optimum."""
+    p = mdl.load("""
+system discrete { state x = [0, 0]  input u[2]  next x = x + u }
+law a: u = [1, 0]
+law b: u = [0, 1]
+interrupt once: steps >= 1
+modes (a, once), (b, once)
+cost { running: 1 + 1.9e-9 * u[1]  terminal: 0 }
+learn { horizon: 3  exactly: true }
+""")
+    r = p.learn(method=method)
+    assert r.optimal and r.cost == 3.0 and [m.key for m in r.program] == ["(b, once)"] * 3

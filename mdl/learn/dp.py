@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .explorer import Explorer, Layers
+from .found import graph_cost
 from .table_limits import batch_rows
 
 
@@ -81,56 +82,116 @@ def solve(ex: Explorer, layers: Layers, exactly: bool = False) -> Solution:
             part = xs[i:i + rows]
             q = successor_values(ex, part, V[k + 1], depth[k + 1])
             V[k][i:i + rows] = node_values(q, ex.terminal[part], ex.goal[part], k, exactly)
-    program = read_program(ex, lambda k, x: successor_values(ex, np.array([x]), V[k + 1], depth[k + 1])[0], N,
-                           exactly)
-    return Solution(float(at_layer(np.array([ex.root]), depth[0], V[0])[0]), program, tuple(V))
+    value = float(at_layer(np.array([ex.root]), depth[0], V[0])[0])
+    return Solution(value, program_of(ex, layers, V, exactly, value), tuple(V))
 
 
-def read_program(ex: Explorer, q_of, N: int, exactly: bool) -> tuple[int, ...]:
-    """The optimal program from the root with the fewest modes (``walk``)."""
-    return walk(ex.root, q_of, lambda x: (ex.terminal[x], ex.goal[x], ex.table.next[x]), N, exactly)
+def program_of(ex: Explorer, layers: Layers, V, exactly: bool, value: float) -> tuple[int, ...]:
+    """The program the values ``V`` (per layer, ``solve``'s) give: ``read_program``."""
+    depth = layers.depth
+    return read_program(ex, layers, lambda k, part: successor_values(ex, part, V[k + 1], depth[k + 1]), exactly, value)
 
 
-# Costs that agree within this (relative to the node's value) are one cost to the reading:
-# the rounding of two paths to one state must not decide between them.
+# Costs that agree within this, relative to the value they are compared with, are one cost
+# to the reading: the rounding of two paths to one state must not decide between them.
 TIE = 1e-9
+NONE = np.iinfo(np.int32).max  # the count of a node from which nothing is within the tie
 
 
-def walk(root: int, q_of, node_of, N: int, exactly: bool) -> tuple[int, ...]:
+def within(cost: float, value: float) -> bool:
+    """Whether a cost is the value within the tie (the verdict ``optimal`` uses it too)."""
+    return bool(cost <= value + TIE * (1 + abs(value)))
+
+
+def counts(ex: Explorer, layers: Layers, rows_of, exactly: bool) -> list[np.ndarray]:
+    """C[k][i]: the modes to the end from node (layers.depth[k][i], k) by the choices within
+    ``TIE`` of each node's value, the fewest of them: 0 where stopping (or a goal past the
+    root, or depth N) is within, else 1 + the least count of a successor reached by a mode
+    within. ``rows_of(k, ids)`` gives the nodes' Q rows (DP's, or Q-learning's)."""
+    depth = layers.depth
+    N = len(depth) - 1
+    C: list[np.ndarray] = [np.empty(0, dtype=np.int32)] * (N + 1)
+    C[N] = np.zeros(depth[N].size, dtype=np.int32)
+    rows = batch_rows(PAIR_BYTES * ex.A, ROWS)
+    for k in range(N - 1, -1, -1):
+        xs = depth[k]
+        C[k] = np.empty(xs.size, dtype=np.int32)
+        for i in range(0, xs.size, rows):
+            part = xs[i:i + rows]
+            q = rows_of(k, part)
+            terminal, goal = ex.terminal[part], ex.goal[part]
+            value = node_values(q, terminal, goal, k, exactly)
+            with np.errstate(invalid="ignore", over="ignore"):
+                tie = value + TIE * (1 + np.abs(value))
+            stop = np.zeros(part.size, dtype=bool) if exactly else terminal <= tie
+            if k > 0:
+                stop |= goal
+            after = at_layer(ex.table.next[part], depth[k + 1], C[k + 1].astype(float))
+            near = np.where((q <= tie[:, None]) & np.isfinite(after), after, np.inf).min(axis=1)
+            C[k][i:i + rows] = np.where(stop | ~np.isfinite(value), 0, np.minimum(near + 1, NONE)).astype(np.int32)
+    return C
+
+
+def read_program(ex: Explorer, layers: Layers, rows_of, exactly: bool, value: float) -> tuple[int, ...]:
+    """The program read off Q rows (``rows_of`` as in ``counts``) worth ``value`` from the
+    root: of the choices within ``TIE`` of each node's value, the fewest modes to the end,
+    then the first in mode order (``walk``); and should the ties add up along the string to
+    more than one tie of ``value``, the exact best at every node instead (a tie then goes to
+    the first mode in order)."""
+    depth = layers.depth
+    N = len(depth) - 1
+    C = counts(ex, layers, rows_of, exactly)
+
+    def q_of(k, x):
+        return rows_of(k, np.array([x]))[0]
+
+    def count_of(k, x):
+        return float(at_layer(np.array([x]), depth[k], C[k].astype(float))[0])
+
+    def node_of(x):
+        return ex.terminal[x], ex.goal[x], ex.table.next[x]
+
+    program = walk(ex.root, q_of, node_of, N, exactly, count_of)
+    if np.isfinite(value) and not within(graph_cost(ex, program), value):
+        program = walk(ex.root, q_of, node_of, N, exactly)
+    return program
+
+
+def walk(root: int, q_of, node_of, N: int, exactly: bool, count_of=None) -> tuple[int, ...]:
     """The program read off values, over any store of the nodes: ``q_of(k, x)`` the Q row
     of state x at depth k, ``node_of(x)`` its (terminal cost, goal flag, successor per
     mode); a negative successor is chi-infinity, or not integrated (a stopped exploration).
 
-    Of the programs that are optimal at every node they pass (within ``TIE``), the one with
-    the fewest modes, and of those the first in mode order: breadth-first over the choices
-    within ``TIE`` of each node's best, stopping at the first node where stopping is (or
-    the goal, or depth N). So a mode that changes nothing (a no-op whose Q ties with the
-    next real mode's, the N + 1 optimum that is the N optimum and one more mode) is never
-    part of a learned program.
+    With ``count_of(k, x)`` (``counts``): at each node, of the choices within ``TIE`` of its
+    value, stopping if it is one, else the mode whose successor has the fewest modes to the
+    end, the first in mode order: so a mode that changes nothing (a no-op tied with the next
+    real mode, the N + 1 optimum that is the N optimum and one more mode) is never chosen.
+    Without: the exact best at each node, the first in mode order, stopping on a tie.
     """
-    frontier: list[tuple[int, tuple[int, ...]]] = [(root, ())]
-    for k in range(N + 1):
-        later, seen = [], set()
-        for x, path in frontier:
-            terminal, goal, nxt = node_of(x)
-            if (k > 0 and goal) or k == N:
-                return path
-            q = np.asarray(q_of(k, x), dtype=float)
-            best = float(q.min()) if q.size else np.inf
-            value = best if exactly else min(best, float(terminal))
+    out: list[int] = []
+    x = root
+    for k in range(N):
+        terminal, goal, nxt = node_of(x)
+        if k > 0 and goal:
+            break
+        q = np.asarray(q_of(k, x), dtype=float)
+        if count_of is None:
+            a = int(np.argmin(q))
+            if not np.isfinite(q[a]) or (not exactly and terminal <= q[a]):
+                break
+        else:
+            value = float(q.min()) if exactly else min(float(q.min()), float(terminal))
             if not np.isfinite(value):
-                if exactly or not np.isfinite(terminal):
-                    return path  # nothing finite from here: stop (the program's cost says so)
-                continue
+                break
             tie = value + TIE * (1 + abs(value))
             if not exactly and terminal <= tie:
-                return path
-            for a in np.flatnonzero(q <= tie):
-                y = int(nxt[a])
-                if y >= 0 and y not in seen:
-                    seen.add(y)
-                    later.append((y, path + (int(a),)))
-        if not later:
-            return frontier[0][1]
-        frontier = later
-    return frontier[0][1]
+                break
+            choices = [(count_of(k + 1, int(nxt[a])), int(a)) for a in np.flatnonzero(q <= tie) if nxt[a] >= 0]
+            if not choices:
+                break
+            a = min(choices)[1]
+        out.append(a)
+        x = int(nxt[a])
+        if x < 0:
+            break
+    return tuple(out)

@@ -41,10 +41,10 @@ class Found:
         reached = any(bool(ex.goal[d].any()) for d in layers.depth[1:])
         return cls(ex=ex, layers=layers, qr=qr, stop=stop, sol=sol, size=ex.size, max_states=ex.max_states,
                    stats=ex.stats, nodes=layers.nodes, pairs=_pairs(ex, layers), goal_reached=reached,
-                   graph_cost=lambda program: _graph_cost(ex, program), note=note)
+                   graph_cost=lambda program: graph_cost(ex, program), note=note)
 
 
-def _graph_cost(ex: Explorer, program: tuple[int, ...]) -> float:
+def graph_cost(ex: Explorer, program: tuple[int, ...]) -> float:
     """The cost of a program on the explored graph (cached transitions)."""
     def step(x, a):
         nxt = int(ex.table.next[x, a])  # negative: chi-infinity, or not integrated (a stopped exploration)
@@ -129,4 +129,4 @@ def _pairs(ex: Explorer, layers: Layers) -> int:
     return sum(int((~ex.goal[d] if k else np.ones(d.size, bool)).sum()) for k, d in enumerate(layers.depth[:-1])) * ex.A
 
 
-__all__ = ["Found", "path_cost", "size_text", "verdict", "warnings"]
+__all__ = ["Found", "graph_cost", "path_cost", "size_text", "verdict", "warnings"]

@@ -21,7 +21,7 @@ from ..model.ir import Model, ModeModel
 from ..sim.run_program import Trace, simulate
 from ..sim.compile.compiled_system import CompiledSystem
 from . import emit, product
-from .dp import solve
+from .dp import program_of, solve, within
 from .explorer import Explorer, Layers, StateLimit, Stats, TransitionTable, explore, partial_layers
 from .found import Found, size_text, verdict, warnings
 from .progress import Tick
@@ -234,7 +234,8 @@ def _sharded(model: Model, s, system, cluster: str, report, budget) -> Found:
     best = sx.solve(s.exactly)
     if sx.fits():
         ex, layers, V = sx.gather()
-        sol = Solution(best.value, best.program, V)
+        # Read here, as one process reads it (the fewest modes among ties: dp.read_program).
+        sol = Solution(best.value, program_of(ex, layers, V, s.exactly, best.value), V)
         qr = None
         if s.method == "q" and stop is None:
             t0 = time.perf_counter()
@@ -263,14 +264,14 @@ def _sharded(model: Model, s, system, cluster: str, report, budget) -> Found:
 def _result(model: Model, s, system: CompiledSystem, g: Found) -> LearnResult:
     """The LearnResult of a search: the program run by the interpreter, the verdict."""
     N, qr, sol, stop = s.horizon, g.qr, g.sol, g.stop
-    program_ids = q_program(g.ex, qr, N, s.exactly) if qr is not None else sol.program
+    program_ids = q_program(g.ex, qr, g.layers, s.exactly) if qr is not None else sol.program
     modes = tuple(model.modes[a] for a in program_ids)
     t2 = time.perf_counter()
     trace = simulate(model, modes, system=system)
     g.stats.seconds["verify"] = time.perf_counter() - t2
     learned = g.graph_cost(program_ids)
     exact = sol.value if sol is not None else float("nan")
-    optimal = bool(np.isfinite(exact) and learned <= exact + 1e-9 * (1 + abs(exact))) or (
+    optimal = bool(np.isfinite(exact) and within(learned, exact)) or (
         not np.isfinite(exact) and not np.isfinite(learned) and sol is not None)
     status, message = verdict(model, g, optimal, exact)
     if stop is not None and qr is None:

@@ -292,15 +292,20 @@ def _by_rank(Q: np.ndarray, u: np.ndarray) -> np.ndarray:
     return (cdf < u[:, None]).sum(axis=1)
 
 
-def q_program(ex: Explorer, qr: QResult, N: int, exactly: bool) -> tuple[int, ...]:
-    """The greedy program under the learned Q."""
+def q_program(ex: Explorer, qr: QResult, layers, exactly: bool) -> tuple[int, ...]:
+    """The program under the learned Q, read as the DP's is (``dp.read_program``: of the
+    choices within a tie of the best, the fewest modes)."""
     from .dp import read_program
 
-    def q_of(k, x):
-        i = qr.lookup[x, k] if x < qr.lookup.shape[0] else -1
-        return qr.Q[i] if i >= 0 else np.full(ex.A, np.inf)
+    def rows_of(k, xs):
+        known = xs < qr.lookup.shape[0]
+        i = np.full(xs.size, -1, dtype=np.int64)
+        i[known] = qr.lookup[xs[known], k]
+        return np.where((i >= 0)[:, None], qr.Q[np.maximum(i, 0)], np.inf)
 
-    return read_program(ex, q_of, N, exactly)
+    root = rows_of(0, np.array([ex.root]))[0]
+    value = float(root.min()) if exactly else min(float(root.min()), float(ex.terminal[ex.root]))
+    return read_program(ex, layers, rows_of, exactly, value)
 
 
 __all__ = ["CHI", "QResult", "q_learn", "q_program"]

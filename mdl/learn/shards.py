@@ -219,7 +219,9 @@ class ShardedExplorer:
         return self._get(self._t["row"].remote(self.A, local, len(sh.fresh), *sh.fresh, *sh.rows))
 
     def _read(self, N: int, exactly: bool) -> tuple[int, ...]:
-        """The greedy program from the root by ``dp.walk``, one row at a time."""
+        """The program from the root by ``dp.walk``, one row at a time: the exact best at
+        each node, a tie to the first mode in order (a graph gathered here is read as one
+        process reads it, ``dp.read_program``: the fewest modes among ties)."""
         place = {0: (self.root_shard, 0)}
         rows: dict[int, dict] = {}
 
