@@ -301,3 +301,49 @@ def test_every_string_is_enumerated():
 def test_a_box_past_the_float_range_is_a_positioned_error():
     with pytest.raises(mdl.UsageError, match="too wide to draw from"):
         starts_from_text("box([-1e308, -1e308], [1e308, 1e308], 3)", 2)
+
+
+def test_a_program_that_brings_some_starts_home_is_ok():
+    """With a goal, the verdict asks whether a program ends on it from any start: one that
+    brings two of three starts to the goal is the exact optimum, status ok."""
+    p = mdl.load(YARD % "")
+    r = p.learn(method="dp", horizon=3, starts=np.array([[0.0, 0.0], [0.4, -0.1], [-0.2, 0.5]]))
+    assert r.status == "ok" and r.optimal, r.message
+    assert "goal" in r.over.ends and "end" in r.over.ends
+
+
+def test_a_per_time_discount_past_the_float_range_is_said_not_read_as_chi_infinity():
+    text = """
+system continuous { state x = 0  input u  flow x' = u }
+law go: u = 1
+law back: u = -1
+interrupt long: t >= 1100
+interrupt short: t >= 1
+modes (go, long), (back, short)
+cost { running: 1  terminal: if x < 1000 then 1e6 else 0  discount: 0.5 per time }
+simulate { time_limit: 2000 }
+learn { horizon: 2 }
+"""
+    p = mdl.load(text)
+    with pytest.raises(mdl.MdlRuntimeError, match="pass the float range after about 1023 time units"):
+        p.learn(method="dp", starts=[[0.0], [0.5]])
+    assert p.learn(method="dp", starts=[[0.0]]).optimal  # one start: no carried costs
+
+
+def test_a_start_set_with_a_goal_needs_a_merge_tolerance_that_tells_finished_from_not():
+    p = mdl.load((YARD % "").replace("learn { horizon: 4 }", "learn { horizon: 2  merge_tol: 0.5 }"))
+    with pytest.raises(mdl.UsageError, match="merge_tol at most 0.1"):
+        p.learn(method="dp", starts=[[0.0, 0.0], [0.4, -0.1]])
+
+
+def test_a_start_set_made_in_code_is_checked_as_the_file_s():
+    from mdl.model.ir import StartSet
+
+    p = mdl.load(PLANAR)
+    for bad, message in ((np.zeros((20001, 2)), "past the limit"), (np.zeros((3, 3)), "points of 2 components"),
+                         (StartSet(points=np.array([[1.0, np.nan]])), "finite"),
+                         (StartSet(low=np.array([1.0, 1.0]), high=np.array([0.0, 2.0]), count=4), "empty")):
+        with pytest.raises(mdl.UsageError, match=message):
+            p.learn(method="dp", horizon=1, starts=bad)
+    with pytest.raises(TypeError, match="starts"):
+        p.learn(starts=object())

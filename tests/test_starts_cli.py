@@ -113,3 +113,9 @@ def test_robust_over_the_file_s_starts_counts_chi_infinity(capsys, tmp_path):
     assert r["finite"] == 2 and r["quantiles"]["0.5"] == pytest.approx((10.012492197250394 + 0.1414213562373095) / 2)
     code, out, _ = mdl_(capsys, "robust", "p.mdl", "--modes", "(k1, xi2[1])", "--starts", "file")
     assert "chi-infinity: 1 of 3 (1 diverged)" in out and "(of the 2 finite)" in out
+
+
+@pytest.mark.parametrize("extra", [["--samples", "5"], ["--radius", "0.01"], ["--x0", "1,1"], ["--optimality", "2"]])
+def test_appendix_a_s_options_with_starts_are_a_usage_error(capsys, extra):
+    code, out, err = mdl_(capsys, "robust", PLANAR, "--modes", "(k2, xi2[3])", "--starts", BOX, *extra)
+    assert code == 2 and out == "" and "with --starts the program runs from every start" in err

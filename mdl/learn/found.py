@@ -38,10 +38,19 @@ class Found:
 
     @classmethod
     def local(cls, ex, layers, qr, stop, sol, note: str = "") -> "Found":
-        reached = any(bool(ex.goal[d].any()) for d in layers.depth[1:])
+        reached = any(_on_goal(ex, d) for d in layers.depth[1:])
         return cls(ex=ex, layers=layers, qr=qr, stop=stop, sol=sol, size=ex.size, max_states=ex.max_states,
                    stats=ex.stats, nodes=layers.nodes, pairs=_pairs(ex, layers), goal_reached=reached,
                    graph_cost=lambda program: graph_cost(ex, program), note=note)
+
+
+def _on_goal(ex: Explorer, ids) -> bool:
+    """Whether a node of ``ids`` lies on the goal: for a start set's machine, whether some
+    start's program has ended on it there (a program need not bring every start home)."""
+    some = getattr(ex.system, "some_finished", None)
+    if some is None:
+        return bool(ex.goal[ids].any())
+    return any(bool(some(ex.index.xs[ids[i:i + 4096]]).any()) for i in range(0, ids.size, 4096))
 
 
 def graph_cost(ex: Explorer, program: tuple[int, ...]) -> float:

@@ -38,6 +38,7 @@ import dataclasses
 
 import numpy as np
 
+from ..base.errors import MdlRuntimeError, UsageError
 from ..model.ir import Model
 from ..sim.run_mode import INTERRUPT, NOOP
 from ..sim.compile.compiled_system import CompiledSystem
@@ -98,7 +99,21 @@ class Product:
         weight of the path so far): gamma^(its time - the node's) per time, else 1."""
         if not self.clocked:
             return np.ones((X.shape[0], self.K))
-        return self.model.cost.weight(0, X[:, self._clock])
+        with np.errstate(over="ignore"):
+            rel = self.model.cost.weight(0, X[:, self._clock])
+        self._in_range(rel)
+        return rel
+
+    def _in_range(self, values: np.ndarray) -> None:
+        """A carried cost or weight past the float range is refused, not read as
+        chi-infinity: per time, each start's cost is carried divided by gamma^t (the DP
+        multiplies it back), and past t ln(1/gamma) ~ 709 that passes 1e308."""
+        if not np.isfinite(values).all():
+            g = self.model.cost.discount
+            raise MdlRuntimeError(
+                f"a start set's costs, discounted per time by {g:g}, pass the float range after about "
+                f"{709 / np.log(1 / g):.4g} time units of a program (each start's cost is carried divided by "
+                f"{g:g}^t): lower simulate.time_limit or the horizon, or learn from one start at a time")
 
     def _terminal(self, X: np.ndarray) -> np.ndarray:
         """(F, K): each component's terminal cost at its state."""
@@ -123,6 +138,10 @@ class Product:
             if self.objective == "mean":
                 return aggregate(np.where(self._done(X), 0.0, T), "mean")
             return aggregate(T, "max")
+
+    def some_finished(self, X: np.ndarray) -> np.ndarray:
+        """Whether some start's program has ended on the goal at each node (F,)."""
+        return self._done(X).any(axis=1)
 
     def at_goal(self, X: np.ndarray) -> np.ndarray:
         """A node is on the goal when every component has finished there."""
@@ -185,7 +204,9 @@ class Product:
             node_tau = tau.max(axis=1, keepdims=True)
             own = c.weight(1, tau)
             total = X[:, self._cost][:, :, None] + rel * cost
-            total = np.where(reached, total + rel * own * terminal, total) / c.weight(1, node_tau)
+            paid = np.where(reached, total + rel * own * terminal, total)
+            total = paid / c.weight(1, node_tau)
+            self._in_range(np.where(np.isfinite(paid), total, 0.0))
             out[:, :, self._cost] = total.transpose(0, 2, 1)
             if self.clocked:  # each start's time less the node's
                 out[:, :, self._clock] = (X[:, self._clock][:, :, None] + tau - node_tau).transpose(0, 2, 1)
@@ -239,6 +260,9 @@ def machine(model: Model, system: CompiledSystem | None = None):
     points = s.resolve(model.learn.seed)
     if points.shape[0] == 1:
         return dataclasses.replace(model, system=dataclasses.replace(model.system, x0=points[0])), system
+    if model.cost.goal is not None and model.learn.merge_tol > MAX_FLAG_TOL:
+        raise UsageError(f"a start set with a goal needs merge_tol at most {MAX_FLAG_TOL:g} (got "
+                         f"{model.learn.merge_tol:g}): a start that has finished and one that has not must not merge")
     return model, Product(model, system, points, model.learn.objective)
 
 

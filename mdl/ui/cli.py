@@ -244,6 +244,7 @@ def robust_cmd(file, program_name, modes, x0, radius, samples, opt_samples, hori
     problem, program = load_program(file, program_name, modes)
     check_outputs(problem, plot=plot_file, stdout=True)
     if starts_text is not None:
+        _only_with_appendix_a(("x0", "radius", "samples", "opt_samples", "horizon"))
         over = problem.evaluate(program, starts=None if starts_text == "file" else problem.start_set(
             starts_text, label="--starts"), seed=seed)
         _print_over_starts(problem, program, over, as_json, per_start)
@@ -260,6 +261,17 @@ def robust_cmd(file, program_name, modes, x0, radius, samples, opt_samples, hori
     if plot_file:
         plot_to(lambda path: plot_robust(problem.model, result, path, system=problem.system), plot_file)
     sys.exit(ExitCode.OK)
+
+
+def _only_with_appendix_a(names: tuple[str, ...]) -> None:
+    """--starts replaces Appendix A's analysis: its options given with it are a usage error
+    (they would be ignored)."""
+    ctx = click.get_current_context()
+    given = [p for p in ctx.command.params if p.name in names
+             and ctx.get_parameter_source(p.name) is not click.core.ParameterSource.DEFAULT]
+    if given:
+        raise click.UsageError(f"{given[0].opts[0]} is Appendix A's (the perturbations of x0); with --starts the "
+                               "program runs from every start of the set instead: give one or the other")
 
 
 def _print_over_starts(problem, program, over, as_json: bool, per_start: bool) -> None:
