@@ -23,7 +23,7 @@ import pydot
 import pytest
 
 import mdl
-from mdl.learn import graph
+from mdl.learn import dot, graph
 from mdl.learn.learner import LearnResult
 from mdl.ui import cli
 from mdl.ui import graph_cmd as graph_cmd_module
@@ -271,16 +271,18 @@ class _Null(io.TextIOBase):
 
 @pytest.mark.filterwarnings("ignore::DeprecationWarning")  # pydot's parser on newer pyparsing
 def test_dot_of_planar_at_n2_is_the_golden_file(planar2):
-    text = graph.to_dot(planar2)
+    text = dot.to_dot(planar2)
     assert text == GOLDEN.read_text(encoding="utf-8")
-    (dot,) = pydot.graph_from_dot_data(text)
-    nodes = [n for sub in dot.get_subgraphs() for n in sub.get_nodes() if n.get_name() not in ("node", "graph")]
+    (drawn,) = pydot.graph_from_dot_data(text)
+    nodes = [n for sub in drawn.get_subgraphs() for n in sub.get_nodes() if n.get_name() not in ("node", "graph")]
     assert len(nodes) == planar2.states == 71
-    assert len(dot.get_edges()) == planar2.pairs == 110
+    assert len(drawn.get_edges()) == planar2.pairs == 110
+    # Modes between the same two nodes share one label, on the first of their edges.
+    assert 'xlabel="(k1, xi1[1..2])"' in text
 
 
 def test_dot_highlights_the_learned_program(maze45):
-    text = graph.to_dot(maze45)
+    text = dot.to_dot(maze45)
     red = re.findall(r"^  (\S+) -> (\S+) \[xlabel=\"([^\"]+)\".*penwidth=2\.4", text, flags=re.MULTILINE)
     assert [label for _u, _v, label in red] == [m.key for m in maze45.program]
     assert all(red[i][1] == red[i + 1][0] for i in range(len(red) - 1))
@@ -290,7 +292,7 @@ def test_dot_highlights_the_learned_program(maze45):
 
 def test_dot_refuses_a_machine_too_large_to_draw(planar5, run):
     with pytest.raises(mdl.MdlError, match=r"9748 nodes.*-N.*graphml"):
-        graph.to_dot(planar5)
+        dot.to_dot(planar5)
     code, _out, err = run("graph", PLANAR, "--method", "dp", "-o", "big.dot")
     assert code == 1 and "9748 nodes" in err and "--format graphml" in err
     assert not list(Path(".").iterdir())

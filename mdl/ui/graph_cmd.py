@@ -81,7 +81,7 @@ def graph_cmd(file, horizon, method, seed, max_states, fmt, output, quiet) -> No
       mdl graph programs/maze45.mdl --format json > maze45.json
     """
     # Here, not at the top: it brings the simulation core, which `mdl check` need not load.
-    from ..learn import graph
+    from ..learn import dot, graph
 
     fmt = output_format(fmt, output)
     problem = load(Path(file))
@@ -91,7 +91,7 @@ def graph_cmd(file, horizon, method, seed, max_states, fmt, output, quiet) -> No
     picture = bool(output) and Path(output).suffix.lower() in PICTURES
     try:
         if fmt == "dot":
-            text = graph.to_dot(machine)
+            text = dot.to_dot(machine)
             nodes, edges, _chi = graph.counts(machine)
             if picture:
                 draw(text, output)
