@@ -20,18 +20,10 @@ from pathlib import Path
 import pytest
 
 import mdl
-from mdl.ui.cli import main
 
 ROOT = Path(__file__).resolve().parent.parent
 PLANAR = str(ROOT / "programs" / "planar.mdl")
 ONE = ["--modes", "(k2, xi2[3])"]
-
-
-def cli(capsys, *args):
-    code = main(list(args))
-    out, err = capsys.readouterr()
-    assert "Traceback" not in err
-    return code, out, err
 
 
 def _mdl(*args, env=None, timeout=120):
@@ -41,13 +33,13 @@ def _mdl(*args, env=None, timeout=120):
 
 # ---- environment variables: one parser, one line, exit 2 -----------------------------------
 @pytest.mark.parametrize("value", ["²", "٣", "1e9", "-1", "0", "12abc", "9" * 5000 + "x"])
-def test_a_limit_variable_that_is_not_a_whole_number_is_one_usage_line(capsys, monkeypatch, value):
+def test_a_limit_variable_that_is_not_a_whole_number_is_one_usage_line(cli, capsys, monkeypatch, value):
     # '²'.isdigit() is true and int('²') fails; 5000 digits pass Python's 4300-digit limit.
     from mdl.base.limits import LIMITS
 
     for spec in LIMITS.values():
         monkeypatch.setenv(spec.env, value)
-        code, out, err = cli(capsys, "check", PLANAR)
+        code, out, err = cli("check", PLANAR)
         assert code == 2 and out == ""
         assert err.count("\n") == 1 and f"{spec.env}='" in err and "is not a whole number of at least 1" in err
         assert len(err) < 300  # the 5000 digits are not echoed
@@ -65,16 +57,16 @@ def test_a_limit_past_every_cap_is_the_cap_and_the_api_says_the_same(monkeypatch
 
 
 @pytest.mark.parametrize("address", ["127.0.0.1:99999", "ray://127.0.0.1:abc", "127.0.0.1:0", "host", "x y:1"])
-def test_a_ray_address_that_is_not_one_is_one_usage_line(capsys, monkeypatch, address):
+def test_a_ray_address_that_is_not_one_is_one_usage_line(cli, capsys, monkeypatch, address):
     monkeypatch.setenv("RAY_ADDRESS", address)
-    code, out, err = cli(capsys, "learn", PLANAR, "-N", "2", "--cluster", "ray")
+    code, out, err = cli("learn", PLANAR, "-N", "2", "--cluster", "ray")
     assert code == 2 and err.count("\n") == 1
     assert f"RAY_ADDRESS='{address}' is not a Ray address: HOST:PORT or ray://HOST:PORT" in err
 
 
 @pytest.mark.parametrize("spec", ["ray://127.0.0.1:99999", "ray://127.0.0.1:abc", "ray://:1", "ray://h:1/path"])
-def test_a_cluster_address_that_is_not_one_is_a_usage_error_in_the_api_too(capsys, spec):
-    code, _, err = cli(capsys, "learn", PLANAR, "-N", "2", "--cluster", spec)
+def test_a_cluster_address_that_is_not_one_is_a_usage_error_in_the_api_too(cli, capsys, spec):
+    code, _, err = cli("learn", PLANAR, "-N", "2", "--cluster", spec)
     assert code == 2 and f"'{spec}' is not a cluster" in err
     with pytest.raises(mdl.UsageError, match="is not a cluster"):
         mdl.load(PLANAR).learn(horizon=2, cluster=spec)
@@ -128,12 +120,12 @@ def no_work(monkeypatch):
 
 @pytest.mark.parametrize("command", [["learn", PLANAR, "-N", "2"], ["refine", PLANAR, *ONE],
                                      ["learn", PLANAR, "-N", "2", "--json"]])
-def test_two_outputs_that_are_one_file_are_refused_before_any_work(capsys, tmp_path, no_work, command):
+def test_two_outputs_that_are_one_file_are_refused_before_any_work(cli, capsys, tmp_path, no_work, command):
     same = tmp_path / "both.png"
     for other in (same, tmp_path / "link.png"):
         if other != same:
             other.symlink_to(same)
-        code, out, err = cli(capsys, *command, "-o", str(same), "--plot", str(other))
+        code, out, err = cli(*command, "-o", str(same), "--plot", str(other))
         assert code == 2 and out == "" and "-o and --plot are one file" in err
         assert not same.exists()
 
@@ -148,11 +140,11 @@ def test_an_output_on_the_file_stdout_goes_to_is_refused_before_any_work(tmp_pat
 
 @pytest.mark.parametrize("kind", ["fifo", "file"])
 @pytest.mark.parametrize("option", ["-o", "--plot"])
-def test_an_output_under_a_folder_that_is_not_one_is_refused_before_any_work(capsys, tmp_path, no_work, kind,
+def test_an_output_under_a_folder_that_is_not_one_is_refused_before_any_work(cli, capsys, tmp_path, no_work, kind,
                                                                             option):
     folder = tmp_path / "folder"
     os.mkfifo(folder) if kind == "fifo" else folder.write_text("")
-    code, out, err = cli(capsys, "learn", PLANAR, "-N", "2", option, str(folder / "x.png"))
+    code, out, err = cli("learn", PLANAR, "-N", "2", option, str(folder / "x.png"))
     assert code == 2 and f"{folder} is not a folder" in err
 
 
@@ -161,24 +153,19 @@ def test_an_output_under_a_folder_that_is_not_one_is_refused_before_any_work(cap
                                   "(k2, xi2[3]) learn { horizon: 1 }", "(k2, xi2[3]) program p = (k1, xi1[1])",
                                   "(k2, xi2[3]) const z = 1"])
 @pytest.mark.parametrize("command", ["run", "refine", "robust"])
-def test_modes_take_modes_only(capsys, tmp_path, command, text):
-    code, out, err = cli(capsys, command, PLANAR, "--modes", text, "-q")
+def test_modes_take_modes_only(cli, capsys, tmp_path, command, text):
+    code, out, err = cli(command, PLANAR, "--modes", text, "-q")
     assert code == 2 and out == "" and "--modes takes modes only" in err
     with pytest.raises(mdl.UsageError, match="takes modes only"):
         mdl.load(PLANAR).run(text)
 
 
-def test_a_mode_string_with_a_comment_is_still_modes(capsys):
-    code, out, _ = cli(capsys, "run", PLANAR, "--modes", "(k2, xi2[3]) // one mode", "-q")
+def test_a_mode_string_with_a_comment_is_still_modes(cli, capsys):
+    code, out, _ = cli("run", PLANAR, "--modes", "(k2, xi2[3]) // one mode", "-q")
     assert code == 0 and "cost: 2.347300185" in out
 
 
 # ---- the API checks its arguments at its edge -----------------------------------------------
-@pytest.fixture(scope="module")
-def planar():
-    return mdl.load(PLANAR)
-
-
 def _api_cases(p, tmp):
     trace = p.run("(k2, xi2[3])")
     return [
@@ -223,27 +210,27 @@ def test_the_api_refuses_wrong_arguments_by_name(planar, tmp_path):
 
 
 # ---- bounds that bound -----------------------------------------------------------------------
-def test_refine_starts_past_the_bound_are_refused_before_any_work(capsys, monkeypatch):
+def test_refine_starts_past_the_bound_are_refused_before_any_work(cli, capsys, monkeypatch):
     from mdl.analysis import refine
 
     monkeypatch.setattr(refine, "find", lambda *a, **k: pytest.fail("refine started its work"))
     t0 = time.monotonic()
     for starts in ("99999999999999999999", "1001"):
-        code, out, err = cli(capsys, "refine", PLANAR, *ONE, "--starts", starts)
+        code, out, err = cli("refine", PLANAR, *ONE, "--starts", starts)
         assert code == 2 and out == "" and "the number of starts must be at most 1_000" in err
-    code, _, err = cli(capsys, "refine", PLANAR, *ONE, "--iterations", "99999999999999999999")
+    code, _, err = cli("refine", PLANAR, *ONE, "--iterations", "99999999999999999999")
     assert code == 2 and "the number of iterations must be at most" in err
     assert time.monotonic() - t0 < 10
 
 
-def test_robust_samples_are_counted_in_bytes_of_the_state(capsys, tmp_path):
+def test_robust_samples_are_counted_in_bytes_of_the_state(cli, capsys, tmp_path):
     # 10^7 starts of a 300-state system are 24 GB a copy: refused, before the nominal run.
     states = ", ".join(["0"] * 300)
     f = tmp_path / "wide.mdl"
     f.write_text(f"system continuous {{\n  state x = [{states}]\n  input u\n  flow x' = 0 * x + u\n}}\n"
                  "law k: u = 1\ninterrupt i: t >= 1\nmodes (k, i)\nprogram p = (k, i)\n")
     t0 = time.monotonic()
-    code, out, err = cli(capsys, "robust", str(f), "--samples", "10000000")
+    code, out, err = cli("robust", str(f), "--samples", "10000000")
     assert code == 2 and out == ""
     assert "the number of samples must be at most 66_666 for a system of 300 states, got 10_000_000" in err
     assert time.monotonic() - t0 < 20
@@ -267,65 +254,65 @@ def hostile(tmp_path):
     return f
 
 
-def test_a_hostile_name_does_not_reach_the_terminal_raw(capsys, hostile):
-    code, out, err = cli(capsys, "check", str(hostile))
+def test_a_hostile_name_does_not_reach_the_terminal_raw(cli, capsys, hostile):
+    code, out, err = cli("check", str(hostile))
     assert code == 0 and out.count("\n") == 1 and "\x1b" not in out and "\\x1b[31m" in out
     bad = hostile.with_name(f"{HOSTILE}2.mdl")
     bad.write_text("const a = \x1b[2J1 +\n")
-    code, out, err = cli(capsys, "check", str(bad))
+    code, out, err = cli("check", str(bad))
     assert code == 1 and "\x1b" not in err and "\x01" not in err and "\\ndigraph injected" in err
     first, line, caret = err.splitlines()[:3]
     assert line.index("1 +") == caret.index("^") - 4 or "^" in caret  # the caret under its column
 
 
-def test_a_hostile_name_makes_one_dot_graph_and_well_formed_graphml_and_json(capsys, hostile, tmp_path):
+def test_a_hostile_name_makes_one_dot_graph_and_well_formed_graphml_and_json(cli, capsys, hostile, tmp_path):
     import json
     import xml.etree.ElementTree as ElementTree
 
-    code, dot, _ = cli(capsys, "graph", str(hostile), "-N", "1", "-q")
+    code, dot, _ = cli("graph", str(hostile), "-N", "1", "-q")
     lines = dot.splitlines()
     assert code == 0 and lines[0].startswith("// mdl graph: p\\n}") and lines[1] == "digraph machine {"
     assert "\x1b" not in dot and "\x01" not in dot
     pydot = pytest.importorskip("pydot")
     assert [g.get_name() for g in pydot.graph_from_dot_data(dot)] == ["machine"]
-    code, graphml, _ = cli(capsys, "graph", str(hostile), "-N", "1", "-q", "--format", "graphml")
+    code, graphml, _ = cli("graph", str(hostile), "-N", "1", "-q", "--format", "graphml")
     root = ElementTree.fromstring(graphml)  # well formed: no control character, & < > escaped
     assert code == 0 and "\\x1b[31m <&> $x^$" in "".join(root.itertext())
-    code, text, _ = cli(capsys, "graph", str(hostile), "-N", "1", "-q", "--format", "json")
+    code, text, _ = cli("graph", str(hostile), "-N", "1", "-q", "--format", "json")
     assert code == 0 and json.loads(text)["graph"]["problem"] == HOSTILE  # JSON keeps the name exactly
     out = tmp_path / "machine.graphml"
-    code, _, _ = cli(capsys, "graph", str(hostile), "-N", "1", "-q", "-o", str(out))
+    code, _, _ = cli("graph", str(hostile), "-N", "1", "-q", "-o", str(out))
     assert code == 0 and ElementTree.parse(out).getroot() is not None
 
 
 @pytest.mark.parametrize("suffix", [".png", ".svg"])
-def test_a_hostile_name_is_drawn_in_a_picture_title_as_it_is_written(capsys, hostile, tmp_path, suffix):
+def test_a_hostile_name_is_drawn_in_a_picture_title_as_it_is_written(cli, capsys, hostile, tmp_path, suffix):
     picture = tmp_path / f"run{suffix}"
-    code, _, err = cli(capsys, "run", str(hostile), *ONE, "-q", "--plot", str(picture))
+    code, _, err = cli("run", str(hostile), *ONE, "-q", "--plot", str(picture))
     assert code == 0 and picture.stat().st_size > 1000, err
-    code, _, err = cli(capsys, "robust", str(hostile), *ONE, "-q", "--samples", "5", "--plot", str(picture))
+    code, _, err = cli("robust", str(hostile), *ONE, "-q", "--samples", "5", "--plot", str(picture))
     assert code == 0, err
 
 
 @pytest.mark.parametrize("name", ['q"uote', "new\nline", "tab\there", "bell\x07"])
-def test_a_name_an_include_cannot_hold_is_refused_before_any_work_and_one_it_can_runs(capsys, tmp_path, no_work,
+def test_a_name_an_include_cannot_hold_is_refused_before_any_work_and_one_it_can_runs(cli, capsys, tmp_path, no_work,
                                                                                     name):
     f = tmp_path / f"{name}.mdl"
     f.write_text(Path(PLANAR).read_text())
     for command in (["learn", str(f), "-N", "1"], ["refine", str(f), *ONE]):
-        code, out, err = cli(capsys, *command, "-o", str(tmp_path / "best.mdl"))
+        code, out, err = cli(*command, "-o", str(tmp_path / "best.mdl"))
         assert code == 2 and "so the learned program cannot include it" in err and out == ""
         assert not (tmp_path / "best.mdl").exists()
 
 
-def test_a_name_with_xml_and_shell_characters_is_included_and_runs(capsys, tmp_path):
+def test_a_name_with_xml_and_shell_characters_is_included_and_runs(cli, capsys, tmp_path):
     f = tmp_path / "a <b> & $c.mdl"
     f.write_text(Path(PLANAR).read_text())
     out = tmp_path / "best.mdl"
-    code, _, err = cli(capsys, "learn", str(f), "-N", "2", "-q", "-o", str(out))
+    code, _, err = cli("learn", str(f), "-N", "2", "-q", "-o", str(out))
     assert code == 0, err
     assert 'include "a <b> & $c.mdl"' in out.read_text()
-    code, text, _ = cli(capsys, "run", str(out), "-q")
+    code, text, _ = cli("run", str(out), "-q")
     assert code == 0 and "status: ok" in text
 
 

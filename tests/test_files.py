@@ -14,17 +14,9 @@ from pathlib import Path
 import pytest
 
 from mdl.base.files import NotRegular, same_file, write_atomic
-from mdl.ui.cli import main
 
 ROOT = Path(__file__).resolve().parent.parent
 PLANAR = (ROOT / "programs" / "planar.mdl").read_text()
-
-
-def cli(capsys, *args):
-    code = main([str(a) for a in args])
-    out, err = capsys.readouterr()
-    assert "Traceback" not in err
-    return code, out, err
 
 
 @pytest.fixture
@@ -85,12 +77,12 @@ def test_a_device_or_a_pipe_is_refused_never_replaced(tmp_path):
 
 
 @pytest.mark.parametrize("option", ["-o", "--plot"])
-def test_an_output_onto_a_device_is_a_usage_error_before_learning(planar, capsys, option):
+def test_an_output_onto_a_device_is_a_usage_error_before_learning(cli, planar, capsys, option):
     target = os.devnull if option == "-o" else "/dev/null.png"
     if option == "--plot":
         os.symlink(os.devnull, planar.parent / "dev.png")
         target = str(planar.parent / "dev.png")
-    code, out, err = cli(capsys, "learn", planar, option, target, "-q")
+    code, out, err = cli("learn", planar, option, target, "-q")
     assert code == 2 and "not a regular file" in err and out == ""
 
 
@@ -124,7 +116,7 @@ def test_same_file_sees_links_and_hard_links(tmp_path):
 
 
 @pytest.mark.parametrize("how", ["itself", "hard link", "link", "included"])
-def test_an_output_over_the_problem_is_refused_before_learning(planar, capsys, how):
+def test_an_output_over_the_problem_is_refused_before_learning(cli, planar, capsys, how):
     tmp = planar.parent
     problem, out = planar, planar
     if how == "hard link":
@@ -136,59 +128,59 @@ def test_an_output_over_the_problem_is_refused_before_learning(planar, capsys, h
     elif how == "included":
         (tmp / "outer.mdl").write_text('include "planar.mdl"\n')
         problem = tmp / "outer.mdl"
-    code, out_text, err = cli(capsys, "learn", problem, "-o", out, "-q")
+    code, out_text, err = cli("learn", problem, "-o", out, "-q")
     assert code == 2 and "writing there would replace it" in err
     assert planar.read_text() == PLANAR and out_text == ""
 
 
-def test_a_picture_path_is_checked_before_learning(planar, capsys):
-    code, out, err = cli(capsys, "learn", planar, "--plot", "planar.pdf", "-o", "best.mdl")
+def test_a_picture_path_is_checked_before_learning(cli, planar, capsys):
+    code, out, err = cli("learn", planar, "--plot", "planar.pdf", "-o", "best.mdl")
     assert code == 2 and ".png or .svg" in err
     assert not (planar.parent / "best.mdl").exists() and out == ""
-    code, _, err = cli(capsys, "learn", planar, "--plot", planar.with_suffix(".png"), "-q", "-o", "best.mdl")
+    code, _, err = cli("learn", planar, "--plot", planar.with_suffix(".png"), "-q", "-o", "best.mdl")
     assert code == 0
     assert planar.with_suffix(".png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 @pytest.mark.parametrize("option", ["--plot", "-o"])
-def test_an_output_in_a_missing_folder_is_refused_before_learning(planar, capsys, option):
+def test_an_output_in_a_missing_folder_is_refused_before_learning(cli, planar, capsys, option):
     # Learning, then -o, then the picture: a missing folder found only at the picture
     # would come after the work and after -o was written.
     target = str(planar.parent / "no" / ("p.png" if option == "--plot" else "best.mdl"))
     others = ["-o", "best.mdl"] if option == "--plot" else ["--plot", "p.png"]
-    code, out, err = cli(capsys, "learn", planar, option, target, *others, "-q")
+    code, out, err = cli("learn", planar, option, target, *others, "-q")
     assert code == 2 and out == ""
     assert "cannot write: the folder" in err and "does not exist" in err
     assert not (planar.parent / "best.mdl").exists() and not (planar.parent / "p.png").exists()
 
 
-def test_a_picture_through_a_link_into_a_missing_folder_is_refused_before_learning(planar, capsys):
+def test_a_picture_through_a_link_into_a_missing_folder_is_refused_before_learning(cli, planar, capsys):
     (planar.parent / "p.png").symlink_to(planar.parent / "gone" / "p.png")
-    code, _, err = cli(capsys, "learn", planar, "--plot", "p.png", "-o", "best.mdl", "-q")
+    code, _, err = cli("learn", planar, "--plot", "p.png", "-o", "best.mdl", "-q")
     assert code == 2 and "does not exist" in err and not (planar.parent / "best.mdl").exists()
 
 
 @pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders")
-def test_a_picture_in_a_read_only_folder_is_refused_before_learning(planar, capsys):
+def test_a_picture_in_a_read_only_folder_is_refused_before_learning(cli, planar, capsys):
     ro = planar.parent / "ro"
     ro.mkdir()
     ro.chmod(0o555)
     try:
-        code, _, err = cli(capsys, "learn", planar, "--plot", str(ro / "p.png"), "-o", "best.mdl", "-q")
+        code, _, err = cli("learn", planar, "--plot", str(ro / "p.png"), "-o", "best.mdl", "-q")
     finally:
         ro.chmod(0o755)
     assert code == 2 and "is not writable" in err and not (planar.parent / "best.mdl").exists()
 
 
-def test_a_program_written_through_a_link_includes_the_problem_from_the_links_target(planar, capsys):
+def test_a_program_written_through_a_link_includes_the_problem_from_the_links_target(cli, planar, capsys):
     tmp = planar.parent
     (tmp / "keep").mkdir()
     (tmp / "keep" / "best.mdl").write_text("")
     (tmp / "best.mdl").symlink_to(tmp / "keep" / "best.mdl")
-    code, _, _ = cli(capsys, "learn", planar, "-o", tmp / "best.mdl", "-q")
+    code, _, _ = cli("learn", planar, "-o", tmp / "best.mdl", "-q")
     assert code == 0
     assert 'include "../planar.mdl"' in (tmp / "keep" / "best.mdl").read_text()
-    code, out, _ = cli(capsys, "run", tmp / "best.mdl", "-q")
+    code, out, _ = cli("run", tmp / "best.mdl", "-q")
     assert code == 0 and "status: ok" in out
 
 

@@ -33,11 +33,6 @@ DRIFT = (ROOT / "tests" / "cases" / "drift.mdl").read_text()  # a mode that neve
 
 
 @pytest.fixture(scope="module")
-def planar():
-    return mdl.load(PLANAR)
-
-
-@pytest.fixture(scope="module")
 def maze45():
     return mdl.load(MAZE45)
 

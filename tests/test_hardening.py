@@ -25,13 +25,6 @@ SYSTEM = "system continuous {\n  state x = [1, 1]\n  input u[2]\n  flow x' = u\n
 MODES = "law k: u = [-1, 0]\ninterrupt i: x[1] < 0\nmodes (k, i)\n"
 
 
-def cli(capsys, *args):
-    code = main(list(args))
-    out, err = capsys.readouterr()
-    assert "Traceback" not in err
-    return code, out, err
-
-
 # ---- includes --------------------------------------------------------------------------------
 def test_an_include_graph_that_grows_exponentially_is_refused_at_once(tmp_path):
     # f0 includes f1 eight times, f1 includes f2 eight times, ...: 8^12 statements.
@@ -45,33 +38,33 @@ def test_an_include_graph_that_grows_exponentially_is_refused_at_once(tmp_path):
     assert time.perf_counter() - t0 < 10
 
 
-def test_a_fifo_is_not_read(tmp_path, capsys):
+def test_a_fifo_is_not_read(cli, tmp_path, capsys):
     fifo = tmp_path / "pipe.mdl"
     os.mkfifo(fifo)
-    code, _, err = cli(capsys, "check", str(fifo))
+    code, _, err = cli("check", str(fifo))
     assert code == 1 and "not a regular file" in err
     (tmp_path / "main.mdl").write_text('include "pipe.mdl"\n' + SYSTEM + MODES)
-    code, _, err = cli(capsys, "check", str(tmp_path / "main.mdl"))
+    code, _, err = cli("check", str(tmp_path / "main.mdl"))
     assert code == 1 and "not a regular file" in err and "main.mdl:1:1" in err
 
 
-def test_an_include_through_a_link_is_judged_by_its_target(tmp_path, capsys):
+def test_an_include_through_a_link_is_judged_by_its_target(cli, tmp_path, capsys):
     secret = tmp_path / "secret.txt"
     secret.write_text("password = hunter2\n")
     (tmp_path / "x.mdl").symlink_to(secret)
     (tmp_path / "main.mdl").write_text('include "x.mdl"\n' + SYSTEM + MODES)
-    code, _, err = cli(capsys, "check", str(tmp_path / "main.mdl"))
+    code, _, err = cli("check", str(tmp_path / "main.mdl"))
     assert code == 1 and "is a link to 'secret.txt'" in err
     assert "hunter2" not in err
 
 
-def test_a_symlink_loop_is_a_diagnostic(tmp_path, capsys):
+def test_a_symlink_loop_is_a_diagnostic(cli, tmp_path, capsys):
     (tmp_path / "a.mdl").symlink_to(tmp_path / "b.mdl")
     (tmp_path / "b.mdl").symlink_to(tmp_path / "a.mdl")
     (tmp_path / "main.mdl").write_text('include "a.mdl"\n' + SYSTEM + MODES)
-    code, _, err = cli(capsys, "check", str(tmp_path / "main.mdl"))
+    code, _, err = cli("check", str(tmp_path / "main.mdl"))
     assert code == 1 and "main.mdl:1:1: error: cannot include 'a.mdl'" in err
-    code, _, err = cli(capsys, "check", str(tmp_path / "a.mdl"))
+    code, _, err = cli("check", str(tmp_path / "a.mdl"))
     assert code == 1 and "cannot read" in err
 
 
@@ -117,10 +110,10 @@ def test_a_merge_tolerance_finer_than_its_cells_can_hold_is_refused():
     assert str(err.value.span).startswith("tol.mdl:9:")
 
 
-def test_bound_pruning_of_costs_that_may_be_negative_is_found_by_check(tmp_path, capsys):
+def test_bound_pruning_of_costs_that_may_be_negative_is_found_by_check(cli, tmp_path, capsys):
     f = tmp_path / "neg.mdl"
     f.write_text(SYSTEM + MODES + "cost { terminal: x[1] }\nlearn { prune: bound }\n")
-    code, _, err = cli(capsys, "check", str(f))
+    code, _, err = cli("check", str(f))
     assert code == 1 and f"{f}:10:9: error: prune: bound needs costs that are provably non-negative" in err
 
 
@@ -155,13 +148,13 @@ def test_a_discrete_mode_that_never_fires_ends_at_the_step_cap(monkeypatch):
     assert trace.cause == "step_limit" and trace.segments[0].duration == 3000
 
 
-def test_a_discrete_mode_obeys_the_time_limit_of_the_command(capsys, tmp_path):
+def test_a_discrete_mode_obeys_the_time_limit_of_the_command(cli, capsys, tmp_path):
     f = tmp_path / "d.mdl"
     # A state of 2000 components makes each step slow enough to watch the clock.
     f.write_text(DISCRETE.replace("[0, 0]", "[" + ", ".join(["0"] * 1000) + "]").replace("d[2]", "d[1000]")
                  .replace("d = [0, 0]", "d = 0 * p") + "simulate { time_limit: 1e12 }\n")
     t0 = time.perf_counter()
-    code, out, err = cli(capsys, "run", str(f), "--time-limit", "1", "-q")
+    code, out, err = cli("run", str(f), "--time-limit", "1", "-q")
     assert code == 3 and "deadline" in err or "stopped" in err
     assert time.perf_counter() - t0 < 20
 
@@ -190,8 +183,8 @@ ONE = ["--modes", "(k2, xi2[3])"]
     ["robust", PLANAR, *ONE, "--horizon", "0"], ["robust", PLANAR, *ONE, "--samples", "-2"],
     ["robust", PLANAR, *ONE, "--samples", "100000000000"], ["graph", PLANAR, "--seed", "-1"],
 ])
-def test_a_value_out_of_range_is_a_usage_error_before_any_work(capsys, args):
-    code, out, err = cli(capsys, *args)
+def test_a_value_out_of_range_is_a_usage_error_before_any_work(cli, capsys, args):
+    code, out, err = cli(*args)
     assert code == 2 and out == ""
     assert "Invalid value" in err or "must be at most" in err
 
@@ -239,14 +232,14 @@ def test_a_reader_that_stops_early_ends_the_command_quietly():
     assert err == ""
 
 
-def test_an_end_of_input_is_not_reported_as_an_interruption(capsys, monkeypatch):
+def test_an_end_of_input_is_not_reported_as_an_interruption(cli, capsys, monkeypatch):
     import mdl.ui.cli as cli_module
 
     def eof(*args, **kwargs):
         raise EOFError
 
     monkeypatch.setattr(cli_module, "load", eof)
-    code, out, err = cli(capsys, "learn", PLANAR)
+    code, out, err = cli("learn", PLANAR)
     assert code == 3 and "unexpected end of input" in err and "interrupted" not in err
 
 

@@ -24,11 +24,6 @@ PLANAR = ROOT / "programs" / "planar.mdl"
 MANY = ROOT / "tests" / "cases" / "limits" / "ten_thousand_modes.mdl"
 
 
-@pytest.fixture(scope="module")
-def planar():
-    return mdl.load(PLANAR)
-
-
 @pytest.mark.slow
 def test_the_tables_of_learning_are_limited_together(planar, monkeypatch):
     # Planar at N = 7: the exploration's tables take 31 MB and the Q-table 118 MB; each

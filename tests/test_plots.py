@@ -36,11 +36,6 @@ def maze45():
     return mdl.load(PROGRAMS / "maze45.mdl")
 
 
-@pytest.fixture(scope="module")
-def planar():
-    return mdl.load(PROGRAMS / "planar.mdl")
-
-
 def drawn(fig):
     """The figure laid out and drawn in memory; its renderer, for window extents."""
     FigureCanvasAgg(fig)

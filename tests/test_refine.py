@@ -310,24 +310,17 @@ def test_usage_errors_of_the_api():
 
 
 # ---- the text -------------------------------------------------------------------------------------
-def run_cli(capsys, *args):
-    code = main(list(args))
-    out, err = capsys.readouterr()
-    assert "Traceback" not in err
-    return code, out, err
-
-
 def learned_file(tmp_path) -> Path:
     best = tmp_path / "best.mdl"
     best.write_text(f'// learned\ninclude "{PLANAR}"\n\nprogram best = {LEARNED}\n', encoding="utf-8")
     return best
 
 
-def test_refined_text_runs_with_mdl_run_to_the_reported_cost(capsys, tmp_path):
+def test_refined_text_runs_with_mdl_run_to_the_reported_cost(cli, capsys, tmp_path):
     best = learned_file(tmp_path)
     out = tmp_path / "sub" / "refined.mdl"
     out.parent.mkdir()
-    code, stdout, err = run_cli(capsys, "refine", str(best), "-o", str(out), "--json")
+    code, stdout, err = cli("refine", str(best), "-o", str(out), "--json")
     assert code == 0 and "wrote" in err
     record = json.loads(stdout)
     text = out.read_text(encoding="utf-8")
@@ -339,22 +332,22 @@ def test_refined_text_runs_with_mdl_run_to_the_reported_cost(capsys, tmp_path):
     # the exact float reads back
     value = float(text.split("interrupt xi2_1r: x[1]^2 < ")[1].split()[0])
     assert value == record["parameters"][0]
-    code, stdout, _ = run_cli(capsys, "run", str(out), "--json")
+    code, stdout, _ = cli("run", str(out), "--json")
     assert code == 0
     assert json.loads(stdout)["cost"] == pytest.approx(record["cost"], rel=1e-9, abs=1e-12)
 
 
-def test_text_on_stdout_includes_relative_to_the_working_directory(capsys, tmp_path, monkeypatch):
+def test_text_on_stdout_includes_relative_to_the_working_directory(cli, capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    code, stdout, _ = run_cli(capsys, "refine", PLANAR, "--modes", LEARNED, "-q")
+    code, stdout, _ = cli("refine", PLANAR, "--modes", LEARNED, "-q")
     assert code == 0
     assert "program refined = " in stdout and "include " in stdout
     model = mdl.load(stdout, file=str(tmp_path / "x.mdl"))
     assert model.run().cost < LEARNED_COST
 
 
-def test_json_record_has_the_documented_keys(capsys):
-    code, stdout, _ = run_cli(capsys, "refine", PLANAR, "--modes", LEARNED, "--json", "-q")
+def test_json_record_has_the_documented_keys(cli, capsys):
+    code, stdout, _ = cli("refine", PLANAR, "--modes", LEARNED, "--json", "-q")
     assert code == 0
     r = json.loads(stdout)
     for key in ("cost", "cost_before", "parameters_before", "parameters", "gradient_norm", "iterations",
@@ -365,9 +358,9 @@ def test_json_record_has_the_documented_keys(capsys):
     assert r["thresholds"][0]["interrupt"] == "xi2[3]" and r["thresholds"][0]["lower"] == 0.75 ** 5
 
 
-def test_plot_draws_both_runs(capsys, tmp_path):
+def test_plot_draws_both_runs(cli, capsys, tmp_path):
     png = tmp_path / "refine.png"
-    code, _, err = run_cli(capsys, "refine", PLANAR, "--modes", LEARNED, "-q", "--plot", str(png))
+    code, _, err = cli("refine", PLANAR, "--modes", LEARNED, "-q", "--plot", str(png))
     assert code == 0 and png.stat().st_size > 1000 and f"wrote {png}" in err
 
 
@@ -377,36 +370,36 @@ def test_plot_draws_both_runs(capsys, tmp_path):
     (("--plot", "x.txt"), 2),
     (("--iterations", "-1"), 2),
 ])
-def test_usage_errors_exit_2(capsys, args, code):
-    got, _, err = run_cli(capsys, "refine", PLANAR, "--modes", LEARNED, *args)
+def test_usage_errors_exit_2(cli, capsys, args, code):
+    got, _, err = cli("refine", PLANAR, "--modes", LEARNED, *args)
     assert got == code and "Error" in err
 
 
-def test_bad_input_exits_1_and_a_run_in_chi_infinity_exits_3(capsys, tmp_path):
+def test_bad_input_exits_1_and_a_run_in_chi_infinity_exits_3(cli, capsys, tmp_path):
     bad = tmp_path / "bad.mdl"
     bad.write_text("law k1: u = \n", encoding="utf-8")
-    code, _, err = run_cli(capsys, "refine", str(bad))
+    code, _, err = cli("refine", str(bad))
     assert code == 1 and "bad.mdl:" in err
-    code, _, err = run_cli(capsys, "refine", PLANAR, "--modes", "(k1, xi2[1])")
+    code, _, err = cli("refine", PLANAR, "--modes", "(k1, xi2[1])")
     assert code == 3 and "does not complete" in err
 
 
-def test_discrete_text_holds_whole_numbers(capsys, tmp_path):
+def test_discrete_text_holds_whole_numbers(cli, capsys, tmp_path):
     walk = tmp_path / "walk.mdl"
     walk.write_text(WALK, encoding="utf-8")
-    code, stdout, _ = run_cli(capsys, "refine", str(walk), "-q")
+    code, stdout, _ = cli("refine", str(walk), "-q")
     assert code == 0
     assert "interrupt go_1r: steps >= 2" in stdout and "interrupt go_2r: steps >= 3" in stdout
     assert "program best = (right, go_1r) (right, go_2r)" in stdout
     assert mdl.load(stdout, file=str(tmp_path / "out.mdl")).run().cost == 0
 
 
-def test_new_names_do_not_clash_and_a_chosen_program_keeps_its_name(capsys, tmp_path):
+def test_new_names_do_not_clash_and_a_chosen_program_keeps_its_name(cli, capsys, tmp_path):
     text = (Path(PLANAR).read_text(encoding="utf-8") + "const xi2_1r = 2\n"
             + f"program first = {LEARNED}\nprogram second = (k2, xi2[3]) (k1, xi1[3])\n")
     source = tmp_path / "two.mdl"
     source.write_text(text, encoding="utf-8")
-    code, stdout, _ = run_cli(capsys, "refine", str(source), "--program", "first", "-q")
+    code, stdout, _ = cli("refine", str(source), "--program", "first", "-q")
     assert code == 0
     assert "interrupt xi2_1r2: x[1]^2 < " in stdout and "const xi2_1r = 2" in stdout
     assert "program first = (k2, xi2_1r2)" in stdout and "program second" not in stdout
@@ -484,12 +477,12 @@ def test_the_picture_tells_before_from_after():
     assert ax.get_legend().get_bbox_to_anchor().x0 >= ax.get_window_extent().x1 - 1  # beside the axes
 
 
-def test_a_no_op_that_changes_nothing_is_left_out_of_the_refined_text(capsys, tmp_path):
+def test_a_no_op_that_changes_nothing_is_left_out_of_the_refined_text(cli, capsys, tmp_path):
     """(k1, xi1[2]) after (k1, xi1[3]) is a no-op: the refined text leaves it out, and runs
     to the same cost; where a no-op pays a per-mode cost it stays."""
     with_noop = "(k2, xi2[3]) (k1, xi1[3]) (k1, xi1[2]) (k2, xi2[1]) (k1, xi1[4]) (k2, xi2[5])"
     out = tmp_path / "refined.mdl"
-    code, _, err = run_cli(capsys, "refine", PLANAR, "--modes", with_noop, "-o", str(out), "-q")
+    code, _, err = cli("refine", PLANAR, "--modes", with_noop, "-o", str(out), "-q")
     assert code == 0, err
     text = out.read_text()
     assert "1 no-op mode left out" in text
@@ -498,11 +491,11 @@ def test_a_no_op_that_changes_nothing_is_left_out_of_the_refined_text(capsys, tm
     # A refined interrupt is named by its mode's position in the refined string: the
     # fifth mode given is the fourth written.
     assert "(k1, xi1_4r)" in program and "_5r" not in program
-    code, stdout, _ = run_cli(capsys, "run", str(out), "--json")
+    code, stdout, _ = cli("run", str(out), "--json")
     run = json.loads(stdout)
     assert code == 0 and not any(s["cause"] == "noop" for s in run["segments"])
     assert run["cost"] == pytest.approx(0.4871392896278393, rel=1e-9)
     paid = tmp_path / "paid.mdl"
     paid.write_text(Path(PLANAR).read_text().replace("cost {", "cost {\n  mode: 0.01", 1))
-    code, stdout, _ = run_cli(capsys, "refine", str(paid), "--modes", with_noop, "-q")
+    code, stdout, _ = cli("refine", str(paid), "--modes", with_noop, "-q")
     assert code == 0 and "no-op mode left out" not in stdout and "(k1, xi1[2])" in stdout

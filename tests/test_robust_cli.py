@@ -13,15 +13,8 @@ PLANAR = str(Path(__file__).resolve().parent.parent / "programs" / "planar.mdl")
 MODES = "(k2, xi2[3]) (k1, xi1[3]) (k2, xi2[1])"
 
 
-def run(capsys, *args):
-    code = main(["robust", PLANAR, "--modes", MODES, *args])
-    out, err = capsys.readouterr()
-    assert "Traceback" not in err
-    return code, out, err
-
-
-def test_json_has_the_documented_keys_and_a_square_sensitivity(capsys):
-    code, out, _ = run(capsys, "--json", "--samples", "40", "--radius", "1e-4")
+def test_json_has_the_documented_keys_and_a_square_sensitivity(cli, capsys):
+    code, out, _ = cli("robust", PLANAR, "--modes", MODES, "--json", "--samples", "40", "--radius", "1e-4")
     assert code == 0
     record = json.loads(out)
     for key in ("sensitivity", "margins", "monte_carlo", "warnings"):
@@ -33,9 +26,9 @@ def test_json_has_the_documented_keys_and_a_square_sensitivity(capsys):
     assert abs(S[0][0]) < 1e-6 and abs(S[0][1]) < 1e-6
 
 
-def test_text_summary_and_plot(capsys, tmp_path):
+def test_text_summary_and_plot(cli, capsys, tmp_path):
     png = tmp_path / "robust.png"
-    code, out, err = run(capsys, "--samples", "20", "--plot", str(png))
+    code, out, err = cli("robust", PLANAR, "--modes", MODES, "--samples", "20", "--plot", str(png))
     assert code == 0
     assert out.startswith("status: ok")
     assert "sensitivity dx_f/dx0:" in out
@@ -47,8 +40,8 @@ def test_text_summary_and_plot(capsys, tmp_path):
     (("--radius", "-1"), "radius"),
     (("--radius", "nan"), "radius"),
 ])
-def test_degenerate_radius_is_a_usage_error(capsys, args, message):
-    code, out, err = run(capsys, *args)
+def test_degenerate_radius_is_a_usage_error(cli, capsys, args, message):
+    code, out, err = cli("robust", PLANAR, "--modes", MODES, *args)
     assert code == 2 and out == ""
     assert message in err and "Traceback" not in err
 

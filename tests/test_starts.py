@@ -94,11 +94,6 @@ def names(problem, ids) -> list[str]:
     return [problem.model.modes[a].key for a in ids]
 
 
-@pytest.fixture(scope="module")
-def planar():
-    return mdl.load(PLANAR)
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("half", [1e-3, 3e-3])
 @pytest.mark.parametrize("objective", ["mean", "max"])
