@@ -103,7 +103,7 @@ def check_optimality(
     samples = check_samples(samples, "optimality samples", model.system.n)
     model = with_x0(model, x0)
     modes, N = _string_and_horizon(model, modes, horizon)
-    system = system or CompiledSystem(model)
+    system = CompiledSystem.of(model, system)
     exactly = model.learn.exactly
     t0 = time.perf_counter()
     x0 = model.system.x0

@@ -97,7 +97,7 @@ def perturb(
     """
     radius = check_radius(radius)
     samples = check_samples(samples, n=model.system.n)
-    system = system or CompiledSystem(model)
+    system = CompiledSystem.of(model, system)
     sens = sens or differentiate(model, modes, x0, system)
     n = model.system.n
     D = draw(rng, samples, n, radius, distribution)

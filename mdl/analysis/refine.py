@@ -272,7 +272,7 @@ def refine(model: Model, program: ProgramModel | tuple[ModeModel, ...], rng: np.
     starts = whole(starts, "number of starts", 1, MAX_STARTS)
     max_iterations = whole(max_iterations, "number of iterations", 1, MOST_ITERATIONS)
     modes = mode_string(program, model.simulate.max_switches + 1)
-    system = system if system is not None else CompiledSystem(model)
+    system = CompiledSystem.of(model, system)
     found = find(model, modes, free)
     objective = Objective(model, modes, found, system)
     nominal = objective(np.array([t.value for t in found]))

@@ -150,7 +150,7 @@ def analyse(
     samples = check_samples(samples, n=model.system.n) if samples else 0
     if optimality_samples:
         optimality_samples = check_samples(optimality_samples, "optimality samples", model.system.n)
-    system = system if system is not None else CompiledSystem(model)
+    system = CompiledSystem.of(model, system)
     sens = differentiate(model, modes, None, system, graze_tol)
     mc = perturb(model, modes, radius, samples, rng, distribution=distribution, system=system, sens=sens) \
         if samples else None

@@ -230,7 +230,7 @@ def differentiate(
         raise MdlRuntimeError("the robustness analysis of Appendix A is for continuous systems; "
                               f"'{model.name}' is discrete")
     tol = model.simulate.graze_tol if graze_tol is None else float(graze_tol)
-    system = system or CompiledSystem(model)
+    system = CompiledSystem.of(model, system)
     trace = simulate(model, modes, x0, system)
     if trace.status == "incomplete":
         raise MdlRuntimeError(f"the program does not complete, so its final state has no sensitivity: {trace.message}")

@@ -43,7 +43,7 @@ class Explorer:
     def __init__(self, model: Model, system: CompiledSystem | None = None, max_states: int | None = None,
                  farm=None):
         self.model = model
-        self.system = system or CompiledSystem(model)
+        self.system = CompiledSystem.of(model, system)
         self.A = len(model.modes)
         if self.A == 0:
             # A problem without modes is bad input (exit 1), not a runtime failure.

@@ -178,7 +178,7 @@ def learn(
     """
     s = _settings(model.learn, horizon, method, seed, max_states, starts, objective)
     model = dataclasses.replace(model, learn=s)
-    system = system if system is not None else CompiledSystem(model)
+    system = CompiledSystem.of(model, system)
     search, machine = product.machine(model, system)
     result = _result(model, s, system, _find(search, s, machine, cluster, progress or (lambda *a: None), budget))
     return result if s.starts is None else _over_starts(model, s, system, result, budget, cluster)

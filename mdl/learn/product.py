@@ -253,7 +253,7 @@ def machine(model: Model, system: CompiledSystem | None = None):
     """(the model the search sees, the machine it explores) for a model: its own system
     from x0; with a start set of one point, the same from that point; with more, the
     ``Product``."""
-    system = system if system is not None else CompiledSystem(model)
+    system = CompiledSystem.of(model, system)
     s = model.learn.starts
     if s is None:
         return model, system

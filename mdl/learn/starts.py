@@ -78,7 +78,7 @@ def evaluate(model: Model, program: ProgramModel | tuple[ModeModel, ...], starts
              system: CompiledSystem | None = None, budget=None) -> OverStarts:
     """Run ``program`` from every row of ``starts`` (K, n) by the interpreter; the costs
     and their ``objective`` ("mean" or "max")."""
-    system = system if system is not None else CompiledSystem(model)
+    system = CompiledSystem.of(model, system)
     costs, ends = np.empty(starts.shape[0]), []
     for i, x in enumerate(starts):
         trace = simulate(model, program, x, system=system, budget=budget)

@@ -22,7 +22,7 @@ def plot_refine(model: Model, before: Trace, refined_model: Model, after: Trace,
     ``model``/``before`` are the program as given, ``refined_model``/``after`` the refined
     text checked and run anew (so the legend names the new interrupts).
     """
-    system = system if system is not None else CompiledSystem(model)
+    system = CompiledSystem.of(model, system)
     title = (f"{model.name or 'program'}: cost {before.cost:.6g} before (grey), {after.cost:.6g} refined")
     refined_system = CompiledSystem(refined_model)  # (milliseconds: the core is shared)
     fig = plot_trace(refined_model, after, None, title=title, ax=ax, system=refined_system)

@@ -45,7 +45,7 @@ def plot_robust(model: Model, report, path: str | Path | None = None, *, axes=No
     region: for a uniform ball the image of the ball under S, for normal perturbations
     the 1- and 3-sigma ellipses.  The legends sit below the panels, off the data.
     """
-    system = system if system is not None else CompiledSystem(model)
+    system = CompiledSystem.of(model, system)
     own = axes is None
     if own:
         from matplotlib.figure import Figure

@@ -318,7 +318,7 @@ def plot_trace(model: Model, trace: Trace, path: str | Path | None = None, *, ti
     by the mode that ends there.  ``over`` (a ``learn.starts.OverStarts``) draws the same
     program's runs from every start of the set under the run from x0 (plot/starts.py).
     """
-    system = system if system is not None else CompiledSystem(model)
+    system = CompiledSystem.of(model, system)
     samples = trace_samples(model, trace, system)
     ended = [seg.cause in ("interrupt", "noop") for seg in trace.segments[:len(samples)]]
     # The plane of the picture: the first two state components, or (t, x) for one state.

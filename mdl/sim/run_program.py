@@ -125,7 +125,7 @@ def simulate(
         Segments, final state, cost and status; never raises for chi-infinity (the status
         says it), only for an invalid start state.
     """
-    run = ProgramRun(model, system or CompiledSystem(model), sim, budget, x0)
+    run = ProgramRun(model, CompiledSystem.of(model, system), sim, budget, x0)
     # Lazily: a program may repeat 10^9 times; the switch cap or the clock ends it first.
     for mode in program.modes() if isinstance(program, ProgramModel) else iter(tuple(program)):
         if not run.run(mode):

@@ -247,6 +247,12 @@ def _clock_refs(ir):
 class CompiledSystem:
     """The compiled callables of a whole model, shared by all of its modes."""
 
+    @classmethod
+    def of(cls, model: Model, system: CompiledSystem | None = None) -> CompiledSystem:
+        """``system`` when the caller has compiled the model already (every stage takes one:
+        a Problem compiles once), else the model compiled now."""
+        return system if system is not None else cls(model)
+
     def __init__(self, model: Model):
         self.model = model
         sysm = model.system
