@@ -18,6 +18,7 @@ import threading
 import time
 
 from .arguments import positive
+from .errors import MdlRuntimeError
 
 # Why a run stopped, as LearnResult.stopped and the JSON "stopped" field say it.
 INTERRUPTED = "interrupted"
@@ -31,15 +32,22 @@ CLUSTER_FAULT = "cluster_fault"
 GRACE = 0.8
 
 
-class Stopped(Exception):
+class Stop(MdlRuntimeError):
+    """Work stopped early for a ``reason`` (a name of ``--json``'s ``stopped``), the best
+    found so far kept: the one base of every stop. ``Stopped`` is the budget's (the time
+    limit, Ctrl-C); the learning's limits (states, memory) and a cluster's faults are in
+    mdl/learn."""
+
+    reason = ""
+
+
+class Stopped(Stop):
     """Raised by ``Budget.check`` to end work early: ``reason`` is INTERRUPTED or
-    TIME_LIMIT (the learner also records Q-learning's own stops as one).  The state limit
-    is another class, ``StateLimit`` (mdl/learn/table_limits.py)."""
+    TIME_LIMIT (the learner also records Q-learning's own stops as one)."""
 
     def __init__(self, reason: str, message: str):
         super().__init__(message)
         self.reason = reason
-        self.message = message
 
 
 class Budget:

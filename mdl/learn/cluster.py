@@ -34,8 +34,7 @@ import numpy as np
 from ..base.environment import read
 from ..base.errors import MdlError, MdlRuntimeError, UsageError
 from ..base.shown import printable
-from ..base.stopping import CLUSTER_FAULT, INTERRUPTED, Budget
-from .table_limits import StateLimit
+from ..base.stopping import CLUSTER_FAULT, INTERRUPTED, Budget, Stop
 
 RETRIES = 3  # runs of a task whose worker was lost, before the cluster is said to fail
 REACH_SECONDS = 5.0  # to open a connection to a named cluster before saying it is unreachable
@@ -45,15 +44,11 @@ POLL_SECONDS = 0.1  # how often a wait for the cluster looks at the budget (Ctrl
 _COMPILED: dict[str, object] = {}
 
 
-class ClusterFault(StateLimit):
+class ClusterFault(Stop):
     """The cluster failed mid-exploration (a worker lost past its retries, memory
     exhausted on a node): learning stops with the best program of the layers finished."""
 
     reason = CLUSTER_FAULT
-
-    def __init__(self, message: str):
-        MdlRuntimeError.__init__(self, message)
-        self.limit = self.reached = 0
 
 
 def compiled(digest: str, model):
@@ -212,6 +207,24 @@ def fault(ray, err) -> "ClusterFault":
                         f"after {RETRIES} retries of a task")
 
 
+def gathered(ray, refs, budget: Budget | None = None, poll: float = POLL_SECONDS):
+    """``ray.get(refs)``, with Ray's failures (past the retries) said as a ClusterFault (the
+    one translation of Ray's errors); with a ``budget``, a stop it calls for (Ctrl-C, the
+    time limit) ends the wait every ``poll`` seconds, the tasks left to finish on their own."""
+    try:
+        if budget is not None:
+            pending = refs if isinstance(refs, list) else [refs]
+            while pending:
+                _, pending = ray.wait(pending, num_returns=len(pending), timeout=poll)
+                budget.check()
+        return ray.get(refs)
+    except Exception as err:  # noqa: BLE001 - which of Ray's errors: fault() decides, the rest go on
+        failed = fault(ray, err)
+        if failed is None:
+            raise
+        raise failed from None
+
+
 class RayFarm:
     """Expansion batches as Ray tasks (the interface of ``Explorer``'s worker pools)."""
 
@@ -223,18 +236,10 @@ class RayFarm:
 
     def expand(self, parts: list[np.ndarray]):
         """The Expansion of each part, in order (a list: all parts run at once)."""
-        ray = self._ray
-        refs = [self._task.remote(self._digest, self._model, X) for X in parts]
-        try:
-            return ray.get(refs)
-        except Exception as err:
-            failed = fault(ray, err)
-            if failed is None:
-                raise
-            raise failed from None
+        return gathered(self._ray, [self._task.remote(self._digest, self._model, X) for X in parts])
 
     def close(self) -> None:
         """Nothing to stop: the cluster outlives the learning (a local one ends with this process)."""
 
 
-__all__ = ["ClusterFault", "RayFarm", "parse_cluster"]
+__all__ = ["ClusterFault", "RayFarm", "gathered", "parse_cluster"]

@@ -16,7 +16,7 @@ from ..base.arguments import whole
 from ..base.errors import UsageError
 from ..base.limits import limit
 from ..base.numbers import dumps, plain, short
-from ..base.stopping import INTERRUPTED, Budget, Stopped
+from ..base.stopping import INTERRUPTED, Budget, Stop, Stopped
 from ..model.ir import Model, ModeModel
 from ..sim.run_program import Trace, simulate
 from ..sim.compile.compiled_system import CompiledSystem
@@ -335,7 +335,7 @@ def _search(ex: Explorer, s, report, prune, budget):
             # A pruned layer leaves states the draws still reach: no bound on the nodes then.
             qr = q_learn(ex, s.horizon, rng, learned, budget, layers.nodes if prune is None else None)
             ex.stats.seconds["learn"] = qr.seconds
-    except (Stopped, StateLimit) as err:
+    except Stop as err:
         # Exploration was cut short: the best program is the exact optimum over the part
         # of the graph explored so far (unexpanded pairs lead nowhere).
         stop = err

@@ -19,8 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..base.stopping import Budget, Stopped
-from .explorer import CHI, UNKNOWN, Explorer, StateLimit
+from ..base.stopping import Budget, Stop, Stopped
+from .explorer import CHI, UNKNOWN, Explorer
 from .qloop import BIG, SUCC, UNSET, VISITS, compare_q, drop_stale_loop, run_round
 from .table import grown
 from . import table_limits
@@ -212,7 +212,7 @@ def q_learn(ex: Explorer, horizon: int, rng: np.random.Generator, progress=None,
             known = np.unique(nodes.xid[pool])
             try:
                 ex.ensure(ex.table.unexpanded(known), budget=budget)
-            except (Stopped, StateLimit) as stop:
+            except Stop as stop:
                 stopped, message = stop.reason, f"{stop.message} after {updates} updates"
                 break
         round_start = time.perf_counter()

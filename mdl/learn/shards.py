@@ -36,10 +36,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..base.limits import limit
-from ..base.stopping import Budget, Stopped
+from ..base.stopping import Budget, Stop
 from . import shard_tasks
 from .cells import cells, owners
-from .cluster import POLL_SECONDS, RETRIES, connect, fault, shipped
+from .cluster import POLL_SECONDS, RETRIES, connect, gathered, shipped
 from .dp import q_values, walk
 from .explorer import UNKNOWN, Explorer, Layers, Stats, TransitionTable
 from .found import path_cost
@@ -106,19 +106,7 @@ class ShardedExplorer:
         """ray.get, with Ray's failures (past the retries) said as a ClusterFault; while a
         budget is set (exploration), a stop it calls for (Ctrl-C, the time limit) ends the
         wait: the layer being built is dropped, the tasks left to finish on their own."""
-        ray = self._ray
-        try:
-            if self._budget is not None:
-                pending = refs if isinstance(refs, list) else [refs]
-                while pending:
-                    _, pending = ray.wait(pending, num_returns=len(pending), timeout=POLL_SECONDS)
-                    self._budget.check()
-            return ray.get(refs)
-        except Exception as err:
-            failed = fault(self._ray, err)
-            if failed is None:
-                raise
-            raise failed from None
+        return gathered(self._ray, refs, self._budget)
 
     def explore(self, horizon: int, progress=None, budget: Budget | None = None):
         """Build layers 1..horizon; returns the StateLimit or Stopped that ended it early, or None."""
@@ -134,7 +122,7 @@ class ShardedExplorer:
                     progress(k + 1, self.size, self.stats.integrated)
                 if self.size > self.max_states:
                     raise StateLimit(self.max_states, self.size)
-        except (StateLimit, Stopped) as err:
+        except Stop as err:
             return err
         finally:
             self._budget = None

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from ..base.errors import MdlRuntimeError
 from ..base.limits import LIMITS, limit
-from ..base.stopping import MEMORY_LIMIT, STATE_LIMIT
+from ..base.stopping import MEMORY_LIMIT, STATE_LIMIT, Stop
 
 
 MOST_IDS = 2**31 - 1  # states and (state, depth) nodes are numbered by int32 ids
@@ -80,7 +80,7 @@ class Ledger:
         return need
 
 
-class StateLimit(MdlRuntimeError):
+class StateLimit(Stop):
     """More distinct states than ``learn.max_states``."""
 
     reason = STATE_LIMIT
