@@ -39,7 +39,7 @@ from ..base.limits import limit
 from ..base.stopping import Budget, Stop
 from . import shard_tasks
 from .cells import cells, owners
-from .cluster import POLL_SECONDS, RETRIES, connect, gathered, shipped
+from .cluster import RETRIES, connect, gathered, shipped
 from .dp import q_values, walk
 from .explorer import UNKNOWN, Explorer, Layers, Stats, TransitionTable
 from .found import path_cost
