@@ -28,7 +28,7 @@ from .base import numba_env as _numba_env
 # MDL_CACHE_DIR, and a value numba would fail on is dropped (base/numba_env.py).
 _numba_env.prepare()
 
-from .api import Problem, analyse, load, refine  # noqa: E402
+from .api import Problem, analyse, load, refine, write_graph  # noqa: E402
 from .base.errors import CheckError, ExitCode, MdlError, MdlRuntimeError, MdlSyntaxError, Span, UsageError  # noqa: E402
 from .model.diagnose import Diagnosis, Diagnostic  # noqa: E402
 from .stages import check, diagnose, format, parse, parse_file  # noqa: E402
@@ -65,7 +65,7 @@ def _in_ipython() -> None:
 _in_ipython()
 
 __all__ = [
-    "load", "analyse", "refine", "Problem", "interact",
+    "load", "analyse", "refine", "write_graph", "Problem", "interact",
     "parse", "parse_file", "check", "diagnose", "Diagnosis", "Diagnostic", "format",
     "MdlError", "MdlSyntaxError", "CheckError", "MdlRuntimeError", "UsageError", "ExitCode", "Span",
     "__version__",

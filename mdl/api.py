@@ -242,6 +242,16 @@ class Problem:
         seed = self.model.learn.seed if seed is None else whole(seed, "seed", 0)
         return evaluate(self.model, self.program(program), chosen.resolve(seed), objective, self.system)
 
+    def include_path(self, out: str | None = None) -> str:
+        """How a text written to ``out`` (None: not known, a pipe) includes this problem's
+        file: relative to ``out``'s folder, or absolute. UsageError when the path cannot be
+        written in an MDL include (a quote, a line end, a control character)."""
+        from .learn.emit import include_path
+
+        if self.path is None:
+            raise UsageError("a problem loaded from text has no file to include")
+        return include_path(self.path, out)
+
     def program_name(self, name: str | None = None) -> str:
         """The name a learned program of this problem gets: ``name`` if the problem does not
         declare it (UsageError otherwise), else ``best``, or ``best_2``, ... when taken."""
@@ -290,6 +300,22 @@ class Problem:
         return plot_trace(self.model, trace, path, ax=ax, system=self.system, over=over)
 
 
+def write_graph(result: LearnResult, out, fmt: str = "dot", name: str | None = None) -> tuple[int, int]:
+    """Write the machine a learn result explored to the text stream ``out``, as ``mdl
+    graph`` does: ``fmt`` "dot" (for Graphviz; MdlError past what DOT can draw), "graphml"
+    or "json" (networkx node-link), both streamed block by block. Returns (nodes, edges)."""
+    from .learn import dot, graph
+
+    m = graph.machine(result, name)
+    if fmt == "dot":
+        out.write(dot.to_dot(m))
+        nodes, edges, _chi = graph.counts(m)
+        return nodes, edges
+    if fmt not in ("graphml", "json"):
+        raise UsageError(f"the graph's format is dot, graphml or json, got {fmt!r}")
+    return (graph.write_graphml if fmt == "graphml" else graph.write_json)(m, out)
+
+
 def _budget(budget: Budget | None, time_limit: float | None) -> Budget | None:
     """The budget of a run or a learning: the one given, or one of ``time_limit`` seconds
     (0, NaN or a negative limit a usage error, not no limit)."""
@@ -333,4 +359,4 @@ def refine(problem: Problem | str | os.PathLike, program: Program = None, **opti
     return problem.refine(program, **options)
 
 
-__all__ = ["Problem", "analyse", "load", "refine"]
+__all__ = ["Problem", "analyse", "load", "refine", "write_graph"]

@@ -141,10 +141,12 @@ def test_the_readme_layout_table_lists_every_module():
     assert listed - have == set(), f"the README's layout table names modules that do not exist: {sorted(listed - have)}"
 
 
-def test_the_command_line_uses_only_the_public_api():
-    # cli.py builds on mdl's public API (and on its own layer, the pictures and the shared
-    # base: errors, stopping); never on the stages' modules directly.
-    allowed = ("mdl", "mdl.api", "mdl.base.", "mdl.plot.", "mdl.ui.")
-    deps = graph()["mdl.ui.cli"]
-    bad = sorted(d for d in deps if not (d in ("mdl", "mdl.api") or d.startswith(allowed[2:])))
-    assert not bad, f"mdl/ui/cli.py imports stage modules: {bad}"
+@pytest.mark.parametrize("module", sorted(m for m in modules() if m.startswith("mdl.ui")))
+def test_the_command_line_uses_only_the_public_api(module):
+    # The command line builds on mdl's public API (and on its own layer, the pictures and
+    # the shared base: errors, stopping); never on the stages' modules directly. `mdl lsp`
+    # starts the language server, the one module above the API it may reach.
+    allowed = ("mdl.base.", "mdl.plot.", "mdl.ui.")
+    bad = sorted(d for d in graph()[module]
+                 if not (d in ("mdl", "mdl.api", "mdl.lsp.server") or d.startswith(allowed)))
+    assert not bad, f"{module} imports stage modules: {bad}"

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
@@ -115,6 +116,8 @@ SWITCH_COLUMNS = ("switch", "mode", "tau", "L_f g", "margin", "flip radius")
 @dataclass(frozen=True, eq=False)
 class Sensitivity:
     """dx_f/dx0 of one program run; ``status`` is "ok" or "grazing"."""
+
+    COLUMNS: ClassVar[tuple[str, ...]] = SWITCH_COLUMNS  # of a switch's row (Switch.cells)
 
     status: str
     message: str

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 
@@ -51,6 +52,8 @@ SEGMENT_COLUMNS = ("#", "mode", "start", "duration", "state at switch", "cause",
 @dataclass(frozen=True, kw_only=True)
 class Trace:
     """The record of one program run; ``status`` is ok, goal or incomplete."""
+
+    COLUMNS: ClassVar[tuple[str, ...]] = SEGMENT_COLUMNS  # of a segment's row (Segment.cells)
 
     status: str
     message: str

@@ -152,7 +152,7 @@ def learn_cmd(file, horizon, method, seed, max_states, time_limit, output, name,
     problem = load(Path(file))
     check_outputs(problem, output, plot_file, stdout=as_json or not output)
     if not as_json:
-        check_includable(file, output)
+        check_includable(problem, output)
     try:
         name = problem.program_name(name)
     except UsageError as err:

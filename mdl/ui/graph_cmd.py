@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import os
 import shutil
 import subprocess
@@ -10,7 +11,7 @@ from pathlib import Path
 
 import click
 
-from .. import ExitCode, MdlRuntimeError, load
+from .. import ExitCode, MdlRuntimeError, load, write_graph
 from ..base.files import atomic_open, replacing
 from ..base.shown import printable
 from .shell import CONTEXT, check_outputs, learning_options
@@ -80,33 +81,28 @@ def graph_cmd(file, horizon, method, seed, max_states, fmt, output, quiet) -> No
       mdl graph programs/planar.mdl -o planar.graphml
       mdl graph programs/maze45.mdl --format json > maze45.json
     """
-    # Here, not at the top: it brings the simulation core, which `mdl check` need not load.
-    from ..learn import dot, graph
-
     fmt = output_format(fmt, output)
     problem = load(Path(file))
     check_outputs(problem, output, stdout=not output)
     result = problem.learn(horizon=horizon, method=method, seed=seed, max_states=max_states)
-    machine = graph.machine(result, problem.model.name or Path(file).stem)
+    name = problem.model.name or Path(file).stem
     picture = bool(output) and Path(output).suffix.lower() in PICTURES
     try:
         if fmt == "dot":
-            text = dot.to_dot(machine)
-            nodes, edges, _chi = graph.counts(machine)
+            text = io.StringIO()
+            nodes, edges = write_graph(result, text, "dot", name)
             if picture:
-                draw(text, output)
+                draw(text.getvalue(), output)
             elif output:
                 with atomic_open(output) as fh:
-                    fh.write(text)
+                    fh.write(text.getvalue())
             else:
-                click.echo(text, nl=False)
+                click.echo(text.getvalue(), nl=False)
+        elif output:
+            with atomic_open(output) as fh:
+                nodes, edges = write_graph(result, fh, fmt, name)
         else:
-            write = graph.write_graphml if fmt == "graphml" else graph.write_json
-            if output:
-                with atomic_open(output) as fh:
-                    nodes, edges = write(machine, fh)
-            else:
-                nodes, edges = write(machine, _UntilReaderGone(sys.stdout))
+            nodes, edges = write_graph(result, _UntilReaderGone(sys.stdout), fmt, name)
     except BrokenPipeError:
         # The reader of stdout stopped (| head): no more to write; the code is the work's.
         sys.exit(ExitCode.RUNTIME if result.stopped is not None else ExitCode.OK)
@@ -114,8 +110,10 @@ def graph_cmd(file, horizon, method, seed, max_states, fmt, output, quiet) -> No
         raise click.FileError(printable(output or "<stdout>"), hint=err.strerror or str(err)) from None
     if not quiet:
         where = f"wrote {printable(output)}" if output else f"{fmt} on stdout"
-        click.echo(f"{where}: {nodes} nodes, {edges} edges ({printable(machine.name)}, N = {machine.horizon}; "
-                   f"program {machine.program_text or '(empty)'})", err=True)
+        program = " ".join(m.name or m.key for m in result.program) or "(empty)"
+        depth = len(result.layers.depth) - 1 if result.layers is not None else result.horizon
+        click.echo(f"{where}: {nodes} nodes, {edges} edges ({printable(name)}, N = {depth}; "
+                   f"program {program})", err=True)
     if result.stopped is not None:
         click.echo(f"incomplete: {printable(result.message)}; the graph is the part explored", err=True)
         sys.exit(ExitCode.RUNTIME)

@@ -57,7 +57,7 @@ def refine_cmd(file, program_name, modes, starts, free, seed, iterations, output
     problem, program = load_program(file, program_name, modes)
     check_outputs(problem, output, plot_file, stdout=as_json or not output)
     if output or not as_json:
-        check_includable(file, output)
+        check_includable(problem, output)
     result = problem.refine(program, starts=starts, free=free, seed=seed, iterations=iterations)
     trace, checked = result.rerun(file, program_name)
     if not abs(trace.cost - result.cost) <= AGREE * (1.0 + abs(result.cost)):

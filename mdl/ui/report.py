@@ -16,13 +16,11 @@ from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
-from ..analysis.sensitivity import SWITCH_COLUMNS
 from ..base.numbers import short, vec
 from ..base.shown import printable
-from ..sim.run_program import SEGMENT_COLUMNS, Trace
 
 if TYPE_CHECKING:
-    from ..analysis.robust import RobustReport
+    from ..api import RobustReport, Trace
 
 # Wide enough for a segment table when stderr is a file or a pipe (rich assumes 80).
 stderr = Console(stderr=True, highlight=False, width=None if sys.stderr.isatty() else 140)
@@ -32,17 +30,17 @@ _SHRINK = ("state at switch", "mode", "cause")  # wrapped at their spaces, in th
 _GAP = 2  # spaces between columns (no borders: 80 columns hold a 3-state system's table)
 
 
-def segment_widths(rows: list[tuple[str, ...]], width: int) -> list[int] | None:
+def segment_widths(rows: list[tuple[str, ...]], width: int, columns: tuple[str, ...]) -> list[int] | None:
     """Column widths that fit ``width``: numbers whole, and the state, then the mode, then
     the cause narrowed (they wrap at spaces) as far as their longest word; None when even
     that does not fit."""
-    cells = [[r[j] for r in rows] + [col] for j, col in enumerate(SEGMENT_COLUMNS)]
+    cells = [[r[j] for r in rows] + [col] for j, col in enumerate(columns)]
     widths = [max(map(len, c)) for c in cells]
     over = sum(widths) + _GAP * (len(widths) - 1) - width
     for col in _SHRINK:
         if over <= 0:
             break
-        j = SEGMENT_COLUMNS.index(col)
+        j = columns.index(col)
         word = max(len(w) for c in cells[j] for w in c.split())
         cut = min(over, widths[j] - word)
         widths[j] -= cut
@@ -55,12 +53,12 @@ def trace_table(trace: Trace, width: int = 80) -> Table | None:
     (rich would end them in an ellipsis) and text wraps at its spaces. None when the
     table cannot fit: see ``trace_records``."""
     rows = [s.cells(i) for i, s in enumerate(trace.segments, start=1)]
-    widths = segment_widths(rows, width)
+    widths = segment_widths(rows, width, trace.COLUMNS)
     if widths is None:
         return None
     table = Table(title="segments", title_justify="left", box=box.SIMPLE_HEAD, show_edge=False, pad_edge=False,
                   padding=(0, _GAP // 2), collapse_padding=True)
-    for col, w in zip(SEGMENT_COLUMNS, widths):
+    for col, w in zip(trace.COLUMNS, widths):
         text = col in _SHRINK
         table.add_column(col, justify="left" if text else "right", width=w, no_wrap=not text, overflow="fold")
     for r in rows:
@@ -73,9 +71,9 @@ def trace_records(trace: Trace) -> str:
     table (every number still whole)."""
     out = []
     for i, s in enumerate(trace.segments, start=1):
-        cells = dict(zip(SEGMENT_COLUMNS, s.cells(i)))
+        cells = dict(zip(trace.COLUMNS, s.cells(i)))
         out.append(f"segment {i}: {cells['mode']}")
-        out += [f"  {col}: {cells[col]}" for col in SEGMENT_COLUMNS[2:]]
+        out += [f"  {col}: {cells[col]}" for col in trace.COLUMNS[2:]]
     return "\n".join(out)
 
 
@@ -273,7 +271,7 @@ def robust_text(report: RobustReport) -> str:
            f"final state: {vec(s.final_state)}", "sensitivity dx_f/dx0:"]
     out += [f"  {vec(row)}" for row in s.matrix]
     out.append(f"singular values: {vec(s.singular_values)}")
-    out += aligned(SWITCH_COLUMNS, [w.cells() for w in s.switches], left=(1,))
+    out += aligned(s.COLUMNS, [w.cells() for w in s.switches], left=(1,))
     mc = report.monte_carlo
     if mc is not None:
         out += [f"monte carlo: {mc.samples} starts, {mc.distribution} of radius {short(mc.radius)}",

@@ -135,14 +135,12 @@ def emit_program(text: str, output: str | None, record: str | None = None) -> No
         click.echo(text, nl=False)
 
 
-def check_includable(file: str, output: str | None) -> None:
+def check_includable(problem, output: str | None) -> None:
     """A learned program includes its problem by name, in an MDL string of a UTF-8 file:
     a name that one cannot hold (not UTF-8, a quote, a newline) is refused before any
-    work, by the rule that writes the include (``emit.include_path``)."""
-    from ..learn.emit import include_path
-
+    work, by the rule that writes the include (``Problem.include_path``)."""
     try:
-        include_path(file, output or stream_file(sys.stdout))
+        problem.include_path(output or stream_file(sys.stdout))
     except UsageError as err:
         raise click.BadParameter(err.message, param_hint="FILE") from None
 
