@@ -11,7 +11,7 @@ from ..base.numbers import short
 from ..lang import ast
 from ..lang.parser import parse
 from ..lang.printer import format_module
-from ..learn.emit import comment, include_path, mode_ref
+from ..learn.emit import comment, include_path, mode_item, mode_ref
 from ..model.checker import check
 from ..model.ir import Model
 from ..sim.run_program import simulate
@@ -56,8 +56,7 @@ def refined_items(model: Model, result, drop: frozenset = frozenset()) -> tuple[
         at = len(items) + 1  # its position in the refined string (after the modes left out)
         moved = [j for j in by_pos.get(pos, []) if result.values[j] != result.values_before[j]]
         if not moved:
-            items.append(ast.NamedMode(mode.name) if mode.name is not None else
-                         ast.Pair(mode_ref(mode.law.key), mode_ref(mode.interrupt.key)))
+            items.append(mode_item(mode))
             continue
         key = mode.interrupt.key
         base = key.split("[", 1)[0]

@@ -34,14 +34,15 @@ def mode_ref(key: str) -> ast.Ref:
     return ast.Ref(name, tuple(ast.Number(float(v)) for v in rest.rstrip("]").split(",")))
 
 
+def mode_item(mode) -> ast.Node:
+    """A mode as a program writes it: its name, or ``(law, interrupt)``."""
+    if mode.name is not None:
+        return ast.NamedMode(mode.name)
+    return ast.Pair(mode_ref(mode.law.key), mode_ref(mode.interrupt.key))
+
+
 def program_items(result) -> tuple:
-    items = []
-    for mode in result.program:
-        if mode.name is not None:
-            items.append(ast.NamedMode(mode.name))
-        else:
-            items.append(ast.Pair(mode_ref(mode.law.key), mode_ref(mode.interrupt.key)))
-    return tuple(items)
+    return tuple(mode_item(mode) for mode in result.program)
 
 
 def include_path(problem: str, out: str | None) -> str:
@@ -170,5 +171,5 @@ def html(result) -> str:
                  h.facts(facts), h.notes("warning", [r.message] if r.status != "ok" else []))
 
 
-__all__ = ["DEFAULT_NAME", "comment", "html", "include_path", "mode_ref", "program_name", "program_statement",
+__all__ = ["DEFAULT_NAME", "comment", "html", "include_path", "mode_item", "mode_ref", "program_name", "program_statement",
            "program_text"]
