@@ -1,17 +1,11 @@
-"""The public Python API (mdl/api.py): the README's example runs as written, and the API is
-what the command line prints.
+"""The public Python API (mdl/api.py): the API is what the command line prints.
 
-The README's "Python API" block is executed here line by line; every ``print(...)  # text``
-in it must print that text (``...`` at the end: a prefix), so the README cannot drift from
-what users see.
+The example of the "Python API" page (docs/api.md) runs in tests/test_docs.py.
 """
 
 from __future__ import annotations
 
-import contextlib
-import io
 import json
-import re
 from pathlib import Path
 
 import numpy as np
@@ -22,36 +16,6 @@ from mdl.ui.cli import main
 
 ROOT = Path(__file__).resolve().parent.parent
 PLANAR = ROOT / "programs" / "planar.mdl"
-
-
-def readme_block() -> str:
-    text = (ROOT / "README.md").read_text(encoding="utf-8")
-    section = text.split("## Python API", 1)[1]
-    return re.search(r"```python\n(.*?)```", section, re.S).group(1)
-
-
-def test_the_readme_example_runs_and_prints_what_it_says(monkeypatch):
-    monkeypatch.chdir(ROOT)
-    block = readme_block()
-    expected = []
-    for line in block.splitlines():
-        m = re.match(r"\s*print\(.*\)\s+# (.*)$", line)
-        if m:
-            expected.append(m.group(1).strip())
-    out = io.StringIO()
-    scope: dict = {}
-    with contextlib.redirect_stdout(out):
-        exec(compile(block, "README.md", "exec"), scope)  # our own README, not an MDL file
-    printed = out.getvalue().splitlines()
-    assert len(printed) == len(expected) >= 5
-    for got, want in zip(printed, expected):
-        if want.endswith("..."):
-            assert got.startswith(want[:-3]), (got, want)
-        else:
-            assert got == want, (got, want)
-    from matplotlib.figure import Figure
-
-    assert isinstance(scope["fig"], Figure)
 
 
 def test_a_problem_compiles_once_and_reuses_it():

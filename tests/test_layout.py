@@ -4,7 +4,7 @@ The stages, bottom to top, are the packages of ``LAYERS``; a module may import f
 package and from the packages below it, never from above, and the modules import each
 other without a cycle (imports inside functions count too: a lazy import is still a
 dependency).  No module passes 400 lines; a function longer than 80 lines says why in a
-``# One function:`` comment just above it.  The README's layout table lists every module.
+``# One function:`` comment just above it.  The layout table of docs/development.md lists every module.
 """
 
 from __future__ import annotations
@@ -131,14 +131,13 @@ def test_modules_and_functions_are_of_a_readable_size(module):
     assert not long, "functions over 80 lines without a '# One function:' reason:\n" + "\n".join(long)
 
 
-def test_the_readme_layout_table_lists_every_module():
-    text = (ROOT / "README.md").read_text(encoding="utf-8")
-    section = text.split("## Layout and development", 1)[1].split("\n## ", 1)[0]
-    listed = set(re.findall(r"mdl/[\w/]+\.py", section))
+def test_the_docs_layout_table_lists_every_module():
+    text = (ROOT / "docs" / "development.md").read_text(encoding="utf-8")
+    listed = set(re.findall(r"mdl/[\w/]+\.py", text))
     have = {p.relative_to(ROOT).as_posix() for p in PACKAGE.rglob("*.py")
             if p.name != "__init__.py" or p.parent == PACKAGE}
-    assert have - listed == set(), f"modules missing from the README's layout table: {sorted(have - listed)}"
-    assert listed - have == set(), f"the README's layout table names modules that do not exist: {sorted(listed - have)}"
+    assert have - listed == set(), f"modules missing from docs/development.md's table: {sorted(have - listed)}"
+    assert listed - have == set(), f"docs/development.md's table names modules that do not exist: {sorted(listed - have)}"
 
 
 def test_the_command_line_uses_only_the_public_api():

@@ -634,7 +634,7 @@ def test_planar_state_count():
     assert fine.distinct == 7811
     assert close(fine.cost, r.cost)
     # Finer still, the integrator's error (~2e-9 between the end states of strings that
-    # reduce to one) splits states: 4 more than the argument allows (the README's figure).
+    # reduce to one) splits states: 4 more than the argument allows (the figure of docs/paper.md).
     finer = learn(with_learn(model, merge_tol=1e-9), 5, "dp", 0)
     assert finer.distinct == 7815
     assert close(finer.cost, r.cost)

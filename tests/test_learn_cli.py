@@ -2,7 +2,7 @@
 
 Each test calls ``mdl.ui.cli.main(argv)`` in-process from a temporary working directory and
 checks the exit code, stdout and stderr apart.  The program text goes to stdout (or to
-``-o``), tables and diagnostics to stderr; exit codes (README): 0 ok, 1 bad input, 2 usage,
+``-o``), tables and diagnostics to stderr; exit codes (docs/commands.md): 0 ok, 1 bad input, 2 usage,
 3 runtime failure (state limit, learning incomplete).  No run may print a traceback.
 """
 

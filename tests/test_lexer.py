@@ -4,7 +4,7 @@ The keywords are derived from grammars/mdl.lark's terminals (as tests/test_textm
 for the editor grammar): a keyword added to the grammar and not to the lexer fails here.
 Every token Lark lexes in the shipped programs and the format cases must get its class;
 the built-in names are the checker's; the lexer is found by name and by file name through
-its entry point; the README's MDL blocks are lexed with it.
+its entry point; the MDL blocks of the README and docs/ are lexed with it.
 """
 
 from __future__ import annotations
@@ -109,9 +109,10 @@ def test_html_is_escaped_and_styled_inline():
         "interrupt near: x < 1 // a & b"
 
 
-def test_the_readmes_mdl_blocks_are_tagged_and_lex_cleanly():
-    blocks = re.findall(r"```mdl\n(.*?)```", (ROOT / "README.md").read_text(encoding="utf-8"), re.S)
-    assert len(blocks) >= 2
+def test_the_docs_mdl_blocks_are_tagged_and_lex_cleanly():
+    pages = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+    blocks = [b for page in pages for b in re.findall(r"```mdl\n(.*?)```", page.read_text(encoding="utf-8"), re.S)]
+    assert len(blocks) >= 4
     for block in blocks:
         kinds = [t for t, v in MdlLexer().get_tokens(block) if v.strip()]
         assert Keyword.Declaration in kinds and Text not in kinds and Whitespace not in kinds, block

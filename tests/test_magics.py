@@ -55,7 +55,7 @@ def test_run_a_mode_string(shell):
 
 
 def test_a_cell_includes_from_the_working_folder(shell, monkeypatch):
-    monkeypatch.chdir(ROOT / "docs")  # the README's example cell, as the tutorial runs
+    monkeypatch.chdir(ROOT / "docs")  # the example cell of docs/notebooks.md, as the tutorial runs
     out = cell(shell, "learn --method dp --as p", 'include "../programs/planar.mdl"')
     assert out.result.cost == 0.49498959636580664 and shell.user_ns["p"].model.name == "planar"
 

@@ -60,11 +60,11 @@ def test_a_program_ending_in_chi_infinity_is_refused(capsys):
     assert "chi" in err.lower() and "Traceback" not in err
 
 
-def test_the_readme_documents_every_key_of_the_robust_record(capsys):
+def test_the_docs_document_every_key_of_the_robust_record(capsys):
     import re
 
-    readme = (Path(__file__).resolve().parent.parent / "README.md").read_text(encoding="utf-8")
-    table = readme.split("`mdl robust --json` prints one object:", 1)[1].split("\n\n", 2)[1]
+    page = (Path(__file__).resolve().parent.parent / "docs" / "commands.md").read_text(encoding="utf-8")
+    table = page.split("`mdl robust --json` prints one object:", 1)[1].split("\n\n", 2)[1]
     rows = {}
     for line in table.splitlines()[2:]:
         key, what = line.strip("|").split("|", 1)

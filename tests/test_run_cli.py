@@ -1,7 +1,7 @@
 """Tests of ``mdl run`` (mdl/ui/cli.py): options, output channels and exit codes.
 
 Each test calls ``mdl.ui.cli.main(argv)`` in-process and checks the exit code, stdout and
-stderr apart.  Exit codes (README): 0 ok, 1 bad input (with ``file:line:col: error:`` and a
+stderr apart.  Exit codes (docs/commands.md): 0 ok, 1 bad input (with ``file:line:col: error:`` and a
 caret), 2 usage, 3 a run that ends in chi-infinity.  No run may print a traceback.
 """
 
