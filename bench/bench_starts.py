@@ -1,7 +1,7 @@
 """Learning over a start set: what it costs, and what it buys.
 
     python bench/bench_starts.py              # both parts
-    python bench/bench_starts.py --table      # only what it buys (the README's table)
+    python bench/bench_starts.py --table      # only what it buys (the table of docs/tutorial.md, section 6)
     python bench/bench_starts.py --rounds 5   # only what it costs, 5 interleaved rounds
 
 **What it costs.** Whole ``mdl learn programs/planar.mdl -q`` commands (N = 5, a new

@@ -3,7 +3,7 @@
 For a grammar without begin/end rules TextMate's rule is simple: at each position of a
 line, the rule whose regular expression matches earliest wins, the first listed on a tie;
 its captures name parts of the match.  This is that rule, so that the tests
-(tests/test_textmate.py) and the README's picture (editors/screenshot.py) see the tokens
+(tests/test_textmate.py) and the picture of docs/editors.md (editors/screenshot.py) see the tokens
 an editor shows.  The grammar's expressions are in the part of Oniguruma's syntax that
 Python's ``re`` reads the same.
 """

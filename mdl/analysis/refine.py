@@ -91,7 +91,7 @@ class RefineResult:
         return rerun(self.model, self, source or self.model.file, name)
 
     def to_dict(self) -> dict:
-        """The record of ``mdl refine --json`` (schema in the README): plain, JSON-ready."""
+        """The record of ``mdl refine --json`` (schema in docs/commands.md): plain, JSON-ready."""
         return plain({
             "status": self.status, "message": self.message, "problem": self.problem, "method": self.method,
             "program": [m.name or m.key for m in self.modes],

@@ -49,7 +49,7 @@ class RobustReport:
     warnings: tuple[str, ...]
 
     def to_dict(self) -> dict:
-        """The record of ``mdl robust --json`` (schema in the README): plain, JSON-ready."""
+        """The record of ``mdl robust --json`` (schema in docs/commands.md): plain, JSON-ready."""
         s = self.sensitivity
         record = {
             "status": self.status,

@@ -9,7 +9,7 @@ from .shown import printable
 
 
 class ExitCode(enum.IntEnum):
-    """Exit codes of the ``mdl`` command (documented in the README)."""
+    """Exit codes of the ``mdl`` command (documented in docs/commands.md)."""
 
     OK = 0
     BAD_INPUT = 1

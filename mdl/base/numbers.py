@@ -7,7 +7,7 @@ Three forms, each with one purpose, so that goldens and round trips stay stable:
 * ``short``: a number for a person, ``digits`` significant digits (tables, summaries,
   program headers);
 * ``plain``: a value made JSON-ready, numpy scalars and arrays to Python numbers and lists,
-  inf and NaN to null (JSON has neither; the README says so).
+  inf and NaN to null (JSON has neither; docs/commands.md says so).
 """
 
 from __future__ import annotations

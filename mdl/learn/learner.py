@@ -85,7 +85,7 @@ class LearnResult:
         return emit.program_text(self, problem, out, name)
 
     def to_dict(self) -> dict:
-        """The record of ``mdl learn --json`` (schema in the README): plain, JSON-ready."""
+        """The record of ``mdl learn --json`` (schema in docs/commands.md): plain, JSON-ready."""
         st = self.stats
         return plain({
             "status": self.status, "message": self.message, "method": self.method, "horizon": self.horizon,

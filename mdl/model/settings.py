@@ -47,7 +47,7 @@ SIM_SCHEMA = {
     "max_step": ("pos", None, None),
 }
 ALPHA_SCHEDULES = ("1/k", "1/sqrt(k)")
-# key -> what it means, for people (the editor's hover; the README's settings tables say the same)
+# key -> what it means, for people (the editor's hover; docs/settings.md's tables say the same)
 MEANINGS = {
     "horizon": "at most N modes",
     "exactly": "exactly N modes (no early stop)",

@@ -73,7 +73,7 @@ class Trace:
         return [m.name or m.key for m in self.modes]
 
     def to_dict(self) -> dict:
-        """The record of ``mdl run --json`` (schema in the README): plain, JSON-ready."""
+        """The record of ``mdl run --json`` (schema in docs/commands.md): plain, JSON-ready."""
         return plain({
             "status": self.status, "message": self.message, "cause": self.cause, "program": self.program,
             "x0": self.x0, "final_state": self.final_state, "cost": self.cost, "terminal_cost": self.terminal_cost,

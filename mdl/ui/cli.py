@@ -59,7 +59,7 @@ def cli() -> None:
 @click.option("--program", "program_name", metavar="NAME", help="Which program of FILE to run.")
 @click.option("--modes", metavar="STRING", help='An ad-hoc mode string, e.g. "(k1, xi1[3]) (k2, xi2[5])".')
 @click.option("--x0", metavar="LIST", help="Start state instead of the declared one, e.g. 1,1.")
-@click.option("--json", "as_json", is_flag=True, help="Print one JSON object on stdout (schema in the README).")
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object on stdout (schema in docs/commands.md).")
 @click.option("--plot", "plot_file", type=click.Path(dir_okay=False), help="Draw the run to a PNG or SVG file.")
 @click.option("--allow-incomplete", is_flag=True, help="Exit 0 even when the run ends in chi-infinity.")
 @click.option("--time-limit", type=POSITIVE, metavar="SECONDS",
@@ -212,7 +212,7 @@ def learn_cmd(file, horizon, method, seed, max_states, time_limit, output, name,
               help="Perturbed starts to re-solve exactly (explore + DP): slow.")
 @click.option("--horizon", type=click.IntRange(min=1), help="Horizon of the re-solves (default: learn.horizon).")
 @click.option("--seed", type=SEED, help="Seed of the random generator (default: learn.seed).")
-@click.option("--json", "as_json", is_flag=True, help="Print one JSON object on stdout (schema in the README).")
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object on stdout (schema in docs/commands.md).")
 @click.option("--starts", "starts_text", metavar="SET",
               help='Instead: the cost over a start set, "[[1, 1], ...]", "box(LOW, HIGH, K)" or "file" (learn.starts).')
 @click.option("--per-start", is_flag=True, help="With --starts: a line per start (always in --json).")
