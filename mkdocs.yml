@@ -43,6 +43,9 @@ nav:
       - On a Ray cluster: cluster.md
   - Layout and development: development.md
 
+extra_css:
+  - stylesheets/extra.css
+
 # Broken links and anchors, and pages outside the nav, are warnings, so errors under --strict.
 validation:
   omitted_files: warn
