@@ -200,7 +200,7 @@ class Explorer:
 
     # Seconds of exact DP per (node, mode) pair, measured here: what stopping must leave
     # for the wrap-up after exploration stops, so that --time-limit is kept.
-    DP_SECONDS_PER_PAIR = 2e-8
+    DP_SECONDS_PER_PAIR = 6e-8  # the values and the counts of ties (dp.counts): two passes
 
     def _reserve(self) -> float:
         """Time to keep before a deadline: the next chunk (as long as the last) and the DP."""
