@@ -197,13 +197,13 @@ def test_the_state_limit_on_a_cluster_keeps_the_best_program_of_the_layers_finis
 
 def _kill_once(marker: str):
     """A task that kills its own worker process the first time it runs anywhere."""
-    from mdl.learn.cluster import _expand
+    from mdl.learn.cluster import expand_task
 
     def task(digest, model_and_sim, X):
         if not os.path.exists(marker):
             open(marker, "w").close()
             os._exit(1)  # the worker dies mid-layer, as a lost node would
-        return _expand(digest, model_and_sim, X)
+        return expand_task(digest, model_and_sim, X)
 
     return task
 
@@ -258,7 +258,7 @@ def test_without_the_ray_extra_the_cluster_says_what_to_install(monkeypatch):
 def test_a_client_connection_the_head_fails_to_start_is_tried_once_more():
     # A busy head's client server can miss the start-up of a client's process once
     # ("Initialization failure from server"); a second failure is the user's error to see.
-    from mdl.learn.cluster import _init
+    from mdl.learn.cluster import init_ray
 
     class Flaky:
         def __init__(self, failures):
@@ -273,14 +273,14 @@ def test_a_client_connection_the_head_fails_to_start_is_tried_once_more():
             self.calls.append("shutdown")
 
     once = Flaky(1)
-    _init(once, "ray://127.0.0.1:10001")
+    init_ray(once, "ray://127.0.0.1:10001")
     assert once.calls == ["init", "shutdown", "init"]
     twice = Flaky(2)
     with pytest.raises(ConnectionAbortedError):
-        _init(twice, "ray://127.0.0.1:10001")
+        init_ray(twice, "ray://127.0.0.1:10001")
     local = Flaky(1)  # a GCS address or a local cluster: Ray's own retries, none of ours
     with pytest.raises(ConnectionAbortedError):
-        _init(local, None)
+        init_ray(local, None)
 
 
 @pytest.mark.slow

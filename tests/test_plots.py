@@ -316,11 +316,11 @@ def test_the_target_of_a_terminal_cost(name, target):
 def test_a_flat_cloud_that_is_not_a_line_gets_its_axes_scaled_apart():
     from matplotlib.figure import Figure
 
-    from mdl.plot.robust import _frame
+    from mdl.plot.robust import frame_points
 
     az = Figure().add_subplot()
     pts = np.column_stack([np.linspace(0, 1, 20), 0.01 * np.sin(np.arange(20))])
-    _frame(az, pts)
+    frame_points(az, pts)
     for values, (lo, hi) in zip(pts.T, (az.get_xlim(), az.get_ylim())):
         assert lo <= values.min() and values.max() <= hi and hi - lo <= 2 * np.ptp(values)
     assert any("scaled apart" in t.get_text() for t in az.texts)

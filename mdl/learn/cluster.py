@@ -65,7 +65,7 @@ def compiled(digest: str, model):
     return system
 
 
-def _expand(digest: str, model_and_sim, X: np.ndarray):
+def expand_task(digest: str, model_and_sim, X: np.ndarray):
     """The Ray task: every mode from every row of X, by this worker's compiled model."""
     from .expand import expand_chunk
 
@@ -122,7 +122,7 @@ def _check_reachable(address: str, budget: Budget | None) -> None:
         raise MdlRuntimeError(f"cannot reach the Ray cluster at {address}: {err.strerror or err}") from None
 
 
-def _init(ray, address: str | None) -> None:
+def init_ray(ray, address: str | None) -> None:
     """ray.init, once more for a client address: the cluster's client server starts a
     process per client, and a busy head can miss its own start-up timeout once."""
     options = dict(address=address, logging_level="ERROR", log_to_driver=False, include_dashboard=False)
@@ -179,7 +179,7 @@ def connect(address: str | None, budget: Budget | None = None):
         _check_reachable(target, budget)
     try:
         if not ray.is_initialized():
-            _waited(lambda: _init(ray, address), target, budget)
+            _waited(lambda: init_ray(ray, address), target, budget)
     except Exception as err:  # noqa: BLE001 - ray's own errors: connection, version, client
         if isinstance(err, MdlError):
             raise
@@ -232,7 +232,7 @@ class RayFarm:
         ray = self._ray = connect(address, budget)
         self.workers = max(1, int(ray.cluster_resources().get("CPU", 1)))
         self._digest, self._model = shipped(ray, model, sim)
-        self._task = ray.remote(max_retries=RETRIES, retry_exceptions=False)(task or _expand)
+        self._task = ray.remote(max_retries=RETRIES, retry_exceptions=False)(task or expand_task)
 
     def expand(self, parts: list[np.ndarray]):
         """The Expansion of each part, in order (a list: all parts run at once)."""

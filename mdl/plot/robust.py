@@ -160,7 +160,7 @@ def _zoom(az, sens, report) -> None:
     c = _plane(centre[None, :])[0]
     az.plot(*c, "*", color=FAILED, ms=12, zorder=6, label="x_f (nominal)")
     if q.size:
-        _frame(az, np.vstack([q, c[None, :]]))
+        frame_points(az, np.vstack([q, c[None, :]]))
     title = f"final states, radius {short(r, 3)}"
     if mc is not None:
         title += (f": spread mean {short(mc.spread_mean)}, max {short(mc.spread_max)}; "
@@ -171,7 +171,7 @@ def _zoom(az, sens, report) -> None:
     az.ticklabel_format(useOffset=True, style="sci", scilimits=(-3, 3))
 
 
-def _frame(az, pts: np.ndarray) -> None:
+def frame_points(az, pts: np.ndarray) -> None:
     """Limits round the runs that happened (where the linear model is wrong, grazing, its
     ellipse runs off the frame rather than shrinking the cloud to a dot).
 
