@@ -9,6 +9,11 @@ pairs from the states an N = 5 exploration reaches (``--depth``), then time:
   on the interrupt's level function) once per transition, with the dynamics written by
   hand in plain numpy, timed on a random sample of the pairs and reported per transition.
 
+And a discrete case, bench/inventory.mdl (a stock with weekly demand; a third of its modes
+run to the limit of 10^4 steps): steps per second of the compiled core on one thread, against
+the model's numpy closures stepped a batch at a time, as mdl ran discrete modes before
+issue 25 (``numpy_batch``), on a sample of the pairs; the results must agree.
+
 Both are checked against a reference (solve_ivp DOP853, rtol 1e-13) on part of the sample,
 and the ratio of transitions per second is printed, all in one run:
 
@@ -35,6 +40,7 @@ import scipy.integrate as si
 
 import mdl
 from mdl.learn.explorer import Explorer, explore
+from mdl.sim.core import threads
 from mdl.sim.run_mode import run_mode
 from mdl.sim.compile.compiled_system import CompiledSystem
 
@@ -176,6 +182,76 @@ def bench(name: str, file: str, baseline, extra: int, pairs: int, samples: int, 
     }
 
 
+def numpy_batch(cm, X0: np.ndarray, sim) -> tuple[np.ndarray, np.ndarray]:
+    """(steps, end states) of a discrete mode from the rows of X0 by the model's numpy
+    closures, a batch at a time: mdl's discrete stepping before issue 25 (level semantics;
+    a row ends by its interrupt, NaN, divergence or the limit)."""
+    sysc, clocks = cm.system, cm.system.model.system.clocks
+    B = X0.shape[0]
+    steps, xe = np.zeros(B), X0.copy()
+    C = np.zeros((B, len(clocks)))
+    rows = np.flatnonzero(~np.asarray(cm.guard(X0, cm.law(X0) if cm.uses_input else None, C), dtype=bool))
+    X, C = X0[rows], C[rows]
+    for _ in range(min(int(sim.time_limit), 200_000)):
+        if rows.size == 0:
+            break
+        U = cm.law(X)
+        Xn = np.asarray(sysc.flow(X, U, None), dtype=float)
+        if sysc.running is not None:
+            sysc.running(Xn, U, None)  # the cost of the step, as the stepping summed it
+        C = C.copy()
+        for k, clock in enumerate(clocks):
+            if clock.kind == "steps":
+                C[:, k] += 1
+            else:
+                d = Xn[:, list(clock.coords)] - X[:, list(clock.coords)]
+                C[:, k] += np.sqrt(np.sum(d * d, axis=1))
+        finite = np.all(np.isfinite(Xn), axis=1)
+        end = ~finite | (np.asarray(cm.guard(Xn, cm.law(Xn) if cm.uses_input else None, C), dtype=bool) & finite)
+        end |= finite & (np.max(np.abs(Xn), axis=1) > sim.divergence)
+        steps[rows[end]], xe[rows[end]] = C[end, 0], Xn[end]
+        rows, X, C = rows[~end], Xn[~end], C[~end]
+    steps[rows], xe[rows] = C[:, 0], X
+    return steps, xe
+
+
+def bench_discrete(file: str, pairs: int, samples: int, depth: int, rng, rounds: int, time_limit=None) -> dict:
+    """Steps per second of the core on one thread, and of numpy_batch, on pairs drawn from
+    an exploration of ``depth``; interleaved rounds, as for the continuous cases.
+    ``time_limit``: steps per mode, instead of the file's."""
+    model = mdl.check(path=ROOT / "bench" / file)
+    system = CompiledSystem(model)
+    X, modes = pairs_from_exploration(model, depth, pairs, rng)
+    sim = model.simulate if time_limit is None else dataclasses.replace(model.simulate, time_limit=float(time_limit))
+    threads.set_threads(1)
+    for a in range(len(model.modes)):
+        run_mode(system.modes[a], X[:100], sim)  # warm up
+    pick = rng.choice(pairs, size=min(samples, pairs), replace=False)
+    ours, base, agree = [], [], True  # (steps, seconds) per round
+    # Each round the baseline steps the sampled pairs of some of the modes, one batch a mode
+    # (as the explorer gave a chunk's states to a mode).
+    for group in np.array_split(rng.permutation(len(model.modes)), rounds):
+        part = pick[np.isin(modes[pick], group)]
+        t0 = time.perf_counter()
+        tau = np.empty(pairs)
+        for a in range(len(model.modes)):
+            sel = modes == a
+            tau[sel] = run_mode(system.modes[a], X[sel], sim).tau
+        ours.append((tau.sum(), time.perf_counter() - t0))
+        t0, count = time.perf_counter(), 0.0
+        for a in np.unique(modes[part]):
+            rows = part[modes[part] == a]
+            steps, _ = numpy_batch(system.modes[a], X[rows], sim)
+            count += steps.sum()
+            agree &= bool(np.array_equal(steps, tau[rows]))
+        base.append((count, time.perf_counter() - t0))
+    threads.set_threads(int(threads.numba.config.NUMBA_NUM_THREADS))
+    rate = lambda runs: sum(n for n, _ in runs) / sum(t for _, t in runs)
+    return {"name": file, "pairs": pairs, "samples": len(pick), "steps_ours": rate(ours), "steps_base": rate(base),
+            "transitions": pairs * rounds / sum(t for _, t in ours), "ratio": rate(ours) / rate(base), "agree": agree,
+            "rounds": [(n / t) / (m / u) for (n, t), (m, u) in zip(ours, base)]}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--pairs", type=int, default=100_000)
@@ -207,6 +283,14 @@ def main() -> None:
     print("(err: max relative error of event time and end state on the checked samples, against solve_ivp DOP853 "
           "rtol 1e-13 with max_step 0.01; missed: events found more than 1e-4 away, i.e. a crossing "
           "stepped over; warm-up incl. compile: " + ", ".join(f"{r['warm']:.1f} s" for r in rows) + ")")
+    d = bench_discrete("inventory.mdl", args.pairs, args.samples, min(args.depth, 4), rng, args.rounds)
+    print(f"\n{'discrete system':30} {'pairs':>7} {'steps/s, 1 thread':>18} {'transitions/s':>14} "
+          f"{'numpy steps/s':>14} {'ratio':>7}  agree")
+    print(f"{d['name']:30} {d['pairs']:7d} {d['steps_ours']:18.3g} {d['transitions']:14.0f} {d['steps_base']:14.3g} "
+          f"{d['ratio']:6.0f}x  {d['agree']}")
+    print(f"{d['name']}: ratio per round " + ", ".join(f"{q:.0f}x" for q in d["rounds"])
+          + f" (numpy: the model's closures stepped a batch at a time, as mdl did before issue 25, on {d['samples']} "
+          "of the pairs; agree: the same number of steps for every sampled pair)")
 
 
 if __name__ == "__main__":

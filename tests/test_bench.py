@@ -37,3 +37,9 @@ def test_bench_run_small_batch(bench_run, file, baseline, extra):
     assert missed == 0  # mdl steps over no crossing the reference finds
     assert err_t < 1e-7 and err_x < 1e-6  # at rtol 1e-9, against DOP853 at rtol 1e-13
     assert np.isfinite(r["err_base"][0])
+
+
+def test_bench_run_discrete_case_agrees_with_numpy_stepping(bench_run):
+    r = bench_run.bench_discrete("inventory.mdl", 400, 60, 2, np.random.default_rng(0), 2, time_limit=100)
+    assert r["agree"] and len(r["rounds"]) == 2
+    assert r["steps_ours"] > 0 and r["steps_base"] > 0

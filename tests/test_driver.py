@@ -217,7 +217,7 @@ def test_continuous_maze_costs_across_walls_are_exact():
     # jumps at every wall is integrated with locked branches: a start on the cell lattice
     # moving one way crosses walls at known times, so costs are checked exactly.  (run_mode
     # takes these modes in closed form, mdl/sim/run_straight.py; here the core runs them.)
-    from mdl.sim.run_mode import _run_continuous
+    from mdl.sim.run_mode import _run_core
 
     model = mdl.check(path=PROGRAMS / "continuous_maze.mdl")
     system = CompiledSystem(model)
@@ -225,7 +225,7 @@ def test_continuous_maze_costs_across_walls_are_exact():
     X0 = rng.integers(0, 10, size=(40, 2)) + 0.5
     for a_mode in (0, 13, 22):  # (north, go[1]), (south, go[5]), (east, go[5])
         with np.errstate(all="ignore"):
-            b = _run_continuous(system.modes[a_mode], X0, model.simulate)
+            b = _run_core(system.modes[a_mode], X0, model.simulate)
         assert (b["cause"] == 0).all()
         # cost = time + 99 x time inside walls, an integer plus a multiple of 49.5 here
         whole = (b["cost"] - b["tau"]) / 49.5

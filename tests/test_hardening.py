@@ -176,6 +176,43 @@ def test_learning_with_a_discrete_mode_that_never_fires_ends(monkeypatch):
     assert np.isfinite(result.cost)
 
 
+# A frontier of 20 states whose 20 waiting modes never fire (at x0 they are no-ops): 400
+# runs to the limit of 2e5 steps, half a minute of the core in one chunk of exploration (a
+# state of 202 components makes each step slow), which ended only after the chunk.
+WAITING = """system discrete {
+  state p = [0, 0]
+  state q = [%s]
+  input d[2]
+  next p = p + d
+  next q = q + d[2]
+}
+law walk[k in 1..20]: d = [k, sqrt(k)]
+law wait[k in 1..20]: d = [0, 0.001 * k]
+interrupt once: steps >= 1
+interrupt never: p[1] < 0.5
+modes (walk[1..20], once), (wait[1..20], never)
+cost { terminal: norm(p - [30, 9]) }
+learn { horizon: 3 method: dp%s }
+simulate { time_limit: 1e300 }
+""" % (", ".join(["0"] * 200), "%s")
+
+
+@pytest.mark.parametrize("workers", [1, pytest.param(2, marks=pytest.mark.slow)])
+def test_learning_discrete_modes_that_never_fire_holds_the_time_limit(capsys, tmp_path, monkeypatch, workers):
+    # Issue 30, item 2: the budget is watched inside the modes, in this process and in the
+    # worker processes, not only between chunks.
+    from mdl.learn import explorer
+
+    monkeypatch.setattr(explorer, "PARALLEL_MIN", 100)  # the workers take the frontier of depth 1
+    f = tmp_path / "wait.mdl"
+    f.write_text(WAITING % f" workers: {workers}")
+    t0 = time.perf_counter()
+    code, out, err = cli(capsys, "learn", str(f), "--time-limit", "3", "-q")
+    assert code == 3 and "the time limit of 3 s ran out" in err
+    assert "program best = (walk[20], once)" in out  # the best of depth 1, from the part explored
+    assert time.perf_counter() - t0 < 12
+
+
 # ---- command-line values -------------------------------------------------------------------
 PLANAR = str(ROOT / "programs" / "planar.mdl")
 ONE = ["--modes", "(k2, xi2[3])"]

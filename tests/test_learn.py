@@ -785,7 +785,7 @@ def test_a_pool_that_breaks_leaves_the_work_to_this_process(monkeypatch, caplog)
     class Breaking:
         """A pool whose workers return the first part of a chunk, then die."""
 
-        def expand(self, parts):
+        def expand(self, parts, budget=None):
             parts = list(parts)
             yield explorer.expand_chunk(self.system, parts[0], tuple(range(self.A)), self.sim)
             raise BrokenProcessPool("a worker was killed")

@@ -5,9 +5,10 @@ worked out by hand, ``scipy.linalg.expm``, complete elliptic integrals, ``scipy.
 (``quad`` for running costs and arc lengths, ``solve_ivp`` with a terminal event at tight
 tolerance for nonlinear flows).  Semantics (design §3) get one test each: no-ops at entry,
 the right-limit rule on the interrupt surface, crossings inside one integrator step,
-chi-infinity causes, edge semantics and discrete stepping.  Continuous modes run on the
-compiled core (mdl/sim/core/integrator.py), the one implementation of these rules; discrete ones on
-the numpy closures.
+chi-infinity causes, edge semantics and discrete stepping.  Every mode runs on the compiled
+core (mdl/sim/core/integrator.py, discrete ones by mdl/sim/core/discrete.py), the one
+implementation of these rules; discrete modes are checked against the model's numpy closures
+stepped one state at a time here.
 """
 
 from __future__ import annotations
@@ -554,6 +555,89 @@ def test_discrete_divergence_and_nan():
     assert grow.tau[0] == 10
     nan = run(build(discrete_text("[-1, sqrt(p[1])]", "p[2] > 100")), [2, 0])
     assert cause(nan) == "nan"
+
+
+def numpy_steps(cm, x, sim):
+    """A discrete mode from one state by the model's numpy closures, written out plainly
+    (the rules of the README's Semantics): (end state, steps, running cost, cause)."""
+    sysc, clocks = cm.system, cm.system.model.system.clocks
+    x, c, total = np.asarray(x, dtype=float)[None, :], np.zeros((1, len(clocks))), 0.0
+
+    def holds(x, c):
+        return bool(np.asarray(cm.guard(x, cm.law(x) if cm.uses_input else None, c))[0])
+
+    armed = not holds(x, c)
+    if not armed and not cm.edge:
+        return x[0], 0, 0.0, "noop"
+    limit = int(min(sim.time_limit, 2.0**62))
+    for step in range(min(limit, 200_000)):
+        u = cm.law(x)
+        nx = np.asarray(sysc.flow(x, u, None), dtype=float)
+        total = total + (0.0 if sysc.running is None else float(np.asarray(sysc.running(nx, u, None))[0]))
+        c = c.copy()
+        for k, clock in enumerate(clocks):
+            if clock.kind == "steps":
+                c[:, k] += 1
+            else:
+                d = nx[:, list(clock.coords)] - x[:, list(clock.coords)]
+                c[:, k] += np.sqrt(np.sum(d * d, axis=1))
+        if not np.all(np.isfinite(nx)):
+            return x[0], step + 1, np.inf, "nan"
+        hold = holds(nx, c)
+        if hold and (armed or not cm.edge):
+            return nx[0], step + 1, total, "interrupt"
+        if np.max(np.abs(nx)) > sim.divergence:
+            return nx[0], step + 1, np.inf, "diverged"
+        armed = armed or not hold
+        x = nx
+    return x[0], step + 1, np.inf, "time_limit" if limit <= 200_000 else "step_limit"
+
+
+WALLS = 'grid g = ["..#G", "#...", "..#.", "S..."]\nobstacle walls = rect([0, 0], [1, 1]), polygon([2, 0], [3, 0.5], [3, 2])\n'
+
+
+@pytest.mark.parametrize("law, cond, extra", [
+    ("[1, 0.5]", "dist >= 2.5", "cost { running: norm(p) + 0.5 * u[1] }"),
+    ("[0.3, -0.7]", "odo > 1.7 or p[2] < -3", "cost { running: if g[p] then 100 else 1 }"),
+    ("[sin(p[2]), 0.25]", "steps >= 4 and not g[p]", "cost { running: clearance(p, walls) }"),
+    ("[0.5, 0.25]", "inside(p, walls)", "cost { running: if inside(p, walls) then 10 else p[1] / p[2] }"),
+    ("[1, 0]", "u[1] * p[1] > 3", "cost { running: exp(0.1 * p[1]) + atan2(p[2], p[1]) }"),
+    ("[-1, sqrt(p[1] + 1)]", "p[2] > 100", "simulate { divergence: 1e3 time_limit: 60 }"),
+    ("p", "p[1] < -1e9", "simulate { divergence: 1e30 time_limit: 7 }"),
+])
+@pytest.mark.parametrize("edge", [False, True])
+def test_discrete_modes_on_the_core_agree_with_the_numpy_closures_to_the_bit(law, cond, extra, edge):
+    text = WALLS + discrete_text(law, cond, extra, edge).replace("next p = p + u\n", "next p = p + u\n  clock odo = distance(p[1])\n")
+    model = build(text) if "simulate" in extra else build(text, time_limit=60.0)
+    cm = compiled_mode(model)
+    X = np.random.default_rng(3).uniform(-2, 5, size=(25, 2))
+    out = run_mode(cm, X, model.simulate)
+    for i, x in enumerate(X):
+        with np.errstate(all="ignore"):
+            want = numpy_steps(cm, x, model.simulate)
+        got = (out.x[i], out.tau[i], out.cost[i] - (cm.system.mode_cost(out.x[i:i + 1])[0] if out.finite[i] else 0),
+               cause(out, i))
+        assert got[3] == want[3] and got[1] == want[1], (i, got, want)
+        assert got[0].tobytes() == want[0].tobytes() and np.float64(got[2]).tobytes() == np.float64(want[2]).tobytes()
+
+
+def test_a_discrete_mode_is_recorded_at_every_step_for_plots():
+    from mdl.sim.run_mode import sample_segment
+
+    model = build(path="maze45.mdl")
+    cm = compiled_mode(model, "(east, go[3])")
+    pts = sample_segment(cm, np.array([0.0, 0.0]), 3.0, model.simulate, times=True)
+    np.testing.assert_array_equal(pts, [[0, 0, 0], [1, 1, 0], [2, 2, 0], [3, 3, 0]])
+
+
+def test_a_discrete_mode_stops_when_the_budget_runs_out():
+    from mdl.base.stopping import Budget
+
+    model = build(discrete_text("[0, 0]", "p[1] > 1", "simulate { time_limit: 1e300 }"))
+    budget = Budget(60)
+    budget.interrupted = True  # Ctrl-C before the mode: it stops at its first look
+    out = run_mode(compiled_mode(model), np.zeros((100, 2)), model.simulate, budget)
+    assert {cause(out, i) for i in range(100)} == {"deadline"} and np.all(out.tau == 0)
 
 
 # ---- the interpreter around run_mode ---------------------------------------------------------

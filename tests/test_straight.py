@@ -49,7 +49,7 @@ def outcomes(problem, X):
         assert cm.straight is not None, cm.mode.key
         fast = run_straight.run(cm.straight, X, model.simulate.time_limit, model.simulate.divergence)
         with np.errstate(all="ignore"):
-            core = run_mode._run_continuous(cm, X, model.simulate)
+            core = run_mode._run_core(cm, X, model.simulate)
         yield cm, fast, core
 
 
@@ -128,7 +128,7 @@ def test_a_row_that_ends_in_chi_infinity_ends_as_the_compiled_core_ends_it(limit
     for cm in problem.system.modes:
         got = run_mode.run_mode(cm, X, sim)
         with np.errstate(all="ignore"):
-            core = run_mode._run_continuous(cm, X, sim)
+            core = run_mode._run_core(cm, X, sim)
         assert np.array_equal(got.cause, core["cause"]), cm.mode.key
         gone = got.cause != INTERRUPT
         ended += int((got.cause == cause).sum())

@@ -2,7 +2,7 @@
 
 A model's expressions are compiled twice, for genuinely different work: to machine code
 from tapes (mdl/sim/compile/tape.py), which the compiled core runs, and to batched numpy closures
-(mdl/sim/compile/closures.py), which evaluate costs at sampled states, step discrete systems and
+(mdl/sim/compile/closures.py), which evaluate costs at sampled states and
 give the complex-step derivatives of the sensitivity analysis.  Here generated
 expressions, covering every operation of the language's table (``ops.OPS``, every
 function of ``ops.FUNCTIONS``), are compiled both ways into a mode, and at random states

@@ -4,9 +4,9 @@ Long loops (exploration chunks, Q-learning rounds, the modes of ``mdl run``) cal
 ``Budget.check()`` between pieces of work that each take well under a second; when the
 time is up or the user pressed Ctrl-C it raises ``Stopped``, which the learner turns into
 a result marked incomplete with the best program found so far.  The explorer's chunks
-have fixed sizes (so that runs stay reproducible), small enough to end within a second;
-inside one mode, ``mdl run`` is stopped by the compiled core itself, which a watcher
-thread tells when the budget runs out (run_mode._watch).
+have fixed sizes (so that runs stay reproducible); inside a mode (``mdl run``, and the
+exploration's chunks, whose modes may run to a limit of 10^5 steps) the compiled core
+itself stops, told by a watcher thread when the budget runs out (run_mode._watch).
 """
 
 from __future__ import annotations

@@ -7,15 +7,17 @@ can be farmed out to processes of this machine (``Processes``) or to a cluster
 
 from __future__ import annotations
 
+import functools
 import multiprocessing
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 
+from ..base.stopping import Budget, Stopped
 from ..model.ir import Model, SimSettings
 from ..sim.core import threads
-from ..sim.run_mode import run_mode
+from ..sim.run_mode import DEADLINE, run_mode
 from ..sim.compile.compiled_system import CompiledSystem
 
 
@@ -30,22 +32,27 @@ class Expansion:
     rate: np.ndarray
 
 
-def expand_chunk(system, X: np.ndarray, modes: tuple[int, ...], sim: SimSettings) -> Expansion:
+def expand_chunk(system, X: np.ndarray, modes: tuple[int, ...], sim: SimSettings, budget: Budget | None = None
+                 ) -> Expansion:
     """Run every mode in ``modes`` from every row of X (F, n): a pure function of its inputs.
 
     It touches no shared state, so chunks can be farmed out to other processes.
     ``system`` is a ``CompiledSystem``, or a machine built on one (learn/product.py's,
-    whose ``expand`` runs its components through this function).
+    whose ``expand`` runs its components through this function).  ``budget`` is watched
+    inside the modes (a chunk of modes that run to a limit of 10^5 steps can take
+    minutes): when it runs out, ``Stopped`` is raised and the chunk's results are dropped.
     """
     if not isinstance(system, CompiledSystem):
-        return system.expand(X, modes, sim)
+        return system.expand(X, modes, sim, budget)
     F, n = X.shape
     A = len(modes)
     out_x = np.empty((F, A, n))
     tau, cost, rate = np.empty((F, A)), np.empty((F, A)), np.empty((F, A))
     cause = np.empty((F, A), dtype=np.int8)
     for j, a in enumerate(modes):
-        o = run_mode(system.modes[a], X, sim)
+        o = run_mode(system.modes[a], X, sim, budget)
+        if budget is not None and (o.cause == DEADLINE).any():
+            budget.check()  # the core was stopped because the budget says stop: Stopped
         out_x[:, j], tau[:, j], cost[:, j], cause[:, j], rate[:, j] = o.x, o.tau, o.cost, o.cause, o.rate
     return Expansion(out_x, tau, cost, cause, rate)
 
@@ -66,8 +73,14 @@ def _start_worker(model: Model, sim: SimSettings, build) -> None:
     _WORKER.update(system=build(model), modes=tuple(range(len(model.modes))), sim=sim)
 
 
-def _expand_in_worker(X: np.ndarray) -> Expansion:
-    return expand_chunk(_WORKER["system"], X, _WORKER["modes"], _WORKER["sim"])
+def _expand_in_worker(X: np.ndarray, limit: tuple | None = None) -> Expansion | None:
+    """A part of a chunk; None when the parent's time limit (``limit``: its seconds and
+    start, on the machine's monotonic clock) ran out inside it."""
+    budget = None if limit is None else Budget(*limit)
+    try:
+        return expand_chunk(_WORKER["system"], X, _WORKER["modes"], _WORKER["sim"], budget)
+    except Stopped:
+        return None
 
 
 class Processes:
@@ -77,8 +90,10 @@ class Processes:
         self._pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
                                          initializer=_start_worker, initargs=(model, sim, build))
 
-    def expand(self, parts: list[np.ndarray]):
-        return self._pool.map(_expand_in_worker, parts)
+    def expand(self, parts: list[np.ndarray], budget: Budget | None = None):
+        """The parts' expansions in order; None for a part the budget's time limit stopped."""
+        limit = None if budget is None or budget.seconds is None else (budget.seconds, budget.start)
+        return self._pool.map(functools.partial(_expand_in_worker, limit=limit), parts)
 
     def close(self) -> None:
         self._pool.shutdown(cancel_futures=True)

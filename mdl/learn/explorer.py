@@ -153,8 +153,9 @@ class Explorer:
 
         ``progress(done, total)`` after each chunk: states expanded so far of those to do.
 
-        ``budget`` is checked before each chunk; a stop raises ``Stopped`` with every
-        finished chunk stored, so the graph explored so far stays consistent.
+        ``budget`` is checked before each chunk and watched inside its modes; a stop raises
+        ``Stopped`` with every finished chunk stored, so the graph explored so far stays
+        consistent.
         """
         xids = _sorted_unique(xids, self.size)
         todo = xids[(self.table.next[xids] == UNKNOWN).any(axis=1)]
@@ -169,14 +170,14 @@ class Explorer:
             if budget is not None:
                 budget.check(self._reserve())
             t0 = time.perf_counter()
-            for part, exp in self._expansions(chunk):
+            for part, exp in self._expansions(chunk, budget):
                 self._store(part, exp)
                 done += part.size
                 if progress is not None:
                     progress(done, todo.size)
             self._last_chunk = time.perf_counter() - t0
 
-    def _expansions(self, chunk: np.ndarray):
+    def _expansions(self, chunk: np.ndarray, budget: Budget | None = None):
         """(rows, Expansion) of a chunk: split between the workers in use, or here.
 
         Each row's result does not depend on the other rows of its batch, so splitting a
@@ -189,7 +190,10 @@ class Explorer:
             parts = [c for c in np.array_split(chunk, self._nworkers) if c.size]
             finished = 0
             try:
-                for part, exp in zip(parts, pool.expand([self.index.xs[c] for c in parts])):
+                xs = [self.index.xs[c] for c in parts]
+                for part, exp in zip(parts, pool.expand(xs) if pool is self.farm else pool.expand(xs, budget)):
+                    if exp is None:  # a worker stopped by the time limit
+                        budget.check()
                     yield part, exp
                     finished += 1
                 return
@@ -199,7 +203,7 @@ class Explorer:
                 self.close()
                 self._active = None  # the rest of this frontier here too
                 chunk = np.concatenate(parts[finished:])
-        yield chunk, expand_chunk(self.system, self.index.xs[chunk], tuple(range(self.A)), self.sim)
+        yield chunk, expand_chunk(self.system, self.index.xs[chunk], tuple(range(self.A)), self.sim, budget)
 
     # Seconds of exact DP per (node, mode) pair, measured here: what stopping must leave
     # for the wrap-up after exploration stops, so that --time-limit is kept.

@@ -131,7 +131,7 @@ class Product:
         return self._done(X).all(axis=1)
 
     # ---- expansion ---------------------------------------------------------------------
-    def expand(self, X: np.ndarray, modes: tuple[int, ...], sim) -> Expansion:
+    def expand(self, X: np.ndarray, modes: tuple[int, ...], sim, budget=None) -> Expansion:
         """Every mode of ``modes`` from every node of X (F, width): each component by the
         single-start rules, in one batch of the core; the pairs combined."""
         F, K, A = X.shape[0], self.K, len(modes)
@@ -145,7 +145,7 @@ class Product:
         rate = np.full((F * K, A), np.nan)
         reached = np.zeros((F * K, A), dtype=bool)
         if live.any():
-            e = expand_chunk(self.system, comps[live], modes, sim)
+            e = expand_chunk(self.system, comps[live], modes, sim, budget)
             x[live], tau[live], cost[live], cause[live], rate[live] = e.x, e.tau, e.cost, e.cause, e.rate
             if self.goal:
                 with np.errstate(all="ignore"):

@@ -6,6 +6,6 @@
 * ``core/`` is the numba code compiled once per installation that runs every continuous
   mode of every model (entry point: core/batches.py).
 * The modules here are the runners: ``run_mode.run_mode`` runs one mode from a batch of
-  states (the core, the closed form of run_straight.py, or numpy for a discrete system);
+  states (the core, or the closed form of run_straight.py for a straight mode);
   ``run_program.simulate`` runs a program from a start state and returns its ``Trace``.
 """

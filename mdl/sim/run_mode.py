@@ -7,8 +7,8 @@ interrupt is looked for from t = 0; one already true at entry ends the mode at o
 no-op) unless the state lies on the interrupt surface with the flow leaving the set (the
 right limit t -> 0+); the event is the first time the interrupt holds, found to
 ``event_tol``, including crossings that enter and leave the set within one integrator
-step; a mode that never fires ends in chi-infinity with its cause.  Discrete modes step
-the numpy closures of the model, a batch at a time.
+step; a mode that never fires ends in chi-infinity with its cause.  Discrete modes run on
+the same core, step by step (mdl/sim/core/discrete.py).
 """
 
 from __future__ import annotations
@@ -21,9 +21,9 @@ import numpy as np
 from ..model.ir import SimSettings
 from . import run_straight
 from .core import batches
-from .core.constants import (DEADLINE, DIVERGED, I_AFFINE, I_COST, I_EDGE, I_N, I_NLOCK, I_W, INTERRUPT, MAX_STEPS, NAN,
-                     NOOP, R_ATOL, R_DIVERGENCE, R_EVENT_TOL, R_H_AFFINE, R_MAX_STEP, R_RTOL, R_T, SINGULAR,
-                     STEP_LIMIT, STIFF, TIME_LIMIT)
+from .core.constants import (DEADLINE, DIVERGED, I_AFFINE, I_COST, I_DISCRETE, I_EDGE, I_LIMIT_CAUSE, I_N, I_NLOCK,
+                             I_STEPS, I_W, INTERRUPT, MAX_STEPS, NAN, NOOP, R_ATOL, R_DIVERGENCE, R_EVENT_TOL,
+                             R_H_AFFINE, R_MAX_STEP, R_RTOL, R_T, SINGULAR, STEP_LIMIT, STIFF, TIME_LIMIT)
 from .compile.compiled_system import CompiledMode
 
 # The causes by their codes in the compiled core (core/constants.py).
@@ -66,16 +66,6 @@ class Outcome:
         return self.x[i].copy(), float(self.tau[i]), float(self.cost[i]), int(self.cause[i]), float(self.rate[i])
 
 
-def _new_outcome(B: int, n: int) -> dict:
-    return {
-        "x": np.full((B, n), np.nan),
-        "tau": np.zeros(B),
-        "cost": np.full(B, np.inf),
-        "cause": np.zeros(B, dtype=np.int8),
-        "rate": np.full(B, np.nan),
-    }
-
-
 def run_mode(cm: CompiledMode, X0: np.ndarray, sim: SimSettings, budget=None) -> Outcome:
     """Run mode ``cm`` from every row of ``X0`` (B, n) until its interrupt fires.
 
@@ -93,13 +83,11 @@ def run_mode(cm: CompiledMode, X0: np.ndarray, sim: SimSettings, budget=None) ->
                 # The closed form ends the rows its interrupt ends; how a row ends in
                 # chi-infinity (when it is seen to diverge, a tie with the time limit) is
                 # the core's rule, written once there.
-                again = _run_continuous(cm, X0[rest], sim, budget)
+                again = _run_core(cm, X0[rest], sim, budget)
                 for key, values in again.items():
                     out[key][rest] = values
-        elif cm.system.model.system.continuous:
-            out = _run_continuous(cm, X0, sim, budget)
         else:
-            out = _run_discrete(cm, X0, sim, budget)
+            out = _run_core(cm, X0, sim, budget)
         fin = out["cause"] <= NOOP
         if cm.system.per_mode is None:  # (+ 0.0, as the sum below would: -0.0 becomes 0.0)
             np.add(out["cost"], 0.0, out=out["cost"], where=fin)
@@ -119,10 +107,16 @@ def parameters(cm: CompiledMode, sim: SimSettings) -> tuple:
         E = MT = np.zeros((1, 1))
         h_aff = 0.0
         eig = (np.zeros(0, complex), np.zeros((0, 0), complex), np.zeros((0, 0), complex), np.zeros(0))
-    ints = np.zeros(6, dtype=np.int64)
+    ints = np.zeros(9, dtype=np.int64)
     ints[I_N], ints[I_W] = lay.n, lay.width
     ints[I_COST] = -1 if lay.cost_col is None else lay.cost_col
     ints[I_NLOCK], ints[I_AFFINE], ints[I_EDGE] = len(lay.lock_cols), affine, cm.edge
+    if not cm.system.model.system.continuous:
+        # The time limit counts steps; past MAX_STEPS (the integrator's cap too) the mode
+        # ends in step_limit instead.
+        steps = int(min(sim.time_limit, 2.0**62))
+        ints[I_DISCRETE], ints[I_STEPS] = 1, min(steps, MAX_STEPS)
+        ints[I_LIMIT_CAUSE] = TIME_LIMIT if steps <= MAX_STEPS else STEP_LIMIT
     reals = np.zeros(7)
     reals[R_MAX_STEP], reals[R_T], reals[R_RTOL], reals[R_ATOL] = sim.max_step, sim.time_limit, sim.rtol, sim.atol
     reals[R_EVENT_TOL], reals[R_DIVERGENCE], reals[R_H_AFFINE] = sim.event_tol, sim.divergence, h_aff
@@ -135,7 +129,7 @@ def _augmented(cm: CompiledMode, X0: np.ndarray) -> np.ndarray:
     return Y0
 
 
-def _run_continuous(cm: CompiledMode, X0: np.ndarray, sim: SimSettings, budget=None) -> dict:
+def _run_core(cm: CompiledMode, X0: np.ndarray, sim: SimSettings, budget=None) -> dict:
     B, n = X0.shape
     args = parameters(cm, sim)
     out_x = np.empty((B, n))
@@ -180,73 +174,6 @@ class _watch:
             self._thread.join()
 
 
-def _run_discrete(cm: CompiledMode, X0: np.ndarray, sim: SimSettings, budget=None) -> dict:
-    B, n = X0.shape
-    sysc = cm.system
-    model = sysc.model
-    out = _new_outcome(B, n)
-    clocks = model.system.clocks
-    C = np.zeros((B, len(clocks)))
-    X = X0.copy()
-    hold0 = np.asarray(cm.guard(X, cm.law(X) if cm.uses_input else None, C), dtype=bool)
-    cost = np.zeros(B)
-    if cm.edge:
-        armed = ~hold0
-        active = np.ones(B, dtype=bool)
-    else:
-        armed = np.ones(B, dtype=bool)
-        out["cause"][hold0] = NOOP
-        out["x"][hold0] = X0[hold0]
-        out["cost"][hold0] = 0.0
-        active = ~hold0
-    # The time limit counts steps; past MAX_STEPS (the integrator's cap too) the mode
-    # ends in step_limit, and a budget (--time-limit, Ctrl-C) is looked at every 1024 steps.
-    limit = min(int(min(sim.time_limit, 2.0**62)), MAX_STEPS)
-    rows = np.nonzero(active)[0]
-    X, C, armed = X[rows], C[rows], armed[rows]
-    for step in range(limit):
-        if rows.size == 0:
-            return out
-        if budget is not None and step % 1024 == 1023 and budget.reason() is not None:
-            out["x"][rows], out["tau"][rows], out["cause"][rows] = X, C[:, 0], DEADLINE
-            out["cost"][rows] = np.inf
-            return out
-        U = cm.law(X)
-        Xn = np.asarray(sysc.flow(X, U, None), dtype=float)
-        step_cost = sysc.running(Xn, U, None) if sysc.running is not None else 0.0
-        cost_rows = cost[rows] + np.asarray(step_cost, dtype=float)
-        C = C.copy()
-        for k, clock in enumerate(clocks):
-            if clock.kind == "steps":
-                C[:, k] += 1
-            elif clock.kind == "distance":
-                d = Xn[:, list(clock.coords)] - X[:, list(clock.coords)]
-                C[:, k] += np.sqrt(np.sum(d * d, axis=1))
-        cost[rows] = cost_rows
-        finite = np.all(np.isfinite(Xn), axis=1)
-        Un = cm.law(Xn) if cm.uses_input else None
-        hold = np.asarray(cm.guard(Xn, Un, C), dtype=bool) & finite
-        hit = armed & hold
-        diverged = finite & ~hit & (np.max(np.abs(Xn), axis=1) > sim.divergence)
-        steps = C[:, 0]
-        for mask, cause in ((hit, INTERRUPT), (~finite, NAN), (diverged, DIVERGED)):
-            if mask.any():
-                r = rows[mask]
-                out["x"][r] = Xn[mask] if cause != NAN else X[mask]
-                out["tau"][r] = steps[mask]
-                out["cause"][r] = cause
-                out["cost"][r] = cost[r] if cause == INTERRUPT else np.inf
-        armed = armed | ~hold
-        keep = ~(hit | ~finite | diverged)
-        rows, X, C, armed = rows[keep], Xn[keep], C[keep], armed[keep]
-    if rows.size:
-        out["x"][rows] = X
-        out["tau"][rows] = C[:, 0]
-        out["cause"][rows] = TIME_LIMIT if limit == int(min(sim.time_limit, 2.0**62)) else STEP_LIMIT
-        out["cost"][rows] = np.inf
-    return out
-
-
 def evaluate(cm: CompiledMode, Y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The compiled functions of a mode at augmented states Y (B, w): the field (B, w),
     the level function g and its rate L_f g (B,) each, whether the interrupt holds (B,),
@@ -266,19 +193,11 @@ def sample_segment(cm: CompiledMode, x: np.ndarray, tau: float, sim: SimSettings
 
     A continuous mode is run again by the compiled core from x, recording its state at every
     integrator step and ``per_step`` points inside it, up to where it ended (``tau`` is
-    not needed: the run is the same run); a discrete mode is sampled at every step.
+    not needed: the run is the same run); a discrete mode is recorded at every step.
     ``times``: a first column of the time since the mode began (steps, when discrete).
     """
     n = x.size
     with np.errstate(all="ignore"):
-        if not cm.system.model.system.continuous:
-            pts = [np.array(x, dtype=float)]
-            X = x[None, :].astype(float)
-            for _ in range(int(round(tau))):
-                X = np.asarray(cm.system.flow(X, cm.law(X), None), dtype=float)
-                pts.append(X[0].copy())
-            pts = np.array(pts)
-            return np.column_stack([np.arange(len(pts), dtype=float), pts]) if times else pts
         if tau <= 0:
             x0 = np.array(x, dtype=float)[None, :]
             return np.column_stack([np.zeros(1), x0]) if times else x0

@@ -4,10 +4,10 @@ For each mode the simulator needs the augmented state ``Y = [x, t, clocks..., co
 locks...]`` and its vector field, the interrupt as a condition and as a level function
 (margin), and, when the closed loop is affine, the matrix of its flow.  Two forms of each
 are built here, once per model: machine code for the compiled core (the tapes of
-mdl/sim/compile/tape.py, compiled by mdl/sim/compile/native.py), which runs every continuous mode, and the
-batched numpy closures of mdl/sim/compile/closures.py, which evaluate costs and goals at sampled
-states, step discrete systems, and give the complex-step derivatives of the sensitivity
-analysis and the contours of plots.
+mdl/sim/compile/tape.py, and tape_step.py for a discrete mode's step, compiled by
+mdl/sim/compile/native.py), which runs every mode, and the batched numpy closures of
+mdl/sim/compile/closures.py, which evaluate costs and goals at sampled states, and give the
+complex-step derivatives of the sensitivity analysis and the contours of plots.
 """
 
 from __future__ import annotations
@@ -23,6 +23,7 @@ from . import native
 from .affine_flow import AffineFlow
 from .closures import Fn, affine_degree, compile_expr, compile_margin
 from .tape import Code, breaks_code, field_code, field_level_code, level_code
+from .tape_step import next_code, step_code
 
 
 def _concat(fns: list[Fn], sizes: list[int]) -> Fn:
@@ -106,17 +107,21 @@ class CompiledMode:
 
     def codes(self) -> tuple[Code, Code, Code, Code]:
         """The tapes and constants of the mode's field, level function, breaks, and field
-        and level function together (the order of core/model_calls.py)."""
+        and level function together (the order of core/model_calls.py).  A discrete mode's
+        field is its step, the row it lands on, and its field and level function the step
+        with the interrupt's truth where it lands (compile/tape_step.py)."""
         model = self.system.model
         lay = self.layout
+        law, cond = self.mode.law, self.mode.interrupt.cond
         running = None
         if lay.cost_col is not None:
             running = self.system.running_locked_ir if lay.lock_cols else model.cost.running
         tests = self.system.running_test_irs if lay.lock_cols else ()
-        return (field_code(model, self.mode.law, lay, running),
-                level_code(model, self.mode.law, self.mode.interrupt.cond, lay),
-                breaks_code(model, self.mode.law, tests, lay),
-                field_level_code(model, self.mode.law, self.mode.interrupt.cond, lay, running))
+        if not model.system.continuous:
+            return (next_code(model, law, lay, running), level_code(model, law, cond, lay),
+                    breaks_code(model, law, (), lay), step_code(model, law, cond, lay, running, self.uses_input))
+        return (field_code(model, law, lay, running), level_code(model, law, cond, lay),
+                breaks_code(model, law, tests, lay), field_level_code(model, law, cond, lay, running))
 
     @property
     def native(self) -> tuple:

@@ -32,6 +32,7 @@ class Emitter(Functions):
         self.zero = tape.lit(0.0)
         self.inputs: dict[int, Pair] = {}
         self.dy_regs: dict[int, int] | None = None
+        self.y_regs: dict[int, int] | None = None
 
     # -- helpers --------------------------------------------------------------------------------
     def _dy(self, col: int) -> int:
@@ -40,6 +41,11 @@ class Emitter(Functions):
         if self.dy_regs is not None:
             return self.dy_regs[col] if self.derivs else self.zero
         return self._d("dy", col)
+
+    def _y(self, col: int) -> int:
+        """Column ``col`` of the state: loaded from y, or a register of the same tape (the
+        state a discrete step lands on, where its interrupt is judged)."""
+        return self.t.op("y", col) if self.y_regs is None else self.y_regs[col]
 
     def _d(self, *ins) -> int:
         """A derivative instruction (the literal 0 when derivatives are off)."""
@@ -86,13 +92,13 @@ class Emitter(Functions):
             return [(t.const(v), self.zero) for v in vals]
         if isinstance(ir, StateRef):
             size = ir.type.shape[0] if ir.type.shape else 1
-            return [(t.op("y", ir.start + i), self._dy(ir.start + i)) for i in range(size)]
+            return [(self._y(ir.start + i), self._dy(ir.start + i)) for i in range(size)]
         if isinstance(ir, InputRef):
             size = ir.type.shape[0] if ir.type.shape else 1
             return [self.inputs[ir.start + i] for i in range(size)]
         if isinstance(ir, ClockRef):
             col = self.clock_cols[ir.index]
-            return [(t.op("y", col), self._dy(col))]
+            return [(self._y(col), self._dy(col))]
         assert isinstance(ir, Apply)
         method = getattr(self, "_" + ir.op, None)
         if method is None:
@@ -251,15 +257,22 @@ class Emitter(Functions):
         return [(t.op("select", test, x[0], y[0]), self._d("select", test, x[1], y[1])) for x, y in zip(a, b)]
 
 # ---- the three functions of a mode ---------------------------------------------------------------
+def state_equations(em: Emitter, sysm) -> list[Pair]:
+    """The right-hand sides of the system's ``flow`` (or ``next``) equations on ``em``'s tape,
+    one pair per state component (a scalar for a vector state broadcasts)."""
+    out: list[Pair] = []
+    for var, ir in zip(sysm.states, sysm.flow):
+        vals = em.emit(ir)
+        out.extend(vals * var.size if len(vals) == 1 and var.size > 1 else vals)
+    return out
+
+
 def _field(tape: Tape, model, law, layout, running_ir) -> list[tuple[int, int]]:
     """The augmented field dY/dt of a law on ``tape``: (column, register) for every column
     of ``layout.columns``."""
     sysm = model.system
     em = Emitter(tape, clock_cols=layout.clock_cols, derivs=False).with_law(sysm.inputs, law)
-    flows: list[Pair] = []
-    for var, ir in zip(sysm.states, sysm.flow):
-        vals = em.emit(ir)
-        flows.extend(vals * var.size if len(vals) == 1 and var.size > 1 else vals)
+    flows = state_equations(em, sysm)
     outs = []
     for col, (kind, i) in enumerate(layout.columns):
         if kind == "state":
@@ -333,4 +346,5 @@ def breaks_code(model, law, tests, layout) -> Code:
     return tape.finish()
 
 
-__all__ = ["Code", "Emitter", "Tape", "Unsupported", "breaks_code", "field_code", "field_level_code", "level_code"]
+__all__ = ["Code", "Emitter", "Tape", "Unsupported", "breaks_code", "field_code", "field_level_code", "level_code",
+           "state_equations"]

@@ -4,7 +4,8 @@ The entry point is batches.py (``run_batch``, ``run_recorded``, ``evaluate``): i
 the one compile, drops machine code compiled from other sources (the stamp), and runs a
 batch's rows on the threads of the process (threads.py).  The compiled code is
 integrator.py (one mode from each row: entry rule, steps, events, chi-infinity) with its
-parts: events.py, breaks.py, within_step.py, dop853.py, geometry.py, model_calls.py (the
-calls into a model's machine code) and constants.py (every number of the core).  Every
+parts: events.py, breaks.py, within_step.py, dop853.py, geometry.py, discrete.py (a
+discrete mode's row), rows.py (what every row writes), model_calls.py (the calls into a
+model's machine code) and constants.py (every number of the core).  Every
 .py file here is stamped: an edit of any of them compiles the core again.
 """

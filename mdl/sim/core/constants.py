@@ -30,6 +30,9 @@ TAYLOR_TERMS = 18  # e^{Ms} for ||M s|| <= 1/2: the remainder is below 0.5^18 / 
 AFFINE_NORM_STEP = 0.5  # affine steps keep ||M|| h <= 1/2
 TIME_LIMIT_SLACK = 1e-15  # a mode at T (1 - this) has reached its time limit
 SERIAL_ROWS = 64  # smaller batches run on the calling thread: no threads to wake
-# The integer and real parameters of a batch, by position (see run_mode.parameters).
-I_N, I_W, I_COST, I_NLOCK, I_AFFINE, I_EDGE = range(6)
+# The integer and real parameters of a batch, by position (see run_mode.parameters); a
+# discrete mode's (I_DISCRETE 1) has its limit of steps and the cause past it (TIME_LIMIT,
+# or STEP_LIMIT where MAX_STEPS cut simulate.time_limit short).
+I_N, I_W, I_COST, I_NLOCK, I_AFFINE, I_EDGE, I_DISCRETE, I_STEPS, I_LIMIT_CAUSE = range(9)
+BUDGET_STEPS = 1024  # a discrete mode looks at the stop flag (--time-limit, Ctrl-C) every this many steps
 R_MAX_STEP, R_T, R_RTOL, R_ATOL, R_EVENT_TOL, R_DIVERGENCE, R_H_AFFINE = range(7)

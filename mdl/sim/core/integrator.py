@@ -25,22 +25,14 @@ import numpy as np
 from .model_calls import borrowed, breaks, field, inline, jit, level
 from .dop853 import RK_DENSE, RK_STAGES, RK_STAGES_EXT, dense_build, rk_error, rk_stages
 from .breaks import cut_at_breaks, set_lock
-from .constants import (BREAK_TOL, DEADLINE, DIVERGED, H_FLOOR, I_AFFINE, I_COST, I_EDGE, I_N, I_NLOCK, I_W,
+from .constants import (BREAK_TOL, DEADLINE, DIVERGED, H_FLOOR, I_AFFINE, I_COST, I_DISCRETE, I_EDGE, I_N, I_NLOCK, I_W,
                         INTERRUPT, MAX_FACTOR, MAX_STALLS, MAX_STEPS, MAX_TRIES, MIN_FACTOR, NAN, NOOP, R_ATOL,
                         R_DIVERGENCE, R_EVENT_TOL, R_H_AFFINE, R_MAX_STEP, R_RTOL, R_T, SAFETY, SINGULAR, STEP_LIMIT,
                         STIFF, STIFF_HLAMB, STIFF_MIN_STEPS, STIFF_RUN, TIME_LIMIT, TIME_LIMIT_SLACK)
+from .discrete import run_discrete_row
 from .events import entry_inside, hermite_peak, level_at, locate, peak_search, polish
+from .rows import abandon, entry_fault, record
 from .within_step import affine_advance, affine_step, eigen_pack, seg_at
-
-
-@jit
-def _abandon(res_x, out, y, n, cause):
-    # chi-infinity: where the mode was abandoned, its time, and an infinite cost.
-    for i in range(n):
-        res_x[i] = y[i]
-    out[0] = y[n]
-    out[1] = np.inf
-    out[2] = cause
 
 
 @jit
@@ -71,22 +63,13 @@ def _first_step(md, y, w, T, rtol, atol, f, tmp, ys):
 
 
 @jit
-def _record(rec, count, y, w):
-    k = count[0]
-    if k < rec.shape[0]:
-        for j in range(w):
-            rec[k, j] = y[j]
-    count[0] = k + 1
-
-
-@jit
 def _record_inside(recording, step, upto, out):
     # per_step states evenly inside [0, upto] of the step just taken (for plots).
     rec, count, per_step = recording
     w = step[4]
     for q in range(1, per_step + 1):
         seg_at(step, upto * q / (per_step + 1.0), out)
-        _record(rec, count, out, w)
+        record(rec, count, out, w)
 
 
 @jit
@@ -141,7 +124,7 @@ def _event(md, step, rk, right, h, ends, tol_t, cost_col, probe, yr, outs, recor
     out[2] = INTERRUPT
     out[3] = rate
     if recording[0].shape[0] > 0:
-        _record(recording[0], recording[1], ye, w)
+        record(recording[0], recording[1], ye, w)
 
 
 @inline
@@ -235,15 +218,13 @@ def run_row(mode, Y0, r, out_x, out_res, stop, recording, scratch):
         breaks(md, y, bits)
         set_lock(y, w - nlock, nlock, bits)
     if recording_on:
-        _record(rec, rec_n, y, w)
-    # -- entry: level semantics with the right-limit rule on the surface
-    for j in range(n):
-        if not math.isfinite(y[j]):
-            for i in range(n):
-                res_x[i] = y[i]
-            out[2] = NAN
-            out[1] = np.inf
-            return
+        record(rec, rec_n, y, w)
+    # -- entry: chi-infinity first (not finite, beyond the bound), then level semantics with
+    # the right-limit rule on the surface
+    fault = entry_fault(y, n, np.inf)
+    if fault >= 0:
+        abandon(res_x, out, y, n, fault)
+        return
     inside = entry_inside(md, y, n, w, event_tol, f, tmp, res)
     armed = not inside if edge else True
     if inside and not edge:
@@ -261,7 +242,7 @@ def run_row(mode, Y0, r, out_x, out_res, stop, recording, scratch):
     k0_valid = False  # Ks[0] holds field(y): the last stage of the step before (first same as last)
     for _step in range(MAX_STEPS):
         if stop[0] != 0:
-            _abandon(res_x, out, y, n, DEADLINE)
+            abandon(res_x, out, y, n, DEADLINE)
             return
         t = y[n]
         cut = False
@@ -277,7 +258,7 @@ def run_row(mode, Y0, r, out_x, out_res, stop, recording, scratch):
             h, h_try, fault = _trial_step(md, y, min(h_try, T - t, max_step), H_FLOOR * max(1.0, abs(t)), rtol, atol,
                                           rk, w, k0_valid)
             if fault >= 0:
-                _abandon(res_x, out, y, n, fault)
+                abandon(res_x, out, y, n, fault)
                 return
             h_step = h  # the step the dense output interpolates, even when cut below
             stiff_run = stiff_run + 1 if _stiff(rk, h, w) else 0
@@ -290,7 +271,7 @@ def run_row(mode, Y0, r, out_x, out_res, stop, recording, scratch):
             k0_valid = not cut
         for j in range(w):
             if not math.isfinite(y1[j]):
-                _abandon(res_x, out, y, n, NAN)
+                abandon(res_x, out, y, n, NAN)
                 return
         if affine or cut:
             m1, d1v, hold1 = level_at(md, y1, f, res)
@@ -317,18 +298,18 @@ def run_row(mode, Y0, r, out_x, out_res, stop, recording, scratch):
             if not (affine or dense_ok):
                 dense_build(md, y, y1, h_step, Ks, w, Fd, tmp)
             _record_inside(recording, step, h, yr)
-            _record(rec, rec_n, y1, w)
+            record(rec, rec_n, y1, w)
         big = 0.0
         for i in range(n):
             big = max(big, abs(y1[i]))
         if big > divergence:
-            _abandon(res_x, out, y1, n, DIVERGED)
+            abandon(res_x, out, y1, n, DIVERGED)
             return
         if y1[n] >= T * (1 - TIME_LIMIT_SLACK):
-            _abandon(res_x, out, y1, n, TIME_LIMIT)
+            abandon(res_x, out, y1, n, TIME_LIMIT)
             return
         if stiff_run >= STIFF_RUN and _step >= STIFF_MIN_STEPS:
-            _abandon(res_x, out, y1, n, STIFF)
+            abandon(res_x, out, y1, n, STIFF)
             return
         if edge and not hold1:
             armed = True
@@ -339,7 +320,7 @@ def run_row(mode, Y0, r, out_x, out_res, stop, recording, scratch):
             y[j] = y1[j]
         m0 = m1
         d0v = d1v
-    _abandon(res_x, out, y, n, STEP_LIMIT)
+    abandon(res_x, out, y, n, STEP_LIMIT)
 
 
 @jit
@@ -368,8 +349,12 @@ def _run_rows(mode, Y0, out_x, out_res, stop, rec, per_step, scratch, first, end
     Y0_b, out_x_b, out_res_b, stop_b = borrowed(Y0), borrowed(out_x), borrowed(out_res), borrowed(stop)
     rec_n = np.zeros(1, dtype=np.int64)
     recording_b = (borrowed(rec), borrowed(rec_n), per_step)
+    discrete = ints[I_DISCRETE] != 0
     for r in range(first, end):
-        run_row(mode_b, Y0_b, r, out_x_b, out_res_b, stop_b, recording_b, scratch_b)
+        if discrete:
+            run_discrete_row(mode_b, Y0_b, r, out_x_b, out_res_b, stop_b, recording_b, scratch_b)
+        else:
+            run_row(mode_b, Y0_b, r, out_x_b, out_res_b, stop_b, recording_b, scratch_b)
     return rec_n[0]
 
 
