@@ -134,6 +134,65 @@ def test_norm_of_huge_and_tiny_states_does_not_overflow():
     assert math.isclose(tiny.cost, 5e-200, rel_tol=1e-15)
 
 
+# ---- states beyond the bound at entry (issue 30, item 1) ------------------------------------
+BIG = """system continuous {
+  state x = [1e200, -1e200]
+  input u[2]
+  flow x' = u
+}
+law k2: u = -x
+interrupt lo: norm(x) < 1
+modes (k2, lo)
+program p = (k2, lo) (k2, lo)
+cost { terminal: norm(x) }
+"""
+
+
+@pytest.mark.parametrize("start", ["1e200, -1e200", "1e300, -1e300", "1e100, -1e100"])
+def test_a_start_beyond_the_divergence_bound_ends_in_chi_infinity_at_once(start):
+    # At 1e200 both modes were no-ops (status ok): the entry rule's surface test was
+    # decided by |x|^2 = inf.  Beyond simulate.divergence (1e40) the run ends in chi-infinity
+    # before any entry rule, where it stands.
+    trace = mdl.load(BIG.replace("1e200, -1e200", start), file="big.mdl").run()
+    assert trace.status == "incomplete" and trace.cause == "diverged"
+    assert [s.cause for s in trace.segments] == ["diverged"] and trace.segments[0].duration == 0
+    assert trace.final_state == tuple(float(v) for v in start.split(","))
+
+
+def test_a_start_beyond_the_bound_is_refused_with_a_picture_and_exit_3(capsys, tmp_path):
+    f = tmp_path / "big.mdl"
+    f.write_text(BIG)
+    code, out, err = cli(capsys, "run", str(f), "--plot", str(tmp_path / "big.png"), "-q")
+    assert code == 3 and "status: incomplete" in out and "divergence bound" in err
+
+
+@pytest.mark.parametrize("text", [
+    # |x|^2 overflows: the state is within the bound (1e300) but the surface test's norm was inf.
+    BIG.replace("cost {", "simulate { divergence: 1e300 }\ncost {"),
+    # The gradient's squares overflow (7e234^2): x^7 < 1 at x = 1e39 was on "the surface".
+    "system continuous {\n  state x = 1e39\n  input u\n  flow x' = u\n}\nlaw k2: u = -x\n"
+    "interrupt lo: x^7 < 1\nmodes (k2, lo)\nprogram p = (k2, lo)\n",
+])
+def test_no_entry_rule_is_decided_by_an_overflowed_level(text):
+    trace = mdl.load(text, file="big.mdl").run()
+    assert trace.segments[0].cause != "noop"  # the interrupt does not hold: the mode runs
+    assert trace.segments[0].duration > 0
+
+
+def test_a_discrete_state_beyond_the_bound_ends_in_chi_infinity_at_entry():
+    # p doubles; "p[1] > 6e39" first holds at 2^133 = 1.09e40, past the bound of 1e40: the
+    # first mode ends by its interrupt there, and the second, whose interrupt holds at entry,
+    # was a no-op (status ok).  So was a start at 1e200.
+    text = ("system discrete {\n  state p = [1, 0]\n  input u[2]\n  next p = 2 * p + u\n}\n"
+            "law double: u = [0, 0]\ninterrupt big: p[1] > 6e39\nmodes (double, big)\n"
+            "program twice = (double, big) (double, big)\n")
+    trace = mdl.load(text, file="d.mdl").run()
+    assert [s.cause for s in trace.segments] == ["interrupt", "diverged"]
+    assert trace.segments[0].state[0] == 2.0**133 and trace.segments[1].duration == 0
+    start = mdl.load(text.replace("[1, 0]", "[1e200, 0]"), file="d.mdl").run()
+    assert [s.cause for s in start.segments] == ["diverged"] and start.final_state == (1e200, 0.0)
+
+
 # ---- discrete modes that never end ----------------------------------------------------------
 DISCRETE = """system discrete {
   state p = [0, 0]

@@ -20,7 +20,7 @@ import math
 from .constants import (BUDGET_STEPS, DEADLINE, DIVERGED, I_COST, I_EDGE, I_LIMIT_CAUSE, I_N, I_STEPS, I_W, INTERRUPT,
                         NAN, NOOP, R_DIVERGENCE)
 from .model_calls import field_level, inline, level
-from .rows import abandon, record
+from .rows import abandon, entry_fault, record
 
 
 # One function: the stepping loop of one discrete mode; the loop keeps the state between steps.
@@ -42,6 +42,10 @@ def run_discrete_row(mode, Y0, r, out_x, out_res, stop, recording, scratch):
         y[j] = Y0[r, j]
     if recording_on:
         record(rec, rec_n, y, w)
+    fault = entry_fault(y, n, divergence)
+    if fault >= 0:
+        abandon(res_x, out, y, n, fault)
+        return
     _m, _dm, holds = level(md, y, y, res)
     if holds and not edge:
         for i in range(n):

@@ -212,22 +212,51 @@ def locate(md, step, right, h, m0, m1, tol_t, probe):
     return hi, d_hi, fresh
 
 
+@jit
+def _gradient_norm(md, y, n, w, tmp, res, big):
+    # |grad g| at y when the sum of the squares of its components overflowed: the components
+    # scaled by the largest, ``big``, first (inf or NaN where a component is not finite).
+    s = 0.0
+    for i in range(n):
+        for j in range(w):
+            tmp[j] = 0.0
+        tmp[i] = 1.0
+        _m, gi, _h = level(md, y, tmp, res)
+        s += (gi / big) * (gi / big)
+    return big * math.sqrt(s)
+
+
 @inline
 def entry_inside(md, y, n, w, event_tol, f, tmp, res):
     # Whether the interrupt counts as true at entry: it holds, except on the surface
     # (|g| / |grad g| within SURFACE_TOL * event_tol relative to the state), where the flow
-    # decides: inside when it moves into the set (the right limit t -> 0+).
+    # decides: inside when it moves into the set (the right limit t -> 0+).  The surface
+    # test is taken only with finite terms: squares that overflow (a state of 1e200, or a
+    # gradient of 7e234) are taken by scaled norms, and a bound that is still not finite
+    # decides nothing, the interrupt's truth does.
     m, dm, holds = level_at(md, y, f, res)
     g2 = 0.0
     xn = 0.0
+    x_big = 0.0
+    g_big = 0.0
     for i in range(n):
         xn += y[i] * y[i]
+        x_big = max(x_big, abs(y[i]))
     for i in range(n):
         for j in range(w):
             tmp[j] = 0.0
         tmp[i] = 1.0
         _m, gi, _h = level(md, y, tmp, res)
         g2 += gi * gi
-    if math.isfinite(m) and abs(m) <= SURFACE_TOL * event_tol * (1.0 + math.sqrt(xn)) * math.sqrt(g2) + 1e-300:
+        g_big = max(g_big, abs(gi))
+    x_norm = math.sqrt(xn)
+    if not math.isfinite(xn):
+        x_norm = 0.0
+        for i in range(n):
+            x_norm += (y[i] / x_big) * (y[i] / x_big)
+        x_norm = x_big * math.sqrt(x_norm)
+    g_norm = math.sqrt(g2) if math.isfinite(g2) else _gradient_norm(md, y, n, w, tmp, res, g_big)
+    bound = SURFACE_TOL * event_tol * (1.0 + x_norm) * g_norm
+    if math.isfinite(m) and math.isfinite(bound) and abs(m) <= bound + 1e-300:
         return dm > 0.0
     return holds

@@ -221,7 +221,7 @@ def run_row(mode, Y0, r, out_x, out_res, stop, recording, scratch):
         record(rec, rec_n, y, w)
     # -- entry: chi-infinity first (not finite, beyond the bound), then level semantics with
     # the right-limit rule on the surface
-    fault = entry_fault(y, n, np.inf)
+    fault = entry_fault(y, n, divergence)
     if fault >= 0:
         abandon(res_x, out, y, n, fault)
         return
