@@ -4,15 +4,16 @@ Long loops (exploration chunks, Q-learning rounds, the modes of ``mdl run``) cal
 ``Budget.check()`` between pieces of work that each take well under a second; when the
 time is up or the user pressed Ctrl-C it raises ``Stopped``, which the learner turns into
 a result marked incomplete with the best program found so far.  The explorer's chunks
-have fixed sizes (so that runs stay reproducible), small enough to end within a second;
-inside one mode, ``mdl run`` is stopped by the compiled core itself, which a watcher
-thread tells when the budget runs out (run_mode._watch).
+have fixed sizes (so that runs stay reproducible); inside a mode (``mdl run``, and the
+exploration's chunks, whose modes may run to a limit of 10^5 steps) the compiled core
+itself stops, told by a watcher thread when the budget runs out (run_mode._watch).
 """
 
 from __future__ import annotations
 
 import _thread
 import contextlib
+import dataclasses
 import signal
 import threading
 import time
@@ -88,11 +89,31 @@ class Budget:
         if reason == TIME_LIMIT:
             raise Stopped(TIME_LIMIT, self.why())
 
+    def reserving(self, seconds: float) -> "Reserved":
+        """This budget with ``seconds`` kept back before its deadline: what a piece of
+        work checks when the wrap-up after it needs that long."""
+        return Reserved(self, seconds)
+
     def honoured(self) -> None:
         """The stop was seen: the work winds down itself, so no KeyboardInterrupt follows."""
         if self._watchdog is not None:
             self._watchdog.cancel()
             self._watchdog = None
+
+
+@dataclasses.dataclass(frozen=True)
+class Reserved:
+    """A ``Budget`` seen with ``seconds`` kept back: its ``reason`` and ``check`` count
+    that much before the deadline as past it (made by ``Budget.reserving``)."""
+
+    budget: Budget
+    seconds: float
+
+    def reason(self, reserve: float = 0.0) -> str | None:
+        return self.budget.reason(self.seconds + reserve)
+
+    def check(self, reserve: float = 0.0) -> None:
+        self.budget.check(self.seconds + reserve)
 
 
 @contextlib.contextmanager

@@ -127,8 +127,9 @@ class Explorer:
 
         ``progress(done, total)`` after each chunk: states expanded so far of those to do.
 
-        ``budget`` is checked before each chunk; a stop raises ``Stopped`` with every
-        finished chunk stored, so the graph explored so far stays consistent.
+        ``budget`` is checked before each chunk and watched inside its modes; a stop raises
+        ``Stopped`` with every finished chunk stored, so the graph explored so far stays
+        consistent.
         """
         xids = _sorted_unique(xids, self.size)
         todo = self.table.unexpanded(xids)
@@ -165,7 +166,10 @@ class Explorer:
             parts = [c for c in np.array_split(chunk, self._nworkers) if c.size]
             finished = 0
             try:
-                for part, exp in zip(parts, pool.expand([self.index.xs[c] for c in parts])):
+                xs = [self.index.xs[c] for c in parts]
+                for part, exp in zip(parts, pool.expand(xs) if pool is self.farm else pool.expand(xs, budget)):
+                    if exp is None:  # a worker stopped by the time limit
+                        budget.check()
                     yield part, exp
                     finished += 1
                 return
@@ -179,18 +183,19 @@ class Explorer:
 
     def _here(self, chunk: np.ndarray, budget: Budget | None):
         """(rows, Expansion) of a chunk expanded in this process, the budget looked at
-        before each mode. A state whose modes alone pass a batch's memory (10^4 modes of a
+        before each mode and inside them, the time of the next chunk and the wrap-up kept
+        back. A state whose modes alone pass a batch's memory (10^4 modes of a
         large state) is expanded a slice of modes at a time, each slice merged in turn: the
         order of one pass. (A stop between its slices leaves the states its first slices
         found in the index, reached by no transition.)"""
         X = self.index.xs[chunk]
-        check = None if budget is None else (lambda: budget.check(self._reserve()))
+        watch = None if budget is None else budget.reserving(self._reserve())
         if chunk.size > 1 or self.A <= self._pairs:
-            yield chunk, expand_chunk(self.system, X, tuple(range(self.A)), self.sim, check)
+            yield chunk, expand_chunk(self.system, X, tuple(range(self.A)), self.sim, watch)
             return
         parts, nxt, added = [], np.empty((1, self.A), dtype=np.int32), 0
         for a in range(0, self.A, self._pairs):
-            part = expand_chunk(self.system, X, tuple(range(a, min(a + self._pairs, self.A))), self.sim, check)
+            part = expand_chunk(self.system, X, tuple(range(a, min(a + self._pairs, self.A))), self.sim, watch)
             nxt[:, a:a + self._pairs], new = self._merged(part)
             added += new
             parts.append(part)
