@@ -8,7 +8,8 @@ with the simulator ``mdl run`` uses, so a string of actions costs exactly what t
 mode string costs in ``mdl run``:
 
 * reward = -(the mode's cost: running cost over the mode plus the per-mode cost),
-  undiscounted; ``info["weight"]`` is the weight mdl gives that cost (gamma^k per mode,
+  undiscounted between modes (a discount per time weights costs inside the mode from its
+  start: CostModel.log_rate); ``info["weight"]`` is the weight mdl gives that cost (gamma^k per mode,
   gamma^t per time, the one rule of ``CostModel.weight``), ``info["discount"]`` the factor
   of the next state's value (gamma, or gamma^tau for semi-Markov learners), so that
   sum_k weight_k * reward_k = -(the program's cost);

@@ -6,7 +6,7 @@ as one batch per mode on ``mdl.sim.run_mode.run_mode``, from the exact end state
 prefixes (no merging), under the interpreter's rules -- a program may stop after any
 number of modes and pays the terminal cost where it stops; a mode ending on the goal set
 ends the program; chi-infinity costs inf; the k-th mode is weighted gamma^k (per mode) or
-gamma^t at its start time (per time).  A sample of strings is re-run one by one through
+gamma^t at its start time (per time; its own cost, from run_mode, discounted inside it).  A sample of strings is re-run one by one through
 ``mdl.sim.run_program.simulate`` to show that the enumeration follows the interpreter.
 
 The mazes of Section 2.3 are checked against a Dijkstra search on the grid (primitive

@@ -104,11 +104,12 @@ def evolving(cm: CompiledMode) -> list[int]:
 def variational(cm: CompiledMode, rates, x: np.ndarray, tau: float, rows: int, **options):
     """The mode from x over [0, tau] with its variational equation (solve_ivp's solution).
 
-    ``rates`` gives the rates of ``rows`` evolving columns of Y (Layout.columns: x, then
-    the integral clocks, then any others) at a batch of states, complex-safe; the
+    ``rates(X, t)`` gives the rates of ``rows`` evolving columns of Y (Layout.columns: x, then
+    the integral clocks, then any others) at a batch of states at time t of the mode
+    (only a discounted running cost depends on t), complex-safe; the
     solution's vector is z = [x, the integral clocks, Psi], with Psi (rows, n) the
     derivative of those columns with respect to the start state (the identity on x at 0).
-    The rates depend on x alone (the field is autonomous), so Psi' = (d rates / dx) Psi_x,
+    The rates depend on t only through a weight, so Psi' = (d rates / dx) Psi_x,
     with the Jacobian by the complex step.  ``options`` go to solve_ivp.
     """
     lay = cm.layout
@@ -118,7 +119,7 @@ def variational(cm: CompiledMode, rates, x: np.ndarray, tau: float, rows: int, *
     def rhs(s, z):
         X = z[None, :n] + probe
         with np.errstate(all="ignore"):
-            R = rates(X)
+            R = rates(X, s)
         J = (R[1:].imag / H_CS).T  # (rows, n)
         return np.concatenate([R[0, :n + k].real, (J @ z[n + k:n + k + n * n].reshape(n, n)).ravel()])
 
@@ -140,7 +141,7 @@ def flow_jacobian(cm: CompiledMode, x: np.ndarray, tau: float) -> tuple[np.ndarr
     if tau <= 0:
         return np.vstack([np.eye(n), np.zeros((k, n))]), np.zeros(k)
     columns = [lay.columns[j] for j in evolving(cm)]
-    z = variational(cm, lambda X: cm.rates(X, cm.law(X), columns), x, tau, m).y[:, -1]
+    z = variational(cm, lambda X, t=0.0: cm.rates(X, cm.law(X), columns, t=t), x, tau, m).y[:, -1]
     return z[m:].reshape(m, n), z[n:m]
 
 

@@ -62,14 +62,15 @@ def _closures(system: CompiledSystem, cm: CompiledMode, slopes: bool = False):
 
     ``slopes``: for the derivatives only; a running cost whose branches do not read the
     state (the maze's ``if inside(p, walls) then 100 else 1``) is then the constant 0, and
-    its walls are not measured at every stage of every step (its jumps are the crossings)."""
+    its walls are not measured at every stage of every step (its jumps are the crossings).
+    The running cost's rate at time t of the mode carries the discount per time, gamma^t."""
     lay = cm.layout
     columns = [lay.columns[j] for j in lay.of("state", "distance", "cost")]
     running = "plain"
     if lay.cost_col is not None and slopes:
         locked = system.running_locked_ir if system.running_locked_ir is not None else system.model.cost.running
         running = "plain" if uses(locked, (StateRef, InputRef)) else "zero"
-    return lambda X: cm.rates(X, cm.law(X), columns, running)
+    return lambda X, t=0.0: cm.rates(X, cm.law(X), columns, running, t=t)
 
 
 def _tests(system: CompiledSystem):
@@ -177,8 +178,8 @@ def _jump(cm, rates, h, sol, tc: float, tau: float) -> np.ndarray:
     dt = 1e-7 * (1.0 + tau)
     x_before, x_after = sol.sol(max(tc - dt, 0.0))[:n], sol.sol(min(tc + dt, tau))[:n]
     with np.errstate(all="ignore"):
-        before = float(np.real(rates(x_before[None, :]))[0, -1])
-        after = float(np.real(rates(x_after[None, :]))[0, -1])
+        before = float(np.real(rates(x_before[None, :], tc))[0, -1])
+        after = float(np.real(rates(x_after[None, :], tc))[0, -1])
         grad_h = 0.5 * (_cs_grad(lambda X: h(X, None, None), x_before) + _cs_grad(lambda X: h(X, None, None), x_after))
         f = np.real(rates(xc[None, :]))[0, :n]
     out = np.zeros((n + k + 1, n))
@@ -263,7 +264,7 @@ class Objective:
                     self._checked.add(k)
                 dtau, X, dC, cr = self._mode(cm, seg, X, a, index.get(k + 1, []))
                 c = seg.cost
-                dc = dC + self._per_mode_grad(np.array(seg.state)) @ X
+                dc = dC + self._paid_at_end(np.array(seg.state), X, seg.duration, dtau)
                 taus.append(seg.duration), dtaus.append(dtau), crossed.append(cr)
                 T, dT = T + seg.duration, dT + dtau
             dJ += w * dc + c * dw
@@ -287,7 +288,7 @@ class Objective:
         g = gradient(cm, Y, cols)
         rates = _closures(self.system, cm)
         with np.errstate(all="ignore"):
-            R = np.real(rates(xh[None, :]))[0]
+            R = np.real(rates(xh[None, :], seg.duration))[0]
         F = np.concatenate([R[:n], [1.0], R[n:n + kc]])
         rate = float(g @ F)
         ga = np.zeros(a.size)
@@ -300,6 +301,16 @@ class Objective:
         Xh = dY[:n] + np.outer(R[:n], dtau)
         dC = dY[n + kc] + R[n + kc] * dtau if lay.cost_col is not None else np.zeros(a.size)
         return dtau, Xh, dC, cr
+
+    def _paid_at_end(self, x, X, tau: float, dtau: np.ndarray) -> np.ndarray:
+        """d/da of the per-mode cost c(x_end) paid at the mode's end, gamma^tau c under a
+        discount per time: gamma^tau (grad c . X + ln gamma c dtau)."""
+        cost = self.model.cost
+        d = self._per_mode_grad(x) @ X
+        if cost.log_rate is None or self.system.per_mode is None:
+            return d
+        c = float(self.system.mode_cost(x[None, :])[0])
+        return float(cost.in_mode(tau)) * (d + cost.log_rate * c * dtau)
 
     def _per_mode_grad(self, x):
         sysm = self.system

@@ -136,8 +136,8 @@ class Checker(Worlds, Systems, Families):
                                          system.n)
         if learn.prune == "bound" and not bound_pruning_valid(cost):
             item = [i for b in self.of(ast.Settings) if b.kind == "learn" for i in b.items if i.key == "prune"][-1]
-            raise err("prune: bound needs costs that are provably non-negative (running, mode and terminal) and a "
-                      "per-mode discount; use prune: heuristic to prune anyway", item)
+            raise err("prune: bound needs costs that are provably non-negative (running, mode and terminal); "
+                      "use prune: heuristic to prune anyway", item)
         includes = tuple(i.path for i in main.items if isinstance(i, ast.Include))
         return Model(
             name, main.file, system, consts, laws, interrupts, tuple(modes), named, programs, cost,

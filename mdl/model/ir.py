@@ -8,6 +8,7 @@ refers back to the text except the spans kept for diagnostics.
 from __future__ import annotations
 
 import itertools
+import math
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Union
@@ -224,6 +225,22 @@ class CostModel:
     def weight(self, modes, duration):
         """discount_weight of this cost (see there)."""
         return discount_weight(self.discount, self.discount_by == "time", modes, duration)
+
+    @property
+    def log_rate(self) -> float | None:
+        """ln gamma of a discount per time, else None: inside a mode, a cost paid s time
+        units after the mode's start is weighted gamma^s = exp(log_rate * s) (the running
+        cost's integrand, a discrete step's cost at the step it lands on, the per-mode cost
+        at the mode's end), so a path costs the same however it is cut into modes."""
+        if self.discount == 1.0 or self.discount_by != "time":
+            return None
+        return math.log(self.discount)
+
+    def in_mode(self, t):
+        """The weight of a cost paid ``t`` after its mode's start (a number or an array):
+        gamma^t under a discount per time (log_rate), else 1."""
+        rate = self.log_rate
+        return 1.0 if rate is None else np.exp(rate * np.asarray(t, dtype=float))
 
 
 @dataclass(frozen=True, eq=False)

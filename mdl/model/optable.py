@@ -110,10 +110,9 @@ def nonnegative(ir) -> bool:
 
 
 def bound_pruning_valid(cost) -> bool:
-    """Whether ``prune: bound`` may drop nodes: every cost provably non-negative and the
-    discount per mode (the cost so far is then a lower bound on any completion)."""
-    return all(nonnegative(p) for p in (cost.running, cost.per_mode, cost.terminal)) and (
-        cost.discount == 1.0 or cost.discount_by == "mode")
+    """Whether ``prune: bound`` may drop nodes: every cost provably non-negative (the cost
+    so far is then a lower bound on any completion, under a discount per time too)."""
+    return all(nonnegative(p) for p in (cost.running, cost.per_mode, cost.terminal))
 
 
 __all__ = ["FUNCTIONS", "OPERATIONS", "Op", "bound_pruning_valid", "nonnegative", "row"]

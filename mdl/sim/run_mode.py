@@ -92,7 +92,7 @@ def run_mode(cm: CompiledMode, X0: np.ndarray, sim: SimSettings, budget=None) ->
         if cm.system.per_mode is None:  # (+ 0.0, as the sum below would: -0.0 becomes 0.0)
             np.add(out["cost"], 0.0, out=out["cost"], where=fin)
         elif fin.any():
-            out["cost"][fin] += cm.system.mode_cost(out["x"][fin])
+            out["cost"][fin] += cm.system.mode_cost(out["x"][fin]) * cm.system.model.cost.in_mode(out["tau"][fin])
     return Outcome(**out)
 
 

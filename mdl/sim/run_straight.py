@@ -47,7 +47,8 @@ def _slabs(q0: np.ndarray, w: np.ndarray, boxes: np.ndarray) -> tuple[np.ndarray
 
 
 def _cost(p: Plan, X0: np.ndarray, tau: np.ndarray) -> np.ndarray:
-    """The running cost integrated along x0 + v t over [0, tau], piece by piece."""
+    """The running cost integrated along x0 + v t over [0, tau], piece by piece (each
+    piece's length weighted by the discount per time over it, when there is one)."""
     B = X0.shape[0]
     X1 = X0 + p.v[None, :]
     times, tests = [np.zeros((B, 1))], []
@@ -76,7 +77,13 @@ def _cost(p: Plan, X0: np.ndarray, tau: np.ndarray) -> np.ndarray:
             bits[:, k] = ops.inside(polys, u[row] + z[row] * mid[:, None])
     with np.errstate(all="ignore"):
         values = np.asarray(p.locked(np.zeros((row.size, X0.shape[1])), None, bits), dtype=float).reshape(row.size)
-    return np.bincount(row, weights=values * lengths[row, col], minlength=B)
+    if p.log_rate is None:
+        return np.bincount(row, weights=values * lengths[row, col], minlength=B)
+    # A discount per time: the integral of gamma^t over each piece [t0, t0 + L],
+    # gamma^t0 (gamma^L - 1) / ln gamma, with expm1 for the short pieces.
+    r = p.log_rate
+    weights = np.exp(r * T[row, col]) * np.expm1(r * lengths[row, col]) / r
+    return np.bincount(row, weights=values * weights, minlength=B)
 
 
 def run(p: Plan, X0: np.ndarray, time_limit: float, divergence: float) -> dict:

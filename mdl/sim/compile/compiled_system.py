@@ -177,13 +177,15 @@ class CompiledMode:
         X = Y[:, : lay.n]
         # Conditions read their locked branch, so the integrand is smooth in a step.
         locks = Y[:, list(lay.lock_cols)] if lay.lock_cols else None
-        return self.rates(X, self.law(X), lay.columns, "locked" if locks is not None else "plain", locks)
+        return self.rates(X, self.law(X), lay.columns, "locked" if locks is not None else "plain", locks,
+                          Y[:, lay.n])
 
-    def rates(self, X: np.ndarray, U: np.ndarray, columns, running: str = "plain", locks=None) -> np.ndarray:
+    def rates(self, X: np.ndarray, U: np.ndarray, columns, running: str = "plain", locks=None, t=0.0) -> np.ndarray:
         """d/dt of the ``columns`` (of ``Layout.columns``) at states X with inputs U: (B, len).
 
         ``running`` is the running cost's rate: "plain" (the cost as written), "locked"
-        (its conditions read from ``locks``, (B, tests)) or "zero".
+        (its conditions read from ``locks``, (B, tests)) or "zero"; at time ``t`` of the
+        mode (a number or (B,)) it is weighted by a discount per time (CostModel.log_rate).
         """
         B = X.shape[0]
         F = self.system.flow(X, U, None)
@@ -198,6 +200,8 @@ class CompiledMode:
                 cols.append(np.sqrt(np.sum(Fc * Fc, axis=1))[:, None])
             elif kind == "cost" and running != "zero":
                 run = self.system.running_locked(X, U, locks) if running == "locked" else self.system.running(X, U, None)
+                if self.system.model.cost.log_rate is not None:
+                    run = run * self.system.model.cost.in_mode(t)
                 cols.append(np.asarray(run).reshape(B, 1))
             else:  # a lock column, or the cost's when its rate is zero
                 cols.append(np.zeros((B, 1), dtype=X.dtype))

@@ -45,6 +45,7 @@ class Plan:
     polygons: tuple  # per test: the obstacle's polygons (as ops.inside takes them)
     rects: tuple  # per test: (K, 4) rows x0, x1, y0, y1 when every polygon is an axis-aligned box, else None
     locked: object  # the running cost with its tests read from columns (B, k) of bits
+    log_rate: float | None = None  # ln gamma of a discount per time (CostModel.log_rate)
 
 
 def _clock_threshold(cm):
@@ -114,7 +115,8 @@ def plan(cm) -> Plan | None:
         return None
     coords = tuple(clock.coords) if clock.kind == "distance" else None
     return Plan(v=v, threshold=stop[1], coords=coords, points=tuple(points), walls=tuple(walls),
-                polygons=tuple(polygons), rects=tuple(rects), locked=system.running_locked)
+                polygons=tuple(polygons), rects=tuple(rects), locked=system.running_locked,
+                log_rate=model.cost.log_rate)
 
 
 __all__ = ["Plan", "plan"]

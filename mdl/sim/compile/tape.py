@@ -267,6 +267,15 @@ def state_equations(em: Emitter, sysm) -> list[Pair]:
     return out
 
 
+def discounted(tape: Tape, model, cost: int, t: int) -> int:
+    """The register of a cost paid at time ``t`` of the mode (a register): gamma^t times
+    ``cost`` under a discount per time (CostModel.log_rate), else ``cost`` itself."""
+    rate = model.cost.log_rate
+    if rate is None:
+        return cost
+    return tape.op("fmul", cost, tape.op("fn", "exp", tape.op("fmul", tape.lit(rate), t)))
+
+
 def _field(tape: Tape, model, law, layout, running_ir) -> list[tuple[int, int]]:
     """The augmented field dY/dt of a law on ``tape``: (column, register) for every column
     of ``layout.columns``."""
@@ -287,7 +296,7 @@ def _field(tape: Tape, model, law, layout, running_ir) -> list[tuple[int, int]]:
                 em.clock_cols = layout.lock_cols  # the locked cost's ClockRef i is lock column i
             (run,) = em.emit(running_ir)[:1]
             em.clock_cols = layout.clock_cols
-            outs.append((col, run[0]))
+            outs.append((col, discounted(tape, model, run[0], tape.op("y", layout.n))))
         else:  # a lock column: constant inside a step
             outs.append((col, tape.lit(0.0)))
     return outs
@@ -346,5 +355,5 @@ def breaks_code(model, law, tests, layout) -> Code:
     return tape.finish()
 
 
-__all__ = ["Code", "Emitter", "Tape", "Unsupported", "breaks_code", "field_code", "field_level_code", "level_code",
+__all__ = ["Code", "Emitter", "Tape", "Unsupported", "breaks_code", "discounted", "field_code", "field_level_code", "level_code",
            "state_equations"]

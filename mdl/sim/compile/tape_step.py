@@ -7,7 +7,8 @@ distance clocks..., cost]``; a step computes, from y, the row it lands on:
 * the state: the ``next`` equations at x with the law's input u = kappa(x);
 * ``steps`` + 1, and each distance clock (of the interrupt) + the length of the step;
 * the running cost so far + the running cost at the state the step lands on, with the input
-  of the step (the paper's c(x, u) is defined on delta(x, u));
+  of the step (the paper's c(x, u) is defined on delta(x, u)), weighted by gamma^steps of
+  the row it lands on under a discount per time (paid when it is incurred);
 
 and whether the interrupt holds at the new row (its state, its clocks, and the law's input
 there when the interrupt reads the input).  These are the rules of the numpy stepping that
@@ -19,7 +20,7 @@ a continuous mode's tape computes.
 
 from __future__ import annotations
 
-from .tape import Code, Emitter, Tape, state_equations
+from .tape import Code, Emitter, Tape, discounted, state_equations
 
 
 def _step(tape: Tape, model, law, layout, running_ir) -> dict[int, int]:
@@ -41,7 +42,8 @@ def _step(tape: Tape, model, law, layout, running_ir) -> dict[int, int]:
             landed = Emitter(tape, derivs=False)
             landed.y_regs, landed.inputs = dict(enumerate(nxt)), em.inputs
             (run,) = landed.emit(running_ir)[:1]
-            new[col] = tape.op("fadd", tape.op("y", col), run[0])
+            # Paid when the step lands: at gamma^(the steps clock after it) per time.
+            new[col] = tape.op("fadd", tape.op("y", col), discounted(tape, model, run[0], new[layout.n]))
         else:  # a discrete system locks no branches (no running cost is integrated)
             raise ValueError(f"a discrete mode has no column of kind {kind!r}")
     return new
