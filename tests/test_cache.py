@@ -204,11 +204,11 @@ def test_the_grammars_parse_tables_are_kept_and_a_damaged_copy_is_rebuilt(tmp_pa
     monkeypatch.setattr(parser, "_tables_folder", lambda: tmp_path / "tables")  # not the package's own
     tables = Path(parser._tables_file())
     assert tables.parent == tmp_path / "tables"
-    parser._parser.cache_clear()
+    parser.lark_parser.cache_clear()
     try:
         assert parser.parse("problem p\n", "a.mdl") is not None and tables.stat().st_size > 1000
         tables.write_bytes(b"not the tables\n\x80\x04junk")  # damaged (a crash while writing it)
-        parser._parser.cache_clear()
+        parser.lark_parser.cache_clear()
         assert parser.parse("problem p\n", "a.mdl") is not None  # built again, nothing said
     finally:
-        parser._parser.cache_clear()
+        parser.lark_parser.cache_clear()

@@ -121,7 +121,7 @@ def test_the_parse_tables_are_kept_only_in_a_trusted_folder_of_the_package(tmp_p
     _plant(planted, marker)
     planted.chmod(0o666)  # writable by others: the folder is not trusted
     assert parser._tables_file() is False
-    parser._parser.cache_clear()
+    parser.lark_parser.cache_clear()
     try:
         assert parser.parse("problem p\n", "a.mdl") is not None
         assert not marker.exists()
@@ -130,7 +130,7 @@ def test_the_parse_tables_are_kept_only_in_a_trusted_folder_of_the_package(tmp_p
         assert parser._tables_file() is False
     finally:
         own.chmod(0o755)
-        parser._parser.cache_clear()
+        parser.lark_parser.cache_clear()
 
 
 def _stamped(stamp: Path, source: Path) -> None:

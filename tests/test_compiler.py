@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 import mdl
-from mdl.sim.compile.closures import affine_degree, compile_expr, compile_margin, jvp
+from mdl.model.optable import affine_degree
+from mdl.sim.compile.closures import compile_expr, compile_margin, jvp
 from mdl.model.ir import ClockRef, Const
 
 E = math.e

@@ -84,6 +84,7 @@ def test_ten_thousand_modes_are_refused_before_their_tables_are_allocated(monkey
         learn(mdl.check(text, file="many.mdl"), horizon=3, method="dp")
 
 
+@pytest.mark.slow  # 2000 modes to depth 1: 8-19 s here
 def test_a_table_that_would_outgrow_the_limit_stops_with_the_best_so_far(monkeypatch):
     # 2000 modes from x0 reach 2000 states at depth 1: the table for them passes 80 MB,
     # so exploration stops there, keeping the best program over what was explored.

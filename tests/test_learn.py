@@ -875,7 +875,7 @@ def test_the_transition_table_grows_in_place_or_copies_a_column_referred_to(monk
 
 # ---- ties: of the optimal programs, the one with the fewest modes ----------------------------
 
-@pytest.mark.parametrize("method", ["dp", "q"])
+@pytest.mark.parametrize("method", ["dp", pytest.param("q", marks=pytest.mark.slow)])  # q: about 10 s
 def test_a_longer_horizon_adds_no_mode_that_changes_nothing(method):
     """At N = 8 the planar optimum is the N = 7 one: a no-op (k1, xi1[1]) (k1, xi1[1]) tied
     with it to the last bit and came first in mode order, so N = 8 printed 8 modes. Of the

@@ -59,7 +59,7 @@ def test_a_million_element_literal_is_refused_before_parsing(capsys, tmp_path, m
     f = tmp_path / "huge.mdl"
     f.write_text(BASE + "const big = [" + ", ".join([row] * 1000) + "]\n")
     calls = []
-    monkeypatch.setattr(parser, "_parser", lambda: calls.append(1) or pytest.fail("the parser was reached"))
+    monkeypatch.setattr(parser, "lark_parser", lambda: calls.append(1) or pytest.fail("the parser was reached"))
     code, err = run_check(capsys, f)
     assert code == 1 and not calls
     assert "huge.mdl:9:" in err

@@ -153,7 +153,11 @@ def warm_up():
     yield
 
 
-@pytest.mark.parametrize("path", PROGRAMS + CASES, ids=lambda p: str(p.relative_to(REPO)))
+# The 10^4-mode case takes about 9 s here: in the full suite only.
+FILES = [pytest.param(p, marks=pytest.mark.slow) if p.name == "ten_thousand_modes.mdl" else p for p in PROGRAMS + CASES]
+
+
+@pytest.mark.parametrize("path", FILES, ids=lambda p: str(p.relative_to(REPO)))
 def test_a_file_reads_only_itself_and_its_includes(path, monkeypatch):
     # Files are read before any step is taken; 5000 steps keep the stiff cases (200000
     # numpy steps: a minute) short.

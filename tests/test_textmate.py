@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 from lark import Lark
 
-from mdl.lang.parser import _parser, grammar_path
+from mdl.lang.parser import grammar_path, lark_parser
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "editors"))
@@ -34,7 +34,7 @@ OPERATOR_SCOPES = ("keyword.operator", "punctuation")
 def lark_words() -> tuple[set[str], set[str]]:
     """The keywords and the operators of the Lark grammar, from its terminals."""
     keywords, operators = set(), set()
-    for term in _parser().terminals:
+    for term in lark_parser().terminals:
         p = term.pattern
         if p.type == "str":
             (keywords if p.value.isalpha() else operators).add(p.value)
@@ -87,7 +87,7 @@ _FOUND: list = []
 
 @functools.lru_cache(maxsize=1)
 def _recording_parser() -> Lark:
-    names = [t.name for t in _parser().terminals if not t.name.startswith("__IGNORE")]
+    names = [t.name for t in lark_parser().terminals if not t.name.startswith("__IGNORE")]
     callbacks = {n: (lambda tok: _FOUND.append(tok) or tok) for n in names}
     return Lark(grammar_path().read_text(), parser="lalr", lexer="contextual", lexer_callbacks=callbacks)
 

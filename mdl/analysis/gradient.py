@@ -30,7 +30,8 @@ import scipy.optimize
 
 from ..model.ir import InputRef, Model, ModeModel, StateRef
 from ..model.ir import uses
-from ..sim.compile.closures import affine_degree, compile_margin
+from ..model.optable import closed_loop_degree
+from ..sim.compile.closures import compile_margin
 from ..sim.run_program import Trace, simulate
 from ..sim.compile.compiled_system import CompiledMode, CompiledSystem
 from .derivatives import H_CS, evolving, gradient, static_checks, variational
@@ -122,9 +123,7 @@ def _with_jumps(cm, rates, tests, sol, tau, Psi, clocks):
 
 def _constant(system: CompiledSystem, cm: CompiledMode) -> bool:
     """Whether the closed loop's field is a constant (a robot at constant velocity)."""
-    sysm = system.model.system
-    law = tuple((v.start, affine_degree(cm.mode.law.assigns[i])) for i, v in enumerate(sysm.inputs))
-    return all(affine_degree(f, law) == 0 for f in sysm.flow)
+    return closed_loop_degree(system.model.system, cm.mode.law) == 0
 
 
 class _Line:

@@ -56,7 +56,8 @@ def _tables_file() -> str | bool:
 
 
 @functools.lru_cache(maxsize=1)
-def _parser() -> Lark:
+def lark_parser() -> Lark:
+    """The LALR parser of grammars/mdl.lark, built once (its tables cached on disk)."""
     return Lark(
         grammar_path().read_text(encoding="utf-8"),
         parser="lalr",
@@ -82,7 +83,7 @@ _TERMINAL_NAMES = {
 @functools.lru_cache(maxsize=1)
 def _terminal_display() -> dict[str, str]:
     names = dict(_TERMINAL_NAMES)
-    for term in _parser().terminals:
+    for term in lark_parser().terminals:
         if term.name not in names and term.pattern.type == "str":
             names[term.name] = f"'{term.pattern.value}'"
     return names
@@ -225,7 +226,7 @@ def parse(text: str | bytes, file: str = "<string>") -> ast.Module:
         text = text.replace("\r\n", "\n").replace("\r", "\n")
     _check_tokens(text, file)
     try:
-        tree = _parser().parse(text)
+        tree = lark_parser().parse(text)
         _check_depth(tree, file, text)
         module = ToAst(file).transform(tree)
     except UnexpectedInput as err:
@@ -317,4 +318,4 @@ def parse_file(path: str | Path) -> ast.Module:
     return parse(data, str(path))
 
 
-__all__ = ["parse", "parse_file", "grammar_path"]
+__all__ = ["grammar_path", "lark_parser", "parse", "parse_file"]

@@ -247,9 +247,9 @@ def _apply(nodes: _Nodes, ex: Explorer, pick, acts, N, gamma, by_time, schedule,
     nodes._reserve_nodes(nodes.count + R)
     fresh = np.empty(R, dtype=np.int64)
     nodes.count, n_fresh = run_round(
-        pick, acts, nodes.xid, nodes.depth, nodes.W, nodes.lookup, nodes.count, nodes.Q, nodes.P, nodes.init,
-        ex.table.next, ex.table.row, ex.table.cost, ex.table.tau, ex.terminal, ex.goal, N, gamma, by_time,
-        schedule, alpha0, exactly, fresh,
+        (pick, acts), (nodes.xid, nodes.depth, nodes.W, nodes.lookup, nodes.Q, nodes.P), nodes.count,
+        (ex.table.next, ex.table.row, ex.table.cost, ex.table.tau, ex.terminal, ex.goal),
+        (int(N), float(gamma), bool(by_time), int(schedule), float(alpha0), bool(exactly), float(nodes.init)), fresh,
     )
     return fresh[:n_fresh].copy()
 

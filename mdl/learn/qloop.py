@@ -45,12 +45,20 @@ AHEAD = 16
 # One function: the loop keeps its place in the draws, and the requests ahead and the
 # update of each draw share it; calls per draw would cost what the requests save.
 @njit(nogil=True)
-def run_round(pick, acts, node_xid, node_depth, W, lookup, count, Q, P, init, nxt, row, cost, tau, terminal, goal,
-              N, gamma, by_time, schedule, alpha0, exactly, fresh):
+def run_round(draws, nodes, count, graph, rule, fresh):
     """One round of draws, in order: successor lookup (adding unseen (state, depth) nodes
     with Q = init), then the update law of §2.2.  Returns (node count, eligible new nodes
     written to ``fresh``).  The arrays must have room for every new node.  Visits are
-    counted in floats: exact to 2^53, and 1 / visits is the same number as from an int."""
+    counted in floats: exact to 2^53, and 1 / visits is the same number as from an int.
+
+    ``draws`` = (pick, acts): the nodes and modes drawn; ``nodes`` = (xid, depth, W,
+    lookup, Q, P): the node table (qlearn._Nodes), ``count`` its nodes in use; ``graph``
+    = (next, row, cost, tau, terminal, goal): the explored graph (Explorer); ``rule`` =
+    (N, gamma, by_time, schedule, alpha0, exactly, init): the learning's settings."""
+    pick, acts = draws
+    node_xid, node_depth, W, lookup, Q, P = nodes
+    nxt, row, cost, tau, terminal, goal = graph
+    N, gamma, by_time, schedule, alpha0, exactly, init = rule
     A = Q.shape[1]
     n_fresh = 0
     n = pick.size

@@ -25,6 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .ir import Apply, ClockRef, Const, InputRef, Ir, StateRef
+
 
 @dataclass(frozen=True)
 class Op:
@@ -88,8 +90,6 @@ def row(op: str, data=None) -> Op:
 def nonnegative(ir) -> bool:
     """A sufficient syntactic check that an expression is never negative (the sign rule);
     None (no expression) counts as 0."""
-    from .ir import Apply, Const
-
     if ir is None:
         return True
     if isinstance(ir, Const):
@@ -115,4 +115,46 @@ def bound_pruning_valid(cost) -> bool:
     return all(nonnegative(p) for p in (cost.running, cost.per_mode, cost.terminal))
 
 
-__all__ = ["FUNCTIONS", "OPERATIONS", "Op", "bound_pruning_valid", "nonnegative", "row"]
+def affine_degree(ir: Ir, input_degree: tuple[tuple[int, int], ...] = ()) -> int:
+    """0 if constant, 1 if affine in the state, 2 if anything else (optable's degree rule).
+
+    ``input_degree`` holds (start offset, degree) pairs, one per input var, when the input
+    is itself a law of the state, so f(x, kappa(x)) can be classified as a whole.
+    """
+    if isinstance(ir, Const):
+        return 0
+    if isinstance(ir, StateRef):
+        return 1
+    if isinstance(ir, InputRef):
+        return dict(input_degree).get(ir.start, 2)
+    if isinstance(ir, ClockRef):
+        return 2
+    degs = [affine_degree(a, input_degree) for a in ir.args]
+    top = max(degs)
+    if top == 0:
+        return 0
+    rule = row(ir.op, ir.data).degree
+    if rule == "linear":
+        return top if top <= 1 else 2
+    if rule == "product":
+        return degs[0] + degs[1] if degs[0] + degs[1] <= 1 else 2
+    if rule == "quotient":
+        return degs[0] if degs[1] == 0 and degs[0] <= 1 else 2
+    return 2
+
+
+def input_degrees(system, law) -> tuple[tuple[int, int], ...]:
+    """(start offset, affine_degree) of each input of ``system`` under ``law``: the
+    ``input_degree`` that classifies a closed loop f(x, kappa(x))."""
+    return tuple((v.start, affine_degree(law.assigns[i])) for i, v in enumerate(system.inputs))
+
+
+def closed_loop_degree(system, law) -> int:
+    """affine_degree of the closed loop f(x, kappa(x)) of ``system`` (a SystemModel) under
+    ``law``: 0 a constant velocity, 1 affine, 2 anything else."""
+    degrees = input_degrees(system, law)
+    return max((affine_degree(f, degrees) for f in system.flow), default=0)
+
+
+__all__ = ["FUNCTIONS", "OPERATIONS", "Op", "affine_degree", "bound_pruning_valid", "closed_loop_degree", "input_degrees",
+           "nonnegative", "row"]

@@ -16,7 +16,6 @@ import numpy as np
 from ...model import ops
 from ...model.ir import Apply, ClockRef, Const, InputRef, Ir, StateRef
 from ...model.margins import margin
-from ...model.optable import row
 
 Fn = Callable[..., np.ndarray]
 _ELEMENTWISE_BINARY = {"add": np.add, "sub": np.subtract, "div": np.divide, "pow": np.power, "scale": np.multiply}
@@ -113,34 +112,6 @@ def compile_margin(ir: Ir) -> Fn:
     reads the transversality |L_f g| off its derivative along the flow.
     """
     return compile_expr(margin(ir))
-
-
-def affine_degree(ir: Ir, input_degree: tuple[tuple[int, int], ...] = ()) -> int:
-    """0 if constant, 1 if affine in the state, 2 if anything else (optable's degree rule).
-
-    ``input_degree`` holds (start offset, degree) pairs, one per input var, when the input
-    is itself a law of the state, so f(x, kappa(x)) can be classified as a whole.
-    """
-    if isinstance(ir, Const):
-        return 0
-    if isinstance(ir, StateRef):
-        return 1
-    if isinstance(ir, InputRef):
-        return dict(input_degree).get(ir.start, 2)
-    if isinstance(ir, ClockRef):
-        return 2
-    degs = [affine_degree(a, input_degree) for a in ir.args]
-    top = max(degs)
-    if top == 0:
-        return 0
-    rule = row(ir.op, ir.data).degree
-    if rule == "linear":
-        return top if top <= 1 else 2
-    if rule == "product":
-        return degs[0] + degs[1] if degs[0] + degs[1] <= 1 else 2
-    if rule == "quotient":
-        return degs[0] if degs[1] == 0 and degs[0] <= 1 else 2
-    return 2
 
 
 def jvp(f: Fn, X: np.ndarray, V: np.ndarray, U=None, dU=None, C=None, dC=None) -> np.ndarray:

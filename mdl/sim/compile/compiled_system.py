@@ -19,9 +19,10 @@ import numpy as np
 
 from ...model.ir import BOOL, NUM, Apply, ClockRef, Const, InputRef, Model, ModeModel, walk
 from ...model.ir import uses
+from ...model.optable import closed_loop_degree, input_degrees
 from . import native
 from .affine_flow import AffineFlow
-from .closures import Fn, affine_degree, compile_expr, compile_margin
+from .closures import Fn, compile_expr, compile_margin
 from .tape import Code, breaks_code, field_code, field_level_code, level_code
 from .tape_step import next_code, step_code
 
@@ -149,11 +150,7 @@ class CompiledMode:
         sysm = self.system.model.system
         if not sysm.continuous or self.layout.width != sysm.n + 1:
             return None
-        law_deg = tuple((v.start, max(affine_degree(a) for a in [self.mode.law.assigns[i]]))
-                        for i, v in enumerate(sysm.inputs))
-        if max(d for _, d in law_deg) > 1:
-            return None
-        if any(affine_degree(f, law_deg) > 1 for f in sysm.flow):
+        if max(d for _, d in input_degrees(sysm, self.mode.law)) > 1 or closed_loop_degree(sysm, self.mode.law) > 1:
             return None
         n = sysm.n
         pts = np.vstack([np.zeros(n), np.eye(n)])

@@ -30,7 +30,8 @@ import numpy as np
 
 from ...model.ir import Apply, ClockRef, Const, InputRef, StateRef, walk
 from ...model.ir import uses
-from .closures import affine_degree, compile_expr
+from ...model.optable import affine_degree, closed_loop_degree
+from .closures import compile_expr
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
@@ -88,8 +89,7 @@ def plan(cm) -> Plan | None:
     tests = system.running_test_irs
     if not sysm.continuous or not tests or cm.uses_input or cm.edge:
         return None
-    law = tuple((v.start, affine_degree(cm.mode.law.assigns[i])) for i, v in enumerate(sysm.inputs))
-    if any(affine_degree(f, law) != 0 for f in sysm.flow):
+    if closed_loop_degree(sysm, cm.mode.law) != 0:
         return None
     stop = _clock_threshold(cm)
     if stop is None:
