@@ -12,8 +12,6 @@ XML text and attributes (JSON is escaped by ``json.dumps`` itself, MDL strings b
 
 from __future__ import annotations
 
-from xml.sax.saxutils import escape, quoteattr
-
 
 def _escaped(ch: str) -> str:
     code = ord(ch)
@@ -47,6 +45,10 @@ def xml(text: str, attribute: bool = False) -> str:
     """``text`` as XML 1.0 character data (or a quoted attribute value): ``& < >`` (and
     the quotes) escaped, and the characters XML cannot hold at all, even as references
     (control characters, lone surrogates), written as ``printable`` writes them."""
+    # Imported here: xml.sax.saxutils pulls in urllib.request (and ssl, http, email), a
+    # quarter of the imports of ``mdl check``, for the graph commands only.
+    from xml.sax.saxutils import escape, quoteattr
+
     text = printable(text, surrogates=False)
     return quoteattr(text) if attribute else escape(text)
 

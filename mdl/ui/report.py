@@ -11,19 +11,29 @@ import sys
 import time
 from typing import TYPE_CHECKING
 
-from rich import box
-from rich.console import Console
-from rich.markup import escape
-from rich.table import Table
-
 from ..base.numbers import short, vec
 from ..base.shown import printable
 
 if TYPE_CHECKING:
+    from rich.console import Console
+    from rich.table import Table
+
     from ..api import RobustReport, Trace
 
-# Wide enough for a segment table when stderr is a file or a pipe (rich assumes 80).
-stderr = Console(stderr=True, highlight=False, width=None if sys.stderr.isatty() else 140)
+# rich is imported when something is printed with it, not before: the plain summaries
+# (``mdl run -q``, ``mdl learn -q``) go without it (a tenth of a second of imports).
+stderr: Console | None = None  # the console of stderr (``console()``), made at its first use
+
+
+def console() -> Console:
+    """The rich console of stderr, wide enough for a segment table when stderr is a file
+    or a pipe (rich assumes 80)."""
+    global stderr
+    if stderr is None:
+        from rich.console import Console
+
+        stderr = Console(stderr=True, highlight=False, width=None if sys.stderr.isatty() else 140)
+    return stderr
 
 
 _SHRINK = ("state at switch", "mode", "cause")  # wrapped at their spaces, in this order
@@ -56,6 +66,9 @@ def trace_table(trace: Trace, width: int = 80) -> Table | None:
     widths = segment_widths(rows, width, trace.COLUMNS)
     if widths is None:
         return None
+    from rich import box
+    from rich.table import Table
+
     table = Table(title="segments", title_justify="left", box=box.SIMPLE_HEAD, show_edge=False, pad_edge=False,
                   padding=(0, _GAP // 2), collapse_padding=True)
     for col, w in zip(trace.COLUMNS, widths):
@@ -78,6 +91,9 @@ def trace_records(trace: Trace) -> str:
 
 
 def print_trace(trace: Trace) -> None:
+    from rich.markup import escape
+
+    stderr = console()
     table = trace_table(trace, stderr.width)
     if not trace.segments:
         stderr.print("segments: none (the empty program: the run ends where it starts)")
@@ -118,8 +134,8 @@ class Progress:
 
         self._bar = RichProgress(
             SpinnerColumn(), BarColumn(bar_width=10), TextColumn("{task.fields[info]}"), TimeElapsedColumn(),
-            console=stderr, transient=True,
-            disable=not stderr.is_terminal,  # a log file gets the summary, not frames of a bar
+            console=console(), transient=True,
+            disable=not console().is_terminal,  # a log file gets the summary, not frames of a bar
         )
         self._tasks: dict[str, int] = {}
         self._since: tuple[float, int] | None = None  # (time, pairs) at the last rate sample
@@ -187,6 +203,9 @@ def _seconds(t: float) -> str:
 
 
 def print_learn_stats(result) -> None:
+    from rich.table import Table
+
+    stderr = console()
     s = result.stats
     table = Table(title="exploration", title_justify="left")
     table.add_column("depth", justify="right")
@@ -221,7 +240,7 @@ def print_learn_summary(result) -> None:
     optimum = ("no exact DP (stopped early)" if r.stopped and not math.isfinite(r.exact_cost) else
                f"best over the part explored {short(r.exact_cost, 10)}" if r.stopped else
                f"exact optimum {short(r.exact_cost, 10)}")
-    stderr.print(
+    console().print(
         f"{r.method}: {what} {short(r.cost, 10)} (learned {short(r.learned_cost, 10)}, {optimum}): {verdict}; "
         f"{len(r.program)} modes, {r.distinct} distinct states{nominal}",
         soft_wrap=True,  # one line, however long: a terminal wraps it, a log keeps it whole

@@ -10,7 +10,6 @@ time limit.
 from __future__ import annotations
 
 import numpy as np
-import scipy.linalg
 
 from ..core.constants import AFFINE_NORM_STEP
 
@@ -22,6 +21,11 @@ class AffineFlow:
         self.M = M
         norm = float(np.linalg.norm(M, 2))
         self.h = h_cap if norm == 0 else min(h_cap, AFFINE_NORM_STEP / norm)
+        # Imported here, where an affine mode needs it: scipy.linalg is about 0.4 s of
+        # imports, which a run of nonlinear or discrete modes does not pay.  (numpy has
+        # no expm; one written with numpy's products would not round as scipy's does.)
+        import scipy.linalg
+
         self.E = np.ascontiguousarray(scipy.linalg.expm(M * self.h))
         self.MT = np.ascontiguousarray(M.T)
         self.eigen = self._diagonalise(M)
