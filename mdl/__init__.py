@@ -20,6 +20,7 @@ In a notebook: results show as tables with their pictures, ``%load_ext mdl`` giv
 (mdl/display.py, mdl/magics.py, mdl/widgets.py; the ``notebook`` extra).
 """
 
+import importlib as _importlib
 import sys as _sys
 
 from .base import numba_env as _numba_env
@@ -28,12 +29,34 @@ from .base import numba_env as _numba_env
 # MDL_CACHE_DIR, and a value numba would fail on is dropped (base/numba_env.py).
 _numba_env.prepare()
 
-from .api import Problem, analyse, load, refine, write_graph  # noqa: E402
 from .base.errors import CheckError, ExitCode, MdlError, MdlRuntimeError, MdlSyntaxError, Span, UsageError  # noqa: E402
-from .model.diagnose import Diagnosis, Diagnostic  # noqa: E402
-from .stages import check, diagnose, format, parse, parse_file  # noqa: E402
 
 __version__ = "0.1.0"
+
+# The rest of the API is imported at its first use (``mdl.load``, ``from mdl import check``):
+# ``mdl --help`` needs none of it, and the parser, the checker and their syntax trees are
+# a tenth of a second of imports.
+_LAZY = {
+    "Problem": "api", "analyse": "api", "load": "api", "refine": "api", "write_graph": "api",
+    "Diagnosis": "model.diagnose", "Diagnostic": "model.diagnose",
+    "check": "stages", "diagnose": "stages", "format": "stages", "parse": "stages", "parse_file": "stages",
+}
+_SUBMODULES = ("api", "stages", "display", "lang", "model")  # what ``import mdl`` used to import
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        value = getattr(_importlib.import_module(f"{__name__}.{_LAZY[name]}"), name)
+    elif name in _SUBMODULES:
+        value = _importlib.import_module(f"{__name__}.{name}")
+    else:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))
 
 
 def interact(problem, **options):

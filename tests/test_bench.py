@@ -43,3 +43,16 @@ def test_bench_run_discrete_case_agrees_with_numpy_stepping(bench_run):
     r = bench_run.bench_discrete("inventory.mdl", 400, 60, 2, np.random.default_rng(0), 2, time_limit=100)
     assert r["agree"] and len(r["rounds"]) == 2
     assert r["steps_ours"] > 0 and r["steps_base"] > 0
+
+
+def test_bench_startup_times_commands_and_baselines_in_one_table():
+    spec = importlib.util.spec_from_file_location("bench_startup", REPO / "bench" / "bench_startup.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    names = ["help", "check", "lsp"]
+    times = module.measure([REPO], names, runs=1, warm=False)
+    assert all(len(v) == 1 and v[0] > 0 for v in times.values())
+    lines = module.table(times, [REPO], names).splitlines()
+    assert len(lines) == 1 + len(module.BASELINES) + len(names)
+    assert lines[3].startswith("mdl --help") and lines[-1].startswith("mdl lsp")
+    assert lines[-1].split()[-1].endswith("*")  # the language server is held to lark + numpy

@@ -16,7 +16,7 @@ import click
 # console script (imports included, as a user timing the command sees it), else from main().
 STARTED = time.monotonic()
 
-from .. import ExitCode, MdlError, UsageError, __version__, load
+from .. import ExitCode, MdlError, UsageError, __version__
 from ..base.files import stream_file
 from ..base.limits import check_limits
 from ..base.shown import printable
@@ -146,6 +146,7 @@ def learn_cmd(file, horizon, method, seed, max_states, time_limit, output, name,
       mdl learn programs/maze45.mdl --method dp -o maze45_best.mdl --plot maze45.png
       mdl learn programs/planar.mdl --starts "box([0.997, 0.997], [1.003, 1.003], 64)"
     """
+    from .. import load
     from . import report
 
     compile_notices(not quiet)

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import click
 
-from .. import ExitCode, MdlRuntimeError, load, write_graph
+from .. import ExitCode, MdlRuntimeError
 from ..base.files import atomic_open, replacing
 from ..base.shown import printable
 from .shell import CONTEXT, check_outputs, learning_options
@@ -81,6 +81,8 @@ def graph_cmd(file, horizon, method, seed, max_states, fmt, output, quiet) -> No
       mdl graph programs/planar.mdl -o planar.graphml
       mdl graph programs/maze45.mdl --format json > maze45.json
     """
+    from .. import load, write_graph
+
     fmt = output_format(fmt, output)
     problem = load(Path(file))
     check_outputs(problem, output, stdout=not output)

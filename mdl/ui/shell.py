@@ -14,7 +14,7 @@ from pathlib import Path
 
 import click
 
-from .. import ExitCode, UsageError, load
+from .. import ExitCode, UsageError
 from ..base.files import same_file, stream_file, why_no_picture, why_unwritable, write_atomic
 from ..base.shown import printable
 
@@ -150,6 +150,8 @@ def load_program(file: str, name: str | None, modes: str | None):
     default program (the only one, or the only one the file declares itself)."""
     if modes is not None and name is not None:
         raise click.UsageError("give either --program or --modes, not both")
+    from .. import load
+
     problem = load(Path(file))
     model = problem.model
     if modes is None and name is None and problem.default_program() is None:

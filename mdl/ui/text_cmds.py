@@ -7,8 +7,7 @@ import sys
 
 import click
 
-from .. import ExitCode, MdlError, diagnose, parse, parse_file
-from .. import format as format_module
+from .. import ExitCode, MdlError
 from ..base.files import write_atomic
 from ..base.shown import printable
 from .shell import CONTEXT
@@ -40,6 +39,8 @@ def check_cmd(files: tuple[str, ...], quiet: bool) -> None:
       mdl check programs/planar.mdl programs/maze.mdl
       cat programs/planar.mdl | mdl check -
     """
+    from .. import diagnose
+
     failed = False
     for f in files:
         found = diagnose(_read_stdin(), file=STDIN_NAME) if f == STDIN else diagnose(path=f)
@@ -77,6 +78,9 @@ def fmt_cmd(files: tuple[str, ...], check_only: bool, diff: bool, to_stdout: boo
       mdl fmt --check programs/*.mdl   # for CI
       mdl fmt - < programs/maze.mdl > clean.mdl
     """
+    from .. import format as format_module
+    from .. import parse, parse_file
+
     status = ExitCode.OK
     for f in files:
         try:
