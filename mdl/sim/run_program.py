@@ -129,11 +129,28 @@ def simulate(
         says it), only for an invalid start state.
     """
     run = ProgramRun(model, CompiledSystem.of(model, system), sim, budget, x0)
+    program = program if isinstance(program, ProgramModel) else tuple(program)
+    # The machine code of the modes the program names, not of every mode of the model: a
+    # run of one of the unicycle's fifteen modes compiles a fourth of its code (0.1 s less).
+    run.system.compile_native([run.system.mode(m) for m in _named(program).values()], every=False)
     # Lazily: a program may repeat 10^9 times; the switch cap or the clock ends it first.
-    for mode in program.modes() if isinstance(program, ProgramModel) else iter(tuple(program)):
+    for mode in program.modes() if isinstance(program, ProgramModel) else iter(program):
         if not run.run(mode):
             break
     return run.trace()
+
+
+def _named(program: ProgramModel | tuple[ModeModel, ...]) -> dict[str, ModeModel]:
+    """The modes ``program`` names, each once, its repeats not unrolled."""
+    found: dict[str, ModeModel] = {}
+    todo = list(program.items if isinstance(program, ProgramModel) else program)
+    while todo:
+        item = todo.pop()
+        if isinstance(item, ModeModel):
+            found.setdefault(item.key, item)
+        else:
+            todo.extend(item.items)  # a RepeatModel
+    return found
 
 
 class ProgramRun:

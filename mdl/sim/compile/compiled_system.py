@@ -297,14 +297,16 @@ class CompiledSystem:
     def mode_index(self) -> dict[str, int]:
         return {m.key: k for k, m in enumerate(self.model.modes)}
 
-    def compile_native(self, extra: list[CompiledMode] = ()) -> None:
-        """Machine code for every mode of the model (and ``extra`` ones), in one module.
+    def compile_native(self, extra: list[CompiledMode] = (), every: bool = True) -> None:
+        """Machine code for every mode of the model (and ``extra`` ones), in one module;
+        ``every`` False: for the ``extra`` ones only (a run compiles its program's modes,
+        learning all of them).
 
         The distinct tapes are compiled once (per process, by native.compile_tapes); each
         mode gets the addresses of its four functions (field, level function, breaks, field and
         level function together: ``codes``) and of their constant vectors.
         """
-        todo = [cm for cm in list(self.modes) + list(extra) if cm._native is None]
+        todo = [cm for cm in (list(self.modes) if every else []) + list(extra) if cm._native is None]
         todo = list({id(cm): cm for cm in todo}.values())
         if not todo:
             return
