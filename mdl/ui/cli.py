@@ -27,7 +27,7 @@ from .refine_cmd import refine_cmd
 from .streams import Group, ReaderGone, drop_stdout
 from .text_cmds import check_cmd, fmt_cmd, lsp_cmd
 from .shell import (CONTEXT, POSITIVE, SEED, check_includable, check_outputs, compile_notices, emit_program,
-                    learning_options, load_program, parse_x0, plot_to)
+                    learning_options, load, load_program, parse_x0, plot_to)
 
 
 def _report(err: MdlError) -> None:
@@ -146,7 +146,6 @@ def learn_cmd(file, horizon, method, seed, max_states, time_limit, output, name,
       mdl learn programs/maze45.mdl --method dp -o maze45_best.mdl --plot maze45.png
       mdl learn programs/planar.mdl --starts "box([0.997, 0.997], [1.003, 1.003], 64)"
     """
-    from .. import load
     from . import report
 
     compile_notices(not quiet)

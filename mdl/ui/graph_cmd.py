@@ -14,7 +14,7 @@ import click
 from .. import ExitCode, MdlRuntimeError
 from ..base.files import atomic_open, replacing
 from ..base.shown import printable
-from .shell import CONTEXT, check_outputs, learning_options
+from .shell import CONTEXT, check_outputs, learning_options, load
 
 FORMATS = {".dot": "dot", ".gv": "dot", ".graphml": "graphml", ".xml": "graphml", ".json": "json"}
 PICTURES = (".png", ".svg", ".pdf")  # drawn from the DOT text by Graphviz
@@ -81,7 +81,7 @@ def graph_cmd(file, horizon, method, seed, max_states, fmt, output, quiet) -> No
       mdl graph programs/planar.mdl -o planar.graphml
       mdl graph programs/maze45.mdl --format json > maze45.json
     """
-    from .. import load, write_graph
+    from .. import write_graph
 
     fmt = output_format(fmt, output)
     problem = load(Path(file))

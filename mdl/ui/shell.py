@@ -21,6 +21,14 @@ from ..base.shown import printable
 CONTEXT = {"help_option_names": ["-h", "--help"], "max_content_width": 100}
 
 
+def load(path: Path):
+    """``mdl.load``, imported by the first command that loads a problem: the parser, the
+    checker and the API are a tenth of a second of imports that ``mdl --help`` goes without."""
+    from .. import load as load_problem
+
+    return load_problem(path)
+
+
 class PositiveNumber(click.ParamType):
     """A finite number above zero (click's FloatRange lets NaN and infinity through)."""
 
@@ -150,8 +158,6 @@ def load_program(file: str, name: str | None, modes: str | None):
     default program (the only one, or the only one the file declares itself)."""
     if modes is not None and name is not None:
         raise click.UsageError("give either --program or --modes, not both")
-    from .. import load
-
     problem = load(Path(file))
     model = problem.model
     if modes is None and name is None and problem.default_program() is None:
@@ -186,4 +192,4 @@ def parse_x0(text: str | None, n: int):
 
 
 __all__ = ["CONTEXT", "POSITIVE", "SEED", "check_includable", "check_outputs", "compile_notices", "emit_program",
-           "learning_options", "load_program", "parse_x0", "plot_to"]
+           "learning_options", "load", "load_program", "parse_x0", "plot_to"]
