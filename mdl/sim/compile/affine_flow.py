@@ -21,9 +21,9 @@ class AffineFlow:
         self.M = M
         norm = float(np.linalg.norm(M, 2))
         self.h = h_cap if norm == 0 else min(h_cap, AFFINE_NORM_STEP / norm)
-        # Imported here, where an affine mode needs it: scipy.linalg is about 0.4 s of
-        # imports, which a run of nonlinear or discrete modes does not pay.  (numpy has
-        # no expm; one written with numpy's products would not round as scipy's does.)
+        # Imported here, where an affine mode needs it (0.2-0.4 s of imports; numba's
+        # target imports it too when the core first loads, docs/speed.md).  numpy has no
+        # expm, and one written with numpy's products could round otherwise than scipy's.
         import scipy.linalg
 
         self.E = np.ascontiguousarray(scipy.linalg.expm(M * self.h))
