@@ -16,7 +16,7 @@ import click
 # console script (imports included, as a user timing the command sees it), else from main().
 STARTED = time.monotonic()
 
-from .. import ExitCode, MdlError, UsageError, __version__, load
+from .. import ExitCode, MdlError, UsageError, __version__
 from ..base.files import stream_file
 from ..base.limits import check_limits
 from ..base.shown import printable
@@ -27,7 +27,7 @@ from .refine_cmd import refine_cmd
 from .streams import Group, ReaderGone, drop_stdout
 from .text_cmds import check_cmd, fmt_cmd, lsp_cmd
 from .shell import (CONTEXT, POSITIVE, SEED, check_includable, check_outputs, compile_notices, emit_program,
-                    learning_options, load_program, parse_x0, plot_to)
+                    learning_options, load, load_program, parse_x0, plot_to)
 
 
 def _report(err: MdlError) -> None:

@@ -11,10 +11,10 @@ from pathlib import Path
 
 import click
 
-from .. import ExitCode, MdlRuntimeError, load, write_graph
+from .. import ExitCode, MdlRuntimeError
 from ..base.files import atomic_open, replacing
 from ..base.shown import printable
-from .shell import CONTEXT, check_outputs, learning_options
+from .shell import CONTEXT, check_outputs, learning_options, load
 
 FORMATS = {".dot": "dot", ".gv": "dot", ".graphml": "graphml", ".xml": "graphml", ".json": "json"}
 PICTURES = (".png", ".svg", ".pdf")  # drawn from the DOT text by Graphviz
@@ -81,6 +81,8 @@ def graph_cmd(file, horizon, method, seed, max_states, fmt, output, quiet) -> No
       mdl graph programs/planar.mdl -o planar.graphml
       mdl graph programs/maze45.mdl --format json > maze45.json
     """
+    from .. import write_graph
+
     fmt = output_format(fmt, output)
     problem = load(Path(file))
     check_outputs(problem, output, stdout=not output)

@@ -14,11 +14,19 @@ from pathlib import Path
 
 import click
 
-from .. import ExitCode, UsageError, load
+from .. import ExitCode, UsageError
 from ..base.files import same_file, stream_file, why_no_picture, why_unwritable, write_atomic
 from ..base.shown import printable
 
 CONTEXT = {"help_option_names": ["-h", "--help"], "max_content_width": 100}
+
+
+def load(path: Path):
+    """``mdl.load``, imported by the first command that loads a problem: the parser, the
+    checker and the API are a tenth of a second of imports that ``mdl --help`` goes without."""
+    from .. import load as load_problem
+
+    return load_problem(path)
 
 
 class PositiveNumber(click.ParamType):
@@ -184,4 +192,4 @@ def parse_x0(text: str | None, n: int):
 
 
 __all__ = ["CONTEXT", "POSITIVE", "SEED", "check_includable", "check_outputs", "compile_notices", "emit_program",
-           "learning_options", "load_program", "parse_x0", "plot_to"]
+           "learning_options", "load", "load_program", "parse_x0", "plot_to"]
