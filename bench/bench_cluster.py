@@ -81,7 +81,8 @@ def project(ex: Explorer, seconds: float, N: int, targets: list[int], nodes: lis
            f"{per_state * 1e9:.0f} ns per merged end state, {bytes_state} B per state; layers grow "
            f"{growth:.2f}x per depth", "",
            "| N | states | pairs (last layer) | shuffle (last layer) | keys to the driver (last layer) | memory | "
-           "nodes | expansion | merge in one process | merge on the shards |", "|---|---|---|---|---|---|---|---|---|---|"]
+           "nodes | expansion | merge in one process | merge on the shards |",
+           "|---|---|---|---|---|---|---|---|---|---|"]
     for target in targets:
         sizes = list(layers) + [layers[-1] * growth ** k for k in range(1, target - N + 1)]
         states = sum(sizes)

@@ -7,7 +7,8 @@
 Each measurement is a fresh process (``python -c``), as a user's ``mdl learn`` is: its wall
 time includes the start-up (imports, loading the compiled core, parsing). The process
 reports its phases (start-up, load, the compiled core's first load from numba's cache,
-exploration with its merge part, DP, verification) and the exploration's transitions/s, and the parent reads its peak resident memory
+exploration with its merge part, DP, verification) and the exploration's transitions/s, and
+the parent reads its peak resident memory
 (``wait4``); bytes per (state, depth) node = peak memory / nodes. With ``--baseline`` the
 same child runs on that checkout's code in interleaved rounds (the machine is noisy) and
 the medians are compared as ratios.
@@ -43,8 +44,8 @@ t2b = time.perf_counter()
 r = problem.learn(horizon=int(sys.argv[2]), method=sys.argv[3], max_states=int(sys.argv[4]))
 t3 = time.perf_counter()
 s = r.stats.seconds
-print(json.dumps({"import": t1 - t0, "load": t2 - t1, "core": t2b - t2, "learn": t3 - t2b, "phases": s, "nodes": r.states,
-                  "distinct": r.distinct, "integrated": r.stats.integrated, "cost": r.cost,
+print(json.dumps({"import": t1 - t0, "load": t2 - t1, "core": t2b - t2, "learn": t3 - t2b, "phases": s,
+                  "nodes": r.states, "distinct": r.distinct, "integrated": r.stats.integrated, "cost": r.cost,
                   "program": [m.key for m in r.program], "status": r.status}))
 """
 
@@ -71,7 +72,8 @@ def summary(runs: list[dict]) -> dict:
     return {
         "wall": med(lambda r: r["wall"]), "import": med(lambda r: r["import"]), "load": med(lambda r: r["load"]),
         "core": med(lambda r: r.get("core", 0.0)),
-        "explore": med(lambda r: r["phases"].get("explore", 0.0)), "merge": med(lambda r: r["phases"].get("merge", 0.0)),
+        "explore": med(lambda r: r["phases"].get("explore", 0.0)),
+        "merge": med(lambda r: r["phases"].get("merge", 0.0)),
         "dp": med(lambda r: r["phases"].get("dp", 0.0) + r["phases"].get("learn", 0.0)),
         "peak": med(lambda r: r["peak_bytes"]), "nodes": first["nodes"], "distinct": first["distinct"],
         "integrated": first["integrated"], "cost": first["cost"], "program": first["program"],
@@ -80,7 +82,8 @@ def summary(runs: list[dict]) -> dict:
 
 def line(N: int, s: dict) -> str:
     rate = s["integrated"] / s["explore"] if s["explore"] else float("nan")
-    return (f"N={N:2d}  {s['wall']:7.2f} s  (start {s['import'] + s['load']:.2f}, core load {s['core']:.2f}, explore {s['explore']:.2f} of which "
+    return (f"N={N:2d}  {s['wall']:7.2f} s  (start {s['import'] + s['load']:.2f}, core load {s['core']:.2f}, "
+            f"explore {s['explore']:.2f} of which "
             f"merge {s['merge']:.2f}, learn+dp {s['dp']:.2f})  {rate / 1e3:6.0f}k transitions/s  "
             f"{s['nodes']:>9,} nodes {s['distinct']:>9,} distinct  {s['peak'] / 2**20:7.0f} MiB  "
             f"{s['peak'] / s['nodes']:6.0f} B/node")

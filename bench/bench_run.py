@@ -40,9 +40,9 @@ import scipy.integrate as si
 
 import mdl
 from mdl.learn.explorer import Explorer, explore
+from mdl.sim.compile.compiled_system import CompiledSystem
 from mdl.sim.core import threads
 from mdl.sim.run_mode import run_mode
-from mdl.sim.compile.compiled_system import CompiledSystem
 
 ROOT = Path(__file__).resolve().parent.parent
 RTOL = 1e-9  # set by --rtol
@@ -255,21 +255,23 @@ def bench_discrete(file: str, pairs: int, samples: int, depth: int, rng, rounds:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--pairs", type=int, default=100_000)
-    ap.add_argument("--samples", type=int, default=2000, help="Baseline transitions timed (a random sample of the pairs).")
+    ap.add_argument("--samples", type=int, default=2000,
+                    help="Baseline transitions timed (a random sample of the pairs).")
     ap.add_argument("--rounds", type=int, default=5, help="Interleaved rounds of mdl and baseline timing.")
     ap.add_argument("--ref-samples", type=int, default=200, help="Sample pairs checked against the reference.")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--depth", type=int, default=5, help="Draw the pairs from the states an exploration to this N reaches.")
+    ap.add_argument("--depth", type=int, default=5,
+                    help="Draw the pairs from the states an exploration to this N reaches.")
     ap.add_argument("--rtol", type=float, default=1e-9, help="mdl's Runge-Kutta rtol (default: the baseline's).")
     args = ap.parse_args()
     global RTOL
     RTOL = args.rtol
     rng = np.random.default_rng(args.seed)
     rows = [
-        bench("planar (linear, exact flow)", "planar.mdl", planar_baseline, 0, args.pairs, args.samples, args.depth, rng,
-              args.rounds, args.ref_samples),
-        bench("unicycle (nonlinear, DOP853)", "unicycle.mdl", unicycle_baseline, 1, args.pairs, args.samples, args.depth, rng,
-              args.rounds, args.ref_samples),
+        bench("planar (linear, exact flow)", "planar.mdl", planar_baseline, 0, args.pairs, args.samples, args.depth,
+              rng, args.rounds, args.ref_samples),
+        bench("unicycle (nonlinear, DOP853)", "unicycle.mdl", unicycle_baseline, 1, args.pairs, args.samples,
+              args.depth, rng, args.rounds, args.ref_samples),
     ]
     print(f"{'system':30} {'pairs':>7} {'mdl/s':>10} {'solve_ivp/s':>11} {'ratio':>7}  "
           f"{'mdl: err t, x, missed':>24}  {'solve_ivp: err t, x, missed':>28}")

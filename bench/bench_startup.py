@@ -167,7 +167,8 @@ def main() -> None:
         ap.error(f"unknown commands {unknown}: choose from {', '.join(COMMANDS)}")
     checkouts = [ROOT] + ([args.against.resolve()] if args.against else [])
     times = measure(checkouts, names, args.runs)
-    print(f"python {sys.version.split()[0]}, {os.cpu_count()} cores, {args.runs} runs a figure (* the floor of issue 25)")
+    print(f"python {sys.version.split()[0]}, {os.cpu_count()} cores, {args.runs} runs a figure "
+          "(* the floor of issue 25)")
     print(table(times, checkouts, names))
 
 

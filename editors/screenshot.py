@@ -26,6 +26,7 @@ sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(ROOT))
 
 import textmate  # noqa: E402
+
 from mdl.lsp import analysis  # noqa: E402
 
 # Dark+ colours by scope prefix, the longest prefix winning.

@@ -81,11 +81,13 @@ def huge_shapes(rng: np.random.Generator) -> bytes:
     elif kind == "matrix":
         cols = min(size, 2000)
         row = "[" + ", ".join(["1"] * cols) + "]"
-        text = CORE + f"const M = [{', '.join([row] * max(1, size // cols))}]\n" + "law k: u = [1, 0]\ninterrupt i: x[1] > 1\nmodes (k, i)\n"
+        text = (CORE + f"const M = [{', '.join([row] * max(1, size // cols))}]\n"
+                + "law k: u = [1, 0]\ninterrupt i: x[1] > 1\nmodes (k, i)\n")
     elif kind == "family":
         text = CORE + f"law k: u = [1, 0]\ninterrupt i[j in 1..{size}]: x[1] > j / {size}\nmodes (k, i[1..{size}])\n"
     elif kind == "repeat":
-        text = CORE + f"law k: u = [1, 0]\ninterrupt i: x[1] > 1\nmodes (k, i)\nprogram p = repeat {size} {{ (k, i) }}\n"
+        text = (CORE + "law k: u = [1, 0]\ninterrupt i: x[1] > 1\nmodes (k, i)\n"
+                f"program p = repeat {size} {{ (k, i) }}\n")
     else:
         side = int(np.sqrt(size)) + 1
         row = '"' + "." * side + '"'

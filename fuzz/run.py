@@ -139,7 +139,7 @@ def run_builtin(inputs: int, seed: int, timeout: float, quiet: bool) -> int:
         except Hang:
             failures += 1
             print(f"HANG (> {timeout} s): saved {save(data, 'hang', f'no result within {timeout} s')}", flush=True)
-        except Exception:  # a bug: the target lets MdlError only through
+        except Exception:  # noqa: BLE001 - a bug: the target lets MdlError only through, and the run goes on
             failures += 1
             tb = traceback.format_exc()
             print(f"CRASH: saved {save(data, 'crash', tb)}\n{tb}", flush=True)

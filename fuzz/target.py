@@ -31,8 +31,8 @@ def compile_all(model) -> None:
     """Build and evaluate every compiled callable of the model on a few states."""
     import dataclasses
 
-    from mdl.sim.run_mode import run_mode
     from mdl.sim.compile.compiled_system import CompiledSystem
+    from mdl.sim.run_mode import run_mode
 
     system = CompiledSystem(model)
     X = _states(model.system.n)
@@ -68,8 +68,8 @@ def agree(model) -> None:
     pair of edge values of (x[1], x[2]): the same NaNs, the same infinities, the same
     finite values to 1e-9 (the generated expressions have no sums whose order could differ).
     """
-    from mdl.sim.run_mode import evaluate
     from mdl.sim.compile.compiled_system import CompiledSystem
+    from mdl.sim.run_mode import evaluate
 
     if not model.system.continuous or model.system.n < 2:
         return

@@ -31,8 +31,8 @@ if TYPE_CHECKING:
     from .analysis.robust import RobustReport
     from .learn.learner import LearnResult
     from .learn.starts import OverStarts
-    from .sim.run_program import Trace
     from .sim.compile.compiled_system import CompiledSystem
+    from .sim.run_program import Trace
 
 MODES_PREFIX = "program __modes__ = "
 Program = ProgramModel | Sequence[ModeModel] | str | None

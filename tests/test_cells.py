@@ -92,7 +92,8 @@ def test_a_merge_of_end_states_numbers_cells_as_first_appearance(monkeypatch, th
         assert added == index.size - before == len(want_ids) - before
         for k, i in want_ids.items():  # the state kept for a cell is its first arrival
             if i >= before:
-                first = next(j for j, (kk, good) in enumerate(zip(keys.tolist(), ok.reshape(-1))) if good and tuple(kk) == k)
+                first = next(j for j, (kk, good) in enumerate(zip(keys.tolist(), ok.reshape(-1)))
+                             if good and tuple(kk) == k)
                 assert (index.xs[i] == X.reshape(-1, n)[first]).all()
 
 

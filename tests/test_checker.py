@@ -10,12 +10,12 @@ import shutil
 from pathlib import Path
 
 import numpy as np
-from numpy.random import default_rng  # imported here: a lazy import inside the trap would exec
 import pytest
+from numpy.random import default_rng  # imported here: a lazy import inside the trap would exec
 
 import mdl
-from mdl.sim.compile.closures import compile_expr, compile_margin, jvp
 from mdl.model.ir import Const, LearnSettings, RepeatModel, SimSettings
+from mdl.sim.compile.closures import compile_expr, compile_margin, jvp
 
 PROGRAMS = Path(__file__).resolve().parent.parent / "programs"
 PLANAR_MODES = [f"(k1, xi1[{j}])" for j in range(1, 6)] + [f"(k2, xi2[{j}])" for j in range(1, 6)]

@@ -236,7 +236,7 @@ def test_a_worker_lost_mid_layer_is_retried_without_losing_states(cluster, tmp_p
 
 def test_a_cluster_that_cannot_be_reached_is_one_line_and_no_file(tmp_path):
     out = tmp_path / "best.mdl"
-    for args, env in (([f"--cluster", f"ray://127.0.0.1:{_free_port()}"], {}),
+    for args, env in ((["--cluster", f"ray://127.0.0.1:{_free_port()}"], {}),
                       (["--cluster", "ray"], {"RAY_ADDRESS": f"127.0.0.1:{_free_port()}"})):
         done = _mdl("learn", str(PROGRAMS / "planar.mdl"), "-N", "3", "-o", str(out), *args, env=env)
         assert done.returncode == 3, done.stderr

@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 
 import mdl
+from mdl.model.ir import ClockRef, Const
 from mdl.model.optable import affine_degree
 from mdl.sim.compile.closures import compile_expr, compile_margin, jvp
-from mdl.model.ir import ClockRef, Const
 
 E = math.e
 PI = math.pi
@@ -426,7 +426,8 @@ def test_circle_at_its_vertices():
     close(ev(clr, P)[:, 0], [2, 1, 2 * math.sqrt(2) - 1, 0, 0, 0])
 
 
-@pytest.mark.xfail(strict=True, reason="circle() is a 64-gon: points within r (1 - cos(pi/64)) of the circle are misjudged")
+@pytest.mark.xfail(strict=True,
+                   reason="circle() is a 64-gon: points within r (1 - cos(pi/64)) of the circle are misjudged")
 def test_circle_is_exact_between_vertices():
     ins, clr = inside_and_clearance("Ci")
     a = PI / 64  # halfway between two vertices

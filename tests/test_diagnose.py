@@ -82,4 +82,3 @@ def test_a_time_budget_bounds_the_rounds_and_keeps_what_was_found():
     quick = mdl.diagnose(text, file="many.mdl", seconds=0.0)  # one round, then the budget is spent
     errors = [d for d in quick.diagnostics if d.severity == "error"]
     assert 1 <= len(errors) < 60 and errors[0] == next(d for d in whole.diagnostics if d.severity == "error")
-

@@ -22,8 +22,8 @@ from pathlib import Path
 import pytest
 
 import mdl
-from mdl.ui.cli import main
 from mdl.base.errors import SHOWN_WIDTH
+from mdl.ui.cli import main
 
 CASES_DIR = Path(__file__).resolve().parent / "cases" / "errors"
 CASE_FILES = sorted(CASES_DIR.glob("*.mdl"))

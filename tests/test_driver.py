@@ -13,8 +13,8 @@ tests/test_tape.py.
 
 from __future__ import annotations
 
-import gc
 import dataclasses
+import gc
 import logging
 import math
 from pathlib import Path
@@ -26,9 +26,9 @@ import scipy.integrate
 
 import mdl
 from mdl.sim.compile import native
+from mdl.sim.compile.compiled_system import CompiledSystem
 from mdl.sim.core import batches, dop853_writer, integrator, within_step
 from mdl.sim.run_mode import CAUSES, run_mode
-from mdl.sim.compile.compiled_system import CompiledSystem
 
 PROGRAMS = Path(__file__).resolve().parent.parent / "programs"
 BATCH = 300
@@ -59,8 +59,6 @@ modes (fast, band), (across, thin), (grow, low), (dom, high), (left, out), (righ
 simulate { divergence: 50 time_limit: 4 }
 """
 CORNER_ROWS = [[0.2, 0], [0, -1.2345], [1, 1], [1, 0], [0, 0], [2, 0], [0.5, 0.5], [-3, 2], [2.5, -0.25]]
-
-
 
 
 def alone_and_together(model, X0):
@@ -147,7 +145,8 @@ def test_a_model_whose_numbers_change_keeps_its_machine_code():
 
 def test_a_new_structure_compiles_only_its_own_functions():
     text = _planar("1").replace("law k2:", "law k3: u = [[0, 1], [-1, 0]] * x\nlaw k2:")
-    text = text.replace("modes (k1, xi1[1..5]), (k2, xi2[1..5])", "modes (k1, xi1[1..5]), (k2, xi2[1..5]), (k3, xi1[1])")
+    text = text.replace("modes (k1, xi1[1..5]), (k2, xi2[1..5])",
+                        "modes (k1, xi1[1..5]), (k2, xi2[1..5]), (k3, xi1[1])")
     system = CompiledSystem(mdl.check(text, file="planar.mdl"))
     system.compile_native()
     cm = system.modes[-1]
@@ -172,7 +171,8 @@ def test_no_function_of_the_core_takes_more_than_12_parameters():
 
 
 def test_the_tableau_module_is_what_its_generator_writes():
-    assert dop853_writer.PATH.read_text(encoding="utf-8") == dop853_writer.source(), "run: python -m mdl.sim.core.dop853_writer"
+    assert dop853_writer.PATH.read_text(encoding="utf-8") == dop853_writer.source(), (
+        "run: python -m mdl.sim.core.dop853_writer")
 
 
 PENDULUM = """
@@ -187,8 +187,6 @@ interrupt mid: x[1] < -0.3
 interrupt low: x[1] < -1.2
 modes (swing, high), (swing, mid), (swing, low)
 """
-
-
 
 
 def test_dense_output_events_match_solve_ivp():

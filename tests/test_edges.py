@@ -203,7 +203,7 @@ def _api_cases(p, tmp):
 
 
 def test_the_api_refuses_wrong_arguments_by_name(planar, tmp_path):
-    for i, (call, error, match) in enumerate(_api_cases(planar, tmp_path)):
+    for call, error, match in _api_cases(planar, tmp_path):
         with pytest.raises(error, match=match):
             call()
     assert not list(tmp_path.iterdir())  # nothing drawn anywhere

@@ -19,9 +19,9 @@ import numpy as np
 import pytest
 
 import mdl
-from mdl.ui.cli import main
-from mdl.sim.run_mode import CAUSES, run_mode
 from mdl.sim.compile.compiled_system import CompiledSystem
+from mdl.sim.run_mode import CAUSES, run_mode
+from mdl.ui.cli import main
 
 CASES = sorted((Path(__file__).resolve().parent / "cases" / "faults").glob("*.mdl"))
 EXPECT = re.compile(r"// expect: (\w+) at t = (\S+) \+- (\S+)")

@@ -23,7 +23,6 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import mdl
-import mdl.gym
 from mdl.gym import ENV_ID, ModeEnv
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -364,7 +364,7 @@ def test_the_failed_mode_of_a_planar_run_is_drawn_dashed_after_the_good_ones():
     trace = problem.run("(k2, xi2[3]) (k1, xi2[5])")  # the second never meets its surface
     assert [s.cause for s in trace.segments] == ["interrupt", "diverged"]
     ax = problem.plot(trace).axes[0]
-    lines = {l.get_label(): l for l in ax.get_lines()}
+    lines = {line.get_label(): line for line in ax.get_lines()}
     assert lines["1: (k2, xi2[3])"].get_linestyle() == "-"
     assert lines["2: (k1, xi2[5]), chi-infinity (diverged)"].get_linestyle() == "--"
     assert ax.get_xlim()[1] < 1e3

@@ -16,7 +16,6 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from test_textmate import lark_words
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -137,7 +137,8 @@ def test_the_docs_layout_table_lists_every_module():
     have = {p.relative_to(ROOT).as_posix() for p in PACKAGE.rglob("*.py")
             if p.name != "__init__.py" or p.parent == PACKAGE}
     assert have - listed == set(), f"modules missing from docs/development.md's table: {sorted(have - listed)}"
-    assert listed - have == set(), f"docs/development.md's table names modules that do not exist: {sorted(listed - have)}"
+    assert listed - have == set(), ("docs/development.md's table names modules that do not exist: "
+                                    f"{sorted(listed - have)}")
 
 
 @pytest.mark.parametrize("module", sorted(m for m in modules() if m.startswith("mdl.ui")))

@@ -6,7 +6,8 @@ as one batch per mode on ``mdl.sim.run_mode.run_mode``, from the exact end state
 prefixes (no merging), under the interpreter's rules -- a program may stop after any
 number of modes and pays the terminal cost where it stops; a mode ending on the goal set
 ends the program; chi-infinity costs inf; the k-th mode is weighted gamma^k (per mode) or
-gamma^t at its start time (per time; its own cost, from run_mode, discounted inside it).  A sample of strings is re-run one by one through
+gamma^t at its start time (per time; its own cost, from run_mode, discounted inside it).
+A sample of strings is re-run one by one through
 ``mdl.sim.run_program.simulate`` to show that the enumeration follows the interpreter.
 
 The mazes of Section 2.3 are checked against a Dijkstra search on the grid (primitive
@@ -28,12 +29,12 @@ import numpy as np
 import pytest
 
 import mdl
-from mdl.sim.run_program import simulate
 from mdl.learn.explorer import TransitionTable
 from mdl.learn.learner import learn
 from mdl.model.ir import Model
-from mdl.sim.run_mode import NOOP, run_mode
 from mdl.sim.compile.compiled_system import CompiledSystem
+from mdl.sim.run_mode import NOOP, run_mode
+from mdl.sim.run_program import simulate
 
 PROGRAMS = Path(__file__).resolve().parent.parent / "programs"
 REL = 1e-9  # relative agreement of costs computed along different paths
@@ -874,6 +875,7 @@ def test_the_transition_table_grows_in_place_or_copies_a_column_referred_to(monk
     assert np.all(table.column("tau", every[16:40]) == 2.0) and table.at("tau", 20, 1) == 2.0
 
 # ---- ties: of the optimal programs, the one with the fewest modes ----------------------------
+
 
 @pytest.mark.parametrize("method", ["dp", pytest.param("q", marks=pytest.mark.slow)])  # q: about 10 s
 def test_a_longer_horizon_adds_no_mode_that_changes_nothing(method):

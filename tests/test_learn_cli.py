@@ -16,7 +16,6 @@ from pathlib import Path
 
 import pytest
 
-
 PROGRAMS = Path(__file__).resolve().parent.parent / "programs"
 PLANAR = str(PROGRAMS / "planar.mdl")
 MAZE = str(PROGRAMS / "maze.mdl")

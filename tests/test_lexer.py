@@ -15,11 +15,11 @@ from pathlib import Path
 import pytest
 from pygments.lexers import find_lexer_class_for_filename, get_lexer_by_name
 from pygments.token import Comment, Keyword, Name, Number, Operator, Punctuation, String, Text, Whitespace
+from test_textmate import PROGRAMS, _lark_tokens, lark_words
 
 from mdl.lang import lexer
 from mdl.lang.lexer import MdlLexer, highlight_html
 from mdl.model.typecheck import BUILTINS
-from test_textmate import PROGRAMS, _lark_tokens, lark_words
 
 ROOT = Path(__file__).resolve().parent.parent
 

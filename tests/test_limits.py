@@ -12,9 +12,9 @@ from __future__ import annotations
 import pytest
 
 import mdl
+from mdl.base.limits import LIMITS, limit, limit_hint
 from mdl.lang import parser
 from mdl.ui.cli import main
-from mdl.base.limits import LIMITS, limit, limit_hint
 
 BASE = """system continuous {
   state x = [1, 1]

@@ -313,7 +313,6 @@ async def test_run_lens_on_the_planar_program(client: LanguageClient, tmp_path):
     assert client.refreshes
 
 
-
 async def test_learn_lens_on_planar(client: LanguageClient):
     planar = await open_doc(client, PROGRAMS / "planar.mdl")  # no program: a learn lens on `modes`
     text = (PROGRAMS / "planar.mdl").read_text()

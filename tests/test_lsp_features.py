@@ -11,10 +11,10 @@ pytest.importorskip("lsprotocol")
 
 from lsprotocol import types  # noqa: E402
 
+from mdl.base.errors import Span  # noqa: E402
 from mdl.lsp import analysis, complete, edits, lenses, navigate  # noqa: E402
 from mdl.lsp.convert import to_column, to_range  # noqa: E402
 from mdl.lsp.hover import FUNCTION_DOCS, setting_doc  # noqa: E402
-from mdl.base.errors import Span  # noqa: E402
 from mdl.model.optable import FUNCTIONS  # noqa: E402
 from mdl.model.settings import LEARN_SCHEMA, MEANINGS, SIM_SCHEMA  # noqa: E402
 
@@ -100,7 +100,8 @@ def test_quick_fixes_take_the_suggestion():
     found = analysis.diagnostics(a)
     fixes = edits.code_actions(a, found)
     found_edits = sorted((f.title, f.edit.changes[a.uri][0]) for f in fixes)
-    assert [(t, e.new_text) for t, e in found_edits] == [("Change 'time' to 't'", "t"), ("Change 'xj2' to 'xi2'", "xi2")]
+    assert [(t, e.new_text) for t, e in found_edits] == [("Change 'time' to 't'", "t"),
+                                                          ("Change 'xj2' to 'xi2'", "xi2")]
     xj2 = next(e for t, e in found_edits if "xj2" in t)
     line = text.split("\n")[xj2.range.start.line]
     assert line[xj2.range.start.character:xj2.range.end.character] == "xj2"  # the name, not its index

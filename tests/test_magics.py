@@ -89,7 +89,8 @@ def test_a_bad_mode_string_points_into_itself(shell, capfd):
     out = cell(shell, 'run --modes "(k2, xi9[3])"', PLANAR)
     err = capfd.readouterr().err
     assert out.result is None and "Traceback" not in err
-    assert "<modes>:1:6: error: undefined interrupt 'xi9'; did you mean 'xi2'?\n    (k2, xi9[3])\n         ^^^^^^" in err
+    assert ("<modes>:1:6: error: undefined interrupt 'xi9'; did you mean 'xi2'?\n"
+            "    (k2, xi9[3])\n         ^^^^^^") in err
 
 
 def test_no_program_to_run_is_said(shell, capfd):
@@ -105,7 +106,8 @@ def test_warnings_are_shown_and_the_cell_goes_on(shell, capfd):
     assert "<cell>:32:5: warning: law 'unused' is in no mode and no program\n" in err
 
 
-@pytest.mark.parametrize("line", ["learn --method sgd", "learn -N many", "sideways", "check --as 1x", 'run --modes "(k1'])
+@pytest.mark.parametrize("line", ["learn --method sgd", "learn -N many", "sideways", "check --as 1x",
+                                  'run --modes "(k1'])
 def test_bad_options_are_usage_errors_without_a_traceback(shell, capfd, line):
     out = cell(shell, line, PLANAR)
     captured = capfd.readouterr()

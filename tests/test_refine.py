@@ -155,9 +155,10 @@ def central(obj, a, h):
     (TWO.replace("  terminal: (x - 1)^2\n", "  terminal: (x - 1)^2\n  discount: 0.9 per time\n"), None, 1e-6, 1e-6),
     # per time, a per-mode cost paid at its mode's end (gamma^tau c moves with tau), and a
     # jump crossed inside a straight mode (closed form), paid at gamma^(its time)
-    (LINE.replace("  terminal: (x - 3.5)^2\n", "  terminal: (x - 3.5)^2\n  discount: 0.8 per time\n"), None, 1e-6, 1e-6),
-    (BLOB.replace("  terminal: norm(p - [4, 0.5])\n", "  terminal: norm(p - [4, 0.5])\n  discount: 0.9 per time\n"), None,
-     1e-4, 1e-5),
+    (LINE.replace("  terminal: (x - 3.5)^2\n", "  terminal: (x - 3.5)^2\n  discount: 0.8 per time\n"), None,
+     1e-6, 1e-6),
+    (BLOB.replace("  terminal: norm(p - [4, 0.5])\n", "  terminal: norm(p - [4, 0.5])\n  discount: 0.9 per time\n"),
+     None, 1e-4, 1e-5),
     (str(ROOT / "programs" / "planar_travel.mdl"), "(k2, xi2[3]) (k1, xi1[3]) (k2, xi2[1])", 1e-6, 1e-6),
 ])
 def test_gradient_matches_central_differences(source, program, h, rtol):

@@ -22,15 +22,20 @@ import pytest
 import scipy.linalg
 
 import mdl
-from mdl.base.errors import MdlRuntimeError
-from mdl.sim.run_program import simulate
-from mdl.learn.learner import learn
 from mdl.analysis.robust import (
-    Optimality, RobustReport, analyse, check_optimality, differentiate, perturb,
+    Optimality,
+    RobustReport,
+    analyse,
+    check_optimality,
+    differentiate,
+    perturb,
 )
+from mdl.base.errors import MdlRuntimeError
+from mdl.learn.learner import learn
 from mdl.plot import plot_robust
-from mdl.ui.report import robust_text
 from mdl.sim.compile.compiled_system import CompiledSystem
+from mdl.sim.run_program import simulate
+from mdl.ui.report import robust_text
 
 PROGRAMS = Path(__file__).resolve().parent.parent / "programs"
 FIXED = "(k2, xi2[3]) (k1, xi1[3]) (k2, xi2[1])"
@@ -267,7 +272,8 @@ def test_nonlinear_system_with_distance_clock_matches_finite_differences():
 def test_unicycle_matches_finite_differences():
     """A nonlinear 3-D closed loop with an odometry clock and a heading guard."""
     tight = "simulate {\n  event_tol: 1e-14\n}\n"
-    model = mdl.check(path=PROGRAMS / "unicycle.mdl", extra=(tight + "program q = (go, ran[1]) (left, aimed)\n", "extra"))
+    model = mdl.check(path=PROGRAMS / "unicycle.mdl",
+                      extra=(tight + "program q = (go, ran[1]) (left, aimed)\n", "extra"))
     program = model.programs["q"]
     sens = differentiate(model, program)
     assert sens.status == "ok" and sens.matrix.shape == (3, 3)
@@ -326,7 +332,7 @@ def test_spread_is_linear_in_the_radius_for_the_optimal_program(planar_best):
     assert max(ratios) / min(ratios) < 1.5
     means = [mc.spread_mean / r for r, mc in runs.items()]
     assert max(means) / min(means) < 1.5
-    for r, mc in runs.items():
+    for mc in runs.values():
         assert mc.chi == 0 and mc.changed == 0
         assert mc.spread_max <= 1.5 * mc.linear_max
     # The linear model's error is second order: its relative error grows like the radius.

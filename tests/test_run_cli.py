@@ -15,7 +15,6 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-
 PROGRAMS = Path(__file__).resolve().parent.parent / "programs"
 PLANAR = str(PROGRAMS / "planar.mdl")
 A1 = np.array([[1.0, 0.1], [0.0, -1.0]])  # planar's law k1: x' = A1 x
@@ -210,9 +209,9 @@ def test_plot_draws_sets_of_the_plane_only_where_they_do_not_depend_on_other_sta
     import matplotlib.pyplot as plt
 
     import mdl
-    from mdl.sim.run_program import simulate
     from mdl.plot.sets import goal_patch, surfaces
     from mdl.sim.compile.compiled_system import CompiledSystem
+    from mdl.sim.run_program import simulate
 
     model = mdl.check(path=PROGRAMS / "unicycle.mdl")
     system = CompiledSystem(model)

@@ -22,10 +22,10 @@ import pytest
 import mdl
 import mdl.sim.run_mode
 from mdl.base.errors import MdlError
-from mdl.sim.run_program import simulate
-from mdl.sim.compile import native
 from mdl.model.ir import SimSettings
+from mdl.sim.compile import native
 from mdl.sim.compile.compiled_system import CompiledSystem
+from mdl.sim.run_program import simulate
 
 REPO = Path(__file__).resolve().parents[1]
 # mdl's own read-only resources: the grammar.

@@ -25,12 +25,12 @@ import scipy.optimize
 import scipy.special
 
 import mdl
-from mdl.sim.core import dop853, within_step
-from mdl.sim.compile.affine_flow import AffineFlow
-from mdl.sim.run_program import simulate
 from mdl.model.ir import ModeModel
-from mdl.sim.run_mode import CAUSES, NOOP, Outcome, run_mode
+from mdl.sim.compile.affine_flow import AffineFlow
 from mdl.sim.compile.compiled_system import CompiledSystem
+from mdl.sim.core import dop853, within_step
+from mdl.sim.run_mode import CAUSES, NOOP, Outcome, run_mode
+from mdl.sim.run_program import simulate
 
 PROGRAMS = Path(__file__).resolve().parent.parent / "programs"
 
@@ -593,7 +593,8 @@ def numpy_steps(cm, x, sim):
     return x[0], step + 1, np.inf, "time_limit" if limit <= 200_000 else "step_limit"
 
 
-WALLS = 'grid g = ["..#G", "#...", "..#.", "S..."]\nobstacle walls = rect([0, 0], [1, 1]), polygon([2, 0], [3, 0.5], [3, 2])\n'
+WALLS = ('grid g = ["..#G", "#...", "..#.", "S..."]\n'
+         'obstacle walls = rect([0, 0], [1, 1]), polygon([2, 0], [3, 0.5], [3, 2])\n')
 
 
 @pytest.mark.parametrize("law, cond, extra", [
@@ -607,7 +608,8 @@ WALLS = 'grid g = ["..#G", "#...", "..#.", "S..."]\nobstacle walls = rect([0, 0]
 ])
 @pytest.mark.parametrize("edge", [False, True])
 def test_discrete_modes_on_the_core_agree_with_the_numpy_closures_to_the_bit(law, cond, extra, edge):
-    text = WALLS + discrete_text(law, cond, extra, edge).replace("next p = p + u\n", "next p = p + u\n  clock odo = distance(p[1])\n")
+    text = WALLS + discrete_text(law, cond, extra, edge).replace("next p = p + u\n",
+                                                                 "next p = p + u\n  clock odo = distance(p[1])\n")
     model = build(text) if "simulate" in extra else build(text, time_limit=60.0)
     cm = compiled_mode(model)
     X = np.random.default_rng(3).uniform(-2, 5, size=(25, 2))

@@ -58,7 +58,8 @@ def brute_force(problem: mdl.Problem, starts: np.ndarray, horizon: int, objectiv
             break
         parts = []
         for a in range(A):
-            nx, nalive, ndone, ntotal, nk, nt = x.copy(), alive.copy(), done.copy(), total.copy(), k_run.copy(), t.copy()
+            nx, nalive, ndone, ntotal, nk, nt = (x.copy(), alive.copy(), done.copy(), total.copy(), k_run.copy(),
+                                                 t.copy())
             run = alive & ~done
             if run.any():
                 o = run_mode(system.modes[a], x[run], sim)

@@ -20,13 +20,13 @@ from pathlib import Path
 import pytest
 
 import mdl
-from mdl.ui import report
-from mdl.ui.cli import main
+from mdl.base.stopping import Budget, Stopped, catch_sigint
 from mdl.learn.dp import solve
 from mdl.learn.explorer import Explorer, explore
-from mdl.sim.run_program import simulate
 from mdl.learn.learner import learn
-from mdl.base.stopping import Budget, Stopped, catch_sigint
+from mdl.sim.run_program import simulate
+from mdl.ui import report
+from mdl.ui.cli import main
 
 PROGRAMS = Path(__file__).resolve().parent.parent / "programs"
 PLANAR = str(PROGRAMS / "planar.mdl")

@@ -25,8 +25,8 @@ from mdl.base.errors import MdlError
 from mdl.model import ops
 from mdl.model.ir import Apply
 from mdl.model.margins import margin
-from mdl.sim.run_mode import evaluate
 from mdl.sim.compile.compiled_system import CompiledSystem
+from mdl.sim.run_mode import evaluate
 
 PRELUDE = """
 grid maze = ["..#.", "#...", "..#.", "...."]
@@ -91,10 +91,12 @@ def _vec(depth: int) -> st.SearchStrategy[str]:
 def _cond(depth: int) -> st.SearchStrategy[str]:
     """A condition."""
     if depth == 0:
-        return st.tuples(SCALARS, st.sampled_from(["<", "<=", ">", ">="]), NUMBERS).map(lambda t: f"({t[0]} {t[1]} {t[2]})")
+        return st.tuples(SCALARS, st.sampled_from(["<", "<=", ">", ">="]), NUMBERS).map(
+            lambda t: f"({t[0]} {t[1]} {t[2]})")
     sub, vec, c = _num(depth - 1), _vec(depth - 1), _cond(depth - 1)
     return st.one_of(
-        st.tuples(sub, st.sampled_from(["<", "<=", ">", ">=", "==", "!="]), sub).map(lambda t: f"({t[0]} {t[1]} {t[2]})"),
+        st.tuples(sub, st.sampled_from(["<", "<=", ">", ">=", "==", "!="]), sub).map(
+            lambda t: f"({t[0]} {t[1]} {t[2]})"),
         st.tuples(vec, st.sampled_from(["==", "!="]), vec).map(lambda t: f"({t[0]} {t[1]} {t[2]})"),
         st.tuples(c, st.sampled_from(["==", "!="]), c).map(lambda t: f"(({t[0]}) {t[1]} ({t[2]}))"),
         st.tuples(c, st.sampled_from(["and", "or"]), c).map(lambda t: f"({t[0]} {t[1]} {t[2]})"),
@@ -268,7 +270,7 @@ def test_the_operation_tables_name_the_same_operations():
     assert set(optable.FUNCTIONS) == set(ops.FUNCTIONS) | {"inside", "clearance"}
     for op in optable.OPERATIONS:
         assert op == "call" or hasattr(Emitter, "_" + op), f"no tape form of {op}"
-    for name, row in optable.FUNCTIONS.items():
+    for row in optable.FUNCTIONS.values():
         assert row.degree in ("linear", "product", "quotient", "nonlinear")
         assert row.sign in ("always", "if_args", "if_branches", "power", "unknown")
         assert row.smooth in ("smooth", "kink", "switch", "step")

@@ -137,7 +137,8 @@ def test_the_progress_display_says_when_it_waits_for_a_compile(monkeypatch):
         logging.getLogger("mdl").warning("compiling mdl's simulation core (once per installation, 20-90 s)")
         notes = [t.fields["info"] for t in progress._bar.tasks]
         assert notes == ["waiting for the simulation core to compile (once)"]
-        progress.update("explore", 0, Tick(phase="explore", done=0, total=1, depth=1, horizon=5, states=1, pairs=0, modes=10))
+        progress.update("explore", 0,
+                        Tick(phase="explore", done=0, total=1, depth=1, horizon=5, states=1, pairs=0, modes=10))
         assert all("compile" not in t.fields["info"] for t in progress._bar.tasks)  # work goes on: gone
 
 
@@ -225,6 +226,7 @@ def test_every_help_example_runs_as_written(tmp_path):
     assert {"mdl", "check", "fmt", "run", "learn", "robust", "graph", "refine"} <= commands  # each has one
     bin_dir = Path(sys.executable).parent  # where pip put the mdl script
     env = dict(os.environ, PATH=f"{bin_dir}{os.pathsep}{os.environ.get('PATH', '')}")
+
     def session(command: str) -> tuple[str, list[str], subprocess.CompletedProcess]:
         # A command's example lines are one session, in order (a line may use the file
         # the one before wrote), in a folder with a copy of programs/.

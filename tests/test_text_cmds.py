@@ -8,7 +8,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-
 from mdl.ui.cli import main
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 import mdl
+from mdl.sim.compile.compiled_system import CompiledSystem
 from mdl.sim.core import threads
 from mdl.sim.run_mode import run_mode
-from mdl.sim.compile.compiled_system import CompiledSystem
 
 PROGRAMS = Path(__file__).resolve().parent.parent / "programs"
 

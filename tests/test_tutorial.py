@@ -13,7 +13,6 @@ from pathlib import Path
 
 import nbformat
 import pytest
-
 from test_display import text_of
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -68,7 +67,8 @@ def test_the_tutorial_runs_on_a_kernel_and_shows_what_it_states():
     from nbclient import NotebookClient
 
     nb = notebook()
-    NotebookClient(nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(ROOT / "docs")}}).execute()
+    NotebookClient(nb, timeout=600, kernel_name="python3",
+                   resources={"metadata": {"path": str(ROOT / "docs")}}).execute()
     code = {c.id: c for c in nb.cells if c.cell_type == "code"}
     errors = [(cid, o.get("ename"), o.get("evalue")) for cid, c in code.items() for o in c.outputs
               if o.output_type == "error"]

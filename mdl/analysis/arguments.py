@@ -8,7 +8,6 @@ from ..base.arguments import positive, state, whole
 from ..base.errors import UsageError
 from ..model.ir import Model, ModeModel, ProgramModel
 
-
 # Perturbed starts are drawn as one (samples, n) array and run as one batch, of which the
 # analysis holds about eight copies (starts, end states, runs, predictions): a copy may take
 # 160 MB, 10^7 starts of a 2-state system (10^7 starts take minutes already), so a system of

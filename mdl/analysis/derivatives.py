@@ -21,6 +21,8 @@ from ..sim.compile.compiled_system import CompiledMode
 
 H_CS = 1e-30  # complex step: exact first derivatives, no cancellation
 VAR_RTOL, VAR_ATOL = 1e-12, 1e-13  # the variational equation: an analysis, not the hot path
+
+
 def _applied(ir):
     """(op, data, its row of the operation table) for every operation of an expression."""
     for node in walk(ir):

@@ -28,12 +28,11 @@ import numpy as np
 import scipy.linalg
 import scipy.optimize
 
-from ..model.ir import InputRef, Model, ModeModel, StateRef
-from ..model.ir import uses
+from ..model.ir import InputRef, Model, ModeModel, StateRef, uses
 from ..model.optable import closed_loop_degree
 from ..sim.compile.closures import compile_margin
-from ..sim.run_program import Trace, simulate
 from ..sim.compile.compiled_system import CompiledMode, CompiledSystem
+from ..sim.run_program import Trace, simulate
 from .derivatives import H_CS, evolving, gradient, static_checks, variational
 from .thresholds import Threshold, substitute, with_values
 

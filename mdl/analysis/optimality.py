@@ -12,8 +12,8 @@ from ..base.errors import MdlRuntimeError
 from ..learn.dp import solve
 from ..learn.explorer import Explorer, explore
 from ..model.ir import Model, ModeModel, ProgramModel
-from ..sim.run_program import simulate
 from ..sim.compile.compiled_system import CompiledSystem
+from ..sim.run_program import simulate
 from .arguments import check_radius, check_samples, mode_string, with_x0
 from .perturb import draw
 

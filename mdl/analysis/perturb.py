@@ -13,8 +13,8 @@ import numpy as np
 
 from ..base.errors import MdlRuntimeError
 from ..model.ir import Model, ModeModel, ProgramModel
-from ..sim.run_mode import CAUSES, NOOP, run_mode
 from ..sim.compile.compiled_system import CompiledSystem
+from ..sim.run_mode import CAUSES, NOOP, run_mode
 from .arguments import check_radius, check_samples
 from .sensitivity import Sensitivity, differentiate
 

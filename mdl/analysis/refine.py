@@ -11,7 +11,8 @@ would be reached elsewhere, a jump of the running cost crossed more or fewer tim
 switch fire at a different crossing (its switching time jumping, seen by a trapezoid test
 on tau(a) that halves the step until it either holds or has found the jump) is answered
 as a rise, so that the line search cuts the step back; a search that ends against such a
-boundary is carried up to it by bisection and says which boundary held it.  Discrete systems: a threshold over ``steps`` is a whole number and
+boundary is carried up to it by bisection and says which boundary held it.
+Discrete systems: a threshold over ``steps`` is a whole number and
 the cost is a step function of it, so refine searches the neighbouring integers exactly
 (every combination of +-1 while there are few, else one threshold at a time) until no
 neighbour is better; their other thresholds are left as they are.
@@ -31,8 +32,8 @@ from ..base.arguments import whole
 from ..base.errors import MdlRuntimeError
 from ..base.numbers import dumps, plain, short
 from ..model.ir import Model, ModeModel, ProgramModel
-from ..sim.run_program import Trace
 from ..sim.compile.compiled_system import CompiledSystem
+from ..sim.run_program import Trace
 from .arguments import mode_string
 from .gradient import Evaluation, Objective
 from .optimiser import why_stopped

@@ -41,11 +41,20 @@ import numpy as np
 from ..base.errors import MdlRuntimeError
 from ..base.numbers import short
 from ..model.ir import Model, ModeModel, ProgramModel
-from ..sim.run_program import Trace, simulate
 from ..sim.compile.compiled_system import CompiledMode, CompiledSystem
+from ..sim.run_program import Trace, simulate
 from .arguments import mode_string
-from .derivatives import (coord_names, evolving, flip_radius, flow_jacobian, gradient, kink, kink_uses,
-                          seen_columns, static_checks)
+from .derivatives import (
+    coord_names,
+    evolving,
+    flip_radius,
+    flow_jacobian,
+    gradient,
+    kink,
+    kink_uses,
+    seen_columns,
+    static_checks,
+)
 
 
 # ---- records --------------------------------------------------------------------------------
@@ -258,4 +267,3 @@ def differentiate(
                else f"{count}, all transversal")
     return Sensitivity(status, message, S, np.array(trace.x0), np.array(trace.final_state), tuple(switches),
                        tuple(warnings), tol, trace)
-

@@ -137,7 +137,8 @@ def prefetch(typingctx, arr, i):
         ary = context.make_array(signature.args[0])(context, builder, args[0])
         i8p = llvm_ir.IntType(8).as_pointer()
         i32 = llvm_ir.IntType(32)
-        fn = cgutils.get_or_insert_function(builder.module, llvm_ir.FunctionType(llvm_ir.VoidType(), [i8p, i32, i32, i32]),
+        fn = cgutils.get_or_insert_function(builder.module,
+                                            llvm_ir.FunctionType(llvm_ir.VoidType(), [i8p, i32, i32, i32]),
                                             "llvm.prefetch.p0")
         # (address, read, the highest locality, data cache)
         builder.call(fn, [builder.bitcast(builder.gep(ary.data, [args[1]]), i8p), llvm_ir.Constant(i32, 0),

@@ -126,7 +126,6 @@ class Diagnostic:
         return text
 
 
-
 class MdlSyntaxError(MdlError):
     """The text does not follow the grammar."""
 

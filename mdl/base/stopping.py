@@ -126,6 +126,7 @@ def catch_sigint(budget: Budget):
     if threading.current_thread() is not threading.main_thread():
         yield budget
         return
+
     def handler(signum, frame):
         if budget.interrupted:
             raise KeyboardInterrupt
@@ -143,4 +144,5 @@ def catch_sigint(budget: Budget):
         budget.honoured()
 
 
-__all__ = ["CLUSTER_FAULT", "INTERRUPTED", "MEMORY_LIMIT", "STATE_LIMIT", "TIME_LIMIT", "Budget", "Stopped", "catch_sigint"]
+__all__ = ["CLUSTER_FAULT", "INTERRUPTED", "MEMORY_LIMIT", "STATE_LIMIT", "TIME_LIMIT", "Budget", "Stopped",
+           "catch_sigint"]

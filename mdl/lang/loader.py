@@ -9,11 +9,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from . import ast
 from ..base.errors import CheckError, MdlError
 from ..base.limits import limit, limit_hint
+from . import ast
 from .parser import parse, parse_file
-
 
 
 @dataclass(frozen=True)
@@ -108,8 +107,8 @@ def _expand(module: ast.Module, base: Path, stack: list[Path], sources: dict[str
             chain = " -> ".join(p.name for p in stack[stack.index(target):] + [target])
             raise CheckError(f"include cycle: {chain}", item.span, module.source)
         if len(stack) >= limit("include_depth"):
-            raise CheckError(f"includes nested deeper than {limit('include_depth')} files; {limit_hint('include_depth')}",
-                             item.span, module.source)
+            raise CheckError(f"includes nested deeper than {limit('include_depth')} files; "
+                             f"{limit_hint('include_depth')}", item.span, module.source)
         child = parsed.get(target)
         if child is None:
             try:

@@ -17,13 +17,12 @@ import lark
 from lark import Lark, Token
 from lark.exceptions import UnexpectedCharacters, UnexpectedEOF, UnexpectedInput, UnexpectedToken, VisitError
 
-from . import ast
-from .transform import ToAst, tok_span
-from .words import STATEMENTS
 from ..base import caches
 from ..base.errors import LimitError, MdlError, MdlSyntaxError, Span
 from ..base.limits import limit, limit_hint
-
+from . import ast
+from .transform import ToAst, tok_span
+from .words import STATEMENTS
 
 
 def grammar_path() -> Path:

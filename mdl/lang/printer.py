@@ -9,7 +9,8 @@ INDENT = "  "
 WIDTH = 92
 
 # Binding strength of each expression form; higher binds tighter.
-_PREC = {"cond": 0, "or": 1, "and": 2, "not": 3, "cmp": 4, "sum": 5, "product": 6, "neg": 7, "pow": 8, "postfix": 9, "atom": 10}
+_PREC = {"cond": 0, "or": 1, "and": 2, "not": 3, "cmp": 4, "sum": 5, "product": 6, "neg": 7, "pow": 8, "postfix": 9,
+         "atom": 10}
 _OP_PREC = {"or": 1, "and": 2, "+": 5, "-": 5, "*": 6, "/": 6, "^": 8}
 for _op in ast.COMPARISONS:
     _OP_PREC[_op] = 4

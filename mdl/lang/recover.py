@@ -12,10 +12,10 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
+from ..base.errors import LimitError, MdlSyntaxError, Span
 from . import ast
 from .parser import parse
 from .words import STATEMENTS
-from ..base.errors import LimitError, MdlSyntaxError, Span
 
 # Words that start a statement (the `item` rule of grammars/mdl.lark).
 STATEMENT_KEYWORDS = frozenset(STATEMENTS)
@@ -129,10 +129,11 @@ def _statements(text: str, file: str, first: MdlSyntaxError, bounds, skip: int) 
         column = lo - (text.rfind("\n", 0, lo) + 1)
         try:
             parse(" " * column + text[lo:hi], file)
-        except MdlSyntaxError as err:
+        except MdlSyntaxError as caught:
             if not errors and lo <= at_first <= hi:
                 err = first  # the file's own first error, as mdl.check reports it
             else:
+                err = caught
                 sp = err.span
                 err.span = Span(sp.file, sp.line + line, sp.column, sp.end_line + line, sp.end_column)
             err.source = text

@@ -10,8 +10,18 @@ import re
 from ..base.errors import MdlError
 from ..base.numbers import short, vec
 from ..base.shown import printable
-from .graph import (CHI_NODE, DOT_MAX_NODES, PALETTE, Machine, _columns_to_records, _edge_blocks, _node_blocks,
-                    as_machine, counts, node_id)
+from .graph import (
+    CHI_NODE,
+    DOT_MAX_NODES,
+    PALETTE,
+    Machine,
+    _columns_to_records,
+    _edge_blocks,
+    _node_blocks,
+    as_machine,
+    counts,
+    node_id,
+)
 
 
 def _dot_string(text: str) -> str:

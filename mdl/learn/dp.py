@@ -17,7 +17,6 @@ from .explorer import Explorer, Layers
 from .found import graph_cost
 from .table_limits import batch_rows
 
-
 ROWS = 1 << 16  # nodes solved at a time: the temporaries of a layer of millions stay small
 PAIR_BYTES = 100  # the temporaries of one (node, mode) pair in successor_values: ids, values, costs, Q
 

@@ -16,8 +16,8 @@ from pathlib import Path
 from ..base.arguments import path_like
 from ..base.errors import UsageError
 from ..base.files import is_regular_or_new
-from ..base.shown import printable
 from ..base.numbers import short, vec
+from ..base.shown import printable
 from ..lang import ast
 from ..lang.printer import format_module
 from ..model.typecheck import BUILTINS, KEYWORDS
@@ -171,5 +171,5 @@ def html(result) -> str:
                  h.facts(facts), h.notes("warning", [r.message] if r.status != "ok" else []))
 
 
-__all__ = ["DEFAULT_NAME", "comment", "html", "include_path", "mode_item", "mode_ref", "program_name", "program_statement",
-           "program_text"]
+__all__ = ["DEFAULT_NAME", "comment", "html", "include_path", "mode_item", "mode_ref", "program_name",
+           "program_statement", "program_text"]

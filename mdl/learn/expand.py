@@ -16,9 +16,9 @@ import numpy as np
 
 from ..base.stopping import Budget, Stopped
 from ..model.ir import Model, SimSettings
+from ..sim.compile.compiled_system import CompiledSystem
 from ..sim.core import threads
 from ..sim.run_mode import DEADLINE, run_mode
-from ..sim.compile.compiled_system import CompiledSystem
 
 
 @dataclass(frozen=True)

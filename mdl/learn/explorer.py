@@ -19,15 +19,15 @@ import numpy as np
 
 from ..base.compiled import njit
 from ..base.errors import MdlError, MdlRuntimeError
-from ..model.ir import Model
-from ..sim.run_mode import NOOP
 from ..base.stopping import Budget
-from .stats import Stats  # (learn modules import it from here too)
-from .table import CHI, UNKNOWN, StateIndex, TransitionTable, grown
+from ..model.ir import Model
+from ..sim.compile.compiled_system import CompiledSystem
+from ..sim.run_mode import NOOP
 from .expand import Expansion, Processes, expand_chunk, pair_bytes
 from .product import build, shape
+from .stats import Stats  # (learn modules import it from here too)
+from .table import CHI, StateIndex, TransitionTable, grown
 from .table_limits import Ledger, MemoryLimit, NodeLimit, StateLimit, batch_rows, size_text
-from ..sim.compile.compiled_system import CompiledSystem
 
 log = logging.getLogger("mdl")
 CHUNK = 1 << 16  # (state, mode) pairs per batched call of exact affine modes
@@ -36,6 +36,7 @@ CHUNK = 1 << 16  # (state, mode) pairs per batched call of exact affine modes
 # never on timing, so that runs stay byte-for-byte reproducible.
 CHUNK_RK = 1 << 12
 PARALLEL_MIN = 20_000  # pairs in one ensure() before worker processes are worth their start
+
 
 class Explorer:
     """The growing state machine shared by breadth-first exploration and Q-learning."""

@@ -95,7 +95,8 @@ def _verdict_of(model, g: Found, optimal: bool, exact: float) -> tuple[str, str]
         if qr is None:
             return "incomplete", (f"stopped: {why}; exploration reached depth {done} of {N} with {g.size} distinct "
                                   "states; the program is the best over the part explored")
-        return "incomplete", f"stopped: {why}; the program is the greedy one under the Q values so far, not verified by DP"
+        return "incomplete", (f"stopped: {why}; the program is the greedy one under the Q values so far, "
+                              "not verified by DP")
     if qr is not None and not qr.converged:
         status, message = "incomplete", qr.message
     elif qr is not None:

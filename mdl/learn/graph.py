@@ -23,13 +23,14 @@ import json
 import math
 from collections.abc import Iterator
 from dataclasses import dataclass
+
 import numpy as np
 
 from ..base.errors import MdlError
 from ..base.shown import xml
 from ..sim.run_mode import CAUSES, NOOP
-from .product import coordinate_names
 from .explorer import CHI
+from .product import coordinate_names
 
 CHI_NODE = "chi"
 DOT_MAX_NODES = 2000  # past this Graphviz takes minutes and the picture is unreadable
@@ -165,7 +166,8 @@ def _edge_blocks(m: Machine) -> Iterator[tuple[int, np.ndarray, np.ndarray, dict
         cause = t.at("cause", src, a)
         cols = {"action": a.tolist(), "mode": [m.modes[j] for j in a.tolist()],
                 "duration": t.at("tau", src, a).tolist(), "cost": t.at("cost", src, a).tolist(),
-                "cause": [CAUSES[c] for c in cause.tolist()], "rate": t.at("rate", src, a).tolist(), "noop": (cause == NOOP).tolist(), "chi": (dst == CHI).tolist(),
+                "cause": [CAUSES[c] for c in cause.tolist()], "rate": t.at("rate", src, a).tolist(),
+                "noop": (cause == NOOP).tolist(), "chi": (dst == CHI).tolist(),
                 "program": [(k, s, j) in m.path_edges for s, j in zip(src.tolist(), a.tolist())]}
         yield k, src, dst, cols
 

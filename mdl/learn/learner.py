@@ -18,8 +18,8 @@ from ..base.limits import limit
 from ..base.numbers import dumps, plain, short
 from ..base.stopping import INTERRUPTED, Budget, Stop, Stopped
 from ..model.ir import Model, ModeModel
-from ..sim.run_program import Trace, simulate
 from ..sim.compile.compiled_system import CompiledSystem
+from ..sim.run_program import Trace, simulate
 from . import emit, product
 from .dp import program_of, solve, within
 from .explorer import Explorer, Layers, StateLimit, Stats, TransitionTable, explore, partial_layers
@@ -62,7 +62,8 @@ class LearnResult:
     explorer: Explorer | None = dataclasses.field(default=None, compare=False, repr=False)
     layers: Layers | None = dataclasses.field(default=None, compare=False, repr=False)
     solution: object = dataclasses.field(default=None, compare=False, repr=False)  # dp.Solution, or None
-    names: frozenset = dataclasses.field(default=frozenset(), compare=False, repr=False)  # the problem's, for a new name
+    # The problem's names, for a new name.
+    names: frozenset = dataclasses.field(default=frozenset(), compare=False, repr=False)
     # Learned over a start set (learn.starts): the program's costs from every start (``cost``
     # is then their objective), and the single-start optimum's over the same starts.
     over: OverStarts | None = None
@@ -191,7 +192,8 @@ def _over_starts(model: Model, s, system: CompiledSystem, result: LearnResult, b
     over = evaluate(model, result.program, points, s.objective, system)
     alone = dataclasses.replace(model, learn=dataclasses.replace(s, starts=None))
     base = learn(alone, system=system, budget=budget, cluster=cluster)
-    nominal = None if base.stopped else Nominal(base.program, evaluate(model, base.program, points, s.objective, system))
+    nominal = (None if base.stopped
+               else Nominal(base.program, evaluate(model, base.program, points, s.objective, system)))
     # Ctrl-C while the single-start optimum was learned is an interruption of the command.
     stopped = result.stopped or (base.stopped if base.stopped == INTERRUPTED else None)
     return dataclasses.replace(result, cost=over.value, over=over, nominal=nominal, _starts=s.starts, stopped=stopped)
@@ -346,5 +348,3 @@ def _search(ex: Explorer, s, report, prune, budget):
     if qr is not None and qr.stopped:
         stop = Stopped(qr.stopped, qr.message)
     return layers, qr, stop
-
-

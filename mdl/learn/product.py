@@ -40,8 +40,8 @@ import numpy as np
 
 from ..base.errors import MdlRuntimeError, UsageError
 from ..model.ir import Model
-from ..sim.run_mode import INTERRUPT, NOOP
 from ..sim.compile.compiled_system import CompiledSystem
+from ..sim.run_mode import INTERRUPT, NOOP
 from .expand import Expansion, expand_chunk
 
 OBJECTIVES = ("mean", "max")

@@ -20,11 +20,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..base.stopping import Budget, Stop, Stopped
-from .explorer import CHI, UNKNOWN, Explorer
-from .qloop import BIG, SUCC, UNSET, VISITS, compare_q, drop_stale_loop, run_round
-from .table import grown
 from . import table_limits
+from .explorer import CHI, Explorer
+from .qloop import BIG, SUCC, UNSET, VISITS, compare_q, drop_stale_loop, run_round
+from .table import UNKNOWN, grown
 from .table_limits import Ledger, batch_rows, check_ids
+
 
 @dataclass(frozen=True)
 class QResult:
@@ -80,7 +81,8 @@ class _Nodes:
         if need <= cap:
             return
         check_ids("the Q-table's nodes", need)
-        want = min(table_limits.MOST_IDS, max(need, 2 * cap) if self.most is None else max(need, min(2 * cap, self.most)))
+        want = min(table_limits.MOST_IDS,
+                   max(need, 2 * cap) if self.most is None else max(need, min(2 * cap, self.most)))
         new = self.ledger.rows("q", f"the Q-table of {need} nodes x {self.A} modes", need, want,
                                lambda k: k * (self.A * self.pair_bytes + 8))
         for name in ("xid", "depth", "Q", "P") + (("W",) if self.by_time else ()):

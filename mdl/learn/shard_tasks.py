@@ -17,8 +17,9 @@ from .cells import CellTable, cells, owners
 from .cluster import compiled
 from .dp import node_values, q_values
 from .expand import expand_chunk
-from .explorer import CHI, CHUNK, CHUNK_RK, UNKNOWN, TransitionTable
+from .explorer import CHI, CHUNK, CHUNK_RK, TransitionTable
 from .product import shape
+from .table import UNKNOWN
 
 
 @dataclass(frozen=True)
@@ -190,7 +191,7 @@ def row_task(A: int, local: int, count: int, *pieces) -> dict:
     (``pieces``: ``count`` Fresh, then the Rows of the first of them; a state without
     rows, reached at the last layer, has every transition unknown)."""
     start = 0
-    for j, fr in enumerate(pieces[:count]):
+    for j, fr in enumerate(pieces[:count]):  # noqa: B007 - j is read after the loop
         if local < start + fr.gid.size:
             break
         start += fr.gid.size

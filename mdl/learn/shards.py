@@ -41,15 +41,15 @@ from . import shard_tasks
 from .cells import cells, owners
 from .cluster import RETRIES, connect, gathered, shipped
 from .dp import q_values, walk
-from .explorer import UNKNOWN, Explorer, Layers, Stats, TransitionTable
+from .explorer import Explorer, Layers, Stats, TransitionTable
 from .found import path_cost
 from .product import shape
 from .shard_tasks import TASKS, by_local, new_fresh
+from .table import UNKNOWN
 from .table_limits import StateLimit
 
-
-
 # -- the driver -----------------------------------------------------------------------
+
 
 @dataclass
 class Shard:

@@ -13,8 +13,8 @@ import numpy as np
 
 from ..base.numbers import plain
 from ..model.ir import Model, ModeModel, ProgramModel
-from ..sim.run_program import simulate
 from ..sim.compile.compiled_system import CompiledSystem
+from ..sim.run_program import simulate
 from .product import aggregate
 
 QUANTILES = (0.05, 0.25, 0.5, 0.75, 0.95)

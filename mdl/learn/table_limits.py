@@ -16,7 +16,6 @@ from ..base.errors import MdlRuntimeError
 from ..base.limits import LIMITS, limit
 from ..base.stopping import MEMORY_LIMIT, STATE_LIMIT, Stop
 
-
 MOST_IDS = 2**31 - 1  # states and (state, depth) nodes are numbered by int32 ids
 # The memory a batch of work may take for itself beside the tables: the end states of an
 # expansion and their cells, a chunk of the DP's values, of pruning, of biased draws.

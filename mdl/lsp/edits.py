@@ -7,7 +7,8 @@ import re
 
 from lsprotocol import types
 
-from .. import MdlError, format as format_module, parse
+from .. import MdlError, parse
+from .. import format as format_module
 from ..lang import ast
 from .analysis import Analysis
 from .symbols import DECLARATIONS
@@ -57,13 +58,13 @@ def formatting(text: str, file: str) -> list[types.TextEdit]:
     return [types.TextEdit(range=types.Range(types.Position(line=0, character=0), end), new_text=new)]
 
 
-
 # ---- the outline and its folds ------------------------------------------------------------------
 _SYMBOL_KINDS = {
     ast.System: types.SymbolKind.Class, ast.Law: types.SymbolKind.Function, ast.Interrupt: types.SymbolKind.Event,
     ast.ModeDecl: types.SymbolKind.EnumMember, ast.ModesDecl: types.SymbolKind.Enum,
     ast.Program: types.SymbolKind.Module, ast.Cost: types.SymbolKind.Object, ast.Settings: types.SymbolKind.Namespace,
-    ast.Const: types.SymbolKind.Constant, ast.Let: types.SymbolKind.Variable, ast.Grid: types.SymbolKind.Struct, ast.Obstacle: types.SymbolKind.Struct,
+    ast.Const: types.SymbolKind.Constant, ast.Let: types.SymbolKind.Variable,
+    ast.Grid: types.SymbolKind.Struct, ast.Obstacle: types.SymbolKind.Struct,
     ast.StateDecl: types.SymbolKind.Variable, ast.InputDecl: types.SymbolKind.Variable,
     ast.ClockDecl: types.SymbolKind.Variable, ast.Flow: types.SymbolKind.Property,
     ast.Problem: types.SymbolKind.File, ast.Include: types.SymbolKind.File,

@@ -16,9 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ..base.errors import Span
 from ..base.numbers import exact, vec
 from ..lang import ast
-from ..base.errors import Span
 from ..lang.printer import expr_text
 from ..model.ir import LearnSettings, SimSettings
 from ..model.settings import LEARN_SCHEMA, MEANINGS, SIM_SCHEMA

@@ -133,7 +133,8 @@ def rename(a: Analysis, pos: types.Position, new: str, others=()) -> types.Works
 
 def _taken(a: Analysis, b: Analysis, new: str, local) -> str:
     decl = b.index.declarations.get(new) or b.index.declarations.get((local[0], new) if local else None)
-    return f"a {DECLARATIONS.get(type(decl.node), 'family index')} of that name is declared at {place(decl.span, a.file)}"
+    return (f"a {DECLARATIONS.get(type(decl.node), 'family index')} of that name is declared at "
+            f"{place(decl.span, a.file)}")
 
 
 __all__ = ["definition", "document_links", "highlights", "hover", "prepare_rename", "references", "rename"]

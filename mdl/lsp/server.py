@@ -30,8 +30,6 @@ TRIGGERS = ["(", ",", "{", " ", "[", "\n", '"', "/"]
 REQUEST_FAILED = -32803
 
 
-
-
 @server.feature(types.INITIALIZED)
 def initialized(ls: MdlServer, params) -> None:
     ls.loop = asyncio.get_running_loop()

@@ -37,7 +37,6 @@ class _Protocol(Protocol):
                 future.cancel()
         self._shutdown = True
         yield from ()
-        return None
 
     @lsp_method(types.EXIT)
     def lsp_exit(self, *args):
@@ -145,8 +144,6 @@ server = MdlServer()
 def _ignore(future) -> None:
     if not future.cancelled():
         future.exception()  # retrieved: a refusal is not an error of the server
-
-
 
 
 __all__ = ["MdlServer", "server"]

@@ -26,7 +26,8 @@ LEGEND = types.SemanticTokensLegend(token_types=TOKEN_TYPES, token_modifiers=TOK
 # What each kind of declaration is shown as: (type, modifiers).
 KIND_TOKENS = {
     "law": ("function", ()), "interrupt": ("event", ()), "mode": ("enumMember", ()), "program": ("namespace", ()),
-    "const": ("variable", ("readonly",)), "let": ("variable", ("readonly",)), "state": ("variable", ()), "input": ("parameter", ()),
+    "const": ("variable", ("readonly",)), "let": ("variable", ("readonly",)), "state": ("variable", ()),
+    "input": ("parameter", ()),
     "clock": ("variable", ("readonly",)), "grid": ("struct", ()), "obstacle": ("struct", ()),
     "index": ("parameter", ()),
 }

@@ -8,12 +8,17 @@ import numpy as np
 
 from ..base.limits import limit, limit_hint
 from ..lang import ast
+from .check_common import article, err, family_key, fit_shape
 from .ir import (
-    BOOL, InterruptModel, LawModel, ModeModel,
-    ProgramModel, RepeatModel, Type,
+    BOOL,
+    InterruptModel,
+    LawModel,
+    ModeModel,
+    ProgramModel,
+    RepeatModel,
+    Type,
 )
 from .typecheck import BUILTINS, Entry, lower, static_int, suggest
-from .check_common import article, err, family_key, fit_shape
 
 
 class Families:
@@ -102,7 +107,8 @@ class Families:
         if len(ref.indices) != len(family):
             if not family:
                 raise err(f"'{ref.name}' is not a family and takes no index", ref)
-            raise err(f"'{ref.name}' takes {len(family)} index{'es' if len(family) > 1 else ''}, got {len(ref.indices)}", ref)
+            raise err(f"'{ref.name}' takes {len(family)} index{'es' if len(family) > 1 else ''}, "
+                      f"got {len(ref.indices)}", ref)
         scope = self.scope((), "in a mode")
         choices = []
         for item, f in zip(ref.indices, family):
@@ -140,7 +146,8 @@ class Families:
                 modes.setdefault(mode.key, mode)
             elif isinstance(stmt, ast.ModesDecl):
                 for s in stmt.sets:
-                    law_refs, xi_refs = ((s.law,), (s.interrupt,)) if isinstance(s, ast.Pair) else (s.laws, s.interrupts)
+                    law_refs, xi_refs = (((s.law,), (s.interrupt,)) if isinstance(s, ast.Pair)
+                                         else (s.laws, s.interrupts))
                     ks = [k for r in law_refs for k in self._resolve(r, "law", laws, True)]
                     xs = [k for r in xi_refs for k in self._resolve(r, "interrupt", interrupts, True)]
                     if len(ks) * len(xs) + len(modes) > limit("family"):

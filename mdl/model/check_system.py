@@ -2,17 +2,22 @@
 
 from __future__ import annotations
 
-
 import numpy as np
 
-from ..base.limits import limit, limit_hint
 from ..base.errors import CheckError, Span
+from ..base.limits import limit, limit_hint
 from ..lang import ast
+from .check_common import err, fit_shape
 from .ir import (
-    Apply, Clock, Const, StateRef, SystemModel, Type, Var,
+    Apply,
+    Clock,
+    Const,
+    StateRef,
+    SystemModel,
+    Type,
+    Var,
 )
 from .typecheck import Entry, lower, static_int
-from .check_common import err, fit_shape
 
 
 class Systems:
@@ -118,7 +123,8 @@ class Systems:
             ir = lower(item.expr, scope)
             var = entry.value
             if ir.type.kind != "num" or (ir.type.shape and ir.type.shape != var.shape):
-                raise err(f"'{item.name}' is {Type('num', var.shape)} but its {keyword} equation gives {ir.type}", item.expr)
+                raise err(f"'{item.name}' is {Type('num', var.shape)} but its {keyword} equation gives {ir.type}",
+                          item.expr)
             found[item.name] = fit_shape(ir, var.shape)
         for var in states:
             if var.name not in found:

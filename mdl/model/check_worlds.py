@@ -2,16 +2,18 @@
 
 from __future__ import annotations
 
-
 import numpy as np
 
 from ..base.limits import limit, limit_hint
 from ..lang import ast
+from .check_common import err
 from .ir import (
-    NUM, GridModel, ObstacleModel, Type,
+    NUM,
+    GridModel,
+    ObstacleModel,
+    Type,
 )
 from .typecheck import Entry, lower
-from .check_common import err
 
 
 class Worlds:

@@ -5,7 +5,6 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-
 from ..base.errors import CheckError, MdlError, Span
 from ..lang import ast
 from ..lang.loader import Loaded, load
@@ -14,9 +13,9 @@ from .check_modes import Families
 from .check_system import Systems
 from .check_worlds import Worlds
 from .ir import BOOL, NUM, Const, CostModel, Model
+from .lets import LET_READS, LetSlot, lower_let
 from .optable import bound_pruning_valid
 from .settings import check_settings
-from .lets import LET_READS, LetSlot, lower_let
 from .typecheck import BUILTINS, KEYWORDS, Entry, Scope, const, lower, suggest
 
 COST_KEYS = ("running", "mode", "terminal", "goal", "discount")
@@ -61,7 +60,6 @@ def check(
 
 class Checker(Worlds, Systems, Families):
     """The checks of one loaded file, part by part (check_worlds, check_system, check_modes)."""
-
 
     def __init__(self, loaded: Loaded):
         self.loaded = loaded
@@ -192,8 +190,8 @@ class Checker(Worlds, Systems, Families):
             by = item.per or "mode"
             if by not in ("mode", "time"):
                 raise err(f"discount is 'per mode' or 'per time', not 'per {by}'", item)
-        return CostModel(values.get("running"), values.get("mode"), values.get("terminal"), values.get("goal"), discount, by,
-                         declared=True)
+        return CostModel(values.get("running"), values.get("mode"), values.get("terminal"), values.get("goal"),
+                         discount, by, declared=True)
 
 
 __all__ = ["check", "const"]

@@ -156,5 +156,5 @@ def closed_loop_degree(system, law) -> int:
     return max((affine_degree(f, degrees) for f in system.flow), default=0)
 
 
-__all__ = ["FUNCTIONS", "OPERATIONS", "Op", "affine_degree", "bound_pruning_valid", "closed_loop_degree", "input_degrees",
-           "nonnegative", "row"]
+__all__ = ["FUNCTIONS", "OPERATIONS", "Op", "affine_degree", "bound_pruning_valid", "closed_loop_degree",
+           "input_degrees", "nonnegative", "row"]

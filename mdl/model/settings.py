@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import dataclasses
 
-from ..lang import ast
 from ..base.errors import CheckError
+from ..lang import ast
 from .ir import NUM, Const, LearnSettings, SimSettings
 from .start_set import check_starts
 from .typecheck import Scope, lower, suggest

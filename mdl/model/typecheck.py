@@ -7,11 +7,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..base.errors import CheckError
+from ..base.limits import limit, limit_hint
 from ..lang import ast
 from ..lang.words import KEYWORDS  # noqa: F401 (the checker and the editor read it here)
 from . import ops
-from ..base.errors import CheckError
-from ..base.limits import limit, limit_hint
 from .ir import BOOL, NUM, Apply, ClockRef, Const, InputRef, Ir, StateRef, Type
 from .lets import LetSlot, lower_let
 from .optable import FUNCTIONS
@@ -78,7 +78,8 @@ def _fold(ir: Apply, node) -> Ir:
     with np.errstate(all="ignore"):
         out = ops.apply(ir.op, [a.value[None] for a in ir.args], ir.data)[0]
     if ir.type.kind == "num" and not np.all(np.isfinite(out)):
-        raise _err("this constant expression has no finite value (overflow past 1.8e308, division by zero or a domain error)", node)
+        raise _err("this constant expression has no finite value (overflow past 1.8e308, "
+                   "division by zero or a domain error)", node)
     return Const(np.asarray(out, dtype=bool if ir.type.kind == "bool" else float), ir.type)
 
 
@@ -154,7 +155,8 @@ def _let(e: ast.Name, slot: LetSlot, scope: Scope) -> Ir:
     ir = lower_let(slot, lower)
     for kind in sorted(slot.reads - scope.allow):
         at = slot.stmt.span
-        raise _err(f"'{e.id}' reads {NOUNS[kind]} (its let is at {at if at.file != e.span.file else f'line {at.line}'}) "
+        raise _err(f"'{e.id}' reads {NOUNS[kind]} "
+                   f"(its let is at {at if at.file != e.span.file else f'line {at.line}'}) "
                    f"and cannot be used {scope.where}", e)
     return ir
 
@@ -394,4 +396,3 @@ def _obstacle_call(e: ast.Call, scope: Scope) -> Ir:
         raise _err(f"{e.func}() takes an obstacle name second", ob)
     kind = BOOL if e.func == "inside" else NUM
     return _fold(Apply(e.func, (p,), kind, entry.value.polygons), e)
-

@@ -8,12 +8,13 @@ from pathlib import Path
 import numpy as np
 
 from ..model.ir import Model
-from ..sim.run_program import Trace
 from ..sim.compile.compiled_system import CompiledSystem
+from ..sim.run_program import Trace
 from .style import MARK, legend_outside, point_text
 from .trace import PLOT_RANGE, against_time, finish, plot_trace, trace_paths, trace_samples
 
 ZOOM_BELOW = 0.05  # ends closer than this share of the picture get an inset
+
 
 def plot_refine(model: Model, before: Trace, refined_model: Model, after: Trace, path: str | Path | None = None, *,
                 ax=None, system: CompiledSystem | None = None):

@@ -140,7 +140,8 @@ def _zoom(az, sens, report) -> None:
         else:
             e = ellipse(S, r, centre)
             az.fill(e[:, 0], e[:, 1], color=predicted, alpha=0.08, lw=0)
-            az.plot(e[:, 0], e[:, 1], "-", color=predicted, lw=0.8, alpha=0.6, label="S (ball of radius r): linear model")
+            az.plot(e[:, 0], e[:, 1], "-", color=predicted, lw=0.8, alpha=0.6,
+                    label="S (ball of radius r): linear model")
     q = np.empty((0, 2))
     if mc is not None:
         ok = np.all(np.isfinite(mc.final_states), axis=1)

@@ -6,11 +6,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..model.ir import ClockRef, Model
-from ..model.ir import uses
+from ..model.ir import ClockRef, Model, uses
 from ..sim.compile.closures import compile_margin
-from ..sim.run_program import Trace
 from ..sim.compile.compiled_system import CompiledSystem
+from ..sim.run_program import Trace
 from .style import GOAL, MARK, distinct, point_text
 
 

@@ -12,8 +12,8 @@ import numpy as np
 
 from ..learn.starts import OverStarts
 from ..model.ir import Model
-from ..sim.run_program import Trace, simulate
 from ..sim.compile.compiled_system import CompiledSystem
+from ..sim.run_program import Trace, simulate
 from .style import MARK
 
 MAX_RUNS = 200

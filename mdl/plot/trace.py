@@ -16,9 +16,9 @@ import numpy as np
 
 from ..base.files import write_atomic
 from ..model.ir import Model
-from ..sim.run_program import Trace
-from ..sim.run_mode import sample_segment
 from ..sim.compile.compiled_system import CompiledSystem
+from ..sim.run_mode import sample_segment
+from ..sim.run_program import Trace
 from .sets import cost_target, goal_patch, surface_colours, surfaces
 from .starts import draw_start_runs, planes_points, start_planes
 from .style import (
@@ -329,6 +329,7 @@ def plot_trace(model: Model, trace: Trace, path: str | Path | None = None, *, ti
     grid = next(iter(model.grids.values()), None) if model.system.n == 2 else None
     start = np.clip(np.array([0.0, trace.x0[0]]) if one else np.asarray(trace.x0[:2], dtype=float),
                     -PLOT_RANGE, PLOT_RANGE)
+
     def plane_of(p):
         return np.clip(p[:, :2] if one else p[:, 1:3], -PLOT_RANGE, PLOT_RANGE)
 

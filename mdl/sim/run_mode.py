@@ -20,11 +20,36 @@ import numpy as np
 
 from ..model.ir import SimSettings
 from . import run_straight
-from .core import batches
-from .core.constants import (DEADLINE, DIVERGED, I_AFFINE, I_COST, I_DISCRETE, I_EDGE, I_LIMIT_CAUSE, I_N, I_NLOCK,
-                             I_STEPS, I_W, INTERRUPT, MAX_STEPS, NAN, NOOP, R_ATOL, R_DIVERGENCE, R_EVENT_TOL,
-                             R_H_AFFINE, R_MAX_STEP, R_RTOL, R_T, SINGULAR, STEP_LIMIT, STIFF, TIME_LIMIT)
 from .compile.compiled_system import CompiledMode
+from .core import batches
+from .core.constants import (
+    DEADLINE,
+    DIVERGED,
+    I_AFFINE,
+    I_COST,
+    I_DISCRETE,
+    I_EDGE,
+    I_LIMIT_CAUSE,
+    I_N,
+    I_NLOCK,
+    I_STEPS,
+    I_W,
+    INTERRUPT,
+    MAX_STEPS,
+    NAN,
+    NOOP,
+    R_ATOL,
+    R_DIVERGENCE,
+    R_EVENT_TOL,
+    R_H_AFFINE,
+    R_MAX_STEP,
+    R_RTOL,
+    R_T,
+    SINGULAR,
+    STEP_LIMIT,
+    STIFF,
+    TIME_LIMIT,
+)
 
 # The causes by their codes in the compiled core (core/constants.py).
 CAUSES = ("interrupt", "noop", "time_limit", "diverged", "nan", "step_limit", "singular", "stiff", "deadline")
@@ -135,12 +160,12 @@ def _run_core(cm: CompiledMode, X0: np.ndarray, sim: SimSettings, budget=None) -
     out_x = np.empty((B, n))
     res = np.zeros((B, 4))
     res[:, 3] = np.nan
-    with _watch(budget) as stop:
+    with _Watch(budget) as stop:
         batches.run_batch(*args, _augmented(cm, X0), out_x, res, stop)
     return {"x": out_x, "tau": res[:, 0], "cost": res[:, 1], "cause": res[:, 2].astype(np.int8), "rate": res[:, 3]}
 
 
-class _watch:
+class _Watch:
     """The compiled core's stop flag, set from another thread when ``budget`` says stop."""
 
     def __init__(self, budget):

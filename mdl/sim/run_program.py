@@ -17,10 +17,10 @@ import numpy as np
 
 from ..base.errors import MdlRuntimeError
 from ..base.numbers import dumps, plain, short, vec
-from ..model.ir import Model, ModeModel, ProgramModel, SimSettings
-from .run_mode import CAUSES, INTERRUPT, MAX_STEPS, NOOP, run_mode
 from ..base.stopping import Budget
+from ..model.ir import Model, ModeModel, ProgramModel, SimSettings
 from .compile.compiled_system import CompiledSystem
+from .run_mode import CAUSES, INTERRUPT, MAX_STEPS, NOOP, run_mode
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -202,7 +202,8 @@ class ProgramRun:
         """Run the next mode from the current state; False when the program ends here."""
         k, sim, budget = self.k, self.sim, self.budget
         if k >= sim.max_switches:
-            return self._stop("too_many_switches", f"more than {sim.max_switches} modes (simulate.max_switches); stopped")
+            return self._stop("too_many_switches",
+                              f"more than {sim.max_switches} modes (simulate.max_switches); stopped")
         if budget is not None and budget.reason() is not None:
             return self._stop("deadline", f"stopped before mode {k + 1}: {budget.why()}")
         return self.step(mode, run_mode(self.system.mode(mode), self.x[None, :], sim, budget).row(0))
@@ -239,7 +240,8 @@ class ProgramRun:
         else:
             self.zero_run = 0
         if self._at_goal(self.x):
-            self.status, self.cause, self.message = "goal", "goal", f"reached the goal after {k + 1} mode{'s' * (k > 0)}"
+            self.status, self.cause, self.message = ("goal", "goal",
+                                                     f"reached the goal after {k + 1} mode{'s' * (k > 0)}")
             self.ended = True
             return False
         return True
@@ -274,7 +276,8 @@ class ProgramRun:
         for i, s in enumerate(self.segments, start=1):
             if s.grazing:
                 warnings.append(f"grazing switch at the end of mode {i} {s.mode}: |L_f g| = {abs(s.rate):.3g} < "
-                                f"simulate.graze_tol = {self.sim.graze_tol:g}; the switch time is ill-conditioned there")
+                                f"simulate.graze_tol = {self.sim.graze_tol:g}; "
+                                "the switch time is ill-conditioned there")
         return warnings
 
     def trace(self) -> Trace:

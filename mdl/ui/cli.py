@@ -24,10 +24,22 @@ from ..base.stopping import INTERRUPTED, Budget, catch_sigint
 from . import streams
 from .graph_cmd import graph_cmd
 from .refine_cmd import refine_cmd
+from .shell import (
+    CONTEXT,
+    POSITIVE,
+    SEED,
+    check_includable,
+    check_outputs,
+    compile_notices,
+    emit_program,
+    learning_options,
+    load,
+    load_program,
+    parse_x0,
+    plot_to,
+)
 from .streams import Group, ReaderGone, drop_stdout
 from .text_cmds import check_cmd, fmt_cmd, lsp_cmd
-from .shell import (CONTEXT, POSITIVE, SEED, check_includable, check_outputs, compile_notices, emit_program,
-                    learning_options, load, load_program, parse_x0, plot_to)
 
 
 def _report(err: MdlError) -> None:
@@ -207,7 +219,8 @@ def learn_cmd(file, horizon, method, seed, max_states, time_limit, output, name,
 @click.option("--modes", metavar="STRING", help='An ad-hoc mode string, e.g. "(k1, xi1[3]) (k2, xi2[5])".')
 @click.option("--x0", metavar="LIST", help="Nominal start state instead of the declared one.")
 @click.option("--radius", type=POSITIVE, default=1e-3, show_default=True, help="Radius of the perturbations of x0.")
-@click.option("--samples", type=click.IntRange(min=0), default=200, show_default=True, help="Monte-Carlo starts (0: none).")
+@click.option("--samples", type=click.IntRange(min=0), default=200, show_default=True,
+              help="Monte-Carlo starts (0: none).")
 @click.option("--optimality", "opt_samples", type=click.IntRange(min=0), default=0, show_default=True,
               help="Perturbed starts to re-solve exactly (explore + DP): slow.")
 @click.option("--horizon", type=click.IntRange(min=1), help="Horizon of the re-solves (default: learn.horizon).")

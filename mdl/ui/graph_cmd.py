@@ -32,9 +32,9 @@ def draw(text: str, path: str | os.PathLike) -> None:
     shown = Path(path)
     dot = shutil.which("dot")
     if dot is None:
-        raise MdlRuntimeError(f"cannot draw {shown}: Graphviz's dot program is not installed (apt-get install graphviz, "
-                              f"brew install graphviz, or graphviz.org); -o {shown.with_suffix('.dot').name} writes "
-                              "the DOT text instead")
+        raise MdlRuntimeError(f"cannot draw {shown}: Graphviz's dot program is not installed "
+                              "(apt-get install graphviz, brew install graphviz, or graphviz.org); "
+                              f"-o {shown.with_suffix('.dot').name} writes the DOT text instead")
     with replacing(path, shown.suffix) as where:
         try:
             done = subprocess.run([dot, f"-T{shown.suffix[1:].lower()}", "-o", where], input=text.encode("utf-8"),
@@ -44,7 +44,8 @@ def draw(text: str, path: str | os.PathLike) -> None:
                                   "-N") from None
         if done.returncode != 0:
             why = done.stderr.decode("utf-8", "replace").strip().splitlines()
-            raise MdlRuntimeError(f"Graphviz's dot could not draw {shown}: {why[0] if why else f'exit {done.returncode}'}")
+            raise MdlRuntimeError(f"Graphviz's dot could not draw {shown}: "
+                                  f"{why[0] if why else f'exit {done.returncode}'}")
 
 
 def output_format(fmt: str | None, output: str | None) -> str:

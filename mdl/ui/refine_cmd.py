@@ -10,8 +10,7 @@ from .. import ExitCode
 from ..base.files import stream_file
 from ..base.numbers import short
 from ..base.shown import printable
-from .shell import (CONTEXT, SEED, check_includable, check_outputs, compile_notices, emit_program, load_program,
-                    plot_to)
+from .shell import CONTEXT, SEED, check_includable, check_outputs, compile_notices, emit_program, load_program, plot_to
 
 # The text is checked and run anew before it is printed; its cost must be the optimiser's.
 AGREE = 1e-9

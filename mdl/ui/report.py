@@ -180,7 +180,8 @@ class Progress:
             left = (tick.total - done) * tick.modes  # pairs still to integrate at this depth
             eta = f" · ~{_seconds(left / self._rate)} left" if left and self._rate > 0 else ""
             # Short enough for 80 columns with the bar (this depth's frontier) and the clock.
-            info = f"depth {tick.depth} of {tick.horizon} · {_count(tick.states)} states · {_count(self._rate)} pairs/s{eta}"
+            info = (f"depth {tick.depth} of {tick.horizon} · {_count(tick.states)} states · "
+                    f"{_count(self._rate)} pairs/s{eta}")
             self._bar.update(self._task("explore", "explore"), total=max(1, tick.total), completed=done, info=info)
         else:
             info = f"Q-learning · {_count(done)} updates over {_count(tick.nodes)} nodes"

@@ -17,8 +17,7 @@ from functools import cached_property
 
 import numpy as np
 
-from ...model.ir import BOOL, NUM, Apply, ClockRef, Const, InputRef, Model, ModeModel, walk
-from ...model.ir import uses
+from ...model.ir import BOOL, NUM, Apply, ClockRef, Const, InputRef, Model, ModeModel, uses, walk
 from ...model.optable import closed_loop_degree, input_degrees
 from . import native
 from .affine_flow import AffineFlow
@@ -196,7 +195,8 @@ class CompiledMode:
                 Fc = F[:, list(self.system.model.system.clocks[i].coords)]
                 cols.append(np.sqrt(np.sum(Fc * Fc, axis=1))[:, None])
             elif kind == "cost" and running != "zero":
-                run = self.system.running_locked(X, U, locks) if running == "locked" else self.system.running(X, U, None)
+                run = (self.system.running_locked(X, U, locks) if running == "locked"
+                       else self.system.running(X, U, None))
                 if self.system.model.cost.log_rate is not None:
                     run = run * self.system.model.cost.in_mode(t)
                 cols.append(np.asarray(run).reshape(B, 1))

@@ -5,7 +5,8 @@ Each distinct tape (mdl/sim/compile/tape.py) becomes one function with the C sig
 (mdl/sim/core/integrator.py) calls through its address.  The functions of a model are
 lowered into one LLVM module and compiled together by llvmlite's MCJIT: a few milliseconds
 for a shipped problem (numba takes tens of seconds for a function of that size, which is
-why the core is compiled once and a model's code is not numba's).  Compiled code is shared by the text of its module while a model holds it, so a
+why the core is compiled once and a model's code is not numba's).
+Compiled code is shared by the text of its module while a model holds it, so a
 model whose numbers change (an edited constant, another family member) reuses the code
 compiled for its structure; nothing is written to disk.
 

@@ -28,8 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ...model.ir import Apply, ClockRef, Const, InputRef, StateRef, walk
-from ...model.ir import uses
+from ...model.ir import Apply, ClockRef, Const, InputRef, StateRef, uses, walk
 from ...model.optable import affine_degree, closed_loop_degree
 from .closures import compile_expr
 

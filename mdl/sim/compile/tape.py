@@ -256,6 +256,7 @@ class Emitter(Functions):
         test = c[0][0]
         return [(t.op("select", test, x[0], y[0]), self._d("select", test, x[1], y[1])) for x, y in zip(a, b)]
 
+
 # ---- the three functions of a mode ---------------------------------------------------------------
 def state_equations(em: Emitter, sysm) -> list[Pair]:
     """The right-hand sides of the system's ``flow`` (or ``next``) equations on ``em``'s tape,
@@ -355,5 +356,5 @@ def breaks_code(model, law, tests, layout) -> Code:
     return tape.finish()
 
 
-__all__ = ["Code", "Emitter", "Tape", "Unsupported", "breaks_code", "discounted", "field_code", "field_level_code", "level_code",
-           "state_equations"]
+__all__ = ["Code", "Emitter", "Tape", "Unsupported", "breaks_code", "discounted", "field_code", "field_level_code",
+           "level_code", "state_equations"]

@@ -99,7 +99,7 @@ class _Pool:
         stop = None
         try:
             self._work(batch, helper=False)
-        except BaseException as err:  # Ctrl-C between chunks on this thread
+        except BaseException as err:  # noqa: BLE001 -- Ctrl-C between chunks on this thread, re-raised below
             stop = err
         while True:  # the chunks running on the other threads finish first
             try:
@@ -111,7 +111,7 @@ class _Pool:
                     if self._batch is batch:
                         self._batch = None
                 break
-            except BaseException as err:  # Ctrl-C while waiting: noted, and the wait goes on
+            except BaseException as err:  # noqa: BLE001 -- Ctrl-C while waiting: noted, re-raised below
                 stop = stop or err
         if stop is not None:
             raise stop
