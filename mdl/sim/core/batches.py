@@ -18,8 +18,10 @@ import numpy as np
 
 from ...base import compiled
 from ...base.compiled import cache_folder, is_cached, repair_all
-from .constants import SERIAL_ROWS
+from .constants import I_NLOCK, I_W, SERIAL_ROWS
+from .integrator import new_scratch
 from .threads import run_chunks
+from .within_step import eigen_pack
 from . import integrator  # mdl/__init__.py chose the cache folder (MDL_CACHE_DIR)
 
 log = logging.getLogger("mdl")
@@ -61,6 +63,17 @@ def _done(name: str) -> None:
         log.warning("compiled the simulation core in %.0f s", time.perf_counter() - t0)
 
 
+def _core(md, ints, reals, E, MT, eig) -> tuple:
+    """The mode's part of run_serial's arguments: the eigen-decomposition packed
+    (within_step.eigen_pack), held by the caller while the core borrows it."""
+    lam, VT, VinvT, xstar = eig
+    return md, ints, reals, E, MT, (lam, VT, VinvT, eigen_pack(lam, VT, VinvT, xstar))
+
+
+def _scratch(ints) -> tuple:
+    return new_scratch(int(ints[I_W]), int(ints[I_NLOCK]))
+
+
 def run_batch(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop) -> None:
     """integrator.run_serial over the rows of Y0, in chunks on the threads of this process
     (threads.py); a small batch on this thread alone. The same bits however it is cut:
@@ -70,16 +83,18 @@ def run_batch(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop) -> None:
         return
     _ensure("run_serial")
     rec = np.empty((0, Y0.shape[1]))
+    mode = _core(md, ints, reals, E, MT, eig)
     # Row slices of C-contiguous arrays are C-contiguous: the one compiled signature.
-    run_chunks(lambda a, b: integrator.run_serial(md, ints, reals, E, MT, eig, Y0[a:b], out_x[a:b], out_res[a:b], stop,
-                                              rec, 0), Y0.shape[0])
+    run_chunks(lambda a, b: integrator.run_serial(*mode, Y0[a:b], out_x[a:b], out_res[a:b], stop, rec, 0,
+                                                  _scratch(ints)), Y0.shape[0])
     _done("run_serial")
 
 
-def run_recorded(*args) -> int:
+def run_recorded(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop, rec, per_step) -> int:
     """integrator.run_serial (recording when given room for the states), compiled on first use."""
     _ensure("run_serial")
-    count = integrator.run_serial(*args)
+    count = integrator.run_serial(*_core(md, ints, reals, E, MT, eig), Y0, out_x, out_res, stop, rec, per_step,
+                                  _scratch(ints))
     _done("run_serial")
     return int(count)
 

@@ -32,7 +32,7 @@ from .constants import (BREAK_TOL, DEADLINE, DIVERGED, H_FLOOR, I_AFFINE, I_COST
 from .discrete import run_discrete_row
 from .events import entry_inside, hermite_peak, level_at, locate, peak_search, polish
 from .rows import abandon, entry_fault, record
-from .within_step import affine_advance, affine_step, eigen_pack, seg_at
+from .within_step import affine_advance, affine_step, seg_at
 
 
 @jit
@@ -323,26 +323,26 @@ def run_row(mode, Y0, r, out_x, out_res, stop, recording, scratch):
     abandon(res_x, out, y, n, STEP_LIMIT)
 
 
-@jit
-def new_scratch(w, nlock):
-    """The buffers of one chunk of rows (see run_row)."""
-    Fd = np.empty((RK_DENSE, w))
-    Ks = np.empty((RK_STAGES_EXT, w))
-    work = np.empty((3, w + 1))
-    vec = np.empty((6, w))
-    bits = np.empty(max(nlock, 1))
-    res = np.empty(3)
-    return Fd, Ks, work, vec, bits, res
+def new_scratch(w: int, nlock: int) -> tuple:
+    """The buffers of one chunk of rows (see run_row), made by the caller of run_serial:
+    run_serial borrows them (model_calls.borrowed), so they must outlive its call."""
+    return (np.empty((RK_DENSE, w)), np.empty((RK_STAGES_EXT, w)), np.empty((3, w + 1)), np.empty((6, w)),
+            np.empty(max(nlock, 1)), np.empty(3))
 
 
 @jit
-def _run_rows(mode, Y0, out_x, out_res, stop, rec, per_step, scratch, first, end):
-    # run_row for rows first..end-1 with borrowed arrays (model_calls.borrowed): the caller
-    # holds every array until this call returns, so no row needs their reference counts.
-    md, ints, reals, E, MT, eig = mode
-    lam, VT, VinvT, xstar = eig
+def run_serial(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop, rec, per_step, scratch):
+    """run_row for every row of Y0 on this thread; batches.run_batch runs chunks of a large
+    batch through it on several threads (it releases the GIL).  With a non-empty ``rec``
+    (one row), the states along the run are recorded (see run_row); returns their count.
+    ``eig`` is (lam, V^T, V^-T, P) with P packed by within_step.eigen_pack, ``scratch``
+    from new_scratch: arrays the caller holds until this call returns, so that no row needs
+    their reference counts (model_calls.borrowed).  The core's one entry point: each entry
+    point compiles the rows' code into itself, and so does every compiled function between
+    it and them (numba optimizes and compiles the code of a callee again in each caller).
+    """
+    lam, VT, VinvT, P = eig
     Fd, Ks, work, vec, bits, res = scratch
-    P = eigen_pack(lam, VT, VinvT, xstar)
     eig_b = (borrowed(lam), borrowed(VT), borrowed(VinvT), borrowed(P))
     scratch_b = (borrowed(Fd), borrowed(Ks), borrowed(work), borrowed(vec), borrowed(bits), borrowed(res))
     mode_b = (md, borrowed(ints), borrowed(reals), borrowed(E), borrowed(MT), eig_b)
@@ -350,23 +350,12 @@ def _run_rows(mode, Y0, out_x, out_res, stop, rec, per_step, scratch, first, end
     rec_n = np.zeros(1, dtype=np.int64)
     recording_b = (borrowed(rec), borrowed(rec_n), per_step)
     discrete = ints[I_DISCRETE] != 0
-    for r in range(first, end):
+    for r in range(Y0.shape[0]):
         if discrete:
             run_discrete_row(mode_b, Y0_b, r, out_x_b, out_res_b, stop_b, recording_b, scratch_b)
         else:
             run_row(mode_b, Y0_b, r, out_x_b, out_res_b, stop_b, recording_b, scratch_b)
     return rec_n[0]
-
-
-@jit
-def run_serial(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop, rec, per_step):
-    """run_row for every row of Y0 on this thread; batches.run_batch runs chunks of a large
-    batch through it on several threads (it releases the GIL).  With a non-empty ``rec``
-    (one row), the states along the run are recorded (see run_row); returns their count.
-    (The core's one entry point: each entry point compiles the rows' code into itself,
-    about 20 s once per installation.)"""
-    return _run_rows((md, ints, reals, E, MT, eig), Y0, out_x, out_res, stop, rec, per_step,
-                     new_scratch(ints[I_W], ints[I_NLOCK]), 0, Y0.shape[0])
 
 
 @jit

@@ -22,10 +22,10 @@ from ...base.compiled import njit
 FIELD, LEVEL, BREAKS, FIELD_LEVEL = 0, 1, 2, 3
 CONSTANTS = 4  # md[CONSTANTS + i]: the constants of function i
 
-jit = njit(error_model="numpy", nogil=True)
+jit = njit(error_model="numpy", nogil=True, forceinline=False)
 # For the small functions on the hot path: inlined where they are called (numba's IR), so a
 # call costs no argument passing; what is not inlined is called as a function.
-inline = njit(error_model="numpy", nogil=True, inline="always")
+inline = njit(error_model="numpy", nogil=True, forceinline=True)
 
 
 @intrinsic

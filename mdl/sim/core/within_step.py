@@ -49,26 +49,21 @@ def eigen_advance(y, s, lam, VT, VinvT, xstar, n, out):
     out[n] = y[n] + s
 
 
-@jit
-def eigen_pack(lam, VT, VinvT, xstar):
-    # x* as the flows of this module take it, (n, 1), or with the real parts of the decomposition
-    # when every imaginary part is 0, (n, 2 + 2n): x*, lam, V^-T, V^T by columns (the real
-    # path of eigen_advance_real).  One array, not four: a call passes every array as
-    # seven arguments, and these calls are the hot path.
+def eigen_pack(lam, VT, VinvT, xstar) -> np.ndarray:
+    """x* as the flows of this module take it, (n, 1), or with the real parts of the
+    decomposition when every imaginary part is 0, (n, 2 + 2n): x*, lam, V^-T, V^T by columns
+    (the real path of eigen_advance_real).  One array, not four: a call passes every array
+    as seven arguments, and these calls are the hot path.  Plain numpy (copies of the
+    values), made by the core's caller, which holds it while the core borrows it."""
     n = xstar.size
-    real = n > 0  # n = 0: no decomposition (the Taylor series)
-    for a in (lam.ravel(), VT.ravel(), VinvT.ravel()):
-        for v in a:
-            if v.imag != 0.0:
-                real = False
+    # (an imaginary part that is NaN is not 0 either)
+    real = n > 0 and not any(np.any(a.imag != 0.0) for a in (lam, VT, VinvT))
     P = np.zeros((n, 2 + 2 * n if real else 1))
-    for i in range(n):
-        P[i, 0] = xstar[i]
-        if real:
-            P[i, 1] = lam[i].real
-            for q in range(n):
-                P[i, 2 + q] = VinvT[i, q].real
-                P[i, 2 + n + q] = VT[i, q].real
+    P[:, 0] = xstar
+    if real:
+        P[:, 1] = lam.real
+        P[:, 2:2 + n] = VinvT.real
+        P[:, 2 + n:] = VT.real
     return P
 
 
