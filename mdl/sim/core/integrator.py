@@ -22,7 +22,7 @@ import math
 
 import numpy as np
 
-from .model_calls import borrowed, breaks, field, inline, jit, level
+from .model_calls import borrowed, breaks, entry, field, inline, jit, level
 from .dop853 import RK_DENSE, RK_STAGES, RK_STAGES_EXT, dense_build, rk_error, rk_stages
 from .breaks import cut_at_breaks, set_lock
 from .constants import (BREAK_TOL, DEADLINE, DIVERGED, H_FLOOR, I_AFFINE, I_COST, I_DISCRETE, I_EDGE, I_N, I_NLOCK, I_W,
@@ -330,7 +330,7 @@ def new_scratch(w: int, nlock: int) -> tuple:
             np.empty(max(nlock, 1)), np.empty(3))
 
 
-@jit
+@entry
 def run_serial(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop, rec, per_step, scratch):
     """run_row for every row of Y0 on this thread; batches.run_batch runs chunks of a large
     batch through it on several threads (it releases the GIL).  With a non-empty ``rec``
@@ -358,7 +358,7 @@ def run_serial(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop, rec, per_s
     return rec_n[0]
 
 
-@jit
+@entry
 def evaluate(md, Y, F, L, bits):
     """At every row of Y (B, w): the field into F (B, w), [g, L_f g, holds] of the level
     function into L (B, 3), and the running cost's conditions into bits (B, >= nlock)."""

@@ -22,10 +22,18 @@ from ...base.compiled import njit
 FIELD, LEVEL, BREAKS, FIELD_LEVEL = 0, 1, 2, 3
 CONSTANTS = 4  # md[CONSTANTS + i]: the constants of function i
 
-jit = njit(error_model="numpy", nogil=True, forceinline=False)
-# For the small functions on the hot path: inlined where they are called (numba's IR), so a
-# call costs no argument passing; what is not inlined is called as a function.
-inline = njit(error_model="numpy", nogil=True, forceinline=True)
+# The core's own functions are called only from compiled code: no wrapper for Python or C
+# calls (each is compiled code too, a tenth of the core's compile), and no inlining by
+# numba's IR (``inline="always"``), whose cost grows with the inlined code of every level
+# (two thirds of the core's compile): the helpers below are inlined by LLVM instead
+# (``forceinline``, LLVM's alwaysinline), which gives the same machine code.
+_INTERNAL = dict(error_model="numpy", nogil=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)
+jit = njit(forceinline=False, **_INTERNAL)
+# For the small functions on the hot path: inlined where they are called, so a call costs
+# no argument passing; what is not inlined is called as a function.
+inline = njit(forceinline=True, **_INTERNAL)
+# The core's entry points, called from Python (batches.py).
+entry = njit(error_model="numpy", nogil=True, forceinline=False)
 
 
 @intrinsic
