@@ -125,7 +125,8 @@ def _claim(s, key, slots, known, new, mask) -> np.int64:
     s = _probe(s, key, slots, known, mask)
     if slots[s] == EMPTY:
         slots[s] = new
-        known[new] = key
+        for j in range(key.size):  # element by element: an array assigned to a row compiles numba's
+            known[new, j] = key[j]  # shape-mismatch message, a second or two of the first compile
         return np.int64(new)
     return np.int64(slots[s])
 
@@ -190,7 +191,8 @@ def _add(X, keys, at, slots, known, size, xs, ids) -> int:
             continue
         ids[i] = _claim(at[i], keys[i], slots, known, size + k, mask)
         if ids[i] == size + k:
-            xs[size + k] = X[i]
+            for j in range(X.shape[1]):  # (element by element: see _claim)
+                xs[size + k, j] = X[i, j]
             k += 1
     return k
 

@@ -19,7 +19,7 @@ import math
 
 from .constants import (BUDGET_STEPS, DEADLINE, DIVERGED, I_COST, I_EDGE, I_LIMIT_CAUSE, I_N, I_STEPS, I_W, INTERRUPT,
                         NAN, NOOP, R_DIVERGENCE)
-from .model_calls import field_level, inline, level
+from .model_calls import field_level, inline, level, variable
 from .rows import abandon, entry_fault, record
 
 
@@ -57,7 +57,7 @@ def run_discrete_row(mode, Y0, r, out_x, out_res, stop, recording, scratch):
     armed = not holds
     for step in range(limit):
         if step % BUDGET_STEPS == 0 and stop[0] != 0:
-            abandon(res_x, out, y, n, DEADLINE)
+            abandon(res_x, out, y, n, variable(DEADLINE))
             return
         _m, _dm, hold = field_level(md, y, y1, res)
         if recording_on:
@@ -69,7 +69,7 @@ def run_discrete_row(mode, Y0, r, out_x, out_res, stop, recording, scratch):
                 finite = False
             big = max(big, abs(y1[i]))
         if not finite:  # where the step began, the steps counting the one that failed
-            abandon(res_x, out, y, n, NAN)
+            abandon(res_x, out, y, n, variable(NAN))
             out[0] = y1[n]
             return
         if hold and (armed or not edge):
@@ -80,7 +80,7 @@ def run_discrete_row(mode, Y0, r, out_x, out_res, stop, recording, scratch):
             out[2] = INTERRUPT
             return
         if big > divergence:
-            abandon(res_x, out, y1, n, DIVERGED)
+            abandon(res_x, out, y1, n, variable(DIVERGED))
             return
         armed = armed or not hold
         for j in range(w):

@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from .model_calls import field_level, inline, jit, level
+from .model_calls import field_level, inline, jit, level, variable
 from .dop853 import RK_STAGES, rk_stages
 from .constants import LOCATE_ITERATIONS, PEAK_ITERATIONS, POLISH_TAYLOR, SURFACE_TOL
 from .within_step import seg_at
@@ -49,7 +49,7 @@ def polish(md, y, hi, h, tol_t, w, rk, yr, probe):
     Ks, y1, tmp = rk
     ys, f, res = probe
     ns = RK_STAGES
-    rk_stages(md, y, hi, Ks, w, y1, tmp, True)
+    rk_stages(md, y, hi, Ks, w, y1, tmp, variable(True))
     fin1 = finite(y1, w)
     m1 = np.nan
     d1 = np.nan
@@ -65,7 +65,7 @@ def polish(md, y, hi, h, tol_t, w, rk, yr, probe):
             for j in range(w):  # first order from y1: the remainder is below rounding
                 yr[j] = y1[j] + (s2 - hi) * Ks[ns, j]
         else:
-            rk_stages(md, y, s2, Ks, w, yr, tmp, True)
+            rk_stages(md, y, s2, Ks, w, yr, tmp, variable(True))
         if finite(yr, w):
             _m2, d2, in2 = level_at(md, yr, f, res)
             if in2:

@@ -22,7 +22,7 @@ import math
 
 import numpy as np
 
-from .model_calls import borrowed, breaks, entry, field, inline, jit, level
+from .model_calls import borrowed, breaks, entry, field, inline, jit, level, variable
 from .dop853 import RK_DENSE, RK_STAGES, RK_STAGES_EXT, dense_build, rk_error, rk_stages
 from .breaks import cut_at_breaks, set_lock
 from .constants import (BREAK_TOL, DEADLINE, DIVERGED, H_FLOOR, I_AFFINE, I_COST, I_DISCRETE, I_EDGE, I_N, I_NLOCK, I_W,
@@ -239,10 +239,10 @@ def run_row(mode, Y0, r, out_x, out_res, stop, recording, scratch):
     m0, d0v, _h0 = level_at(md, y, f, res)
     stiff_run = 0
     stalls = 0  # cuts at a running cost's break in a row that made no progress
-    k0_valid = False  # Ks[0] holds field(y): the last stage of the step before (first same as last)
+    k0_valid = variable(False)  # Ks[0] holds field(y): the last stage of the step before (first same as last)
     for _step in range(MAX_STEPS):
         if stop[0] != 0:
-            abandon(res_x, out, y, n, DEADLINE)
+            abandon(res_x, out, y, n, variable(DEADLINE))
             return
         t = y[n]
         cut = False
@@ -271,7 +271,7 @@ def run_row(mode, Y0, r, out_x, out_res, stop, recording, scratch):
             k0_valid = not cut
         for j in range(w):
             if not math.isfinite(y1[j]):
-                abandon(res_x, out, y, n, NAN)
+                abandon(res_x, out, y, n, variable(NAN))
                 return
         if affine or cut:
             m1, d1v, hold1 = level_at(md, y1, f, res)
@@ -303,13 +303,13 @@ def run_row(mode, Y0, r, out_x, out_res, stop, recording, scratch):
         for i in range(n):
             big = max(big, abs(y1[i]))
         if big > divergence:
-            abandon(res_x, out, y1, n, DIVERGED)
+            abandon(res_x, out, y1, n, variable(DIVERGED))
             return
         if y1[n] >= T * (1 - TIME_LIMIT_SLACK):
-            abandon(res_x, out, y1, n, TIME_LIMIT)
+            abandon(res_x, out, y1, n, variable(TIME_LIMIT))
             return
         if stiff_run >= STIFF_RUN and _step >= STIFF_MIN_STEPS:
-            abandon(res_x, out, y1, n, STIFF)
+            abandon(res_x, out, y1, n, variable(STIFF))
             return
         if edge and not hold1:
             armed = True
@@ -320,7 +320,7 @@ def run_row(mode, Y0, r, out_x, out_res, stop, recording, scratch):
             y[j] = y1[j]
         m0 = m1
         d0v = d1v
-    abandon(res_x, out, y, n, STEP_LIMIT)
+    abandon(res_x, out, y, n, variable(STEP_LIMIT))
 
 
 def new_scratch(w: int, nlock: int) -> tuple:

@@ -74,6 +74,20 @@ def borrowed(typingctx, arr):
     return sig, codegen
 
 
+@intrinsic
+def variable(typingctx, x):
+    """``x`` as a value of its type, not a compile-time literal: numba compiles a function
+    again for every literal argument it is called with (``abandon(..., DEADLINE)``: a
+    compile for each cause), and a variable's first value (``k0_valid = False``) is typed
+    as that literal while its loop is typed, which compiles its callees twice."""
+    sig = types.unliteral(x)(x)
+
+    def codegen(context, builder, signature, args):
+        return context.cast(builder, args[0], signature.args[0], signature.return_type)
+
+    return sig, codegen
+
+
 @inline
 def field(md, y, out):
     """out = dY/dt at y, the augmented field of the mode."""
