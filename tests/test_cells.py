@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -108,3 +112,30 @@ def test_cells_are_those_of_the_c_library_log1p_and_non_finite_components_have_o
             want = np.iinfo(np.int64).min if not math.isfinite(v) else \
                 int(math.floor(math.copysign(math.log1p(abs(v)), v) / 1e-6))
             assert k == want, (v, k, want)
+
+
+_CELLS_TWICE = """
+import numpy as np
+from mdl.learn import cells
+keys = cells.cells(np.array([[0.5, -2.0], [0.5, -2.0]]), 1e-3)
+table = cells.CellTable(2)
+table.insert(keys)
+cells.owners(keys, 3)
+table.merge(np.array([[1.0, 2.0]]), np.ones(1, dtype=bool), 1e-3, np.empty((4, 2)), -1, 4)
+print(sum(sum(f.stats.cache_misses.values()) for f in (cells._cells, cells._insert, cells._owners, cells._look,
+                                                         cells._add)))
+"""
+
+
+@pytest.mark.slow
+def test_the_merge_is_compiled_once_per_cache_whichever_of_its_functions_runs_first(tmp_path):
+    # The group's stamp (base/compiled.py, Stamp) is checked before its first compiled call:
+    # checked later (at the first merge), it dropped the cells and inserts compiled before it,
+    # so the second command after an installation compiled them again.
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba"))
+    env.pop("MDL_CACHE_DIR", None)
+    runs = [subprocess.run([sys.executable, "-c", _CELLS_TWICE], env=env, capture_output=True, text=True)
+            for _ in range(2)]
+    assert all(r.returncode == 0 for r in runs), runs[0].stderr + runs[1].stderr
+    assert int(runs[0].stdout) == 5  # compiled, all five
+    assert int(runs[1].stdout) == 0  # all five from the cache

@@ -63,6 +63,7 @@ def cells(X: np.ndarray, tol: float) -> np.ndarray:
     X = np.ascontiguousarray(X, dtype=np.float64)
     out = np.empty(X.shape, dtype=np.int64)
     if X.size:
+        STAMP.drop_stale()  # before the group's first compiled call, which it would drop
         _cells(X, tol, out)
     return out
 
@@ -95,6 +96,7 @@ def owners(keys: np.ndarray, parts: int) -> np.ndarray:
     machine (a hash of the cell's integers, not Python's salted ``hash``)."""
     out = np.empty(keys.shape[0], dtype=np.int64)
     if keys.shape[0]:
+        STAMP.drop_stale()
         _owners(np.ascontiguousarray(keys), parts, out)
     return out
 
@@ -246,6 +248,7 @@ class CellTable:
     def insert(self, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(ids of the rows of ``keys``, the rows that were new, in order)."""
         B = keys.shape[0]
+        STAMP.drop_stale()
         self._room(self.size + B)
         ids = np.empty(B, dtype=np.int64)
         fresh = np.empty(B, dtype=np.int64)
