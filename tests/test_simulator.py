@@ -17,6 +17,7 @@ import dataclasses
 import math
 from pathlib import Path
 
+import numba
 import numpy as np
 import pytest
 import scipy.integrate
@@ -191,6 +192,15 @@ def test_runge_kutta_pendulum_quarter_period_is_the_elliptic_integral(theta0):
     close(out.x[0, 1], -2 * k, RK_REL)
 
 
+@numba.njit
+def _step_and_dense(md, y0, h, K, w, y1, tmp, Fd, S, out):
+    # The core's functions are called from compiled code only (they have no Python wrapper).
+    dop853.rk_stages(md, y0, h, K, w, y1, tmp, False)
+    dop853.dense_build(md, y0, y1, h, K, w, Fd, tmp)
+    for r in range(S.size):
+        within_step.dense_eval(y0, S[r], h, Fd, w, 2, out[r])
+
+
 def test_dense_output_is_scipys_dop853_interpolant():
     # One step of the driver's DOP853 and one of scipy's from the same state with the same
     # h: the step ends and the 7th-order dense output inside agree to rounding.
@@ -200,18 +210,18 @@ def test_dense_output_is_scipys_dop853_interpolant():
     md, w = cm.native, cm.layout.width
     y0, h = np.array([2.0, 0.3, 0.0]), 0.4
     K, Fd = np.zeros((dop853.RK_STAGES_EXT, w)), np.zeros((dop853.RK_DENSE, w))
-    y1, tmp, out = np.zeros(w), np.zeros(w), np.zeros(w)
-    dop853.rk_stages(md, y0, h, K, w, y1, tmp, False)
-    dop853.dense_build(md, y0, y1, h, K, w, Fd, tmp)
+    y1, tmp = np.zeros(w), np.zeros(w)
+    S = np.linspace(0.0, h, 9)
+    out = np.zeros((S.size, w))
+    _step_and_dense(md, y0, h, K, w, y1, tmp, Fd, S, out)
     ref = scipy.integrate.DOP853(lambda t, y: [y[1], -math.sin(y[0]), 1.0], 0.0, y0, 10.0, rtol=1e-3, atol=1e-3,
                                  first_step=h)
     ref.step()
     assert ref.t == h
     close(y1, ref.y, 1e-15)
     dense = ref.dense_output()
-    for s in np.linspace(0.0, h, 9):
-        within_step.dense_eval(y0, s, h, Fd, w, 2, out)
-        close(out, dense(s), 1e-14)
+    for s, at in zip(S, out):
+        close(at, dense(s), 1e-14)
 
 
 @pytest.mark.parametrize("level", [1.0, -0.3, -1.2])

@@ -85,7 +85,7 @@ def run_batch(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop) -> None:
     rec = np.empty((0, Y0.shape[1]))
     mode = _core(md, ints, reals, E, MT, eig)
     # Row slices of C-contiguous arrays are C-contiguous: the one compiled signature.
-    run_chunks(lambda a, b: integrator.run_serial(*mode, Y0[a:b], out_x[a:b], out_res[a:b], stop, rec, 0,
+    run_chunks(lambda a, b: integrator.run_serial(*mode, Y0[a:b], out_x[a:b], out_res[a:b], stop, (rec, 0),
                                                   _scratch(ints)), Y0.shape[0])
     _done("run_serial")
 
@@ -93,7 +93,7 @@ def run_batch(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop) -> None:
 def run_recorded(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop, rec, per_step) -> int:
     """integrator.run_serial (recording when given room for the states), compiled on first use."""
     _ensure("run_serial")
-    count = integrator.run_serial(*_core(md, ints, reals, E, MT, eig), Y0, out_x, out_res, stop, rec, per_step,
+    count = integrator.run_serial(*_core(md, ints, reals, E, MT, eig), Y0, out_x, out_res, stop, (rec, per_step),
                                   _scratch(ints))
     _done("run_serial")
     return int(count)

@@ -331,10 +331,11 @@ def new_scratch(w: int, nlock: int) -> tuple:
 
 
 @entry
-def run_serial(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop, rec, per_step, scratch):
+def run_serial(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop, recording, scratch):
     """run_row for every row of Y0 on this thread; batches.run_batch runs chunks of a large
-    batch through it on several threads (it releases the GIL).  With a non-empty ``rec``
-    (one row), the states along the run are recorded (see run_row); returns their count.
+    batch through it on several threads (it releases the GIL).  ``recording`` is (rec,
+    per_step): with a non-empty ``rec`` (one row), the states along the run are recorded
+    (see run_row); returns their count.
     ``eig`` is (lam, V^T, V^-T, P) with P packed by within_step.eigen_pack, ``scratch``
     from new_scratch: arrays the caller holds until this call returns, so that no row needs
     their reference counts (model_calls.borrowed).  The core's one entry point: each entry
@@ -342,6 +343,7 @@ def run_serial(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop, rec, per_s
     it and them (numba optimizes and compiles the code of a callee again in each caller).
     """
     lam, VT, VinvT, P = eig
+    rec, per_step = recording
     Fd, Ks, work, vec, bits, res = scratch
     eig_b = (borrowed(lam), borrowed(VT), borrowed(VinvT), borrowed(P))
     scratch_b = (borrowed(Fd), borrowed(Ks), borrowed(work), borrowed(vec), borrowed(bits), borrowed(res))
