@@ -49,7 +49,7 @@ def _ensure(name: str) -> None:
     if is_cached(disp) is not False:
         return
     where = cache_folder(disp)
-    log.warning("compiling mdl's simulation core (once per installation, 20-90 s%s)",
+    log.warning("compiling mdl's simulation core (once per installation, 10-40 s%s)",
                 f"; cached in {where}" if where else "")
     _pending[name] = time.perf_counter()
 
