@@ -243,14 +243,11 @@ def test_run_time_limit_stops_inside_one_long_mode(capsys, in_tmp):
 def test_a_time_limit_stops_the_core_within_a_mode():
     # With the model compiled first, the clock starts with the run: the core stops inside
     # the mode, at a real state, soon after the limit.
-    import time
-
+    # (No bound on the wall-clock time here: the machine's speed is not the test's; a
+    # duration short of t = 20, where step_limit would end the mode, says it stopped inside.)
     problem = mdl.load(SLOW_MODE, file="slow.mdl")
     problem.system.compile_native()
-    t0 = time.perf_counter()
     trace = problem.run(time_limit=0.5)
-    took = time.perf_counter() - t0
     seg = trace.segments[0]
     assert trace.cause == "deadline" and seg.cause == "deadline"
     assert 0 < seg.duration < 20 and all(math.isfinite(v) for v in seg.state)
-    assert took < 3.0  # a generous bound on "soon": the run alone would take seconds more

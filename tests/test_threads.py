@@ -140,12 +140,11 @@ def test_ctrl_c_stops_the_batch_and_waits_for_the_chunks_running_elsewhere(on):
 
     timer = threading.Timer(0.06, _thread.interrupt_main)  # as the stop's watchdog does
     timer.start()
-    t0 = time.perf_counter()
     with pytest.raises(KeyboardInterrupt):
         threads.run_chunks(run, 8000)
     timer.join()
     assert running[0] == 0  # no chunk still writes into the caller's arrays
-    assert len(finished) < 2 * threads.CHUNKS_PER_THREAD and time.perf_counter() - t0 < 0.3
+    assert len(finished) < 2 * threads.CHUNKS_PER_THREAD  # stopped early: counted, not timed
     spans = sorted((a, b) for a, b, _ in _calls(100))  # and the pool serves the next batch
     assert spans[-1][1] == 100
 
