@@ -45,6 +45,7 @@ def test_bench_run_discrete_case_agrees_with_numpy_stepping(bench_run):
     assert r["steps_ours"] > 0 and r["steps_base"] > 0
 
 
+@pytest.mark.slow
 def test_bench_startup_times_commands_and_baselines_in_one_table():
     spec = importlib.util.spec_from_file_location("bench_startup", REPO / "bench" / "bench_startup.py")
     module = importlib.util.module_from_spec(spec)

@@ -234,6 +234,7 @@ def test_a_worker_lost_mid_layer_is_retried_without_losing_states(cluster, tmp_p
     assert again.value == best.value
 
 
+@pytest.mark.slow
 def test_a_cluster_that_cannot_be_reached_is_one_line_and_no_file(tmp_path):
     out = tmp_path / "best.mdl"
     for args, env in ((["--cluster", f"ray://127.0.0.1:{_free_port()}"], {}),
@@ -244,6 +245,7 @@ def test_a_cluster_that_cannot_be_reached_is_one_line_and_no_file(tmp_path):
         assert not out.exists()
 
 
+@pytest.mark.slow
 def test_a_cluster_that_is_not_one_is_a_usage_error():
     done = _mdl("learn", str(PROGRAMS / "planar.mdl"), "-N", "2", "--cluster", "spark://x:1")
     assert done.returncode == 2 and "'spark://x:1' is not a cluster" in done.stderr
@@ -255,6 +257,7 @@ def test_without_the_ray_extra_the_cluster_says_what_to_install(monkeypatch):
         mdl.load(PROGRAMS / "planar.mdl").learn(horizon=2, cluster="ray")
 
 
+@pytest.mark.slow
 def test_a_client_connection_the_head_fails_to_start_is_tried_once_more():
     # A busy head's client server can miss the start-up of a client's process once
     # ("Initialization failure from server"); a second failure is the user's error to see.

@@ -69,6 +69,7 @@ def test_a_file_that_is_not_text_is_one_diagnostic(tmp_path):
     assert "invalid UTF-8" in bad.message
 
 
+@pytest.mark.slow
 def test_a_time_budget_bounds_the_rounds_and_keeps_what_was_found():
     import mdl
 

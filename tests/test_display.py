@@ -127,6 +127,7 @@ def test_families_in_ranges():
     assert display.families([]) == []
 
 
+@pytest.mark.slow
 def test_the_picture_is_the_plot_files_png(planar, tmp_path):
     p, r = planar
     p.plot(r.trace, tmp_path / "run.png")  # mdl learn --plot
@@ -157,6 +158,7 @@ def test_results_made_below_the_api_have_no_picture_and_are_forgotten_when_gone(
     assert key not in display._ORIGINS
 
 
+@pytest.mark.slow
 def test_formatters_in_a_shell(planar):
     from IPython.core.interactiveshell import InteractiveShell
 
@@ -171,6 +173,7 @@ def test_formatters_in_a_shell(planar):
     assert data["image/png"][:4] == b"\x89PNG"  # a Figure made without pyplot is a picture too
 
 
+@pytest.mark.slow
 def test_import_mdl_does_not_import_ipython_and_registers_in_a_running_shell():
     code = ("import sys, mdl; assert 'IPython' not in sys.modules and 'ipywidgets' not in sys.modules\n"
             "from IPython.core.interactiveshell import InteractiveShell\n"

@@ -47,6 +47,7 @@ def run_as_it_says(block: str, name: str) -> dict:
     return scope
 
 
+@pytest.mark.slow
 def test_the_api_example_runs_and_prints_what_it_says(monkeypatch):
     monkeypatch.chdir(ROOT)
     block = example("api.md")

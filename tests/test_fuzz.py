@@ -165,6 +165,7 @@ def test_printed_tree_parses_back_equal(module: ast.Module):
     assert mdl.format(parsed) == text
 
 
+@pytest.mark.slow
 @fuzz_settings(300)
 @given(exprs)
 def test_printed_expression_parses_back_equal(expr):
@@ -259,6 +260,7 @@ def test_random_text_never_crashes(workdir, text):
     both(text, workdir)
 
 
+@pytest.mark.slow
 @fuzz_settings(300)
 @given(token_soup)
 def test_token_soup_never_crashes(workdir, text):

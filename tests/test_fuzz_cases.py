@@ -37,8 +37,11 @@ def test_fuzz_smoke(capsys):
 from generate import GENERATORS  # noqa: E402
 from target import Disagree, agree  # noqa: E402
 
+# The two generators of many-statement inputs take seconds each: the full suite runs them.
+_HEAVY = ("huge_shapes", "include_graph")
 
-@pytest.mark.parametrize("name", list(GENERATORS))
+
+@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.slow) if n in _HEAVY else n for n in GENERATORS])
 def test_generated_inputs_are_handled_and_reach_their_limits(name, tmp_path, monkeypatch):
     import numpy as np
 

@@ -269,6 +269,7 @@ class _Null(io.TextIOBase):
 # -- DOT ----------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 @pytest.mark.filterwarnings("ignore::DeprecationWarning")  # pydot's parser on newer pyparsing
 def test_dot_of_planar_at_n2_is_the_golden_file(planar2):
     text = dot.to_dot(planar2)
@@ -281,6 +282,7 @@ def test_dot_of_planar_at_n2_is_the_golden_file(planar2):
     assert 'xlabel="(k1, xi1[1..2])"' in text
 
 
+@pytest.mark.slow
 def test_dot_highlights_the_learned_program(maze45):
     text = dot.to_dot(maze45)
     red = re.findall(r"^  (\S+) -> (\S+) \[xlabel=\"([^\"]+)\".*penwidth=2\.4", text, flags=re.MULTILINE)

@@ -26,6 +26,7 @@ MODES = "law k: u = [-1, 0]\ninterrupt i: x[1] < 0\nmodes (k, i)\n"
 
 
 # ---- includes --------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_an_include_graph_that_grows_exponentially_is_refused_at_once(tmp_path):
     # f0 includes f1 eight times, f1 includes f2 eight times, ...: 8^12 statements.
     for i in range(12):
@@ -76,6 +77,7 @@ def test_a_huge_state_is_refused_before_any_matrix_is_built():
     assert str(err.value.span).startswith("big.mdl:3:")  # where the state passes the limit
 
 
+@pytest.mark.slow
 def test_ten_thousand_modes_are_refused_before_their_tables_are_allocated(monkeypatch):
     monkeypatch.setenv("MDL_MAX_TABLE_BYTES", str(64 << 20))  # 64 MB
     text = SYSTEM + "law k: u = [-1, 0]\ninterrupt i[j in 1..10000]: x[1] < 1 - j / 20000\nmodes (k, i[1..10000])\n"
@@ -208,6 +210,7 @@ def test_a_discrete_mode_that_never_fires_ends_at_the_step_cap(monkeypatch):
     assert trace.cause == "step_limit" and trace.segments[0].duration == 3000
 
 
+@pytest.mark.slow
 def test_a_discrete_mode_obeys_the_time_limit_of_the_command(cli, capsys, tmp_path):
     f = tmp_path / "d.mdl"
     # A state of 2000 components makes each step slow enough to watch the clock.

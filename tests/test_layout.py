@@ -10,6 +10,7 @@ dependency).  No module passes 400 lines; a function longer than 80 lines says w
 from __future__ import annotations
 
 import ast
+import functools
 import re
 from pathlib import Path
 
@@ -72,12 +73,14 @@ def imports_of(module: str, path: Path, known: set[str]) -> set[str]:
     return {m for m in found if m in known and m != module}
 
 
+@functools.cache  # read once for the layout's tests: parsing every module takes most of a second
 def graph() -> dict[str, set[str]]:
     mods = modules()
     known = set(mods)
     return {m: imports_of(m, p, known) for m, p in mods.items()}
 
 
+@pytest.mark.slow
 def test_imports_go_only_downward():
     upward = []
     for m, deps in graph().items():

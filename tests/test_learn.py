@@ -365,6 +365,7 @@ def test_bound_pruning_with_a_per_mode_discount():
         assert pruned.stats.pruned > 0
 
 
+@pytest.mark.slow
 def test_bound_pruning_with_exactly():
     """Regression: with ``exactly`` a stop before N is no program, so its cost must not
     bound the optimum (stopping at x0 cost sqrt(2) < 3 modes at 1 each: everything was
@@ -814,6 +815,7 @@ def test_a_pool_that_breaks_leaves_the_work_to_this_process(monkeypatch, caplog)
     assert [m.key for m in two.program] == [m.key for m in one.program]
 
 
+@pytest.mark.slow
 def test_a_cluster_gets_every_batch_of_every_frontier():
     # A stand-in for cluster.RayFarm that expands here and counts: every chunk of a large
     # frontier goes to the cluster (once only the first chunk of each frontier did), and

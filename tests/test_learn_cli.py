@@ -169,6 +169,7 @@ def test_plot_writes_a_png(cli, capsys, in_tmp):
 
 
 # ---- determinism ------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_same_seed_gives_identical_output(cli, capsys, in_tmp):
     runs = []
     for i in range(2):

@@ -107,6 +107,7 @@ def test_a_deep_include_chain_is_refused_and_the_limit_can_be_raised(capsys, tmp
     assert code == 0, err
 
 
+@pytest.mark.slow
 def test_a_family_can_be_raised(monkeypatch):
     text = BASE.replace("interrupt xi: x[1] < 0\nmodes (k, xi)",
                         "interrupt xi[j in 1..20000]: x[1] < j\nmodes (k, xi[1])")

@@ -291,6 +291,7 @@ async def test_document_symbols(client: LanguageClient):
     assert [c.name for c in system.children] == ["x", "u", "flow x"]
 
 
+@pytest.mark.slow
 async def test_run_lens_on_the_planar_program(client: LanguageClient, tmp_path):
     text = (f'include "{PROGRAMS / "planar.mdl"}"\n\n'
             "program best = (k2, xi2[3]) (k1, xi1[3]) (k2, xi2[1]) (k1, xi1[4]) (k2, xi2[5])\n")

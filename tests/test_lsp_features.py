@@ -64,6 +64,7 @@ def test_run_errors_are_records_not_exceptions():
     assert lenses.lens_title(result).startswith("error: ")
 
 
+@pytest.mark.slow
 def test_mutated_programs_never_break_an_answer():
     """Damaged copies of the shipped programs (the fuzz job's mutations) through every
     answer of the server, at the start, the middle and the end of the text: none raises."""

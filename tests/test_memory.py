@@ -91,6 +91,7 @@ def test_the_batches_beside_the_tables_are_bounded(monkeypatch, five_hundred, me
     assert peak < result.explorer.ledger.total + 4 * (1 << 20) + (1 << 20)
 
 
+@pytest.mark.slow
 def test_a_state_whose_modes_pass_a_batch_is_expanded_in_slices_with_the_ids_of_one_pass(planar, monkeypatch):
     # With room for 4 pairs a batch, each of planar's states is expanded 4 modes at a
     # time (4, 4, 2), each slice merged in turn: the same states, ids and table.

@@ -210,6 +210,7 @@ def nelder_mead(obj, a0, bounds, nominal, step):
                                             "maxfev": 2000})  # to 3e-15 of refine's cost on planar
 
 
+@pytest.mark.slow
 def test_refine_agrees_with_nelder_mead_on_a_running_cost():
     problem = mdl.load(TWO, file="<toy>")
     obj, a0 = objective(problem)
@@ -262,6 +263,7 @@ def test_a_running_cost_jump_crossed_another_number_of_times_is_a_boundary():
     assert r.cost < r.cost_before
 
 
+@pytest.mark.slow
 def test_a_switch_at_another_crossing_is_a_boundary():
     problem = mdl.load(HUMP, file="<toy>")
     obj, a = objective(problem)
@@ -483,6 +485,7 @@ def test_the_picture_tells_before_from_after():
     assert ax.get_legend().get_bbox_to_anchor().x0 >= ax.get_window_extent().x1 - 1  # beside the axes
 
 
+@pytest.mark.slow
 def test_a_no_op_that_changes_nothing_is_left_out_of_the_refined_text(cli, capsys, tmp_path):
     """(k1, xi1[2]) after (k1, xi1[3]) is a no-op: the refined text leaves it out, and runs
     to the same cost; where a no-op pays a per-mode cost it stays."""

@@ -489,6 +489,7 @@ def test_json_writes_non_finite_numbers_as_null():
     assert json.loads(text)["margins"][1]["flip_radius"] is None  # t >= 0.7 cannot hold at entry
 
 
+@pytest.mark.slow
 def test_plot(tmp_path, planar):
     model, program = planar
     report = analyse(model, program, 1e-2, 100, np.random.default_rng(0))

@@ -201,6 +201,7 @@ def _step_and_dense(md, y0, h, K, w, y1, tmp, Fd, S, out):
         within_step.dense_eval(y0, S[r], h, Fd, w, 2, out[r])
 
 
+@pytest.mark.slow
 def test_dense_output_is_scipys_dop853_interpolant():
     # One step of the driver's DOP853 and one of scipy's from the same state with the same
     # h: the step ends and the 7th-order dense output inside agree to rounding.

@@ -46,6 +46,7 @@ def test_commands_that_read_text_import_no_simulation(argv):
     assert imported(*argv) == {"lark", "mdl.lang"}
 
 
+@pytest.mark.slow
 def test_the_language_server_imports_no_simulation_until_a_lens_runs():
     # What ``mdl lsp`` imports before it answers, and the analysis of a document.
     got = imported("--version", then="import mdl.lsp.server\nfrom mdl.lsp.analysis import analyse\n"
@@ -53,6 +54,7 @@ def test_the_language_server_imports_no_simulation_until_a_lens_runs():
     assert not got & {"numba", "llvmlite", "scipy", "matplotlib", "rich", "mdl.sim"}, got
 
 
+@pytest.mark.slow
 def test_a_quiet_run_and_learn_import_neither_rich_nor_matplotlib():
     # They print plain lines: rich is for the tables and the progress display, matplotlib
     # for --plot.  (numba and the core they need; numba itself imports scipy.linalg.)

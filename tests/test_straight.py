@@ -104,6 +104,7 @@ def test_a_state_interrupt_or_a_moving_field_keeps_the_core():
     assert next(c for c in turning.system.modes if c.mode.key == "(still, wait)").straight is None
 
 
+@pytest.mark.slow
 def test_the_continuous_maze_reaches_the_goal_without_touching_a_wall():
     problem = mdl.load(MAZE)
     r = problem.learn(method="dp")

@@ -159,6 +159,7 @@ def test_quiet_learning_prints_the_program_and_no_summary(capsys):
 
 
 # ---- mdl robust --------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_the_robust_switch_table_is_aligned_and_quiet_silences_stderr(capsys, tmp_path):
     program = tmp_path / "best.mdl"
     program.write_text(f'include "{PROGRAMS.as_posix()}/unicycle.mdl"\nprogram best = {BEST["unicycle"]}\n')

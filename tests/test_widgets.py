@@ -72,6 +72,7 @@ def test_only_numbers_of_the_main_file(tmp_path):
         with_constants(mdl.load(best), M=2.0)
 
 
+@pytest.mark.slow
 def test_a_slider_relearns_without_compiling(compiles):
     p = mdl.load(PATH)
     view = mdl.interact(p, M=(0.5, 2.0), delta=(0.5, 0.95), method="dp")
@@ -88,6 +89,7 @@ def test_a_slider_relearns_without_compiling(compiles):
     assert compiles[0] == first
 
 
+@pytest.mark.slow
 def test_a_slider_reruns_a_program():
     p = mdl.load(PATH)
     view = mdl.interact(p, action="run", program="(k2, xi2[3]) (k1, xi1[3])", M=(1, 3))
@@ -97,6 +99,7 @@ def test_a_slider_reruns_a_program():
     assert view.widget.children[0].children == tuple(view.sliders.values())
 
 
+@pytest.mark.slow
 def test_a_value_the_problem_cannot_take_is_said_and_the_last_result_kept():
     text = PLANAR.replace("const M = 1\n", "const M = 1\nconst K = 5\n").replace(
         "interrupt xi1[j in 1..5]", "interrupt xi1[j in 1..K]")
