@@ -229,9 +229,17 @@ def test_run_time_limit_stops_inside_one_long_mode(capsys, in_tmp):
     # The compiled core itself must see the clock inside the mode (stopping between
     # modes would wait for the whole of it).  The limit counts from the start of the
     # command, imports and compiles included, so where in the mode it stops depends on the
-    # machine; that it stops there, with cause deadline, does not.
+    # machine; that it stops there, with cause deadline, does not.  The limit is set from
+    # this machine's time to load and compile the problem (its 50-state field's machine code
+    # takes seconds): past it, so the mode starts, and well short of the mode's 200000 steps,
+    # which take longer than the compile on any machine (each step runs the same field).
+    import time
+
     (in_tmp / "slow.mdl").write_text(SLOW_MODE)
-    code, out, err = run_cli(capsys, "run", "slow.mdl", "--time-limit", "2", "-q", "--json")
+    t0 = time.perf_counter()
+    mdl.load(SLOW_MODE, file="slow.mdl").system.compile_native()
+    limit = 2 * (time.perf_counter() - t0) + 0.5
+    code, out, err = run_cli(capsys, "run", "slow.mdl", "--time-limit", f"{limit:.2f}", "-q", "--json")
     assert code == 3
     record = json.loads(out)
     assert record["cause"] == "deadline" and record["segments"][0]["cause"] == "deadline"
