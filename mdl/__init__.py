@@ -43,6 +43,14 @@ _LAZY = {
 }
 _SUBMODULES = ("api", "stages", "display", "lang", "model")  # what ``import mdl`` used to import
 
+# The same names for readers of the source (type checkers, editors, mkdocstrings' API
+# reference), never run: typing.TYPE_CHECKING would cost ``import mdl`` the typing module.
+TYPE_CHECKING = False
+if TYPE_CHECKING:
+    from .api import Problem, analyse, load, refine, write_graph
+    from .model.diagnose import Diagnosis, Diagnostic
+    from .stages import check, diagnose, format, parse, parse_file  # noqa: A004 -- mdl.format is the API's name
+
 
 def __getattr__(name: str):
     if name in _LAZY:
