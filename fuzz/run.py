@@ -1,6 +1,6 @@
 """The fuzz job: mutated MDL files through the parser, checker and compilers.
 
-    python fuzz/run.py --inputs 10000            # the CI fuzz job (about a minute)
+    python fuzz/run.py --inputs 10000            # the CI fuzz job (about four minutes)
     python fuzz/run.py --inputs 300 --seed 7     # a smoke run
     python fuzz/run.py --atheris -- -runs=100000 # coverage-guided, when atheris installs
 
@@ -172,7 +172,10 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--inputs", type=int, default=10_000)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--timeout", type=float, default=10.0, help="Seconds per input before it counts as a hang.")
+    # 30 s: the largest legitimate seed (tests/cases/limits/ten_thousand_modes.mdl, 10^4 modes
+    # checked and compiled) takes 7-10 s on the 2-core machine, and a loop that never ends is
+    # caught as surely at 30 s as at 10.
+    ap.add_argument("--timeout", type=float, default=30.0, help="Seconds per input before it counts as a hang.")
     ap.add_argument("--atheris", action="store_true", help="Coverage-guided with atheris; arguments after -- go to it.")
     ap.add_argument("-q", "--quiet", action="store_true")
     ap.add_argument("rest", nargs="*")
