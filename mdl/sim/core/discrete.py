@@ -18,9 +18,9 @@ from __future__ import annotations
 import math
 
 from .constants import (BUDGET_STEPS, DEADLINE, DIVERGED, I_COST, I_EDGE, I_LIMIT_CAUSE, I_N, I_STEPS, I_W, INTERRUPT,
-                        NAN, NOOP, R_DIVERGENCE)
+                        NAN, R_DIVERGENCE)
 from .model_calls import field_level, inline, level, variable
-from .rows import abandon, entry_fault, record
+from .rows import abandon, entry_fault, no_op, record
 
 
 # One function: the stepping loop of one discrete mode; the loop keeps the state between steps.
@@ -48,11 +48,7 @@ def run_discrete_row(mode, Y0, r, out_x, out_res, stop, recording, scratch):
         return
     _m, _dm, holds = level(md, y, y, res)
     if holds and not edge:
-        for i in range(n):
-            res_x[i] = y[i]
-        out[0] = 0.0
-        out[1] = 0.0
-        out[2] = NOOP
+        no_op(res_x, out, y, n)
         return
     armed = not holds
     for step in range(limit):

@@ -26,12 +26,12 @@ from .model_calls import borrowed, breaks, entry, field, inline, jit, level, var
 from .dop853 import RK_DENSE, RK_STAGES, RK_STAGES_EXT, dense_build, rk_error, rk_stages
 from .breaks import cut_at_breaks, set_lock
 from .constants import (BREAK_TOL, DEADLINE, DIVERGED, H_FLOOR, I_AFFINE, I_COST, I_DISCRETE, I_EDGE, I_N, I_NLOCK, I_W,
-                        INTERRUPT, MAX_FACTOR, MAX_STALLS, MAX_STEPS, MAX_TRIES, MIN_FACTOR, NAN, NOOP, R_ATOL,
+                        INTERRUPT, MAX_FACTOR, MAX_STALLS, MAX_STEPS, MAX_TRIES, MIN_FACTOR, NAN, R_ATOL,
                         R_DIVERGENCE, R_EVENT_TOL, R_H_AFFINE, R_MAX_STEP, R_RTOL, R_T, SAFETY, SINGULAR, STEP_LIMIT,
                         STIFF, STIFF_HLAMB, STIFF_MIN_STEPS, STIFF_RUN, TIME_LIMIT, TIME_LIMIT_SLACK)
 from .discrete import run_discrete_row
 from .events import entry_inside, hermite_peak, level_at, locate, peak_search, polish
-from .rows import abandon, entry_fault, record
+from .rows import abandon, entry_fault, no_op, record
 from .within_step import affine_advance, affine_step, seg_at
 
 
@@ -228,11 +228,7 @@ def run_row(mode, Y0, r, out_x, out_res, stop, recording, scratch):
     inside = entry_inside(md, y, n, w, event_tol, f, tmp, res)
     armed = not inside if edge else True
     if inside and not edge:
-        for i in range(n):
-            res_x[i] = y[i]
-        out[0] = 0.0
-        out[1] = 0.0
-        out[2] = NOOP
+        no_op(res_x, out, y, n)
         return
     # -- stepping
     h_try = min(h_aff, T) if affine else _first_step(md, y, w, T, rtol, atol, f, tmp, ys)

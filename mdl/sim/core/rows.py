@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from .constants import DIVERGED, NAN
+from .constants import DIVERGED, NAN, NOOP
 from .model_calls import jit
 
 
@@ -25,6 +25,17 @@ def abandon(res_x, out, y, n, cause):
     out[0] = y[n]
     out[1] = np.inf
     out[2] = cause
+
+
+@jit
+def no_op(res_x, out, y, n):
+    """The interrupt holds at entry (level semantics): the mode ends where it starts, at
+    once, at no cost."""
+    for i in range(n):
+        res_x[i] = y[i]
+    out[0] = 0.0
+    out[1] = 0.0
+    out[2] = NOOP
 
 
 @jit
