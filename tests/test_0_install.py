@@ -23,7 +23,7 @@ def _core_is_cached() -> bool:
     from mdl.sim.core import batches, integrator
 
     batches.drop_stale()  # code compiled from other sources does not count
-    return bool(is_cached(integrator.run_serial))
+    return bool(is_cached(integrator.run_affine))  # planar's modes are affine
 
 
 @pytest.mark.slow
@@ -36,8 +36,8 @@ def test_a_fresh_install_announces_its_one_compile_on_a_pipe(tmp_path):
     cmd = [sys.executable, "-m", "mdl", "run", str(PROGRAMS / "planar.mdl"), "--modes", "(k2, xi2[3])"]
     first = subprocess.run(cmd, env=env, capture_output=True, text=True)
     assert first.returncode == 0, first.stderr
-    assert "mdl: compiling mdl's simulation core (once per installation" in first.stderr
-    assert "mdl: compiled the simulation core in" in first.stderr
+    assert "mdl: compiling mdl's simulation core for affine modes (once per installation" in first.stderr
+    assert "mdl: compiled the simulation core for affine modes in" in first.stderr
     again = subprocess.run(cmd, env=env, capture_output=True, text=True)
     assert again.returncode == 0 and "compiling" not in again.stderr
     assert again.stdout == first.stdout

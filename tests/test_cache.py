@@ -195,7 +195,8 @@ def test_a_stamp_covers_every_file_of_its_code_and_of_the_modules_it_imports(whe
     if where == "mdl.sim.core.batches":
         from mdl.sim.core import integrator
 
-        assert integrator.run_serial in stamp.functions() and integrator.evaluate in stamp.functions()
+        for entry in (integrator.run_affine, integrator.run_dop853, integrator.run_discrete, integrator.evaluate):
+            assert entry in stamp.functions()
 
 
 def test_the_grammars_parse_tables_are_kept_and_a_damaged_copy_is_rebuilt(tmp_path, monkeypatch):

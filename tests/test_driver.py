@@ -102,7 +102,8 @@ def test_shipped_modes_give_the_same_bits_alone_and_in_a_batch(name):
 def test_one_compiled_driver_serves_every_model():
     model = mdl.check(CORNERS, file="m.mdl")
     run_mode(CompiledSystem(model).modes[0], np.zeros((3, 2)), model.simulate)
-    before = list(integrator.run_serial.signatures)
+    entries = (integrator.run_affine, integrator.run_dop853, integrator.run_discrete)
+    before = [list(e.signatures) for e in entries]
     for text in (CORNERS, PENDULUM):
         model = mdl.check(text, file="m.mdl")
         system = CompiledSystem(model)
@@ -111,7 +112,7 @@ def test_one_compiled_driver_serves_every_model():
     for name in ("planar", "unicycle", "continuous_maze"):
         model = mdl.check(path=PROGRAMS / f"{name}.mdl")
         run_mode(CompiledSystem(model).modes[0], model.system.x0[None, :], model.simulate)
-    assert list(integrator.run_serial.signatures) == before  # no model needed a compile of its own
+    assert [list(e.signatures) for e in entries] == before  # no model needed a compile of its own
 
 
 def _planar(M: str) -> str:
@@ -235,21 +236,21 @@ def test_continuous_maze_costs_across_walls_are_exact():
 def test_a_first_compile_of_the_core_is_announced_once(monkeypatch, caplog):
     monkeypatch.setattr(batches, "_checked", set())
     monkeypatch.setattr(batches, "is_cached", lambda disp: False)
-    monkeypatch.setattr(batches, "integrator", type("Fresh", (), {"run_serial": type("D", (), {"signatures": []})()}))
+    monkeypatch.setattr(batches, "integrator", type("Fresh", (), {"run_affine": type("D", (), {"signatures": []})()}))
     with caplog.at_level(logging.WARNING, logger="mdl"):
         for _ in range(2):
-            batches._ensure("run_serial")
-            batches._done("run_serial")
+            batches._ensure("run_affine")
+            batches._done("run_affine")
     messages = [r.getMessage() for r in caplog.records]
     assert len(messages) == 2
-    assert messages[0].startswith("compiling mdl's simulation core (once per installation")
-    assert messages[1].startswith("compiled the simulation core in ")
+    assert messages[0].startswith("compiling mdl's simulation core for affine modes (once per installation")
+    assert messages[1].startswith("compiled the simulation core for affine modes in ")
 
 
 def test_a_cached_core_is_not_announced(monkeypatch, caplog):
     monkeypatch.setattr(batches, "_checked", set())
     with caplog.at_level(logging.WARNING, logger="mdl"):
-        batches._ensure("run_serial")
+        batches._ensure("run_affine")
     assert not caplog.records
 
 

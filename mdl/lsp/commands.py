@@ -12,10 +12,11 @@ from .convert import file_of
 from .session import MdlServer, server
 
 
-def _work(ls: MdlServer, key: tuple, title: str, work) -> dict:
-    """A lens's work: the core compiled first, then ``work(budget, report)`` within its
-    budget (stopped by shutdown), reported as $/progress."""
-    ls.warm_up(key)
+def _work(ls: MdlServer, key: tuple, document: tuple, title: str, work) -> dict:
+    """A lens's work: what it needs of the core compiled first (for the ``document``, its
+    text and file), then ``work(budget, report)`` within its budget (stopped by shutdown),
+    reported as $/progress."""
+    ls.warm_up(key, *document)
     report, end = ls.progress(title)
     with ls.lock:
         ls.busy[key] = f"⏳ {title}..."
@@ -44,7 +45,7 @@ def run(ls: MdlServer, *args) -> dict:
     text, _ = ls.text_of(uri)
     a = analyse(text, file_of(uri), uri, seconds=None)
     key = (uri, name, a.text)
-    result = _work(ls, key, f"mdl: running {name}",
+    result = _work(ls, key, (a.text, a.file), f"mdl: running {name}",
                    lambda budget, report: lenses.run_program(a.text, a.file, name, budget=budget))
     ls.tell(key, result, f"{name}: {lenses.lens_title(result)}")
     return result
@@ -70,7 +71,7 @@ def learn(ls: MdlServer, *args) -> dict:
         return lenses.learn_problem(key[2], file_of(uri), budget=budget, progress=tick)
 
     report = None
-    result = _work(ls, key, "mdl: learning", work)
+    result = _work(ls, key, (key[2], file_of(uri)), "mdl: learning", work)
     ls.tell(key, result, lenses.learn_title(result))
     return result
 

@@ -3,12 +3,13 @@ API, ``Problem.run`` and ``Problem.learn``, with a wall-clock cap).
 
 The simulation core is compiled by numba on its first use after an installation (tens of
 seconds; mdl/sim/core.py says so on the ``mdl`` logger).  ``warm_up`` makes that compile
-happen before a lens's budget starts, on a problem of one mode, and tells its caller when
+happen before a lens's budget starts, on the document's modes cut short, and tells its caller when
 it begins and ends (the server shows it as ``$/progress`` and on the lens).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import threading
@@ -26,17 +27,12 @@ RUN_COMMAND = "mdl.run"
 LEARN_COMMAND = "mdl.learn"
 RUN_SECONDS = 10.0  # wall-clock cap of a run started from the editor
 LEARN_SECONDS = 30.0  # of learning (the best program so far is kept)
-COMPILING = "compiling mdl's simulation core"  # how mdl/sim/core.py's notice starts
-# The smallest problem that takes the core's every entry point that learning takes.
-_WARM = """system continuous { state x = 1 input u flow x' = u }
-law k: u = -x
-interrupt i: x < 0.5
-modes (k, i)
-cost { terminal: x^2 }
-learn { horizon: 1 }
-"""
+COMPILING = "compiling mdl's simulation core"  # how mdl/sim/core/batches.py's notice starts
+# The document's own problem, its every mode cut to this time (or one step): learning it
+# at horizon 1 takes every entry point of the core (one per kind of mode) and of learning
+# that the lens's work will take, in no time once they are compiled.
+_WARM_TIME = 1e-9
 _warm_lock = threading.Lock()
-_warmed = False
 
 
 class _Notice(logging.Handler):
@@ -53,25 +49,25 @@ class _Notice(logging.Handler):
             self.begin()
 
 
-def warm_up(begin, end) -> None:
-    """Compile the simulation core if it is not (once per process; the first caller waits,
-    the others too until it is done): ``begin()`` when a compile starts, ``end()`` after it."""
-    global _warmed
+def warm_up(text: str, file: str, begin, end) -> None:
+    """Compile what the document's lenses need of the simulation core and of learning, if
+    it is not compiled (the first caller waits, the others too until it is done):
+    ``begin()`` when a compile starts, ``end()`` after it."""
     with _warm_lock:
-        if _warmed:
-            return
         notice = _Notice(begin)
         log = logging.getLogger("mdl")
         log.addHandler(notice)
         try:
-            Problem(check(_WARM, file="<warm-up>")).learn()
+            model = check(text, file=file)
+            cut = 1.0 if not model.system.continuous else _WARM_TIME
+            model = dataclasses.replace(model, simulate=dataclasses.replace(model.simulate, time_limit=cut))
+            Problem(model).learn(horizon=1)
         except MdlError:  # nothing to warm: the lens's own work will say what is wrong
             pass
         finally:
             log.removeHandler(notice)
             if notice.seen:
                 end()
-        _warmed = True
 
 
 def lenses(a: Analysis, results: dict, busy: dict | None = None) -> list[types.CodeLens]:

@@ -125,17 +125,17 @@ class MdlServer(LanguageServer):
                 lambda message: self.on_loop(self.work_done_progress.end, token,
                                              types.WorkDoneProgressEnd(message=message)))
 
-    def warm_up(self, key: tuple) -> None:
+    def warm_up(self, key: tuple, text: str, file: str) -> None:
         """The core compiled before a lens's budget starts, the compile shown as it happens."""
         shown = {}
 
         def begin():
             with self.lock:
-                self.busy[key] = "⏳ compiling mdl's simulation core (once per installation, about a minute)"
+                self.busy[key] = "⏳ compiling mdl's simulation core (once per installation, 5-30 s)"
             self.refresh_lenses()
             shown["end"] = self.progress("mdl: compiling the simulation core (once per installation)")[1]
 
-        lenses.warm_up(begin, lambda: shown["end"]("compiled"))
+        lenses.warm_up(text, file, begin, lambda: shown["end"]("compiled"))
 
 
 server = MdlServer()

@@ -18,7 +18,7 @@ import numpy as np
 
 from ...base import compiled
 from ...base.compiled import cache_folder, is_cached, repair_all
-from .constants import I_NLOCK, I_W, SERIAL_ROWS
+from .constants import I_AFFINE, I_DISCRETE, I_NLOCK, I_W, SERIAL_ROWS
 from .integrator import new_scratch
 from .threads import run_chunks
 from .within_step import eigen_pack
@@ -36,6 +36,18 @@ STAMP = compiled.Stamp("mdl-core.sha256", [__package__], imports=[compiled])
 drop_stale = STAMP.drop_stale
 
 
+# What each entry point of the integrator serves, as its compile is announced.
+KINDS = {"run_affine": "affine modes", "run_dop853": "nonlinear modes", "run_discrete": "discrete modes",
+         "evaluate": "fields and levels"}
+
+
+def entry_point(ints) -> str:
+    """The integrator's entry point for a mode (its kind in ``ints``, run_mode.parameters)."""
+    if ints[I_DISCRETE]:
+        return "run_discrete"
+    return "run_affine" if ints[I_AFFINE] else "run_dop853"
+
+
 def _ensure(name: str) -> None:
     """Announce, before it happens, a compile of the core that the cache cannot spare."""
     if name in _checked:
@@ -49,7 +61,7 @@ def _ensure(name: str) -> None:
     if is_cached(disp) is not False:
         return
     where = cache_folder(disp)
-    log.warning("compiling mdl's simulation core (once per installation, 10-40 s%s)",
+    log.warning("compiling mdl's simulation core for %s (once per installation, 5-20 s%s)", KINDS[name],
                 f"; cached in {where}" if where else "")
     _pending[name] = time.perf_counter()
 
@@ -60,7 +72,7 @@ _pending: dict[str, float] = {}
 def _done(name: str) -> None:
     t0 = _pending.pop(name, None)
     if t0 is not None:
-        log.warning("compiled the simulation core in %.0f s", time.perf_counter() - t0)
+        log.warning("compiled the simulation core for %s in %.0f s", KINDS[name], time.perf_counter() - t0)
 
 
 def _core(md, ints, reals, E, MT, eig) -> tuple:
@@ -75,27 +87,31 @@ def _scratch(ints) -> tuple:
 
 
 def run_batch(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop) -> None:
-    """integrator.run_serial over the rows of Y0, in chunks on the threads of this process
-    (threads.py); a small batch on this thread alone. The same bits however it is cut:
-    rows are independent."""
+    """The mode's entry point of the integrator over the rows of Y0, in chunks on the
+    threads of this process (threads.py); a small batch on this thread alone. The same bits
+    however it is cut: rows are independent."""
     if Y0.shape[0] < SERIAL_ROWS:
         run_recorded(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop, np.empty((0, Y0.shape[1])), 0)
         return
-    _ensure("run_serial")
+    name = entry_point(ints)
+    _ensure(name)
+    run = getattr(integrator, name)
     rec = np.empty((0, Y0.shape[1]))
     mode = _core(md, ints, reals, E, MT, eig)
     # Row slices of C-contiguous arrays are C-contiguous: the one compiled signature.
-    run_chunks(lambda a, b: integrator.run_serial(*mode, Y0[a:b], out_x[a:b], out_res[a:b], stop, (rec, 0),
-                                                  _scratch(ints)), Y0.shape[0])
-    _done("run_serial")
+    run_chunks(lambda a, b: run(*mode, Y0[a:b], out_x[a:b], out_res[a:b], stop, (rec, 0), _scratch(ints)),
+               Y0.shape[0])
+    _done(name)
 
 
 def run_recorded(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop, rec, per_step) -> int:
-    """integrator.run_serial (recording when given room for the states), compiled on first use."""
-    _ensure("run_serial")
-    count = integrator.run_serial(*_core(md, ints, reals, E, MT, eig), Y0, out_x, out_res, stop, (rec, per_step),
-                                  _scratch(ints))
-    _done("run_serial")
+    """The mode's entry point of the integrator on this thread (recording when given room
+    for the states), compiled on first use."""
+    name = entry_point(ints)
+    _ensure(name)
+    count = getattr(integrator, name)(*_core(md, ints, reals, E, MT, eig), Y0, out_x, out_res, stop, (rec, per_step),
+                                      _scratch(ints))
+    _done(name)
     return int(count)
 
 

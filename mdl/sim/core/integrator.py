@@ -25,7 +25,7 @@ import numpy as np
 from .model_calls import borrowed, breaks, entry, field, inline, jit, level, variable
 from .dop853 import RK_DENSE, RK_STAGES, RK_STAGES_EXT, dense_build, rk_error, rk_stages
 from .breaks import cut_at_breaks, set_lock
-from .constants import (BREAK_TOL, DEADLINE, DIVERGED, H_FLOOR, I_AFFINE, I_COST, I_DISCRETE, I_EDGE, I_N, I_NLOCK, I_W,
+from .constants import (BREAK_TOL, DEADLINE, DIVERGED, H_FLOOR, I_COST, I_EDGE, I_N, I_NLOCK, I_W,
                         INTERRUPT, MAX_FACTOR, MAX_STALLS, MAX_STEPS, MAX_TRIES, MIN_FACTOR, NAN, R_ATOL,
                         R_DIVERGENCE, R_EVENT_TOL, R_H_AFFINE, R_MAX_STEP, R_RTOL, R_T, SAFETY, SINGULAR, STEP_LIMIT,
                         STIFF, STIFF_HLAMB, STIFF_MIN_STEPS, STIFF_RUN, TIME_LIMIT, TIME_LIMIT_SLACK)
@@ -73,17 +73,18 @@ def _record_inside(recording, step, upto, out):
 
 
 @jit
-def _inside_step(md, step, rk, spk, h, ends, tol_t, probe, dense_ok):
+def _inside_step(md, step, rk, spk, h, ends, tol_t, probe, dense_ok, dop):
     # A crossing that enters and leaves within the step: the interior peak of the margin
     # (``spk``, the Hermite peak, > 0 when there is one), then for a kinked margin the
     # bracketed search.  Returns (a time inside the step where the interrupt holds or -1,
     # whether the dense output is built).  Called only when either may find one: a call
     # with this many arrays costs their reference counts, and most steps need neither.
-    affine, y, h_step, _n, w, _MT, _work, _eig, Fd = step
+    # ``dop``: None for the exact flow (see run_row).
+    _affine, y, h_step, _n, w, _MT, _work, _eig, Fd = step
     Ks, y1, tmp = rk
     ys, f, res = probe
     if spk > 0.0:
-        if not (affine or dense_ok):
+        if dop is not None and not dense_ok:
             dense_build(md, y, y1, h_step, Ks, w, Fd, tmp)
             dense_ok = True
         seg_at(step, spk, ys)
@@ -91,7 +92,7 @@ def _inside_step(md, step, rk, spk, h, ends, tol_t, probe, dense_ok):
         if hp:
             return spk, dense_ok
     if ends[2] > 0.0 and ends[3] < 0.0:
-        if not (affine or dense_ok):
+        if dop is not None and not dense_ok:
             dense_build(md, y, y1, h_step, Ks, w, Fd, tmp)
             dense_ok = True
         return peak_search(md, step, h, ends, tol_t, probe), dense_ok
@@ -99,20 +100,22 @@ def _inside_step(md, step, rk, spk, h, ends, tol_t, probe, dense_ok):
 
 
 @inline
-def _event(md, step, rk, right, h, ends, tol_t, cost_col, probe, yr, outs, recording):
-    # The interrupt holds at ``right`` inside the step: locate the crossing, take the
-    # state there (polished for Runge-Kutta), and end the row: its end state into
-    # outs[0], [tau, running cost, INTERRUPT, L_f g] into outs[1].
-    affine, y, _h_step, n, w, _MT, _work, _eig, _Fd = step
+def _event(md, step, rk, at, ends, tol_t, cost_col, probe, yr, outs, recording, dop):
+    # The interrupt holds at ``right`` inside the step of length h (``at`` is (right, h)):
+    # locate the crossing, take the state there (polished for Runge-Kutta), and end the
+    # row: its end state into outs[0], [tau, running cost, INTERRUPT, L_f g] into outs[1].
+    # ``dop``: None for the exact flow (see run_row).
+    _affine, y, _h_step, n, w, _MT, _work, _eig, _Fd = step
     ys, f, res = probe
     res_x, out = outs
+    right, h = at
     hi, rate, fresh = locate(md, step, right, h, ends[0], ends[1], tol_t, probe)
     if recording[0].shape[0] > 0:
         _record_inside(recording, step, hi, yr)
     if not fresh:  # else ys is the state at hi already, and rate L_f g there
         seg_at(step, hi, ys)
     ye = ys
-    if affine:
+    if dop is None:
         if not fresh:
             _me, rate, _he = level_at(md, ys, f, res)
     else:
@@ -187,7 +190,7 @@ def _stiff(rk, h, w):
 # One function: the integration loop of one mode, step by step; its parts (trial steps,
 # breaks, interior peaks, the event) are functions, the loop keeps the state between them.
 @inline
-def run_row(mode, Y0, r, out_x, out_res, stop, recording, scratch):
+def run_row(mode, Y0, r, out_x, out_res, stop, recording, scratch, dop):
     """Run the mode from row r of Y0 (the augmented start state) until its interrupt.
 
     Writes the end state to out_x[r] and [tau, running cost, cause, L_f g] to out_res[r].
@@ -196,12 +199,14 @@ def run_row(mode, Y0, r, out_x, out_res, stop, recording, scratch):
     run are recorded (the start, then ``per_step`` points inside each step and its end,
     then the event), their count in rec_n[0] (which may exceed K: then only the first K
     are kept).  ``scratch`` holds the buffers of the calling chunk: allocating per row
-    costs more than a short run.
+    costs more than a short run.  ``dop`` is None for an affine mode (the exact flow), else
+    the mode runs on DOP853: numba drops the code of the branches on a None argument before
+    it types them (and on nothing else), so each entry point compiles one kind's code.
     """
     md, ints, reals, E, MT, eig = mode
     rec, rec_n, _per_step = recording
     n, w, cost_col, nlock = ints[I_N], ints[I_W], ints[I_COST], ints[I_NLOCK]
-    affine, edge = ints[I_AFFINE] != 0, ints[I_EDGE] != 0
+    affine, edge = dop is None, ints[I_EDGE] != 0
     max_step, T, rtol, atol = reals[R_MAX_STEP], reals[R_T], reals[R_RTOL], reals[R_ATOL]
     event_tol, divergence, h_aff = reals[R_EVENT_TOL], reals[R_DIVERGENCE], reals[R_H_AFFINE]
     Fd, Ks, work, vec, bits, res = scratch
@@ -231,7 +236,10 @@ def run_row(mode, Y0, r, out_x, out_res, stop, recording, scratch):
         no_op(res_x, out, y, n)
         return
     # -- stepping
-    h_try = min(h_aff, T) if affine else _first_step(md, y, w, T, rtol, atol, f, tmp, ys)
+    if dop is None:
+        h_try = min(h_aff, T)
+    else:
+        h_try = _first_step(md, y, w, T, rtol, atol, f, tmp, ys)
     m0, d0v, _h0 = level_at(md, y, f, res)
     stiff_run = 0
     stalls = 0  # cuts at a running cost's break in a row that made no progress
@@ -243,7 +251,7 @@ def run_row(mode, Y0, r, out_x, out_res, stop, recording, scratch):
         t = y[n]
         cut = False
         dense_ok = False  # the dense output of this step, built when first needed
-        if affine:
+        if dop is None:
             h = min(h_aff, T - t)
             h_step = h
             if h >= h_aff:
@@ -280,18 +288,18 @@ def run_row(mode, Y0, r, out_x, out_res, stop, recording, scratch):
             spk = hermite_peak(m0, m1, d0v, d1v, h)
             if spk > 0.0 or (d0v > 0.0 and d1v < 0.0):
                 spk, dense_ok = _inside_step(md, step, rk, spk, h, (m0, m1, d0v, d1v), event_tol * (1.0 + t), probe,
-                                             dense_ok)
+                                             dense_ok, dop)
                 if spk > 0.0:
                     hit = True
                     right = spk
         if hit:
-            if not (affine or dense_ok):
+            if dop is not None and not dense_ok:
                 dense_build(md, y, y1, h_step, Ks, w, Fd, tmp)
-            _event(md, step, rk, right, h, (m0, m1), event_tol * (1.0 + t), cost_col, probe, yr, (res_x, out),
-                   recording)
+            _event(md, step, rk, (right, h), (m0, m1), event_tol * (1.0 + t), cost_col, probe, yr, (res_x, out),
+                   recording, dop)
             return
         if recording_on:
-            if not (affine or dense_ok):
+            if dop is not None and not dense_ok:
                 dense_build(md, y, y1, h_step, Ks, w, Fd, tmp)
             _record_inside(recording, step, h, yr)
             record(rec, rec_n, y1, w)
@@ -326,18 +334,11 @@ def new_scratch(w: int, nlock: int) -> tuple:
             np.empty(max(nlock, 1)), np.empty(3))
 
 
-@entry
-def run_serial(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop, recording, scratch):
-    """run_row for every row of Y0 on this thread; batches.run_batch runs chunks of a large
-    batch through it on several threads (it releases the GIL).  ``recording`` is (rec,
-    per_step): with a non-empty ``rec`` (one row), the states along the run are recorded
-    (see run_row); returns their count.
-    ``eig`` is (lam, V^T, V^-T, P) with P packed by within_step.eigen_pack, ``scratch``
-    from new_scratch: arrays the caller holds until this call returns, so that no row needs
-    their reference counts (model_calls.borrowed).  The core's one entry point: each entry
-    point compiles the rows' code into itself, and so does every compiled function between
-    it and them (numba optimizes and compiles the code of a callee again in each caller).
-    """
+@inline
+def _serial(mode, Y0, out_x, out_res, stop, recording, scratch, dop, steps):
+    # The rows of Y0, one after another, for an entry point below: a continuous mode on
+    # the exact flow (dop None) or DOP853, or a discrete mode (steps not None).
+    md, ints, reals, E, MT, eig = mode
     lam, VT, VinvT, P = eig
     rec, per_step = recording
     Fd, Ks, work, vec, bits, res = scratch
@@ -347,13 +348,43 @@ def run_serial(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop, recording,
     Y0_b, out_x_b, out_res_b, stop_b = borrowed(Y0), borrowed(out_x), borrowed(out_res), borrowed(stop)
     rec_n = np.zeros(1, dtype=np.int64)
     recording_b = (borrowed(rec), borrowed(rec_n), per_step)
-    discrete = ints[I_DISCRETE] != 0
     for r in range(Y0.shape[0]):
-        if discrete:
+        if steps is not None:
             run_discrete_row(mode_b, Y0_b, r, out_x_b, out_res_b, stop_b, recording_b, scratch_b)
         else:
-            run_row(mode_b, Y0_b, r, out_x_b, out_res_b, stop_b, recording_b, scratch_b)
+            run_row(mode_b, Y0_b, r, out_x_b, out_res_b, stop_b, recording_b, scratch_b, dop)
     return rec_n[0]
+
+
+# The core's entry points, one per kind of mode, each called from Python (batches.py) and
+# compiled on its first call: an entry point compiles the rows' code into itself, and so
+# does every compiled function between it and them (numba optimizes and compiles the code
+# of a callee again in each caller), so a command compiles only the kinds its modes have.
+# All three take the same arguments: run_row for every row of Y0 on this thread;
+# batches.run_batch runs chunks of a large batch through one on several threads (it
+# releases the GIL).  ``recording`` is (rec, per_step): with a non-empty ``rec`` (one row),
+# the states along the run are recorded (see run_row); each returns their count.  ``eig``
+# is (lam, V^T, V^-T, P) with P packed by within_step.eigen_pack, ``scratch`` from
+# new_scratch: arrays the caller holds until this call returns, so that no row needs their
+# reference counts (model_calls.borrowed).
+
+
+@entry
+def run_affine(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop, recording, scratch):
+    """A linear or affine mode from every row of Y0: the exact flow."""
+    return _serial((md, ints, reals, E, MT, eig), Y0, out_x, out_res, stop, recording, scratch, None, None)
+
+
+@entry
+def run_dop853(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop, recording, scratch):
+    """A nonlinear mode from every row of Y0: DOP853 with its dense output."""
+    return _serial((md, ints, reals, E, MT, eig), Y0, out_x, out_res, stop, recording, scratch, True, None)
+
+
+@entry
+def run_discrete(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop, recording, scratch):
+    """A discrete mode from every row of Y0, step by step (discrete.py)."""
+    return _serial((md, ints, reals, E, MT, eig), Y0, out_x, out_res, stop, recording, scratch, None, True)
 
 
 @entry
