@@ -29,6 +29,9 @@ import numba
 from llvmlite import ir as llvm_ir
 from numba import types
 from numba.core import cgutils
+from numba.core.codegen import JITCodeLibrary
+from numba.core.compiler import Compiler
+from numba.core.compiler_lock import require_global_compiler_lock
 from numba.extending import intrinsic
 
 from . import caches, numba_env
@@ -84,10 +87,63 @@ def _compiled(make):
         numba.config.DISABLE_JIT = True
 
 
-def njit(**options):
-    """``numba.njit(**options)`` with the disk cache when one can be written and trusted."""
+class _LinkedLibrary(JITCodeLibrary):
+    """The code of a function compiled only to be linked into its callers: numba's
+    finalize without the optimization of the whole linked module and without its machine
+    code, which an entry point does once for everything it links (numba would do both
+    again for each function along the way: two thirds of the LLVM time of the core)."""
+
+    def finalize(self):
+        require_global_compiler_lock()
+        self._raise_if_finalized()
+        seen = set()
+        for library in self._linking_libraries:
+            if library not in seen:
+                self._reload_init.update(library._reload_init)
+                seen.add(library)
+                self._final_module.link_in(library._get_module_for_linking(), preserve=True)
+        self._final_module.verify()
+        self._finalized = True
+
+    @property
+    def codegen(self):
+        return _NoEnv(self._codegen)
+
+
+class _NoEnv:
+    """A codegen that does not set a function's environment: a _LinkedLibrary's module is
+    in no execution engine, and nopython code reads no environment."""
+
+    def __init__(self, codegen):
+        self._codegen = codegen
+
+    def __getattr__(self, name):
+        return getattr(self._codegen, name)
+
+    def set_env(self, env_name, env):
+        pass
+
+
+class _LinkedCompiler(Compiler):
+    """numba's compiler, the function's code kept in a _LinkedLibrary."""
+
+    def compile_extra(self, func):
+        if self.state.library is None:
+            codegen = self.state.targetctx.codegen()
+            self.state.library = _LinkedLibrary(codegen, func.__qualname__)
+        return super().compile_extra(func)
+
+
+def njit(linked: bool = False, **options):
+    """``numba.njit(**options)`` with the disk cache when one can be written and trusted;
+    ``linked``: a function called only from compiled code, whose code is optimized and
+    compiled to machine code only as part of its callers' (and not cached by itself)."""
 
     def decorate(fn):
+        if linked:
+            disp = _compiled(lambda: numba.njit(pipeline_class=_LinkedCompiler, **options)(fn))
+            _DISPATCHERS.append(disp)
+            return disp
         disp = _compiled(lambda: numba.njit(**options)(fn))
         try:
             disp.enable_caching()

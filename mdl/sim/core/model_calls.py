@@ -28,10 +28,10 @@ CONSTANTS = 4  # md[CONSTANTS + i]: the constants of function i
 # (two thirds of the core's compile): the helpers below are inlined by LLVM instead
 # (``forceinline``, LLVM's alwaysinline), which gives the same machine code.
 _INTERNAL = dict(error_model="numpy", nogil=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)
-jit = njit(forceinline=False, **_INTERNAL)
+jit = njit(linked=True, forceinline=False, **_INTERNAL)
 # For the small functions on the hot path: inlined where they are called, so a call costs
 # no argument passing; what is not inlined is called as a function.
-inline = njit(forceinline=True, **_INTERNAL)
+inline = njit(linked=True, forceinline=True, **_INTERNAL)
 # The core's entry points, called from Python (batches.py).
 entry = njit(error_model="numpy", nogil=True, forceinline=False)
 

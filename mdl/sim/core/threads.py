@@ -4,10 +4,10 @@ The core's entry points (``integrator.run_affine``, ``run_dop853``, ``run_discre
 the GIL, so threads of this process run their chunks of rows side by side (numba's parallel
 loop would need an entry point of its own for each, and each entry point compiles its kind's
 whole core into itself: seconds more once per installation, and numba's threading layer
-loaded at start-up). A batch is cut into chunks of consecutive rows (a few per thread, so that slow rows, a Runge-Kutta run to
-the time limit, do not hold the others up), and the calling thread works through them with
-the pool's threads. Rows are independent, so the results are the same bits however the
-batch is cut and whichever thread runs a chunk.
+loaded at start-up). A batch is cut into chunks of consecutive rows (a few per thread, so
+that slow rows, a Runge-Kutta run to the time limit, do not hold the others up), and the
+calling thread works through them with the pool's threads. Rows are independent, so the
+results are the same bits however the batch is cut and whichever thread runs a chunk.
 
 The number of threads is numba's (``NUMBA_NUM_THREADS``, else one per core); worker
 processes, which share the cores with each other, set one (``set_threads``).
