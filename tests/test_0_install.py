@@ -20,10 +20,10 @@ PROGRAMS = Path(__file__).resolve().parent.parent / "programs"
 
 def _core_is_cached() -> bool:
     from mdl.base.compiled import is_cached
-    from mdl.sim.core import batches, integrator
+    from mdl.sim.core import batches, entries
 
     batches.drop_stale()  # code compiled from other sources does not count
-    return bool(is_cached(integrator.run_affine))  # planar's modes are affine
+    return bool(is_cached(entries.run_affine))  # planar's modes are affine
 
 
 @pytest.mark.slow

@@ -193,9 +193,9 @@ def test_a_stamp_covers_every_file_of_its_code_and_of_the_modules_it_imports(whe
     assert not missing, f"{where}: imported modules not in the stamp: {missing}"
     assert stamp.functions(), "the group has compiled functions"
     if where == "mdl.sim.core.batches":
-        from mdl.sim.core import integrator
+        from mdl.sim.core import entries
 
-        for entry in (integrator.run_affine, integrator.run_dop853, integrator.run_discrete, integrator.evaluate):
+        for entry in (entries.run_affine, entries.run_dop853, entries.run_discrete, entries.evaluate):
             assert entry in stamp.functions()
 
 

@@ -27,7 +27,7 @@ import scipy.integrate
 import mdl
 from mdl.sim.compile import native
 from mdl.sim.compile.compiled_system import CompiledSystem
-from mdl.sim.core import batches, dop853_writer, integrator, within_step
+from mdl.sim.core import batches, dop853_writer, entries, integrator, within_step
 from mdl.sim.run_mode import CAUSES, run_mode
 
 PROGRAMS = Path(__file__).resolve().parent.parent / "programs"
@@ -102,8 +102,8 @@ def test_shipped_modes_give_the_same_bits_alone_and_in_a_batch(name):
 def test_one_compiled_driver_serves_every_model():
     model = mdl.check(CORNERS, file="m.mdl")
     run_mode(CompiledSystem(model).modes[0], np.zeros((3, 2)), model.simulate)
-    entries = (integrator.run_affine, integrator.run_dop853, integrator.run_discrete)
-    before = [list(e.signatures) for e in entries]
+    points = (entries.run_affine, entries.run_dop853, entries.run_discrete)
+    before = [list(e.signatures) for e in points]
     for text in (CORNERS, PENDULUM):
         model = mdl.check(text, file="m.mdl")
         system = CompiledSystem(model)
@@ -112,7 +112,7 @@ def test_one_compiled_driver_serves_every_model():
     for name in ("planar", "unicycle", "continuous_maze"):
         model = mdl.check(path=PROGRAMS / f"{name}.mdl")
         run_mode(CompiledSystem(model).modes[0], model.system.x0[None, :], model.simulate)
-    assert [list(e.signatures) for e in entries] == before  # no model needed a compile of its own
+    assert [list(e.signatures) for e in points] == before  # no model needed a compile of its own
 
 
 def _planar(M: str) -> str:
@@ -236,7 +236,7 @@ def test_continuous_maze_costs_across_walls_are_exact():
 def test_a_first_compile_of_the_core_is_announced_once(monkeypatch, caplog):
     monkeypatch.setattr(batches, "_checked", set())
     monkeypatch.setattr(batches, "is_cached", lambda disp: False)
-    monkeypatch.setattr(batches, "integrator", type("Fresh", (), {"run_affine": type("D", (), {"signatures": []})()}))
+    monkeypatch.setattr(batches, "entries", type("Fresh", (), {"run_affine": type("D", (), {"signatures": []})()}))
     with caplog.at_level(logging.WARNING, logger="mdl"):
         for _ in range(2):
             batches._ensure("run_affine")

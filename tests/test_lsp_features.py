@@ -183,3 +183,27 @@ def test_semantic_tokens_of_a_version_behind_keep_the_unchanged_lines():
     assert inserted[:20] == [0, 0, 5, 0, 0, 0, 6, 1, 5, 3, 0, 2, 1, 12, 0, 0, 2, 1, 9, 0]  # const Z = 1
     assert inserted[20:] == [now[0] + 1] + now[1:]  # the rest as it was, a line down
     assert tokens.line_map(["a", "b", "c"], ["a", "x", "y", "c"]) == {0: 0, 3: 2}
+
+
+_WARM_UP = """
+import sys
+from mdl.lsp import lenses
+from mdl.sim.core import entries
+text = open(sys.argv[1]).read()
+lenses.warm_up("system {", "broken.mdl", lambda: None, lambda: None)  # errors: nothing to warm
+lenses.warm_up(text, sys.argv[1], lambda: None, lambda: None)
+print(" ".join(n for n in ("run_affine", "run_dop853", "run_discrete") if getattr(entries, n).signatures))
+"""
+
+
+@pytest.mark.parametrize("name, entry", [("maze", "run_discrete"), ("unicycle", "run_dop853")])
+def test_a_lens_warms_up_the_core_of_its_documents_own_kind_of_modes(name, entry):
+    # The core has an entry point per kind of mode, each compiled (or loaded) on first use:
+    # the warm-up before a lens's budget takes the document's own kind and no other.
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", _WARM_UP, str(PROGRAMS / f"{name}.mdl")], capture_output=True,
+                         text=True, timeout=600)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == [entry]

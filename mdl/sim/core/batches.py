@@ -1,10 +1,11 @@
 """The compiled simulation core as the rest of mdl calls it: compiled once, announced.
 
-The integrator (mdl/sim/core/integrator.py) is numba code that serves every model; numba
-compiles it on its first call after an installation (or an upgrade of numba or Python) and
-caches the machine code on disk (next to its files, or under ``NUMBA_CACHE_DIR``, which mdl sets to
-``$MDL_CACHE_DIR/numba`` when only ``MDL_CACHE_DIR`` is given).  That compile takes tens
-of seconds once, so it is announced on the ``mdl`` logger, which the command line prints
+The integrator (mdl/sim/core/integrator.py, its entry points in entries.py, one per kind
+of mode) is numba code that serves every model; numba compiles an entry point on its first
+call after an installation (or an upgrade of numba or Python) and caches the machine code on
+disk (next to its files, or under ``NUMBA_CACHE_DIR``, which mdl sets to
+``$MDL_CACHE_DIR/numba`` when only ``MDL_CACHE_DIR`` is given).  That compile takes seconds
+once, so it is announced on the ``mdl`` logger, which the command line prints
 on stderr whether or not it is a terminal.  A damaged cache entry is dropped first
 (base/compiled.py), so it costs a compile, not a failure.
 """
@@ -22,7 +23,7 @@ from .constants import I_AFFINE, I_DISCRETE, I_NLOCK, I_W, SERIAL_ROWS
 from .integrator import new_scratch
 from .threads import run_chunks
 from .within_step import eigen_pack
-from . import integrator  # mdl/__init__.py chose the cache folder (MDL_CACHE_DIR)
+from . import entries  # mdl/__init__.py chose the cache folder (MDL_CACHE_DIR)
 
 log = logging.getLogger("mdl")
 _checked: set[str] = set()
@@ -53,7 +54,7 @@ def _ensure(name: str) -> None:
     if name in _checked:
         return
     _checked.add(name)
-    disp = getattr(integrator, name)
+    disp = getattr(entries, name)
     if disp.signatures:
         return
     drop_stale()
@@ -95,7 +96,7 @@ def run_batch(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop) -> None:
         return
     name = entry_point(ints)
     _ensure(name)
-    run = getattr(integrator, name)
+    run = getattr(entries, name)
     rec = np.empty((0, Y0.shape[1]))
     mode = _core(md, ints, reals, E, MT, eig)
     # Row slices of C-contiguous arrays are C-contiguous: the one compiled signature.
@@ -109,16 +110,16 @@ def run_recorded(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop, rec, per
     for the states), compiled on first use."""
     name = entry_point(ints)
     _ensure(name)
-    count = getattr(integrator, name)(*_core(md, ints, reals, E, MT, eig), Y0, out_x, out_res, stop, (rec, per_step),
+    count = getattr(entries, name)(*_core(md, ints, reals, E, MT, eig), Y0, out_x, out_res, stop, (rec, per_step),
                                       _scratch(ints))
     _done(name)
     return int(count)
 
 
 def evaluate(*args) -> None:
-    """integrator.evaluate, compiled on first use."""
+    """entries.evaluate, compiled on first use."""
     _ensure("evaluate")
-    integrator.evaluate(*args)
+    entries.evaluate(*args)
     _done("evaluate")
 
 

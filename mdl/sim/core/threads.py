@@ -1,6 +1,6 @@
 """The rows of a large batch on the threads of this process.
 
-The core's entry points (``integrator.run_affine``, ``run_dop853``, ``run_discrete``) release
+The core's entry points (``entries.run_affine``, ``run_dop853``, ``run_discrete``) release
 the GIL, so threads of this process run their chunks of rows side by side (numba's parallel
 loop would need an entry point of its own for each, and each entry point compiles its kind's
 whole core into itself: seconds more once per installation, and numba's threading layer
