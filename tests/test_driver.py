@@ -317,3 +317,31 @@ def test_the_real_path_of_the_affine_flow_gives_the_bits_of_the_complex_one(n):
         assert np.array_equal(fast.view(np.int64), slow.view(np.int64)), trial
     rot = np.array([1.0 + 1.0j, 1.0 - 1.0j])  # a complex decomposition has no real path
     assert within_step.eigen_pack(rot, np.eye(2, dtype=complex), np.eye(2, dtype=complex), np.zeros(2)).shape == (2, 1)
+
+
+def test_a_linked_function_has_machine_code_only_in_its_callers(monkeypatch):
+    # The core's internal functions (model_calls.jit, inline) are compiled only to be
+    # linked: no whole-module optimization and no machine code of their own (numba would
+    # do both once per function along the way, two thirds of the core's LLVM time); their
+    # caller gets the same numbers.  Where numba's internals differ, they compile as usual.
+    import numba
+
+    from mdl.base import compiled
+
+    def twice(x):
+        return 2.0 * x + 1.0
+
+    linked = compiled.njit(linked=True, no_cpython_wrapper=True)(twice)
+    caller = numba.njit(lambda x: linked(x) - 1.0)
+    assert caller(20.5) == 41.0
+    (cres,) = linked.overloads.values()
+    engine = cres.library._codegen._engine
+    assert type(cres.library).__name__ == "LinkedLibrary"
+    assert not engine.is_symbol_defined(cres.fndesc.llvm_func_name)  # no machine code of its own
+
+    monkeypatch.setattr(compiled, "_LINKED", None)
+    plain = compiled.njit(linked=True, no_cpython_wrapper=True)(twice)
+    assert numba.njit(lambda x: plain(x) - 1.0)(20.5) == 41.0
+    (cres,) = plain.overloads.values()
+    assert type(cres.library).__name__ == "JITCodeLibrary"
+    assert engine.is_symbol_defined(cres.fndesc.llvm_func_name)

@@ -29,9 +29,6 @@ import numba
 from llvmlite import ir as llvm_ir
 from numba import types
 from numba.core import cgutils
-from numba.core.codegen import JITCodeLibrary
-from numba.core.compiler import Compiler
-from numba.core.compiler_lock import require_global_compiler_lock
 from numba.extending import intrinsic
 
 from . import caches, numba_env
@@ -87,32 +84,60 @@ def _compiled(make):
         numba.config.DISABLE_JIT = True
 
 
-class _LinkedLibrary(JITCodeLibrary):
-    """The code of a function compiled only to be linked into its callers: numba's
-    finalize without the optimization of the whole linked module and without its machine
-    code, which an entry point does once for everything it links (numba would do both
-    again for each function along the way: two thirds of the LLVM time of the core)."""
+def _linked_compiler():
+    """numba's compiler with a function's code kept in a library that is only linked into its
+    callers (see njit's ``linked``); None where numba's internals differ from those this is
+    written for (numba 0.68's codegen): then such functions are compiled as any other, which
+    costs compile time, not results."""
+    try:
+        from numba.core.codegen import JITCodeLibrary
+        from numba.core.compiler import Compiler
+        from numba.core.compiler_lock import require_global_compiler_lock
+    except ImportError:
+        return None
+    if not all(hasattr(JITCodeLibrary, a) for a in ("finalize", "_raise_if_finalized", "codegen")):
+        return None
 
-    def finalize(self):
-        require_global_compiler_lock()
-        self._raise_if_finalized()
-        seen = set()
-        for library in self._linking_libraries:
-            if library not in seen:
-                self._reload_init.update(library._reload_init)
-                seen.add(library)
-                self._final_module.link_in(library._get_module_for_linking(), preserve=True)
-        self._final_module.verify()
-        self._finalized = True
+    class LinkedLibrary(JITCodeLibrary):
+        """The code of a function compiled only to be linked into its callers: numba's
+        finalize without the optimization of the whole linked module and without its
+        machine code, which an entry point does once for everything it links (numba would
+        do both again for each function along the way: two thirds of the LLVM time of the
+        core, bench/bench_core_load.py).  The entry point's optimization gives its code the
+        same bits (bench/outputs.py)."""
 
-    @property
-    def codegen(self):
-        return _NoEnv(self._codegen)
+        def finalize(self):
+            require_global_compiler_lock()
+            self._raise_if_finalized()
+            seen = set()
+            for library in self._linking_libraries:
+                if library not in seen:
+                    self._reload_init.update(library._reload_init)
+                    seen.add(library)
+                    self._final_module.link_in(library._get_module_for_linking(), preserve=True)
+            self._final_module.verify()
+            self._finalized = True
+
+        @property
+        def codegen(self):
+            return _NoEnv(self._codegen)
+
+    class LinkedCompiler(Compiler):
+        """numba's compiler, the function's code kept in a LinkedLibrary."""
+
+        def compile_extra(self, func):
+            if self.state.library is None:
+                self.state.library = LinkedLibrary(self.state.targetctx.codegen(), func.__qualname__)
+            return super().compile_extra(func)
+
+    return LinkedCompiler
 
 
 class _NoEnv:
-    """A codegen that does not set a function's environment: a _LinkedLibrary's module is
-    in no execution engine, and nopython code reads no environment."""
+    """A codegen that does not set a function's environment: a linked library's module is in
+    no execution engine (its environment would be written at address 0), and the functions
+    compiled so read none (nopython code; the same as when an entry point is loaded from the
+    cache, where the environments of what it links are never set either)."""
 
     def __init__(self, codegen):
         self._codegen = codegen
@@ -124,14 +149,7 @@ class _NoEnv:
         pass
 
 
-class _LinkedCompiler(Compiler):
-    """numba's compiler, the function's code kept in a _LinkedLibrary."""
-
-    def compile_extra(self, func):
-        if self.state.library is None:
-            codegen = self.state.targetctx.codegen()
-            self.state.library = _LinkedLibrary(codegen, func.__qualname__)
-        return super().compile_extra(func)
+_LINKED = _linked_compiler()
 
 
 def njit(linked: bool = False, **options):
@@ -140,8 +158,8 @@ def njit(linked: bool = False, **options):
     compiled to machine code only as part of its callers' (and not cached by itself)."""
 
     def decorate(fn):
-        if linked:
-            disp = _compiled(lambda: numba.njit(pipeline_class=_LinkedCompiler, **options)(fn))
+        if linked and _LINKED is not None:
+            disp = _compiled(lambda: numba.njit(pipeline_class=_LINKED, **options)(fn))
             _DISPATCHERS.append(disp)
             return disp
         disp = _compiled(lambda: numba.njit(**options)(fn))
