@@ -10,7 +10,9 @@ discrete ``learn`` (bench/inventory.mdl), and ``mdl lsp`` from its spawn to the 
 ``initialize`` (a minimal JSON-RPC client here, over stdio).  Beside them the two Python
 baselines of issue 25, ``python -c "import numpy, numba"`` (the floor of a command that
 simulates) and ``python -c "import lark, numpy"`` (the floor of one that only reads MDL),
-and each command's ratio to both.
+and a third, bench/floor_numba_call.py: those imports and one call of a trivial function
+numba compiled and cached before, what any command that runs numba code pays first (numba's
+registries, set up at the first call, and a cached load); each command's ratio to all three.
 
 The runs are interleaved (round after round of every command of every checkout, so that a
 busy spell of the machine falls on all of them alike), after one warm-up round that is not
@@ -34,6 +36,7 @@ ROOT = Path(__file__).resolve().parent.parent
 BASELINES = {
     "numpy+numba": 'python -c "import numpy, numba"',
     "lark+numpy": 'python -c "import lark, numpy"',
+    "numba call": "python bench/floor_numba_call.py (one cached call)",
 }
 _BASELINE_CODE = {"numpy+numba": "import numpy, numba", "lark+numpy": "import lark, numpy"}
 # name: (the command as a user types it, its arguments after ``mdl``); the floor of each
@@ -113,6 +116,8 @@ def _lsp(checkout: Path) -> float:
 
 
 def _once(name: str, checkout: Path | None) -> float:
+    if name == "numba call":
+        return _timed([sys.executable, str(ROOT / "bench" / "floor_numba_call.py")], None)
     if name in _BASELINE_CODE:
         return _timed([sys.executable, "-c", _BASELINE_CODE[name]], None)
     if name == "lsp":
@@ -142,7 +147,7 @@ def table(times: dict, checkouts: list[Path], names: list[str]) -> str:
     """The figures as a table: each command per checkout, its median and spread, and its
     ratios to the two baselines (the one issue 25 holds it to marked with *)."""
     base = {b: statistics.median(times[(None, b)]) for b in BASELINES}
-    lines = [f"{'command':55} {'checkout':12} {'median (spread)':>22} {'x numba':>8} {'x lark':>8}"]
+    lines = [f"{'command':55} {'checkout':12} {'median (spread)':>22} {'x numba':>8} {'x lark':>8} {'x call':>8}"]
     for b, text in BASELINES.items():
         lines.append(f"{text:55} {'':12} {_figure(times[(None, b)]):>22}")
     for n in names:
@@ -151,7 +156,7 @@ def table(times: dict, checkouts: list[Path], names: list[str]) -> str:
             floor = FLOORS.get(n, "numpy+numba")
             ratios = [f"{statistics.median(values) / base[b]:.2f}" + ("*" if b == floor else " ") for b in BASELINES]
             lines.append(f"{COMMANDS[n][0][:55]:55} {c.name[:12]:12} {_figure(values):>22} "
-                         f"{ratios[0]:>8} {ratios[1]:>8}")
+                         f"{ratios[0]:>8} {ratios[1]:>8} {ratios[2]:>8}")
     return "\n".join(lines)
 
 

@@ -55,5 +55,6 @@ def test_bench_startup_times_commands_and_baselines_in_one_table():
     assert all(len(v) == 1 and v[0] > 0 for v in times.values())
     lines = module.table(times, [REPO], names).splitlines()
     assert len(lines) == 1 + len(module.BASELINES) + len(names)
-    assert lines[3].startswith("mdl --help") and lines[-1].startswith("mdl lsp")
-    assert lines[-1].split()[-1].endswith("*")  # the language server is held to lark + numpy
+    assert lines[1 + len(module.BASELINES)].startswith("mdl --help") and lines[-1].startswith("mdl lsp")
+    assert lines[-1].split()[-2].endswith("*")  # the language server is held to lark + numpy (x lark)
+    assert "floor_numba_call.py" in lines[3]  # the third floor: one cached numba call
