@@ -196,6 +196,7 @@ print(" ".join(n for n in ("run_affine", "run_dop853", "run_discrete") if getatt
 """
 
 
+@pytest.mark.slow  # a fresh process each
 @pytest.mark.parametrize("name, entry", [("maze", "run_discrete"), ("unicycle", "run_dop853")])
 def test_a_lens_warms_up_the_core_of_its_documents_own_kind_of_modes(name, entry):
     # The core has an entry point per kind of mode, each compiled (or loaded) on first use:
