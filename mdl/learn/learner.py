@@ -19,8 +19,9 @@ from ..base.numbers import dumps, plain, short
 from ..base.stopping import INTERRUPTED, Budget, Stop, Stopped
 from ..model.ir import Model, ModeModel
 from ..sim.compile.compiled_system import CompiledSystem
+from ..sim.run_mode import load_core
 from ..sim.run_program import Trace, simulate
-from . import emit, product
+from . import ahead, emit, product
 from .dp import program_of, solve, within
 from .explorer import Explorer, Layers, StateLimit, Stats, TransitionTable, explore, partial_layers
 from .found import Found, size_text, verdict, warnings
@@ -180,6 +181,11 @@ def learn(
     s = _settings(model.learn, horizon, method, seed, max_states, starts, objective)
     model = dataclasses.replace(model, learn=s)
     system = CompiledSystem.of(model, system)
+    if cluster is None and ahead.start(s.method):  # after an installation: learning's code on the other core
+        try:
+            load_core(system.modes, model.simulate)  # while the core's kinds compile here
+        finally:
+            ahead.wait()
     search, machine = product.machine(model, system)
     result = _result(model, s, system, _find(search, s, machine, cluster, progress or (lambda *a: None), budget))
     return result if s.starts is None else _over_starts(model, s, system, result, budget, cluster)

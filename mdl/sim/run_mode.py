@@ -148,6 +148,19 @@ def parameters(cm: CompiledMode, sim: SimSettings) -> tuple:
     return cm.native, ints, reals, E, MT, eig
 
 
+def load_core(modes, sim: SimSettings) -> list[str]:
+    """Compile, or load from the cache, the core's entry point of every kind of mode among
+    ``modes`` (CompiledModes) now, by a batch of no rows for one mode of each kind; the
+    entry points, in order.  What a first run would do, before it is needed (learn/ahead.py)."""
+    seen = []
+    for cm in modes:
+        name = batches.entry_point(parameters(cm, sim)[1])
+        if name not in seen:
+            seen.append(name)
+            _run_core(cm, np.empty((0, cm.system.model.system.n)), sim)
+    return seen
+
+
 def _augmented(cm: CompiledMode, X0: np.ndarray) -> np.ndarray:
     Y0 = np.zeros((X0.shape[0], cm.layout.width))
     Y0[:, : X0.shape[1]] = X0
@@ -239,4 +252,4 @@ def sample_segment(cm: CompiledMode, x: np.ndarray, tau: float, sim: SimSettings
             size = int(count)
 
 
-__all__ = ["CAUSES", "MAX_STEPS", "Outcome", "evaluate", "run_mode", "sample_segment"]
+__all__ = ["CAUSES", "MAX_STEPS", "Outcome", "evaluate", "load_core", "run_mode", "sample_segment"]

@@ -1,0 +1,47 @@
+"""Learning's compiled code compiled in a second process after an installation (learn/ahead.py)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import mdl
+from mdl.learn import ahead
+
+PROGRAMS = Path(__file__).resolve().parent.parent / "programs"
+
+_AFTER = """
+import sys
+import mdl
+from mdl.learn import ahead
+print(ahead.needed("q"), ahead.needed("dp"))
+mdl.load(sys.argv[1]).learn(horizon=2, method="q")
+print(sum(sum(d._cache_misses.values()) for d in ahead._used("q")))
+"""
+
+
+@pytest.mark.slow
+def test_the_child_compiles_everything_learning_calls_and_starts_no_child_of_its_own(tmp_path):
+    # After the child (a tiny discrete problem, learned by Q-learning), learning a
+    # continuous problem finds all its compiled functions in the cache: it compiles none
+    # (numba counts a compile as a cache miss).  The child starts no child of its own: it
+    # would wait for it, and that one for the next (the timeout says so).
+    env = {k: v for k, v in os.environ.items() if k not in ("MDL_CACHE_DIR", "NUMBA_CACHE_DIR")}
+    env["NUMBA_CACHE_DIR"] = str(tmp_path / "numba")
+    child = subprocess.run([sys.executable, "-m", "mdl.learn.warm", "q"], env=env, capture_output=True, text=True,
+                           timeout=600)
+    assert child.returncode == 0, child.stderr
+    after = subprocess.run([sys.executable, "-c", _AFTER, str(PROGRAMS / "planar.mdl")], env=env,
+                           capture_output=True, text=True, timeout=600)
+    assert after.returncode == 0, after.stderr
+    assert after.stdout.split() == ["False", "False", "0"]
+
+
+def test_a_learning_whose_code_is_cached_starts_no_child():
+    mdl.load(PROGRAMS / "planar.mdl").learn(horizon=1, method="q")  # compiled or loaded: cached now
+    assert not ahead.needed("q") and not ahead.start("q")
+    assert ahead._child is None
