@@ -45,3 +45,28 @@ def test_a_learning_whose_code_is_cached_starts_no_child():
     mdl.load(PROGRAMS / "planar.mdl").learn(horizon=1, method="q")  # compiled or loaded: cached now
     assert not ahead.needed("q") and not ahead.start("q")
     assert ahead._child is None
+
+
+def test_waiting_for_the_child_is_said_and_a_finished_child_is_not(monkeypatch, caplog):
+    import logging
+
+    class Child:
+        def __init__(self, running):
+            self.running, self.waited = running, False
+
+        def poll(self):
+            return None if self.running else 0
+
+        def wait(self):
+            self.waited = True
+
+    with caplog.at_level(logging.WARNING, logger="mdl"):
+        for running in (False, True):
+            child = Child(running)
+            monkeypatch.setattr(ahead, "_child", child)
+            ahead.wait()
+            assert ahead._child is None and child.waited == running
+    messages = [r.getMessage() for r in caplog.records]
+    assert len(messages) == 2
+    assert messages[0].startswith("compiling mdl's learning code (once per installation")
+    assert messages[1].startswith("compiled mdl's learning code in ")

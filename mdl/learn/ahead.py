@@ -19,11 +19,15 @@ work would be lost), or for a cluster (whose workers compile their own).
 from __future__ import annotations
 
 import atexit
+import logging
 import os
 import subprocess
 import sys
+import time
 
 from ..base import compiled
+
+log = logging.getLogger("mdl")
 
 _child: subprocess.Popen | None = None
 _inside = False  # this process is the child (warm.py): it starts none of its own
@@ -66,13 +70,19 @@ def start(method: str) -> bool:
 
 
 def wait() -> None:
-    """Join the child (if one was started): its cached code is there to load after this."""
+    """Join the child (if one was started): its cached code is there to load after this.
+    Said on the ``mdl`` logger when there is still something to wait for."""
     global _child
-    if _child is not None:
-        try:
+    if _child is None:
+        return
+    try:
+        if _child.poll() is None:
+            t0 = time.perf_counter()
+            log.warning("compiling mdl's learning code (once per installation, a few seconds)")
             _child.wait()
-        finally:
-            _child = None
+            log.warning("compiled mdl's learning code in %.0f s more", time.perf_counter() - t0)
+    finally:
+        _child = None
 
 
 def _stop() -> None:
