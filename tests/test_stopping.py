@@ -230,15 +230,25 @@ def test_run_time_limit_stops_inside_one_long_mode(capsys, in_tmp):
     # modes would wait for the whole of it).  The limit counts from the start of the
     # command, imports and compiles included, so where in the mode it stops depends on the
     # machine; that it stops there, with cause deadline, does not.  The limit is set from
-    # this machine's time to load and compile the problem (its 50-state field's machine code
-    # takes seconds): past it, so the mode starts, and well short of the mode's 200000 steps,
-    # which take longer than the compile on any machine (each step runs the same field).
+    # this machine's times: to load and compile the problem (its 50-state field's machine
+    # code takes seconds), and to take a tenth of the mode's 200000 steps; the limit is the
+    # compile and four tenths of the mode, so the mode starts and is stopped well inside it
+    # however the two compare (twice the compile, as before, let the whole mode run when the
+    # compile measured here was slower than the command's own: CI, once).
+    import dataclasses
     import time
+
+    from mdl.sim.run_mode import CAUSES, run_mode
 
     (in_tmp / "slow.mdl").write_text(SLOW_MODE)
     t0 = time.perf_counter()
-    mdl.load(SLOW_MODE, file="slow.mdl").system.compile_native()
-    limit = 2 * (time.perf_counter() - t0) + 0.5
+    problem = mdl.load(SLOW_MODE, file="slow.mdl")
+    problem.system.compile_native()
+    compile_s = time.perf_counter() - t0
+    tenth = dataclasses.replace(problem.model.simulate, time_limit=2.0)  # 20000 steps of 1e-4
+    t0 = time.perf_counter()
+    assert CAUSES[run_mode(problem.system.modes[0], problem.model.system.x0[None, :], tenth).cause[0]] == "time_limit"
+    limit = compile_s + 0.3 + 4 * (time.perf_counter() - t0)
     code, out, err = run_cli(capsys, "run", "slow.mdl", "--time-limit", f"{limit:.2f}", "-q", "--json")
     assert code == 3
     record = json.loads(out)
