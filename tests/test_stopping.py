@@ -225,36 +225,33 @@ SLOW_MODE = _slow_mode()
 
 
 @pytest.mark.slow
-def test_run_time_limit_stops_inside_one_long_mode(capsys, in_tmp):
+def test_run_time_limit_stops_inside_one_long_mode():
     # The compiled core itself must see the clock inside the mode (stopping between
-    # modes would wait for the whole of it).  The limit counts from the start of the
-    # command, imports and compiles included, so where in the mode it stops depends on the
-    # machine; that it stops there, with cause deadline, does not.  The limit is set from
-    # this machine's times: to load and compile the problem (its 50-state field's machine
-    # code takes seconds), and to take a tenth of the mode's 200000 steps; the limit is the
-    # compile and four tenths of the mode, so the mode starts and is stopped well inside it
-    # however the two compare (twice the compile, as before, let the whole mode run when the
-    # compile measured here was slower than the command's own: CI, once).
+    # modes would wait for the whole of it).  Where in the mode it stops depends on the
+    # machine; that it stops there, with cause deadline, does not.  The problem is compiled
+    # first (its 50-state field's machine code takes seconds) and a tenth of the mode's
+    # 200000 steps timed; the run's limit is four tenths of the mode, so the mode starts at
+    # once and is stopped well inside it.  (A limit on the whole command, compile included,
+    # set from a compile timed here, let the whole mode run when this compile was slower
+    # than the command's own: CI, twice.  The command line's message for the same stop is
+    # the test above.)
     import dataclasses
     import time
 
     from mdl.sim.run_mode import CAUSES, run_mode
 
-    (in_tmp / "slow.mdl").write_text(SLOW_MODE)
-    t0 = time.perf_counter()
     problem = mdl.load(SLOW_MODE, file="slow.mdl")
     problem.system.compile_native()
-    compile_s = time.perf_counter() - t0
+    mode, x0 = problem.system.modes[0], problem.model.system.x0[None, :]
+    run_mode(mode, x0, dataclasses.replace(problem.model.simulate, time_limit=1e-3))  # the core loaded
     tenth = dataclasses.replace(problem.model.simulate, time_limit=2.0)  # 20000 steps of 1e-4
     t0 = time.perf_counter()
-    assert CAUSES[run_mode(problem.system.modes[0], problem.model.system.x0[None, :], tenth).cause[0]] == "time_limit"
-    limit = compile_s + 0.3 + 4 * (time.perf_counter() - t0)
-    code, out, err = run_cli(capsys, "run", "slow.mdl", "--time-limit", f"{limit:.2f}", "-q", "--json")
-    assert code == 3
-    record = json.loads(out)
-    assert record["cause"] == "deadline" and record["segments"][0]["cause"] == "deadline"
-    assert record["segments"][0]["duration"] < 20  # not the whole mode: step_limit ends it at t = 20
-    assert "was stopped at t =" in record["message"] and "--time-limit" in record["message"]
+    assert CAUSES[run_mode(mode, x0, tenth).cause[0]] == "time_limit"
+    trace = problem.run("p", time_limit=0.3 + 4 * (time.perf_counter() - t0))
+    assert trace.status == "incomplete" and trace.cause == "deadline"
+    assert trace.segments[0].cause == "deadline"
+    assert trace.segments[0].duration < 20  # not the whole mode: step_limit ends it at t = 20
+    assert "was stopped at t =" in trace.message
 
 
 @pytest.mark.slow
