@@ -1,10 +1,11 @@
 """The run and learn lenses: what they show, and the work they start (through the public
 API, ``Problem.run`` and ``Problem.learn``, with a wall-clock cap).
 
-The simulation core is compiled by numba on its first use after an installation (tens of
-seconds; mdl/sim/core.py says so on the ``mdl`` logger).  ``warm_up`` makes that compile
-happen before a lens's budget starts, on the document's modes cut short, and tells its caller when
-it begins and ends (the server shows it as ``$/progress`` and on the lens).
+The simulation core is compiled by numba on its first use after an installation, once per
+kind of mode (seconds; mdl/sim/core/batches.py says so on the ``mdl`` logger).  ``warm_up``
+makes that compile happen before a lens's budget starts, on the document's modes cut short,
+and tells its caller when it begins and ends (the server shows it as ``$/progress`` and on
+the lens).
 """
 
 from __future__ import annotations

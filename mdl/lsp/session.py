@@ -131,7 +131,7 @@ class MdlServer(LanguageServer):
 
         def begin():
             with self.lock:
-                self.busy[key] = "⏳ compiling mdl's simulation core (once per installation, 5-30 s)"
+                self.busy[key] = "⏳ compiling mdl's simulation core (once per installation, 5-20 s)"
             self.refresh_lenses()
             shown["end"] = self.progress("mdl: compiling the simulation core (once per installation)")[1]
 
