@@ -39,6 +39,7 @@ import numpy as np
 import scipy.integrate as si
 
 import mdl
+from mdl.base import numba_env
 from mdl.learn.explorer import Explorer, explore
 from mdl.sim.compile.compiled_system import CompiledSystem
 from mdl.sim.core import threads
@@ -245,7 +246,7 @@ def bench_discrete(file: str, pairs: int, samples: int, depth: int, rng, rounds:
             count += steps.sum()
             agree &= bool(np.array_equal(steps, tau[rows]))
         base.append((count, time.perf_counter() - t0))
-    threads.set_threads(int(threads.numba.config.NUMBA_NUM_THREADS))
+    threads.set_threads(numba_env.num_threads())
     rate = lambda runs: sum(n for n, _ in runs) / sum(t for _, t in runs)
     return {"name": file, "pairs": pairs, "samples": len(pick), "steps_ours": rate(ours), "steps_base": rate(base),
             "transitions": pairs * rounds / sum(t for _, t in ours), "ratio": rate(ours) / rate(base), "agree": agree,

@@ -19,11 +19,9 @@ PROGRAMS = Path(__file__).resolve().parent.parent / "programs"
 
 
 def _core_is_cached() -> bool:
-    from mdl.base.compiled import is_cached
-    from mdl.sim.core import batches, entries
+    from mdl.sim.core import objects
 
-    batches.drop_stale()  # code compiled from other sources does not count
-    return bool(is_cached(entries.run_affine))  # planar's modes are affine
+    return objects.load("run_affine") is not None  # planar's modes are affine; stale code does not count
 
 
 @pytest.mark.slow

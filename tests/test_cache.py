@@ -167,7 +167,7 @@ def _mdl_imports(path: Path, module: str) -> set[str]:
     return {m for m in found if m == "mdl" or m.startswith("mdl.")}
 
 
-@pytest.mark.parametrize("where", ["mdl.sim.core.batches", "mdl.learn.qloop", "mdl.learn.cells"])
+@pytest.mark.parametrize("where", ["mdl.learn.qloop", "mdl.learn.cells"])
 def test_a_stamp_covers_every_file_of_its_code_and_of_the_modules_it_imports(where):
     # Stale machine code runs when a file compiled into the cached code is not stamped: a
     # helper imported by the integrator, a constant of learn/table.py read by Q-learning's
@@ -192,11 +192,6 @@ def test_a_stamp_covers_every_file_of_its_code_and_of_the_modules_it_imports(whe
                 missing[module] = missing.get(module, []) + [imported]
     assert not missing, f"{where}: imported modules not in the stamp: {missing}"
     assert stamp.functions(), "the group has compiled functions"
-    if where == "mdl.sim.core.batches":
-        from mdl.sim.core import entries
-
-        for entry in (entries.run_affine, entries.run_dop853, entries.run_discrete, entries.evaluate):
-            assert entry in stamp.functions()
 
 
 def test_the_grammars_parse_tables_are_kept_and_a_damaged_copy_is_rebuilt(tmp_path, monkeypatch):

@@ -27,7 +27,7 @@ import scipy.integrate
 import mdl
 from mdl.sim.compile import native
 from mdl.sim.compile.compiled_system import CompiledSystem
-from mdl.sim.core import batches, dop853_writer, entries, integrator, within_step
+from mdl.sim.core import arguments, batches, dop853_writer, integrator, objects, within_step
 from mdl.sim.run_mode import CAUSES, run_mode
 
 PROGRAMS = Path(__file__).resolve().parent.parent / "programs"
@@ -99,20 +99,26 @@ def test_shipped_modes_give_the_same_bits_alone_and_in_a_batch(name):
         assert_same_bits(key, batch, rows)
 
 
-def test_one_compiled_driver_serves_every_model():
+def test_one_compiled_driver_serves_every_model(monkeypatch):
     model = mdl.check(CORNERS, file="m.mdl")
-    run_mode(CompiledSystem(model).modes[0], np.zeros((3, 2)), model.simulate)
-    points = (entries.run_affine, entries.run_dop853, entries.run_discrete)
-    before = [list(e.signatures) for e in points]
+    for text in (CORNERS, PENDULUM, (PROGRAMS / "maze.mdl").read_text()):  # affine, nonlinear, discrete
+        model = mdl.check(text, file="m.mdl")
+        run_mode(CompiledSystem(model).modes[0], model.system.x0[None, :], model.simulate)
+    before = {name: batches.entry(name) for name in batches.loaded()}
+
+    def no_compile(name):
+        raise AssertionError(f"{name} compiled again")
+
+    monkeypatch.setattr(objects, "compile_entry", no_compile)
     for text in (CORNERS, PENDULUM):
         model = mdl.check(text, file="m.mdl")
         system = CompiledSystem(model)
         for cm in system.modes:
             run_mode(cm, np.zeros((3, model.system.n)), model.simulate)
-    for name in ("planar", "unicycle", "continuous_maze"):
+    for name in ("planar", "unicycle", "continuous_maze", "maze45"):
         model = mdl.check(path=PROGRAMS / f"{name}.mdl")
         run_mode(CompiledSystem(model).modes[0], model.system.x0[None, :], model.simulate)
-    assert [list(e.signatures) for e in points] == before  # no model needed a compile of its own
+    assert {name: batches.entry(name) for name in batches.loaded()} == before  # no model needed its own
 
 
 def _planar(M: str) -> str:
@@ -234,23 +240,25 @@ def test_continuous_maze_costs_across_walls_are_exact():
 
 
 def test_a_first_compile_of_the_core_is_announced_once(monkeypatch, caplog):
-    monkeypatch.setattr(batches, "_checked", set())
-    monkeypatch.setattr(batches, "is_cached", lambda disp: False)
-    monkeypatch.setattr(batches, "entries", type("Fresh", (), {"run_affine": type("D", (), {"signatures": []})()}))
+    compiled = []
+    monkeypatch.setattr(batches, "_ENTRIES", {})
+    monkeypatch.setattr(objects, "load", lambda name: None)  # nothing cached
+    monkeypatch.setattr(objects, "compile_entry", lambda name: compiled.append(name) or object())
     with caplog.at_level(logging.WARNING, logger="mdl"):
         for _ in range(2):
-            batches._ensure("run_affine")
-            batches._done("run_affine")
+            batches.entry("run_affine")
     messages = [r.getMessage() for r in caplog.records]
-    assert len(messages) == 2
+    assert compiled == ["run_affine"] and len(messages) == 2
     assert messages[0].startswith("compiling mdl's simulation core for affine modes (once per installation")
     assert messages[1].startswith("compiled the simulation core for affine modes in ")
 
 
 def test_a_cached_core_is_not_announced(monkeypatch, caplog):
-    monkeypatch.setattr(batches, "_checked", set())
+    batches.entry("run_affine")  # compiled and kept, if it was not
+    monkeypatch.setattr(batches, "_ENTRIES", {})
+    monkeypatch.setattr(objects, "compile_entry", lambda name: pytest.fail("compiled"))
     with caplog.at_level(logging.WARNING, logger="mdl"):
-        batches._ensure("run_affine")
+        batches.entry("run_affine")
     assert not caplog.records
 
 
@@ -303,7 +311,7 @@ def test_the_real_path_of_the_affine_flow_gives_the_bits_of_the_complex_one(n):
         V = rng.normal(size=(n, n))
         xstar = np.where(rng.random(n) < 0.3, 0.0, rng.normal(size=n))
         lam_c, VT, VinvT = (np.ascontiguousarray(a, dtype=complex) for a in (lam, V.T, np.linalg.inv(V).T))
-        P = within_step.eigen_pack(lam_c, VT, VinvT, xstar)
+        P = arguments.eigen_pack(lam_c, VT, VinvT, xstar)
         assert P.shape == (n, 2 + 2 * n)
         Y = rng.normal(size=(rows, n + 1)) * 10.0 ** rng.integers(-320, 300, size=(rows, n + 1))
         Y[rng.random(Y.shape) < 0.1] = -0.0
@@ -316,7 +324,7 @@ def test_the_real_path_of_the_affine_flow_gives_the_bits_of_the_complex_one(n):
         _eigen_both(Y, S, lam_c, VT, VinvT, P, fast, slow)
         assert np.array_equal(fast.view(np.int64), slow.view(np.int64)), trial
     rot = np.array([1.0 + 1.0j, 1.0 - 1.0j])  # a complex decomposition has no real path
-    assert within_step.eigen_pack(rot, np.eye(2, dtype=complex), np.eye(2, dtype=complex), np.zeros(2)).shape == (2, 1)
+    assert arguments.eigen_pack(rot, np.eye(2, dtype=complex), np.eye(2, dtype=complex), np.zeros(2)).shape == (2, 1)
 
 
 def test_a_linked_function_has_machine_code_only_in_its_callers(monkeypatch):

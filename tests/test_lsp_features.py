@@ -188,11 +188,11 @@ def test_semantic_tokens_of_a_version_behind_keep_the_unchanged_lines():
 _WARM_UP = """
 import sys
 from mdl.lsp import lenses
-from mdl.sim.core import entries
+from mdl.sim.core import batches
 text = open(sys.argv[1]).read()
 lenses.warm_up("system {", "broken.mdl", lambda: None, lambda: None)  # errors: nothing to warm
 lenses.warm_up(text, sys.argv[1], lambda: None, lambda: None)
-print(" ".join(n for n in ("run_affine", "run_dop853", "run_discrete") if getattr(entries, n).signatures))
+print(" ".join(batches.loaded()))
 """
 
 

@@ -19,10 +19,15 @@ What is not used is said once (base/compiled.py): mdl then runs without that cac
 
 from __future__ import annotations
 
+import logging
 import os
 import stat
 import tempfile
 from pathlib import Path
+
+log = logging.getLogger("mdl")
+_said: set[str] = set()
+_UNTRUSTED: dict[str, str | None] = {}  # cache folder -> why it is not used (None: it is)
 
 MAX_FILE = 1 << 28  # 256 MiB: numba's largest entry for mdl's core is about 1 MiB
 
@@ -124,4 +129,33 @@ def write_file(path: str | os.PathLike, data: bytes) -> None:
         raise
 
 
-__all__ = ["MAX_FILE", "folder_problem", "problem_of", "read_file", "write_file"]
+def say_once(key: str, message: str, *args) -> None:
+    """``message`` on the ``mdl`` logger, the first time ``key`` is said in this process."""
+    if key not in _said:
+        _said.add(key)
+        log.warning(message, *args)
+
+
+def no_cache(err: Exception) -> None:
+    """Say, once, that compiled code cannot be kept (``err``: why)."""
+    say_once("no-cache", "no folder for compiled code can be written (%s); mdl's compiled code is not kept, so "
+                         "every run compiles it again (set MDL_CACHE_DIR to a writable folder)", err)
+
+
+def untrusted(folder: str | os.PathLike | None) -> bool:
+    """Whether the cache ``folder`` of compiled code may not be used (the rule above), said
+    once per folder."""
+    if folder is None:
+        return False
+    folder = str(folder)
+    if folder not in _UNTRUSTED:
+        _UNTRUSTED[folder] = folder_problem(folder)
+    why = _UNTRUSTED[folder]
+    if why:
+        say_once(f"untrusted:{folder}", "the cache folder %s %s, so mdl's compiled code is neither read from it nor "
+                                        "kept there: every run compiles it again (set MDL_CACHE_DIR to a folder only "
+                                        "you can write)", folder, why)
+    return bool(why)
+
+
+__all__ = ["MAX_FILE", "folder_problem", "no_cache", "problem_of", "read_file", "say_once", "untrusted", "write_file"]

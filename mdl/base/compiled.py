@@ -34,49 +34,18 @@ from numba.extending import intrinsic
 from . import caches, numba_env
 
 log = logging.getLogger("mdl")
-_said: set[str] = set()
 _DISPATCHERS: list = []  # every function compiled through njit below, for repair_all
 _checked = False
+_once, _no_cache, _untrusted = caches.say_once, caches.no_cache, caches.untrusted
 
-
-def _once(key: str, message: str, *args) -> None:
-    if key not in _said:
-        _said.add(key)
-        log.warning(message, *args)
-
-
-for _notice in numba_env.NOTICES:
-    _once(_notice, "%s", _notice)
-
-
-def _no_cache(err: Exception) -> None:
-    _once("no-cache", "no folder for compiled code can be written (%s); mdl's compiled code is not kept, so "
-                      "every run compiles it again (set MDL_CACHE_DIR to a writable folder)", err)
-
-
-_UNTRUSTED: dict[str, str | None] = {}  # cache folder -> why it is not used (None: it is)
-
-
-def _untrusted(folder: str | None) -> bool:
-    """Whether numba's cache ``folder`` may not be used (base/caches.py), said once."""
-    if folder is None:
-        return False
-    if folder not in _UNTRUSTED:
-        _UNTRUSTED[folder] = caches.folder_problem(folder)
-    why = _UNTRUSTED[folder]
-    if why:
-        _once(f"untrusted:{folder}", "the cache folder %s %s, so mdl's compiled code is neither read from it nor kept "
-                                     "there: every run compiles it again (set MDL_CACHE_DIR to a folder only you can "
-                                     "write)", folder, why)
-    return bool(why)
+numba_env.say_notices()
 
 
 def _compiled(make):
     """``make()`` with numba's compiler on even under NUMBA_DISABLE_JIT (said once)."""
     if not numba.config.DISABLE_JIT:
         return make()
-    _once("disable-jit", "NUMBA_DISABLE_JIT is set: mdl's code is compiled all the same (it calls machine code by "
-                         "address, which plain Python cannot)")
+    _once("disable-jit", numba_env.DISABLE_JIT)
     numba.config.DISABLE_JIT = False
     try:
         return make()
@@ -198,6 +167,21 @@ def cfunc(signature, **options):
         return numba.cfunc(signature, **options)(fn)
 
     return decorate
+
+
+def compile_c(signature, fn, **options):
+    """``numba.cfunc(signature, **options)(fn)``, compiled now and uncached: the caller keeps
+    its machine code (``object_code``)."""
+    return _compiled(lambda: numba.cfunc(signature, **options)(fn))
+
+
+def object_code(cfunc) -> bytes | None:
+    """The object file of a C function compiled by ``compile_c`` (None where numba's
+    internals differ from those this is written for: its library's compiled object)."""
+    try:
+        return bytes(cfunc._library._get_compiled_object())
+    except Exception:  # noqa: BLE001 - numba internals
+        return None
 
 
 @intrinsic
@@ -355,5 +339,5 @@ def repair(dispatcher) -> bool:
         return True
 
 
-__all__ = ["Stamp", "cache_folder", "cfunc", "dispatchers", "drop_cache", "drop_stale", "is_cached", "njit", "prefetch",
-           "repair", "repair_all"]
+__all__ = ["Stamp", "cache_folder", "cfunc", "compile_c", "dispatchers", "drop_cache", "drop_stale", "is_cached",
+           "njit", "object_code", "prefetch", "repair", "repair_all"]

@@ -37,4 +37,32 @@ def prepare(environ=os.environ) -> None:
         NOTICES.append(f"NUMBA_DISABLE_JIT={jit[:40]!r} is not a whole number: ignored")
 
 
-__all__ = ["MAX_THREADS", "NOTICES", "prepare"]
+def num_threads(environ=os.environ) -> int:
+    """The number of threads numba takes (``numba.config.NUMBA_NUM_THREADS``), known without
+    importing it: NUMBA_NUM_THREADS once ``prepare`` has checked it, else one per core this
+    process may run on."""
+    if environ.get("NUMBA_NUM_THREADS"):
+        return int(environ["NUMBA_NUM_THREADS"])
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # no sched_getaffinity (macOS): numba counts the CPUs
+        return os.cpu_count() or 1
+
+
+DISABLE_JIT = ("NUMBA_DISABLE_JIT is set: mdl's code is compiled all the same (it calls machine code by address, "
+               "which plain Python cannot)")
+
+
+def say_notices(environ=os.environ) -> None:
+    """Say, once, what ``prepare`` dropped, and that NUMBA_DISABLE_JIT does not reach mdl's
+    code: when compiled code is first set up (base/compiled.py, sim/core/objects.py), by
+    which time the command line has set up the ``mdl`` logger."""
+    from .caches import say_once
+
+    for notice in NOTICES:
+        say_once(notice, "%s", notice)
+    if environ.get("NUMBA_DISABLE_JIT", "0").strip() not in ("", "0"):
+        say_once("disable-jit", DISABLE_JIT)
+
+
+__all__ = ["DISABLE_JIT", "MAX_THREADS", "NOTICES", "num_threads", "prepare", "say_notices"]

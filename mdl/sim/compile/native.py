@@ -13,7 +13,7 @@ compiled for its structure; nothing is written to disk.
 The lowering adds nothing to the arithmetic of the tape: no fast-math flags (no
 reassociation, no fused multiply-add), so a tape computes exactly what its instructions
 say, in IEEE double precision.  The signed distance to polygons and the grid lookup are
-helpers of the core (core/geometry.py, numba ``cfunc``), called by address.
+helpers of the core (core/geometry.py, C functions), called by address.
 """
 
 from __future__ import annotations
@@ -159,14 +159,13 @@ LOWER = {
 
 
 class Helpers(dict):
-    """The addresses of the obstacle and grid helpers (geometry.py), loaded when a tape
-    first calls one: loading their compiled code from numba's cache is a quarter of a
-    second of every command's start, and most problems have no walls or grids."""
+    """The addresses of the obstacle and grid helpers (core/geometry.py), loaded (or
+    compiled) when a tape first calls one: most problems have no walls or grids."""
 
     def __missing__(self, name: str) -> int:
-        from ..core.geometry import helper_addresses
+        from ..core import batches
 
-        self.update(helper_addresses())
+        self[name] = batches.entry(name).address
         return self[name]
 
 

@@ -1,45 +1,34 @@
 """The compiled simulation core as the rest of mdl calls it: compiled once, announced.
 
 The integrator (mdl/sim/core/integrator.py, its entry points in entries.py, one per kind
-of mode) is numba code that serves every model; numba compiles an entry point on its first
-call after an installation (or an upgrade of numba or Python) and caches the machine code on
-disk (next to its files, or under ``NUMBA_CACHE_DIR``, which mdl sets to
-``$MDL_CACHE_DIR/numba`` when only ``MDL_CACHE_DIR`` is given).  That compile takes seconds
-once, so it is announced on the ``mdl`` logger, which the command line prints
-on stderr whether or not it is a terminal.  A damaged cache entry is dropped first
-(base/compiled.py), so it costs a compile, not a failure.
+of mode) is numba code that serves every model.  numba compiles an entry point the first
+time it is needed after an installation (or an upgrade of numba, llvmlite or Python), and
+mdl keeps its machine code as an object file (objects.py), which later commands load
+without importing numba.  That compile takes seconds once, so it is announced on the
+``mdl`` logger, which the command line prints on stderr whether or not it is a terminal.
+A damaged or stale object file costs a compile, not a failure.
 """
 
 from __future__ import annotations
 
 import logging
+import threading
 import time
 
 import numpy as np
 
-from ...base import compiled
-from ...base.compiled import cache_folder, is_cached, repair_all
+from .arguments import EVALUATE, RUN, eigen_pack, new_scratch, pack
 from .constants import I_AFFINE, I_DISCRETE, I_NLOCK, I_W, SERIAL_ROWS
-from .integrator import new_scratch
 from .threads import run_chunks
-from .within_step import eigen_pack
-from . import entries  # mdl/__init__.py chose the cache folder (MDL_CACHE_DIR)
+from . import objects
 
 log = logging.getLogger("mdl")
-_checked: set[str] = set()
-
-
-# The core's stamp: numba keeps a function's machine code valid while the file of that
-# function is unchanged, and an entry point compiles in everything it calls from the other
-# files (an edit of breaks.py alone would leave the cached integrator as it was).  So every
-# file of this folder is stamped, and the mdl modules they import (base/compiled.py).
-STAMP = compiled.Stamp("mdl-core.sha256", [__package__], imports=[compiled])
-drop_stale = STAMP.drop_stale
-
+_ENTRIES: dict[str, objects.Entry] = {}
+_LOCK = threading.Lock()
 
 # What each entry point of the integrator serves, as its compile is announced.
 KINDS = {"run_affine": "affine modes", "run_dop853": "nonlinear modes", "run_discrete": "discrete modes",
-         "evaluate": "fields and levels"}
+         "evaluate": "fields and levels", "sdist": "obstacles", "sdist_rate": "obstacles", "grid": "grids"}
 
 
 def entry_point(ints) -> str:
@@ -49,78 +38,78 @@ def entry_point(ints) -> str:
     return "run_affine" if ints[I_AFFINE] else "run_dop853"
 
 
-def _ensure(name: str) -> None:
-    """Announce, before it happens, a compile of the core that the cache cannot spare."""
-    if name in _checked:
-        return
-    _checked.add(name)
-    disp = getattr(entries, name)
-    if disp.signatures:
-        return
-    drop_stale()
-    repair_all()  # damaged cache entries (of the core and what it calls) are dropped: compiled anew
-    if is_cached(disp) is not False:
-        return
-    where = cache_folder(disp)
-    log.warning("compiling mdl's simulation core for %s (once per installation, 5-20 s%s)", KINDS[name],
-                f"; cached in {where}" if where else "")
-    _pending[name] = time.perf_counter()
+def entry(name: str) -> objects.Entry:
+    """The C function ``name`` of the core (an entry point, or a helper of the tapes):
+    loaded from its object file, else compiled now (announced
+    before, and how long it took after)."""
+    e = _ENTRIES.get(name)
+    if e is not None:
+        return e
+    with _LOCK:  # two threads of a process compile an entry point once
+        e = _ENTRIES.get(name)
+        if e is None:
+            e = objects.load(name)
+        if e is None:
+            where = objects.where()
+            log.warning("compiling mdl's simulation core for %s (once per installation, 5-20 s%s)", KINDS[name],
+                        f"; cached in {where}" if where else "")
+            t0 = time.perf_counter()
+            e = objects.compile_entry(name)
+            log.warning("compiled the simulation core for %s in %.0f s", KINDS[name], time.perf_counter() - t0)
+        _ENTRIES[name] = e
+    return e
 
 
-_pending: dict[str, float] = {}
+def loaded() -> list[str]:
+    """The entry points this process has loaded or compiled, in that order."""
+    return list(_ENTRIES)
 
 
-def _done(name: str) -> None:
-    t0 = _pending.pop(name, None)
-    if t0 is not None:
-        log.warning("compiled the simulation core for %s in %.0f s", KINDS[name], time.perf_counter() - t0)
-
-
-def _core(md, ints, reals, E, MT, eig) -> tuple:
-    """The mode's part of run_serial's arguments: the eigen-decomposition packed
-    (within_step.eigen_pack), held by the caller while the core borrows it."""
+def _descriptor(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop, rec, per_step) -> tuple:
+    """The descriptor of a run entry point's call (arguments.py), and the arrays made for
+    it, which the caller holds until the call returns: the eigen-decomposition packed
+    (arguments.eigen_pack) and the scratch of the rows."""
     lam, VT, VinvT, xstar = eig
-    return md, ints, reals, E, MT, (lam, VT, VinvT, eigen_pack(lam, VT, VinvT, xstar))
-
-
-def _scratch(ints) -> tuple:
-    return new_scratch(int(ints[I_W]), int(ints[I_NLOCK]))
+    held = (eigen_pack(lam, VT, VinvT, xstar), *new_scratch(int(ints[I_W]), int(ints[I_NLOCK])))
+    d = pack(RUN, md, per_step, (ints, reals, E, MT, lam, VT, VinvT, held[0], Y0, out_x, out_res, stop, rec,
+                                 *held[1:]))
+    return d, held
 
 
 def run_batch(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop) -> None:
     """The mode's entry point of the integrator over the rows of Y0, in chunks on the
     threads of this process (threads.py); a small batch on this thread alone. The same bits
     however it is cut: rows are independent."""
-    if Y0.shape[0] < SERIAL_ROWS:
-        run_recorded(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop, np.empty((0, Y0.shape[1])), 0)
-        return
-    name = entry_point(ints)
-    _ensure(name)
-    run = getattr(entries, name)
     rec = np.empty((0, Y0.shape[1]))
-    mode = _core(md, ints, reals, E, MT, eig)
-    # Row slices of C-contiguous arrays are C-contiguous: the one compiled signature.
-    run_chunks(lambda a, b: run(*mode, Y0[a:b], out_x[a:b], out_res[a:b], stop, (rec, 0), _scratch(ints)),
-               Y0.shape[0])
-    _done(name)
+    if Y0.shape[0] < SERIAL_ROWS:
+        run_recorded(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop, rec, 0)
+        return
+    run = entry(entry_point(ints))
+
+    def chunk(a, b):
+        # Row slices of C-contiguous arrays are C-contiguous, as the descriptor needs.
+        d, held = _descriptor(md, ints, reals, E, MT, eig, Y0[a:b], out_x[a:b], out_res[a:b], stop, rec, 0)
+        run(d)
+        del held  # (held until here)
+
+    run_chunks(chunk, Y0.shape[0])
 
 
 def run_recorded(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop, rec, per_step) -> int:
     """The mode's entry point of the integrator on this thread (recording when given room
     for the states), compiled on first use."""
-    name = entry_point(ints)
-    _ensure(name)
-    count = getattr(entries, name)(*_core(md, ints, reals, E, MT, eig), Y0, out_x, out_res, stop, (rec, per_step),
-                                      _scratch(ints))
-    _done(name)
+    run = entry(entry_point(ints))
+    d, held = _descriptor(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop, rec, per_step)
+    count = run(d)
+    del held
     return int(count)
 
 
-def evaluate(*args) -> None:
-    """entries.evaluate, compiled on first use."""
-    _ensure("evaluate")
-    entries.evaluate(*args)
-    _done("evaluate")
+def evaluate(md, Y, F, L, bits) -> None:
+    """entries.evaluate, compiled on first use: at every row of Y, the field into F, the
+    level function into L and the running cost's conditions into bits."""
+    run = entry("evaluate")
+    run(pack(EVALUATE, md, 0, (Y, F, L, bits)))
 
 
-__all__ = ["evaluate", "run_batch", "run_recorded"]
+__all__ = ["KINDS", "entry", "entry_point", "evaluate", "loaded", "run_batch", "run_recorded"]

@@ -29,6 +29,10 @@ LOCATE_ITERATIONS = 200  # the safeguarded Newton search for the event (and the 
 TAYLOR_TERMS = 18  # e^{Ms} for ||M s|| <= 1/2: the remainder is below 0.5^18 / 18! ~ 6e-22
 AFFINE_NORM_STEP = 0.5  # affine steps keep ||M|| h <= 1/2
 TIME_LIMIT_SLACK = 1e-15  # a mode at T (1 - this) has reached its time limit
+# DOP853's stages (the 12 of a step, 16 with the dense output's extra ones) and the rows of
+# its dense output: the sizes of the buffers a caller makes (arguments.py; dop853_writer.py
+# checks them against the tableau).
+RK_STAGES, RK_STAGES_EXT, RK_DENSE = 12, 16, 7
 SERIAL_ROWS = 64  # smaller batches run on the calling thread: no threads to wake
 # The integer and real parameters of a batch, by position (see run_mode.parameters); a
 # discrete mode's (I_DISCRETE 1) has its limit of steps and the cause past it (TIME_LIMIT,

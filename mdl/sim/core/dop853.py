@@ -2,11 +2,8 @@
 # fmt: off
 import math
 
+from .constants import RK_DENSE, RK_STAGES, RK_STAGES_EXT  # noqa: F401 - the sizes, for callers
 from .model_calls import field, jit
-
-RK_STAGES = 12
-RK_STAGES_EXT = 16
-RK_DENSE = 7
 
 
 @jit

@@ -18,6 +18,8 @@ from pathlib import Path
 import numpy as np
 import scipy.integrate
 
+from mdl.sim.core.constants import RK_DENSE, RK_STAGES, RK_STAGES_EXT
+
 _DOP = scipy.integrate.DOP853
 A = np.asarray(_DOP.A, dtype=float)
 B = np.asarray(_DOP.B, dtype=float)
@@ -47,14 +49,16 @@ def source() -> str:
         "# fmt: off",
         "import math",
         "",
+        "from .constants import RK_DENSE, RK_STAGES, RK_STAGES_EXT  # noqa: F401 - the sizes, for callers",
         "from .model_calls import field, jit",
-        "",
-        f"RK_STAGES = {ns}",
-        f"RK_STAGES_EXT = {A_EXTRA.shape[1]}",
-        f"RK_DENSE = {D.shape[0] + 3}",
         "",
         "",
     ]
+    # The sizes of the stage and dense-output buffers are constants of the core (read by
+    # the Python side, which makes the buffers without numba): the tableau must give them.
+    sizes = (ns, A_EXTRA.shape[1], D.shape[0] + 3)
+    if sizes != (RK_STAGES, RK_STAGES_EXT, RK_DENSE):
+        raise SystemExit(f"the tableau gives RK_STAGES, RK_STAGES_EXT, RK_DENSE = {sizes}: set them in constants.py")
     # The stages: K[0] = field(y) unless first-same-as-last (or a retry) already put it
     # there; K[ns] = field(y1), the next step's first.
     lines += ["@jit", "def rk_stages(md, y, h, K, w, out, tmp, have_k0):",

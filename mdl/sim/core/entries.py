@@ -1,6 +1,11 @@
-"""The core's entry points, one per kind of mode, called from Python (batches.py).
+"""The core's entry points, one per kind of mode, as C functions: ``int64 f(int64 *d)``.
 
-Each is compiled on its first call: an entry point compiles the rows' code into itself, and
+``d`` is the descriptor of the call (arguments.py): the arrays of the call by address and
+shape, which ``_unpack`` makes arrays again.  A C signature, so that the machine code can
+be kept as an object file and loaded without numba (objects.py, which calls ``build``
+when its cache has no code for an entry point, and keeps what numba compiled).
+
+An entry point compiles the rows' code into itself, and
 so does every compiled function between it and them (numba optimizes and compiles the code
 of a callee again in each caller), so a command compiles only the kinds its modes have: the
 exact flow of an affine mode, DOP853 (integrator.run_row), the steps of a discrete mode
@@ -12,7 +17,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from .model_calls import borrowed, breaks, entry, field, inline, level
+import numba
+from numba import types
+from numba.extending import intrinsic
+
+from ...base import compiled
+from .arguments import EVALUATE, RUN, offsets
+from .geometry import HELPERS
+from .model_calls import borrowed, breaks, field, inline, level
 from .discrete import run_discrete_row
 from .integrator import run_row
 
@@ -39,37 +51,78 @@ def _serial(mode, Y0, out_x, out_res, stop, recording, scratch, dop, steps):
     return rec_n[0]
 
 
-# All three take the same arguments: run_row for every row of Y0 on this thread;
-# batches.run_batch runs chunks of a large batch through one on several threads (it
-# releases the GIL).  ``recording`` is (rec, per_step): with a non-empty ``rec`` (one row),
-# the states along the run are recorded (see run_row); each returns their count.  ``eig``
-# is (lam, V^T, V^-T, P) with P packed by within_step.eigen_pack, ``scratch`` from
-# new_scratch: arrays the caller holds until this call returns, so that no row needs their
-# reference counts (model_calls.borrowed).
+# Each run entry point: run_row for every row of Y0 on this thread; batches.run_batch runs
+# chunks of a large batch through one on several threads (a C function holds no GIL).
+# ``recording`` is (rec, per_step): with a non-empty ``rec`` (one row), the states along
+# the run are recorded (see run_row); each returns their count.  ``eig`` is (lam, V^T,
+# V^-T, P) with P packed by arguments.eigen_pack, ``scratch`` from arguments.new_scratch.
+
+# Where each array starts in the descriptor (numba reads module globals as constants).
+(_INTS, _REALS, _E, _MT, _LAM, _VT, _VINVT, _P, _Y0, _OUT_X, _OUT_RES, _STOP, _REC, _FD, _KS, _WORK, _VEC, _BITS,
+ _RES) = offsets(RUN).values()
+_Y, _F, _L, _LOCKS = offsets(EVALUATE).values()
+assert [n for n, _, _ in RUN + EVALUATE] == ("ints reals E MT lam VT VinvT P Y0 out_x out_res stop rec Fd Ks work vec "
+                                             "bits res Y F L bits").split(), "the unpacking below is in this order"
 
 
-@entry
-def run_affine(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop, recording, scratch):
+@intrinsic
+def _at(typingctx, address, dtype):
+    """The integer ``address`` as a pointer to elements of ``dtype`` (a numba number class)."""
+    sig = types.CPointer(dtype.dtype)(address, dtype)
+
+    def codegen(context, builder, signature, args):
+        return builder.inttoptr(args[0], context.get_value_type(signature.return_type))
+
+    return sig, codegen
+
+
+@inline
+def _a1(d, k, dtype):
+    return numba.carray(_at(d[k], dtype), (d[k + 1],))
+
+
+@inline
+def _a2(d, k, dtype):
+    return numba.carray(_at(d[k], dtype), (d[k + 1], d[k + 2]))
+
+
+@inline
+def _md(d):
+    return (d[0], d[1], d[2], d[3], d[4], d[5], d[6], d[7])
+
+
+@inline
+def _run(d, dop, steps):
+    f8, i8, c16 = np.float64, np.int64, np.complex128
+    mode = (_md(d), _a1(d, _INTS, i8), _a1(d, _REALS, f8), _a2(d, _E, f8), _a2(d, _MT, f8),
+            (_a1(d, _LAM, c16), _a2(d, _VT, c16), _a2(d, _VINVT, c16), _a2(d, _P, f8)))
+    scratch = (_a2(d, _FD, f8), _a2(d, _KS, f8), _a2(d, _WORK, f8), _a2(d, _VEC, f8), _a1(d, _BITS, f8),
+               _a1(d, _RES, f8))
+    return _serial(mode, _a2(d, _Y0, f8), _a2(d, _OUT_X, f8), _a2(d, _OUT_RES, f8), _a1(d, _STOP, i8),
+                   (_a2(d, _REC, f8), d[8]), scratch, dop, steps)
+
+
+def run_affine(d):
     """A linear or affine mode from every row of Y0: the exact flow."""
-    return _serial((md, ints, reals, E, MT, eig), Y0, out_x, out_res, stop, recording, scratch, None, None)
+    return _run(d, None, None)
 
 
-@entry
-def run_dop853(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop, recording, scratch):
+def run_dop853(d):
     """A nonlinear mode from every row of Y0: DOP853 with its dense output."""
-    return _serial((md, ints, reals, E, MT, eig), Y0, out_x, out_res, stop, recording, scratch, True, None)
+    return _run(d, True, None)
 
 
-@entry
-def run_discrete(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop, recording, scratch):
+def run_discrete(d):
     """A discrete mode from every row of Y0, step by step (discrete.py)."""
-    return _serial((md, ints, reals, E, MT, eig), Y0, out_x, out_res, stop, recording, scratch, None, True)
+    return _run(d, None, True)
 
 
-@entry
-def evaluate(md, Y, F, L, bits):
+def evaluate(d):
     """At every row of Y (B, w): the field into F (B, w), [g, L_f g, holds] of the level
     function into L (B, 3), and the running cost's conditions into bits (B, >= nlock)."""
+    md = _md(d)
+    f8 = np.float64
+    Y, F, L, bits = _a2(d, _Y, f8), _a2(d, _F, f8), _a2(d, _L, f8), _a2(d, _LOCKS, f8)
     res = np.empty(3)
     for r in range(Y.shape[0]):
         field(md, Y[r], F[r])
@@ -78,3 +131,17 @@ def evaluate(md, Y, F, L, bits):
         L[r, 1] = dm
         L[r, 2] = 1.0 if holds else 0.0
         breaks(md, Y[r], bits[r])
+    return 0
+
+
+SIGNATURE = types.int64(types.CPointer(types.int64))
+# Every C function of the core by name, with its signature: the entry points, and the
+# helpers the tapes call (geometry.py).
+C_FUNCTIONS = {f.__name__: (SIGNATURE, f) for f in (run_affine, run_dop853, run_discrete, evaluate)} | HELPERS
+
+
+def build(name: str):
+    """numba's C function ``name`` (C_FUNCTIONS), compiled now (uncached: objects.py keeps
+    its machine code)."""
+    signature, fn = C_FUNCTIONS[name]
+    return compiled.compile_c(signature, fn, error_model="numpy")

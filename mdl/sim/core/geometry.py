@@ -1,8 +1,9 @@
 """Obstacles and grids for the tapes: helpers of the compiled core, called by address.
 
 A tape's ``sdist``, ``sdist_rate`` and ``grid`` instructions call these C functions
-(numba ``cfunc``, compiled once with the core and cached); their tables of numbers live
-in the calling function's constant vector, so a wall moved is data, not code.
+(``HELPERS``: compiled once, like the core's entry points, and kept as object files by
+objects.py); their tables of numbers live in the calling function's constant vector, so a
+wall moved is data, not code.
 """
 
 from __future__ import annotations
@@ -13,7 +14,6 @@ import numba
 import numpy as np
 from numba import types
 
-from ...base.compiled import cfunc
 from .model_calls import jit
 
 
@@ -57,14 +57,12 @@ def _sdist_parts(x, y, T, base):
 _P = types.CPointer(types.float64)
 
 
-@cfunc(types.float64(types.float64, types.float64, _P), error_model="numpy")
 def sdist_c(x, y, p):
     m = int(p[0])
     T = numba.carray(p, 1 + 5 * m)
     return _sdist_parts(x, y, T, 0)[0]
 
 
-@cfunc(types.float64(types.float64, types.float64, types.float64, types.float64, _P), error_model="numpy")
 def sdist_rate_c(x, y, dx, dy, p):
     m = int(p[0])
     T = numba.carray(p, 1 + 5 * m)
@@ -75,7 +73,6 @@ def sdist_rate_c(x, y, dx, dy, p):
     return sign * (gx * dx + gy * dy) / nrm
 
 
-@cfunc(types.float64(types.float64, types.float64, _P), error_model="numpy")
 def grid_c(x, y, p):
     # The nearest cell is a wall, or lies off the map: 1.0, else 0.0.  The table: width,
     # height, then the cells by column (x1), each bottom to top.
@@ -88,6 +85,8 @@ def grid_c(x, y, p):
     return 1.0 if p[2 + int(ix) * int(h) + int(iy)] != 0.0 else 0.0
 
 
-def helper_addresses() -> dict[str, int]:
-    """The addresses the tapes' ``sdist``, ``sdist_rate`` and ``grid`` instructions call."""
-    return {"sdist": sdist_c.address, "sdist_rate": sdist_rate_c.address, "grid": grid_c.address}
+# The C functions a tape calls, by the name of its instruction: (signature, function).
+_XY = types.float64(types.float64, types.float64, _P)
+HELPERS = {"sdist": (_XY, sdist_c),
+           "sdist_rate": (types.float64(types.float64, types.float64, types.float64, types.float64, _P), sdist_rate_c),
+           "grid": (_XY, grid_c)}

@@ -7,8 +7,8 @@ interior-peak search, event location and the polish of the event state (events.p
 every chi-infinity cause (here), with every constant in constants.py.  It is numba code
 with no model in it: a model's field, level and break functions are machine code compiled
 from its tapes (compile/native.py) and called through their addresses (model_calls.py), and
-its numbers reach them as arrays.  So it is compiled once, cached by numba (batches.py), and
-serves every model and every edit of one.
+its numbers reach them as arrays.  So it is compiled once, kept as an object file (objects.py),
+and serves every model and every edit of one.
 
 Each row runs on its own (``run_row``), so a batch's results do not depend on how it is
 split; batches.run_batch runs chunks of rows on several threads (threads.py).  Rows are
@@ -20,10 +20,8 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from .model_calls import breaks, field, inline, jit, level, variable
-from .dop853 import RK_DENSE, RK_STAGES, RK_STAGES_EXT, dense_build, rk_error, rk_stages
+from .dop853 import RK_STAGES, dense_build, rk_error, rk_stages
 from .breaks import cut_at_breaks, set_lock
 from .constants import (BREAK_TOL, DEADLINE, DIVERGED, H_FLOOR, I_COST, I_EDGE, I_N, I_NLOCK, I_W,
                         INTERRUPT, MAX_FACTOR, MAX_STALLS, MAX_STEPS, MAX_TRIES, MIN_FACTOR, NAN, R_ATOL,
@@ -324,10 +322,3 @@ def run_row(mode, Y0, r, out_x, out_res, stop, recording, scratch, dop):
         m0 = m1
         d0v = d1v
     abandon(res_x, out, y, n, variable(STEP_LIMIT))
-
-
-def new_scratch(w: int, nlock: int) -> tuple:
-    """The buffers of one chunk of rows (see run_row), made by the caller of an entry point
-    (entries.py), which borrows them (model_calls.borrowed), so they must outlive its call."""
-    return (np.empty((RK_DENSE, w)), np.empty((RK_STAGES_EXT, w)), np.empty((3, w + 1)), np.empty((6, w)),
-            np.empty(max(nlock, 1)), np.empty(3))

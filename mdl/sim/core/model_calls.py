@@ -32,8 +32,6 @@ jit = njit(linked=True, forceinline=False, **_INTERNAL)
 # For the small functions on the hot path: inlined where they are called, so a call costs
 # no argument passing; what is not inlined is called as a function.
 inline = njit(linked=True, forceinline=True, **_INTERNAL)
-# The core's entry points, called from Python (batches.py).
-entry = njit(error_model="numpy", nogil=True, forceinline=False)
 
 
 @intrinsic

@@ -1,15 +1,17 @@
 """The rows of a large batch on the threads of this process.
 
-The core's entry points (``entries.run_affine``, ``run_dop853``, ``run_discrete``) release
-the GIL, so threads of this process run their chunks of rows side by side (numba's parallel
-loop would need an entry point of its own for each, and each entry point compiles its kind's
-whole core into itself: seconds more once per installation, and numba's threading layer
-loaded at start-up). A batch is cut into chunks of consecutive rows (a few per thread, so
-that slow rows, a Runge-Kutta run to the time limit, do not hold the others up), and the
-calling thread works through them with the pool's threads. Rows are independent, so the
-results are the same bits however the batch is cut and whichever thread runs a chunk.
+The core's entry points (``entries.run_affine``, ``run_dop853``, ``run_discrete``, C functions
+called through ctypes) release the GIL, so threads of this process run their chunks of rows
+side by side (numba's parallel loop would need an entry point of its own for each, and each
+entry point compiles its kind's whole core into itself: seconds more once per installation,
+and numba's threading layer loaded at start-up). A batch is cut into chunks of consecutive
+rows (a few per thread, so that slow rows, a Runge-Kutta run to the time limit, do not hold
+the others up), and the calling thread works through them with the pool's threads. Rows are
+independent, so the results are the same bits however the batch is cut and whichever thread
+runs a chunk.
 
-The number of threads is numba's (``NUMBA_NUM_THREADS``, else one per core); worker
+The number of threads is numba's (``NUMBA_NUM_THREADS``, else one per core, as
+base/numba_env.num_threads reads it without importing numba); worker
 processes, which share the cores with each other, set one (``set_threads``).
 """
 
@@ -18,11 +20,11 @@ from __future__ import annotations
 import os
 import threading
 
-import numba
+from ...base import numba_env
 
 CHUNKS_PER_THREAD = 4
 
-_threads = max(1, int(numba.config.NUMBA_NUM_THREADS))
+_threads = numba_env.num_threads()
 
 
 def set_threads(n: int) -> None:

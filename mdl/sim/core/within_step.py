@@ -49,24 +49,6 @@ def eigen_advance(y, s, lam, VT, VinvT, xstar, n, out):
     out[n] = y[n] + s
 
 
-def eigen_pack(lam, VT, VinvT, xstar) -> np.ndarray:
-    """x* as the flows of this module take it, (n, 1), or with the real parts of the
-    decomposition when every imaginary part is 0, (n, 2 + 2n): x*, lam, V^-T, V^T by columns
-    (the real path of eigen_advance_real).  One array, not four: a call passes every array
-    as seven arguments, and these calls are the hot path.  Plain numpy (copies of the
-    values), made by the core's caller, which holds it while the core borrows it."""
-    n = xstar.size
-    # (an imaginary part that is NaN is not 0 either)
-    real = n > 0 and not any(np.any(a.imag != 0.0) for a in (lam, VT, VinvT))
-    P = np.zeros((n, 2 + 2 * n if real else 1))
-    P[:, 0] = xstar
-    if real:
-        P[:, 1] = lam.real
-        P[:, 2:2 + n] = VinvT.real
-        P[:, 2 + n:] = VT.real
-    return P
-
-
 @inline
 def eigen_advance_real(y, s, lam, VT, VinvT, P, n, out):
     # eigen_advance in real arithmetic, for a real decomposition (eigen_pack): the same

@@ -1,0 +1,262 @@
+"""The core's machine code as object files: compiled by numba once, loaded without it.
+
+numba's own cache loads an entry point only through numba's compiler set up in full (its
+typing and target registries, half a second of every command: docs/speed.md).  So the
+core's entry points are C functions (entries.py) and mdl keeps their object files itself,
+one per entry point.  Loading one is llvmlite's JIT linking it into this process, with
+the two C libraries of numba's runtime that the code calls (the NRT's allocator and
+numba's helpers) loaded as the extension modules they are: a few milliseconds, and no
+``import numba``.
+
+An object file is used only if
+
+* its folder may be trusted (base/caches.py: the rule numba's cache is held to);
+* it is whole: its header names this format, and the digest of its code matches;
+* it was compiled from these sources by these tools: the header holds the digest of every
+  file of this folder and base/compiled.py (what the entry points compile in), numba's
+  and llvmlite's versions, Python's, and this CPU's name and features;
+* every symbol it needs is found in this process.
+
+Anything else is not an error: the entry point is compiled again (and the new file
+replaces the old).  Where numba's internals or the object format are not what this is
+written for (an object file that is not ELF), numba's machine code is used as it
+compiled it, uncached.
+
+The folder: ``$NUMBA_CACHE_DIR/mdl-core`` when that is set (mdl sets it from
+MDL_CACHE_DIR), else this folder's ``__pycache__`` where it can be written, else
+``mdl/core`` in the user's cache (``$XDG_CACHE_HOME``, else ``~/.cache``).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import importlib.machinery
+import importlib.util
+import os
+import struct
+import sys
+import threading
+from pathlib import Path
+
+import llvmlite
+import llvmlite.binding as ll
+
+from ...base import caches, numba_env
+
+MAGIC = b"mdl core object 1\n"
+SUFFIX = ".mdlo"
+_PROTOTYPE = ctypes.CFUNCTYPE(ctypes.c_int64, ctypes.c_void_p)  # int64 f(int64 *d); releases the GIL
+_LOCK = threading.Lock()
+_KEEP: list = []  # the engines (and numba's C functions) whose code is in use: never freed
+_runtime_ready = False
+
+
+class Entry:
+    """A C function of the core (entries.C_FUNCTIONS).  For an entry point, ``entry(d)``
+    calls it with the descriptor ``d``, a C-contiguous int64 array (arguments.pack), and
+    returns its int64 result; a helper of the tapes is called by ``address``."""
+
+    def __init__(self, name: str, address: int, source: str):
+        self.name = name
+        self.address = address  # (the helpers of geometry.py are called by address from tapes)
+        self.source = source  # "cache", "compiled" or "numba" (numba's own copy, uncached)
+        self._fn = _PROTOTYPE(address)
+
+    def __call__(self, d) -> int:
+        return self._fn(d.__array_interface__["data"][0])
+
+
+def folders() -> list[Path]:
+    """Where the object files may be, in the order they are looked for (see the module)."""
+    env = os.environ.get("NUMBA_CACHE_DIR")
+    if env:
+        return [Path(env) / "mdl-core"]
+    user = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return [Path(__file__).parent / "__pycache__", Path(user) / "mdl" / "core"]
+
+
+def _package(name: str) -> Path | None:
+    """The folder of an installed package, found without importing it."""
+    spec = importlib.util.find_spec(name)
+    locations = getattr(spec, "submodule_search_locations", None) if spec else None
+    return Path(list(locations)[0]) if locations else None
+
+
+def digest() -> str:
+    """What an object file must have been compiled from (the module's list), as a digest."""
+    h = hashlib.sha256()
+    here = Path(__file__).parent
+    for path in sorted(here.glob("*.py")) + [here.parent.parent / "base" / "compiled.py"]:
+        h.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
+    numba_dir = _package("numba")
+    h.update((numba_dir / "_version.py").read_bytes() if numba_dir else b"no numba")
+    h.update(llvmlite.__version__.encode() + b"\0" + sys.version.encode() + b"\0")
+    h.update(ll.get_host_cpu_name().encode() + b"\0" + ll.get_host_cpu_features().flatten().encode())
+    return h.hexdigest()
+
+
+def _extension(package: Path, dotted: str):
+    """numba's C extension module ``dotted`` (e.g. numba._helperlib), loaded from its file
+    without importing numba (its initialisation imports numpy only)."""
+    module = sys.modules.get(dotted)
+    if module is not None:
+        return module
+    base = package.parent.joinpath(*dotted.split("."))
+    for suffix in importlib.machinery.EXTENSION_SUFFIXES:
+        path = base.with_name(base.name + suffix)
+        if path.is_file():
+            loader = importlib.machinery.ExtensionFileLoader(dotted, str(path))
+            spec = importlib.util.spec_from_file_location(dotted, str(path), loader=loader)
+            module = importlib.util.module_from_spec(spec)
+            loader.exec_module(module)
+            return module
+    raise ImportError(f"no {dotted} in {package}")
+
+
+def _runtime() -> None:
+    """The symbols numba's compiled code calls, as numba itself registers them with LLVM
+    (numba.core.base._load_global_helpers, numba.core.runtime.nrt): numba's helpers as
+    ``numba_*``, the NRT's functions as ``NRT_*``, with the NRT allocating through Python's."""
+    global _runtime_ready
+    if _runtime_ready:
+        return
+    numba_env.say_notices()
+    numba_dir = _package("numba")
+    if numba_dir is None:
+        raise ImportError("numba is not installed")
+    nrt = _extension(numba_dir, "numba.core.runtime._nrt_python")
+    for name in ("numba._helperlib", "numba._dynfunc"):
+        for py_name, address in _extension(numba_dir, name).c_helpers.items():
+            ll.add_symbol("numba_" + py_name, address)
+    for py_name, address in nrt.c_helpers.items():
+        ll.add_symbol(py_name if py_name.startswith("_") else "NRT_" + py_name, address)
+    nrt.memsys_use_cpython_allocator()
+    ll.initialize_native_target()
+    ll.initialize_native_asmprinter()
+    _runtime_ready = True
+
+
+def undefined_symbols(obj: bytes) -> list[str] | None:
+    """The names an ELF64 little-endian object file needs from elsewhere; None if it is
+    not one (the only format this module loads)."""
+    if obj[:4] != b"\x7fELF" or obj[4] != 2 or obj[5] != 1:
+        return None
+    shoff, = struct.unpack_from("<Q", obj, 0x28)
+    shentsize, shnum = struct.unpack_from("<HH", obj, 0x3A)
+    sections = [struct.unpack_from("<IIQQQQIIQQ", obj, shoff + i * shentsize) for i in range(shnum)]
+    names = []
+    for _, kind, _, _, offset, size, link, _, _, entsize in sections:
+        if kind != 2:  # SHT_SYMTAB
+            continue
+        strtab = sections[link]
+        strings = obj[strtab[4]:strtab[4] + strtab[5]]
+        for k in range(1, size // entsize):
+            st_name, _, _, shndx = struct.unpack_from("<IBBH", obj, offset + k * entsize)
+            if shndx == 0 and st_name:  # SHN_UNDEF
+                names.append(strings[st_name:strings.index(b"\0", st_name)].decode())
+    return names
+
+
+def _link(obj: bytes, symbol: str, needs: list[str]) -> int | None:
+    """Load the object file into a new JIT engine of this process: the address of
+    ``symbol``, or None when a symbol it needs is not found here (LLVM would abort)."""
+    _runtime()
+    target = ll.Target.from_default_triple().create_target_machine()
+    engine = ll.create_mcjit_compiler(ll.parse_assembly(""), target)  # also makes the process's symbols seen
+    if any(not ll.address_of_symbol(name) for name in needs):
+        return None
+    engine.add_object_file(ll.ObjectFileRef.from_data(obj))
+    engine.finalize_object()
+    address = engine.get_function_address(symbol)
+    if not address:
+        return None
+    _KEEP.append(engine)
+    return address
+
+
+def _encode(key: str, symbol: str, needs: list[str], obj: bytes) -> bytes:
+    head = f"{key}\n{hashlib.sha256(obj).hexdigest()}\n{symbol}\n{' '.join(needs)}\n".encode()
+    return MAGIC + head + obj
+
+
+def _decode(data: bytes) -> tuple[str, str, list[str], bytes] | None:
+    """(digest of the sources, symbol, needed symbols, object) of a whole file, else None."""
+    if not data.startswith(MAGIC):
+        return None
+    parts = data[len(MAGIC):].split(b"\n", 4)
+    if len(parts) != 5:
+        return None
+    key, check, symbol, needs, obj = parts
+    if hashlib.sha256(obj).hexdigest().encode() != check:
+        return None
+    return key.decode(), symbol.decode(), needs.decode().split(), obj
+
+
+def load(name: str) -> Entry | None:
+    """The entry point ``name`` from its object file, or None when none may be used (see
+    the module); a damaged file is said once."""
+    with _LOCK:
+        key = None
+        for folder in folders():
+            path = folder / (name + SUFFIX)
+            if not path.exists() or caches.untrusted(folder):
+                continue
+            data = caches.read_file(path, caches.MAX_FILE)
+            parsed = _decode(data) if data is not None else None
+            if parsed is None:
+                caches.say_once(f"damaged-object:{path}", "the compiled code of mdl's simulation core in %s was "
+                                "damaged; compiling it again", path)
+                return None
+            key = key or digest()
+            if parsed[0] != key:
+                return None  # compiled from other sources: compiled again
+            address = _link(parsed[3], parsed[1], parsed[2])
+            return None if address is None else Entry(name, address, "cache")
+        return None
+
+
+def where() -> Path | None:
+    """The folder a compiled object file will be written to (None: none can be)."""
+    for folder in folders():
+        if caches.untrusted(folder):
+            continue
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+        except OSError:
+            continue
+        if os.access(folder, os.W_OK):
+            return folder
+    return None
+
+
+def compile_entry(name: str) -> Entry:
+    """Compile the entry point ``name`` with numba (entries.build), keep its object file
+    (where() allows) and load it; numba's own copy where the object cannot be loaded."""
+    from . import entries  # numba, and the core's code: only when compiling
+    from ...base import compiled
+
+    cfunc = entries.build(name)
+    obj = compiled.object_code(cfunc)
+    needs = undefined_symbols(obj) if obj is not None else None
+    symbol = getattr(cfunc, "native_name", None)
+    with _LOCK:
+        if needs is not None and symbol:
+            folder = where()
+            if folder is None:
+                if not any(caches.untrusted(f) for f in folders()):  # (an untrusted one was said)
+                    caches.no_cache(OSError("no folder for the core's object files can be written"))
+            else:
+                try:
+                    caches.write_file(folder / (name + SUFFIX), _encode(digest(), symbol, needs, obj))
+                except OSError as err:
+                    caches.no_cache(err)
+            address = _link(obj, symbol, needs)
+            if address is not None:
+                _KEEP.append(cfunc)
+                return Entry(name, address, "compiled")
+        _KEEP.append(cfunc)
+        return Entry(name, cfunc.address, "numba")
+
+
+__all__ = ["Entry", "compile_entry", "digest", "folders", "load", "undefined_symbols", "where"]
