@@ -129,6 +129,32 @@ def write_file(path: str | os.PathLike, data: bytes) -> None:
         raise
 
 
+def folders(name: str, beside: str | os.PathLike) -> list[Path]:
+    """Where mdl's own cache ``name`` (numba's is numba's) may be, in the order it is looked
+    for: ``$NUMBA_CACHE_DIR/name`` when that is set (mdl sets it from MDL_CACHE_DIR), else
+    the ``__pycache__`` folder beside the module ``beside``, then ``mdl/name`` in the user's
+    cache (``$XDG_CACHE_HOME``, else ``~/.cache``)."""
+    env = os.environ.get("NUMBA_CACHE_DIR")
+    if env:
+        return [Path(env) / name]
+    user = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return [Path(beside).parent / "__pycache__", Path(user) / "mdl" / name]
+
+
+def writable(candidates: list[Path]) -> Path | None:
+    """The first of ``candidates`` that may be trusted and written (made if need be), else None."""
+    for folder in candidates:
+        if untrusted(folder):
+            continue
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+        except OSError:
+            continue
+        if os.access(folder, os.W_OK):
+            return folder
+    return None
+
+
 def say_once(key: str, message: str, *args) -> None:
     """``message`` on the ``mdl`` logger, the first time ``key`` is said in this process."""
     if key not in _said:
@@ -158,4 +184,5 @@ def untrusted(folder: str | os.PathLike | None) -> bool:
     return bool(why)
 
 
-__all__ = ["MAX_FILE", "folder_problem", "no_cache", "problem_of", "read_file", "say_once", "untrusted", "write_file"]
+__all__ = ["MAX_FILE", "folder_problem", "folders", "no_cache", "problem_of", "read_file", "say_once", "untrusted",
+           "writable", "write_file"]

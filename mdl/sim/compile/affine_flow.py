@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..core.constants import AFFINE_NORM_STEP
+from . import exponentials
 
 
 class AffineFlow:
@@ -21,12 +22,8 @@ class AffineFlow:
         self.M = M
         norm = float(np.linalg.norm(M, 2))
         self.h = h_cap if norm == 0 else min(h_cap, AFFINE_NORM_STEP / norm)
-        # Imported here, where an affine mode needs it (0.2-0.4 s of imports; numba's
-        # target imports it too when the core first loads, docs/speed.md).  numpy has no
-        # expm, and one written with numpy's products could round otherwise than scipy's.
-        import scipy.linalg
-
-        self.E = np.ascontiguousarray(scipy.linalg.expm(M * self.h))
+        # scipy's expm, kept on disk (exponentials.py): scipy.linalg is 0.3 s of imports.
+        self.E = exponentials.expm(M * self.h)
         self.MT = np.ascontiguousarray(M.T)
         self.eigen = self._diagonalise(M)
 

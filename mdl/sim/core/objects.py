@@ -24,7 +24,7 @@ compiled it, uncached.
 
 The folder: ``$NUMBA_CACHE_DIR/mdl-core`` when that is set (mdl sets it from
 MDL_CACHE_DIR), else this folder's ``__pycache__`` where it can be written, else
-``mdl/core`` in the user's cache (``$XDG_CACHE_HOME``, else ``~/.cache``).
+``mdl/mdl-core`` in the user's cache (base/caches.py, ``folders``).
 """
 
 from __future__ import annotations
@@ -33,7 +33,6 @@ import ctypes
 import hashlib
 import importlib.machinery
 import importlib.util
-import os
 import struct
 import sys
 import threading
@@ -69,11 +68,7 @@ class Entry:
 
 def folders() -> list[Path]:
     """Where the object files may be, in the order they are looked for (see the module)."""
-    env = os.environ.get("NUMBA_CACHE_DIR")
-    if env:
-        return [Path(env) / "mdl-core"]
-    user = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return [Path(__file__).parent / "__pycache__", Path(user) / "mdl" / "core"]
+    return caches.folders("mdl-core", __file__)
 
 
 def _package(name: str) -> Path | None:
@@ -218,16 +213,7 @@ def load(name: str) -> Entry | None:
 
 def where() -> Path | None:
     """The folder a compiled object file will be written to (None: none can be)."""
-    for folder in folders():
-        if caches.untrusted(folder):
-            continue
-        try:
-            folder.mkdir(parents=True, exist_ok=True)
-        except OSError:
-            continue
-        if os.access(folder, os.W_OK):
-            return folder
-    return None
+    return caches.writable(folders())
 
 
 def compile_entry(name: str) -> Entry:
