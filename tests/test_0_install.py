@@ -19,9 +19,9 @@ PROGRAMS = Path(__file__).resolve().parent.parent / "programs"
 
 
 def _core_is_cached() -> bool:
-    from mdl.sim.core import objects
+    from mdl.sim.core import batches, objects
 
-    return objects.load("run_affine") is not None  # planar's modes are affine; stale code does not count
+    return objects.load("run_affine", batches.CORE) is not None  # planar's modes are affine; not stale code
 
 
 @pytest.mark.slow

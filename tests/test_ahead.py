@@ -17,33 +17,40 @@ PROGRAMS = Path(__file__).resolve().parent.parent / "programs"
 _AFTER = """
 import sys
 import mdl
-from mdl.learn import ahead
-print(ahead.needed("q"), ahead.needed("dp"))
+from mdl.learn import ahead, calls
+print(ahead.needed())
 mdl.load(sys.argv[1]).learn(horizon=2, method="q")
-print(sum(sum(d._cache_misses.values()) for d in ahead._used("q")))
+print(sorted(e.source for e in map(calls.LEARNING.entry, calls.LEARNING.loaded())) == ["cache"] * 9,
+      "numba" in sys.modules)
 """
 
 
 @pytest.mark.slow
-def test_the_child_compiles_everything_learning_calls_and_starts_no_child_of_its_own(tmp_path):
-    # After the child (a tiny discrete problem, learned by Q-learning), learning a
-    # continuous problem finds all its compiled functions in the cache: it compiles none
-    # (numba counts a compile as a cache miss).  The child starts no child of its own: it
-    # would wait for it, and that one for the next (the timeout says so).
+def test_the_child_keeps_everything_learning_calls_and_starts_no_child_of_its_own(tmp_path):
+    # After the child, learning a problem finds all of learning's compiled functions kept:
+    # it loads them (and the core, copied in) and imports no numba.  The child starts no
+    # child of its own: it would wait for it, and that one for the next (the timeout says so).
+    from mdl.sim.core import batches, objects
+
     env = {k: v for k, v in os.environ.items() if k not in ("MDL_CACHE_DIR", "NUMBA_CACHE_DIR")}
     env["NUMBA_CACHE_DIR"] = str(tmp_path / "numba")
-    child = subprocess.run([sys.executable, "-m", "mdl.learn.warm", "q"], env=env, capture_output=True, text=True,
+    (tmp_path / "numba" / "mdl-core").mkdir(parents=True)
+    batches.entry("run_affine")  # the core for planar, kept: copied, not compiled again
+    kept = next(f / "run_affine.mdlo" for f in objects.folders() if (f / "run_affine.mdlo").is_file())
+    (tmp_path / "numba" / "mdl-core" / "run_affine.mdlo").write_bytes(kept.read_bytes())
+    child = subprocess.run([sys.executable, "-m", "mdl.learn.warm"], env=env, capture_output=True, text=True,
                            timeout=600)
     assert child.returncode == 0, child.stderr
+    assert "compiling mdl's learning code for the merge, the layers and Q-learning" in child.stderr
     after = subprocess.run([sys.executable, "-c", _AFTER, str(PROGRAMS / "planar.mdl")], env=env,
                            capture_output=True, text=True, timeout=600)
     assert after.returncode == 0, after.stderr
-    assert after.stdout.split() == ["False", "False", "0"]
+    assert after.stdout.split() == ["False", "True", "False"]
 
 
-def test_a_learning_whose_code_is_cached_starts_no_child():
-    mdl.load(PROGRAMS / "planar.mdl").learn(horizon=1, method="q")  # compiled or loaded: cached now
-    assert not ahead.needed("q") and not ahead.start("q")
+def test_a_learning_whose_code_is_kept_starts_no_child():
+    mdl.load(PROGRAMS / "planar.mdl").learn(horizon=1, method="q")  # compiled or loaded: kept now
+    assert not ahead.needed() and not ahead.start()
     assert ahead._child is None
 
 

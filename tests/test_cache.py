@@ -167,31 +167,29 @@ def _mdl_imports(path: Path, module: str) -> set[str]:
     return {m for m in found if m == "mdl" or m.startswith("mdl.")}
 
 
-@pytest.mark.parametrize("where", ["mdl.learn.qloop", "mdl.learn.cells"])
-def test_a_stamp_covers_every_file_of_its_code_and_of_the_modules_it_imports(where):
-    # Stale machine code runs when a file compiled into the cached code is not stamped: a
-    # helper imported by the integrator, a constant of learn/table.py read by Q-learning's
-    # loop.  The stamp's files must be its modules' own and those of every mdl module they
-    # import (base/compiled.py, Stamp).
-    stamp = importlib.import_module(where).STAMP
-    sources = set(stamp.sources())
-    group = {}
-    for name in stamp.modules:
-        spec = importlib.util.find_spec(name)
-        if spec.submodule_search_locations:  # a package: every module of its folder
-            for f in Path(spec.origin).parent.glob("*.py"):
-                group[f.resolve()] = name if f.stem == "__init__" else f"{name}.{f.stem}"
-        else:
-            group[Path(spec.origin).resolve()] = name
-    assert set(group) <= sources, f"{where}: files of the group not stamped: {sorted(set(group) - sources)}"
+@pytest.mark.parametrize("where", ["mdl.sim.core.batches:CORE", "mdl.learn.calls:LEARNING"])
+def test_an_object_files_digest_covers_its_code_and_the_modules_it_imports(where):
+    # Stale machine code runs when a file compiled into a kept object file is not in its
+    # digest: a helper imported by the integrator, a constant of learn/table.py read by
+    # Q-learning's loop.  A group's sources must hold every module of its compiled code
+    # (the builder, and those that import numba or its compiler) and every mdl module they import
+    # (sim/core/objects.py, Group).
+    module, name = where.split(":")
+    group = getattr(importlib.import_module(module), name)
+    sources = {p.resolve() for p in group.files()}
+    builder = Path(importlib.util.find_spec(group.builder).origin).resolve()
+    assert builder in sources
+    package = ROOT / "mdl"
+    code = [p for p in sources if p == builder
+            or any(k in p.read_text() for k in ("import numba", "from numba", "base.compiled import"))]
+    assert len(code) > 1
     missing = {}
-    for path, module in group.items():
-        for imported in _mdl_imports(path, module):
-            origin = Path(importlib.util.find_spec(imported).origin).resolve()
-            if origin not in sources:
-                missing[module] = missing.get(module, []) + [imported]
-    assert not missing, f"{where}: imported modules not in the stamp: {missing}"
-    assert stamp.functions(), "the group has compiled functions"
+    for path in code:
+        module_name = "mdl." + ".".join(path.relative_to(package).with_suffix("").parts)
+        for imported in _mdl_imports(path, module_name):
+            if Path(importlib.util.find_spec(imported).origin).resolve() not in sources:
+                missing[module_name] = missing.get(module_name, []) + [imported]
+    assert not missing, f"{where}: imported modules not in the digest: {missing}"
 
 
 def test_the_grammars_parse_tables_are_kept_and_a_damaged_copy_is_rebuilt(tmp_path, monkeypatch):

@@ -116,27 +116,28 @@ def test_cells_are_those_of_the_c_library_log1p_and_non_finite_components_have_o
 
 
 _CELLS_TWICE = """
+import sys
 import numpy as np
-from mdl.learn import cells
+from mdl.learn import calls, cells
 keys = cells.cells(np.array([[0.5, -2.0], [0.5, -2.0]]), 1e-3)
 table = cells.CellTable(2)
 table.insert(keys)
 cells.owners(keys, 3)
 table.merge(np.array([[1.0, 2.0]]), np.ones(1, dtype=bool), 1e-3, np.empty((4, 2)), -1, 4)
-print(sum(sum(f.stats.cache_misses.values()) for f in (cells._cells, cells._insert, cells._owners, cells._look,
-                                                         cells._add)))
+print(" ".join(calls.LEARNING.entry(n).source for n in ("cells_of", "insert", "owners_of", "look", "add")),
+      "numba" in sys.modules)
 """
 
 
 @pytest.mark.slow
 def test_the_merge_is_compiled_once_per_cache_whichever_of_its_functions_runs_first(tmp_path):
-    # The group's stamp (base/compiled.py, Stamp) is checked before its first compiled call:
-    # checked later (at the first merge), it dropped the cells and inserts compiled before it,
-    # so the second command after an installation compiled them again.
+    # A miss of one of learning's functions compiles the whole group at once (objects.py,
+    # Group.together), so the second command after an installation loads them all.
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba"))
     env.pop("MDL_CACHE_DIR", None)
     runs = [subprocess.run([sys.executable, "-c", _CELLS_TWICE], env=env, capture_output=True, text=True)
             for _ in range(2)]
     assert all(r.returncode == 0 for r in runs), runs[0].stderr + runs[1].stderr
-    assert int(runs[0].stdout) == 5  # compiled, all five
-    assert int(runs[1].stdout) == 0  # all five from the cache
+    assert runs[0].stdout.split() == ["compiled"] * 5 + ["True"]
+    assert runs[1].stdout.split() == ["cache"] * 5 + ["False"]
+    assert runs[0].stderr.count("compiling mdl's learning code") == 1 and runs[1].stderr == ""

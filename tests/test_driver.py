@@ -106,7 +106,7 @@ def test_one_compiled_driver_serves_every_model(monkeypatch):
         run_mode(CompiledSystem(model).modes[0], model.system.x0[None, :], model.simulate)
     before = {name: batches.entry(name) for name in batches.loaded()}
 
-    def no_compile(name):
+    def no_compile(name, group):
         raise AssertionError(f"{name} compiled again")
 
     monkeypatch.setattr(objects, "compile_entry", no_compile)
@@ -241,9 +241,9 @@ def test_continuous_maze_costs_across_walls_are_exact():
 
 def test_a_first_compile_of_the_core_is_announced_once(monkeypatch, caplog):
     compiled = []
-    monkeypatch.setattr(batches, "_ENTRIES", {})
-    monkeypatch.setattr(objects, "load", lambda name: None)  # nothing cached
-    monkeypatch.setattr(objects, "compile_entry", lambda name: compiled.append(name) or object())
+    monkeypatch.setattr(batches, "entry", dataclasses.replace(batches.CORE, _loaded={}).entry)
+    monkeypatch.setattr(objects, "load", lambda name, group: None)  # nothing kept
+    monkeypatch.setattr(objects, "compile_entry", lambda name, group: compiled.append(name) or object())
     with caplog.at_level(logging.WARNING, logger="mdl"):
         for _ in range(2):
             batches.entry("run_affine")
@@ -255,8 +255,8 @@ def test_a_first_compile_of_the_core_is_announced_once(monkeypatch, caplog):
 
 def test_a_cached_core_is_not_announced(monkeypatch, caplog):
     batches.entry("run_affine")  # compiled and kept, if it was not
-    monkeypatch.setattr(batches, "_ENTRIES", {})
-    monkeypatch.setattr(objects, "compile_entry", lambda name: pytest.fail("compiled"))
+    monkeypatch.setattr(batches, "entry", dataclasses.replace(batches.CORE, _loaded={}).entry)
+    monkeypatch.setattr(objects, "compile_entry", lambda name, group: pytest.fail("compiled"))
     with caplog.at_level(logging.WARNING, logger="mdl"):
         batches.entry("run_affine")
     assert not caplog.records

@@ -17,11 +17,22 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mdl.base import numba_env
-from mdl.learn.warm import PROBLEM
+from mdl.base import descriptors, numba_env
+from mdl.base.descriptors import Layout
 from mdl.sim.core import arguments, batches, objects
 
 ROOT = Path(__file__).resolve().parent.parent
+# A tiny discrete problem: its entry point compiles in seconds.
+PROBLEM = """
+system discrete { state x = 0 input u next x = x + u }
+law up: u = 1
+law down: u = -1
+interrupt far: abs(x) >= 2
+interrupt once: x != 0
+modes (up, far), (down, far), (up, once), (down, once)
+cost { terminal: (x - 1)^2 }
+learn { horizon: 3 }
+"""
 SCRIPT = """
 import logging, sys
 logging.basicConfig(level=logging.WARNING, stream=sys.stderr, format="LOG %(message)s")
@@ -114,7 +125,7 @@ def test_an_object_file_needs_only_symbols_this_process_has():
     assert entry.source in ("cache", "compiled")
     kept = next(f / "run_affine.mdlo" for f in objects.folders() if (f / "run_affine.mdlo").is_file())
     digest, symbol, needs, obj = objects._decode(kept.read_bytes())
-    assert digest == objects.digest() and needs == objects.undefined_symbols(obj)
+    assert digest == batches.CORE.digest() and needs == objects.undefined_symbols(obj)
     assert any(name.startswith("NRT_") for name in needs)  # numba's runtime, loaded without numba
     assert objects._link(obj, symbol, needs) is not None
     # A symbol the process lacks: not loaded (LLVM would abort the process on the call).
@@ -123,16 +134,18 @@ def test_an_object_file_needs_only_symbols_this_process_has():
 
 
 def test_the_descriptor_takes_only_the_arrays_the_core_indexes():
-    n = arguments.size(arguments.EVALUATE)
+    layout = arguments.EVALUATE
     Y = np.zeros((3, 4))
-    d = arguments.pack(arguments.EVALUATE, range(8), 0, (Y, Y, Y, Y))
-    assert d.shape == (n,) and d.dtype == np.int64
-    at = arguments.offsets(arguments.EVALUATE)["F"]
-    assert list(d[at:at + 3]) == [Y.ctypes.data, 3, 4]
+    d = layout.pack(*range(8), Y, Y, Y, Y)
+    assert d.shape == (layout.size,) == (8 + 4 * 3,) and d.dtype == np.int64
+    at = layout.offsets["F"]
+    assert list(d[:8]) == list(range(8)) and list(d[at:at + 3]) == [Y.ctypes.data, 3, 4]
     with pytest.raises(TypeError, match="C-contiguous 2-D float64"):
-        arguments.pack(arguments.EVALUATE, range(8), 0, (Y[:, ::2], Y, Y, Y))
+        layout.pack(*range(8), Y[:, ::2], Y, Y, Y)
     with pytest.raises(TypeError, match="2-D float64"):
-        arguments.pack(arguments.EVALUATE, range(8), 0, (Y.astype(np.float32), Y, Y, Y))
+        layout.pack(*range(8), Y.astype(np.float32), Y, Y, Y)
+    floats = Layout((("x", descriptors.F64, 0), ("flag", descriptors.BOOL, 0)))
+    assert list(floats.pack(-0.5, True)) == [int(np.float64(-0.5).view(np.int64)), 1]
 
 
 def test_the_threads_are_numbas_count_without_importing_numba(monkeypatch):

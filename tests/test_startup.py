@@ -57,8 +57,8 @@ def test_the_language_server_imports_no_simulation_until_a_lens_runs():
 @pytest.mark.slow
 def test_a_quiet_run_and_learn_import_neither_rich_nor_matplotlib():
     # They print plain lines: rich is for the tables and the progress display, matplotlib
-    # for --plot.  A run loads the core's kept object files without numba
-    # (sim/core/objects.py); learning's own compiled functions are still numba's.
+    # for --plot.  A run or a learning loads the compiled code's kept object files without
+    # numba (sim/core/objects.py), and a known affine mode's e^{Mh} without scipy.
     for argv in (("run", "programs/planar.mdl", "--modes", "(k2, xi2[3])", "-q"),
                  ("run", "programs/maze.mdl", "--modes", "N E", "-q"),
                  ("run", "programs/unicycle.mdl", "--modes", "(go, near[1])", "-q"),
@@ -66,4 +66,4 @@ def test_a_quiet_run_and_learn_import_neither_rich_nor_matplotlib():
         imported(*argv)  # what it needs of the core compiled and kept, if it was not
         got = imported(*argv)
         assert "mdl.sim.core" in got and not got & {"rich", "matplotlib"}, (argv, got)
-        assert ("numba" in got) == (argv[0] == "learn"), (argv, got)
+        assert not got & {"numba", "scipy"}, (argv, got)

@@ -169,6 +169,54 @@ def cfunc(signature, **options):
     return decorate
 
 
+# What mdl's C functions read their descriptor with (base/descriptors.py): inlined into them.
+_UNPACK = njit(linked=True, forceinline=True, error_model="numpy", nogil=True, no_cpython_wrapper=True,
+               no_cfunc_wrapper=True)
+C_SIGNATURE = types.int64(types.CPointer(types.int64))  # int64 f(int64 *d): every C function of mdl
+
+
+@intrinsic
+def _pointer(typingctx, address, dtype):
+    """The integer ``address`` as a pointer to elements of ``dtype`` (a numba number class)."""
+    sig = types.CPointer(dtype.dtype)(address, dtype)
+
+    def codegen(context, builder, signature, args):
+        return builder.inttoptr(args[0], context.get_value_type(signature.return_type))
+
+    return sig, codegen
+
+
+@intrinsic
+def _bits_as_float(typingctx, bits):
+    """The int64 ``bits`` as the float64 they are the bits of (Layout.pack's scalars)."""
+    sig = types.float64(bits)
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], llvm_ir.DoubleType())
+
+    return sig, codegen
+
+
+@_UNPACK
+def c_float(d, k):
+    return _bits_as_float(d[k])
+
+
+@_UNPACK
+def c_array1(d, k, dtype):
+    return numba.carray(_pointer(d[k], dtype), (d[k + 1],))
+
+
+@_UNPACK
+def c_array2(d, k, dtype):
+    return numba.carray(_pointer(d[k], dtype), (d[k + 1], d[k + 2]))
+
+
+@_UNPACK
+def c_array3(d, k, dtype):
+    return numba.carray(_pointer(d[k], dtype), (d[k + 1], d[k + 2], d[k + 3]))
+
+
 def compile_c(signature, fn, **options):
     """``numba.cfunc(signature, **options)(fn)``, compiled now and uncached: the caller keeps
     its machine code (``object_code``)."""
@@ -339,5 +387,6 @@ def repair(dispatcher) -> bool:
         return True
 
 
-__all__ = ["Stamp", "cache_folder", "cfunc", "compile_c", "dispatchers", "drop_cache", "drop_stale", "is_cached",
+__all__ = ["C_SIGNATURE", "Stamp", "c_array1", "c_array2", "c_array3", "c_float", "cache_folder", "cfunc",
+           "compile_c", "dispatchers", "drop_cache", "drop_stale", "is_cached",
            "njit", "object_code", "prefetch", "repair", "repair_all"]

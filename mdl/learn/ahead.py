@@ -2,18 +2,17 @@
 
 After an installation, the first ``mdl learn`` compiles two things one after the other, on
 one core: the simulation core's entry point for its kinds of modes (sim/core/entries.py) and
-learning's own compiled functions (the merge's cells and hash table, the layers' marks,
-Q-learning's rounds), 5-7 s more.  Neither needs the other to compile, and the machine has a
-second core: ``start`` spawns ``python -m mdl.learn.warm METHOD``, which learns a tiny
-discrete problem by that method (its discrete core costs it 3 s) and so compiles and caches
-learning's functions with the signatures every problem calls them with, while this process
+learning's own compiled functions (learn/kernels.py: the merge's cells and hash table, the
+layers' marks, Q-learning's rounds), 5-7 s more.  Neither needs the other to compile, and the
+machine has a second core: ``start`` spawns ``python -m mdl.learn.warm``, which compiles
+learning's functions and keeps their object files (calls.LEARNING), while this process
 compiles its own kinds of the core (``run_mode.load_core``); ``wait`` then joins it, before
-the first compiled call of learning, whose code is loaded from the cache.
+the first compiled call of learning, whose code is loaded from the object files.
 
-Nothing depends on the child: if it fails, is killed, or compiled another signature, this
-process compiles what it lacks itself, as it always did (it only takes longer).  It is not
-started when learning's code is cached already, when no cache folder is kept (the child's
-work would be lost), or for a cluster (whose workers compile their own).
+Nothing depends on the child: if it fails or is killed, this process compiles what it
+lacks itself (it only takes longer).  It is not started when learning's code is kept
+already, when no folder can keep it (the child's work would be lost), or for a cluster
+(whose workers load or compile their own).
 """
 
 from __future__ import annotations
@@ -25,7 +24,8 @@ import subprocess
 import sys
 import time
 
-from ..base import compiled
+from ..sim.core import objects
+from .calls import LEARNING
 
 log = logging.getLogger("mdl")
 
@@ -33,35 +33,20 @@ _child: subprocess.Popen | None = None
 _inside = False  # this process is the child (warm.py): it starts none of its own
 
 
-# The compiled functions every learning by each method calls (in the order it first does).
-USED = {"dp": ("cells._cells", "cells._insert", "cells._look", "cells._add", "explorer._reached_marks",
-               "explorer._collect")}
-USED["q"] = USED["dp"] + ("qloop.run_round", "qloop.compare_q")
+def needed() -> bool:
+    """Whether learning's compiled code is missing from a folder that can keep it (the
+    functions that are kept are loaded)."""
+    return objects.where() is not None and bool(LEARNING.missing())
 
 
-def _used(method: str) -> list:
-    from . import cells, explorer, qloop
-
-    modules = {"cells": cells, "explorer": explorer, "qloop": qloop}
-    cells.STAMP.drop_stale()  # what their first calls would drop, dropped first
-    qloop.STAMP.drop_stale()
-    return [getattr(modules[m], f) for m, f in (name.split(".") for name in USED[method])]
-
-
-def needed(method: str) -> bool:
-    """Whether learning's compiled code for ``method`` is missing from a cache that is kept."""
-    found = [compiled.is_cached(d) for d in _used(method)]
-    return any(f is False for f in found)  # None: no cache (or unreadable): nothing to gain
-
-
-def start(method: str) -> bool:
-    """Spawn the child that compiles learning's code for ``method`` ("q" or "dp"), when it is
-    not cached; True when one was started."""
+def start() -> bool:
+    """Spawn the child that compiles learning's code, when it is not kept; True when one
+    was started."""
     global _child
-    if _inside or _child is not None or not needed(method):
+    if _inside or _child is not None or not needed():
         return False
     try:
-        _child = subprocess.Popen([sys.executable, "-m", f"{__package__}.warm", method], stdin=subprocess.DEVNULL,
+        _child = subprocess.Popen([sys.executable, "-m", f"{__package__}.warm"], stdin=subprocess.DEVNULL,
                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=os.environ.copy())
     except OSError:  # no process to spare: compiled here, as before
         return False
@@ -70,7 +55,7 @@ def start(method: str) -> bool:
 
 
 def wait() -> None:
-    """Join the child (if one was started): its cached code is there to load after this.
+    """Join the child (if one was started): its object files are there to load after this.
     Said on the ``mdl`` logger when there is still something to wait for."""
     global _child
     if _child is None:
@@ -87,7 +72,8 @@ def wait() -> None:
 
 def _stop() -> None:
     # This process ends first (an error, Ctrl-C): the child's work is of no use to it.
-    # numba writes a cache entry whole or not at all, so stopping it leaves none damaged.
+    # An object file is written whole or not at all (renamed into place), so stopping it
+    # leaves none damaged.
     if _child is not None and _child.poll() is None:
         _child.kill()
         _child.wait()

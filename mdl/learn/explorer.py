@@ -17,12 +17,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..base.compiled import njit
 from ..base.errors import MdlError, MdlRuntimeError
 from ..base.stopping import Budget
 from ..model.ir import Model
 from ..sim.compile.compiled_system import CompiledSystem
 from ..sim.run_mode import NOOP
+from .calls import call
 from .expand import Expansion, Processes, expand_chunk, pair_bytes
 from .product import build, shape
 from .stats import Stats  # (learn modules import it from here too)
@@ -270,35 +270,13 @@ def _sorted_unique(ids: np.ndarray, size: int) -> np.ndarray:
     return np.flatnonzero(seen)
 
 
-@njit(nogil=True)
-def _reached_marks(nxt, frontier, seen) -> int:
-    count = 0
-    for x in frontier:
-        for a in range(nxt.shape[1]):
-            y = nxt[x, a]
-            if y >= 0 and not seen[y]:
-                seen[y] = True
-                count += 1
-    return count
-
-
-@njit(nogil=True)
-def _collect(seen, count):
-    out = np.empty(count, dtype=np.int64)
-    k = 0
-    for y in range(seen.size):
-        if seen[y]:
-            out[k] = y
-            k += 1
-    return out
-
-
 def _reached(nxt: np.ndarray, frontier: np.ndarray, size: int) -> np.ndarray:
     """The states that the frontier's transitions reach (chi-infinity and unknown left
     out), sorted: the next layer, in one compiled pass over the frontier's rows of the
     table, where a gather of them and a numpy unique made two copies of every pair."""
     seen = np.zeros(size, dtype=np.bool_)
-    return _collect(seen, _reached_marks(nxt, np.ascontiguousarray(frontier, dtype=np.int64), seen))
+    call("reached_marks", nxt, np.ascontiguousarray(frontier, dtype=np.int64), seen)
+    return np.flatnonzero(seen)
 
 
 @dataclass(frozen=True)

@@ -181,7 +181,7 @@ def learn(
     s = _settings(model.learn, horizon, method, seed, max_states, starts, objective)
     model = dataclasses.replace(model, learn=s)
     system = CompiledSystem.of(model, system)
-    if cluster is None and ahead.start(s.method):  # after an installation: learning's code on the other core
+    if cluster is None and ahead.start():  # after an installation: learning's code on the other core
         try:
             load_core(system.modes, model.simulate)  # while the core's kinds compile here
         finally:

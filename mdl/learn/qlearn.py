@@ -22,7 +22,7 @@ import numpy as np
 from ..base.stopping import Budget, Stop, Stopped
 from . import table_limits
 from .explorer import CHI, Explorer
-from .qloop import BIG, SUCC, UNSET, VISITS, compare_q, drop_stale_loop, run_round
+from .qloop import BIG, SUCC, UNSET, VISITS, compare_q, run_round
 from .table import UNKNOWN, grown
 from .table_limits import Ledger, batch_rows, check_ids
 
@@ -244,7 +244,6 @@ def q_learn(ex: Explorer, horizon: int, rng: np.random.Generator, progress=None,
 def _apply(nodes: _Nodes, ex: Explorer, pick, acts, N, gamma, by_time, schedule, alpha0, exactly) -> np.ndarray:
     """One round of updates in compiled code; the ids of the nodes it created."""
     R = pick.size
-    drop_stale_loop()
     nodes._reserve_states(ex.size)
     nodes._reserve_nodes(nodes.count + R)
     fresh = np.empty(R, dtype=np.int64)

@@ -1,59 +1,28 @@
 """The arguments of the core's entry points, made in Python and without numba.
 
-The core's entry points take their arrays as one vector of 64-bit integers, the
-*descriptor*: a C signature, ``int64 f(int64 *d)``, which machine code loaded without numba
-(objects.py) can be called with through ctypes.  The descriptor holds the model's eight
-integers (``md``, model_calls.py), then one integer of the call, then, for each array in
-the order of ``RUN`` (or ``EVALUATE``), its address and its shape.  ``pack`` writes it here
-and c_entries.py reads it back, both from these tables: the order is written once.
-
-Every array must be C-contiguous with its table's element type and number of dimensions
-(``pack`` checks): the compiled code indexes it as such.  The caller holds the arrays until
-the call returns; the core borrows them (model_calls.borrowed).
+The core's entry points take their arguments as one vector of 64-bit integers, the
+descriptor (base/descriptors.py): a C signature, ``int64 f(int64 *d)``, which machine code
+loaded without numba (objects.py) can be called with through ctypes.  ``RUN`` and
+``EVALUATE`` are their layouts: the model's eight integers (``md``, model_calls.py), for a
+run the integer ``per_step``, then the arrays.  entries.py reads them back at the layouts'
+offsets.  The arrays of a run are made here too: the packed eigen-decomposition and the
+scratch of the rows, which the caller holds while the core borrows them.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from ...base.descriptors import C128, F64, I64, Layout
 from .constants import RK_DENSE, RK_STAGES_EXT
 
-F64, I64, C128 = np.dtype(np.float64), np.dtype(np.int64), np.dtype(np.complex128)
-HEAD = 9  # md (8 integers), then the call's integer (per_step; 0 for evaluate)
-
-# (name, element type, dimensions), in the descriptor's order.
-RUN = (("ints", I64, 1), ("reals", F64, 1), ("E", F64, 2), ("MT", F64, 2),
-       ("lam", C128, 1), ("VT", C128, 2), ("VinvT", C128, 2), ("P", F64, 2),
-       ("Y0", F64, 2), ("out_x", F64, 2), ("out_res", F64, 2), ("stop", I64, 1), ("rec", F64, 2),
-       ("Fd", F64, 2), ("Ks", F64, 2), ("work", F64, 2), ("vec", F64, 2), ("bits", F64, 1), ("res", F64, 1))
-EVALUATE = (("Y", F64, 2), ("F", F64, 2), ("L", F64, 2), ("bits", F64, 2))
-
-
-def offsets(table) -> dict[str, int]:
-    """Where each array of ``table`` starts in the descriptor: its address, then its shape."""
-    out, at = {}, HEAD
-    for name, _, ndim in table:
-        out[name] = at
-        at += 1 + ndim
-    return out
-
-
-def size(table) -> int:
-    """The descriptor's length for ``table``."""
-    return HEAD + sum(1 + ndim for _, _, ndim in table)
-
-
-def pack(table, md, extra: int, arrays) -> np.ndarray:
-    """The descriptor of a call: ``md``, ``extra``, then each array of ``arrays`` (in the
-    order of ``table``) as its address and shape."""
-    d = [*md, extra]
-    for (name, dtype, ndim), a in zip(table, arrays, strict=True):
-        if a.dtype != dtype or a.ndim != ndim or not a.flags.c_contiguous:
-            raise TypeError(f"the core's argument {name} must be a C-contiguous {ndim}-D {dtype} array, "
-                            f"not {a.ndim}-D {a.dtype}{'' if a.flags.c_contiguous else ' (not contiguous)'}")
-        d.append(a.__array_interface__["data"][0])
-        d.extend(a.shape)
-    return np.array(d, dtype=np.int64)
+_MD = tuple((f"md{i}", I64, 0) for i in range(8))
+RUN = Layout(_MD + (("per_step", I64, 0), ("ints", I64, 1), ("reals", F64, 1), ("E", F64, 2), ("MT", F64, 2),
+                    ("lam", C128, 1), ("VT", C128, 2), ("VinvT", C128, 2), ("P", F64, 2),
+                    ("Y0", F64, 2), ("out_x", F64, 2), ("out_res", F64, 2), ("stop", I64, 1), ("rec", F64, 2),
+                    ("Fd", F64, 2), ("Ks", F64, 2), ("work", F64, 2), ("vec", F64, 2), ("bits", F64, 1),
+                    ("res", F64, 1)))
+EVALUATE = Layout(_MD + (("Y", F64, 2), ("F", F64, 2), ("L", F64, 2), ("bits", F64, 2)))
 
 
 def eigen_pack(lam, VT, VinvT, xstar) -> np.ndarray:
@@ -81,4 +50,4 @@ def new_scratch(w: int, nlock: int) -> tuple:
             np.empty(max(nlock, 1)), np.empty(3))
 
 
-__all__ = ["EVALUATE", "HEAD", "RUN", "eigen_pack", "new_scratch", "offsets", "pack", "size"]
+__all__ = ["EVALUATE", "RUN", "eigen_pack", "new_scratch"]

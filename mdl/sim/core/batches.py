@@ -11,24 +11,21 @@ A damaged or stale object file costs a compile, not a failure.
 
 from __future__ import annotations
 
-import logging
-import threading
-import time
-
 import numpy as np
 
-from .arguments import EVALUATE, RUN, eigen_pack, new_scratch, pack
+from .arguments import EVALUATE, RUN, eigen_pack, new_scratch
 from .constants import I_AFFINE, I_DISCRETE, I_NLOCK, I_W, SERIAL_ROWS
 from .threads import run_chunks
 from . import objects
 
-log = logging.getLogger("mdl")
-_ENTRIES: dict[str, objects.Entry] = {}
-_LOCK = threading.Lock()
-
-# What each entry point of the integrator serves, as its compile is announced.
-KINDS = {"run_affine": "affine modes", "run_dop853": "nonlinear modes", "run_discrete": "discrete modes",
-         "evaluate": "fields and levels", "sdist": "obstacles", "sdist_rate": "obstacles", "grid": "grids"}
+# The core's C functions, and what each serves (said as one is compiled).
+CORE = objects.Group("mdl's simulation core", ("sim/core",) + objects.COMPILING,
+                     "mdl.sim.core.entries",
+                     {"run_affine": "affine modes", "run_dop853": "nonlinear modes", "run_discrete": "discrete modes",
+                      "evaluate": "fields and levels", "sdist": "obstacles", "sdist_rate": "obstacles",
+                      "grid": "grids"})
+KINDS = CORE.kinds
+entry, loaded = CORE.entry, CORE.loaded
 
 
 def entry_point(ints) -> str:
@@ -38,41 +35,14 @@ def entry_point(ints) -> str:
     return "run_affine" if ints[I_AFFINE] else "run_dop853"
 
 
-def entry(name: str) -> objects.Entry:
-    """The C function ``name`` of the core (an entry point, or a helper of the tapes):
-    loaded from its object file, else compiled now (announced
-    before, and how long it took after)."""
-    e = _ENTRIES.get(name)
-    if e is not None:
-        return e
-    with _LOCK:  # two threads of a process compile an entry point once
-        e = _ENTRIES.get(name)
-        if e is None:
-            e = objects.load(name)
-        if e is None:
-            where = objects.where()
-            log.warning("compiling mdl's simulation core for %s (once per installation, 5-20 s%s)", KINDS[name],
-                        f"; cached in {where}" if where else "")
-            t0 = time.perf_counter()
-            e = objects.compile_entry(name)
-            log.warning("compiled the simulation core for %s in %.0f s", KINDS[name], time.perf_counter() - t0)
-        _ENTRIES[name] = e
-    return e
-
-
-def loaded() -> list[str]:
-    """The entry points this process has loaded or compiled, in that order."""
-    return list(_ENTRIES)
-
-
 def _descriptor(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop, rec, per_step) -> tuple:
     """The descriptor of a run entry point's call (arguments.py), and the arrays made for
     it, which the caller holds until the call returns: the eigen-decomposition packed
     (arguments.eigen_pack) and the scratch of the rows."""
     lam, VT, VinvT, xstar = eig
     held = (eigen_pack(lam, VT, VinvT, xstar), *new_scratch(int(ints[I_W]), int(ints[I_NLOCK])))
-    d = pack(RUN, md, per_step, (ints, reals, E, MT, lam, VT, VinvT, held[0], Y0, out_x, out_res, stop, rec,
-                                 *held[1:]))
+    d = RUN.pack(*md, per_step, ints, reals, E, MT, lam, VT, VinvT, held[0], Y0, out_x, out_res, stop, rec,
+                 *held[1:])
     return d, held
 
 
@@ -109,7 +79,7 @@ def evaluate(md, Y, F, L, bits) -> None:
     """entries.evaluate, compiled on first use: at every row of Y, the field into F, the
     level function into L and the running cost's conditions into bits."""
     run = entry("evaluate")
-    run(pack(EVALUATE, md, 0, (Y, F, L, bits)))
+    run(EVALUATE.pack(*md, Y, F, L, bits))
 
 
 __all__ = ["KINDS", "entry", "entry_point", "evaluate", "loaded", "run_batch", "run_recorded"]

@@ -1,7 +1,7 @@
 """The core's entry points, one per kind of mode, as C functions: ``int64 f(int64 *d)``.
 
-``d`` is the descriptor of the call (arguments.py): the arrays of the call by address and
-shape, which ``_unpack`` makes arrays again.  A C signature, so that the machine code can
+``d`` is the descriptor of the call (arguments.py, base/descriptors.py): the model's integers
+and the arrays of the call by address and shape, made arrays again here.  A C signature, so that the machine code can
 be kept as an object file and loaded without numba (objects.py, which calls ``build``
 when its cache has no code for an entry point, and keeps what numba compiled).
 
@@ -17,12 +17,9 @@ from __future__ import annotations
 
 import numpy as np
 
-import numba
-from numba import types
-from numba.extending import intrinsic
-
 from ...base import compiled
-from .arguments import EVALUATE, RUN, offsets
+from ...base.compiled import c_array1 as a1, c_array2 as a2
+from .arguments import EVALUATE, RUN
 from .geometry import HELPERS
 from .model_calls import borrowed, breaks, field, inline, level
 from .discrete import run_discrete_row
@@ -57,33 +54,15 @@ def _serial(mode, Y0, out_x, out_res, stop, recording, scratch, dop, steps):
 # the run are recorded (see run_row); each returns their count.  ``eig`` is (lam, V^T,
 # V^-T, P) with P packed by arguments.eigen_pack, ``scratch`` from arguments.new_scratch.
 
-# Where each array starts in the descriptor (numba reads module globals as constants).
+# Where each argument starts in the descriptor (numba reads module globals as constants).
 (_INTS, _REALS, _E, _MT, _LAM, _VT, _VINVT, _P, _Y0, _OUT_X, _OUT_RES, _STOP, _REC, _FD, _KS, _WORK, _VEC, _BITS,
- _RES) = offsets(RUN).values()
-_Y, _F, _L, _LOCKS = offsets(EVALUATE).values()
-assert [n for n, _, _ in RUN + EVALUATE] == ("ints reals E MT lam VT VinvT P Y0 out_x out_res stop rec Fd Ks work vec "
-                                             "bits res Y F L bits").split(), "the unpacking below is in this order"
-
-
-@intrinsic
-def _at(typingctx, address, dtype):
-    """The integer ``address`` as a pointer to elements of ``dtype`` (a numba number class)."""
-    sig = types.CPointer(dtype.dtype)(address, dtype)
-
-    def codegen(context, builder, signature, args):
-        return builder.inttoptr(args[0], context.get_value_type(signature.return_type))
-
-    return sig, codegen
-
-
-@inline
-def _a1(d, k, dtype):
-    return numba.carray(_at(d[k], dtype), (d[k + 1],))
-
-
-@inline
-def _a2(d, k, dtype):
-    return numba.carray(_at(d[k], dtype), (d[k + 1], d[k + 2]))
+ _RES) = (RUN.offsets[n] for n, _, ndim in RUN.fields if ndim)
+_PER_STEP = RUN.offsets["per_step"]
+_Y, _F, _L, _LOCKS = (EVALUATE.offsets[n] for n, _, ndim in EVALUATE.fields if ndim)
+assert [n for n, _, ndim in RUN.fields + EVALUATE.fields if ndim] == (
+    "ints reals E MT lam VT VinvT P Y0 out_x out_res stop rec Fd Ks work vec bits res Y F L bits").split(), \
+    "the unpacking below is in this order"
+assert [RUN.offsets[f"md{i}"] for i in range(8)] == list(range(8)) == [EVALUATE.offsets[f"md{i}"] for i in range(8)]
 
 
 @inline
@@ -94,12 +73,12 @@ def _md(d):
 @inline
 def _run(d, dop, steps):
     f8, i8, c16 = np.float64, np.int64, np.complex128
-    mode = (_md(d), _a1(d, _INTS, i8), _a1(d, _REALS, f8), _a2(d, _E, f8), _a2(d, _MT, f8),
-            (_a1(d, _LAM, c16), _a2(d, _VT, c16), _a2(d, _VINVT, c16), _a2(d, _P, f8)))
-    scratch = (_a2(d, _FD, f8), _a2(d, _KS, f8), _a2(d, _WORK, f8), _a2(d, _VEC, f8), _a1(d, _BITS, f8),
-               _a1(d, _RES, f8))
-    return _serial(mode, _a2(d, _Y0, f8), _a2(d, _OUT_X, f8), _a2(d, _OUT_RES, f8), _a1(d, _STOP, i8),
-                   (_a2(d, _REC, f8), d[8]), scratch, dop, steps)
+    mode = (_md(d), a1(d, _INTS, i8), a1(d, _REALS, f8), a2(d, _E, f8), a2(d, _MT, f8),
+            (a1(d, _LAM, c16), a2(d, _VT, c16), a2(d, _VINVT, c16), a2(d, _P, f8)))
+    scratch = (a2(d, _FD, f8), a2(d, _KS, f8), a2(d, _WORK, f8), a2(d, _VEC, f8), a1(d, _BITS, f8),
+               a1(d, _RES, f8))
+    return _serial(mode, a2(d, _Y0, f8), a2(d, _OUT_X, f8), a2(d, _OUT_RES, f8), a1(d, _STOP, i8),
+                   (a2(d, _REC, f8), d[_PER_STEP]), scratch, dop, steps)
 
 
 def run_affine(d):
@@ -122,7 +101,7 @@ def evaluate(d):
     function into L (B, 3), and the running cost's conditions into bits (B, >= nlock)."""
     md = _md(d)
     f8 = np.float64
-    Y, F, L, bits = _a2(d, _Y, f8), _a2(d, _F, f8), _a2(d, _L, f8), _a2(d, _LOCKS, f8)
+    Y, F, L, bits = a2(d, _Y, f8), a2(d, _F, f8), a2(d, _L, f8), a2(d, _LOCKS, f8)
     res = np.empty(3)
     for r in range(Y.shape[0]):
         field(md, Y[r], F[r])
@@ -134,10 +113,10 @@ def evaluate(d):
     return 0
 
 
-SIGNATURE = types.int64(types.CPointer(types.int64))
 # Every C function of the core by name, with its signature: the entry points, and the
 # helpers the tapes call (geometry.py).
-C_FUNCTIONS = {f.__name__: (SIGNATURE, f) for f in (run_affine, run_dop853, run_discrete, evaluate)} | HELPERS
+C_FUNCTIONS = {f.__name__: (compiled.C_SIGNATURE, f)
+               for f in (run_affine, run_dop853, run_discrete, evaluate)} | HELPERS
 
 
 def build(name: str):

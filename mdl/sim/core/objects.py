@@ -31,11 +31,15 @@ from __future__ import annotations
 
 import ctypes
 import hashlib
+import importlib
 import importlib.machinery
 import importlib.util
+import logging
 import struct
 import sys
 import threading
+import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import llvmlite
@@ -43,7 +47,11 @@ import llvmlite.binding as ll
 
 from ...base import caches, numba_env
 
+log = logging.getLogger("mdl")
 MAGIC = b"mdl core object 1\n"
+PACKAGE = Path(__file__).resolve().parent.parent.parent  # mdl/
+# The modules every group's code is compiled with (in every group's sources).
+COMPILING = ("base/compiled.py", "base/descriptors.py", "base/caches.py", "base/numba_env.py")
 SUFFIX = ".mdlo"
 _PROTOTYPE = ctypes.CFUNCTYPE(ctypes.c_int64, ctypes.c_void_p)  # int64 f(int64 *d); releases the GIL
 _LOCK = threading.Lock()
@@ -78,11 +86,10 @@ def _package(name: str) -> Path | None:
     return Path(list(locations)[0]) if locations else None
 
 
-def digest() -> str:
-    """What an object file must have been compiled from (the module's list), as a digest."""
+def digest(group: Group) -> str:
+    """What an object file of ``group`` must have been compiled from (the module's list)."""
     h = hashlib.sha256()
-    here = Path(__file__).parent
-    for path in sorted(here.glob("*.py")) + [here.parent.parent / "base" / "compiled.py"]:
+    for path in group.files():
         h.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
     numba_dir = _package("numba")
     h.update((numba_dir / "_version.py").read_bytes() if numba_dir else b"no numba")
@@ -188,11 +195,10 @@ def _decode(data: bytes) -> tuple[str, str, list[str], bytes] | None:
     return key.decode(), symbol.decode(), needs.decode().split(), obj
 
 
-def load(name: str) -> Entry | None:
-    """The entry point ``name`` from its object file, or None when none may be used (see
-    the module); a damaged file is said once."""
+def load(name: str, group: Group) -> Entry | None:
+    """The C function ``name`` of ``group`` from its object file, or None when none may be
+    used (see the module); a damaged file is said once."""
     with _LOCK:
-        key = None
         for folder in folders():
             path = folder / (name + SUFFIX)
             if not path.exists() or caches.untrusted(folder):
@@ -200,11 +206,10 @@ def load(name: str) -> Entry | None:
             data = caches.read_file(path, caches.MAX_FILE)
             parsed = _decode(data) if data is not None else None
             if parsed is None:
-                caches.say_once(f"damaged-object:{path}", "the compiled code of mdl's simulation core in %s was "
-                                "damaged; compiling it again", path)
+                caches.say_once(f"damaged-object:{path}", "the compiled code of %s in %s was damaged; compiling it "
+                                "again", group.title, path)
                 return None
-            key = key or digest()
-            if parsed[0] != key:
+            if parsed[0] != group.digest():
                 return None  # compiled from other sources: compiled again
             address = _link(parsed[3], parsed[1], parsed[2])
             return None if address is None else Entry(name, address, "cache")
@@ -216,13 +221,13 @@ def where() -> Path | None:
     return caches.writable(folders())
 
 
-def compile_entry(name: str) -> Entry:
-    """Compile the entry point ``name`` with numba (entries.build), keep its object file
-    (where() allows) and load it; numba's own copy where the object cannot be loaded."""
-    from . import entries  # numba, and the core's code: only when compiling
-    from ...base import compiled
+def compile_entry(name: str, group: Group) -> Entry:
+    """Compile the C function ``name`` of ``group`` with numba (its builder's ``build``),
+    keep its object file (where() allows) and load it; numba's own copy where the object
+    cannot be loaded."""
+    from ...base import compiled  # numba: only when compiling
 
-    cfunc = entries.build(name)
+    cfunc = importlib.import_module(group.builder).build(name)
     obj = compiled.object_code(cfunc)
     needs = undefined_symbols(obj) if obj is not None else None
     symbol = getattr(cfunc, "native_name", None)
@@ -231,10 +236,10 @@ def compile_entry(name: str) -> Entry:
             folder = where()
             if folder is None:
                 if not any(caches.untrusted(f) for f in folders()):  # (an untrusted one was said)
-                    caches.no_cache(OSError("no folder for the core's object files can be written"))
+                    caches.no_cache(OSError("no folder for compiled object files can be written"))
             else:
                 try:
-                    caches.write_file(folder / (name + SUFFIX), _encode(digest(), symbol, needs, obj))
+                    caches.write_file(folder / (name + SUFFIX), _encode(group.digest(), symbol, needs, obj))
                 except OSError as err:
                     caches.no_cache(err)
             address = _link(obj, symbol, needs)
@@ -245,4 +250,89 @@ def compile_entry(name: str) -> Entry:
         return Entry(name, cfunc.address, "numba")
 
 
-__all__ = ["Entry", "compile_entry", "digest", "folders", "load", "undefined_symbols", "where"]
+@dataclass(frozen=True, eq=False)
+class Group:
+    """C functions compiled from the same sources: ``sources`` (paths under mdl/, a folder
+    standing for its .py files) are what their machine code is compiled from, ``builder``
+    the module whose ``build(name)`` compiles one with numba.  ``kinds`` says what each
+    serves, in the notice of its compile; ``together``: a compile of one compiles every
+    function of the group not kept (one notice, and no compile later in the command)."""
+
+    title: str  # "mdl's simulation core"
+    sources: tuple[str, ...]
+    builder: str
+    kinds: dict[str, str]
+    together: bool = False
+    _loaded: dict[str, Entry] = field(default_factory=dict, repr=False)
+    _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
+    _digest: list[str] = field(default_factory=list, repr=False)
+
+    def files(self) -> list[Path]:
+        out = []
+        for source in self.sources:
+            path = PACKAGE / source
+            out += sorted(path.glob("*.py")) if path.is_dir() else [path]
+        return out
+
+    def digest(self) -> str:
+        if not self._digest:
+            self._digest.append(digest(self))
+        return self._digest[0]
+
+    def entry(self, name: str) -> Entry:
+        """The C function ``name``: loaded from its object file, else compiled now
+        (announced before, and how long it took after)."""
+        e = self._loaded.get(name)
+        if e is not None:
+            return e
+        with self._lock:  # two threads of a process compile a function once
+            if name not in self._loaded:
+                names = self._missing([name])
+                if names and self.together:
+                    names += self._missing([n for n in self.kinds if n != name])
+                if names:
+                    self._compile(names, self.kinds[name])
+            return self._loaded[name]
+
+    def _missing(self, names: list[str]) -> list[str]:
+        # Those of ``names`` with no object file that may be used; the others are loaded.
+        out = []
+        for n in names:
+            if n not in self._loaded:
+                e = load(n, self)
+                if e is None:
+                    out.append(n)
+                else:
+                    self._loaded[n] = e
+        return out
+
+    def _compile(self, names: list[str], what: str) -> None:
+        folder = where()
+        log.warning("compiling %s for %s (once per installation, 5-20 s%s)", self.title, what,
+                    f"; cached in {folder}" if folder else "")
+        t0 = time.perf_counter()
+        for n in names:
+            self._loaded[n] = compile_entry(n, self)
+        log.warning("compiled %s for %s in %.0f s", self.title.replace("mdl's ", "the "), what,
+                    time.perf_counter() - t0)
+
+    def missing(self) -> list[str]:
+        """The functions of the group with no object file that may be used (those that
+        have one are loaded now)."""
+        with self._lock:
+            return self._missing(list(self.kinds))
+
+    def compile_missing(self) -> list[str]:
+        """Compile, announced, every function of the group with no object file: those."""
+        with self._lock:
+            names = self._missing(list(self.kinds))
+            if names:
+                self._compile(names, self.kinds[names[0]])
+            return names
+
+    def loaded(self) -> list[str]:
+        """The functions this process has loaded or compiled, in that order."""
+        return list(self._loaded)
+
+
+__all__ = ["Entry", "Group", "compile_entry", "digest", "folders", "load", "undefined_symbols", "where"]
