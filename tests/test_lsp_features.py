@@ -200,11 +200,12 @@ print(" ".join(batches.loaded()))
 @pytest.mark.parametrize("name, entry", [("maze", "run_discrete"), ("unicycle", "run_dop853")])
 def test_a_lens_warms_up_the_core_of_its_documents_own_kind_of_modes(name, entry):
     # The core has an entry point per kind of mode, each compiled (or loaded) on first use:
-    # the warm-up before a lens's budget takes the document's own kind and no other.
+    # the warm-up before a lens's budget takes the document's own kind and no other (the
+    # geometry helpers a document's obstacles need come with it: the maze's grid).
     import subprocess
     import sys
 
     out = subprocess.run([sys.executable, "-c", _WARM_UP, str(PROGRAMS / f"{name}.mdl")], capture_output=True,
                          text=True, timeout=600)
     assert out.returncode == 0, out.stderr
-    assert out.stdout.split() == [entry]
+    assert [n for n in out.stdout.split() if n.startswith("run_")] == [entry]
