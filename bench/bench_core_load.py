@@ -9,10 +9,12 @@ For ``mdl learn programs/planar.mdl -N 1 -q`` (the whole command, a new process 
   ``--fresh`` runs (median; wall-clock and CPU seconds: the machine may be shared, and the
   compile runs on one core, so its CPU time is the steadier figure);
 * warm: the same command with that cache filled, ``--warm`` runs (median), and inside it
-  the time of the first call of each compiled function (numba types the arguments, finds
-  the cached overload, loads its machine code; the first one also sets up numba's target
-  registries), the number of overloads loaded, and the time of mdl's check of the cache
-  (``repair_all``, which reads every entry before the first call).
+  the time of the first load of each compiled function (an object file read, its symbols
+  checked and linked into llvmlite's engine; the first one also loads numba's C helpers),
+  the number loaded, and the time of mdl's check of the cache (each group's digest of its
+  sources).  A checkout from before the object files (no mdl/sim/core/objects.py) is timed
+  at numba's first call of each function instead (the cached overload found and loaded; the
+  first also sets up numba's target registries) and its check, ``repair_all``.
 
 Checkouts are run with ``PYTHONPATH`` pointing at them, by the same interpreter, their
 runs interleaved so that the machine's drift falls on both alike.
@@ -33,36 +35,41 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 COMMAND = ["learn", "programs/planar.mdl", "-N", "1", "-q"]
 
-# Run inside the measured process: times numba's first calls (the cached loads) and
-# mdl's cache check, then runs the command as ``python -m mdl`` would.
+# Run inside the measured process: times the first load of each compiled function and the
+# check of its cache, then runs the command as ``python -m mdl`` would.  A checkout whose
+# compiled code is kept as object files (mdl/sim/core/objects.py) is timed at objects.load
+# (the check: each group's digest of its sources) and never imports numba here; an older one
+# at numba's first call of each function (the check: repair_all).
 _PROBE = r"""
 import json, runpy, sys, time
-from numba.core import dispatcher
-loads = []
-_first = dispatcher.Dispatcher._compile_for_args
-def _timed(self, *args, **kws):
-    t0 = time.perf_counter()
-    try:
-        return _first(self, *args, **kws)
-    finally:
-        loads.append((self.py_func.__qualname__, time.perf_counter() - t0))
-dispatcher.Dispatcher._compile_for_args = _timed
-import mdl.base.compiled as compiled
-_repair = compiled.repair_all
-repair = []
-def _repair_timed():
-    t0 = time.perf_counter()
-    try:
-        return _repair()
-    finally:
-        repair.append(time.perf_counter() - t0)
-compiled.repair_all = _repair_timed  # before the modules that import it by name
+loads, repair = [], []
+def _timing(fn, into, label=None):
+    def timed(*args, **kws):
+        t0 = time.perf_counter()
+        try:
+            return fn(*args, **kws)
+        finally:
+            into.append((label(*args) if label else None, time.perf_counter() - t0))
+    return timed
+try:
+    from mdl.sim.core import objects
+except ImportError:
+    objects = None
+if objects is not None:
+    objects.load = _timing(objects.load, loads, lambda name, group: name)
+    objects.digest = _timing(objects.digest, repair)
+else:
+    from numba.core import dispatcher
+    dispatcher.Dispatcher._compile_for_args = _timing(dispatcher.Dispatcher._compile_for_args, loads,
+                                                      lambda self, *a: self.py_func.__qualname__)
+    import mdl.base.compiled as compiled
+    compiled.repair_all = _timing(compiled.repair_all, repair)  # before the modules that import it by name
 sys.argv = ["mdl"] + sys.argv[1:]
 try:
     runpy.run_module("mdl", run_name="__main__")
 except SystemExit:
     pass
-print("\nPROBE " + json.dumps({"loads": loads, "repair": sum(repair)}), file=sys.stderr)
+print("\nPROBE " + json.dumps({"loads": loads, "repair": sum(t for _, t in repair)}), file=sys.stderr)
 """
 
 
