@@ -1,15 +1,16 @@
 """The caches' trust rule (mdl/base/caches.py) and numba's own variables (mdl/base/numba_env.py).
 
-numba's cache index and lark's parse tables are pickles: a payload planted in a cache that
-others can write would run.  Each test plants one that writes a marker file when it is
-unpickled, and checks that mdl never loads it (and, once, that the payload is real: in a
-cache the rule trusts, numba does load it).  The stamps of compiled code are read and
-written as regular files of the cache: a FIFO, a link to /dev/zero and a link out of the
-cache are tried.  numba's variables with values numba fails on give a one-line notice.
+lark's parse tables are pickles, and mdl's object files machine code: a payload planted in a
+cache that others can write would run.  The parse tables' test plants one that writes a
+marker file when it is unpickled, and checks that mdl never loads it (tests/test_objects.py
+does the same for object files).  Object files are read and written as regular files of the
+cache: a FIFO, a link to /dev/zero, a link out of the cache and a hard link are tried.
+numba's variables with values numba fails on give a one-line notice.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import pickle
 import subprocess
@@ -19,18 +20,10 @@ from pathlib import Path
 
 import pytest
 
-from mdl.base import caches, compiled, numba_env
+from mdl.base import caches, numba_env
+from mdl.sim.core import batches, objects
 
 ROOT = Path(__file__).resolve().parent.parent
-
-MODULE = '''
-from mdl.base.compiled import njit
-
-@njit(nogil=True)
-def entry(x):
-    return 2.0 * x + 1.0
-'''
-SCRIPT = "import cachedmod; print(cachedmod.entry(2.0))"
 
 
 class _Payload:
@@ -45,44 +38,6 @@ class _Payload:
 
 def _plant(path: Path, marker: Path) -> None:
     path.write_bytes(pickle.dumps(_Payload(str(marker))))
-
-
-def _run(folder: Path, cache: Path) -> subprocess.CompletedProcess:
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(folder), str(ROOT)]), NUMBA_CACHE_DIR=str(cache))
-    return subprocess.run([sys.executable, "-c", SCRIPT], cwd=folder, env=env, capture_output=True, text=True,
-                          timeout=300)
-
-
-@pytest.mark.slow  # fresh processes
-@pytest.mark.parametrize("how", ["folder writable by others", "file writable by group", "file of another user",
-                                 "trusted (the control)"])
-def test_a_payload_planted_in_numbas_cache_runs_only_where_the_rule_trusts_it(tmp_path, how):
-    (tmp_path / "cachedmod.py").write_text(MODULE)
-    cache = tmp_path / "cache"
-    assert _run(tmp_path, cache).stdout.split() == ["5.0"]  # fills the cache
-    index = next(cache.rglob("*.nbi"))
-    marker = tmp_path / "marker"
-    _plant(index, marker)
-    if how == "folder writable by others":
-        index.parent.chmod(0o777)
-    elif how == "file writable by group":
-        index.chmod(0o664)
-        if os.getuid() == 0:
-            os.chown(index, -1, 12345)  # a group that is not root's own private one
-        elif caches._group_is_private(index.stat().st_gid, os.getuid()):
-            pytest.skip("the user's own private group may write (the rule)")
-    elif how == "file of another user":
-        if os.getuid() != 0:
-            pytest.skip("only root can give a file to another user")
-        os.chown(index, 12345, -1)
-    out = _run(tmp_path, cache)
-    assert out.returncode == 0 and out.stdout.split() == ["5.0"], out.stderr
-    assert "Traceback" not in out.stderr
-    if how == "trusted (the control)":
-        assert marker.exists()  # the payload is real: numba loads an index it may trust
-        return
-    assert not marker.exists(), "a pickle from an untrusted cache was loaded"
-    assert "is neither read from it nor kept there" in out.stderr and out.stderr.count("\n") <= 2
 
 
 def test_the_rule(tmp_path):
@@ -133,35 +88,37 @@ def test_the_parse_tables_are_kept_only_in_a_trusted_folder_of_the_package(tmp_p
         parser.lark_parser.cache_clear()
 
 
-def _stamped(stamp: Path, source: Path) -> None:
-    """compiled.drop_stale on ``stamp``, in a thread: a FIFO must not hang it."""
-    done = threading.Thread(target=compiled.drop_stale, args=([source], [], stamp), daemon=True)
+def _loaded(group, name: str) -> list:
+    """objects.load of ``name`` in a thread: a FIFO must not hang it."""
+    out: list = []
+    done = threading.Thread(target=lambda: out.append(objects.load(name, group)), daemon=True)
     done.start()
     done.join(timeout=20)
-    assert not done.is_alive(), "the stamp was read from a FIFO"
+    assert not done.is_alive(), "the object file was read from a FIFO"
+    return out
 
 
 @pytest.mark.parametrize("kind", ["fifo", "link to /dev/zero", "link out of the cache", "hard link"])
-def test_a_stamp_is_a_regular_file_of_the_cache(tmp_path, kind):
+def test_an_object_file_is_a_regular_file_of_the_cache(tmp_path, kind, monkeypatch):
     cache, outside = tmp_path / "cache", tmp_path / "precious.txt"
     cache.mkdir()
     outside.write_text("precious\n")
-    source = tmp_path / "source.py"
-    source.write_text("x = 1\n")
-    stamp = cache / "mdl-core.sha256"
+    path = cache / ("run_discrete" + objects.SUFFIX)
     if kind == "fifo":
-        os.mkfifo(stamp)
+        os.mkfifo(path)
     elif kind == "link to /dev/zero":
-        os.symlink("/dev/zero", stamp)
+        os.symlink("/dev/zero", path)
     elif kind == "link out of the cache":
-        os.symlink(outside, stamp)
+        os.symlink(outside, path)
     else:
-        os.link(outside, stamp)
-    _stamped(stamp, source)
+        os.link(outside, path)
+    monkeypatch.setattr(objects, "folders", lambda: [cache])
+    group = dataclasses.replace(batches.CORE, _loaded={})
+    assert _loaded(group, "run_discrete") == [None]  # not loaded: compiled again
+    caches.write_file(path, b"an object file\n")  # as objects.compile_entry keeps one
     assert outside.read_text() == "precious\n"  # never written through
-    assert not stamp.is_symlink() and stamp.is_file() and len(stamp.read_text().strip()) == 64
-    assert caches.read_file(stamp, 4096) == stamp.read_bytes()
-    _stamped(stamp, source)  # and it is read back: the same digest, nothing dropped
+    assert not path.is_symlink() and path.is_file() and path.stat().st_nlink == 1
+    assert caches.read_file(path, caches.MAX_FILE) == b"an object file\n"
 
 
 @pytest.mark.parametrize("value, kept", [("4", True), ("1", True), ("1024", True), ("0", False), ("-1", False),

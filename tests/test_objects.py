@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mdl.base import descriptors, numba_env
+from mdl.base import caches, descriptors, numba_env
 from mdl.base.descriptors import Layout
 from mdl.sim.core import arguments, batches, objects
 
@@ -108,16 +108,47 @@ def test_an_object_file_compiled_from_other_sources_is_compiled_again(kept, tmp_
 
 
 @pytest.mark.slow  # fresh processes
-def test_an_object_file_in_a_folder_others_can_write_is_not_loaded(kept, tmp_path):
+@pytest.mark.parametrize("how", ["folder writable by others", "file writable by group", "file of another user"])
+def test_an_object_file_others_can_write_is_not_loaded(kept, tmp_path, how):
     # An object file is machine code: one planted where others can write must not run.
     folder, cost, data = kept
     cache = _cache_with(folder, tmp_path, data)
-    (cache / "mdl-core").chmod(0o777)
+    obj = cache / "mdl-core" / "run_discrete.mdlo"
+    if how == "folder writable by others":
+        obj.parent.chmod(0o777)
+    elif how == "file writable by group":
+        obj.chmod(0o664)
+        if os.getuid() == 0:
+            os.chown(obj, -1, 12345)  # a group that is not root's own private one
+        elif caches._group_is_private(obj.stat().st_gid, os.getuid()):
+            pytest.skip("the user's own private group may write (the rule)")
+    elif os.getuid() != 0:
+        pytest.skip("only root can give a file to another user")
+    else:
+        os.chown(obj, 12345, -1)
     out = _run(folder, cache)
     assert out.returncode == 0 and "Traceback" not in out.stderr, out.stderr
     assert out.stdout.split() == [repr(cost), "compiled", "True"]
-    assert "is writable by group or others, so mdl's compiled code is neither read from it nor kept" in out.stderr
-    assert "no folder for compiled code can be written" not in out.stderr
+    assert "so mdl's compiled code is neither read from it nor kept" in out.stderr
+    assert "no folder for compiled" not in out.stderr and out.stderr.count("\n") <= 3, out.stderr
+
+
+@pytest.mark.slow  # fresh processes
+def test_no_folder_that_can_be_written_runs_the_code_uncached(kept, tmp_path):
+    # Every place an object file could be kept is under a file: compiled, used, said once
+    # (the folder that cannot be made: its code neither read nor kept).
+    folder, cost, _ = kept
+    blocker = tmp_path / "not-a-folder"
+    blocker.write_text("")
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(blocker / "cache"), HOME=str(blocker), XDG_CACHE_HOME=str(blocker),
+               PYTHONPATH=str(ROOT))
+    env.pop("MDL_CACHE_DIR", None)
+    out = subprocess.run([sys.executable, "-c", SCRIPT, str(folder / "p.mdl")], env=env, capture_output=True,
+                         text=True, timeout=300)
+    assert out.returncode == 0 and "Traceback" not in out.stderr, out.stderr
+    assert out.stdout.split() == [repr(cost), "compiled", "True"]
+    said = [line for line in out.stderr.splitlines() if not line.startswith("LOG compil")]
+    assert len(said) == 1 and "cannot be read (Not a directory)" in said[0] and "nor kept" in said[0], out.stderr
 
 
 def test_an_object_file_needs_only_symbols_this_process_has():

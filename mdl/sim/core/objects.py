@@ -2,19 +2,21 @@
 
 numba's own cache loads an entry point only through numba's compiler set up in full (its
 typing and target registries, half a second of every command: docs/speed.md).  So the
-core's entry points are C functions (entries.py) and mdl keeps their object files itself,
-one per entry point.  Loading one is llvmlite's JIT linking it into this process, with
-the two C libraries of numba's runtime that the code calls (the NRT's allocator and
-numba's helpers) loaded as the extension modules they are: a few milliseconds, and no
-``import numba``.
+core's entry points are C functions (entries.py), and so are learning's (learn/kernels.py),
+and mdl keeps their object files itself, one per C function, in groups (``Group``: the
+core's, ``batches.CORE``; learning's, ``learn/calls.LEARNING``).  Loading one is
+llvmlite's JIT linking it into this process, with the two C libraries of numba's runtime
+that the code calls (the NRT's allocator and numba's helpers) loaded as the extension
+modules they are: a few milliseconds, and no ``import numba``.
 
 An object file is used only if
 
 * its folder may be trusted (base/caches.py: the rule numba's cache is held to);
 * it is whole: its header names this format, and the digest of its code matches;
 * it was compiled from these sources by these tools: the header holds the digest of every
-  file of this folder and base/compiled.py (what the entry points compile in), numba's
-  and llvmlite's versions, Python's, and this CPU's name and features;
+  source file of its group (``Group.sources``: for the core, this folder and the modules of
+  ``COMPILING``, which every entry point is compiled with), numba's and llvmlite's versions,
+  Python's, and this CPU's name and features;
 * every symbol it needs is found in this process.
 
 Anything else is not an error: the entry point is compiled again (and the new file
