@@ -132,7 +132,9 @@ def test_ctrl_c_stops_the_batch_and_waits_for_the_chunks_running_elsewhere(on):
             running[0] += 1
             most[0] = max(most[0], running[0])
         try:
-            time.sleep(0.05)  # (Ctrl-C interrupts the caller's own chunk here; the core's, when it returns)
+            # (Ctrl-C interrupts the caller's own chunk here; the core's, when it returns.) A
+            # chunk long enough that a busy machine's timer still fires within the batch.
+            time.sleep(0.25)
         finally:
             with lock:
                 running[0] -= 1
