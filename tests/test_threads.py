@@ -122,6 +122,7 @@ def test_an_error_starts_no_more_chunks(on):
 
 def test_ctrl_c_stops_the_batch_and_waits_for_the_chunks_running_elsewhere(on):
     import _thread
+    import signal
 
     on(2)
     running, most, finished = [0], [0], []
@@ -132,19 +133,32 @@ def test_ctrl_c_stops_the_batch_and_waits_for_the_chunks_running_elsewhere(on):
             running[0] += 1
             most[0] = max(most[0], running[0])
         try:
-            # (Ctrl-C interrupts the caller's own chunk here; the core's, when it returns.) A
-            # chunk long enough that a busy machine's timer still fires within the batch.
-            time.sleep(0.25)
+            time.sleep(0.25)  # (Ctrl-C interrupts the caller's own chunk here; the core's, when it returns)
         finally:
             with lock:
                 running[0] -= 1
                 finished.append(a)
 
-    timer = threading.Timer(0.06, _thread.interrupt_main)  # as the stop's watchdog does
-    timer.start()
-    with pytest.raises(KeyboardInterrupt):
-        threads.run_chunks(run, 8000)
-    timer.join()
+    # Ctrl-C as the stop's watchdog gives it, every 0.06 s until the batch is stopped: one
+    # can be lost (Python ignores a KeyboardInterrupt raised inside a finalizer, and the
+    # suite leaves garbage whose finalizers run on the main thread; once in two full runs on
+    # two workers, a single one was), and the next one stops the batch.
+    stopped = threading.Event()
+
+    def press():
+        while not stopped.wait(0.06):
+            _thread.interrupt_main()
+
+    presser = threading.Thread(target=press, daemon=True)
+    presser.start()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            threads.run_chunks(run, 8000)
+    finally:
+        previous = signal.signal(signal.SIGINT, lambda *_: None)  # one still on its way: ignored
+        stopped.set()
+        presser.join()
+        signal.signal(signal.SIGINT, previous)
     assert running[0] == 0  # no chunk still writes into the caller's arrays
     assert len(finished) < 2 * threads.CHUNKS_PER_THREAD  # stopped early: counted, not timed
     spans = sorted((a, b) for a, b, _ in _calls(100))  # and the pool serves the next batch

@@ -1,7 +1,7 @@
 """mdl's caches on disk, trusted as ssh trusts its files: the rule, and reads and writes.
 
-numba's cache of mdl's compiled code and lark's parse tables are pickles: loading one runs
-whatever code it names.  So a cache is used only where no one but the user running mdl
+mdl's object files are machine code it runs, and lark's parse tables are pickles: loading
+one runs whatever code it names.  So a cache is used only where no one but the user running mdl
 (or root, for an installation's own folders) can have written it:
 
 * a cache folder is used only if it is owned by the user or root and is not writable by
@@ -9,12 +9,12 @@ whatever code it names.  So a cache is used only where no one but the user runni
   with no other member, may write, as Debian's ssh allows for umask 002); nor is it used
   when a file in it breaks the same rule, or is not a regular file (a link, a FIFO, a
   device), or is larger than ``MAX_FILE``;
-* a cache file mdl reads itself (the stamps of compiled code) is opened as a regular file
+* a cache file mdl reads itself (an object file, the kept exponentials) is opened as a regular file
   of the cache: no link is followed, a FIFO or a device is refused, at most ``cap`` bytes
   are read; and it is written atomically, by a new private file renamed over it, so a link
   there is replaced, never written through.
 
-What is not used is said once (base/compiled.py): mdl then runs without that cache.
+What is not used is said once (``untrusted``, ``no_cache``): mdl then runs without that cache.
 """
 
 from __future__ import annotations

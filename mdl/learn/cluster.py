@@ -10,7 +10,7 @@ those of a run in one process.
 
 A task is a pure function of its batch, so Ray runs it again when its worker is lost
 (``max_retries``) and no state is lost or doubled. A worker process builds each model's
-compiled form once (the simulation core itself comes from numba's cache of the
+compiled form once (the simulation core itself comes from the object files of the
 installation) and keeps it for the tasks that follow.
 
 Ray is the ``ray`` extra; ``--cluster ray`` connects to the cluster that ``RAY_ADDRESS``

@@ -73,7 +73,7 @@ _WORKER: dict = {}
 
 def _start_worker(model: Model, sim: SimSettings, build) -> None:
     """A worker process: the model compiled again here (milliseconds; the core comes from
-    numba's cache) by ``build`` (a function of the model, picklable by name), one thread
+    its object files) by ``build`` (a function of the model, picklable by name), one thread
     for the core (the processes share the cores), and Ctrl-C left to the parent, which
     stops the work between chunks."""
     import signal

@@ -11,7 +11,7 @@ modules they are: a few milliseconds, and no ``import numba``.
 
 An object file is used only if
 
-* its folder may be trusted (base/caches.py: the rule numba's cache is held to);
+* its folder may be trusted (base/caches.py: the rule every cache of mdl is held to);
 * it is whole: its header names this format, and the digest of its code matches;
 * it was compiled from these sources by these tools: the header holds the digest of every
   source file of its group (``Group.sources``: for the core, this folder and the modules of
