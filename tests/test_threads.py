@@ -127,35 +127,39 @@ def test_ctrl_c_stops_the_batch_and_waits_for_the_chunks_running_elsewhere(on):
     on(2)
     running, most, finished = [0], [0], []
     lock = threading.Lock()
+    pressed, stopped = threading.Event(), threading.Event()
 
     def run(a, b):
         with lock:
             running[0] += 1
             most[0] = max(most[0], running[0])
         try:
-            time.sleep(0.25)  # (Ctrl-C interrupts the caller's own chunk here; the core's, when it returns)
+            # Each chunk lasts until Ctrl-C is pressed (the caller's own chunk is interrupted
+            # there; the core's ends a little after), so that the batch cannot end before the
+            # press however slowly a busy machine runs the presser (a batch of fixed length
+            # ended unstopped in two of six full runs on two workers, from fresh clones).
+            pressed.wait(30)
+            time.sleep(0.05)
         finally:
             with lock:
                 running[0] -= 1
                 finished.append(a)
 
-    # Ctrl-C as the stop's watchdog gives it, every 0.06 s until the batch is stopped: one
-    # can be lost (Python ignores a KeyboardInterrupt raised inside a finalizer, and the
-    # suite leaves garbage whose finalizers run on the main thread; once in two full runs on
-    # two workers, a single one was), and the next one stops the batch.
-    stopped = threading.Event()
-
-    def press():
+    def press():  # Ctrl-C as the stop's watchdog gives it, again until the batch has stopped
         while not stopped.wait(0.06):
             _thread.interrupt_main()
+            pressed.set()
 
+    # Python's own Ctrl-C (KeyboardInterrupt), whatever handler a library of an earlier test
+    # in this process left (interrupt_main calls the handler there is).
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     presser = threading.Thread(target=press, daemon=True)
     presser.start()
     try:
         with pytest.raises(KeyboardInterrupt):
             threads.run_chunks(run, 8000)
     finally:
-        previous = signal.signal(signal.SIGINT, lambda *_: None)  # one still on its way: ignored
+        signal.signal(signal.SIGINT, lambda *_: None)  # one still on its way: ignored
         stopped.set()
         presser.join()
         signal.signal(signal.SIGINT, previous)
