@@ -43,7 +43,7 @@ PROBLEMS = {
 
 
 def _learn(checkout: Path, file: Path, cache: Path) -> float:
-    # Both variables: numba's own for everything numba caches (mdl's Q-learning loop too),
+    # Both variables: NUMBA_CACHE_DIR, under which mdl keeps its object files and exponentials,
     # MDL_CACHE_DIR for what older checkouts kept there (their per-model kernels).
     env = dict(os.environ, MDL_CACHE_DIR=str(cache), NUMBA_CACHE_DIR=str(cache / "numba"), PYTHONPATH=str(checkout))
     t0 = time.perf_counter()

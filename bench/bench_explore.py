@@ -6,7 +6,7 @@
 
 Each measurement is a fresh process (``python -c``), as a user's ``mdl learn`` is: its wall
 time includes the start-up (imports, loading the compiled core, parsing). The process
-reports its phases (start-up, load, the compiled core's first load from numba's cache,
+reports its phases (start-up, load, the compiled core's first load from its object files,
 exploration with its merge part, DP, verification) and the exploration's transitions/s, and
 the parent reads its peak resident memory
 (``wait4``); bytes per (state, depth) node = peak memory / nodes. With ``--baseline`` the
@@ -36,7 +36,7 @@ t1 = time.perf_counter()
 problem = mdl.load(sys.argv[1])
 problem.system
 t2 = time.perf_counter()
-# The compiled core's first call loads it from numba's cache (once per process): timed
+# The compiled core's first call loads it from its object files (once per process): timed
 # apart, one mode from x0 (a pure function: the learning after it is the same).
 from mdl.sim.run_mode import run_mode
 run_mode(problem.system.modes[0], problem.model.system.x0[None, :], problem.model.simulate)

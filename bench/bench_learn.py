@@ -82,7 +82,7 @@ def main() -> None:
     model = mdl.check(path=ROOT / "programs" / "planar.mdl")
     rng = np.random.default_rng(0)
     horizons = [5, 6, 7] + ([8] if args.n8 else [])
-    learn(model, horizon=3, method=args.method)  # one-time loading (the compiled core, numba cache)
+    learn(model, horizon=3, method=args.method)  # one-time loading (the compiled core, from its object files)
     print(f"{'N':>2} {'total s':>8} {'explore':>8} {'(merge)':>8} {'learn':>7} {'dp':>6} {'states':>8} {'distinct':>9} "
           f"{'updates':>10} {'optimal':>7} {'peak MB':>8} {'paper loop (est.) s':>20} {'ratio':>8}")
     for N in horizons:

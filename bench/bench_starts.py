@@ -41,7 +41,7 @@ def _command(k: int) -> list[str]:
 
 def cost_of(rounds: int) -> None:
     times: dict[int, list[float]] = {k: [] for k in SIZES}
-    subprocess.run(_command(1), capture_output=True, check=True)  # the core in numba's cache
+    subprocess.run(_command(1), capture_output=True, check=True)  # the core's object files kept
     for r in range(rounds):
         for k in SIZES:
             t0 = time.perf_counter()
