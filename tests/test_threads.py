@@ -137,7 +137,8 @@ def test_ctrl_c_stops_the_batch_and_waits_for_the_chunks_running_elsewhere(on):
             # Each chunk lasts until Ctrl-C is pressed (the caller's own chunk is interrupted
             # there; the core's ends a little after), so that the batch cannot end before the
             # press however slowly a busy machine runs the presser (a batch of fixed length
-            # ended unstopped in two of six full runs on two workers, from fresh clones).
+            # ended unstopped in three of seven full runs on two workers, all from fresh
+            # clones).
             pressed.wait(30)
             time.sleep(0.05)
         finally:
