@@ -19,6 +19,7 @@ What is not used is said once (``untrusted``, ``no_cache``): mdl then runs witho
 
 from __future__ import annotations
 
+import importlib.util
 import logging
 import os
 import stat
@@ -29,7 +30,7 @@ log = logging.getLogger("mdl")
 _said: set[str] = set()
 _UNTRUSTED: dict[str, str | None] = {}  # cache folder -> why it is not used (None: it is)
 
-MAX_FILE = 1 << 28  # 256 MiB: numba's largest entry for mdl's core is about 1 MiB
+MAX_FILE = 1 << 28  # 256 MiB: the largest object file of mdl's core is about 150 KiB
 
 
 def _group_is_private(gid: int, uid: int) -> bool:
@@ -129,6 +130,14 @@ def write_file(path: str | os.PathLike, data: bytes) -> None:
         raise
 
 
+def package_folder(name: str) -> Path | None:
+    """The folder of the installed package ``name``, found without importing it (the
+    versions that key a cache: numba's for object files, scipy's for exponentials)."""
+    spec = importlib.util.find_spec(name)
+    locations = getattr(spec, "submodule_search_locations", None) if spec else None
+    return Path(list(locations)[0]) if locations else None
+
+
 def folders(name: str, beside: str | os.PathLike) -> list[Path]:
     """Where mdl's own cache ``name`` (numba's is numba's) may be, in the order it is looked
     for: ``$NUMBA_CACHE_DIR/name`` when that is set (mdl sets it from MDL_CACHE_DIR), else
@@ -184,5 +193,5 @@ def untrusted(folder: str | os.PathLike | None) -> bool:
     return bool(why)
 
 
-__all__ = ["MAX_FILE", "folder_problem", "folders", "no_cache", "problem_of", "read_file", "say_once", "untrusted",
-           "writable", "write_file"]
+__all__ = ["MAX_FILE", "folder_problem", "folders", "no_cache", "package_folder", "problem_of", "read_file",
+           "say_once", "untrusted", "writable", "write_file"]

@@ -11,8 +11,6 @@ runs only compiled (it calls machine code by address).
 
 from __future__ import annotations
 
-import logging
-
 import numba
 from llvmlite import ir as llvm_ir
 from numba import types
@@ -21,7 +19,6 @@ from numba.extending import intrinsic
 
 from . import caches, numba_env
 
-log = logging.getLogger("mdl")
 _once = caches.say_once
 
 numba_env.say_notices()

@@ -5,8 +5,9 @@ their machine code can be kept as object files and called through ctypes without
 (sim/core/objects.py).  A ``Layout`` lists a function's arguments in order, each a scalar
 (``ndim`` 0: an int64, a float64 by its bits, a bool as 0 or 1) or a C-contiguous array (its
 address, then its shape).  ``Layout.pack`` writes a call's descriptor here, in Python and
-without numba; the function reads it back with base/compiled.py's ``c_int``, ``c_float``,
-``c_array1`` ... at ``Layout.offsets``, from the same table: the order is written once.
+without numba; the function reads it back at ``Layout.offsets`` (an integer as ``d[k]``, the
+rest with base/compiled.py's ``c_float``, ``c_array1`` ...), from the same table: the order
+is written once.
 
 The caller holds the arrays until the call returns: the compiled code borrows them.
 """
@@ -32,7 +33,7 @@ class Layout:
         out, at = {}, 0
         for name, _, ndim in self.fields:
             out[name] = at
-            at += 1 + ndim if ndim else 1
+            at += 1 + ndim  # a scalar, or an address and ndim lengths
         return out
 
     def at(self, *names: str) -> tuple[int, ...]:
@@ -42,7 +43,7 @@ class Layout:
 
     @property
     def size(self) -> int:
-        return sum(1 + ndim if ndim else 1 for _, _, ndim in self.fields)
+        return sum(1 + ndim for _, _, ndim in self.fields)
 
     def pack(self, *values) -> np.ndarray:
         """The descriptor of a call with ``values``, in the order of ``fields``."""

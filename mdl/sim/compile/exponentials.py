@@ -16,7 +16,6 @@ is taken as float64 values and nothing else.
 from __future__ import annotations
 
 import hashlib
-import importlib.util
 import struct
 import threading
 from pathlib import Path
@@ -43,9 +42,8 @@ def _scipy_version() -> bytes:
     """scipy's version file, read without importing scipy: its expm gives the bits."""
     global _version
     if _version is None:
-        spec = importlib.util.find_spec("scipy")
-        where = list(spec.submodule_search_locations or []) if spec else []
-        path = Path(where[0]) / "version.py" if where else None
+        folder = caches.package_folder("scipy")
+        path = folder / "version.py" if folder else None
         _version = path.read_bytes() if path and path.is_file() else b"no scipy"
     return _version
 

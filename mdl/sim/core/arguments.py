@@ -28,8 +28,8 @@ EVALUATE = Layout(_MD + (("Y", F64, 2), ("F", F64, 2), ("L", F64, 2), ("bits", F
 def eigen_pack(lam, VT, VinvT, xstar) -> np.ndarray:
     """x* as the flows of within_step.py take it, (n, 1), or with the real parts of the
     decomposition when every imaginary part is 0, (n, 2 + 2n): x*, lam, V^-T, V^T by columns
-    (the real path of eigen_advance_real).  One array, not four: a call passes every array
-    as seven arguments, and these calls are the hot path.  Plain numpy (copies of the
+    (the real path of eigen_advance_real).  One array, not four: each array is an address
+    and its shape in a call's descriptor, and these calls are the hot path.  Plain numpy (copies of the
     values), made by the core's caller, which holds it while the core borrows it."""
     n = xstar.size
     # (an imaginary part that is NaN is not 0 either)

@@ -35,15 +35,19 @@ def entry_point(ints) -> str:
     return "run_affine" if ints[I_AFFINE] else "run_dop853"
 
 
-def _descriptor(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop, rec, per_step) -> tuple:
-    """The descriptor of a run entry point's call (arguments.py), and the arrays made for
-    it, which the caller holds until the call returns: the eigen-decomposition packed
-    (arguments.eigen_pack) and the scratch of the rows."""
+def _packed(eig) -> tuple:
+    """(lam, V^T, V^-T, P): the mode's eigen-decomposition with P packed by
+    arguments.eigen_pack, made once a batch and held by the caller while the core borrows it."""
     lam, VT, VinvT, xstar = eig
-    held = (eigen_pack(lam, VT, VinvT, xstar), *new_scratch(int(ints[I_W]), int(ints[I_NLOCK])))
-    d = RUN.pack(*md, per_step, ints, reals, E, MT, lam, VT, VinvT, held[0], Y0, out_x, out_res, stop, rec,
-                 *held[1:])
-    return d, held
+    return lam, VT, VinvT, eigen_pack(lam, VT, VinvT, xstar)
+
+
+def _descriptor(md, ints, reals, E, MT, packed, Y0, out_x, out_res, stop, rec, per_step) -> tuple:
+    """The descriptor of a run entry point's call (arguments.py), and the scratch of the
+    rows made for it (arguments.new_scratch), which the caller holds until the call returns."""
+    scratch = new_scratch(int(ints[I_W]), int(ints[I_NLOCK]))
+    d = RUN.pack(*md, per_step, ints, reals, E, MT, *packed, Y0, out_x, out_res, stop, rec, *scratch)
+    return d, scratch
 
 
 def run_batch(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop) -> None:
@@ -55,12 +59,13 @@ def run_batch(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop) -> None:
         run_recorded(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop, rec, 0)
         return
     run = entry(entry_point(ints))
+    packed = _packed(eig)  # (held until the last chunk has returned)
 
     def chunk(a, b):
         # Row slices of C-contiguous arrays are C-contiguous, as the descriptor needs.
-        d, held = _descriptor(md, ints, reals, E, MT, eig, Y0[a:b], out_x[a:b], out_res[a:b], stop, rec, 0)
+        d, scratch = _descriptor(md, ints, reals, E, MT, packed, Y0[a:b], out_x[a:b], out_res[a:b], stop, rec, 0)
         run(d)
-        del held  # (held until here)
+        del scratch  # (held until here)
 
     run_chunks(chunk, Y0.shape[0])
 
@@ -69,9 +74,10 @@ def run_recorded(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop, rec, per
     """The mode's entry point of the integrator on this thread (recording when given room
     for the states), compiled on first use."""
     run = entry(entry_point(ints))
-    d, held = _descriptor(md, ints, reals, E, MT, eig, Y0, out_x, out_res, stop, rec, per_step)
+    packed = _packed(eig)
+    d, scratch = _descriptor(md, ints, reals, E, MT, packed, Y0, out_x, out_res, stop, rec, per_step)
     count = run(d)
-    del held
+    del packed, scratch
     return int(count)
 
 

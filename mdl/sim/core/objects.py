@@ -81,19 +81,12 @@ def folders() -> list[Path]:
     return caches.folders("mdl-core", __file__)
 
 
-def _package(name: str) -> Path | None:
-    """The folder of an installed package, found without importing it."""
-    spec = importlib.util.find_spec(name)
-    locations = getattr(spec, "submodule_search_locations", None) if spec else None
-    return Path(list(locations)[0]) if locations else None
-
-
 def digest(group: Group) -> str:
     """What an object file of ``group`` must have been compiled from (the module's list)."""
     h = hashlib.sha256()
     for path in group.files():
         h.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
-    numba_dir = _package("numba")
+    numba_dir = caches.package_folder("numba")
     h.update((numba_dir / "_version.py").read_bytes() if numba_dir else b"no numba")
     h.update(llvmlite.__version__.encode() + b"\0" + sys.version.encode() + b"\0")
     h.update(ll.get_host_cpu_name().encode() + b"\0" + ll.get_host_cpu_features().flatten().encode())
@@ -126,7 +119,7 @@ def _runtime() -> None:
     if _runtime_ready:
         return
     numba_env.say_notices()
-    numba_dir = _package("numba")
+    numba_dir = caches.package_folder("numba")
     if numba_dir is None:
         raise ImportError("numba is not installed")
     nrt = _extension(numba_dir, "numba.core.runtime._nrt_python")
